@@ -1,0 +1,628 @@
+"""The only place files are read or written.
+
+Formats: PNG/TIFF/JPEG at 8 or 16 bits (sRGB-encoded on disk, linear float32 in memory),
+float TIFF, OpenEXR (linear), PFM exactly as Middlebury writes it, Middlebury 2014
+``calib.txt``, JSON, and the scene folder of DESIGN.md (real Middlebury scenes as
+distributed load unchanged).
+
+Every writer writes to a temporary name beside the target and renames it, so a failure
+never leaves a partial file. Every reader turns unreadable, missing or corrupt files into
+a one-line :class:`~reference.errors.StereofxError`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import tempfile
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .camera import StereoCamera
+from .color import linear_to_srgb
+from .errors import StereofxError
+
+__all__ = [
+    "read_image",
+    "write_image",
+    "read_pfm",
+    "write_pfm",
+    "read_exr",
+    "write_exr",
+    "read_disparity",
+    "write_disparity",
+    "read_mask",
+    "write_mask",
+    "read_calib",
+    "write_calib",
+    "camera_from_calib",
+    "calib_from_camera",
+    "read_json",
+    "write_json",
+    "Scene",
+    "read_scene",
+    "write_scene",
+    "atomic_path",
+]
+
+_RASTER = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".ppm", ".pgm", ".bmp"}
+
+
+# ----------------------------------------------------------------------------- helpers
+@contextmanager
+def atomic_path(path):
+    """Yield a temporary path beside ``path``; rename it to ``path`` only on success."""
+    path = Path(path)
+    if path.parent and not path.parent.exists():
+        raise StereofxError(f"output folder {path.parent} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent or ".")
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _existing(path) -> Path:
+    p = Path(path)
+    if not p.exists():
+        raise StereofxError(f"file not found: {p}")
+    if p.is_dir():
+        raise StereofxError(f"expected a file but {p} is a folder")
+    return p
+
+
+def _srgb_lut(bits: int) -> np.ndarray:
+    n = 2**bits
+    v = np.arange(n, dtype=np.float64) / (n - 1)
+    lut = np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4).astype(np.float32)
+    lut[-1] = 1.0  # a clipped pixel decodes to exactly 1.0: highlight detection relies on it
+    return lut
+
+
+_LUTS: dict[int, np.ndarray] = {}
+
+
+def _decode_integer(a: np.ndarray, linear: bool) -> np.ndarray:
+    bits = 8 if a.dtype == np.uint8 else 16
+    if not linear:
+        return (a.astype(np.float32) / (2**bits - 1)).astype(np.float32)
+    if bits not in _LUTS:
+        _LUTS[bits] = _srgb_lut(bits)
+    return _LUTS[bits][a]
+
+
+# ----------------------------------------------------------------------------- images
+def read_image(path, *, linear: bool = True, gray: bool = False) -> np.ndarray:
+    """Read an image file as float32.
+
+    Parameters
+    ----------
+    path : str or Path
+        PNG, JPEG, TIFF (8/16-bit or float), PPM/PGM, BMP, EXR or PFM.
+    linear : bool
+        Decode 8/16-bit sRGB to linear light (default). ``False`` returns the encoded
+        values scaled to ``[0, 1]`` (the thesis' gamma-space maths). Float formats
+        (EXR, PFM, float TIFF) are linear already and returned unchanged.
+    gray : bool
+        Return ``(M, N)`` instead of ``(M, N, 3)``: the first channel of a grey file, the
+        luminance-free mean of RGB otherwise.
+
+    Returns
+    -------
+    ndarray, float32, ``(M, N, 3)`` RGB (or ``(M, N)`` with ``gray``).
+    """
+    p = _existing(path)
+    ext = p.suffix.lower()
+    if ext == ".exr":
+        a = read_exr(p)
+    elif ext == ".pfm":
+        a = read_pfm(p)
+    elif ext in _RASTER:
+        a = _read_raster(p)
+        if a.dtype in (np.uint8, np.uint16):
+            a = _decode_integer(a, linear)
+        else:
+            a = np.asarray(a, dtype=np.float32)
+    else:
+        raise StereofxError(f"{p.name}: unsupported image format {ext!r} (use PNG, JPEG, TIFF, EXR or PFM)")
+    if a.ndim == 3 and a.shape[2] == 4:
+        a = a[..., :3]
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[..., 0]
+    if gray:
+        return np.ascontiguousarray(a if a.ndim == 2 else a.mean(axis=2), dtype=np.float32)
+    if a.ndim == 2:
+        a = np.repeat(a[..., None], 3, axis=2)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise StereofxError(f"{p.name}: expected 1, 3 or 4 channels, got shape {a.shape}")
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+def _read_raster(p: Path) -> np.ndarray:
+    """Raw pixel values (uint8/uint16/float) in RGB order."""
+    import cv2
+
+    if p.suffix.lower() in (".tif", ".tiff"):
+        import tifffile
+
+        try:
+            a = tifffile.imread(str(p))
+        except Exception as exc:  # corrupt or not a TIFF
+            raise StereofxError(f"{p.name}: not a readable TIFF ({exc.__class__.__name__})") from None
+        if a.ndim == 3 and a.shape[0] in (3, 4) and a.shape[2] not in (3, 4):
+            a = np.moveaxis(a, 0, -1)
+        return a
+    data = np.fromfile(str(p), dtype=np.uint8)
+    a = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if a is None:
+        raise StereofxError(f"{p.name}: not a readable image (corrupt or wrong format)")
+    if a.ndim == 3:
+        a = a[..., [2, 1, 0, 3][: a.shape[2]]] if a.shape[2] == 4 else a[..., ::-1]
+    return np.ascontiguousarray(a)
+
+
+def write_image(path, image, *, bit_depth: int = 8, encoded: bool = False, quality: int = 95) -> Path:
+    """Write an image; the format follows the file extension.
+
+    Linear float input is clipped to ``[0, 1]``, sRGB-encoded and quantised for
+    PNG/JPEG/TIFF (``bit_depth`` 8 or 16; JPEG is always 8). EXR and PFM store the linear
+    float values unclipped. ``encoded=True`` says the values are already sRGB-encoded.
+    """
+    p = Path(path)
+    ext = p.suffix.lower()
+    a = np.asarray(image)
+    if a.ndim not in (2, 3):
+        raise StereofxError(f"image to write must be (M, N) or (M, N, 3), got {a.shape}")
+    if ext == ".exr":
+        return write_exr(p, a)
+    if ext == ".pfm":
+        return write_pfm(p, a)
+    if ext not in _RASTER:
+        raise StereofxError(f"{p.name}: unsupported output format {ext!r} (use PNG, JPEG, TIFF, EXR or PFM)")
+    if bit_depth not in (8, 16):
+        raise StereofxError(f"bit_depth must be 8 or 16, got {bit_depth}")
+    if ext in (".jpg", ".jpeg", ".bmp", ".ppm", ".pgm"):
+        bit_depth = 8
+    if np.issubdtype(a.dtype, np.integer):
+        q = a
+    else:
+        v = np.nan_to_num(np.asarray(a, dtype=np.float32), nan=0.0, posinf=1.0, neginf=0.0)
+        v = np.clip(v, 0.0, 1.0)
+        if not encoded:
+            v = linear_to_srgb(v)
+        top = 255 if bit_depth == 8 else 65535
+        q = np.round(np.clip(v, 0, 1) * top).astype(np.uint8 if bit_depth == 8 else np.uint16)
+    _write_raster(p, q, quality=quality)
+    return p
+
+
+def _write_raster(p: Path, q: np.ndarray, *, quality: int = 95) -> None:
+    import cv2
+
+    ext = p.suffix.lower()
+    if q.ndim == 3:
+        q = q[..., ::-1]  # RGB → BGR at the OpenCV boundary
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext in (".jpg", ".jpeg") else []
+    ok, buf = cv2.imencode(ext if ext != ".tiff" else ".tif", np.ascontiguousarray(q), params)
+    if not ok:
+        raise StereofxError(f"could not encode {p.name}")
+    with atomic_path(p) as tmp:
+        buf.tofile(str(tmp))
+
+
+# ----------------------------------------------------------------------------- PFM
+def read_pfm(path) -> np.ndarray:
+    """Read a PFM file as Middlebury writes it.
+
+    Header ``PF`` (3 channels) or ``Pf`` (1), ``width height``, then a scale whose sign
+    gives the byte order (negative = little-endian); rows run bottom to top. ``inf``
+    values (Middlebury's "unknown") are kept; convert with :func:`read_disparity`.
+    """
+    p = _existing(path)
+    with open(p, "rb") as fh:
+        raw = fh.read()
+    try:
+        tokens = []
+        pos = 0
+        while len(tokens) < 4:
+            m = re.compile(rb"\s*(\S+)").match(raw, pos)
+            if not m:
+                raise ValueError
+            tokens.append(m.group(1))
+            pos = m.end()
+        pos += 1  # exactly one whitespace byte after the scale
+        kind = tokens[0]
+        if kind not in (b"PF", b"Pf"):
+            raise ValueError
+        w, h, scale = int(tokens[1]), int(tokens[2]), float(tokens[3])
+        channels = 3 if kind == b"PF" else 1
+        if w <= 0 or h <= 0 or scale == 0:
+            raise ValueError
+    except (ValueError, IndexError):
+        raise StereofxError(f"{p.name}: not a PFM file (bad header)") from None
+    dtype = "<f4" if scale < 0 else ">f4"
+    n = w * h * channels
+    if len(raw) - pos < 4 * n:
+        raise StereofxError(f"{p.name}: PFM data is truncated ({len(raw) - pos} bytes, expected {4 * n})")
+    a = np.frombuffer(raw, dtype=dtype, count=n, offset=pos).astype(np.float32)
+    a = a.reshape((h, w, channels) if channels == 3 else (h, w))
+    return np.ascontiguousarray(a[::-1])
+
+
+def write_pfm(path, array) -> Path:
+    """Write float32 data as PFM, little-endian (scale −1), rows bottom to top."""
+    a = np.asarray(array, dtype=np.float32)
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[..., 0]
+    if not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] == 3)):
+        raise StereofxError(f"PFM holds (M, N) or (M, N, 3) arrays, got {a.shape}")
+    header = f"{'PF' if a.ndim == 3 else 'Pf'}\n{a.shape[1]} {a.shape[0]}\n-1\n".encode("ascii")
+    p = Path(path)
+    with atomic_path(p) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(header)
+            fh.write(np.ascontiguousarray(a[::-1]).astype("<f4").tobytes())
+    return p
+
+
+def read_disparity(path) -> np.ndarray:
+    """Read a disparity map (PFM, EXR, or 16-bit PNG scaled by 1/256 as KITTI does).
+
+    Returns float32 ``(M, N)`` with NaN for unknown (Middlebury ``inf``, KITTI 0).
+    """
+    p = _existing(path)
+    ext = p.suffix.lower()
+    if ext == ".pfm":
+        d = read_pfm(p)
+    elif ext == ".exr":
+        d = read_exr(p)
+    elif ext == ".png":
+        raw = _read_raster(p)
+        if raw.dtype != np.uint16:
+            raise StereofxError(f"{p.name}: a PNG disparity must be 16-bit (KITTI: value/256, 0 = unknown)")
+        d = raw.astype(np.float32) / 256.0
+        d[raw == 0] = np.nan
+    else:
+        raise StereofxError(f"{p.name}: unsupported disparity format {ext!r} (use PFM, EXR or 16-bit PNG)")
+    if d.ndim == 3:
+        d = d[..., 0]
+    d = np.array(d, dtype=np.float32)
+    d[~np.isfinite(d)] = np.nan
+    return d
+
+
+def write_disparity(path, disparity) -> Path:
+    """Write a disparity map; NaN (invalid) is stored as ``inf`` in PFM, Middlebury-style."""
+    d = np.array(disparity, dtype=np.float32)
+    if d.ndim != 2:
+        raise StereofxError(f"disparity must be (M, N), got {d.shape}")
+    d[~np.isfinite(d)] = np.inf
+    p = Path(path)
+    if p.suffix.lower() == ".pfm":
+        return write_pfm(p, d)
+    if p.suffix.lower() == ".exr":
+        return write_exr(p, d)
+    raise StereofxError(f"{p.name}: write disparities as .pfm or .exr")
+
+
+# ----------------------------------------------------------------------------- EXR
+def read_exr(path) -> np.ndarray:
+    """Read an OpenEXR file as float32 ``(M, N, 3)`` (RGB) or ``(M, N)`` (one channel)."""
+    import OpenEXR
+
+    p = _existing(path)
+    try:
+        with OpenEXR.File(str(p), separate_channels=True) as f:
+            ch = f.channels()
+            names = list(ch.keys())
+            if all(c in ch for c in "RGB"):
+                a = np.stack([ch[c].pixels for c in "RGB"], axis=-1)
+            elif len(names) == 1:
+                a = ch[names[0]].pixels
+            elif "Y" in ch:
+                a = ch["Y"].pixels
+            else:
+                a = np.stack([ch[c].pixels for c in sorted(names)[:3]], axis=-1)
+    except StereofxError:
+        raise
+    except Exception as exc:
+        raise StereofxError(f"{p.name}: not a readable OpenEXR file ({exc.__class__.__name__})") from None
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+def write_exr(path, array) -> Path:
+    """Write float32 data as OpenEXR (ZIP compressed): RGB for ``(M, N, 3)``, Y for ``(M, N)``."""
+    import OpenEXR
+
+    a = np.ascontiguousarray(np.asarray(array, dtype=np.float32))
+    if a.ndim == 3 and a.shape[2] == 3:
+        channels = {c: np.ascontiguousarray(a[..., i]) for i, c in enumerate("RGB")}
+    elif a.ndim == 2:
+        channels = {"Y": a}
+    else:
+        raise StereofxError(f"EXR holds (M, N) or (M, N, 3) arrays, got {a.shape}")
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    p = Path(path)
+    with atomic_path(p) as tmp:
+        with OpenEXR.File(header, channels) as f:
+            f.write(str(tmp))
+    return p
+
+
+# ----------------------------------------------------------------------------- masks
+def read_mask(path) -> np.ndarray:
+    """Read a mask or matte as stored: uint8 or uint16 ``(M, N)`` (first channel)."""
+    p = _existing(path)
+    a = _read_raster(p)
+    if a.ndim == 3:
+        a = a[..., 0]
+    if a.dtype not in (np.uint8, np.uint16):
+        raise StereofxError(f"{p.name}: a mask must be an 8- or 16-bit image, got {a.dtype}")
+    return a
+
+
+def write_mask(path, mask, *, bit_depth: int = 8) -> Path:
+    """Write a mask: integer arrays as they are; floats in ``[0, 1]`` scaled to 8/16 bits."""
+    m = np.asarray(mask)
+    if m.dtype == bool:
+        m = m.astype(np.uint8) * 255
+    elif not np.issubdtype(m.dtype, np.integer):
+        top = 255 if bit_depth == 8 else 65535
+        m = np.round(np.clip(np.nan_to_num(m.astype(np.float32)), 0, 1) * top).astype(
+            np.uint8 if bit_depth == 8 else np.uint16
+        )
+    p = Path(path)
+    _write_raster(p, np.ascontiguousarray(m))
+    return p
+
+
+# ----------------------------------------------------------------------------- calib.txt
+def read_calib(path) -> dict:
+    """Read a Middlebury 2014 ``calib.txt`` into a dict.
+
+    ``cam0``/``cam1`` become 3×3 float arrays; numeric keys become ``float`` (``width``,
+    ``height``, ``ndisp``, ``isint`` become ``int``). Unknown keys are kept.
+    """
+    p = _existing(path)
+    try:
+        text = p.read_text()
+    except UnicodeDecodeError:
+        raise StereofxError(f"{p.name}: not a text calib file") from None
+    out: dict = {}
+    for lineno, line in enumerate(text.splitlines(), 1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        if "=" not in line:
+            raise StereofxError(f"{p.name} line {lineno}: expected key=value, got {line!r}")
+        key, value = (s.strip() for s in line.split("=", 1))
+        try:
+            if value.startswith("["):
+                rows = [r.split() for r in value.strip("[]").split(";")]
+                out[key] = np.array(rows, dtype=np.float64)
+                if out[key].shape != (3, 3):
+                    raise ValueError
+            elif key in ("width", "height", "ndisp", "isint"):
+                out[key] = int(float(value))
+            else:
+                out[key] = float(value)
+        except ValueError:
+            raise StereofxError(f"{p.name} line {lineno}: cannot read {key}={value!r}") from None
+    for key in ("cam0", "baseline"):
+        if key not in out:
+            raise StereofxError(f"{p.name}: missing {key}= (Middlebury 2014 calib.txt format)")
+    return out
+
+
+def camera_from_calib(calib: dict, *, width: int | None = None, height: int | None = None) -> StereoCamera:
+    """A :class:`StereoCamera` from a Middlebury calib dict (baseline in mm → m)."""
+    cam0 = calib["cam0"]
+    cam1 = calib.get("cam1", cam0)
+    w = int(calib.get("width", width or round(2 * cam0[0, 2] + 1)))
+    h = int(calib.get("height", height or round(2 * cam0[1, 2] + 1)))
+    doffs = float(calib.get("doffs", cam1[0, 2] - cam0[0, 2]))
+    sensor = calib.get("sensor_width_mm")
+    return StereoCamera(focal_px=float(cam0[0, 0]), baseline_m=float(calib["baseline"]) / 1000.0,
+                        cx=float(cam0[0, 2]), cy=float(cam0[1, 2]), width=w, height=h, doffs=doffs,
+                        sensor_width_mm=None if sensor is None else float(sensor))
+
+
+def calib_from_camera(camera: StereoCamera, *, ndisp: int, vmin: float = 0.0, vmax: float | None = None) -> dict:
+    """The Middlebury calib dict for ``camera``."""
+    f = camera.focal_px
+    cam0 = np.array([[f, 0, camera.cx], [0, f, camera.cy], [0, 0, 1]], dtype=np.float64)
+    cam1 = cam0.copy()
+    cam1[0, 2] += camera.doffs
+    out = {"cam0": cam0, "cam1": cam1, "doffs": camera.doffs, "baseline": camera.baseline_m * 1000.0,
+           "width": camera.width, "height": camera.height, "ndisp": int(ndisp), "isint": 0,
+           "vmin": float(vmin), "vmax": float(ndisp if vmax is None else vmax)}
+    if camera.sensor_width_mm is not None:
+        out["sensor_width_mm"] = float(camera.sensor_width_mm)
+    return out
+
+
+def write_calib(path, calib: dict) -> Path:
+    """Write a calib dict in Middlebury 2014 format."""
+    lines = []
+    for key, value in calib.items():
+        if isinstance(value, np.ndarray):
+            rows = "; ".join(" ".join(f"{x:.6g}" for x in r) for r in value)
+            lines.append(f"{key}=[{rows}]")
+        elif isinstance(value, (int, np.integer)):
+            lines.append(f"{key}={int(value)}")
+        else:
+            lines.append(f"{key}={float(value):.6g}")
+    p = Path(path)
+    with atomic_path(p) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    return p
+
+
+# ----------------------------------------------------------------------------- JSON
+def read_json(path):
+    p = _existing(path)
+    try:
+        return json.loads(p.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise StereofxError(f"{p.name}: not valid JSON ({exc})") from None
+
+
+def write_json(path, data) -> Path:
+    def default(o):
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, Path):
+            return str(o)
+        raise TypeError(f"cannot write {type(o).__name__} as JSON")
+
+    p = Path(path)
+    with atomic_path(p) as tmp:
+        tmp.write_text(json.dumps(data, indent=2, default=default, allow_nan=True) + "\n")
+    return p
+
+
+# ----------------------------------------------------------------------------- scene folder
+@dataclass
+class Scene:
+    """A scene folder (DESIGN.md): a stereo pair with calibration and whatever ground truth exists.
+
+    Images are linear float32 RGB; disparities float32 with NaN for unknown; masks as
+    stored (uint8/uint16). Optional entries are ``None`` when the folder lacks them.
+    ``references`` maps a reference name (``"fog_0"``) to its EXR path (loaded on demand).
+    """
+
+    path: Path | None
+    name: str
+    left: np.ndarray
+    right: np.ndarray
+    camera: StereoCamera
+    calib: dict
+    disparity: np.ndarray | None = None
+    mask_nocc: np.ndarray | None = None
+    disparity_right: np.ndarray | None = None
+    depth: np.ndarray | None = None
+    hdr_left: np.ndarray | None = None
+    hdr_right: np.ndarray | None = None
+    alpha: np.ndarray | None = None
+    scribbles: np.ndarray | None = None
+    lights: list | None = None
+    meta: dict = field(default_factory=dict)
+    references: dict = field(default_factory=dict)
+
+    def max_disparity(self) -> int:
+        """A search range: calib ``ndisp`` if given, else from the ground truth, else width/4."""
+        if int(self.calib.get("ndisp", 0)) > 0:
+            return int(self.calib["ndisp"])
+        if self.disparity is not None and np.isfinite(self.disparity).any():
+            return int(np.ceil(np.nanmax(self.disparity))) + 1
+        return max(16, self.left.shape[1] // 4)
+
+
+def _first(folder: Path, *names):
+    for n in names:
+        if (folder / n).exists():
+            return folder / n
+    return None
+
+
+def read_scene(folder, *, load_extras: bool = True) -> Scene:
+    """Read a scene folder: Middlebury 2014 / v3 as distributed, or one written by ``synth``.
+
+    Needs ``im0``/``im1`` (PNG, or PPM/JPEG) and ``calib.txt``; ground truth is taken from
+    ``disp0GT.pfm`` (Middlebury v3) or ``disp0.pfm`` (Middlebury 2014).
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise StereofxError(f"scene folder not found: {folder}")
+    im0 = _first(folder, "im0.png", "im0.ppm", "im0.jpg")
+    im1 = _first(folder, "im1.png", "im1.ppm", "im1.jpg")
+    calib_path = folder / "calib.txt"
+    if im0 is None or im1 is None:
+        raise StereofxError(f"{folder}: a scene folder needs im0.png and im1.png")
+    if not calib_path.exists():
+        raise StereofxError(f"{folder}: a scene folder needs calib.txt")
+    left, right = read_image(im0), read_image(im1)
+    if left.shape != right.shape:
+        raise StereofxError(f"{folder.name}: im1 is {right.shape[1]}×{right.shape[0]} but im0 is {left.shape[1]}×{left.shape[0]}")
+    calib = read_calib(calib_path)
+    camera = camera_from_calib(calib, width=left.shape[1], height=left.shape[0])
+    scene = Scene(path=folder, name=folder.name, left=left, right=right, camera=camera, calib=calib)
+    gt = _first(folder, "disp0GT.pfm", "disp0.pfm")
+    if gt is not None:
+        scene.disparity = read_disparity(gt)
+    if (folder / "mask0nocc.png").exists():
+        scene.mask_nocc = read_mask(folder / "mask0nocc.png")
+    if not load_extras:
+        return scene
+    gt1 = _first(folder, "disp1GT.pfm", "disp1.pfm")
+    if gt1 is not None:
+        scene.disparity_right = read_disparity(gt1)
+    if (folder / "depth0.pfm").exists():
+        scene.depth = read_pfm(folder / "depth0.pfm")
+    if (folder / "hdr0.exr").exists():
+        scene.hdr_left = read_exr(folder / "hdr0.exr")
+    if (folder / "hdr1.exr").exists():
+        scene.hdr_right = read_exr(folder / "hdr1.exr")
+    if (folder / "alpha0.png").exists():
+        scene.alpha = read_mask(folder / "alpha0.png")
+    if (folder / "scribbles0.png").exists():
+        scene.scribbles = read_mask(folder / "scribbles0.png")
+    if (folder / "lights.json").exists():
+        scene.lights = read_json(folder / "lights.json")
+    if (folder / "meta.json").exists():
+        scene.meta = read_json(folder / "meta.json")
+    gt_dir = folder / "gt"
+    if gt_dir.is_dir():
+        scene.references = {p.stem: p for p in sorted(gt_dir.glob("*.exr"))}
+    return scene
+
+
+def write_scene(folder, *, left, right, camera: StereoCamera, ndisp: int, disparity=None, mask_nocc=None,
+                disparity_right=None, depth=None, hdr_left=None, hdr_right=None, alpha=None, scribbles=None,
+                lights=None, meta=None, encoded_8bit: bool = False) -> Path:
+    """Write a scene folder in the DESIGN.md format (each file atomically).
+
+    ``left``/``right`` are linear float images (clipped and sRGB-encoded to 8-bit PNG) or
+    uint8 arrays stored as they are. ``alpha`` is written as 16-bit, masks as 8-bit.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_image(folder / "im0.png", left)
+    write_image(folder / "im1.png", right)
+    vmin = float(np.nanmin(disparity)) if disparity is not None and np.isfinite(disparity).any() else 0.0
+    vmax = float(np.nanmax(disparity)) if disparity is not None and np.isfinite(disparity).any() else float(ndisp)
+    write_calib(folder / "calib.txt", calib_from_camera(camera, ndisp=ndisp, vmin=vmin, vmax=vmax))
+    if disparity is not None:
+        write_disparity(folder / "disp0GT.pfm", disparity)
+    if mask_nocc is not None:
+        write_mask(folder / "mask0nocc.png", np.asarray(mask_nocc, dtype=np.uint8))
+    if disparity_right is not None:
+        write_disparity(folder / "disp1GT.pfm", disparity_right)
+    if depth is not None:
+        d = np.array(depth, dtype=np.float32)
+        write_pfm(folder / "depth0.pfm", d)
+    if hdr_left is not None:
+        write_exr(folder / "hdr0.exr", hdr_left)
+    if hdr_right is not None:
+        write_exr(folder / "hdr1.exr", hdr_right)
+    if alpha is not None:
+        write_mask(folder / "alpha0.png", alpha, bit_depth=16)
+    if scribbles is not None:
+        write_mask(folder / "scribbles0.png", np.asarray(scribbles, dtype=np.uint8))
+    if lights is not None:
+        write_json(folder / "lights.json", lights)
+    if meta is not None:
+        write_json(folder / "meta.json", meta)
+    return folder
