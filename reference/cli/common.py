@@ -1,0 +1,135 @@
+"""Argument handling shared by the effect commands (fog, bokeh, star, depth, refine).
+
+A stereo pair is given as two image paths; ``calib.txt`` beside the left image is used
+when ``--calib`` is not given, so a scene folder (``im0.png``, ``im1.png``, ``calib.txt``)
+works unchanged.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import StereofxError
+
+__all__ = ["add_pair_arguments", "add_output_argument", "load_pair", "PairInput", "parse_floats", "parse_settings",
+           "check_output_path", "write_result"]
+
+
+def add_output_argument(parser: argparse.ArgumentParser, *, help: str = "output image (PNG, TIFF, JPEG, EXR)") -> None:
+    parser.add_argument("-o", "--output", required=True, metavar="OUT", help=help)
+
+
+def add_pair_arguments(parser: argparse.ArgumentParser, *, default_refine: str | None, depth_options: bool = True) -> None:
+    """LEFT RIGHT plus the options that say how to get depth for them."""
+    parser.add_argument("left", metavar="LEFT", help="left (base) image")
+    parser.add_argument("right", metavar="RIGHT", help="right image")
+    if not depth_options:
+        return
+    g = parser.add_argument_group("depth")
+    g.add_argument("--disparity", metavar="PFM", help="use this disparity (PFM/EXR/KITTI PNG) instead of matching")
+    g.add_argument("--calib", metavar="TXT", help="Middlebury calib.txt (default: calib.txt beside LEFT, if any)")
+    g.add_argument("--uncalibrated", action="store_true", help="pair not rectified: self-calibrate (relative depth)")
+    g.add_argument("--matcher", default="default", help="stereo matcher (see 'stereofx depth --help')")
+    g.add_argument("--max-disparity", type=int, default=None, metavar="N", help="disparity search range")
+    g.add_argument("--refine", default=default_refine, metavar="METHOD",
+                   help=f"refinement strategy (default: {default_refine}; 'none' keeps raw disparity)")
+
+
+@dataclass
+class PairInput:
+    left: np.ndarray
+    right: np.ndarray
+    calib: dict | None
+    result: object  # reference.pipeline.DepthResult
+
+
+def parse_floats(text: str, n: int | None, name: str) -> tuple[float, ...]:
+    """``"0.1,0.2,0.3"`` → floats; exactly ``n`` of them when ``n`` is given."""
+    try:
+        vals = tuple(float(t) for t in str(text).replace(" ", "").split(",") if t != "")
+    except ValueError:
+        raise StereofxError(f"{name} must be comma-separated numbers, got {text!r}") from None
+    if n is not None and len(vals) != n:
+        raise StereofxError(f"{name} needs {n} comma-separated numbers, got {len(vals)} in {text!r}")
+    if not all(np.isfinite(vals)):
+        raise StereofxError(f"{name} must be finite numbers, got {text!r}")
+    return vals
+
+
+def parse_settings(items) -> dict:
+    """``["k=v", ...]`` → dict with numbers, booleans and strings decoded."""
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise StereofxError(f"--set expects key=value, got {item!r}")
+        k, v = item.split("=", 1)
+        k = k.strip().replace("-", "_")
+        low = v.strip().lower()
+        if low in ("true", "false"):
+            out[k] = low == "true"
+        else:
+            try:
+                out[k] = int(v)
+            except ValueError:
+                try:
+                    out[k] = float(v)
+                except ValueError:
+                    out[k] = v
+    return out
+
+
+def check_output_path(path) -> Path:
+    """Fail early (before long work) if the output cannot be written."""
+    p = Path(path)
+    if p.exists() and p.is_dir():
+        raise StereofxError(f"output {p} is a folder; give a file name")
+    if not p.parent.exists():
+        raise StereofxError(f"output folder {p.parent} does not exist")
+    return p
+
+
+def load_pair(args, *, refine_options: dict | None = None) -> PairInput:
+    """Read LEFT/RIGHT (and calib, disparity) named in ``args``; compute depth as asked."""
+    from .. import io
+    from ..pipeline import depth_from_pair
+    from ..validation import check_same_size
+
+    left = io.read_image(args.left)
+    right = io.read_image(args.right)
+    check_same_size(left, right)
+    calib_path = getattr(args, "calib", None)
+    if calib_path is None:
+        beside = Path(args.left).parent / "calib.txt"
+        calib_path = beside if beside.exists() else None
+    calib = io.read_calib(calib_path) if calib_path else None
+    camera = io.camera_from_calib(calib, width=left.shape[1], height=left.shape[0]) if calib else None
+    if camera is not None and (camera.width, camera.height) != (left.shape[1], left.shape[0]):
+        raise StereofxError(f"calib.txt is for {camera.width}×{camera.height} images but LEFT is "
+                            f"{left.shape[1]}×{left.shape[0]}")
+    disparity = io.read_disparity(args.disparity) if getattr(args, "disparity", None) else None
+    max_d = getattr(args, "max_disparity", None)
+    if max_d is None and calib and int(calib.get("ndisp", 0)) > 0:
+        max_d = min(int(calib["ndisp"]), left.shape[1] - 1)
+    method = getattr(args, "refine", None)
+    if method in (None, "", "none"):
+        method = None
+    result = depth_from_pair(left, right, camera=camera, disparity=disparity, matcher=getattr(args, "matcher", "default"),
+                             max_disparity=max_d, uncalibrated=getattr(args, "uncalibrated", False), refine=method,
+                             refine_options=refine_options)
+    return PairInput(left=left, right=right, calib=calib, result=result)
+
+
+def write_result(path, image, *, tone: str = "clip") -> Path:
+    """Write an effect's linear result: ``tone`` "clip" (default) or "reinhard" for HDR output."""
+    from .. import io
+
+    img = np.asarray(image, dtype=np.float32)
+    if tone == "reinhard" and Path(path).suffix.lower() not in (".exr", ".pfm"):
+        img = img / (1.0 + img)
+    elif tone not in ("clip", "reinhard"):
+        raise StereofxError(f"tone must be 'clip' or 'reinhard', got {tone!r}")
+    return io.write_image(path, img)

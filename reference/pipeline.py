@@ -1,0 +1,102 @@
+"""Stereo pair → camera, raw disparity, refined disparity, depth: the front half every effect shares.
+
+This is the glue the effect commands use; each step is also callable on its own
+(:func:`reference.stereo.match`, :func:`reference.stereo.self_calibrate`,
+:func:`reference.refine.refine`, :meth:`reference.camera.StereoCamera.depth`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import StereoCamera
+from .errors import StereofxError
+from .validation import as_disparity, as_image, check_same_size
+
+__all__ = ["DepthResult", "depth_from_pair", "default_max_disparity"]
+
+
+@dataclass
+class DepthResult:
+    """What :func:`depth_from_pair` found.
+
+    ``raw`` is the matcher's disparity (NaN invalid), ``disparity`` the refined dense one
+    (equal to ``raw`` when no refinement was asked), ``depth`` the z-depth from ``camera``
+    (relative units when ``camera.baseline_m`` is 1 for an uncalibrated pair), ``report``
+    notes such as the self-calibration's inlier count.
+    """
+
+    camera: StereoCamera
+    raw: np.ndarray
+    disparity: np.ndarray
+    depth: np.ndarray
+    report: dict = field(default_factory=dict)
+
+
+def default_max_disparity(width: int, camera: StereoCamera | None = None, calib: dict | None = None) -> int:
+    """Search range when none is given: ``ndisp`` from a calib, else a quarter of the width
+    rounded up to a multiple of 16 (and always below the width)."""
+    if calib and int(calib.get("ndisp", 0)) > 0:
+        return min(int(calib["ndisp"]), width - 1)
+    q = int(np.ceil(width / 4 / 16.0) * 16)
+    return max(1, min(q, width - 1))
+
+
+def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparity=None, matcher: str = "default",
+                    max_disparity: int | None = None, uncalibrated: bool = False, refine: str | None = None,
+                    refine_options: dict | None = None) -> DepthResult:
+    """Disparity and depth for the left image of a stereo pair.
+
+    Parameters
+    ----------
+    left, right : (M, N, 3) float32 linear RGB
+    camera : StereoCamera, optional
+        Calibration; without one (or with ``uncalibrated``) depth is relative
+        (:meth:`StereoCamera.relative`).
+    disparity : (M, N) array, optional
+        A known disparity (NaN invalid): skips matching.
+    matcher : str
+        A name from :data:`reference.stereo.MATCHERS`.
+    max_disparity : int, optional
+        Search range; see :func:`default_max_disparity`.
+    uncalibrated : bool
+        The pair is not rectified (two hand-held shots): self-calibrate first
+        (thesis §6.3); the disparity is returned in the unrectified left image.
+    refine : str, optional
+        A name from :data:`reference.refine.REFINERS`; ``None`` keeps the raw disparity.
+    refine_options : dict, optional
+        Keyword options for the refinement (``scribbles=``, ``alpha=``, …).
+    """
+    left = as_image(left, "left image")
+    right = as_image(right, "right image")
+    check_same_size(left, right)
+    h, w = left.shape[:2]
+    if w < 2 or h < 2:
+        raise StereofxError(f"images must be at least 2×2 pixels, got {w}×{h}")
+    report: dict = {}
+    if camera is None or uncalibrated:
+        camera = StereoCamera.relative(w, h, focal_px=None if camera is None else camera.focal_px)
+    if disparity is not None:
+        raw = as_disparity(disparity, "disparity", shape=left.shape)
+    else:
+        from . import stereo
+
+        if max_disparity is None:
+            max_disparity = default_max_disparity(w)
+        if not (0 < int(max_disparity) < w):
+            raise StereofxError(f"max disparity must be between 1 and the image width − 1 ({w - 1}), got {max_disparity}")
+        if uncalibrated:
+            cal = stereo.self_calibrate(left, right, max_disparity=int(max_disparity), matcher=matcher)
+            raw = cal.disparity
+            report.update(inliers=int(cal.inliers), vertical_error_px=float(cal.vertical_error_px))
+        else:
+            raw = stereo.match(left, right, method=matcher, max_disparity=int(max_disparity))
+    if refine:
+        from .refine import refine as run_refine
+
+        dense = run_refine(raw, left, method=refine, **(refine_options or {}))
+    else:
+        dense = raw
+    return DepthResult(camera=camera, raw=raw, disparity=dense, depth=camera.depth(dense), report=report)
