@@ -157,8 +157,12 @@ def _read_raster(p: Path) -> np.ndarray:
 
         try:
             a = tifffile.imread(str(p))
-        except Exception as exc:  # corrupt or not a TIFF
-            raise StereofxError(f"{p.name}: not a readable TIFF ({exc.__class__.__name__})") from None
+        except Exception as exc:  # corrupt, not a TIFF, or a compression tifffile lacks: try OpenCV
+            data = np.fromfile(str(p), dtype=np.uint8)
+            a = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+            if a is None:
+                raise StereofxError(f"{p.name}: not a readable TIFF ({exc.__class__.__name__})") from None
+            return np.ascontiguousarray(a[..., ::-1] if a.ndim == 3 else a)
         if a.ndim == 3 and a.shape[0] in (3, 4) and a.shape[2] not in (3, 4):
             a = np.moveaxis(a, 0, -1)
         return a
@@ -210,6 +214,12 @@ def _write_raster(p: Path, q: np.ndarray, *, quality: int = 95) -> None:
     import cv2
 
     ext = p.suffix.lower()
+    if ext in (".tif", ".tiff"):
+        import tifffile
+
+        with atomic_path(p) as tmp:
+            tifffile.imwrite(str(tmp), np.ascontiguousarray(q), photometric="rgb" if q.ndim == 3 else "minisblack")
+        return
     if q.ndim == 3:
         q = q[..., ::-1]  # RGB → BGR at the OpenCV boundary
     params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext in (".jpg", ".jpeg") else []
@@ -456,12 +466,12 @@ def write_calib(path, calib: dict) -> Path:
     lines = []
     for key, value in calib.items():
         if isinstance(value, np.ndarray):
-            rows = "; ".join(" ".join(f"{x:.6g}" for x in r) for r in value)
+            rows = "; ".join(" ".join(f"{x:.10g}" for x in r) for r in value)
             lines.append(f"{key}=[{rows}]")
         elif isinstance(value, (int, np.integer)):
             lines.append(f"{key}={int(value)}")
         else:
-            lines.append(f"{key}={float(value):.6g}")
+            lines.append(f"{key}={float(value):.10g}")
     p = Path(path)
     with atomic_path(p) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
