@@ -1,0 +1,551 @@
+"""Benchmark runner: data sets × matchers × refinement strategies × effects → one tidy table.
+
+A *data set* is a folder of scene folders (DESIGN.md's format; real Middlebury scenes as
+distributed load unchanged, synthetic ones from ``stereofx synth`` carry extra ground
+truth); a folder that is itself a scene counts as a data set of one.
+
+Work is split into tasks that Dask distributed runs in parallel (a local cluster of
+``workers`` processes by default, an existing scheduler with ``scheduler=``, or in this
+process with ``workers=0``):
+
+* ``match`` (scene, matcher) → raw disparity (cached as PFM),
+* ``evaluate`` (scene, matcher, refiner) → refined disparity, its disparity metrics over the
+  ``all``/``nonocc``/``disc`` regions plus edge metrics, and for every effect the error
+  split of :mod:`evaluation.effects` — as rows of the table.
+
+Every task's result is cached under ``OUT/cache`` keyed by scene content, method names and
+:data:`CACHE_VERSION`, so an interrupted run resumes where it stopped and a rerun only
+computes what is new. A method that fails on a scene is recorded in the table
+(``status="error"`` with the message in ``note``); one that cannot run for lack of input
+(a :class:`~reference.errors.StereofxError`, e.g. no scribbles for matting) is recorded as
+``status="skipped"``. Nothing crashes the run.
+
+The table (long/tidy: one value per row) has the columns of :data:`COLUMNS` and is
+written as ``results.csv`` and ``results.parquet``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from reference.errors import StereofxError
+
+__all__ = [
+    "COLUMNS",
+    "CACHE_VERSION",
+    "SceneRef",
+    "discover_scenes",
+    "available_matchers",
+    "available_refiners",
+    "load_scene",
+    "match_task",
+    "evaluate_task",
+    "run_benchmark",
+    "write_table",
+    "read_table",
+]
+
+CACHE_VERSION = "1"
+COLUMNS = ["kind", "dataset", "scene", "matcher", "refiner", "effect", "reference", "region", "part", "metric",
+           "value", "noise_floor_db", "status", "note"]
+RAW = "none"  # the refiner name for "raw matcher output, unrefined"
+
+
+# ----------------------------------------------------------------------------- scenes
+@dataclass(frozen=True)
+class SceneRef:
+    """Where a scene lives and how to load it (``scale`` resizes on load)."""
+
+    dataset: str
+    name: str
+    path: str
+    scale: float = 1.0
+
+    @property
+    def key(self) -> str:
+        p = Path(self.path)
+        stamp = []
+        for f in ("im0.png", "im1.png", "disp0GT.pfm", "disp0.pfm", "meta.json"):
+            q = p / f
+            if q.exists():
+                st = q.stat()
+                stamp.append(f"{f}:{st.st_size}:{int(st.st_mtime)}")
+        h = hashlib.sha1(("|".join([str(p.resolve()), str(self.scale), *stamp])).encode()).hexdigest()[:10]
+        return f"{self.dataset}__{self.name}__{h}"
+
+
+def _is_scene(p: Path) -> bool:
+    return p.is_dir() and (p / "calib.txt").exists() and any((p / f"im0.{e}").exists() for e in ("png", "ppm", "jpg"))
+
+
+def discover_scenes(data, *, scale: float = 1.0) -> list[SceneRef]:
+    """Scene folders in each data-set folder of ``data`` (a path or a list of paths).
+
+    A data-set folder may be a scene itself, hold scene folders, or hold data-set folders
+    (two levels: ``data/middlebury/Motorcycle``). Sorted by data set, then name.
+    """
+    roots = [data] if isinstance(data, (str, os.PathLike)) else list(data)
+    found: list[SceneRef] = []
+    for root in roots:
+        r = Path(root)
+        if not r.is_dir():
+            raise StereofxError(f"data folder not found: {r}")
+        if _is_scene(r):
+            found.append(SceneRef(r.parent.name or "data", r.name, str(r), scale))
+            continue
+        before = len(found)
+        for sub in sorted(r.iterdir()):
+            if _is_scene(sub):
+                found.append(SceneRef(r.name, sub.name, str(sub), scale))
+            elif sub.is_dir():
+                for s2 in sorted(sub.iterdir()):
+                    if _is_scene(s2):
+                        found.append(SceneRef(sub.name, s2.name, str(s2), scale))
+        if len(found) == before:
+            raise StereofxError(f"{r}: no scene folders found (a scene folder holds im0.png, im1.png and calib.txt)")
+    return found
+
+
+def load_scene(ref: SceneRef):
+    """Read the scene, resized by ``ref.scale`` (area for images, nearest for maps)."""
+    from reference.io import read_scene
+
+    s = read_scene(ref.path)
+    s.name = ref.name
+    if ref.scale == 1.0:
+        return s
+    import cv2
+
+    h, w = s.left.shape[:2]
+    nw, nh = max(8, round(w * ref.scale)), max(8, round(h * ref.scale))
+    area = lambda a: cv2.resize(a, (nw, nh), interpolation=cv2.INTER_AREA)  # noqa: E731
+    near = lambda a: cv2.resize(a, (nw, nh), interpolation=cv2.INTER_NEAREST)  # noqa: E731
+    fx = nw / w
+    s.left, s.right = area(s.left), area(s.right)
+    for name in ("hdr_left", "hdr_right"):
+        if getattr(s, name) is not None:
+            setattr(s, name, area(getattr(s, name)))
+    for name in ("disparity", "disparity_right"):
+        if getattr(s, name) is not None:
+            setattr(s, name, (near(getattr(s, name)) * fx).astype(np.float32))
+    for name in ("mask_nocc", "alpha", "scribbles", "depth"):
+        if getattr(s, name) is not None:
+            setattr(s, name, near(getattr(s, name)))
+    s.camera = s.camera.scaled(fx)
+    s.calib = {**s.calib, "ndisp": int(np.ceil(int(s.calib.get("ndisp", 0)) * fx)) if s.calib.get("ndisp") else 0}
+    return s
+
+
+# ----------------------------------------------------------------------------- registries
+def _fallback_match(left, right, *, max_disparity: int, **_):
+    """OpenCV SGBM (Hirschmüller 2008) with its usual settings: used only while
+    :mod:`reference.stereo` has no matcher registry."""
+    import cv2
+
+    from reference.color import linear_to_srgb
+
+    g = lambda im: (np.clip(linear_to_srgb(im.mean(axis=2)), 0, 1) * 255).astype(np.uint8)  # noqa: E731
+    nd = int(np.ceil(max(16, max_disparity) / 16.0) * 16)
+    sg = cv2.StereoSGBM_create(minDisparity=0, numDisparities=nd, blockSize=5, P1=8 * 25, P2=32 * 25,
+                               uniquenessRatio=10, disp12MaxDiff=1, mode=cv2.STEREO_SGBM_MODE_SGBM)
+    d = sg.compute(g(left), g(right)).astype(np.float32) / 16.0
+    d[d < 0] = np.nan
+    return d
+
+
+def available_matchers() -> dict:
+    """``{name: callable(left, right, *, max_disparity)}``: the registry of :mod:`reference.stereo`,
+    or an OpenCV SGBM fallback named ``opencv-sgbm`` while that registry does not exist."""
+    try:
+        from reference.stereo import MATCHERS, match  # noqa: F401
+    except ImportError:
+        return {"opencv-sgbm": _fallback_match}
+    out, seen = {}, []
+    for name, fn in MATCHERS.items():
+        if any(fn is f for f in seen):
+            continue  # an alias ("default" = the default matcher): run it once, under its own name
+        seen.append(fn)
+        out[name] = (lambda n: (lambda left, right, *, max_disparity, **kw: match(left, right, method=n,
+                                                                                  max_disparity=max_disparity, **kw)))(name)
+    return out
+
+
+def available_refiners() -> list[str]:
+    """Names of :data:`reference.refine.REFINERS` (``none``, the raw disparity, comes first)."""
+    try:
+        from reference.refine import REFINERS
+    except ImportError:
+        return [RAW]
+    return [RAW] + [n for n in REFINERS if n != RAW]
+
+
+def _select(requested, available, what):
+    if requested is None or list(requested) == ["all"]:
+        return list(available)
+    bad = [r for r in requested if r not in available]
+    if bad:
+        raise StereofxError(f"unknown {what} {bad[0]!r}; choose from {', '.join(available)}")
+    return list(requested)
+
+
+# ----------------------------------------------------------------------------- rows
+def _row(**kw) -> dict:
+    r = {c: "" for c in COLUMNS}
+    r.update(value=float("nan"), noise_floor_db=float("nan"), status="ok")
+    r.update(kw)
+    return r
+
+
+def _fail_note(exc: BaseException) -> tuple[str, str]:
+    if isinstance(exc, StereofxError):
+        return "skipped", str(exc)
+    tb = traceback.extract_tb(exc.__traceback__)
+    where = f" at {Path(tb[-1].filename).name}:{tb[-1].lineno}" if tb else ""
+    return "error", f"{type(exc).__name__}: {exc}{where}"
+
+
+def _cache_dir(cache: str | Path, ref: SceneRef) -> Path:
+    d = Path(cache) / ref.key
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def _save_json(path: Path, data) -> None:
+    from reference.io import write_json
+
+    write_json(path, data)
+
+
+# ----------------------------------------------------------------------------- tasks
+def match_task(ref: SceneRef, matcher: str, cache: str) -> dict:
+    """Run one matcher on one scene; cache the raw disparity. Returns ``{"path", "seconds"}``
+    or ``{"error", "status"}``."""
+    from reference.io import read_disparity, write_disparity
+
+    d = _cache_dir(cache, ref)
+    pfm, info = d / f"raw__{_safe(matcher)}.pfm", d / f"raw__{_safe(matcher)}.json"
+    if info.exists():
+        meta = json.loads(info.read_text())
+        if "error" in meta or pfm.exists():
+            return meta
+    try:
+        s = load_scene(ref)
+        fn = available_matchers()[matcher]
+        t0 = time.perf_counter()
+        raw = fn(s.left, s.right, max_disparity=min(s.max_disparity(), s.left.shape[1] - 1))
+        if isinstance(raw, tuple):
+            raw = raw[0]
+        sec = time.perf_counter() - t0
+        raw = np.asarray(raw, dtype=np.float32)
+        if raw.shape != s.left.shape[:2]:
+            raise RuntimeError(f"matcher returned shape {raw.shape}, expected {s.left.shape[:2]}")
+        write_disparity(pfm, raw)
+        read_disparity(pfm)
+        meta = {"path": str(pfm), "seconds": sec}
+    except Exception as exc:  # a failing matcher is recorded, not fatal
+        status, note = _fail_note(exc)
+        meta = {"error": note, "status": status}
+    _save_json(info, meta)
+    return meta
+
+
+def _disparity_rows(base: dict, disp, scene, regions) -> list[dict]:
+    from .disparity_metrics import disparity_metrics, edge_metrics
+
+    rows = []
+    for region, mask in regions.items():
+        m = disparity_metrics(disp, scene.disparity, mask=mask, d1=True)
+        for k, v in m.items():
+            rows.append(_row(**base, kind="disparity", region=region, metric=k, value=float(v)))
+    e = edge_metrics(disp, scene.disparity, band=regions["disc"])
+    for k, v in e.items():
+        rows.append(_row(**base, kind="disparity", region="disc", metric=k, value=float(v)))
+    return rows
+
+
+def _preview(path: Path, image) -> None:
+    from reference.io import write_image
+
+    write_image(path, np.clip(image, 0, 1))
+
+
+def _effect_gt(cdir: Path, scene, job, seed: int):
+    """E(gt) for a job, cached as EXR (shared by every matcher/refiner of the scene)."""
+    from reference.io import read_exr, write_exr
+
+    from .effects import gt_disparity, run_effect
+
+    p = cdir / f"effect__{_safe(job.effect)}_{_safe(job.id)}__gt.exr"
+    if p.exists():
+        return read_exr(p), []
+    img, notes = run_effect(job.effect, scene, gt_disparity(scene), job.params, seed=seed)
+    write_exr(p, img)
+    _preview(p.with_suffix(".png"), img)
+    return img, notes
+
+
+def _reference_image(job, shape):
+    from reference.io import read_image
+
+    if job.reference_path is None:
+        return None
+    r = read_image(job.reference_path)
+    if r.shape[:2] != tuple(shape[:2]):
+        import cv2
+
+        r = cv2.resize(r, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+    return r
+
+
+def evaluate_task(ref: SceneRef, matcher: str, refiner: str, raw: dict, effects: tuple, cache: str,
+                  seed: int = 0) -> list[dict]:
+    """Refine one raw disparity, score it and every effect; return (and cache) the rows."""
+    from reference.io import read_disparity, write_disparity
+
+    d = _cache_dir(cache, ref)
+    tag = f"{_safe(matcher)}__{_safe(refiner)}"
+    rows_path = d / f"rows__{tag}__{_safe('+'.join(effects))}.json"
+    if rows_path.exists():
+        return json.loads(rows_path.read_text())
+    base = dict(dataset=ref.dataset, scene=ref.name, matcher=matcher, refiner=refiner)
+    rows: list[dict] = []
+    if "error" in raw:
+        rows.append(_row(**base, kind="disparity", metric="error", status=raw.get("status", "error"),
+                         note=f"matcher failed: {raw['error']}"))
+        _save_json(rows_path, rows)
+        return rows
+    try:
+        scene = load_scene(ref)
+        disp_raw = read_disparity(raw["path"])
+        if refiner == RAW:
+            disp, sec = disp_raw, float(raw.get("seconds", np.nan))
+            rows.append(_row(**base, kind="time", metric="seconds_match", value=sec))
+        else:
+            from reference.refine import refine
+
+            extras = {}
+            if scene.scribbles is not None:
+                extras["scribbles"] = scene.scribbles
+            if scene.alpha is not None:
+                extras["alpha"] = scene.alpha.astype(np.float32) / float(np.iinfo(scene.alpha.dtype).max) \
+                    if scene.alpha.dtype.kind == "u" else scene.alpha
+            t0 = time.perf_counter()
+            disp = np.asarray(refine(disp_raw, scene.left, method=refiner, **extras), dtype=np.float32)
+            sec = time.perf_counter() - t0
+            rows.append(_row(**base, kind="time", metric="seconds_refine", value=sec))
+        write_disparity(d / f"disp__{tag}.pfm", disp)
+    except Exception as exc:
+        status, note = _fail_note(exc)
+        rows.append(_row(**base, kind="disparity", metric="error", status=status, note=f"refine failed: {note}"))
+        _save_json(rows_path, rows)
+        return rows
+
+    if scene.disparity is None:
+        rows.append(_row(**base, kind="disparity", metric="error", status="skipped",
+                         note="no ground-truth disparity (disp0GT.pfm): disparity metrics not scored"))
+    else:
+        from .disparity_metrics import region_masks
+
+        regions = region_masks(scene.disparity, mask_nocc=scene.mask_nocc)
+        rows += _disparity_rows(base, disp, scene, regions)
+        if scene.mask_nocc is None:
+            rows.append(_row(**base, kind="note", metric="note", status="ok",
+                             note="no mask0nocc.png: nonocc region = all known pixels"))
+
+    if refiner != RAW and effects:
+        rows += _effect_rows(base, scene, disp, effects, d, tag, seed)
+    _save_json(rows_path, rows)
+    return rows
+
+
+def _effect_rows(base, scene, disp, effects, cdir, tag, seed) -> list[dict]:
+    from .effects import available_effects, effect_jobs, error_split, run_effect
+
+    rows = []
+    avail = available_effects()
+    if scene.disparity is None and scene.depth is None:
+        for e in effects:
+            rows.append(_row(**base, kind="effect", effect=e, metric="error", status="skipped",
+                             note="no ground-truth depth: effect not scored"))
+        return rows
+    runnable = [e for e in effects if not avail.get(e)]
+    for e in effects:
+        if avail.get(e):
+            rows.append(_row(**base, kind="effect", effect=e, metric="error", status="skipped", note=avail[e]))
+    for job in effect_jobs(scene, runnable):
+        eb = dict(base, kind="effect", effect=job.effect, reference=job.id)
+        try:
+            e_gt, notes_gt = _effect_gt(cdir, scene, job, seed)
+            t0 = time.perf_counter()
+            e_ref, notes = run_effect(job.effect, scene, disp, job.params, seed=seed)
+            sec = time.perf_counter() - t0
+            _preview(cdir / f"effect__{_safe(job.effect)}_{_safe(job.id)}__{tag}.png", e_ref)
+            r_img = _reference_image(job, scene.left.shape)
+            split = error_split(e_ref, e_gt, r_img)
+        except Exception as exc:
+            status, note = _fail_note(exc)
+            rows.append(_row(**eb, metric="error", status=status, note=f"{job.effect} failed: {note}"))
+            continue
+        rows.append(_row(**{**eb, "kind": "time"}, metric=f"seconds_{job.effect}", value=sec))
+        for part, vals in split.items():
+            for k, v in vals.items():
+                rows.append(_row(**eb, part=part, metric=k, value=float(v), noise_floor_db=job.noise_floor_db))
+        for note in sorted(set(job.notes + notes_gt + notes)):
+            rows.append(_row(**eb, kind="note", metric="note", note=note))
+    return rows
+
+
+# ----------------------------------------------------------------------------- running
+def _client(scheduler: str | None, workers: int):
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler), None
+    old = os.environ.get("STEREOFX_QUIET")
+    os.environ["STEREOFX_QUIET"] = "1"  # workers inherit this: only the runner reports progress
+    try:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)
+    finally:
+        if old is None:
+            os.environ.pop("STEREOFX_QUIET", None)
+        else:
+            os.environ["STEREOFX_QUIET"] = old
+    return Client(cluster), cluster
+
+
+def run_benchmark(data, *, out, matchers=None, refiners=None, effects=None, scheduler: str | None = None,
+                  workers: int = 2, scale: float = 1.0, seed: int = 0, fresh: bool = False):
+    """Run the grid and return the tidy table (a :class:`pandas.DataFrame`).
+
+    Parameters
+    ----------
+    data : path or list of paths
+        Data-set folders (see :func:`discover_scenes`) or a list of :class:`SceneRef`.
+    out : path
+        Output folder: ``results.csv``, ``results.parquet`` and ``cache/`` go here.
+    matchers, refiners, effects : list of str, optional
+        Subsets of the registries (default: everything registered; ``refiners`` always
+        includes ``none``, the raw disparity).
+    scheduler : str, optional
+        Address of a running Dask scheduler; default: a local cluster of ``workers``
+        processes, or in this process when ``workers=0``.
+    scale : float
+        Resize scenes on load (e.g. 0.25 for full-size Middlebury on a laptop).
+    seed : int
+        Seed passed to effects with randomness.
+    fresh : bool
+        Ignore (and overwrite) cached results.
+    """
+    import shutil
+
+    from reference.progress import progress
+
+    from .effects import EFFECTS
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cache = out / "cache"
+    if fresh and cache.exists():
+        shutil.rmtree(cache)
+    cache.mkdir(exist_ok=True)
+    scenes = list(data) if data and isinstance(data, list) and isinstance(data[0], SceneRef) else \
+        discover_scenes(data, scale=scale)
+    all_m = available_matchers()
+    mnames = _select(matchers, list(all_m), "matcher")
+    rnames = _select(refiners, available_refiners(), "refiner")
+    if RAW not in rnames:
+        rnames = [RAW] + rnames
+    enames = tuple(_select(effects, list(EFFECTS), "effect"))
+    n_eval = len(scenes) * len(mnames) * len(rnames)
+    rows: list[dict] = []
+    with progress(len(scenes) * len(mnames) + n_eval, "bench") as bar:
+        if workers == 0 and not scheduler:
+            for ref in scenes:
+                for m in mnames:
+                    raw = match_task(ref, m, str(cache))
+                    bar.update(note=f"{ref.name} {m}")
+                    for r in rnames:
+                        rows += evaluate_task(ref, m, r, raw, enames, str(cache), seed)
+                        bar.update(note=f"{ref.name} {m} {r}")
+        else:
+            from distributed import as_completed
+
+            client, cluster = _client(scheduler, workers)
+            try:
+                futs = []
+                for ref in scenes:
+                    for m in mnames:
+                        fm = client.submit(match_task, ref, m, str(cache), key=f"match-{ref.key}-{m}", pure=False)
+                        futs.append(fm)
+                        for r in rnames:
+                            futs.append(client.submit(evaluate_task, ref, m, r, fm, enames, str(cache), seed,
+                                                      key=f"eval-{ref.key}-{m}-{r}", pure=False))
+                for fut in as_completed(futs):
+                    res = fut.result()
+                    if isinstance(res, list):
+                        rows += res
+                    bar.update(note=str(fut.key)[:60])
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+    df = _frame(rows)
+    write_table(df, out)
+    _save_json(out / "run.json", {"scenes": [vars(s) for s in scenes], "matchers": mnames, "refiners": rnames,
+                                  "effects": list(enames), "seed": seed, "scale": scale,
+                                  "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    return df
+
+
+def _frame(rows):
+    import pandas as pd
+
+    df = pd.DataFrame(rows, columns=COLUMNS)
+    df["value"] = pd.to_numeric(df["value"], errors="coerce")
+    df["noise_floor_db"] = pd.to_numeric(df["noise_floor_db"], errors="coerce")
+    for c in COLUMNS:
+        if c not in ("value", "noise_floor_db"):
+            df[c] = df[c].astype(str)
+    return df.sort_values(["kind", "dataset", "scene", "matcher", "refiner", "effect", "reference", "region",
+                           "part", "metric"], kind="stable").reset_index(drop=True)
+
+
+def write_table(df, out) -> tuple[Path, Path]:
+    """Write ``results.csv`` and ``results.parquet`` atomically."""
+    from reference.io import atomic_path
+
+    out = Path(out)
+    csv, pq = out / "results.csv", out / "results.parquet"
+    with atomic_path(csv) as tmp:
+        df.to_csv(tmp, index=False)
+    with atomic_path(pq) as tmp:
+        df.to_parquet(tmp, index=False)
+    return csv, pq
+
+
+def read_table(path):
+    """Read a results table (CSV or Parquet, or a folder holding ``results.parquet``)."""
+    import pandas as pd
+
+    p = Path(path)
+    if p.is_dir():
+        p = p / "results.parquet"
+    if not p.exists():
+        raise StereofxError(f"results table not found: {p}")
+    return pd.read_parquet(p) if p.suffix == ".parquet" else pd.read_csv(p, keep_default_na=False,
+                                                                         na_values=["nan", "NaN", ""])

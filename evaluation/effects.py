@@ -1,0 +1,218 @@
+"""Run each effect from a depth map with the parameters of a reference, and split its error.
+
+For one scene, one effect and one parameter set (a physically rendered reference of a
+synthetic scene, or default parameters for a real scene), three images are compared:
+
+* ``E(refined)`` — the effect computed from the refined (estimated) disparity,
+* ``E(gt)`` — the same effect computed from the ground-truth depth,
+* ``R`` — the physical reference (``gt/<effect>_<id>.exr``), when the scene has one.
+
+and the error is split into its parts::
+
+    depth  = metric(E(gt),  E(refined))   what the depth error costs (needs only GT depth)
+    model  = metric(R,      E(gt))        what the effect model costs (needs R)
+    total  = metric(R,      E(refined))   what the user sees (needs R)
+
+Each reference's ``noise_floor_db`` (the PSNR between two renders of the reference with
+different seeds, from ``meta.json``) is reported beside every number: a model or total
+PSNR near the floor is as good as the reference can tell.
+
+The effect functions are called by name (:data:`EFFECTS`) with only the keyword options
+their signature accepts, so a reference parameter the implementation does not know is
+dropped with a note rather than failing.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from reference.errors import StereofxError
+
+__all__ = ["EFFECTS", "available_effects", "EffectJob", "effect_jobs", "run_effect", "gt_depth", "error_split",
+           "default_params"]
+
+#: effect name -> (module, function, which map it takes: "depth" or "disparity")
+EFFECTS: dict[str, tuple[str, str, str]] = {
+    "fog": ("reference.fog", "fog", "depth"),
+    "bokeh": ("reference.bokeh", "bokeh", "depth"),
+    "star": ("reference.star", "star", "disparity"),
+}
+
+
+def _function(effect: str):
+    if effect not in EFFECTS:
+        raise StereofxError(f"unknown effect {effect!r}; choose from {', '.join(EFFECTS)}")
+    module, func, _ = EFFECTS[effect]
+    return getattr(importlib.import_module(module), func)
+
+
+def available_effects() -> dict[str, str]:
+    """Effects whose implementation imports: ``{name: ""}``; missing ones map to the reason."""
+    out = {}
+    for name in EFFECTS:
+        try:
+            _function(name)
+            out[name] = ""
+        except (ImportError, AttributeError) as exc:
+            out[name] = f"not available: {exc}"
+    return out
+
+
+@dataclass
+class EffectJob:
+    """One effect evaluation on a scene: parameters, and the reference image if any."""
+
+    effect: str
+    id: str
+    params: dict
+    reference_path: str | None = None
+    noise_floor_db: float = float("nan")
+    notes: list = field(default_factory=list)
+
+
+def _finite_depth(scene):
+    d = gt_depth(scene)
+    f = d[np.isfinite(d)]
+    return f if f.size else None
+
+
+def default_params(effect: str, scene) -> dict:
+    """Parameters for a scene without references, chosen from its own depth range (no tuning).
+
+    fog: density so that transmittance is ½ at the median depth (``ρ = ln 2 / median``);
+    bokeh: f/2 focused at the 25th-percentile depth (near subject, blurred background);
+    star: the implementation's defaults.
+    """
+    z = _finite_depth(scene)
+    if effect == "fog":
+        med = float(np.median(z)) if z is not None else 10.0
+        return {"density_per_m": float(np.log(2.0) / max(med, 1e-6))}
+    if effect == "bokeh":
+        focus = float(np.percentile(z, 25)) if z is not None else None
+        p = {"f_number": 2.0}
+        if focus is not None:
+            p["focus_depth_m"] = focus
+        return p
+    return {}
+
+
+def effect_jobs(scene, effects) -> list[EffectJob]:
+    """The effect evaluations a scene supports: one per reference in ``meta.json``, else defaults.
+
+    A scene without a physical reference gets a job with default parameters (only the
+    depth part can be scored) and a note saying so.
+    """
+    refs = list((scene.meta or {}).get("references", []) or [])
+    jobs = []
+    for effect in effects:
+        mine = [r for r in refs if r.get("effect") == effect]
+        if mine:
+            for r in mine:
+                path = None
+                if r.get("file") and scene.path is not None:
+                    p = scene.path / r["file"]
+                    path = str(p) if p.exists() else None
+                stem = f"{effect}_{r.get('id', len(jobs))}"
+                if path is None and stem in scene.references:
+                    path = str(scene.references[stem])
+                job = EffectJob(effect, str(r.get("id", stem)), dict(r.get("params", {})), path,
+                                float(r.get("noise_floor_db", np.nan)))
+                if path is None:
+                    job.notes.append(f"reference file {r.get('file')!r} missing: model/total not scored")
+                jobs.append(job)
+        else:
+            job = EffectJob(effect, "default", default_params(effect, scene))
+            job.notes.append("no physical reference in this scene: only the depth part is scored")
+            jobs.append(job)
+    return jobs
+
+
+def gt_depth(scene) -> np.ndarray:
+    """Ground-truth z-depth (m): ``depth0.pfm`` when present, else from ``disp0GT.pfm`` via the camera.
+
+    Unknown ground-truth disparities are filled by background interpolation first (an effect
+    needs a dense map), as KITTI fills estimates before scoring.
+    """
+    from .disparity_metrics import interpolate_background
+
+    if scene.depth is not None:
+        d = np.array(scene.depth, dtype=np.float32)
+        if d.ndim == 3:
+            d = d[..., 0]
+        return d
+    if scene.disparity is None:
+        raise StereofxError(f"scene {scene.name} has no ground-truth disparity or depth")
+    return scene.camera.depth(interpolate_background(scene.disparity))
+
+
+def gt_disparity(scene) -> np.ndarray:
+    """Dense ground-truth disparity (background-interpolated)."""
+    from .disparity_metrics import interpolate_background
+
+    if scene.disparity is None:
+        return scene.camera.disparity(scene.depth)
+    return interpolate_background(scene.disparity)
+
+
+def _kwargs_for(func, params: dict, extras: dict):
+    sig = inspect.signature(func).parameters
+    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.values())
+    kw, dropped = {}, []
+    for k, v in {**extras, **params}.items():
+        if k in sig or takes_any:
+            kw[k] = v
+        elif k in params:
+            dropped.append(k)
+    return kw, dropped
+
+
+def run_effect(effect: str, scene, disparity, params: dict, *, seed: int = 0):
+    """Apply ``effect`` to the scene's left image from ``disparity`` (px, dense) with ``params``.
+
+    Returns ``(image, notes)``: linear float32 ``(M, N, 3)`` and a list of notes (dropped
+    parameters). The scene's camera, matte (``alpha``, as ``[0, 1]``) and a ``seed`` are
+    passed when the function accepts them.
+    """
+    func = _function(effect)
+    kind = EFFECTS[effect][2]
+    disp = np.asarray(disparity, dtype=np.float32)
+    if kind == "depth":
+        z = scene.camera.depth(np.maximum(disp, 0.0) if scene.camera.doffs == 0 else disp)
+        if not np.isfinite(z).all():
+            # negative d + doffs (behind the camera) is invalid: treat as infinitely far
+            z = np.where(np.isnan(z), np.inf, z).astype(np.float32)
+        first = z
+    else:
+        first = disp
+    extras = {"camera": scene.camera, "seed": seed}
+    if scene.alpha is not None:
+        a = np.asarray(scene.alpha)
+        extras["alpha"] = (a.astype(np.float32) / float(np.iinfo(a.dtype).max)) if a.dtype.kind == "u" else a
+    params = dict(params)
+    if effect == "star" and "disparity" in params:
+        params.pop("disparity")
+    kw, dropped = _kwargs_for(func, params, extras)
+    out = func(scene.left, first, **kw)
+    if isinstance(out, tuple):  # some effects return (image, info)
+        out = out[0]
+    notes = [f"parameter {k!r} not accepted by {effect}; dropped" for k in dropped]
+    return np.asarray(out, dtype=np.float32), notes
+
+
+def error_split(effect_refined, effect_gt, reference=None, *, metrics=None) -> dict:
+    """``{"depth": {...}, "model": {...}, "total": {...}}`` of image metrics (see module doc).
+
+    ``model`` and ``total`` are absent without a reference.
+    """
+    from .image_metrics import IMAGE_METRICS, image_metrics
+
+    metrics = IMAGE_METRICS if metrics is None else metrics
+    out = {"depth": image_metrics(effect_gt, effect_refined, metrics=metrics)}
+    if reference is not None:
+        out["model"] = image_metrics(reference, effect_gt, metrics=metrics)
+        out["total"] = image_metrics(reference, effect_refined, metrics=metrics)
+    return out
