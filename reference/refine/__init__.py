@@ -17,13 +17,16 @@ import inspect
 
 from ..errors import StereofxError
 
-__all__ = ["REFINERS", "refine", "EXTRAS"]
+__all__ = ["REFINERS", "refine", "EXTRAS", "segment", "segment_preview"]
 
 #: Options every strategy accepts (and ignores when it has no use for them).
 EXTRAS = ("scribbles", "alpha", "disparity_right", "confidence")
 
 # name -> (module, function); modules are imported when the strategy is first used.
 _TABLE: dict[str, tuple[str, str]] = {
+    "gaussian": ("gaussian", "refine_gaussian"),
+    "joint-bilateral": ("joint_bilateral", "refine_joint_bilateral"),
+    "segment-median": ("segment_median", "refine_segment_median"),
     "scanline": ("scanline", "refine_scanline"),
 }
 
@@ -103,6 +106,20 @@ def refine(disparity, image=None, *, method: str, **options):
     if not isinstance(method, str) or method not in REFINERS:
         raise StereofxError(f"unknown refine method {method!r}; choose from {', '.join(sorted(REFINERS))}")
     return REFINERS[method](disparity, image, **options)
+
+
+def segment(image, **options):
+    """Mean-shift L*a*b* histogram segmentation; see :func:`reference.refine.segmentation.segment`."""
+    from .segmentation import segment as _segment
+
+    return _segment(image, **options)
+
+
+def segment_preview(image, labels):
+    """Segments coloured by their mean colour; see :func:`reference.refine.segmentation.segment_preview`."""
+    from .segmentation import segment_preview as _preview
+
+    return _preview(image, labels)
 
 
 def register(name: str, module: str, function: str) -> None:  # used while the package grows
