@@ -1,0 +1,435 @@
+"""Clipped-highlight registration and recovery (thesis §5.4, eqs. 5.26–5.32; SPEC §4).
+
+Shared by the bokeh and the star effects. Three steps:
+
+1. :func:`find_highlights` — 4-connected regions of clipped pixels (``R = G = B = Gmax``,
+   5.26), the shape filter (5.27), the centroid (5.28, with the erratum fixed: the
+   thesis prints ``µ01/µ10`` for y, the centroid is ``µ01/µ00``), the colour from the most
+   saturated neighbour (5.29) and the colour class (5.31) with its weight (5.30).
+2. :func:`estimate_luminance` — ``V_S = C_intensity · C_color(S) · d(p_S)²`` (5.32) from the
+   disparity sampled at the highlight, with a fallback to the disparity of the
+   surrounding valid pixels when the highlight itself has none (occlusion, thesis
+   Fig. 6.14); each highlight says where its disparity came from (``depth_source``).
+3. :func:`restore_highlights` — an HDR image: the highlight's colour painted back onto its
+   clipped pixels and its energy ``V_S`` placed at ``p_S`` and spread by a Gaussian of
+   random (seeded) window 2–5 px.
+
+Units and conventions
+---------------------
+Images are float32 ``(M, N, 3)`` linear RGB; a clipped pixel is exactly ``1.0`` in all
+three channels (``reference.io`` decodes 8-bit 255 to 1.0 exactly). Disparity is float32
+``(M, N)`` in pixels, NaN invalid. Hue and saturation are measured on the sRGB-encoded
+values, like the thesis (its hue limits 30°/75°/165°/330° are perceptual categories set on
+encoded values); the restored ``color`` is the linear RGB whose sRGB encoding has exactly
+that hue and saturation and HSV value 1 (max channel 1). ``V_S`` is an HSV value in units
+of ``Gmax = 1``: the restored point carries ``V_S · color`` in total.
+
+Example
+-------
+>>> import numpy as np
+>>> img = np.full((40, 300, 3), 0.05, np.float32)
+>>> yy, xx = np.mgrid[:40, :300]
+>>> img[(xx - 30) ** 2 + (yy - 20) ** 2 <= 25] = 1.0          # a clipped disc, r = 5
+>>> img[(xx - 30) ** 2 + (yy - 20) ** 2 == 36] = (1.0, 0.5, 0.1)  # an orange fringe
+>>> [h.color_class for h in find_highlights(img)]
+['yellow']
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from .color import linear_to_srgb, rgb_to_hsv, srgb_to_linear, hsv_to_rgb
+from .errors import StereofxError
+from .validation import as_disparity, as_image, positive
+
+__all__ = [
+    "Highlight",
+    "CLASS_WEIGHTS",
+    "FALLBACKS",
+    "color_class",
+    "find_highlights",
+    "estimate_luminance",
+    "restore_highlights",
+    "highlights_table",
+    "clipped_mask",
+]
+
+#: Colour-class weights ``C_color`` (5.30).
+CLASS_WEIGHTS: dict[str, float] = {"red": 0.3, "yellow": 1.0, "green": 0.4, "other": 0.2}
+
+#: What to do with a highlight whose own disparity is invalid (see :func:`estimate_luminance`).
+FALLBACKS = ("median", "far", "none")
+
+#: Below this (encoded) saturation a highlight has no hue to speak of: class "other".
+GREY_SATURATION = 0.05
+
+
+@dataclass(frozen=True)
+class Highlight:
+    """One registered highlight (a clipped 4-connected region that passed the shape filter).
+
+    Attributes
+    ----------
+    index : int
+        Position in the list returned by :func:`find_highlights`.
+    x, y : float
+        Centroid ``p_S`` (5.28) in pixels, ``x`` the column, ``y`` the row (pixel centres
+        at integers).
+    radius_px : float
+        Circumradius ``R_S``: radius of the smallest circle centred at ``p_S`` that covers
+        every pixel of the region (distance to the farthest pixel centre + 0.5 px).
+    area_px : int
+        Number of clipped pixels ``µ00``.
+    aspect : float
+        Bounding-box aspect ratio ``λ_S ≥ 1`` (long side / short side).
+    bbox : tuple of int
+        ``(x0, y0, x1, y1)``, end exclusive.
+    hue_deg, saturation : float
+        HSV hue (degrees) and saturation of the most saturated pixel within
+        ``1.5·R_S`` of ``p_S`` (5.29), on sRGB-encoded values.
+    color : tuple of float
+        Recovered colour, linear RGB with max channel 1.
+    color_class : str
+        ``"red"``, ``"yellow"``, ``"green"`` or ``"other"`` (5.31).
+    c_color : float
+        Class weight ``C_color`` (5.30).
+    disparity : float
+        Disparity used for ``V_S`` (px); NaN until :func:`estimate_luminance` ran, or when
+        none was found.
+    depth_source : str
+        ``"region"`` (valid disparity inside the highlight), ``"fallback"`` (from the
+        surrounding valid pixels), ``"none"`` (no disparity: no luminance) or
+        ``"unset"`` (not estimated yet).
+    luminance : float
+        ``V_S`` (5.32), HSV value in units of Gmax; NaN until estimated.
+    blur_px : float
+        Window of the Gaussian that spread the restored point (px); NaN until restored.
+    """
+
+    index: int
+    x: float
+    y: float
+    radius_px: float
+    area_px: int
+    aspect: float
+    bbox: tuple
+    hue_deg: float
+    saturation: float
+    color: tuple
+    color_class: str
+    c_color: float
+    disparity: float = float("nan")
+    depth_source: str = "unset"
+    luminance: float = float("nan")
+    blur_px: float = float("nan")
+
+    def as_dict(self) -> dict:
+        """Plain dict (JSON-friendly: tuples become lists)."""
+        d = dataclasses.asdict(self)
+        d["bbox"] = [int(v) for v in self.bbox]
+        d["color"] = [float(v) for v in self.color]
+        return d
+
+
+def highlights_table(highlights) -> list[dict]:
+    """The highlights as a list of dicts, one per highlight (``pandas.DataFrame(table)`` works)."""
+    return [h.as_dict() for h in highlights]
+
+
+def color_class(hue_deg: float, saturation: float = 1.0) -> str:
+    """Colour class of a hue (5.31): red ``H<30 ∨ H≥330``, yellow ``30≤H<75``,
+    green ``75≤H<165``, other otherwise.
+
+    A hue-less (grey, ``saturation < GREY_SATURATION``) highlight is "other": its hue is
+    undefined (HSV gives 0°, which the thesis' rule would call red).
+    """
+    h = float(hue_deg) % 360.0
+    if saturation < GREY_SATURATION:
+        return "other"
+    if h < 30.0 or h >= 330.0:
+        return "red"
+    if h < 75.0:
+        return "yellow"
+    if h < 165.0:
+        return "green"
+    return "other"
+
+
+def clipped_mask(image, *, clip_level: float = 1.0) -> np.ndarray:
+    """Boolean ``(M, N)``: pixels with ``R = G = B ≥ clip_level`` (5.26)."""
+    img = as_image(image)
+    return (img[..., 0] >= clip_level) & (img[..., 1] >= clip_level) & (img[..., 2] >= clip_level)
+
+
+def _components(mask: np.ndarray):
+    """4-connected components: labels, stats (x, y, w, h, area), centroids (µ10/µ00, µ01/µ00)."""
+    import cv2
+
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=4,
+                                                                    ltype=cv2.CV_32S)
+    return n, labels, stats, centroids
+
+
+def find_highlights(image, *, clip_level: float = 1.0, max_aspect: float = 1.5, min_radius_px: float = 2.0,
+                    max_radius_frac: float = 0.03, neighborhood: float = 1.5, shape_filter: bool = True,
+                    gamma_space: bool = False) -> list[Highlight]:
+    """Register the clipped highlights of an image (5.26–5.31).
+
+    Parameters
+    ----------
+    image : (M, N, 3) float array
+        Linear RGB; clipped pixels are ``>= clip_level`` in all channels (exactly 1.0 for
+        decoded 8-bit photos).
+    clip_level : float
+        ``Gmax``; 1.0 for images read by :mod:`reference.io`.
+    max_aspect : float
+        Keep regions whose bounding box has ``λ_S < max_aspect`` (5.27, 1.5).
+    min_radius_px, max_radius_frac : float
+        Keep ``min_radius_px < R_S < max_radius_frac · Ncols`` (5.27: 2 and 0.03).
+    neighborhood : float
+        Colour search radius in units of ``R_S`` (5.29: 1.5).
+    shape_filter : bool
+        ``False`` keeps every clipped region (any size and shape): what the Photoshop
+        tutorials use (the uniform-star baseline, SPEC §7).
+    gamma_space : bool
+        ``image`` holds sRGB-encoded values already (the thesis' maths); hue and
+        saturation are then read off directly and ``color`` is encoded too.
+
+    Returns
+    -------
+    list of Highlight
+        Ordered by row-major position of the regions' first pixel.
+    """
+    img = as_image(image)
+    positive(clip_level, "clip_level")
+    if max_aspect < 1:
+        raise StereofxError(f"max_aspect must be ≥ 1, got {max_aspect!r}")
+    positive(neighborhood, "neighborhood")
+    h_img, w_img = img.shape[:2]
+    mask = (img[..., 0] >= clip_level) & (img[..., 1] >= clip_level) & (img[..., 2] >= clip_level)
+    if not mask.any():
+        return []
+    n, labels, stats, centroids = _components(mask)
+    if n <= 1:
+        return []
+    bw = stats[1:, 2].astype(np.float64)
+    bh = stats[1:, 3].astype(np.float64)
+    aspect = np.maximum(bw, bh) / np.minimum(bw, bh)
+    max_r = max_radius_frac * w_img
+    if shape_filter:
+        # Cheap bounds before the exact radius: R ≥ max(w, h)/2 and R ≤ hypot(w, h)/2 + 0.5.
+        cand = (aspect < max_aspect) & (np.maximum(bw, bh) / 2.0 < max_r) & (np.hypot(bw, bh) / 2.0 + 0.5 > min_radius_px)
+    else:
+        cand = np.ones(n - 1, bool)
+    if not cand.any():
+        return []
+    # Exact circumradius about the centroid for the candidates.
+    ys, xs = np.nonzero(mask)
+    lab = labels[ys, xs]
+    keep_pix = cand[lab - 1]
+    ys, xs, lab = ys[keep_pix], xs[keep_pix], lab[keep_pix]
+    d2 = (xs - centroids[lab, 0]) ** 2 + (ys - centroids[lab, 1]) ** 2
+    r2 = np.zeros(n, np.float64)
+    np.maximum.at(r2, lab, d2)
+    radius = np.sqrt(r2[1:]) + 0.5
+    if shape_filter:
+        cand &= (radius > min_radius_px) & (radius < max_r)
+    out: list[Highlight] = []
+    for k in np.nonzero(cand)[0]:
+        label = k + 1
+        cx, cy = float(centroids[label, 0]), float(centroids[label, 1])
+        r = float(radius[k])
+        hue, sat, col = _neighbour_colour(img, cx, cy, neighborhood * r, gamma_space)
+        cls = color_class(hue, sat)
+        x0, y0, ww, hh = (int(v) for v in stats[label, :4])
+        out.append(Highlight(index=len(out), x=cx, y=cy, radius_px=r, area_px=int(stats[label, 4]),
+                             aspect=float(aspect[k]), bbox=(x0, y0, x0 + ww, y0 + hh), hue_deg=hue, saturation=sat,
+                             color=col, color_class=cls, c_color=CLASS_WEIGHTS[cls]))
+    return out
+
+
+def _neighbour_colour(img, cx, cy, radius, gamma_space):
+    """Hue, saturation (encoded HSV) of the most saturated pixel within ``radius`` (5.29)."""
+    h_img, w_img = img.shape[:2]
+    x0, x1 = max(0, int(np.floor(cx - radius))), min(w_img, int(np.ceil(cx + radius)) + 1)
+    y0, y1 = max(0, int(np.floor(cy - radius))), min(h_img, int(np.ceil(cy + radius)) + 1)
+    crop = img[y0:y1, x0:x1]
+    enc = crop if gamma_space else linear_to_srgb(np.minimum(crop, 1.0))
+    hsv = rgb_to_hsv(np.minimum(enc, 1.0))
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    inside = (xx - cx) ** 2 + (yy - cy) ** 2 <= radius * radius
+    sat = np.where(inside, hsv[..., 1], -1.0)
+    # Most saturated; ties go to the brighter pixel (a fringe rather than a dark noisy one).
+    score = sat * 4.0 + np.where(inside, hsv[..., 2], 0.0) * 1e-3
+    i = int(np.argmax(score))
+    hue, s = float(hsv.reshape(-1, 3)[i, 0]), float(max(sat.reshape(-1)[i], 0.0))
+    enc_col = hsv_to_rgb(np.array([hue, s, 1.0], np.float32))
+    col = enc_col if gamma_space else srgb_to_linear(enc_col)
+    return hue, s, tuple(float(v) for v in col)
+
+
+def _sample_disparity(disp, h: Highlight, fallback: str, min_valid: int):
+    """Median valid disparity on the highlight's disc; else from growing rings around it."""
+    rows, cols = disp.shape
+    r = max(h.radius_px, 1.0)
+
+    def window(rad):
+        x0, x1 = max(0, int(np.floor(h.x - rad))), min(cols, int(np.ceil(h.x + rad)) + 1)
+        y0, y1 = max(0, int(np.floor(h.y - rad))), min(rows, int(np.ceil(h.y + rad)) + 1)
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        return disp[y0:y1, x0:x1], (xx - h.x) ** 2 + (yy - h.y) ** 2
+
+    vals, dist2 = window(r)
+    own = vals[(dist2 <= r * r) & np.isfinite(vals)]
+    if own.size:
+        return float(np.median(own)), "region"
+    if fallback == "none":
+        return float("nan"), "none"
+    inner = r
+    outer = 2.0 * r + 2.0
+    limit = float(np.hypot(rows, cols))
+    while inner < limit:
+        vals, dist2 = window(outer)
+        ring = vals[(dist2 > inner * inner) & (dist2 <= outer * outer) & np.isfinite(vals)]
+        if ring.size >= min_valid or outer >= limit:
+            if ring.size == 0:
+                inner, outer = outer, outer * 2.0
+                continue
+            if fallback == "far":
+                return float(np.percentile(ring, 10.0)), "fallback"
+            return float(np.median(ring)), "fallback"
+        outer *= 2.0
+    return float("nan"), "none"
+
+
+def estimate_luminance(highlights, disparity, *, strength: float = 1.0, fallback: str = "median",
+                       min_valid: int = 8) -> list[Highlight]:
+    """Fill in each highlight's disparity and luminance ``V_S`` (5.32).
+
+    ``V_S = C_intensity · C_color(S) · d(p_S)²`` with ``C_intensity = strength``, ``d(p_S)``
+    the median valid disparity on the highlight's disc (negative disparities count as 0).
+
+    Parameters
+    ----------
+    highlights : list of Highlight
+        From :func:`find_highlights`.
+    disparity : (M, N) float array
+        Pixels, NaN invalid (relative disparity of a self-calibrated pair is fine:
+        ``strength`` absorbs the unknown scale).
+    strength : float
+        ``C_intensity`` ≥ 0.
+    fallback : {"median", "far", "none"}
+        For a highlight without valid disparity (occluded, unmatched): ``"median"`` of the
+        valid disparities in the nearest ring around it holding at least ``min_valid``
+        of them (rings double in radius); ``"far"`` their 10th percentile (an occluded
+        region belongs to the farther surface); ``"none"`` gives it no luminance and so no
+        star — the thesis' behaviour (Fig. 6.14). Highlights that used it have
+        ``depth_source == "fallback"``.
+    min_valid : int
+        Valid pixels a ring needs before its disparities are trusted.
+
+    Returns
+    -------
+    list of Highlight
+        New objects; ``luminance`` is NaN where no disparity was found.
+    """
+    strength = positive(strength, "strength", allow_zero=True)
+    if fallback not in FALLBACKS:
+        raise StereofxError(f"fallback must be one of {', '.join(FALLBACKS)}, got {fallback!r}")
+    disp = np.asarray(disparity, dtype=np.float32)
+    if disp.ndim != 2:
+        raise StereofxError(f"disparity must have shape (M, N), got {disp.shape}")
+    disp = np.where(np.isfinite(disp), disp, np.nan)
+    out = []
+    for h in highlights:
+        d, source = _sample_disparity(disp, h, fallback, int(min_valid))
+        v = strength * h.c_color * max(d, 0.0) ** 2 if np.isfinite(d) else float("nan")
+        out.append(dataclasses.replace(h, disparity=d, depth_source=source, luminance=float(v)))
+    return out
+
+
+def _window_sigma(window_px: float) -> float:
+    """Gaussian σ for a window edge length, OpenCV's rule ``0.3·((w−1)/2 − 1) + 0.8``."""
+    return 0.3 * ((window_px - 1.0) * 0.5 - 1.0) + 0.8
+
+
+def restore_highlights(image, disparity, *, strength: float = 1.0, rng=None, seed: int | None = None,
+                       highlights=None, fallback: str = "median", blur_px=(2.0, 5.0), paint_color: bool = True,
+                       **find_options):
+    """HDR image with the clipped highlights restored (5.29–5.32).
+
+    For each highlight: its clipped pixels get the recovered colour (max channel 1) when
+    ``paint_color``; then the energy ``V_S · color`` is put at the centroid ``p_S`` (a
+    sub-pixel point) and spread by a normalised Gaussian whose window is drawn uniformly
+    from ``blur_px`` (2–5 px; σ from OpenCV's window rule), so the restored light is a
+    small bright blob like a real lamp's image.
+
+    Parameters
+    ----------
+    image : (M, N, 3) float array
+        Linear RGB, clipped pixels exactly 1.
+    disparity : (M, N) float array
+        Pixels, NaN invalid.
+    strength : float
+        ``C_intensity`` of (5.32).
+    rng : numpy.random.Generator, optional
+        Source of the blur sizes; else ``seed`` (default 0) seeds a new one. Same seed →
+        identical output.
+    highlights : list of Highlight, optional
+        Use these instead of :func:`find_highlights` (their luminance is recomputed).
+    fallback : {"median", "far", "none"}
+        See :func:`estimate_luminance`.
+    blur_px : (float, float)
+        Range of the random Gaussian window.
+    **find_options
+        Passed to :func:`find_highlights`.
+
+    Returns
+    -------
+    hdr : (M, N, 3) float32
+        Linear RGB, values above 1 at the highlights.
+    highlights : list of Highlight
+        With ``disparity``, ``depth_source``, ``luminance`` and ``blur_px`` filled in.
+    """
+    img = as_image(image)
+    disp = as_disparity(disparity, shape=img.shape)
+    if rng is None:
+        rng = np.random.default_rng(0 if seed is None else seed)
+    lo, hi = (float(v) for v in blur_px)
+    if not (0 < lo <= hi):
+        raise StereofxError(f"blur_px must be (low, high) with 0 < low ≤ high, got {blur_px!r}")
+    hs = find_highlights(img, **find_options) if highlights is None else list(highlights)
+    hs = estimate_luminance(hs, disp, strength=strength, fallback=fallback)
+    hdr = img.copy()
+    rows, cols = img.shape[:2]
+    clip_level = float(find_options.get("clip_level", 1.0))
+    out = []
+    for h in hs:
+        window = float(rng.uniform(lo, hi))
+        out.append(dataclasses.replace(h, blur_px=window))
+        col = np.asarray(h.color, np.float32)
+        if paint_color:
+            x0, y0, x1, y1 = h.bbox
+            sub = hdr[y0:y1, x0:x1]
+            clipped = (img[y0:y1, x0:x1] >= clip_level).all(axis=2)
+            yy, xx = np.mgrid[y0:y1, x0:x1]
+            clipped &= (xx - h.x) ** 2 + (yy - h.y) ** 2 <= h.radius_px ** 2
+            sub[clipped] = col
+        if not (np.isfinite(h.luminance) and h.luminance > 0):
+            continue
+        sigma = _window_sigma(window)
+        rad = int(np.ceil(3.0 * sigma)) + 1
+        cx, cy = int(round(h.x)), int(round(h.y))
+        x0, x1 = max(0, cx - rad), min(cols, cx + rad + 1)
+        y0, y1 = max(0, cy - rad), min(rows, cy + rad + 1)
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        g = np.exp(-((xx - h.x) ** 2 + (yy - h.y) ** 2) / (2.0 * sigma * sigma))
+        total = g.sum()
+        if total <= 0:
+            continue
+        hdr[y0:y1, x0:x1] += (h.luminance * g / total)[..., None].astype(np.float32) * col
+    return hdr, out
