@@ -358,14 +358,22 @@ def evaluate_task(ref: SceneRef, matcher: str, refiner: str, raw: dict, effects:
     else:
         from .disparity_metrics import region_masks
 
-        regions = region_masks(scene.disparity, mask_nocc=scene.mask_nocc)
-        rows += _disparity_rows(base, disp, scene, regions)
+        try:
+            regions = region_masks(scene.disparity, mask_nocc=scene.mask_nocc)
+            rows += _disparity_rows(base, disp, scene, regions)
+        except Exception as exc:
+            status, note = _fail_note(exc)
+            rows.append(_row(**base, kind="disparity", metric="error", status=status, note=f"scoring failed: {note}"))
         if scene.mask_nocc is None:
             rows.append(_row(**base, kind="note", metric="note", status="ok",
                              note="no mask0nocc.png: nonocc region = all known pixels"))
 
     if refiner != RAW and effects:
-        rows += _effect_rows(base, scene, disp, effects, d, tag, seed)
+        try:
+            rows += _effect_rows(base, scene, disp, effects, d, tag, seed)
+        except Exception as exc:  # a bug in scoring must not stop the run either
+            status, note = _fail_note(exc)
+            rows.append(_row(**base, kind="effect", metric="error", status="error", note=f"effects failed: {note}"))
     _save_json(rows_path, rows)
     return rows
 
@@ -403,7 +411,7 @@ def _effect_rows(base, scene, disp, effects, cdir, tag, seed) -> list[dict]:
             for k, v in vals.items():
                 rows.append(_row(**eb, part=part, metric=k, value=float(v), noise_floor_db=job.noise_floor_db))
         for note in sorted(set(job.notes + notes_gt + notes)):
-            rows.append(_row(**eb, kind="note", metric="note", note=note))
+            rows.append(_row(**{**eb, "kind": "note"}, metric="note", note=note))
     return rows
 
 
@@ -506,7 +514,7 @@ def run_benchmark(data, *, out, matchers=None, refiners=None, effects=None, sche
                     cluster.close()
     df = _frame(rows)
     write_table(df, out)
-    _save_json(out / "run.json", {"scenes": [vars(s) for s in scenes], "matchers": mnames, "refiners": rnames,
+    _save_json(out / "run.json", {"scenes": [{**vars(s), "key": s.key} for s in scenes], "matchers": mnames, "refiners": rnames,
                                   "effects": list(enames), "seed": seed, "scale": scale,
                                   "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     return df

@@ -1,0 +1,430 @@
+"""One self-contained HTML page from a benchmark run: tables, plots and image grids.
+
+Everything (plots from matplotlib, image thumbnails) is embedded as base64 PNG, so the
+page is one file that opens anywhere without a network. Sections:
+
+1. what was run (data sets, scenes, methods, machine) and how to read the page;
+2. rankings per effect and for disparity, with bootstrap CIs and significance tiers
+   (:func:`evaluation.stats.ranking`);
+3. the effect error split (depth / model / total) per refinement, with the references'
+   noise floor beside every PSNR;
+4. disparity metrics per refinement over all / non-occluded / discontinuity regions;
+5. image grids like the thesis' Figs. 4.13–4.15, 5.13–5.15 and 6.11: for a scene and a
+   matcher, the raw disparity, every refinement, and the effect each produces, next to
+   the ground truth, the effect from ground truth and the physical reference;
+6. timings, and every skipped or failed combination with its note.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io as _io
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from reference.errors import StereofxError
+
+__all__ = ["write_report", "machine_text", "disparity_png", "image_png"]
+
+
+# ----------------------------------------------------------------------------- helpers
+def machine_text() -> str:
+    """``"<nproc> × <CPU model>, <OS>"`` from /proc/cpuinfo when available."""
+    import os
+
+    model = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{os.cpu_count()} × {model}, {platform.system()} {platform.release()}"
+
+
+def _b64(png: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(png).decode()
+
+
+def _encode(rgb8: np.ndarray) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb8[..., ::-1]))
+    if not ok:
+        raise StereofxError("could not encode a PNG for the report")
+    return buf.tobytes()
+
+
+def _thumb(rgb8: np.ndarray, width: int) -> np.ndarray:
+    import cv2
+
+    h, w = rgb8.shape[:2]
+    if w <= width:
+        return rgb8
+    return cv2.resize(rgb8, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA)
+
+
+def disparity_png(disparity, *, vmin: float, vmax: float, width: int = 240) -> bytes:
+    """A disparity map as a colour PNG (viridis; invalid = black)."""
+    from matplotlib import colormaps
+
+    d = np.asarray(disparity, dtype=np.float32)
+    t = np.clip((d - vmin) / max(vmax - vmin, 1e-6), 0, 1)
+    rgb = colormaps["viridis"](np.nan_to_num(t))[..., :3]
+    rgb[~np.isfinite(d)] = 0
+    return _encode(_thumb((rgb * 255 + 0.5).astype(np.uint8), width))
+
+
+def image_png(image, *, width: int = 240) -> bytes:
+    """A linear image as a displayable sRGB PNG thumbnail."""
+    from reference.color import linear_to_srgb
+
+    rgb = np.clip(linear_to_srgb(np.clip(np.asarray(image, np.float32), 0, 1)), 0, 1)
+    return _encode(_thumb((rgb * 255 + 0.5).astype(np.uint8), width))
+
+
+def _png_file(path: Path, width: int) -> bytes | None:
+    import cv2
+
+    if not path.exists():
+        return None
+    a = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if a is None:
+        return None
+    return _encode(_thumb(a[..., ::-1], width))
+
+
+def _fig_png(fig) -> bytes:
+    buf = _io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _table(df, *, floatfmt="{:.4g}", max_rows: int = 400) -> str:
+    if df is None or len(df) == 0:
+        return "<p class=muted>(nothing to show)</p>"
+    cols = list(df.columns)
+    out = ["<table><thead><tr>" + "".join(f"<th>{html.escape(str(c))}</th>" for c in cols) + "</tr></thead><tbody>"]
+    for _, r in df.head(max_rows).iterrows():
+        cells = []
+        for c in cols:
+            v = r[c]
+            if isinstance(v, (float, np.floating)):
+                s = "–" if not np.isfinite(v) else floatfmt.format(v)
+                cells.append(f"<td class=num>{s}</td>")
+            else:
+                cells.append(f"<td>{html.escape(str(v))}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</tbody></table>")
+    if len(df) > max_rows:
+        out.append(f"<p class=muted>… {len(df) - max_rows} more rows in results.csv</p>")
+    return "".join(out)
+
+
+_CSS = """
+body{font:14px/1.45 system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:24px auto;max-width:1240px;
+color:#222;padding:0 16px}
+h1{font-size:26px;margin-bottom:4px} h2{margin-top:36px;border-bottom:2px solid #ddd;padding-bottom:4px}
+h3{margin-top:22px} table{border-collapse:collapse;margin:8px 0 16px;font-size:13px}
+th,td{border:1px solid #ddd;padding:3px 7px;text-align:left;vertical-align:top} th{background:#f3f3f3}
+td.num{text-align:right;font-variant-numeric:tabular-nums} .muted{color:#777} .box{background:#f7f9fc;
+border:1px solid #dde4ee;padding:10px 14px;border-radius:6px} .grid td{text-align:center;font-size:12px}
+.grid img{display:block;margin:auto} tr.tier1 td{background:#eef8ee} code{background:#f3f3f3;padding:0 3px}
+.win{font-weight:600}
+"""
+
+
+# ----------------------------------------------------------------------------- plots
+def _plot_ranking(title, rank_df, metric, method="refiner") -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    r = rank_df.iloc[::-1]
+    fig, ax = plt.subplots(figsize=(6.2, 0.32 * len(r) + 1.0))
+    y = np.arange(len(r))
+    lo = (r["mean"] - r["ci_low"]).clip(lower=0)
+    hi = (r["ci_high"] - r["mean"]).clip(lower=0)
+    colors = ["#3a7d44" if t == 1 else "#7a8da6" for t in r["tier"]]
+    ax.barh(y, r["mean"], xerr=[lo, hi], color=colors, capsize=3)
+    ax.set_yticks(y, r[method])
+    ax.set_xlabel(f"mean {metric} (95% bootstrap CI); green = top tier")
+    ax.set_title(title, fontsize=11)
+    ax.grid(axis="x", alpha=0.3)
+    return _fig_png(fig)
+
+
+def _plot_split(effect, split_df) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 3.2))
+    parts = [p for p in ("depth", "model", "total") if p in split_df.columns]
+    x = np.arange(len(split_df))
+    w = 0.8 / max(len(parts), 1)
+    for i, p in enumerate(parts):
+        ax.bar(x + i * w - 0.4 + w / 2, split_df[p], w, label=f"{p} error")
+    if "noise_floor_db" in split_df and np.isfinite(split_df["noise_floor_db"]).any():
+        ax.axhline(float(np.nanmean(split_df["noise_floor_db"])), color="k", ls="--", lw=1,
+                   label="reference noise floor")
+    vals = split_df[parts].to_numpy(dtype=float)
+    if np.isfinite(vals).any():
+        ax.set_ylim(max(0.0, float(np.nanmin(vals)) - 3.0), float(np.nanmax(vals)) + 2.0)
+    ax.set_xticks(x, split_df.index, rotation=35, ha="right")
+    ax.set_ylabel("PSNR (dB), higher = closer")
+    ax.set_title(f"{effect}: error split per refinement (mean over scenes and matchers)", fontsize=11)
+    ax.legend(fontsize=8, ncol=4)
+    ax.grid(axis="y", alpha=0.3)
+    return _fig_png(fig)
+
+
+# ----------------------------------------------------------------------------- sections
+def _split_table(df, effect):
+    from .stats import PSNR_CAP
+
+    sub = df[(df["kind"] == "effect") & (df["effect"] == effect) & (df["status"] == "ok")]
+    if sub.empty:
+        return None, None
+    tables = {}
+    for metric in ("psnr", "flip"):
+        s = sub[sub["metric"] == metric].copy()
+        if s.empty:
+            continue
+        if metric == "psnr":
+            s["value"] = s["value"].clip(upper=PSNR_CAP)
+        t = s.pivot_table(index="refiner", columns="part", values="value", aggfunc="mean")
+        if metric == "psnr":
+            t["noise_floor_db"] = s.groupby("refiner")["noise_floor_db"].mean()
+        tables[metric] = t
+    return tables.get("psnr"), tables.get("flip")
+
+
+def _disparity_table(df):
+    sub = df[(df["kind"] == "disparity") & (df["status"] == "ok")]
+    keep = {("nonocc", "total_bad-2"), ("nonocc", "bad-2"), ("nonocc", "invalid"), ("all", "avgerr"),
+            ("all", "rms"), ("all", "A90"), ("all", "D1"), ("disc", "total_bad-2"), ("disc", "edge_bleed"),
+            ("disc", "soft_edge")}
+    sub = sub[[(r, m) in keep for r, m in zip(sub["region"], sub["metric"])]]
+    if sub.empty:
+        return None
+    t = sub.pivot_table(index="refiner", columns=["region", "metric"], values="value", aggfunc="mean")
+    t.columns = [f"{m} ({r})" for r, m in t.columns]
+    return t.reset_index()
+
+
+def _grid_html(run, out: Path, df, *, width: int) -> str:
+    """Image grids: one per (scene, effect reference) chosen to cover every effect."""
+    from reference.io import read_disparity
+
+    cache = out / "cache"
+    scenes = run.get("scenes", [])
+    refiners = [r for r in run.get("refiners", []) if r]
+    matchers = run.get("matchers", [])
+    if not scenes or not matchers:
+        return "<p class=muted>(no scenes)</p>"
+    ok = df[(df["kind"] == "effect") & (df["status"] == "ok")]
+    matcher = matchers[0]
+    parts = []
+    # choose for each effect up to two scenes (prefer ones with physical references), plus one per data set
+    chosen = []
+    effects = run.get("effects", [])
+    for e in effects:
+        cand = ok[ok["effect"] == e][["dataset", "scene", "reference"]].drop_duplicates()
+        with_ref = cand[cand["reference"] != "default"]
+        pick = (with_ref if len(with_ref) else cand).head(1)
+        for _, r in pick.iterrows():
+            chosen.append((r["dataset"], r["scene"], e, r["reference"]))
+        real = cand[cand["reference"] == "default"].head(1)
+        for _, r in real.iterrows():
+            if (r["dataset"], r["scene"], e, r["reference"]) not in chosen:
+                chosen.append((r["dataset"], r["scene"], e, r["reference"]))
+    if not chosen:  # no effect ran: still show the disparity grid for the first scene
+        s = scenes[0]
+        chosen = [(s["dataset"], s["name"], "", "")]
+    from reference.io import read_scene
+
+    for dataset, scene_name, effect, refid in chosen:
+        sref = next((s for s in scenes if s["dataset"] == dataset and s["name"] == scene_name), None)
+        if sref is None:
+            continue
+        cdir = cache / sref["key"]
+        try:
+            scene = read_scene(sref["path"], load_extras=True)
+        except StereofxError:
+            continue
+        gt = scene.disparity
+        if gt is not None and sref.get("scale", 1.0) != 1.0:
+            import cv2
+
+            h, w = gt.shape
+            f = sref["scale"]
+            gt = cv2.resize(gt, (max(8, round(w * f)), max(8, round(h * f))),
+                            interpolation=cv2.INTER_NEAREST) * (max(8, round(w * f)) / w)
+        fin = gt[np.isfinite(gt)] if gt is not None else np.array([0.0, 1.0])
+        vmin, vmax = (float(np.percentile(fin, 1)), float(np.percentile(fin, 99))) if fin.size else (0, 1)
+        stem = f"effect__{effect}_{refid}"
+        title = f"{html.escape(dataset)} / {html.escape(scene_name)} — matcher <code>{html.escape(matcher)}</code>"
+        if effect:
+            title += f" — effect <code>{html.escape(effect)}</code> ({html.escape(refid)})"
+        rows = ["<table class=grid><tr><th>refinement</th><th>disparity</th>"
+                + ("<th>effect from it</th>" if effect else "") + "<th>scores</th></tr>"]
+        # ground-truth row
+        cells = ["<td><b>ground truth</b></td>"]
+        cells.append(f"<td><img src='{_b64(disparity_png(gt, vmin=vmin, vmax=vmax, width=width))}'></td>"
+                     if gt is not None else "<td>–</td>")
+        if effect:
+            g = _png_file(cdir / f"{stem}__gt.png", width)
+            cells.append(f"<td><img src='{_b64(g)}'></td>" if g else "<td>–</td>")
+        ref_png = None
+        if effect and refid != "default":
+            for r in (scene.meta or {}).get("references", []):
+                if r.get("effect") == effect and str(r.get("id")) == refid and r.get("file"):
+                    ref_png = _png_file((scene.path / r["file"]).with_suffix(".png"), width)
+        cells.append("<td>" + (f"physical reference:<br><img src='{_b64(ref_png)}'>" if ref_png else "") + "</td>")
+        rows.append("<tr>" + "".join(cells) + "</tr>")
+        for refiner in refiners:
+            pfm = cdir / f"disp__{matcher}__{refiner}.pfm"
+            if not pfm.exists():
+                continue
+            d = read_disparity(pfm)
+            cells = [f"<td>{html.escape(refiner)}{' (raw)' if refiner == 'none' else ''}</td>",
+                     f"<td><img src='{_b64(disparity_png(d, vmin=vmin, vmax=vmax, width=width))}'></td>"]
+            sel = df[(df["scene"] == scene_name) & (df["dataset"] == dataset) & (df["matcher"] == matcher)
+                     & (df["refiner"] == refiner) & (df["status"] == "ok")]
+            score = sel[(sel["kind"] == "disparity") & (sel["region"] == "nonocc") & (sel["metric"] == "total_bad-2")]
+            txt = f"bad-2 {100 * score['value'].iloc[0]:.1f}%" if len(score) else ""
+            if effect:
+                e = _png_file(cdir / f"{stem}__{matcher}__{refiner}.png", width)
+                cells.append(f"<td><img src='{_b64(e)}'></td>" if e else "<td class=muted>–</td>")
+                es = sel[(sel["kind"] == "effect") & (sel["effect"] == effect) & (sel["reference"] == refid)
+                         & (sel["metric"] == "psnr")]
+                for part in ("depth", "total"):
+                    v = es[es["part"] == part]["value"]
+                    if len(v):
+                        txt += f"<br>{part} PSNR {min(float(v.iloc[0]), 100):.1f} dB"
+            cells.append(f"<td>{txt}</td>")
+            rows.append("<tr>" + "".join(cells) + "</tr>")
+        rows.append("</table>")
+        parts.append(f"<h3>{title}</h3>" + "".join(rows))
+    return "".join(parts)
+
+
+def write_report(out, *, table=None, title: str = "stereofx benchmark", thumb_width: int = 220,
+                 perf_markdown: str | None = None) -> Path:
+    """Write ``OUT/report.html`` for the run in ``out`` (its ``results.parquet`` and ``run.json``).
+
+    Returns the report's path.
+    """
+    import pandas as pd
+
+    from . import stats
+    from .benchmark import read_table
+
+    out = Path(out)
+    df = read_table(out) if table is None else table
+    run = json.loads((out / "run.json").read_text()) if (out / "run.json").exists() else {}
+    h = [f"<!doctype html><html><head><meta charset=utf-8><title>{html.escape(title)}</title>"
+         f"<style>{_CSS}</style></head><body>"]
+    h.append(f"<h1>{html.escape(title)}</h1>")
+    scenes = run.get("scenes", [])
+    datasets = sorted({s["dataset"] for s in scenes})
+    h.append(f"<p class=muted>{len(scenes)} scenes in {len(datasets)} data sets ({html.escape(', '.join(datasets))}); "
+             f"matchers: {html.escape(', '.join(run.get('matchers', [])))}; refinements: "
+             f"{html.escape(', '.join(run.get('refiners', [])))}; effects: {html.escape(', '.join(run.get('effects', [])))}."
+             f"<br>Machine: {html.escape(machine_text())}. Finished {html.escape(run.get('finished', '?'))}; report "
+             f"written {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Full table: <code>results.csv</code> / "
+             f"<code>results.parquet</code> beside this page.</p>")
+    h.append("""<div class=box><b>How to read this page.</b> Each refinement strategy turns a matcher's raw disparity
+(holes = invalid) into a dense one; each effect is then rendered from it. <b>Rankings</b> order strategies by their
+mean over scenes (and matchers); the bar is a 95% bootstrap confidence interval; a strategy's <i>tier</i> changes
+only when the tier's leader beats it significantly (Wilcoxon signed-rank, paired by scene and matcher,
+Holm-corrected, p&lt;0.05) — strategies in one tier are not distinguishable on this data. <b>Error split</b>:
+<i>depth</i> = effect(refined depth) vs effect(ground-truth depth), what depth errors cost; <i>model</i> =
+effect(ground-truth depth) vs the physically rendered reference, what the effect model costs; <i>total</i> =
+effect(refined depth) vs the reference. PSNR in dB (higher = closer, capped at 100 for identical images) with the
+reference's <i>noise floor</i> (PSNR between two renders with different seeds): numbers near the floor are as good
+as the reference can tell. FLIP is 0 for indistinguishable images. Real scenes without a physical reference get only
+the depth part. <b>Image grids</b> show, for one matcher, the raw disparity, every refinement and the effect it
+produces, next to the ground truth.</div>""")
+
+    ranks = stats.primary_rankings(df)
+    h.append("<h2>Rankings</h2>")
+    if not ranks:
+        h.append("<p class=muted>(no successful scores to rank)</p>")
+    for name, r in ranks.items():
+        metric = name.split("—")[1].strip().split(" ")[0].strip(",")
+        h.append(f"<h3>{html.escape(name)}</h3>")
+        h.append(f"<img src='{_b64(_plot_ranking(name, r, metric))}'>")
+        h.append(_table(r))
+
+    h.append("<h2>Effect error split</h2>")
+    effects = [e for e in run.get("effects", []) if ((df["kind"] == "effect") & (df["effect"] == e)
+                                                       & (df["status"] == "ok")).any()]
+    if not effects:
+        h.append("<p class=muted>(no effect was scored; see the notes at the end)</p>")
+    for e in effects:
+        psnr_t, flip_t = _split_table(df, e)
+        h.append(f"<h3>{html.escape(e)}</h3>")
+        if psnr_t is not None:
+            h.append(f"<img src='{_b64(_plot_split(e, psnr_t))}'>")
+            h.append("<p>PSNR (dB), mean over scenes and matchers:</p>" + _table(psnr_t.reset_index()))
+        if flip_t is not None:
+            h.append("<p>FLIP, mean:</p>" + _table(flip_t.reset_index()))
+
+    h.append("<h2>Disparity metrics</h2><p>Fractions are 0–1 (Middlebury prints percent). "
+             "<code>total_bad-2</code> counts invalid pixels as bad; <code>avgerr</code>, <code>rms</code>, "
+             "<code>A90</code> are over valid pixels; <code>D1</code> is KITTI's outlier rate after background "
+             "filling; <code>edge_bleed</code> and <code>soft_edge</code> score the 9-px band around ground-truth "
+             "discontinuities.</p>")
+    h.append(_table(_disparity_table(df)))
+    rm = stats.ranking(df, kind="disparity", metric="total_bad-2", region="nonocc", method="matcher")
+    if len(rm):
+        h.append("<h3>Matchers (total_bad-2, non-occluded, over all refinements)</h3>" + _table(rm))
+
+    h.append("<h2>Image grids</h2>")
+    h.append(_grid_html(run, out, df, width=thumb_width))
+
+    h.append("<h2>Timings</h2>")
+    t = df[(df["kind"] == "time") & (df["status"] == "ok")]
+    if len(t):
+        tt = t[t["metric"] != "seconds_match"].groupby(["metric", "refiner"])["value"].agg(["count", "mean", "max"])
+        tm = t[t["metric"] == "seconds_match"].groupby("matcher")["value"].agg(["count", "mean", "max"])
+        h.append("<p>Seconds per call on this machine (matching per matcher; refinement and effects per "
+                 "refinement):</p>" + _table(tm.reset_index()) + _table(tt.reset_index()))
+    if perf_markdown:
+        h.append("<h3>Speed against peers</h3><pre>" + html.escape(perf_markdown) + "</pre>")
+
+    h.append("<h2>Skipped and failed combinations</h2>")
+    bad = df[df["status"] != "ok"]
+    notes = df[df["kind"] == "note"]
+    if len(bad):
+        g = bad.groupby(["status", "kind", "effect", "note"]).agg(count=("scene", "size"),
+                                                                   scenes=("scene", lambda s: ", ".join(sorted(set(s))[:6])),
+                                                                   methods=("refiner", lambda s: ", ".join(sorted(set(s))[:8])))
+        h.append(_table(g.reset_index()))
+    else:
+        h.append("<p>Every combination ran.</p>")
+    if len(notes):
+        g = notes.groupby(["effect", "note"]).agg(count=("scene", "size"),
+                                                   scenes=("scene", lambda s: ", ".join(sorted(set(s))[:6])))
+        h.append("<h3>Notes</h3>" + _table(g.reset_index()))
+    h.append("</body></html>")
+    path = out / "report.html"
+    from reference.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        tmp.write_text("".join(h), encoding="utf-8")
+    _ = pd  # pandas is needed by the table helpers
+    return path
