@@ -1,0 +1,483 @@
+"""The study server: an ASGI app (Starlette) made by :func:`create_app` from a :class:`ServerConfig`.
+
+Routes
+------
+``GET  /``                              the participant page (jsPsych bundle, no CDN)
+``GET  /static/{file}``                 the built front end (``study/web/dist``)
+``GET  /img/{id}``                      a stimulus, by opaque id (file names never reveal conditions)
+``GET  /api/study``                     public configuration, consent and instruction pages
+``POST /api/sessions``                  start (``{"token"|"prolific_pid"}``) or resume (``{"resume": id}``)
+``GET  /api/sessions/{id}``             the session's trials and where it stands
+``POST /api/sessions/{id}/responses``   one answer ``{"index", "side", "rt_ms"}``; idempotent
+``GET  /api/sessions/{id}/results``     accumulated results of finished participants
+``GET  /admin/summary``, ``/admin/export.csv``, ``/admin/export.json``   behind ``Authorization: Bearer``
+``GET  /healthz``
+
+Every request is validated strictly (4xx with a JSON ``{"error": ...}`` naming the problem);
+bodies are JSON objects with exactly the documented keys, at most ``max_body_bytes``. Every
+response carries security headers (CSP without inline scripts, no framing, no referrer,
+no sniffing). Nothing personal is stored: no IP address (uvicorn's access log is off), no
+user agent; a Prolific ID is kept only as a keyed hash (HMAC-SHA-256 with a secret stored
+in the database) so repeat participation can still be refused.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import hashlib
+import hmac
+import io
+import json
+import math
+import os
+import re
+import secrets
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+from starlette.applications import Starlette
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException
+from starlette.requests import Request
+from starlette.responses import FileResponse, JSONResponse, PlainTextResponse, Response
+from starlette.routing import Route
+
+from reference.errors import StereofxError
+from study.design import Study, load_study, prepare_catch_images, trial_plan
+from study.storage import NotFound, Storage, StorageConflict, open_storage
+
+WEB_DIST = Path(__file__).with_name("web") / "dist"
+SID_RE = re.compile(r"^[A-Za-z0-9_-]{22,64}$")
+TOKEN_RE = re.compile(r"^[A-Za-z0-9_-]{6,64}$")
+PROLIFIC_RE = re.compile(r"^[A-Za-z0-9]{1,64}$")
+MAX_RT_MS = 86_400_000.0
+
+SECURITY_HEADERS = [
+    (b"content-security-policy",
+     b"default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; img-src 'self' data:; font-src 'self' data:; "
+     b"connect-src 'self'; object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'"),
+    (b"x-content-type-options", b"nosniff"),
+    (b"x-frame-options", b"DENY"),
+    (b"referrer-policy", b"no-referrer"),
+    (b"cross-origin-opener-policy", b"same-origin"),
+    (b"cross-origin-resource-policy", b"same-origin"),
+    (b"permissions-policy", b"camera=(), microphone=(), geolocation=(), interest-cohort=()"),
+]
+
+
+@dataclass
+class ServerConfig:
+    """Everything the app needs; tests build one directly (app factory pattern).
+
+    Parameters
+    ----------
+    study_dir : Path
+        The study folder (``study.json`` and images).
+    db_url : str, optional
+        ``sqlite:///file``, a path, or ``postgresql://...``; default ``STUDY_DIR/responses.sqlite``.
+    admin_token : str, optional
+        Bearer token of the admin endpoints; random when not given (see ``app.state.admin_token``).
+    max_body_bytes : int
+        Largest accepted request body.
+    web_dist : Path
+        The built front end.
+    """
+
+    study_dir: Path
+    db_url: str | None = None
+    admin_token: str | None = None
+    max_body_bytes: int = 4096
+    web_dist: Path = field(default_factory=lambda: WEB_DIST)
+    storage_options: dict = field(default_factory=dict)
+
+    def database(self) -> str:
+        return self.db_url or f"sqlite:///{Path(self.study_dir) / 'responses.sqlite'}"
+
+
+class ApiError(Exception):
+    def __init__(self, status: int, message: str):
+        super().__init__(message)
+        self.status = status
+        self.message = message
+
+
+def _err(status: int, message: str) -> JSONResponse:
+    return JSONResponse({"error": message}, status_code=status, headers={"cache-control": "no-store"})
+
+
+def _ok(data, status: int = 200) -> JSONResponse:
+    return JSONResponse(data, status_code=status, headers={"cache-control": "no-store"})
+
+
+def _reject_constant(name):
+    raise ValueError(f"{name} is not allowed in JSON")
+
+
+async def read_json(request: Request, max_bytes: int, allowed: set[str]) -> dict:
+    """The request body as a JSON object with only ``allowed`` keys, or an ApiError (400/411/413/415)."""
+    ctype = request.headers.get("content-type", "")
+    if ctype.split(";")[0].strip().lower() != "application/json":
+        raise ApiError(415, f"content-type must be application/json, got {ctype[:60]!r}")
+    length = request.headers.get("content-length")
+    if length is not None:
+        if not length.isdigit():
+            raise ApiError(400, "content-length must be a number")
+        if int(length) > max_bytes:
+            raise ApiError(413, f"request body is {int(length)} bytes; the limit is {max_bytes}")
+    body = bytearray()
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > max_bytes:
+            raise ApiError(413, f"request body exceeds the limit of {max_bytes} bytes")
+    try:
+        data = json.loads(body.decode("utf-8"), parse_constant=_reject_constant)
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise ApiError(400, f"request body is not valid JSON: {str(exc)[:100]}") from None
+    if not isinstance(data, dict):
+        raise ApiError(400, f"request body must be a JSON object, got {type(data).__name__}")
+    extra = set(data) - allowed
+    if extra:
+        shown = sorted(str(k)[:30] for k in extra)[:5]
+        raise ApiError(400, f"unknown field(s) {shown}; allowed: {sorted(allowed)}")
+    return data
+
+
+class SecurityHeaders:
+    """Pure ASGI middleware adding :data:`SECURITY_HEADERS` to every HTTP response."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+
+        async def send_with_headers(message):
+            if message["type"] == "http.response.start":
+                names = {k.lower() for k, _ in message.get("headers", [])}
+                message["headers"] = list(message.get("headers", [])) + [
+                    (k, v) for k, v in SECURITY_HEADERS if k not in names]
+            await send(message)
+
+        await self.app(scope, receive, send_with_headers)
+
+
+class StudyService:
+    """Request-independent logic, shared by the routes (kept apart from HTTP for clarity)."""
+
+    def __init__(self, study: Study, storage: Storage, *, secret: str):
+        self.study = study
+        self.storage = storage
+        self.secret = secret.encode()
+        self.n_trials = study.n_trials
+        self.images: dict[str, Path] = {}
+        self._image_ids: dict[str, str] = {}
+        for t in trial_plan(study, seed=0) + self._all_catch_trials():
+            for side in ("left", "right"):
+                self._image_id(t[side]["image"])
+        self._plan = lru_cache(maxsize=8192)(self._make_plan)
+        self._results_cache: tuple[float, dict] | None = None
+
+    def _all_catch_trials(self) -> list[dict]:
+        from study.design import catch_image_path
+
+        if not self.study.manifest["catch_trials"]:
+            return []
+        return [{"left": {"image": catch_image_path(p["name"], it["id"])}, "right": {"image": catch_image_path(
+            p["name"], it["id"])}} for p in self.study.parts for it in p["items"]]
+
+    def _image_id(self, rel: str) -> str:
+        iid = self._image_ids.get(rel)
+        if iid is None:
+            iid = hashlib.sha256(self.secret + rel.encode()).hexdigest()[:20] + Path(rel).suffix.lower()
+            self._image_ids[rel] = iid
+            self.images[iid] = (self.study.path / rel).resolve()
+        return iid
+
+    def _make_plan(self, seed: int) -> tuple[dict, ...]:
+        return tuple(trial_plan(self.study, seed=seed))
+
+    def plan(self, seed: int) -> tuple[dict, ...]:
+        return self._plan(int(seed))
+
+    def access_key(self, mode: str, token: str | None, prolific_pid: str | None) -> str:
+        if mode == "prolific":
+            if prolific_pid is None:
+                raise ApiError(400, "this study needs a Prolific ID (prolific_pid)")
+            if not isinstance(prolific_pid, str) or not PROLIFIC_RE.match(prolific_pid):
+                raise ApiError(400, "prolific_pid must be 1-64 letters or digits")
+            return "p:" + hmac.new(self.secret, prolific_pid.encode(), hashlib.sha256).hexdigest()
+        if token is not None and (not isinstance(token, str) or not TOKEN_RE.match(token)):
+            raise ApiError(400, "token must be 6-64 characters from A-Z a-z 0-9 _ -")
+        if mode == "tokens":
+            if token is None:
+                raise ApiError(400, "this study needs an invitation token (token)")
+            if not self.storage.token_exists(token):
+                raise ApiError(403, "unknown invitation token")
+            return "t:" + token
+        return ("l:" + token) if token is not None else ("r:" + secrets.token_urlsafe(18))
+
+    def state(self, participant: dict) -> dict:
+        plan = self.plan(participant["seed"])
+        answered = self.storage.answered(participant["id"])
+        return {
+            "session": participant["id"],
+            "n_trials": len(plan),
+            "next_index": len(answered),
+            "done": participant["finished_at"] is not None or len(answered) >= len(plan),
+            "trials": [{"index": t["index"], "part": t["part"], "left": "/img/" + self._image_ids[t["left"]["image"]],
+                        "right": "/img/" + self._image_ids[t["right"]["image"]]} for t in plan],
+        }
+
+    def start(self, data: dict) -> tuple[dict, int]:
+        resume = data.get("resume")
+        if resume is not None:
+            if not isinstance(resume, str) or not SID_RE.match(resume):
+                raise ApiError(400, "resume must be a session id")
+            p = self.storage.participant(resume)
+            if p is None:
+                raise ApiError(404, "no such session to resume")
+            return self.state(p), 200
+        key = self.access_key(self.study.manifest["access"], data.get("token"), data.get("prolific_pid"))
+        sid = secrets.token_urlsafe(24)
+        seed = secrets.randbits(62)
+        p, created = self.storage.start(participant_id=sid, access_key=key, seed=seed, n_trials=self.n_trials)
+        if not created:
+            raise ApiError(409, "this participation link or token has already been used; "
+                                "each person may take part once")
+        return self.state(p), 201
+
+    def submit(self, sid: str, data: dict) -> dict:
+        p = self.storage.participant(sid)
+        if p is None:
+            raise ApiError(404, "no such session")
+        index, side, rt = data.get("index"), data.get("side"), data.get("rt_ms")
+        n = int(p["n_trials"])
+        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
+            raise ApiError(400, f"index must be an integer in [0, {n - 1}], got {str(index)[:20]!r}")
+        if side not in ("left", "right"):
+            raise ApiError(400, f"side must be 'left' or 'right', got {str(side)[:20]!r}")
+        if isinstance(rt, bool) or not isinstance(rt, (int, float)) or not math.isfinite(rt) or not 0 <= rt <= MAX_RT_MS:
+            raise ApiError(400, f"rt_ms must be a number of milliseconds in [0, {MAX_RT_MS:.0f}], got {str(rt)[:20]!r}")
+        trial = self.plan(p["seed"])[index]
+        try:
+            status = self.storage.submit(sid, trial, side=side, rt_ms=float(rt))
+        except StorageConflict as exc:
+            raise ApiError(409, str(exc)) from None
+        except NotFound as exc:
+            raise ApiError(404, str(exc)) from None
+        nxt = index + 1 if status == "stored" else len(self.storage.answered(sid))
+        return {"status": status, "next_index": nxt, "done": nxt >= n}
+
+    def results(self) -> dict:
+        now = time.monotonic()
+        if self._results_cache is not None and now - self._results_cache[0] < 1.0:
+            return self._results_cache[1]
+        rows = self.storage.accumulated()
+        finished = self.storage.summary()["participants_finished"]
+        parts: dict[str, dict] = {}
+        for part, item, cond, votes in rows:
+            pr = parts.setdefault(part, {"name": part, "conditions": {}, "items": {}})
+            pr["conditions"][cond] = pr["conditions"].get(cond, 0) + votes
+            pr["items"].setdefault(item, {})[cond] = votes
+        order = [p["name"] for p in self.study.parts]
+        out = {"participants": finished, "method": self.study.manifest["method"],
+               "parts": [{"name": n, "conditions": parts.get(n, {}).get("conditions", {}),
+                          "items": [{"item": k, "votes": v} for k, v in parts.get(n, {}).get("items", {}).items()]}
+                         for n in order]}
+        self._results_cache = (now, out)
+        return out
+
+
+def create_app(config: ServerConfig) -> Starlette:
+    """Build the ASGI app: validates the study, opens and initialises the database.
+
+    Raises
+    ------
+    StereofxError
+        Invalid study, unreachable database, database of another design, front end not built.
+    """
+    study = load_study(config.study_dir)
+    prepare_catch_images(study)
+    dist = Path(config.web_dist)
+    if not (dist / "study.js").is_file() or not (dist / "index.html").is_file():
+        raise StereofxError(f"the study front end is not built ({dist} has no study.js/index.html); "
+                            "run scripts/setup.sh or 'npm ci && node build.mjs' in study/web")
+    storage = open_storage(config.database(), **config.storage_options)
+    storage.init(study_key=study.key)
+    secret = storage.meta("secret", default=secrets.token_hex(32))
+    service = StudyService(study, storage, secret=secret)
+    admin_token = config.admin_token or secrets.token_urlsafe(24)
+    max_body = int(config.max_body_bytes)
+    manifest = study.manifest
+    pages = {"consent": (study.path / manifest["consent"]).read_text(encoding="utf-8") if manifest["consent"] else None,
+             "instructions": [(study.path / p).read_text(encoding="utf-8") for p in manifest["instructions"]]}
+    static_files = {p.name: p for p in dist.iterdir() if p.is_file()}
+
+    def api(handler):
+        async def endpoint(request: Request):
+            try:
+                return await handler(request)
+            except ApiError as exc:
+                return _err(exc.status, exc.message)
+        return endpoint
+
+    async def index(request: Request):
+        return FileResponse(dist / "index.html", headers={"cache-control": "no-cache"})
+
+    async def static(request: Request):
+        f = static_files.get(request.path_params["name"])
+        if f is None:
+            return _err(404, "no such file")
+        return FileResponse(f, headers={"cache-control": "no-cache"})
+
+    async def image(request: Request):
+        f = service.images.get(request.path_params["iid"])
+        if f is None:
+            return _err(404, "no such image")
+        return FileResponse(f, headers={"cache-control": "private, max-age=3600"})
+
+    @api
+    async def study_config(request: Request):
+        return _ok({**study.public_config(), "n_trials": service.n_trials, **pages})
+
+    @api
+    async def sessions(request: Request):
+        data = await read_json(request, max_body, {"token", "prolific_pid", "resume"})
+        state, status = await run_in_threadpool(service.start, data)
+        return _ok(state, status)
+
+    def _sid(request: Request) -> str:
+        sid = request.path_params["sid"]
+        if not SID_RE.match(sid):
+            raise ApiError(404, "no such session")
+        return sid
+
+    @api
+    async def session_state(request: Request):
+        sid = _sid(request)
+        p = await run_in_threadpool(storage.participant, sid)
+        if p is None:
+            raise ApiError(404, "no such session")
+        return _ok(await run_in_threadpool(service.state, p))
+
+    @api
+    async def responses(request: Request):
+        sid = _sid(request)
+        data = await read_json(request, max_body, {"index", "side", "rt_ms"})
+        return _ok(await run_in_threadpool(service.submit, sid, data))
+
+    @api
+    async def results(request: Request):
+        sid = _sid(request)
+        p = await run_in_threadpool(storage.participant, sid)
+        if p is None:
+            raise ApiError(404, "no such session")
+        if p["finished_at"] is None:
+            raise ApiError(409, "results are shown once the study is complete")
+        if not manifest["show_results"]:
+            raise ApiError(403, "this study does not show results")
+        return _ok(await run_in_threadpool(service.results))
+
+    def _admin(request: Request) -> None:
+        auth = request.headers.get("authorization", "")
+        given = auth[7:] if auth.lower().startswith("bearer ") else ""
+        if not given or not hmac.compare_digest(given.encode(), admin_token.encode()):
+            raise ApiError(401, "admin endpoints need 'Authorization: Bearer <admin token>'")
+
+    @api
+    async def admin_summary(request: Request):
+        _admin(request)
+        s = await run_in_threadpool(storage.summary)
+        return _ok({**s, "study": study.manifest["title"], "design_key": study.key[:16], "n_trials": service.n_trials,
+                    "database": config.database().split("://")[0]})
+
+    @api
+    async def admin_json(request: Request):
+        _admin(request)
+        return _ok({"responses": await run_in_threadpool(storage.responses)})
+
+    @api
+    async def admin_csv(request: Request):
+        _admin(request)
+        rows = await run_in_threadpool(storage.responses)
+        buf = io.StringIO()
+        from study.storage import RESPONSE_COLUMNS
+
+        w = csv.DictWriter(buf, fieldnames=list(RESPONSE_COLUMNS))
+        w.writeheader()
+        w.writerows(rows)
+        return Response(buf.getvalue(), media_type="text/csv",
+                        headers={"cache-control": "no-store", "content-disposition": 'attachment; filename="responses.csv"'})
+
+    async def healthz(request: Request):
+        return PlainTextResponse("ok", headers={"cache-control": "no-store"})
+
+    async def http_error(request: Request, exc: HTTPException):
+        return _err(exc.status_code, exc.detail if isinstance(exc.detail, str) else "error")
+
+    async def server_error(request: Request, exc: Exception):
+        return _err(500, "internal server error")
+
+    routes = [
+        Route("/", index, methods=["GET"]),
+        Route("/static/{name}", static, methods=["GET"]),
+        Route("/img/{iid}", image, methods=["GET"]),
+        Route("/api/study", study_config, methods=["GET"]),
+        Route("/api/sessions", sessions, methods=["POST"]),
+        Route("/api/sessions/{sid}", session_state, methods=["GET"]),
+        Route("/api/sessions/{sid}/responses", responses, methods=["POST"]),
+        Route("/api/sessions/{sid}/results", results, methods=["GET"]),
+        Route("/admin/summary", admin_summary, methods=["GET"]),
+        Route("/admin/export.json", admin_json, methods=["GET"]),
+        Route("/admin/export.csv", admin_csv, methods=["GET"]),
+        Route("/healthz", healthz, methods=["GET"]),
+    ]
+    @contextlib.asynccontextmanager
+    async def lifespan(app):
+        yield
+        storage.close()
+
+    app = Starlette(routes=routes, exception_handlers={HTTPException: http_error, 500: server_error},
+                    lifespan=lifespan)
+    app.add_middleware(SecurityHeaders)
+    app.state.service = service
+    app.state.storage = storage
+    app.state.admin_token = admin_token
+    return app
+
+
+def app_from_env() -> Starlette:
+    """App factory for several worker processes (``uvicorn --factory``): config from environment.
+
+    ``STEREOFX_STUDY_DIR``, ``STEREOFX_STUDY_DB``, ``STEREOFX_ADMIN_TOKEN``.
+    """
+    return create_app(ServerConfig(study_dir=Path(os.environ["STEREOFX_STUDY_DIR"]),
+                                   db_url=os.environ.get("STEREOFX_STUDY_DB") or None,
+                                   admin_token=os.environ.get("STEREOFX_ADMIN_TOKEN") or None))
+
+
+def serve(config: ServerConfig, *, host: str = "127.0.0.1", port: int = 8000, workers: int = 1,
+          announce=print) -> None:
+    """Run the server with uvicorn until interrupted (access log off: no IP addresses are kept)."""
+    import uvicorn
+
+    if workers > 1:
+        if not config.database().startswith(("postgresql://", "postgres://")):
+            announce("note: several workers share one SQLite file; PostgreSQL is meant for that")
+        token = config.admin_token or secrets.token_urlsafe(24)
+        os.environ.update({"STEREOFX_STUDY_DIR": str(config.study_dir), "STEREOFX_STUDY_DB": config.database(),
+                           "STEREOFX_ADMIN_TOKEN": token})
+        create_app(ServerConfig(study_dir=config.study_dir, db_url=config.database(), admin_token=token,
+                                web_dist=config.web_dist))  # validate once, report errors before forking
+        announce(f"study server on http://{host}:{port}/ ({workers} workers); admin token: {token}")
+        uvicorn.run("study.server:app_from_env", factory=True, host=host, port=port, workers=workers,
+                    access_log=False, log_level="warning")
+        return
+    app = create_app(config)
+    announce(f"study server on http://{host}:{port}/ ; database {config.database().split('://')[0]}; "
+             f"admin token: {app.state.admin_token}")
+    uvicorn.run(app, host=host, port=port, access_log=False, log_level="warning", timeout_graceful_shutdown=5)
