@@ -1,0 +1,194 @@
+"""Point-spread kernels of the (possibly shaped, possibly vignetted) aperture for bokeh.
+
+:class:`ApertureModel` turns an aperture spec and a swirl strength into per-pixel
+kernels: ``dense(coc_px, x, y)`` is the exact kernel for one source pixel (used by the
+reference implementation), :meth:`ApertureModel.bank` the quantised kernels the fast
+path uses, stored as sparse **horizontal derivatives** so a scatter costs the number
+of kernel edges per row, not its area (SPEC §5; any kernel works, a kernel whose rows
+are single intervals costs about four entries per row).
+
+Swirl / cat's eye (5.37–5.38): at image point ``p`` the working aperture is the main
+aperture ∩ a secondary disc ``secondary_scale`` times larger, shifted along the radial
+direction from the image centre ``O`` by ``d_block = Δ·tan θ``,
+``tan θ = ‖pO‖·(1/f − 1/D_focus)``: linear in ``‖pO‖`` for a given focus. We write it
+as ``offset(p) = swirl · ‖pO‖ / ‖corner − O‖`` in units of the main aperture's
+diameter, so ``swirl`` is the shift at the frame's corner (0 = off, 0.3 a vintage lens,
+≥ 1 extreme). The kernel's scale is that of the unvignetted aperture (mean-transmission
+rule on the main texture) and it is normalised to carry the pixel's energy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import aperture as ap
+from ..errors import StereofxError
+
+__all__ = ["ApertureModel", "coc_level", "level_coc", "KernelBank"]
+
+_BASE = 192      # texture resolution for the main aperture
+_SWIRL_BASE = 96  # texture resolution for cat-eye variants
+_STEP_SMALL = 0.125  # CoC quantisation below _SMALL_MAX px
+_SMALL_MAX = 4.0
+_RATIO = 1.02    # geometric CoC quantisation above (2 % steps)
+_N_SMALL = int(round(_SMALL_MAX / _STEP_SMALL))
+
+
+def coc_level(coc_px) -> np.ndarray:
+    """Quantisation level of a CoC diameter (0.125 px steps up to 4 px, then 2 % steps)."""
+    c = np.asarray(coc_px, dtype=np.float64)
+    small = np.rint(c / _STEP_SMALL)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        big = _N_SMALL + np.rint(np.log(np.maximum(c, _SMALL_MAX) / _SMALL_MAX) / math.log(_RATIO))
+    return np.where(c <= _SMALL_MAX, small, big).astype(np.int32)
+
+
+def level_coc(level) -> np.ndarray:
+    """Inverse of :func:`coc_level`: the CoC diameter a level stands for."""
+    lv = np.asarray(level, dtype=np.float64)
+    return np.where(lv <= _N_SMALL, lv * _STEP_SMALL, _SMALL_MAX * _RATIO ** (lv - _N_SMALL))
+
+
+class ApertureModel:
+    """The working aperture at every pixel of an ``(height, width)`` frame.
+
+    Parameters
+    ----------
+    aperture : str or array
+        A spec for :func:`reference.aperture.get_aperture`.
+    shape : (height, width)
+    swirl : float ≥ 0
+        Cat's-eye shift at the frame corner in aperture diameters (see module doc).
+    secondary_scale : float > 1
+        ``φ(A2)/φ(A)``.
+    n_angles, n_offsets : int
+        Quantisation of the swirl geometry for the fast path.
+    """
+
+    def __init__(self, aperture="circle", shape=(1, 1), *, swirl: float = 0.0, secondary_scale: float = 1.25,
+                 n_angles: int = 48, n_offsets: int = 12):
+        self.spec = aperture
+        self.height, self.width = int(shape[0]), int(shape[1])
+        self.swirl = float(swirl)
+        if not (np.isfinite(self.swirl) and self.swirl >= 0):
+            raise StereofxError(f"swirl must be ≥ 0, got {swirl!r}")
+        self.secondary_scale = float(secondary_scale)
+        if not (np.isfinite(self.secondary_scale) and self.secondary_scale > 0):
+            raise StereofxError(f"secondary_scale must be > 0, got {secondary_scale!r}")
+        self.texture = ap.get_aperture(aperture, _BASE)
+        if float(self.texture.max()) <= 0:
+            raise StereofxError(f"aperture {aperture!r} passes no light")
+        self.mean = ap.mean_transmission(self.texture)
+        self.is_circle = isinstance(aperture, str) and aperture.strip().lower() == "circle"
+        self.n_angles = int(n_angles)
+        self.n_offsets = int(n_offsets)
+        self._swirl_tex = ap.get_aperture(aperture, _SWIRL_BASE) if self.swirl > 0 else None
+        self._cat_cache: dict = {}
+
+    # -- geometry ---------------------------------------------------------------
+    def swirl_geometry(self, x, y):
+        """Per-pixel (offset in aperture diameters, unit direction dx, dy) of the cat's eye."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        cx, cy = (self.width - 1) / 2.0, (self.height - 1) / 2.0
+        rx, ry = x - cx, y - cy
+        corner = max(math.hypot(cx, cy), 1e-9)
+        r = np.hypot(rx, ry)
+        off = self.swirl * r / corner
+        safe = np.where(r > 0, r, 1.0)
+        return off, np.where(r > 0, rx / safe, 1.0), np.where(r > 0, ry / safe, 0.0)
+
+    def dense(self, coc_px: float, x: float = 0.0, y: float = 0.0) -> np.ndarray:
+        """Exact (unquantised) kernel ``(k, k)`` summing to 1 for a source at pixel ``(x, y)``."""
+        if self.swirl <= 0:
+            return ap.scale_to_coc(self.texture, coc_px)
+        off, dx, dy = self.swirl_geometry(x, y)
+        tex = ap.cat_eye(self.texture, float(off), direction=(float(dx), float(dy)), secondary_scale=self.secondary_scale)
+        if float(tex.max()) <= 0:
+            tex = self.texture
+        return _scale(tex, coc_px, self.mean)
+
+    # -- fast path -----------------------------------------------------------------
+    def keys(self, coc_px, x, y) -> np.ndarray:
+        """Integer kernel key per pixel: CoC level, and the quantised swirl geometry."""
+        level = coc_level(coc_px).astype(np.int64)
+        if self.swirl <= 0:
+            return level
+        off, dx, dy = self.swirl_geometry(x, y)
+        ang = np.mod(np.rint(np.arctan2(dy, dx) / (2 * math.pi) * self.n_angles), self.n_angles).astype(np.int64)
+        oq = np.clip(np.rint(off / self.swirl * (self.n_offsets - 1)), 0, self.n_offsets - 1).astype(np.int64)
+        # Tiny kernels look the same whatever the swirl: share them.
+        tiny = level <= 8
+        ang = np.where(tiny, 0, ang)
+        oq = np.where(tiny, 0, oq)
+        return (level * self.n_angles + ang) * self.n_offsets + oq
+
+    def kernel_for_key(self, key: int) -> np.ndarray:
+        if self.swirl <= 0:
+            return ap.scale_to_coc(self.texture, float(level_coc(key)))
+        oq = key % self.n_offsets
+        ang = (key // self.n_offsets) % self.n_angles
+        level = key // (self.n_offsets * self.n_angles)
+        phi = float(level_coc(level))
+        if level <= 8 or oq == 0:
+            return _scale(self._swirl_tex, phi, self.mean)
+        tex = self._cat_cache.get((ang, oq))
+        if tex is None:
+            off = self.swirl * oq / (self.n_offsets - 1)
+            a = 2 * math.pi * ang / self.n_angles
+            tex = ap.cat_eye(self._swirl_tex, off, direction=(math.cos(a), math.sin(a)),
+                             secondary_scale=self.secondary_scale)
+            if float(tex.max()) <= 0:
+                tex = self._swirl_tex
+            self._cat_cache[(ang, oq)] = tex
+        return _scale(tex, phi, self.mean)
+
+    def bank(self, keys) -> "KernelBank":
+        """Sparse-derivative kernels for the given unique keys."""
+        return KernelBank(self, np.unique(np.asarray(keys, dtype=np.int64)))
+
+
+def _scale(tex, coc_px, mean):
+    """scale_to_coc with the width set by the *main* aperture's mean transmission."""
+    t = np.asarray(tex, dtype=np.float32)
+    own = ap.mean_transmission(t)
+    if own <= 0:
+        return ap.scale_to_coc(t, coc_px)
+    # scale_to_coc uses the texture's own mean; rescale φ so the width matches the main aperture's.
+    return ap.scale_to_coc(t, float(coc_px) * math.sqrt(own / mean))
+
+
+class KernelBank:
+    """Kernels as sparse horizontal derivatives: ``entries[start[i]:start[i+1]]`` for kernel ``i``.
+
+    For kernel ``K`` (rows ``dy``, columns ``dx``, centred) the entries are the non-zero
+    ``K[dy, dx] − K[dy, dx − 1]``; a prefix sum along each row restores ``K``.
+    """
+
+    def __init__(self, model: ApertureModel, keys: np.ndarray):
+        self.keys = keys
+        dys, dxs, vals, starts, halves = [], [], [], [0], []
+        for key in keys:
+            k = model.kernel_for_key(int(key)).astype(np.float64)
+            n = k.shape[0]
+            half = n // 2
+            d = np.zeros((n, n + 1))
+            d[:, :n] = k
+            d[:, 1:] -= k
+            r, c = np.nonzero(np.abs(d) > 1e-12)
+            dys.append((r - half).astype(np.int32))
+            dxs.append((c - half).astype(np.int32))
+            vals.append(d[r, c])
+            starts.append(starts[-1] + r.size)
+            halves.append(half)
+        self.dy = np.concatenate(dys) if dys else np.zeros(0, np.int32)
+        self.dx = np.concatenate(dxs) if dxs else np.zeros(0, np.int32)
+        self.val = np.concatenate(vals) if vals else np.zeros(0)
+        self.start = np.asarray(starts, dtype=np.int64)
+        self.half = np.asarray(halves, dtype=np.int32)
+
+    def index(self, keys) -> np.ndarray:
+        """Kernel index for each key."""
+        return np.searchsorted(self.keys, np.asarray(keys, dtype=np.int64)).astype(np.int32)
