@@ -1,0 +1,66 @@
+"""numba kernels for the fog renderer.
+
+The transmittance ``exp(−ρ·g·T·M)`` is computed with numpy's SIMD ``exp`` (several times
+faster than numba's scalar ``expf``); the arc and the mix are then one fused parallel
+pass over the image here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(inline="always")
+def _arc(tv, lut, n, n1):
+    f = min(max(tv, np.float32(0.0)), np.float32(1.0)) * n1
+    i = min(int(f), n - 2)
+    fr = f - np.float32(i)
+    return lut[i] + fr * (lut[i + 1] - lut[i])
+
+
+@njit(parallel=True, cache=True)
+def mix_kernel(image, blur, tau, lut, use_lut, air, omega, out):
+    """``out = C + τ̂·(I − C)``, ``C = (air + ω·blur)/(1 + ω)``, ``τ̂ = lut(τ)`` or ``τ``.
+
+    ``blur`` is not read when ``omega == 0``, ``lut`` (the arc sampled evenly on
+    ``[0, 1]``, linearly interpolated) only with ``use_lut``.
+    """
+    h, w = tau.shape
+    inv = np.float32(1.0 / (1.0 + omega))
+    a0 = np.float32(air[0] / (1.0 + omega))
+    a1 = np.float32(air[1] / (1.0 + omega))
+    a2 = np.float32(air[2] / (1.0 + omega))
+    wb = np.float32(omega) * inv
+    use_blur = omega != 0
+    n = lut.shape[0]
+    n1 = np.float32(n - 1)
+    for y in prange(h):
+        for x in range(w):
+            t = tau[y, x]
+            if use_lut:
+                t = _arc(t, lut, n, n1)
+            if use_blur:
+                c0 = a0 + wb * blur[y, x, 0]
+                c1 = a1 + wb * blur[y, x, 1]
+                c2 = a2 + wb * blur[y, x, 2]
+            else:
+                c0 = a0
+                c1 = a1
+                c2 = a2
+            out[y, x, 0] = c0 + t * (image[y, x, 0] - c0)
+            out[y, x, 1] = c1 + t * (image[y, x, 1] - c1)
+            out[y, x, 2] = c2 + t * (image[y, x, 2] - c2)
+    return out
+
+
+@njit(parallel=True, cache=True)
+def arc_kernel(tau, lut):
+    """Apply the arc LUT to ``tau`` in place."""
+    h, w = tau.shape
+    n = lut.shape[0]
+    n1 = np.float32(n - 1)
+    for y in prange(h):
+        for x in range(w):
+            tau[y, x] = _arc(tau[y, x], lut, n, n1)
+    return tau

@@ -1,0 +1,408 @@
+"""Depth-aware fog (thesis §4.4, SPEC §3): the homogeneous and heterogeneous models and a prepared renderer.
+
+The model, per pixel ``p`` (thesis (4.6)–(4.11))::
+
+    L(p)     = τ̂(p)·I(p) + (1 − τ̂(p))·C_fog(p)
+    C_fog(p) = (C_air + ω·(G_σ ⋆ I)(p)) / (1 + ω)
+    τ̂(p)     = f_α(τ_h(p)),   τ_h(p) = exp(−ρ · g(p) · T(p) · M(p))
+
+with ``ρ = density_per_m``, ``T`` a texture map, ``M`` a painted mask (both in
+``[0, 1]``, default 1), ``f_α`` the Bézier tone arc (:class:`~reference.fog.arc.BezierArc`,
+default the identity) and ``g`` the path length through the fog:
+
+* ``distance="ray"`` (default, physically right): the distance from the camera centre to
+  the surface along the pixel's ray, ``g = z·sqrt(1 + ((x−cx)/f)² + ((y−cy)/f)²)``;
+* ``distance="z"`` (the thesis): the z-depth ``D(p)`` itself (4.7);
+* with ``height_fog`` the effective length of the closed-form integral through an
+  exponential height fog (:mod:`reference.fog.height`).
+
+Sky (``depth = +inf``): ``τ = 0``, pure fog colour, unless ``sky_distance_m`` gives the
+horizon a finite distance (or a climbing ray leaves a height fog).
+
+Scale without a calibration (``camera=None``): the depth is taken as relative and
+divided by its median over the finite pixels, so one unit is the scene's median depth
+and ``density_per_m`` reads "per median scene depth" — ``density_per_m=1`` makes
+``τ = e⁻¹ ≈ 0.37`` at the median depth, whatever the units of the relative depth were.
+There is no field of view either, so ``"ray"`` equals ``"z"``; height fog then uses a
+nominal camera (focal length = the longer image side, :meth:`StereoCamera.relative`)
+and heights in the same relative units.
+
+Linear light by default: the image, air colour and output are linear RGB (DESIGN
+convention 1). ``gamma_space=True`` reproduces the thesis' maths on sRGB-encoded
+values: the image is encoded, blurred and mixed with the encoded air colour, and the
+result decoded back to linear (so the *same* air colour looks the same in both modes;
+only the mixing differs).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..camera import StereoCamera
+from ..errors import StereofxError
+from ..validation import as_image, as_mask, positive, size_text
+from .arc import BezierArc
+from .height import HeightFog, effective_length
+
+__all__ = ["fog", "FogRenderer", "DEFAULTS", "path_length", "default_sigma"]
+
+#: Defaults of the fog parameters (the CLI uses them too).
+DEFAULTS = {"density_per_m": 0.1, "air": (0.8, 0.8, 0.8), "omega": 0.3, "lut_size": 4096}
+
+_DISTANCES = ("ray", "z")
+
+
+def default_sigma(shape) -> float:
+    """Default blur for ``C_fog``: 2 % of the longer image side (px)."""
+    return max(1.0, 0.02 * max(shape[0], shape[1]))
+
+
+def _as_depth(depth, shape) -> np.ndarray:
+    d = np.asarray(depth)
+    if d.ndim == 3 and d.shape[2] == 1:
+        d = d[..., 0]
+    if d.ndim != 2:
+        raise StereofxError(f"depth must have shape (M, N), got {d.shape}")
+    if not np.issubdtype(d.dtype, np.number):
+        raise StereofxError(f"depth must be numeric, got dtype {d.dtype}")
+    if d.shape != tuple(shape[:2]):
+        raise StereofxError(f"depth is {size_text(d.shape)} but the image is {size_text(shape)}")
+    d = np.asarray(d, dtype=np.float32)
+    nan = int(np.isnan(d).sum())
+    if nan:
+        raise StereofxError(f"depth has {nan} invalid (NaN) pixels; fog needs a dense depth — refine the disparity "
+                            "first (e.g. --refine)")
+    bad = int((d <= 0).sum())
+    if bad:
+        raise StereofxError(f"depth must be > 0 (metres, +inf for sky), got {bad} pixels ≤ 0 (min {float(d.min()):g})")
+    return d
+
+
+def _as_map(value, name: str, shape) -> np.ndarray:
+    """Texture/mask → float32 ``(M, N)`` in ``[0, 1]`` (RGB maps are averaged)."""
+    a = np.asarray(value)
+    if a.dtype == np.float32 and a.shape == tuple(shape[:2]) and a.flags.c_contiguous and a.size:
+        lo, hi = float(a.min()), float(a.max())  # NaN fails both tests and takes the checking path below
+        if 0.0 <= lo and hi <= 1.0:
+            return a  # fast path for the interactive editor: already a valid map (read only, never modified)
+    if a.ndim == 3 and a.shape[2] in (3, 4):
+        a = np.mean([as_mask(a[..., c], name) for c in range(3)], axis=0)
+    m = as_mask(a, name, shape=shape)
+    return np.ascontiguousarray(m, dtype=np.float32)
+
+
+def _as_arc(arc):
+    if arc is None or isinstance(arc, BezierArc):
+        return arc
+    if isinstance(arc, dict):
+        return BezierArc.from_dict(arc)
+    try:
+        return BezierArc.from_flat(list(np.asarray(arc, dtype=np.float64).ravel()))
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, StereofxError):
+            raise
+        raise StereofxError(f"arc must be a BezierArc, a dict or 8 numbers, got {arc!r}") from None
+
+
+def _as_height_fog(height_fog):
+    if height_fog is None or isinstance(height_fog, HeightFog):
+        return height_fog
+    if isinstance(height_fog, dict):
+        return HeightFog.from_dict(height_fog)
+    raise StereofxError(f"height_fog must be a HeightFog, a dict or None, got {type(height_fog).__name__}")
+
+
+def _as_air(air) -> np.ndarray:
+    try:
+        a = np.asarray(air, dtype=np.float64).ravel()
+    except (TypeError, ValueError):
+        raise StereofxError(f"air must be an RGB triple, got {air!r}") from None
+    if a.size == 1:
+        a = np.repeat(a, 3)
+    if a.size != 3 or not np.isfinite(a).all() or (a < 0).any():
+        raise StereofxError(f"air must be three finite linear RGB values ≥ 0, got {air!r}")
+    return a
+
+
+def path_length(depth, *, camera: StereoCamera | None = None, distance: str = "ray",
+                sky_distance_m: float = np.inf) -> tuple[np.ndarray, float]:
+    """Path length through the fog per pixel and the unit it is in.
+
+    Parameters
+    ----------
+    depth : (M, N) array
+        z-depth in metres (``+inf`` sky), or relative depth when ``camera`` is None.
+    camera : StereoCamera, optional
+        Calibration. Without it the depth is relative (see the module docstring).
+    distance : {"ray", "z"}
+        Along each pixel's ray (physically right) or the z-depth (thesis (4.7)).
+    sky_distance_m : float
+        Distance given to infinite-depth pixels (in the units of ``depth``); ``inf`` keeps
+        the sky at infinity (pure fog colour).
+
+    Returns
+    -------
+    length : (M, N) float32
+        In metres with a camera, in units of the median depth without one.
+    scale : float
+        The length of one unit of ``length`` in the units of ``depth`` (1 with a camera).
+    """
+    if distance not in _DISTANCES:
+        raise StereofxError(f"distance must be one of {', '.join(_DISTANCES)}, got {distance!r}")
+    sky = float(sky_distance_m)
+    if not (sky > 0):
+        raise StereofxError(f"sky_distance_m must be > 0 (inf for a sky at infinity), got {sky_distance_m!r}")
+    d = np.asarray(depth, dtype=np.float32)
+    inf = np.isinf(d)
+    if camera is None:
+        finite = d[~inf]
+        scale = float(np.median(finite)) if finite.size else 1.0
+        length = d / np.float32(scale)
+        if np.isfinite(sky):
+            length = np.where(inf, np.float32(sky / scale), length)
+        return np.ascontiguousarray(length, dtype=np.float32), scale
+    if (camera.height, camera.width) != d.shape:
+        raise StereofxError(f"camera is for {camera.width}×{camera.height} images but depth is {size_text(d.shape)}")
+    if distance == "ray":
+        length = camera.ray_distance(d)
+    else:
+        length = d.copy()
+    if np.isfinite(sky):
+        length = np.where(inf, np.float32(sky), length)
+    return np.ascontiguousarray(length, dtype=np.float32), 1.0
+
+
+class FogRenderer:
+    """Prepare once, re-render fog for any parameters fast (the interactive editor's engine).
+
+    Preparation validates the image and depth and computes the path lengths; blurred
+    images (one per ``sigma_px``) and height-fog lengths (one per :class:`HeightFog`) are
+    computed on first use and cached. :meth:`render` is then one fused parallel pass
+    (numba) over the image: about 10 float operations per pixel.
+
+    Parameters
+    ----------
+    image : (M, N, 3) array
+        Linear RGB, ≥ 0.
+    depth : (M, N) array
+        z-depth in metres, ``+inf`` for the sky; relative depth when ``camera`` is None.
+        Must be dense (no NaN).
+    camera : StereoCamera, optional
+    sigma_px : float, optional
+        Default blur of ``C_fog`` (:func:`default_sigma` if omitted).
+    distance, sky_distance_m, gamma_space
+        Defaults for :meth:`render` (see :func:`fog`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> r = FogRenderer(np.full((4, 5, 3), 0.5, np.float32), np.full((4, 5), 2.0, np.float32))
+    >>> out = r.render(density_per_m=0.0)
+    >>> bool(np.array_equal(out, r.image))
+    True
+    """
+
+    def __init__(self, image, depth, *, camera: StereoCamera | None = None, sigma_px: float | None = None,
+                 distance: str = "ray", sky_distance_m: float = np.inf, gamma_space: bool = False):
+        self.image = as_image(image, "image")
+        self.depth = _as_depth(depth, self.image.shape)
+        if camera is not None and not isinstance(camera, StereoCamera):
+            raise StereofxError(f"camera must be a StereoCamera or None, got {type(camera).__name__}")
+        self.camera = camera
+        self.sigma_px = default_sigma(self.image.shape) if sigma_px is None else positive(sigma_px, "sigma_px")
+        self.distance = distance
+        self.sky_distance_m = sky_distance_m
+        self.gamma_space = bool(gamma_space)
+        self._lengths: dict = {}
+        self._blurs: dict = {}
+        self._encoded = None
+        self._tau_buf = None
+        self._capped_cache: dict = {}
+        self.length(distance=distance, sky_distance_m=sky_distance_m)  # validates and warms the cache
+
+    # -- prepared quantities --------------------------------------------------------
+    def length(self, *, distance: str | None = None, sky_distance_m: float | None = None,
+               height_fog: HeightFog | dict | None = None) -> np.ndarray:
+        """The (effective) path length ``g`` per pixel, cached; see :func:`path_length`."""
+        distance = self.distance if distance is None else distance
+        sky = self.sky_distance_m if sky_distance_m is None else sky_distance_m
+        hf = _as_height_fog(height_fog)
+        key = (distance, float(sky), hf)
+        if key not in self._lengths:
+            base_key = (distance, float(sky), None)
+            if base_key not in self._lengths:
+                self._lengths[base_key] = path_length(self.depth, camera=self.camera, distance=distance,
+                                                      sky_distance_m=sky)
+            base, scale = self._lengths[base_key]
+            if hf is not None:
+                cam = self.camera or StereoCamera.relative(self.image.shape[1], self.image.shape[0])
+                g = np.ascontiguousarray(effective_length(base, cam, hf))
+                self._lengths[key] = (g, scale)
+        return self._lengths[key][0]
+
+    @property
+    def scale(self) -> float:
+        """Units of ``depth`` per unit of length (1 with a camera; the median depth without)."""
+        return self._lengths[(self.distance, float(self.sky_distance_m), None)][1]
+
+    def blurred(self, sigma_px: float | None = None, *, gamma_space: bool | None = None) -> np.ndarray:
+        """``G_σ ⋆ I`` (in the encoded domain with ``gamma_space``), cached per σ."""
+        import cv2
+
+        sigma = self.sigma_px if sigma_px is None else positive(sigma_px, "sigma_px")
+        gamma = self.gamma_space if gamma_space is None else bool(gamma_space)
+        key = (sigma, gamma)
+        if key not in self._blurs:
+            src = self._source(gamma)
+            self._blurs[key] = np.ascontiguousarray(
+                cv2.GaussianBlur(src, (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REFLECT_101),
+                dtype=np.float32)
+        return self._blurs[key]
+
+    def _source(self, gamma: bool) -> np.ndarray:
+        if not gamma:
+            return self.image
+        if self._encoded is None:
+            from ..color import linear_to_srgb
+
+            self._encoded = np.ascontiguousarray(linear_to_srgb(self.image))
+        return self._encoded
+
+    # -- rendering ------------------------------------------------------------------
+    _CAP = np.float32(3.0e38)  # lengths are capped so that 0·inf never occurs: ρ·T·M = 0 → τ = 1
+
+    def _tau(self, density_per_m, texture, mask, height_fog, distance, sky_distance_m, out=None):
+        """``exp(−ρ·g·T·M)`` (before the arc) into ``out`` (numpy's SIMD exp)."""
+        rho = positive(density_per_m, "density_per_m", allow_zero=True)
+        shape = self.image.shape
+        g = self._capped(distance, sky_distance_m, height_fog)
+        t = np.empty(shape[:2], np.float32) if out is None else out
+        np.multiply(g, np.float32(-rho), out=t)
+        if texture is not None:
+            t *= _as_map(texture, "texture", shape)
+        if mask is not None:
+            t *= _as_map(mask, "mask", shape)
+        np.exp(t, out=t)
+        return t
+
+    def _capped(self, distance, sky_distance_m, height_fog):
+        g = self.length(distance=distance, sky_distance_m=sky_distance_m, height_fog=height_fog)
+        key = id(g)
+        if self._capped_cache.get("key") != key:
+            self._capped_cache = {"key": key, "g": np.minimum(g, self._CAP), "ref": g}
+        return self._capped_cache["g"]
+
+    def transmittance(self, *, density_per_m: float = DEFAULTS["density_per_m"], texture=None, mask=None, arc=None,
+                      height_fog=None, distance: str | None = None, sky_distance_m: float | None = None,
+                      lut_size: int = DEFAULTS["lut_size"]) -> np.ndarray:
+        """``τ̂ = f_α(exp(−ρ·g·T·M))`` per pixel, float32 ``(M, N)`` in ``[0, 1]``."""
+        from ._kernels import arc_kernel
+
+        t = self._tau(density_per_m, texture, mask, height_fog, distance, sky_distance_m)
+        arc = _as_arc(arc)
+        if arc is not None and not arc.is_identity:
+            arc_kernel(t, arc.lut(lut_size))
+        return t
+
+    def render(self, *, density_per_m: float = DEFAULTS["density_per_m"], air=DEFAULTS["air"],
+               omega: float = DEFAULTS["omega"], sigma_px: float | None = None, texture=None, mask=None, arc=None,
+               height_fog=None, distance: str | None = None, sky_distance_m: float | None = None,
+               gamma_space: bool | None = None, lut_size: int = DEFAULTS["lut_size"], out=None) -> np.ndarray:
+        """Render fog with these parameters (see :func:`fog`); returns linear RGB ``(M, N, 3)`` float32.
+
+        ``out`` may be a float32 C-contiguous ``(M, N, 3)`` array to render into (no
+        allocation of the result; used by the interactive editor). ``None`` for
+        ``sigma_px``, ``distance``, ``sky_distance_m`` and ``gamma_space`` means the
+        renderer's defaults. Only a new ``sigma_px`` (a blur) or a new ``height_fog``
+        (its lengths) costs more than one pass; both are cached afterwards.
+        """
+        from ._kernels import mix_kernel
+
+        shape = self.image.shape
+        if out is not None and not (isinstance(out, np.ndarray) and out.shape == shape and out.dtype == np.float32
+                                    and out.flags.c_contiguous):
+            raise StereofxError(f"out must be a C-contiguous float32 array of shape {shape}")
+        air_lin = _as_air(air)
+        om = positive(omega, "omega", allow_zero=True)
+        arc = _as_arc(arc)
+        use_lut = arc is not None and not arc.is_identity
+        lut = arc.lut(lut_size) if use_lut else np.zeros(2, np.float32)
+        gamma = self.gamma_space if gamma_space is None else bool(gamma_space)
+        if self._tau_buf is None:
+            self._tau_buf = np.empty(shape[:2], np.float32)
+        t = self._tau(density_per_m, texture, mask, height_fog, distance, sky_distance_m, out=self._tau_buf)
+        if gamma:
+            from ..color import linear_to_srgb
+
+            air_v = linear_to_srgb(air_lin.astype(np.float32)).astype(np.float64)
+        else:
+            air_v = air_lin
+        src = self._source(gamma)
+        blur = self.blurred(sigma_px, gamma_space=gamma) if om > 0 else np.zeros((1, 1, 3), np.float32)
+        if out is None:
+            out = np.empty(shape, np.float32)
+        mix_kernel(src, blur, t, lut, use_lut, air_v, om, out)
+        if gamma:
+            from ..color import srgb_to_linear
+
+            out[...] = srgb_to_linear(out)
+        return out
+
+
+def fog(image, depth, *, camera: StereoCamera | None = None, density_per_m: float = DEFAULTS["density_per_m"],
+        air=DEFAULTS["air"], omega: float = DEFAULTS["omega"], sigma_px: float | None = None, texture=None, mask=None,
+        arc=None, height_fog=None, distance: str = "ray", sky_distance_m: float = np.inf,
+        gamma_space: bool = False) -> np.ndarray:
+    """Depth-aware fog on a photo (thesis (4.6)–(4.11), SPEC §3).
+
+    Parameters
+    ----------
+    image : (M, N, 3) array
+        Linear RGB, ≥ 0 (HDR allowed).
+    depth : (M, N) array
+        Dense z-depth in metres, ``+inf`` for the sky. With ``camera=None`` any relative
+        depth: it is divided by its median (module docstring).
+    camera : StereoCamera, optional
+        Calibration: makes distances metric and enables ``distance="ray"``.
+    density_per_m : float
+        Optical density ρ ≥ 0 (extinction per metre; per median depth without a camera).
+        0 returns the image unchanged.
+    air : (3,) floats
+        ``C_air``, linear RGB (also in gamma mode, where it is encoded before mixing).
+    omega : float
+        ω ≥ 0: weight of the blurred image in the fog colour (4.8). 0 gives a uniform
+        fog of colour ``air``.
+    sigma_px : float, optional
+        Standard deviation of the Gaussian ``G_σ`` in pixels (default
+        :func:`default_sigma`).
+    texture : (M, N) or (M, N, 3) array, optional
+        ``T`` in ``[0, 1]`` (integers are scaled; RGB is averaged).
+    mask : (M, N) array, optional
+        ``M`` in ``[0, 1]``, e.g. from :func:`reference.fog.paint_mask`.
+    arc : BezierArc, dict or 8 numbers, optional
+        The tone arc ``f_α`` (identity if omitted).
+    height_fog : HeightFog or dict, optional
+        Exponential height fog instead of a homogeneous medium.
+    distance : {"ray", "z"}
+        Path length along the ray (default) or the thesis' z-depth.
+    sky_distance_m : float
+        Distance given to the sky (``depth = inf``); ``inf`` = pure fog colour.
+    gamma_space : bool
+        Reproduce the thesis' maths on sRGB-encoded values.
+
+    Returns
+    -------
+    (M, N, 3) float32, linear RGB.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> img = np.zeros((2, 2, 3), np.float32)
+    >>> out = fog(img, np.full((2, 2), np.inf, np.float32), air=(1, 1, 1), omega=0)
+    >>> float(out.min())  # the sky is pure fog colour
+    1.0
+    """
+    r = FogRenderer(image, depth, camera=camera, sigma_px=sigma_px, distance=distance, sky_distance_m=sky_distance_m,
+                    gamma_space=gamma_space)
+    return r.render(density_per_m=density_per_m, air=air, omega=omega, texture=texture, mask=mask, arc=arc,
+                    height_fog=height_fog)
