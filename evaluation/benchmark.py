@@ -416,6 +416,28 @@ def _effect_rows(base, scene, disp, effects, cdir, tag, seed) -> list[dict]:
 
 
 # ----------------------------------------------------------------------------- running
+class quiet_inner:
+    """Silence the progress bars of the stages called inside a run (bars already open keep
+    reporting): the runner's own bar is the one progress display."""
+
+    def __enter__(self):
+        from reference import progress as _p
+
+        self._saved = (_p._quiet_override, os.environ.get("STEREOFX_QUIET"))
+        _p._quiet_override = True
+        return self
+
+    def __exit__(self, *exc):
+        from reference import progress as _p
+
+        _p._quiet_override = self._saved[0]
+        if self._saved[1] is None:
+            os.environ.pop("STEREOFX_QUIET", None)
+        else:
+            os.environ["STEREOFX_QUIET"] = self._saved[1]
+        return False
+
+
 def _client(scheduler: str | None, workers: int):
     import logging
 
@@ -483,31 +505,37 @@ def run_benchmark(data, *, out, matchers=None, refiners=None, effects=None, sche
     rows: list[dict] = []
     with progress(len(scenes) * len(mnames) + n_eval, "bench") as bar:
         if workers == 0 and not scheduler:
-            for ref in scenes:
-                for m in mnames:
-                    raw = match_task(ref, m, str(cache))
-                    bar.update(note=f"{ref.name} {m}")
-                    for r in rnames:
-                        rows += evaluate_task(ref, m, r, raw, enames, str(cache), seed)
-                        bar.update(note=f"{ref.name} {m} {r}")
+            with quiet_inner():
+                _run_serial(scenes, mnames, rnames, enames, cache, seed, rows, bar)
         else:
             from distributed import as_completed
 
             client, cluster = _client(scheduler, workers)
             try:
-                futs = []
+                futs, what = [], {}
                 for ref in scenes:
                     for m in mnames:
                         fm = client.submit(match_task, ref, m, str(cache), key=f"match-{ref.key}-{m}", pure=False)
                         futs.append(fm)
                         for r in rnames:
-                            futs.append(client.submit(evaluate_task, ref, m, r, fm, enames, str(cache), seed,
-                                                      key=f"eval-{ref.key}-{m}-{r}", pure=False))
+                            fe = client.submit(evaluate_task, ref, m, r, fm, enames, str(cache), seed,
+                                               key=f"eval-{ref.key}-{m}-{r}", pure=False)
+                            futs.append(fe)
+                            what[fe.key] = (ref, m, r)
                 for fut in as_completed(futs):
-                    res = fut.result()
+                    try:
+                        res = fut.result()
+                    except Exception as exc:  # a worker died (crash, memory): record it, go on
+                        res = None
+                        if fut.key in what:
+                            ref, m, r = what[fut.key]
+                            status, note = _fail_note(exc)
+                            rows.append(_row(kind="disparity", dataset=ref.dataset, scene=ref.name, matcher=m,
+                                             refiner=r, metric="error", status="error",
+                                             note=f"task failed on the worker: {note}"))
                     if isinstance(res, list):
                         rows += res
-                    bar.update(note=str(fut.key)[:60])
+                    bar.update(note=f"{fut.key}"[:60])
             finally:
                 client.close()
                 if cluster is not None:
@@ -518,6 +546,16 @@ def run_benchmark(data, *, out, matchers=None, refiners=None, effects=None, sche
                                   "effects": list(enames), "seed": seed, "scale": scale,
                                   "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     return df
+
+
+def _run_serial(scenes, mnames, rnames, enames, cache, seed, rows, bar):
+    for ref in scenes:
+        for m in mnames:
+            raw = match_task(ref, m, str(cache))
+            bar.update(note=f"{ref.name} {m}")
+            for r in rnames:
+                rows += evaluate_task(ref, m, r, raw, enames, str(cache), seed)
+                bar.update(note=f"{ref.name} {m} {r}")
 
 
 def _frame(rows):
