@@ -1,0 +1,328 @@
+"""Mitsuba passes: scene conversion, radiance renders through our own camera model, GT rays.
+
+All camera rays are generated here (pinhole, thin lens with a circular or textured
+aperture, optional secondary stop for cat-eye vignetting) and handed to the Mitsuba
+integrator's ``sample``; pixel values are box-filtered means over ``spp`` jittered rays,
+reduced in numpy (deterministic for a seed). A plain :func:`mitsuba.render` of the same
+scene (:func:`render_plain`) is kept for cross-checks and the benchmark baseline.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from reference.errors import StereofxError
+
+from .rig import Rig
+from .variants import choose_variant
+
+__all__ = ["MitsubaScene", "load_scene", "render_view", "render_plain", "cast_rays", "Lens", "aperture_samples"]
+
+
+def _mi():
+    choose_variant()
+    import drjit as dr
+    import mitsuba as mi
+
+    return mi, dr
+
+
+# ----------------------------------------------------------------------------- conversion
+def _texture(mi, value):
+    if isinstance(value, np.ndarray):
+        return {"type": "bitmap", "bitmap": mi.Bitmap(np.ascontiguousarray(value, dtype=np.float32)),
+                "raw": True, "filter_type": "bilinear", "wrap_mode": "repeat"}
+    return {"type": "rgb", "value": [float(c) for c in value]}
+
+
+def _bsdf(mi, material):
+    kind = material.get("type", "diffuse")
+    if kind != "diffuse":
+        raise StereofxError(f"unknown material type {kind!r} (only 'diffuse')")
+    refl = material["texture"] if "texture" in material else material.get("color", (0.5, 0.5, 0.5))
+    return {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": _texture(mi, refl)}}
+
+
+def _mesh(mi, dr, shape, props_extra):
+    V, F, UV = shape["vertices"], shape["faces"], shape.get("uv")
+    props = mi.Properties()
+    for k, v in props_extra.items():
+        props[k] = v
+    m = mi.Mesh(shape["name"], len(V), len(F), props, has_vertex_texcoords=UV is not None)
+    p = mi.traverse(m)
+    p["vertex_positions"] = dr.ravel(mi.Point3f(np.ascontiguousarray(V.T, dtype=np.float32)))
+    p["faces"] = dr.ravel(mi.Vector3u(np.ascontiguousarray(F.T, dtype=np.uint32)))
+    if UV is not None:
+        p["vertex_texcoords"] = dr.ravel(mi.Point2f(np.ascontiguousarray(UV.T, dtype=np.float32)))
+    p.update()
+    return m
+
+
+def _fog_medium(mi, fog: dict):
+    """Homogeneous (``height_falloff_per_m == 0``) or height-varying medium for ``fog``."""
+    sigma = float(fog["density_per_m"])
+    albedo = float(fog.get("albedo", 0.8))
+    falloff = float(fog.get("height_falloff_per_m", 0.0))
+    if falloff <= 0:
+        return mi.load_dict({"type": "homogeneous", "sigma_t": sigma, "albedo": albedo, "sample_emitters": True})
+    lo, hi = np.asarray(fog["box"], np.float64)
+    heights, density = height_profile(fog)
+    grid = np.repeat(np.repeat(density[:, None, None, None], 2, axis=1), 2, axis=2).astype(np.float32)
+    to_world = mi.ScalarTransform4f().translate(lo.tolist()).scale((hi - lo).tolist())
+    vol = {"type": "gridvolume", "grid": mi.VolumeGrid(grid), "filter_type": "trilinear", "to_world": to_world}
+    return mi.load_dict({"type": "heterogeneous", "sigma_t": vol, "scale": sigma, "albedo": albedo,
+                         "sample_emitters": True})
+
+
+GRID_Z = 256
+
+
+def height_profile(fog: dict, n: int = GRID_Z):
+    """Node heights (voxel centres, m) and relative density of the height-varying fog grid.
+
+    Density relative to ``density_per_m`` is ``exp(−falloff·(h − fog_base_height_m))``
+    (as :class:`reference.fog.HeightFog` has it); the medium's grid stores it at ``n`` voxel centres
+    ``zmin + (k + ½)·(zmax − zmin)/n`` with trilinear interpolation (clamped beyond the
+    end nodes), exactly what :func:`synth.references.optical_depth` integrates.
+    """
+    lo, hi = np.asarray(fog["box"], np.float64)
+    h = lo[2] + (np.arange(n) + 0.5) / n * (hi[2] - lo[2])
+    base = float(fog.get("fog_base_height_m", 0.0))
+    fall = float(fog.get("height_falloff_per_m", 0.0))
+    return h, np.exp(-fall * (h - base))
+
+
+@dataclass
+class MitsubaScene:
+    """A loaded Mitsuba scene with what the passes need."""
+
+    desc: dict
+    rig: Rig
+    scene: object
+    medium: object = None
+    fog: dict | None = None
+    shape_index: dict = field(default_factory=dict)  # shape name -> pointer id
+    variant: str = ""
+
+
+def load_scene(desc: dict, *, fog: dict | None = None, integrator: str | None = None, max_depth: int = 6,
+               emitters_only: bool = False) -> MitsubaScene:
+    """Turn a scene description into a Mitsuba scene.
+
+    Parameters
+    ----------
+    desc : dict
+        From :func:`synth.scenes.build_scene`.
+    fog : dict, optional
+        Fog parameters (``density_per_m``, ``albedo``, ``height_falloff_per_m``,
+        ``fog_base_height_m``, ``box``); the medium fills ``box`` (a null-BSDF cube with the
+        medium inside) and the camera rays start in it (the "sensor carries the medium":
+        without that the fog would be silently ignored).
+    integrator : str
+        ``"path"`` (default without fog) or ``"volpath"`` (default with fog).
+    """
+    mi, dr = _mi()
+    rig = Rig(**desc["rig"])
+    d = {"type": "scene"}
+    env = desc.get("environment", (0, 0, 0))
+    if any(float(c) > 0 for c in env):
+        d["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": [float(c) for c in env]}}
+    sun = desc.get("sun")
+    if sun:
+        d["sun"] = {"type": "directional", "direction": [float(c) for c in sun["direction"]],
+                    "irradiance": {"type": "rgb", "value": [float(c) for c in sun["irradiance"]]}}
+    for s in desc["shapes"]:
+        extra = {}
+        em = s.get("emission")
+        if emitters_only and em is None:
+            continue
+        if em is not None:
+            extra["emitter"] = mi.load_dict({"type": "area", "radiance": _texture(mi, em)})
+        extra["bsdf"] = mi.load_dict(_bsdf(mi, s["material"]))
+        if s["kind"] == "mesh":
+            d[s["name"]] = _mesh(mi, dr, s, extra)
+        elif s["kind"] == "sphere":
+            sd = {"type": "sphere", "center": s["center"], "radius": s["radius"]}
+            sd.update(extra)
+            d[s["name"]] = sd
+        else:
+            raise StereofxError(f"shape {s['name']!r}: unknown kind {s['kind']!r}")
+    medium = None
+    if fog is not None:
+        medium = _fog_medium(mi, fog)
+        lo, hi = np.asarray(fog["box"], np.float64)
+        d["fogbox"] = {"type": "cube", "bsdf": {"type": "null"}, "interior": medium,
+                       "to_world": mi.ScalarTransform4f().translate(((lo + hi) / 2).tolist()).scale(((hi - lo) / 2).tolist())}
+    integ = integrator or ("volpath" if fog is not None else "path")
+    d["integrator"] = {"type": integ, "max_depth": int(max_depth)}
+    c = rig.centre(0)
+    sensor = {"type": "perspective", "fov": rig.fov_x_deg, "fov_axis": "x", "near_clip": 0.01,
+              "to_world": mi.ScalarTransform4f().look_at(origin=c.tolist(), target=(c + rig.forward).tolist(),
+                                                         up=rig.up.tolist()),
+              "film": {"type": "hdrfilm", "width": int(rig.width), "height": int(rig.height),
+                       "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+              "sampler": {"type": "independent", "sample_count": 4}}
+    if medium is not None:
+        sensor["medium"] = medium
+    d["sensor"] = sensor
+    scene = mi.load_dict(d)
+    index = {}
+    for sh in scene.shapes():
+        pid = dr.reinterpret_array(mi.UInt32, mi.ShapePtr(sh))
+        index[sh.id()] = int(np.asarray(pid)[0])
+    return MitsubaScene(desc=desc, rig=rig, scene=scene, medium=medium, fog=fog, shape_index=index,
+                        variant=mi.variant())
+
+
+# ----------------------------------------------------------------------------- lens
+@dataclass(frozen=True)
+class Lens:
+    """A thin lens for :func:`render_view`.
+
+    ``radius_m`` is the entrance-pupil radius, ``focus_m`` the focused z-distance.
+    ``samples`` is ``None`` for a circular aperture (exact disc sampling) or a ``(K, 2)``
+    table of points in the unit square ``[-1, 1]²`` drawn from an aperture texture (x
+    right, y down in the image). ``stop`` is ``(distance_m, radius_m)`` of a secondary stop
+    in front of the lens (cat-eye vignetting) or ``None``.
+    """
+
+    radius_m: float
+    focus_m: float
+    samples: np.ndarray | None = None
+    stop: tuple | None = None
+
+
+def aperture_samples(texture: np.ndarray, *, count: int = 65536, seed: int = 0) -> np.ndarray:
+    """Points distributed ∝ an aperture transmission texture ``(S, S)`` in ``[0, 1]``.
+
+    Returns ``(count, 2)`` float32 in ``[-1, 1]²``: column → x (right), row → y (down).
+    """
+    t = np.asarray(texture, np.float64)
+    if t.ndim != 2 or t.shape[0] != t.shape[1] or not np.isfinite(t).all() or t.min() < 0 or t.sum() <= 0:
+        raise StereofxError(f"aperture texture must be a square (S, S) array in [0, 1] with some light, got {t.shape}")
+    rng = np.random.default_rng(seed)
+    p = (t / t.sum()).ravel()
+    idx = rng.choice(p.size, size=count, p=p)
+    s = t.shape[0]
+    rows, cols = np.divmod(idx, s)
+    x = (cols + rng.random(count)) / s * 2 - 1
+    y = (rows + rng.random(count)) / s * 2 - 1
+    return np.stack([x, y], -1).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------- radiance
+def render_view(ms: MitsubaScene, view: int = 0, *, spp: int = 16, seed: int = 0, lens: Lens | None = None,
+                chunk: int = 1 << 20, progress=None) -> np.ndarray:
+    """Render the left (``view=0``) or right (``view=1``) camera image, linear radiance.
+
+    Rays: pixel jitter uniform over the pixel (box filter); with ``lens`` a lens point
+    uniform over the aperture and the ray through the in-focus point at ``lens.focus_m``;
+    rays blocked by the secondary stop carry zero. Same ``seed`` → identical image.
+
+    Returns
+    -------
+    ndarray float32 ``(M, N, 3)``
+    """
+    mi, dr = _mi()
+    rig = ms.rig
+    w, h = int(rig.width), int(rig.height)
+    spp = int(spp)
+    if spp < 1:
+        raise StereofxError(f"spp must be ≥ 1, got {spp}")
+    npix = w * h
+    per = max(1, min(spp, chunk // npix)) if npix < chunk else 1
+    rows_per = h if npix * per <= chunk or per > 1 else max(1, chunk // w)
+    acc = np.zeros((h * w, 3), np.float64)
+    c = rig.centre(view)
+    fwd, right, up = rig.forward, rig.right, rig.up
+    f = rig.focal_px
+    table = None
+    if lens is not None and lens.samples is not None:
+        table = mi.Point2f(np.ascontiguousarray(np.asarray(lens.samples, np.float32).T))
+    integ = ms.scene.integrator()
+    passes = []
+    done = 0
+    while done < spp:
+        k = min(per, spp - done)
+        for r0 in range(0, h, rows_per):
+            passes.append((done, k, r0, min(h, r0 + rows_per)))
+        done += k
+    for pi, (s0, k, r0, r1) in enumerate(passes):
+        n = (r1 - r0) * w * k
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(dr.opaque(mi.UInt32, (int(seed) * 1000003 + pi * 7919 + view * 104729) & 0x7FFFFFFF), n)
+        idx = dr.arange(mi.UInt32, n)
+        pix = idx // k
+        px = mi.Float(pix % w)
+        py = mi.Float(pix // w + r0)
+        jit = sampler.next_2d()
+        u = (px + jit.x - w / 2.0) / f
+        v = (py + jit.y - h / 2.0) / f
+        F = mi.Vector3f(*fwd.tolist())
+        R = mi.Vector3f(*right.tolist())
+        U = mi.Vector3f(*up.tolist())
+        C = mi.Point3f(*c.tolist())
+        d = F + R * u - U * v
+        weight = mi.Float(1.0)
+        if lens is None or lens.radius_m <= 0:
+            o = C
+            dirn = dr.normalize(d)
+        else:
+            if table is None:
+                lp = mi.warp.square_to_uniform_disk_concentric(sampler.next_2d())
+            else:
+                j = mi.UInt32(dr.minimum(sampler.next_1d() * len(lens.samples), len(lens.samples) - 1))
+                lp = dr.gather(mi.Point2f, table, j)
+            o = C + R * (lp.x * lens.radius_m) - U * (lp.y * lens.radius_m)
+            target = C + d * lens.focus_m
+            dirn = dr.normalize(target - o)
+            if lens.stop is not None:
+                dist, rad = lens.stop
+                q = o + dirn * (dist / dr.dot(dirn, F))
+                lat = (q - C) - F * dr.dot(q - C, F)
+                weight = dr.select(dr.squared_norm(lat) <= rad * rad, 1.0, 0.0)
+        ray = mi.RayDifferential3f(mi.Ray3f(o, dirn))
+        L, valid, _ = integ.sample(ms.scene, sampler, ray, ms.medium, weight > 0)
+        L = L * weight
+        arr = np.asarray(L, dtype=np.float64).T.reshape(-1, k, 3)
+        arr = np.nan_to_num(arr, nan=0.0, posinf=0.0, neginf=0.0)
+        acc[r0 * w: r1 * w] += arr.sum(axis=1)
+        if progress is not None:
+            progress.update(0)
+    img = (acc / spp).reshape(h, w, 3).astype(np.float32)
+    return np.maximum(img, 0.0)
+
+
+def render_plain(ms: MitsubaScene, *, spp: int = 16, seed: int = 0) -> np.ndarray:
+    """A plain :func:`mitsuba.render` of the left view through the scene's perspective sensor."""
+    mi, dr = _mi()
+    return np.maximum(np.asarray(mi.render(ms.scene, spp=int(spp), seed=int(seed)), dtype=np.float32)[..., :3], 0)
+
+
+# ----------------------------------------------------------------------------- GT rays
+def cast_rays(ms: MitsubaScene, origins: np.ndarray, directions: np.ndarray) -> dict:
+    """Intersect rays ``(n, 3)`` with the scene.
+
+    Returns a dict of numpy arrays: ``t`` (distance along the unit direction, ``inf`` on a
+    miss), ``p`` (hit points ``(n, 3)``), ``shape`` (pointer id, 0 on a miss), ``emitter``
+    (bool: hit an emitting shape), ``radiance`` (emitted radiance towards the ray, ``(n, 3)``).
+    """
+    mi, dr = _mi()
+    o = np.ascontiguousarray(np.broadcast_to(origins, directions.shape).T, dtype=np.float32)
+    dd = np.asarray(directions, np.float64)
+    dd = dd / np.linalg.norm(dd, axis=1, keepdims=True)
+    ray = mi.Ray3f(mi.Point3f(o), mi.Vector3f(np.ascontiguousarray(dd.T, dtype=np.float32)))
+    si = ms.scene.ray_intersect(ray)
+    valid = np.asarray(si.is_valid(), dtype=bool)
+    t = np.where(valid, np.asarray(si.t, np.float64), np.inf)
+    shape = np.where(valid, np.asarray(dr.reinterpret_array(mi.UInt32, si.shape)), 0)
+    em = si.emitter(ms.scene)
+    is_em = np.asarray(dr.neq(dr.reinterpret_array(mi.UInt32, em), 0) if hasattr(dr, "neq")
+                       else dr.reinterpret_array(mi.UInt32, em) != 0, dtype=bool) & valid
+    rad = np.asarray(em.eval(si, valid), np.float64).T
+    p = np.asarray(si.p, np.float64).T
+    return {"t": t, "p": p, "shape": shape, "emitter": is_em, "radiance": np.where(is_em[:, None], rad, 0.0),
+            "directions": dd}
