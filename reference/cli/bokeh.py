@@ -1,0 +1,125 @@
+"""Depth-aware bokeh (lens blur) from a stereo pair: thesis §5.4.
+
+Examples::
+
+    stereofx bokeh im0.png im1.png -o out.png --f-number 1.4 --scribbles scribbles0.png
+    stereofx bokeh im0.png im1.png -o out.png --f-number 2 --disparity disp0GT.pfm --focus-point 320,240 \\
+        --aperture blades:6 --swirl 0.4
+    stereofx bokeh im0.png im1.png -o base.png --f-number 2 --alpha alpha0.png --baseline depth-free
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import StereofxError
+
+DEFAULT_REFINE = "matting-layered"
+
+
+def add_arguments(parser) -> None:
+    from .common import add_output_argument, add_pair_arguments
+
+    add_pair_arguments(parser, default_refine=None)
+    add_output_argument(parser)
+    g = parser.add_argument_group("bokeh")
+    g.add_argument("--f-number", type=float, required=True, metavar="F", help="f-number: the blur strength (5.20)")
+    m = g.add_mutually_exclusive_group()
+    m.add_argument("--scribbles", metavar="PNG", help="matting strokes (255 object, 0 background, 128 unmarked)")
+    m.add_argument("--alpha", metavar="PNG", help="matte of the main object (8/16-bit)")
+    f = g.add_mutually_exclusive_group()
+    f.add_argument("--focus-depth", type=float, metavar="M", help="focus distance in metres")
+    f.add_argument("--focus-point", metavar="X,Y", help="pixel to focus on")
+    g.add_argument("--aperture", default="circle",
+                   help="circle | blades:N[:rotation_deg[:curvature]] | heart | star | drip | PATH (grayscale image)")
+    g.add_argument("--swirl", type=float, default=0.0, metavar="S", help="cat's-eye strength at the corners (0 off)")
+    g.add_argument("--sensor-width-mm", type=float, default=None, metavar="W", help="sensor width (default 36)")
+    lens = g.add_mutually_exclusive_group()
+    lens.add_argument("--focal-length-mm", type=float, default=None, metavar="F",
+                      help="actual focal length (default: the calibrated field of view)")
+    lens.add_argument("--equivalent-focal-length-mm", type=float, default=None, metavar="F",
+                      help="full-frame equivalent focal length")
+    g.add_argument("--no-highlights", action="store_true", help="do not restore clipped highlights")
+    g.add_argument("--highlight-strength", type=float, default=1.0, metavar="C", help="C_intensity of (5.32)")
+    g.add_argument("--occlusion", choices=("saturate", "thesis"), default="saturate", help="occlusion rule")
+    g.add_argument("--no-hidden", action="store_true", help="do not extend the background behind foreground edges")
+    g.add_argument("--gamma-space", action="store_true", help="blur sRGB-encoded values as the thesis did")
+    g.add_argument("--thesis-coc", action="store_true", help="the thesis' printed CoC formula (w_SS²)")
+    g.add_argument("--seed", type=int, default=0, help="seed for the highlight blur sizes")
+    g.add_argument("--tone", choices=("clip", "reinhard"), default="clip", help="tone mapping of the HDR result")
+    g.add_argument("--baseline", choices=("depth-free",), default=None,
+                   help="render the depth-free baseline of SPEC §7 instead (needs --alpha or --scribbles)")
+
+
+def _read_mask_for(path, shape, name):
+    from .. import io
+    from ..validation import as_mask, size_text
+
+    m = io.read_mask(path)
+    if m.shape != tuple(shape[:2]):
+        raise StereofxError(f"{name} {path} is {size_text(m.shape)} but LEFT is {size_text(shape)}")
+    return m, as_mask(m, name)
+
+
+def run(args) -> int:
+    from .. import io
+    from .. import aperture as ap
+    from ..refine import REFINERS
+    from ..validation import positive
+    from .common import check_output_path, load_pair, parse_floats, write_result
+
+    out_path = check_output_path(args.output)
+    positive(args.f_number, "--f-number")
+    if args.focus_depth is not None:
+        positive(args.focus_depth, "--focus-depth")
+    focus_point = parse_floats(args.focus_point, 2, "--focus-point") if args.focus_point else None
+    ap.get_aperture(args.aperture, 16)  # fail early on a bad spec
+    if args.swirl < 0 or not np.isfinite(args.swirl):
+        raise StereofxError(f"--swirl must be ≥ 0, got {args.swirl}")
+    if args.baseline and not (args.alpha or args.scribbles):
+        raise StereofxError("--baseline depth-free needs the main object: give --alpha or --scribbles")
+
+    left_shape = io.read_image(args.left).shape
+    scribbles = alpha = None
+    refine_options = {}
+    if args.scribbles:
+        scribbles, _ = _read_mask_for(args.scribbles, left_shape, "--scribbles")
+        if scribbles.dtype != np.uint8:
+            scribbles = (scribbles // 257).astype(np.uint8)
+        refine_options["scribbles"] = scribbles
+    if args.alpha:
+        _, alpha = _read_mask_for(args.alpha, left_shape, "--alpha")
+        refine_options["alpha"] = alpha
+    if args.refine is None:
+        args.refine = DEFAULT_REFINE if (DEFAULT_REFINE in REFINERS and refine_options) else "joint-bilateral"
+    pair = load_pair(args, refine_options=refine_options)
+    result = pair.result
+    if scribbles is not None and alpha is None:
+        from ..refine.matting import closed_form_matte
+
+        alpha = closed_form_matte(pair.left, scribbles)
+
+    from ..bokeh import focus_depth, lens_from_camera, render_bokeh, signed_coc_px
+
+    lens_kw = dict(focal_length_mm=args.focal_length_mm, equivalent_focal_length_mm=args.equivalent_focal_length_mm,
+                   sensor_width_mm=args.sensor_width_mm)
+    if args.baseline:
+        from ..baselines.bokeh import baseline
+
+        f_real, _, w_ss = lens_from_camera(result.camera, pair.left.shape[1], **lens_kw)
+        d_focus = focus_depth(result.depth, focus_depth_m=args.focus_depth, focus_point=focus_point, alpha=alpha)
+        coc = np.abs(signed_coc_px(result.depth, f_number=args.f_number, focus_depth_m=d_focus,
+                                   width_px=pair.left.shape[1], focal_length_mm=f_real, sensor_width_mm=w_ss,
+                                   thesis_form=args.thesis_coc))
+        bg = (alpha < 0.5) & np.isfinite(coc)
+        phi = float(np.median(coc[bg])) if bg.any() else 0.0
+        image = baseline(pair.left, method=args.baseline, alpha=alpha, coc_px=phi, aperture=args.aperture)
+    else:
+        image = render_bokeh(pair.left, result.depth, f_number=args.f_number, focus_depth_m=args.focus_depth,
+                             focus_point=focus_point, alpha=alpha, camera=result.camera, aperture=args.aperture,
+                             swirl=args.swirl, highlights=not args.no_highlights,
+                             highlight_strength=args.highlight_strength, disparity=result.disparity, seed=args.seed,
+                             occlusion=args.occlusion, hidden=not args.no_hidden, gamma_space=args.gamma_space,
+                             thesis_form=args.thesis_coc, **lens_kw).image
+    write_result(out_path, image, tone=args.tone)
+    return 0
