@@ -359,7 +359,7 @@ class PostgresStorage(Storage):
         self._lock = threading.Lock()
         self._all: list[Any] = []
         try:
-            self._release(self._connect())
+            self._pool.put(self._connect())
         except psycopg.OperationalError as exc:
             raise StereofxError(f"cannot connect to PostgreSQL at {_redact(url)}: {str(exc).strip()}") from None
 
