@@ -268,7 +268,10 @@ async function main() {
           `<button type="button" class="sfx-choice" data-side="${i === 0 ? "left" : "right"}">` +
           `<img src="${escapeHtml(choice)}" alt="photo ${i === 0 ? "A" : "B"}"></button>`,
         data: { sfx_index: t.index },
-        on_start: () => { jsPsych.progressBar.progress = t.index / state.n_trials; },
+        on_start: () => {
+          jsPsych.progressBar.progress = t.index / state.n_trials;
+          window.__stereofx.current = t.index;
+        },
         on_finish: (d) => {
           queue.push({ index: t.index, side: d.response === 0 ? "left" : "right", rt_ms: d.rt });
           jsPsych.progressBar.progress = Math.min(1, (t.index + 1) / state.n_trials);
