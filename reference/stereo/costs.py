@@ -19,7 +19,8 @@ beyond) and takes Hamming distances with a compiled popcount.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 from ..errors import StereofxError
 from ..validation import as_image, check_same_size
@@ -130,28 +131,41 @@ def _window_sums(gl, gr, dmax, ry, rx, kind):
 
 
 # ----------------------------------------------------------------------------- census (compiled)
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=True)
 def _census_bits(gp, mean, ry, rx, nwords):
     m, n = mean.shape
     out = np.zeros((m, n, nwords), np.uint64)
     for y in prange(m):
-        for x in range(n):
-            mu = mean[y, x]
-            bit = 0
-            for i in range(2 * ry + 1):
-                for j in range(2 * rx + 1):
-                    if gp[y + i, x + j] > mu:
-                        out[y, x, bit >> 6] |= np.uint64(1) << np.uint64(bit & 63)
-                    bit += 1
+        acc = np.zeros(n, np.uint64)
+        mrow = mean[y]
+        k = 0
+        word = 0
+        for i in range(2 * ry + 1):
+            row = gp[y + i]
+            for j in range(2 * rx + 1):
+                sh = np.uint64(k)
+                for x in range(n):  # vectorised over x
+                    acc[x] |= np.uint64(row[x + j] > mrow[x]) << sh
+                k += 1
+                if k == 64:
+                    out[y, :, word] = acc
+                    acc[:] = 0
+                    k = 0
+                    word += 1
+        if k > 0:
+            out[y, :, word] = acc
     return out
 
 
-@njit(cache=True, inline="always")
-def _popcount64(v):
-    v = v - ((v >> np.uint64(1)) & np.uint64(0x5555555555555555))
-    v = (v & np.uint64(0x3333333333333333)) + ((v >> np.uint64(2)) & np.uint64(0x3333333333333333))
-    v = (v + (v >> np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
-    return (v * np.uint64(0x0101010101010101)) >> np.uint64(56)
+@intrinsic
+def _ctpop(typingctx, v):
+    """LLVM's ``ctpop`` (a single POPCNT instruction where the CPU has it)."""
+    sig = types.uint64(types.uint64)
+
+    def codegen(context, builder, signature, args):
+        return builder.ctpop(args[0])
+
+    return sig, codegen
 
 
 @njit(cache=True, parallel=True)
@@ -162,8 +176,8 @@ def _hamming_volume(cl, cr, dmax, out):
             for d in range(min(dmax, x) + 1):
                 s = np.uint64(0)
                 for w in range(nw):
-                    s += _popcount64(cl[y, x, w] ^ cr[y, x - d, w])
-                out[y, x, d] = np.float32(s)
+                    s += _ctpop(cl[y, x, w] ^ cr[y, x - d, w])
+                out[y, x, d] = s
     return out
 
 
@@ -185,6 +199,8 @@ def census_transform(gray, *, radius=(3, 4)) -> np.ndarray:
     g = np.asarray(gray, dtype=np.float32)
     gp = _pad(g, ry, rx)
     mean = _box(gp, ry, rx) / float((2 * ry + 1) * (2 * rx + 1))
+    # Compare in float32 (images are float32): the mean rounded to float32 decides ties the same way.
+    gp, mean = gp.astype(np.float32), mean.astype(np.float32)
     nwords = ((2 * ry + 1) * (2 * rx + 1) + 63) // 64
     return _census_bits(gp, mean, ry, rx, nwords)
 
@@ -219,6 +235,16 @@ def census(left, right, *, max_disparity, radius=None) -> np.ndarray:
     r = window_radius(radius, "census")
     cl, cr = census_transform(gl, radius=r), census_transform(gr, radius=r)
     out = np.full((gl.shape[0], gl.shape[1], dmax + 1), np.nan, np.float32)
+    return _hamming_volume(cl, cr, dmax, out)
+
+
+def census_u16(left, right, *, max_disparity, radius=None) -> np.ndarray:
+    """Census costs as a uint16 ``(M, N, D)`` volume for the compiled SGM; where ``x − d < 0``
+    the cost is the window size (the largest possible), not NaN."""
+    gl, gr, dmax = _check_pair(left, right, max_disparity)
+    ry, rx = window_radius(radius, "census")
+    cl, cr = census_transform(gl, radius=(ry, rx)), census_transform(gr, radius=(ry, rx))
+    out = np.full((gl.shape[0], gl.shape[1], dmax + 1), (2 * ry + 1) * (2 * rx + 1), np.uint16)
     return _hamming_volume(cl, cr, dmax, out)
 
 

@@ -24,134 +24,194 @@ import numpy as np
 from numba import njit, prange
 
 from ..errors import StereofxError
+from .subpixel import fit_offset
 
 __all__ = ["aggregate", "DIRECTIONS", "winner_take_all", "right_disparity"]
 
 #: (dy, dx) scanline directions: the first 4 for ``paths=4``, all 8 for ``paths=8``.
 DIRECTIONS = np.array([(0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)], np.int64)
 
-_BIG = np.float32(1e30)
+_BIG = 16000  # sentinel "cost" outside the label range; L_r never exceeds Cmax + P2 < _BIG
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _start(cost_row, cur, s, w):
+    nd = cost_row.shape[0]
+    mn = np.int16(_BIG)
+    for d in range(nd):
+        v = np.int16(cost_row[d])
+        cur[d + 1] = v
+        mn = min(mn, v)
+        s[d] = np.uint16(s[d] + np.uint16(w) * np.uint16(v))
+    return mn
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _step(cost_row, lp, lmin, c1, pen2, cur, s, w):
+    """One SGM recursion step (Hirschmüller 2008 eq. 13); ``lp`` has sentinels at 0 and D+1.
+
+    All in int16 so the loop over ``d`` vectorises at full SIMD width."""
+    nd = cost_row.shape[0]
+    c1_ = np.int16(c1)
+    base = np.int16(lmin)
+    jump = np.int16(lmin + pen2)
+    mn = np.int16(_BIG)
+    for d in range(nd):
+        a = min(min(lp[d + 1], np.int16(min(lp[d], lp[d + 2]) + c1_)), jump)
+        v = np.int16(np.int16(cost_row[d]) + np.int16(a - base))
+        cur[d + 1] = v
+        mn = min(mn, v)
+        s[d] = np.uint16(s[d] + np.uint16(w) * np.uint16(v))
+    return mn
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _penalty(g0, g1, c1, p2, edge):
+    """(3.24) jump penalty: ``p2·edge / max(|ΔI|·255, edge)``, never below ``c1``."""
+    diff = abs(g0 - g1) * np.float32(255.0)
+    p = np.int32(p2 * edge / max(diff, edge) + np.float32(0.5))
+    return max(p, c1)
 
 
 @njit(cache=True, fastmath=True)
-def _path(cost, gray, dy, dx, c1, p2, edge, weight, out):
-    """Aggregate one direction and add ``weight · L_r`` to ``out``. NaN costs must be replaced beforehand."""
+def _sweep(cost, gray, sign, diag, c1, p2, edge, wh, wv, wd, out):
+    """One pass over the rows (top-down for ``sign=1``, bottom-up for ``-1``) aggregating the
+    horizontal path along ``sign``, the vertical path and (``diag``) both diagonals that
+    arrive from the previous row; writes their weighted sum to ``out``."""
     m, n, nd = cost.shape
-    prev = np.empty((n, nd), np.float32)
-    cur = np.empty((n, nd), np.float32)
-    prev_min = np.empty(n, np.float32)
-    cur_min = np.empty(n, np.float32)
-    ys0, ys1, ysd = (0, m, 1) if dy >= 0 else (m - 1, -1, -1)
-    xs0, xs1, xsd = (0, n, 1) if dx >= 0 else (n - 1, -1, -1)
-    for y in range(ys0, ys1, ysd):
-        for x in range(xs0, xs1, xsd):
-            py, px = y - dy, x - dx
-            inside = 0 <= py < m and 0 <= px < n
-            if not inside:
-                mn = _BIG
-                for d in range(nd):
-                    v = cost[y, x, d]
-                    cur[x, d] = v
-                    if v < mn:
-                        mn = v
-                cur_min[x] = mn
-                for d in range(nd):
-                    out[y, x, d] += weight * cur[x, d]
-                continue
-            if dy == 0:
-                lp = cur[px]
-                lmin = cur_min[px]
+    prev = np.full((3, n, nd + 2), _BIG, np.int16)
+    cur = np.full((3, n, nd + 2), _BIG, np.int16)
+    pmin = np.zeros((3, n), np.int16)
+    cmin = np.zeros((3, n), np.int16)
+    lh = np.full(nd + 2, _BIG, np.int16)
+    lh2 = np.full(nd + 2, _BIG, np.int16)
+    s = np.zeros(nd, np.uint16)
+    hmin = np.int16(0)
+    for yi in range(m):
+        y = yi if sign > 0 else m - 1 - yi
+        py = y - sign
+        for xi in range(n):
+            x = xi if sign > 0 else n - 1 - xi
+            c = cost[y, x]
+            g = gray[y, x]
+            s[:] = 0
+            if xi == 0:
+                hmin = _start(c, lh, s, wh)
             else:
-                lp = prev[px]
-                lmin = prev_min[px]
-            diff = abs(gray[y, x] - gray[py, px]) * 255.0
-            pen2 = p2 * edge / max(diff, edge)
-            if pen2 < c1:
-                pen2 = c1
-            jump = lmin + pen2
-            mn = _BIG
+                hmin = _step(c, lh, hmin, c1, _penalty(g, gray[y, x - sign], c1, p2, edge), lh2, s, wh)
+                lh, lh2 = lh2, lh
+            if yi == 0:
+                cmin[0, x] = _start(c, cur[0, x], s, wv)
+            else:
+                cmin[0, x] = _step(c, prev[0, x], pmin[0, x], c1, _penalty(g, gray[py, x], c1, p2, edge),
+                                   cur[0, x], s, wv)
+            if diag:
+                for k in range(1, 3):
+                    qx = x - sign if k == 1 else x + sign
+                    if yi == 0 or qx < 0 or qx >= n:
+                        cmin[k, x] = _start(c, cur[k, x], s, wd)
+                    else:
+                        cmin[k, x] = _step(c, prev[k, qx], pmin[k, qx], c1,
+                                           _penalty(g, gray[py, qx], c1, p2, edge), cur[k, x], s, wd)
+            o = out[y, x]
             for d in range(nd):
-                best = lp[d]
-                if d > 0:
-                    v = lp[d - 1] + c1
-                    if v < best:
-                        best = v
-                if d < nd - 1:
-                    v = lp[d + 1] + c1
-                    if v < best:
-                        best = v
-                if jump < best:
-                    best = jump
-                v = cost[y, x, d] + best - lmin
-                cur[x, d] = v
-                if v < mn:
-                    mn = v
-            cur_min[x] = mn
-            for d in range(nd):
-                out[y, x, d] += weight * cur[x, d]
-        if dy != 0:
-            prev, cur = cur, prev
-            prev_min, cur_min = cur_min, prev_min
+                o[d] = s[d]
+        prev, cur = cur, prev
+        pmin, cmin = cmin, pmin
     return out
 
 
 @njit(cache=True, parallel=True)
-def _aggregate(cost, gray, dirs, weights, c1, p2, edge, nthreads):
+def _aggregate2(cost, gray, diag, c1, p2, edge, wh, wv, wd):
     m, n, nd = cost.shape
-    bufs = np.zeros((nthreads, m, n, nd), np.float32)
-    for t in prange(nthreads):
-        for k in range(t, dirs.shape[0], nthreads):
-            _path(cost, gray, dirs[k, 0], dirs[k, 1], c1, p2, edge, weights[k], bufs[t])
-    total = bufs[0]
-    for t in range(1, nthreads):
-        total += bufs[t]
-    return total
+    out = np.empty((2, m, n, nd), np.uint16)
+    for t in prange(2):
+        _sweep(cost, gray, 1 if t == 0 else -1, diag, c1, p2, edge, wh, wv, wd, out[t])
+    return out
 
 
-def aggregate(cost, gray, *, paths: int = 8, c1: float = 8.0, p2: float = 96.0, edge_threshold: float = 8.0,
+def quantize_costs(cost, *, levels: int = 1023):
+    """Integer costs for the compiled aggregation: ``(uint16 volume, scale)``.
+
+    Integer-valued costs (census) keep their values (``scale = 1``); others are scaled so
+    the 99.5th percentile maps to ``levels`` and clipped. NaN (no match point) becomes the
+    largest cost.
+    """
+    c = np.asarray(cost, dtype=np.float32)
+    finite = np.isfinite(c)
+    sample = c[::3, ::3][finite[::3, ::3]]
+    if sample.size == 0:
+        return np.zeros(c.shape, np.uint16), 1.0
+    top = float(np.max(sample))
+    if np.array_equal(sample, np.round(sample)) and top <= levels:
+        scale = 1.0
+        worst = float(np.nanmax(c))
+    else:
+        ref = float(np.percentile(sample, 99.5)) or top or 1.0
+        scale = levels / ref
+        worst = float(levels)
+    q = np.where(finite, np.minimum(np.round(c * scale), levels), worst)
+    return q.astype(np.uint16), scale
+
+
+def _check_penalties(paths, c1, p2, edge_threshold, path_weights, cmax):
+    if paths not in (4, 8):
+        raise StereofxError(f"paths must be 4 or 8, got {paths!r}")
+    if not (np.isfinite(c1) and np.isfinite(p2) and 0 <= c1 <= p2):
+        raise StereofxError(f"penalties need 0 ≤ c1 ≤ p2, got c1={c1!r}, p2={p2!r}")
+    if not (np.isfinite(edge_threshold) and edge_threshold > 0):
+        raise StereofxError(f"edge_threshold must be > 0, got {edge_threshold!r}")
+    w = (1, 1, 1) if path_weights is None else tuple(path_weights)
+    if len(w) != 3 or any((not float(v).is_integer()) or v < 0 for v in w):
+        raise StereofxError(f"path_weights must be three non-negative integers (horizontal, vertical, diagonal), "
+                            f"got {path_weights!r}")
+    w = tuple(int(v) for v in w)
+    per_sweep = (w[0] + w[1] + (2 * w[2] if paths == 8 else 0)) * (cmax + p2)
+    if per_sweep >= 65535:
+        raise StereofxError(f"penalties/weights too large for 16-bit aggregation (c1={c1}, p2={p2}, weights={w})")
+    return w
+
+
+def _sweeps(qcost, gray, *, paths, c1, p2, edge_threshold, path_weights):
+    cmax = int(qcost.max()) if qcost.size else 0
+    w = _check_penalties(paths, c1, p2, edge_threshold, path_weights, cmax)
+    g = np.ascontiguousarray(gray, dtype=np.float32)
+    return _aggregate2(np.ascontiguousarray(qcost), g, paths == 8, np.int32(round(c1)), np.float32(p2),
+                       np.float32(edge_threshold), np.int32(w[0]), np.int32(w[1]), np.int32(w[2]))
+
+
+def aggregate(cost, gray, *, paths: int = 8, c1: float = 7.0, p2: float = 86.0, edge_threshold: float = 8.0,
               path_weights=None) -> np.ndarray:
     """SGM cost aggregation ``S(p, d) = Σ_r w_r L_r(p, d)`` (Hirschmüller 2008, eq. 13–14; penalty (3.24)).
 
     Parameters
     ----------
-    cost : (M, N, D) float32
-        Data cost (see :func:`reference.stereo.cost_volume`); NaN (no match point) is
-        replaced by the pixel's largest valid cost.
+    cost : (M, N, D) float
+        Data cost (see :func:`reference.stereo.cost_volume`); quantised to integers first
+        (:func:`quantize_costs`; census is exact), NaN becomes the largest cost.
     gray : (M, N) float32 in [0, 1]
         Base image the jump penalty adapts to.
     paths : {4, 8}
+        4: horizontal and vertical; 8: also both diagonals.
     c1, p2 : float
-        Penalties in cost units: ``c1`` for a 1-pixel step, ``p2`` for a larger jump in a
-        flat region (reduced as ``p2 · edge_threshold / |ΔI|`` across edges, never below ``c1``).
+        Penalties in the cost's units: ``c1`` for a 1-pixel step, ``p2`` for a larger jump
+        in a flat region (reduced as ``p2 · edge_threshold / |ΔI|`` across edges, never
+        below ``c1``). Rounded to integers after quantisation.
     edge_threshold : float
         Grey-level difference (0–255 scale) below which the full ``p2`` applies; > 0.
-    path_weights : sequence of float, optional
-        One weight per direction (``DIRECTIONS[:paths]``); default all 1.
+    path_weights : (int, int, int), optional
+        Weights of the horizontal, vertical and diagonal paths (default 1, 1, 1).
 
     Returns
     -------
     (M, N, D) float32
+        Aggregated cost in the quantised units (multiply by ``1/scale`` of
+        :func:`quantize_costs` for the input's units).
     """
-    if paths not in (4, 8):
-        raise StereofxError(f"paths must be 4 or 8, got {paths!r}")
-    if not (c1 >= 0 and p2 >= c1):
-        raise StereofxError(f"penalties need 0 ≤ c1 ≤ p2, got c1={c1!r}, p2={p2!r}")
-    if not edge_threshold > 0:
-        raise StereofxError(f"edge_threshold must be > 0, got {edge_threshold!r}")
-    c = np.array(cost, dtype=np.float32, copy=True)
-    bad = ~np.isfinite(c)
-    if bad.any():
-        with np.errstate(all="ignore"):
-            worst = np.nanmax(np.where(bad, -np.inf, c), axis=2, keepdims=True)
-        worst = np.where(np.isfinite(worst), worst, 0.0).astype(np.float32)
-        c = np.where(bad, worst, c)
-    c = np.ascontiguousarray(c)
-    w = np.ones(paths, np.float32) if path_weights is None else np.asarray(path_weights, np.float32)
-    if w.shape != (paths,) or not np.isfinite(w).all() or (w < 0).any():
-        raise StereofxError(f"path_weights must be {paths} non-negative numbers, got {path_weights!r}")
-    g = np.ascontiguousarray(gray, dtype=np.float32)
-    return _aggregate(c, g, DIRECTIONS[:paths].copy(), w, np.float32(c1), np.float32(p2), np.float32(edge_threshold),
-                      2 if paths > 1 else 1)
+    q, scale = quantize_costs(cost)
+    two = _sweeps(q, gray, paths=paths, c1=c1 * scale, p2=p2 * scale, edge_threshold=edge_threshold,
+                  path_weights=path_weights)
+    return (two[0].astype(np.float32) + two[1]) / np.float32(scale)
 
 
 @njit(cache=True, parallel=True)
@@ -217,62 +277,75 @@ def default_penalties(cost: str, radius) -> tuple[float, float]:
     return float("nan"), float("nan")
 
 
-def finish(volume, gray_left, *, max_disparity: int, subpixel: str = "parabola", lr_tolerance: float | None = 1.0,
-           uniqueness: float = 0.05, speckle_size: int | None = None, speckle_diff: float = 1.0,
-           offset=None) -> np.ndarray:
-    """Winner-take-all, checks and sub-pixel fit on an aggregated volume → disparity with NaN.
+@njit(cache=True, parallel=True)
+def _finish_kernel(two, ratio, mode, lr_tol, dmax):
+    """Sum the two sweeps, winner-take-all, uniqueness, sub-pixel fit and left–right check in one pass."""
+    _, m, n, nd = two.shape
+    out = np.full((m, n), np.nan, np.float32)
+    for y in prange(m):
+        rbest = np.full(n, 2**31 - 1, np.int64)
+        rdisp = np.full(n, -1, np.int64)
+        best = np.zeros(n, np.int64)
+        ok = np.zeros(n, np.bool_)
+        s = np.empty(nd, np.int64)
+        for x in range(n):
+            bv = np.int64(2**62)
+            b = 0
+            for d in range(nd):
+                v = np.int64(two[0, y, x, d]) + np.int64(two[1, y, x, d])
+                s[d] = v
+                if v < bv:
+                    bv = v
+                    b = d
+                xr = x - d
+                if xr >= 0 and v < rbest[xr]:
+                    rbest[xr] = v
+                    rdisp[xr] = d
+            second = np.int64(2**62)
+            for d in range(nd):
+                if (d < b - 1 or d > b + 1) and s[d] < second:
+                    second = s[d]
+            best[x] = b
+            ok[x] = not (ratio > 0 and second < 2**62 and bv >= (1.0 - ratio) * second)
+            if ok[x] and b <= dmax:
+                off = 0.0
+                if 0 < b < nd - 1:
+                    off = fit_offset(np.float64(s[b - 1]), np.float64(bv), np.float64(s[b + 1]), mode)
+                out[y, x] = b + off
+        if lr_tol >= 0:
+            for x in range(n):
+                xr = x - best[x]
+                if xr < 0 or rdisp[xr] < 0 or abs(rdisp[xr] - best[x]) > lr_tol:
+                    out[y, x] = np.nan
+        for x in range(n):
+            if not ok[x]:
+                out[y, x] = np.nan
+    return out
 
-    ``offset`` (int ``(M, N)``, optional) is added to the label index: for banded volumes
-    whose label ``k`` at pixel ``p`` means disparity ``offset[p] + k`` (iSGM).
+
+def finish(sweeps, *, max_disparity: int, subpixel: str = "parabola", lr_tolerance: float | None = 1.0,
+           uniqueness: float = 0.05, speckle_size: int | None = None, speckle_diff: float = 1.0) -> np.ndarray:
+    """Winner-take-all, checks and sub-pixel fit on the two aggregated sweeps → disparity with NaN.
+
+    ``sweeps`` is the ``(2, M, N, D)`` uint16 output of the aggregation (their sum is ``S``).
     """
-    from .checks import left_right_check, remove_speckles, uniqueness_mask
-    from .subpixel import refine_subpixel
+    from .checks import remove_speckles
+    from .subpixel import SUBPIXEL
 
-    best = winner_take_all(volume)
-    disp = refine_subpixel(volume, best, method=subpixel)
-    ok = uniqueness_mask(volume, best, ratio=uniqueness)
-    if offset is not None:
-        disp = disp + offset.astype(np.float32)
-    if lr_tolerance is not None:
-        if offset is None:
-            dr = right_disparity(volume).astype(np.float32)
-            dr[dr < 0] = np.nan
-        else:
-            dr = _banded_right(volume, offset)
-        dl_int = (best + (0 if offset is None else offset)).astype(np.float32)
-        ok &= left_right_check(dl_int, dr, tolerance=lr_tolerance)
-    disp[~ok] = np.nan
-    disp[(disp < 0) | (disp > max_disparity)] = np.nan
+    if subpixel not in SUBPIXEL:
+        raise StereofxError(f"unknown subpixel method {subpixel!r}; choose from {', '.join(SUBPIXEL)}")
+    if not (0 <= uniqueness < 1):
+        raise StereofxError(f"uniqueness ratio must be in [0, 1), got {uniqueness!r}")
+    if lr_tolerance is not None and not lr_tolerance >= 0:
+        raise StereofxError(f"lr_tolerance must be ≥ 0 or None, got {lr_tolerance!r}")
+    disp = _finish_kernel(sweeps, float(uniqueness), SUBPIXEL.index(subpixel),
+                          -1.0 if lr_tolerance is None else float(lr_tolerance), int(max_disparity))
     m, n = disp.shape
     if speckle_size is None:
         speckle_size = max(4, int(round(m * n / 2000)))
     if speckle_size:
-        disp = remove_speckles(disp, max_size=speckle_size, max_diff=speckle_diff)
-    return disp.astype(np.float32)
-
-
-@njit(cache=True, parallel=True)
-def _banded_right_impl(s, off, dmax):
-    m, n, nb = s.shape
-    out = np.full((m, n), np.nan, np.float32)
-    for y in prange(m):
-        bestv = np.full(n, np.float32(3e38))
-        for xl in range(n):
-            for k in range(nb):
-                d = off[y, xl] + k
-                xr = xl - d
-                if d < 0 or d > dmax or xr < 0:
-                    continue
-                v = s[y, xl, k]
-                if v < bestv[xr]:
-                    bestv[xr] = v
-                    out[y, xr] = d
-    return out
-
-
-def _banded_right(volume, offset):
-    return _banded_right_impl(np.ascontiguousarray(volume, np.float32), np.ascontiguousarray(offset, np.int64),
-                              int(offset.max() + volume.shape[2]))
+        disp = remove_speckles(disp, max_size=int(speckle_size), max_diff=speckle_diff)
+    return disp
 
 
 def sgm(left, right, *, cost: str = "census", max_disparity: int = 64, radius=None, paths: int = 8,
@@ -320,20 +393,42 @@ def sgm(left, right, *, cost: str = "census", max_disparity: int = 64, radius=No
     H. Hirschmüller, "Stereo processing by semiglobal matching and mutual information",
     IEEE TPAMI 30(2), 2008.
     """
-    from .costs import COSTS, to_gray, window_radius
+    from ..progress import progress
+    from .costs import to_gray
+
+    gl, gr = to_gray(left, "left image"), to_gray(right, "right image")
+    with progress(3, "sgm") as bar:
+        q, scale, dc1, dp2 = quantized_cost(gl, gr, cost=cost, max_disparity=max_disparity, radius=radius)
+        bar.update(note="cost")
+        c1 = dc1 if c1 is None else float(c1)
+        p2 = dp2 if p2 is None else float(p2)
+        two = _sweeps(q, gl, paths=paths, c1=c1 * scale, p2=max(p2, c1) * scale, edge_threshold=edge_threshold,
+                      path_weights=path_weights)
+        del q
+        bar.update(note="aggregation")
+        d = finish(two, max_disparity=int(max_disparity), subpixel=subpixel, lr_tolerance=lr_tolerance,
+                   uniqueness=uniqueness, speckle_size=speckle_size, speckle_diff=speckle_diff)
+        bar.update(note="checks")
+    return d
+
+
+def quantized_cost(gl, gr, *, cost: str, max_disparity: int, radius=None):
+    """Integer cost volume for the compiled aggregation and the default penalties in its units.
+
+    Returns ``(q, scale, c1, p2)``: ``q`` uint16 ``(M, N, D)``, ``scale`` the factor from
+    the cost's units to ``q``'s, and ``(c1, p2)`` in the cost's units.
+    """
+    from .costs import COSTS, census_u16, window_radius
 
     if cost not in COSTS:
         raise StereofxError(f"unknown cost {cost!r}; choose from {', '.join(sorted(COSTS))}")
-    gl, gr = to_gray(left, "left image"), to_gray(right, "right image")
     r = window_radius(radius, cost)
-    vol = COSTS[cost](gl, gr, max_disparity=max_disparity, radius=r)
     dc1, dp2 = default_penalties(cost, r)
+    if cost == "census":
+        return census_u16(gl, gr, max_disparity=max_disparity, radius=r), 1.0, dc1, dp2
+    vol = COSTS[cost](gl, gr, max_disparity=max_disparity, radius=r)
     if not np.isfinite(dc1):
-        scale = float(np.nanmedian(vol[::4, ::4])) or 1.0
-        dc1, dp2 = 0.1 * scale, 1.2 * scale
-    c1 = dc1 if c1 is None else float(c1)
-    p2 = dp2 if p2 is None else float(p2)
-    s = aggregate(vol, gl, paths=paths, c1=c1, p2=max(p2, c1), edge_threshold=edge_threshold, path_weights=path_weights)
-    del vol
-    return finish(s, gl, max_disparity=int(max_disparity), subpixel=subpixel, lr_tolerance=lr_tolerance,
-                  uniqueness=uniqueness, speckle_size=speckle_size, speckle_diff=speckle_diff)
+        med = float(np.nanmedian(vol[::4, ::4])) or 1.0
+        dc1, dp2 = 0.1 * med, 1.2 * med
+    q, scale = quantize_costs(vol)
+    return q, scale, dc1, dp2

@@ -16,9 +16,23 @@ from numba import njit, prange
 
 from ..errors import StereofxError
 
-__all__ = ["SUBPIXEL", "refine_subpixel"]
+__all__ = ["SUBPIXEL", "refine_subpixel", "fit_offset"]
 
 SUBPIXEL = ("parabola", "equiangular", "none")
+
+
+@njit(cache=True, inline="always")
+def fit_offset(c0, c1, c2, mode):
+    """Sub-pixel offset in ``[-0.5, 0.5]`` from costs at ``d−1, d, d+1`` (mode 0 parabola, 1 equiangular, 2 none)."""
+    if mode == 0:
+        den = c0 - 2.0 * c1 + c2
+        if den > 0:
+            return min(max(0.5 * (c0 - c2) / den, -0.5), 0.5)
+    elif mode == 1:
+        den = max(c0, c2) - c1
+        if den > 0:
+            return min(max(0.5 * (c0 - c2) / den, -0.5), 0.5)
+    return 0.0
 
 
 @njit(cache=True, parallel=True)
@@ -29,18 +43,9 @@ def _fit(s, best, mode):
         for x in range(n):
             b = best[y, x]
             out[y, x] = b
-            if b <= 0 or b >= nd - 1:
-                continue
-            c0, c1, c2 = s[y, x, b - 1], s[y, x, b], s[y, x, b + 1]
-            if mode == 0:
-                den = c0 - 2.0 * c1 + c2
-                if den > 0:
-                    out[y, x] = b + 0.5 * (c0 - c2) / den
-            else:
-                hi = max(c0, c2)
-                den = hi - c1
-                if den > 0:
-                    out[y, x] = b + 0.5 * (c0 - c2) / den
+            if 0 < b < nd - 1:
+                out[y, x] = b + fit_offset(np.float64(s[y, x, b - 1]), np.float64(s[y, x, b]),
+                                           np.float64(s[y, x, b + 1]), mode)
     return out
 
 
@@ -51,4 +56,4 @@ def refine_subpixel(volume, best, *, method: str = "parabola") -> np.ndarray:
     best = np.ascontiguousarray(best, dtype=np.int64)
     if method == "none":
         return best.astype(np.float32)
-    return _fit(np.ascontiguousarray(volume, dtype=np.float32), best, 0 if method == "parabola" else 1)
+    return _fit(np.ascontiguousarray(volume, dtype=np.float32), best, SUBPIXEL.index(method))
