@@ -164,3 +164,50 @@ class ServerProcess:
 
     def __exit__(self, *exc):
         self.stop()
+
+
+def simulate_responses(study, n_participants: int, *, preference: dict | None = None, seed: int = 0,
+                       side_bias: dict | None = None, fast: set | None = None, random_chooser: set | None = None):
+    """Simulated responses (server export format) of ``n_participants`` following their trial plans.
+
+    Parameters
+    ----------
+    study : Study or normalised manifest
+    preference : dict, optional
+        ``{condition: logit strength}`` (Bradley–Terry); default ``{"ours": 1.0}``, others 0.
+        Catch trials: the degraded image is always avoided, except by ``random_chooser``.
+    side_bias : dict, optional
+        ``{participant_number: probability of choosing left}`` (overrides preferences).
+    fast : set, optional
+        Participant numbers answering in ~200 ms instead of ~2 s.
+    random_chooser : set, optional
+        Participant numbers choosing at random (inconsistent across repeats).
+    """
+    import numpy as np
+
+    from study.design import trial_plan
+
+    pref = {"ours": 1.0} if preference is None else preference
+    side_bias, fast, random_chooser = side_bias or {}, fast or set(), random_chooser or set()
+    rng = np.random.default_rng(seed)
+    rows = []
+    for p in range(n_participants):
+        name = f"p{p:04d}"
+        u = rng.normal(0, 0.3)  # participant-specific tendency
+        for t in trial_plan(study, seed=1000 + p):
+            lc, rc = t["left"]["cond"], t["right"]["cond"]
+            if p in side_bias:
+                left = rng.random() < side_bias[p]
+            elif p in random_chooser:
+                left = rng.random() < 0.5
+            elif t["kind"] == "catch":
+                left = rc == "degraded"
+            else:
+                d = pref.get(lc, 0.0) - pref.get(rc, 0.0) + (u if lc in pref else -u if rc in pref else 0.0)
+                left = rng.random() < 1 / (1 + np.exp(-d))
+            rt = float(rng.lognormal(np.log(200 if p in fast else 2000), 0.3))
+            rows.append({"participant": name, "trial_index": t["index"], "part": t["part"], "item": t["item"],
+                         "kind": t["kind"], "left_cond": lc, "right_cond": rc,
+                         "chosen_side": "left" if left else "right", "chosen_cond": lc if left else rc,
+                         "rt_ms": rt, "received_at": ""})
+    return rows
