@@ -1,0 +1,447 @@
+"""Depth-aware star effect (thesis ch. 6, eqs. 6.6–6.8; SPEC §6).
+
+Every registered highlight (:mod:`reference.highlights`, 5.26–5.32) gets a star: a
+texture ``α`` scaled to edge length ``N_S = C_star · sqrt(V_S)`` (6.6), ``V_S`` the
+luminance recovered from the highlight's disparity, added in linear light with the
+highlight's recovered colour ``c_S``: ``I(p_S + p) = Ib(p_S + p) + α_S(p) · c_S`` (6.7).
+Optional variations merge seeded, slightly rotated copies (6.8):
+``α̂ = (α + Σ_k ω_k rot_θk(α)) / (1 + Σ_k ω_k)``. The sum is then clipped or tone-mapped.
+
+Textures (:func:`get_texture`)
+------------------------------
+- physical: any aperture spec of :func:`reference.aperture.get_aperture` —
+  ``"blades:N[:rotation_deg[:curvature]]"``, ``"circle"``, ``"heart"``, … — becomes its
+  spectral Fraunhofer pattern (:func:`reference.diffraction.star_texture`): ``blades:6``
+  gives 6 spikes, ``blades:7`` 14;
+- star-filter (cross-screen) textures ``"filter:4"``, ``"filter:6"``, ``"filter:8"`` (any
+  even count): thin straight rays, what a star filter in front of the lens makes;
+- non-realistic patterns (thesis Fig. 6.13): ``"sparkle"``, ``"snowflake"``, ``"halo"``,
+  ``"burst"``;
+- an image file (its stored values, brightest = 1) or an array.
+
+Deviations from the thesis (switches that reproduce it)
+-------------------------------------------------------
+- Light is added in linear RGB; ``gamma_space=True`` adds on sRGB-encoded values as the
+  thesis does.
+- A highlight without valid disparity falls back to the disparity around it and is
+  reported (``depth_source == "fallback"``); ``fallback="none"`` gives it no star
+  (thesis Fig. 6.14).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .errors import StereofxError
+from .validation import as_disparity, as_image, positive
+
+__all__ = ["star", "render_stars", "get_texture", "TEXTURES", "TONES", "tone_map", "star_size_px"]
+
+TONES = ("clip", "reinhard", "none")
+
+#: Default texture edge length (px, odd so the centre is a pixel).
+TEXTURE_SIZE = 255
+
+
+# ----------------------------------------------------------------------------- textures
+def _polar(n: int):
+    c = n // 2
+    yy, xx = np.mgrid[:n, :n].astype(np.float64)
+    dx, dy = xx - c, c - yy  # y up
+    return np.hypot(dx, dy) / (n / 2.0), np.arctan2(dy, dx)
+
+
+def _rays(n: int, angles_deg, lengths, *, width: float = 0.012, falloff: float = 1.6) -> np.ndarray:
+    """Thin rays from the centre: Gaussian cross-section (``width`` of the half-size),
+    tapering, intensity ``(1 − r/L)^falloff``."""
+    r, th = _polar(n)
+    out = np.zeros((n, n))
+    for ang, length in zip(angles_deg, lengths):
+        a = math.radians(ang)
+        along = r * np.cos(th - a)
+        across = r * np.sin(th - a)
+        t = np.clip(1.0 - along / length, 0.0, 1.0) * (along > 0)
+        w = width * (0.35 + 0.65 * t) + 1e-6
+        out = np.maximum(out, t**falloff * np.exp(-0.5 * (across / w) ** 2))
+    return out
+
+
+def _glow(n: int, radius: float = 0.08) -> np.ndarray:
+    r, _ = _polar(n)
+    return np.exp(-0.5 * (r / radius) ** 2)
+
+
+def star_filter(n: int, points: int = 4) -> np.ndarray:
+    """Cross-screen star-filter texture: ``points`` thin rays (``points/2`` lines), a soft core."""
+    if points < 2 or points % 2:
+        raise StereofxError(f"a star filter has an even number of points ≥ 2, got {points}")
+    angles = [90.0 + 360.0 * k / points for k in range(points)]
+    a = np.maximum(_rays(n, angles, [0.98] * points), _glow(n, 0.06))
+    return a
+
+
+def _sparkle(n: int) -> np.ndarray:
+    long = _rays(n, [90, 180, 270, 0], [0.98] * 4, width=0.014)
+    short = _rays(n, [45, 135, 225, 315], [0.45] * 4, width=0.010)
+    return np.maximum(np.maximum(long, 0.8 * short), _glow(n, 0.07))
+
+
+def _snowflake(n: int) -> np.ndarray:
+    out = _rays(n, [90 + 60 * k for k in range(6)], [0.95] * 6, width=0.010, falloff=1.0)
+    r, th = _polar(n)
+    c = n // 2
+    for k in range(6):
+        a = math.radians(90 + 60 * k)
+        for pos, ln in ((0.35, 0.25), (0.6, 0.18)):
+            # side branches at ±60° from the arm, starting at distance `pos` along it
+            ox, oy = pos * math.cos(a), pos * math.sin(a)
+            for side in (-60.0, 60.0):
+                b = a + math.radians(side)
+                dx = r * np.cos(th) - ox
+                dy = r * np.sin(th) - oy
+                along = dx * math.cos(b) + dy * math.sin(b)
+                across = -dx * math.sin(b) + dy * math.cos(b)
+                t = np.clip(1.0 - along / ln, 0.0, 1.0) * (along > 0)
+                out = np.maximum(out, 0.8 * t * np.exp(-0.5 * (across / 0.008) ** 2))
+    del c
+    return np.maximum(out, _glow(n, 0.06))
+
+
+def _halo(n: int) -> np.ndarray:
+    r, _ = _polar(n)
+    ring = 0.55 * np.exp(-0.5 * ((r - 0.55) / 0.025) ** 2)
+    return np.maximum(np.maximum(_rays(n, [90, 180, 270, 0], [0.98] * 4, width=0.008), ring), _glow(n, 0.08))
+
+
+def _burst(n: int) -> np.ndarray:
+    rng = np.random.default_rng(6)  # a fixed pattern, not per-call randomness
+    k = 24
+    angles = np.sort(rng.uniform(0, 360, k))
+    lengths = rng.uniform(0.35, 0.98, k)
+    return np.maximum(_rays(n, angles, lengths, width=0.007, falloff=1.2), _glow(n, 0.09))
+
+
+#: Non-physical named textures: name -> f(size) → (size, size) in [0, 1].
+TEXTURES = {
+    "sparkle": _sparkle,
+    "snowflake": _snowflake,
+    "halo": _halo,
+    "burst": _burst,
+}
+
+_VALID = ("blades:N[:rotation_deg[:curvature]] (physical), circle, heart, star, drip (physical pupils), "
+          "filter:4|6|8 (star filter), " + ", ".join(TEXTURES) + ", a PATH to an image, or an array")
+
+
+def _square(a: np.ndarray, size: int) -> np.ndarray:
+    import cv2
+
+    a = np.asarray(a, dtype=np.float32)
+    if a.ndim == 2:
+        a = np.repeat(a[..., None], 3, axis=2)
+    if a.ndim != 3 or a.shape[2] not in (3, 4):
+        raise StereofxError(f"a texture must be (N, N) or (N, N, 3), got shape {a.shape}")
+    a = a[..., :3]
+    if not np.isfinite(a).all() or a.min() < 0 or a.max() <= 0:
+        raise StereofxError("a texture must be finite, ≥ 0 and not all zero")
+    a = a / float(a.max())
+    s = max(a.shape[:2])
+    if a.shape[0] != a.shape[1]:
+        sq = np.zeros((s, s, 3), np.float32)
+        y0, x0 = (s - a.shape[0]) // 2, (s - a.shape[1]) // 2
+        sq[y0:y0 + a.shape[0], x0:x0 + a.shape[1]] = a
+        a = sq
+    if s != size:
+        a = cv2.resize(a, (size, size), interpolation=cv2.INTER_AREA if size < s else cv2.INTER_LINEAR)
+    return np.clip(a, 0.0, 1.0).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=16)
+def _named_texture(name: str, size: int) -> np.ndarray:
+    if name.startswith("filter:"):
+        try:
+            points = int(name.split(":", 1)[1])
+        except ValueError:
+            raise StereofxError(f"texture 'filter' needs 'filter:N' with an even N, got {name!r}") from None
+        return _square(star_filter(size, points), size)
+    return _square(TEXTURES[name](size), size)
+
+
+def get_texture(texture="blades:6", *, size: int = TEXTURE_SIZE) -> np.ndarray:
+    """Star texture ``α``: ``(size, size, 3)`` float32 in ``[0, 1]``, peak 1 at the centre.
+
+    Parameters
+    ----------
+    texture : str, Path or array
+        See the module docstring: an aperture spec (physical Fraunhofer pattern),
+        ``"filter:N"``, a name in :data:`TEXTURES`, an image path or an array (``(N, N)``
+        or ``(N, N, 3)``, scaled so its maximum is 1 and padded to a square).
+    size : int
+        Edge length (px); odd keeps the centre on a pixel.
+
+    >>> get_texture("filter:4", size=33).shape
+    (33, 33, 3)
+    """
+    try:
+        n = int(size)
+    except (TypeError, ValueError):
+        raise StereofxError(f"texture size must be an integer ≥ 9, got {size!r}") from None
+    if n < 9 or n != size:
+        raise StereofxError(f"texture size must be an integer ≥ 9, got {size!r}")
+    if isinstance(texture, np.ndarray):
+        return _square(texture, n)
+    if not isinstance(texture, (str, Path)):
+        raise StereofxError(f"texture must be a name, a path or an array, got {type(texture).__name__}")
+    text = str(texture).strip()
+    low = text.lower()
+    if low.startswith("filter:") or low in TEXTURES:
+        return _named_texture(low, n).copy()
+    p = Path(text)
+    if p.suffix and p.exists():
+        from . import io
+
+        return _square(io.read_image(p, linear=False), n)
+    from .diffraction import star_texture
+
+    try:
+        return star_texture(text, size=n)
+    except StereofxError as exc:
+        if "unknown aperture" in str(exc) or "does not exist" in str(exc):
+            what = "texture image" if p.suffix else "texture"
+            tail = "does not exist" if p.suffix else "is unknown"
+            raise StereofxError(f"{what} {text!r} {tail}; valid textures: {_VALID}") from None
+        raise
+
+
+# ----------------------------------------------------------------------------- rendering
+def star_size_px(luminance: float, c_star: float = 1.0) -> float:
+    """Texture edge length ``N_S = C_star · sqrt(V_S)`` (6.6), px."""
+    return float(c_star) * math.sqrt(max(float(luminance), 0.0))
+
+
+def _pyramid(tex: np.ndarray) -> list:
+    import cv2
+
+    levels = [tex]
+    while levels[-1].shape[0] > 12:
+        s = levels[-1].shape[0]
+        levels.append(cv2.resize(levels[-1], (s // 2, s // 2), interpolation=cv2.INTER_AREA))
+    return levels
+
+
+def render_stars(image, highlights, texture, *, c_star: float = 1.0, variations: int = 0, rng=None,
+                 max_rotation_deg: float = 10.0, gamma_space: bool = False, max_size_px: float | None = None) -> np.ndarray:
+    """Add one star per highlight (6.6–6.8); linear result, not clipped.
+
+    Parameters
+    ----------
+    image : (M, N, 3) float array
+        Linear RGB base image ``Ib``.
+    highlights : list of Highlight
+        With ``luminance`` set (:func:`reference.highlights.estimate_luminance`); those
+        with NaN or 0 luminance get no star.
+    texture : (T, T, 3) float array
+        From :func:`get_texture`, peak 1 at pixel ``T // 2`` (its geometric centre).
+    c_star : float
+        ``C_star`` of (6.6).
+    variations : int
+        Number ``K`` of rotated copies merged per star (6.8); rotations ``θ_k`` uniform
+        in ``±max_rotation_deg``, weights ``ω_k`` uniform in ``[0, 1]``, drawn from ``rng``
+        per highlight.
+    rng : numpy.random.Generator, optional
+        Default: seed 0.
+    gamma_space : bool
+        Add on sRGB-encoded values (the thesis' maths) and decode back.
+    max_size_px : float, optional
+        Cap on ``N_S`` (default: twice the image's larger side).
+
+    Returns
+    -------
+    (M, N, 3) float32 linear RGB.
+    """
+    import cv2
+
+    from .color import linear_to_srgb, srgb_to_linear
+
+    img = as_image(image)
+    tex = np.asarray(texture, dtype=np.float32)
+    if tex.ndim != 3 or tex.shape[0] != tex.shape[1] or tex.shape[2] != 3:
+        raise StereofxError(f"texture must be (T, T, 3), got {tex.shape}; use get_texture()")
+    k_var = int(variations)
+    if k_var < 0 or k_var != variations:
+        raise StereofxError(f"variations must be an integer ≥ 0, got {variations!r}")
+    c_star = positive(c_star, "c_star")
+    rng = np.random.default_rng(0) if rng is None else rng
+    rows, cols = img.shape[:2]
+    cap = 2.0 * max(rows, cols) if max_size_px is None else positive(max_size_px, "max_size_px")
+    out = linear_to_srgb(np.clip(img, 0.0, 1.0)) if gamma_space else img.copy()
+    levels = _pyramid(tex)
+    sizes = [lv.shape[0] for lv in levels]
+    for h in highlights:
+        v = h.luminance
+        n_s = star_size_px(v, c_star) if np.isfinite(v) else 0.0
+        # Draw the variation parameters for every highlight so one star's randomness
+        # does not depend on whether another one was drawn.
+        thetas = rng.uniform(-max_rotation_deg, max_rotation_deg, k_var)
+        omegas = rng.uniform(0.0, 1.0, k_var)
+        if n_s < 1.0:
+            continue
+        n_s = min(n_s, cap)
+        li = 0
+        for i, s in enumerate(sizes):
+            if s >= n_s:
+                li = i
+        src = levels[li]
+        s_l = sizes[li]
+        c_l = (s_l - 1) / 2.0
+        half = n_s / 2.0 + 1.0
+        x0, x1 = max(0, int(math.floor(h.x - half))), min(cols, int(math.ceil(h.x + half)) + 1)
+        y0, y1 = max(0, int(math.floor(h.y - half))), min(rows, int(math.ceil(h.y + half)) + 1)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        w, hh = x1 - x0, y1 - y0
+        acc = np.zeros((hh, w, 3), np.float32)
+        total = 0.0
+        for theta, omega in [(0.0, 1.0)] + list(zip(thetas, omegas)):
+            t = math.radians(theta)
+            k = s_l / n_s
+            a = k * np.array([[math.cos(t), math.sin(t)], [-math.sin(t), math.cos(t)]])
+            off = np.array([c_l, c_l]) - a @ np.array([h.x - x0, h.y - y0])
+            mat = np.hstack([a, off[:, None]])
+            warped = cv2.warpAffine(src, mat, (w, hh), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                    borderMode=cv2.BORDER_CONSTANT, borderValue=(0.0, 0.0, 0.0))
+            acc += float(omega) * warped
+            total += float(omega)
+        acc /= total
+        col = np.asarray(h.color, np.float32)
+        if gamma_space:
+            col = linear_to_srgb(col)
+        out[y0:y1, x0:x1] += acc * col
+    if gamma_space:
+        out = srgb_to_linear(np.clip(out, 0.0, 1.0))
+    return out.astype(np.float32)
+
+
+def tone_map(image, tone: str = "clip") -> np.ndarray:
+    """Map a linear HDR result for output.
+
+    ``"clip"`` clips to ``[0, 1]``; ``"reinhard"`` applies Reinhard et al. (2002, eq. 4) to
+    luminance with the white point at the image's brightest luminance (nothing clips;
+    chromaticity kept, channels still above 1 clipped); ``"none"`` returns it unchanged.
+    """
+    from .color import luminance
+
+    img = np.asarray(image, dtype=np.float32)
+    if tone == "clip":
+        return np.clip(img, 0.0, 1.0)
+    if tone == "none":
+        return img.copy()
+    if tone != "reinhard":
+        raise StereofxError(f"tone must be one of {', '.join(TONES)}, got {tone!r}")
+    lum = luminance(img).astype(np.float64)
+    white = max(float(lum.max()), 1.0)
+    mapped = lum * (1.0 + lum / (white * white)) / (1.0 + lum)
+    scale = np.where(lum > 0, mapped / np.where(lum > 0, lum, 1.0), 0.0)
+    return np.clip(img * scale[..., None], 0.0, 1.0).astype(np.float32)
+
+
+def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variations: int = 0, seed: int = 0,
+         tone: str = "clip", highlights=None, c_star: float = 1.0, max_rotation_deg: float = 10.0,
+         fallback: str = "median", texture_size: int = TEXTURE_SIZE, gamma_space: bool = False,
+         return_highlights: bool = False, **find_options):
+    """Depth-aware diffraction stars on the clipped highlights of a photo (thesis ch. 6).
+
+    Parameters
+    ----------
+    image : (M, N, 3) float array
+        Linear RGB base image; clipped pixels exactly 1.0.
+    disparity : (M, N) float array or None
+        Pixels, NaN invalid (relative disparity from a self-calibrated pair is fine).
+        May be None when ``highlights`` already carry their luminance.
+    texture : str, Path or array
+        See :func:`get_texture`; default the 6-blade Fraunhofer pattern.
+    strength : float
+        ``C_intensity`` of (5.32): star size grows with ``sqrt(strength)``.
+    variations : int
+        Rotated copies merged per star (6.8), seeded by ``seed``.
+    seed : int
+        Same seed → identical image.
+    tone : {"clip", "reinhard", "none"}
+        Output mapping, :func:`tone_map`.
+    highlights : list of Highlight, optional
+        Use these (from :func:`reference.highlights.find_highlights`, possibly edited)
+        instead of detecting; their luminance is (re)estimated from ``disparity`` unless
+        ``disparity`` is None.
+    c_star : float
+        ``C_star`` of (6.6), 1 in the thesis.
+    max_rotation_deg : float
+        Range of the variations' rotations.
+    fallback : {"median", "far", "none"}
+        Depth for highlights without valid disparity
+        (:func:`reference.highlights.estimate_luminance`); "none" is the thesis.
+    texture_size : int
+        Edge length of the generated texture (px).
+    gamma_space : bool
+        The thesis' maths on sRGB-encoded values.
+    return_highlights : bool
+        Also return the list of :class:`~reference.highlights.Highlight` used (with
+        ``depth_source`` saying which ones used the fallback).
+    **find_options
+        Passed to :func:`reference.highlights.find_highlights` (``max_aspect``, …).
+
+    Returns
+    -------
+    image : (M, N, 3) float32
+        Linear RGB (in ``[0, 1]`` unless ``tone="none"``).
+    highlights : list of Highlight
+        Only with ``return_highlights``.
+
+    Examples
+    --------
+    >>> img = np.full((64, 400, 3), 0.02, np.float32)
+    >>> img[30:36, 100:106] = 1.0
+    >>> out, hs = star(img, np.full((64, 400), 40.0, np.float32), texture="filter:4",
+    ...                return_highlights=True)
+    >>> len(hs), hs[0].depth_source, out.shape
+    (1, 'region', (64, 400, 3))
+    """
+    from .highlights import estimate_luminance, find_highlights
+
+    img = as_image(image)
+    if tone not in TONES:
+        raise StereofxError(f"tone must be one of {', '.join(TONES)}, got {tone!r}")
+    strength = positive(strength, "strength", allow_zero=True)
+    tex = get_texture(texture, size=texture_size)
+    if highlights is None:
+        if disparity is None:
+            raise StereofxError("star needs a disparity map (or highlights with their luminance)")
+        hs = find_highlights(img, **find_options)
+    else:
+        hs = list(highlights)
+    if disparity is not None:
+        disp = as_disparity(disparity, shape=img.shape)
+        hs = estimate_luminance(hs, disp, strength=strength, fallback=fallback)
+    elif any(h.depth_source == "unset" for h in hs):
+        raise StereofxError("highlights without luminance need a disparity map")
+    rng = np.random.default_rng(seed)
+    out = render_stars(img, hs, tex, c_star=c_star, variations=variations, rng=rng,
+                       max_rotation_deg=max_rotation_deg, gamma_space=gamma_space)
+    out = tone_map(out, tone)
+    return (out, hs) if return_highlights else out
+
+
+def with_luminance(highlights, sizes_px, *, c_star: float = 1.0, color=None) -> list:
+    """Highlights whose luminance gives star edge lengths ``sizes_px`` (for depth-free
+    baselines): ``V = (N / C_star)²``; optionally one ``color`` for all."""
+    out = []
+    for h, n in zip(highlights, sizes_px):
+        kw = dict(luminance=float((n / c_star) ** 2), depth_source="none", disparity=float("nan"))
+        if color is not None:
+            kw["color"] = tuple(float(v) for v in color)
+        out.append(dataclasses.replace(h, **kw))
+    return out
