@@ -30,14 +30,14 @@ __all__ = ["ApertureModel", "coc_level", "level_coc", "KernelBank"]
 
 _BASE = 192      # texture resolution for the main aperture
 _SWIRL_BASE = 96  # texture resolution for cat-eye variants
-_STEP_SMALL = 0.125  # CoC quantisation below _SMALL_MAX px
+_STEP_SMALL = 0.0625  # CoC quantisation below _SMALL_MAX px
 _SMALL_MAX = 4.0
-_RATIO = 1.02    # geometric CoC quantisation above (2 % steps)
+_RATIO = 1.01    # geometric CoC quantisation above (1 % steps)
 _N_SMALL = int(round(_SMALL_MAX / _STEP_SMALL))
 
 
 def coc_level(coc_px) -> np.ndarray:
-    """Quantisation level of a CoC diameter (0.125 px steps up to 4 px, then 2 % steps)."""
+    """Quantisation level of a CoC diameter (0.0625 px steps up to 4 px, then 1 % steps)."""
     c = np.asarray(coc_px, dtype=np.float64)
     small = np.rint(c / _STEP_SMALL)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -105,9 +105,10 @@ class ApertureModel:
         if self.swirl <= 0:
             return ap.scale_to_coc(self.texture, coc_px)
         off, dx, dy = self.swirl_geometry(x, y)
-        tex = ap.cat_eye(self.texture, float(off), direction=(float(dx), float(dy)), secondary_scale=self.secondary_scale)
+        tex = ap.cat_eye(self._swirl_tex, float(off), direction=(float(dx), float(dy)),
+                         secondary_scale=self.secondary_scale)
         if float(tex.max()) <= 0:
-            tex = self.texture
+            tex = self._swirl_tex
         return _scale(tex, coc_px, self.mean)
 
     # -- fast path -----------------------------------------------------------------
@@ -120,7 +121,7 @@ class ApertureModel:
         ang = np.mod(np.rint(np.arctan2(dy, dx) / (2 * math.pi) * self.n_angles), self.n_angles).astype(np.int64)
         oq = np.clip(np.rint(off / self.swirl * (self.n_offsets - 1)), 0, self.n_offsets - 1).astype(np.int64)
         # Tiny kernels look the same whatever the swirl: share them.
-        tiny = level <= 8
+        tiny = level <= 16
         ang = np.where(tiny, 0, ang)
         oq = np.where(tiny, 0, oq)
         return (level * self.n_angles + ang) * self.n_offsets + oq
@@ -132,7 +133,7 @@ class ApertureModel:
         ang = (key // self.n_offsets) % self.n_angles
         level = key // (self.n_offsets * self.n_angles)
         phi = float(level_coc(level))
-        if level <= 8 or oq == 0:
+        if level <= 16 or oq == 0:
             return _scale(self._swirl_tex, phi, self.mean)
         tex = self._cat_cache.get((ang, oq))
         if tex is None:
