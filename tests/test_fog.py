@@ -291,3 +291,16 @@ def test_bad_input_raises(scene, bad, match):
         kw["mask"] = np.ones((3, 3), np.float32)
     with pytest.raises(StereofxError, match=match):
         fog(img, depth, camera=cam, **kw)
+
+
+@pytest.mark.parametrize("sigma", [3.0, 14.0, 30.0])
+def test_blur_is_close_to_an_exact_gaussian(motorcycle_half, sigma):
+    from reference.fog import gaussian_blur
+
+    img = motorcycle_half.left
+    exact = np.stack([ndimage.gaussian_filter(img[..., c].astype(np.float64), sigma, mode="mirror", truncate=4.0)
+                      for c in range(3)], axis=-1)
+    got = gaussian_blur(img, sigma)
+    inner = (slice(int(2 * sigma), -int(2 * sigma)),) * 2  # the reduced path treats the border slightly differently
+    assert np.abs(got - exact)[inner].max() < 0.01 * img.max()
+    assert np.abs(got - exact).mean() < 0.002 * img.max()

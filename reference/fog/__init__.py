@@ -14,7 +14,7 @@ The depth-free baselines (uniform and gradient haze) are in :mod:`reference.base
 from .arc import BezierArc
 from .brush import Stroke, paint_mask, stroke_coverage
 from .height import HeightFog, effective_length
-from .model import DEFAULTS, FogRenderer, default_sigma, fog, path_length
+from .model import DEFAULTS, FogRenderer, default_sigma, fog, gaussian_blur, path_length
 
 __all__ = ["fog", "FogRenderer", "BezierArc", "Stroke", "paint_mask", "stroke_coverage", "HeightFog",
-           "effective_length", "path_length", "default_sigma", "DEFAULTS"]
+           "effective_length", "path_length", "default_sigma", "gaussian_blur", "DEFAULTS"]

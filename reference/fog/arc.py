@@ -210,7 +210,7 @@ class BezierArc:
     def lut(self, n: int = 4096) -> np.ndarray:
         """``f_α`` sampled at ``n`` evenly spaced τ in ``[0, 1]`` (float32), for linear interpolation.
 
-        Built from the curve sampled at ``16·n`` parameters (``x(t)`` is monotone, so
+        Built from the curve sampled at ``4·n`` parameters (``x(t)`` is monotone, so
         interpolating ``t ↦ (x, y)`` inverts it); cached per arc. Together with the
         renderer's linear interpolation the error is below ~1e-5 for typical arcs at
         the default ``n`` (the tests check it against :meth:`__call__`).
@@ -221,7 +221,7 @@ class BezierArc:
         cached = _LUTS.get((self, n))
         if cached is not None:
             return cached
-        t = np.linspace(0.0, 1.0, 16 * n + 1)
+        t = np.linspace(0.0, 1.0, 4 * n + 1)
         x, y = self.curve(t)
         x = np.maximum.accumulate(x)  # guard against rounding at flat spots
         tau = np.linspace(0.0, 1.0, n)

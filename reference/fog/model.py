@@ -44,7 +44,7 @@ from ..validation import as_image, as_mask, positive, size_text
 from .arc import BezierArc
 from .height import HeightFog, effective_length
 
-__all__ = ["fog", "FogRenderer", "DEFAULTS", "path_length", "default_sigma"]
+__all__ = ["fog", "FogRenderer", "DEFAULTS", "path_length", "default_sigma", "gaussian_blur"]
 
 #: Defaults of the fog parameters (the CLI uses them too).
 DEFAULTS = {"density_per_m": 0.1, "air": (0.8, 0.8, 0.8), "omega": 0.3, "lut_size": 4096}
@@ -55,6 +55,32 @@ _DISTANCES = ("ray", "z")
 def default_sigma(shape) -> float:
     """Default blur for ``C_fog``: 2 % of the longer image side (px)."""
     return max(1.0, 0.02 * max(shape[0], shape[1]))
+
+
+def gaussian_blur(image, sigma_px: float) -> np.ndarray:
+    """``G_σ ⋆ I`` for the fog colour (4.8), mirrored borders, float32.
+
+    Small σ (< 12 px) is an exact separable Gaussian (OpenCV). Larger σ — the default is
+    2 % of the image, 48 px at 2400×1600, which costs seconds at full resolution — is
+    computed on an image reduced by an integer factor ``f = ⌊σ/6⌋`` (area averaging),
+    blurred with the σ that leaves the same total variance
+    ``σ'² = (σ² − f²/12 − f²/6)/f²`` (box reduction and bilinear enlargement add
+    ``f²/12`` and ``f²/6``), then enlarged bilinearly. The result is smooth at scale σ, so
+    the error is small (the tests compare it with an exact Gaussian).
+    """
+    import cv2
+
+    img = np.ascontiguousarray(image, dtype=np.float32)
+    h, w = img.shape[:2]
+    f = int(sigma_px // 6)
+    if f < 2 or min(h, w) // f < 8:
+        return np.ascontiguousarray(cv2.GaussianBlur(img, (0, 0), sigmaX=sigma_px, sigmaY=sigma_px,
+                                                     borderType=cv2.BORDER_REFLECT_101), dtype=np.float32)
+    small = cv2.resize(img, (max(1, round(w / f)), max(1, round(h / f))), interpolation=cv2.INTER_AREA)
+    s2 = max(sigma_px ** 2 - f * f / 12.0 - f * f / 6.0, (0.5 * f) ** 2) / (f * f)
+    s = float(np.sqrt(s2))
+    small = cv2.GaussianBlur(small, (0, 0), sigmaX=s, sigmaY=s, borderType=cv2.BORDER_REFLECT_101)
+    return np.ascontiguousarray(cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR), dtype=np.float32)
 
 
 def _as_depth(depth, shape) -> np.ndarray:
@@ -253,10 +279,7 @@ class FogRenderer:
         gamma = self.gamma_space if gamma_space is None else bool(gamma_space)
         key = (sigma, gamma)
         if key not in self._blurs:
-            src = self._source(gamma)
-            self._blurs[key] = np.ascontiguousarray(
-                cv2.GaussianBlur(src, (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REFLECT_101),
-                dtype=np.float32)
+            self._blurs[key] = gaussian_blur(self._source(gamma), sigma)
         return self._blurs[key]
 
     def _source(self, gamma: bool) -> np.ndarray:

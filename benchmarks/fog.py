@@ -1,0 +1,215 @@
+"""Fog speed at 2400×1600: prepare once, re-render on every parameter change (goal ≤ 50 ms on 2 cores).
+
+Run as ``.venv/bin/python benchmarks/fog.py`` (options: ``--repeats``, ``--threads``,
+``--size WxH``, ``--no-write``). Prints a Markdown table and writes it to
+``benchmarks/results/fog.md``.
+
+Input: the Motorcycle pair (ground-truth disparity, holes filled by the scanline
+refinement) resized to the thesis' 2400×1600 with its calibration scaled accordingly.
+Peers, measured in the same run on the same input:
+
+* ``numpy (direct)`` — the equations (4.6)–(4.11) written directly in numpy with the
+  blurred image already prepared (what a straightforward implementation re-renders per
+  change; arcs through ``np.interp`` on the arc's LUT);
+* ``fog() one-shot`` — our own one-call API, which prepares (ray distances, blur) every
+  time: the cost of not keeping a renderer;
+* the thesis' ~1 s per re-render at 2400×1600 (3.3 GHz PC; reported, not measured here).
+
+Each case is timed ``--repeats`` times after a warm-up (numba compilation excluded);
+the table shows the median and the best. Other processes on a shared machine inflate
+the medians; the best is the closest to the machine's real speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def machine() -> dict:
+    model = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = float("nan")
+    return {"nproc": os.cpu_count(), "cpu": model, "python": platform.python_version(), "load": load}
+
+
+def prepare_input(width: int, height: int):
+    import cv2
+
+    from reference.camera import StereoCamera
+    from reference.data import motorcycle
+    from reference.refine import refine
+
+    s = motorcycle()
+    disp = refine(s.disparity, s.left, method="scanline")
+    depth = s.camera.depth(disp)
+    sx, sy = width / s.left.shape[1], height / s.left.shape[0]
+    img = cv2.resize(s.left, (width, height), interpolation=cv2.INTER_LINEAR)
+    depth = cv2.resize(depth, (width, height), interpolation=cv2.INTER_NEAREST)
+    c = s.camera
+    cam = StereoCamera(focal_px=c.focal_px * sx, baseline_m=c.baseline_m, cx=(c.cx + 0.5) * sx - 0.5,
+                       cy=(c.cy + 0.5) * sy - 0.5, width=width, height=height, doffs=c.doffs * sx)
+    return np.ascontiguousarray(img, np.float32), np.ascontiguousarray(depth, np.float32), cam
+
+
+def numpy_direct(image, blur, length, *, rho, air, omega, texture=None, mask=None, lut=None):
+    """Thesis (4.6)–(4.11) written directly in numpy (the peer)."""
+    k = rho
+    if texture is not None:
+        k = k * texture
+    if mask is not None:
+        k = k * mask
+    with np.errstate(invalid="ignore"):
+        tau = np.exp(-k * length)
+    tau = np.where(np.isnan(tau), 1.0, tau).astype(np.float32)
+    if lut is not None:
+        tau = np.interp(tau, np.linspace(0, 1, lut.size), lut).astype(np.float32)
+    c_fog = (np.asarray(air, np.float32) + omega * blur) / (1 + omega)
+    t = tau[..., None]
+    return t * image + (1 - t) * c_fog
+
+
+def timeit(fn, repeats: int) -> tuple[float, float]:
+    fn()  # warm-up (compilation, caches, first-touch)
+    ts = []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        fn(i)
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts)) * 1000, float(np.min(ts)) * 1000
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--threads", type=int, default=2, help="numba/OpenCV threads (default 2, the target)")
+    ap.add_argument("--size", default="2400x1600", help="WxH (default 2400x1600, the thesis' size)")
+    ap.add_argument("--no-write", action="store_true", help="print only")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("STEREOFX_QUIET", "1")
+    import cv2
+    import numba
+
+    numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
+    cv2.setNumThreads(args.threads)
+    w, h = (int(v) for v in args.size.lower().split("x"))
+
+    from reference.fog import BezierArc, FogRenderer, HeightFog, Stroke, fog, paint_mask
+
+    info = machine()
+    img, depth, cam = prepare_input(w, h)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    r = FogRenderer(img, depth, camera=cam)
+    r.blurred()
+    prep_ms = (time.perf_counter() - t0) * 1000
+    out = np.empty_like(img)
+    texture = np.ascontiguousarray((0.5 + 0.5 * rng.random((h, w))).astype(np.float32))
+    masks = [np.ascontiguousarray(np.clip(rng.random((h, w)) * 1.2, 0, 1).astype(np.float32)) for _ in range(3)]
+    arcs = [BezierArc((0.0, 0.1 + 0.01 * i), (0.3, 0.2), (0.6, 0.9), (0.9 - 0.005 * i, 1.0)) for i in range(40)]
+    hf = HeightFog(falloff_per_m=0.5, camera_height_m=1.2, pitch_deg=5.0)
+    r.length(height_fog=hf)
+    blur = r.blurred()
+    length = r.length()
+
+    cases = [
+        ("density change (homogeneous)", lambda i=0: r.render(density_per_m=0.1 + 0.01 * (i % 10), out=out),
+         lambda i=0: numpy_direct(img, blur, length, rho=0.1 + 0.01 * (i % 10), air=(0.8,) * 3, omega=0.3)),
+        ("air colour / ω change", lambda i=0: r.render(air=(0.7, 0.8, 0.9 - 0.01 * (i % 10)), omega=0.1 * (i % 5),
+                                                       out=out),
+         lambda i=0: numpy_direct(img, blur, length, rho=0.1, air=(0.7, 0.8, 0.9 - 0.01 * (i % 10)),
+                                  omega=0.1 * (i % 5))),
+        ("new arc each frame", lambda i=0: r.render(arc=arcs[i % len(arcs)], out=out),
+         lambda i=0: numpy_direct(img, blur, length, rho=0.1, air=(0.8,) * 3, omega=0.3,
+                                  lut=arcs[i % len(arcs)].lut())),
+        ("new mask each frame (brush)", lambda i=0: r.render(mask=masks[i % 3], out=out),
+         lambda i=0: numpy_direct(img, blur, length, rho=0.1, air=(0.8,) * 3, omega=0.3, mask=masks[i % 3])),
+        ("texture + mask + arc", lambda i=0: r.render(texture=texture, mask=masks[i % 3], arc=arcs[i % 40], out=out),
+         lambda i=0: numpy_direct(img, blur, length, rho=0.1, air=(0.8,) * 3, omega=0.3, texture=texture,
+                                  mask=masks[i % 3], lut=arcs[i % 40].lut())),
+        ("height fog, density change", lambda i=0: r.render(height_fog=hf, density_per_m=0.1 + 0.01 * (i % 10),
+                                                            out=out),
+         lambda i=0: numpy_direct(img, blur, r.length(height_fog=hf), rho=0.1 + 0.01 * (i % 10), air=(0.8,) * 3,
+                                  omega=0.3)),
+    ]
+    rows = []
+    for name, ours, peer in cases:
+        om, ob = timeit(ours, args.repeats)
+        pm, pb = timeit(peer, max(5, args.repeats // 3))
+        rows.append((name, om, ob, pm, pb))
+        print(f"{name}: ours {om:.1f} ms (best {ob:.1f}), numpy {pm:.1f} ms (best {pb:.1f})", file=sys.stderr)
+    gm, gb = timeit(lambda i=0: r.render(gamma_space=True, out=out), max(5, args.repeats // 3))
+    one_m, one_b = timeit(lambda i=0: fog(img, depth, camera=cam, density_per_m=0.1 + 0.01 * (i % 10)), 3)
+    stroke = Stroke([(300 + 30 * k, 1000 + 10 * np.sin(k)) for k in range(50)], radius_px=40)
+    sm, sb = timeit(lambda i=0: paint_mask((h, w), depth, [stroke]), 5)
+
+    date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    cmd = "python " + " ".join(shlex.quote(a) for a in [str(Path(sys.argv[0]).as_posix())] + list(argv or sys.argv[1:]))
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                                text=True).stdout.strip()
+    except OSError:
+        commit = "?"
+    lines = [
+        "# Fog benchmark",
+        "",
+        f"- machine: {info['nproc']} CPUs, {info['cpu']}; Python {info['python']}; load average at start "
+        f"{info['load']:.2f} (other engineers' jobs share these cores)",
+        f"- threads: {args.threads} (numba, OpenCV); image {w}×{h} ({w * h / 1e6:.2f} Mpx), Motorcycle resized, "
+        "ground-truth depth (holes scanline-filled)",
+        f"- date: {date}; commit {commit}; command: `{cmd}`",
+        f"- repeats: {args.repeats} per case for ours, {max(5, args.repeats // 3)} for the numpy peer; "
+        "median (best) in ms",
+        "",
+        "| re-render after … | FogRenderer.render | numpy (direct) | speed-up (median) | ≤ 50 ms? |",
+        "| --- | ---: | ---: | ---: | :---: |",
+    ]
+    for name, om, ob, pm, pb in rows:
+        lines.append(f"| {name} | {om:.1f} ({ob:.1f}) | {pm:.1f} ({pb:.1f}) | {pm / om:.1f}× | "
+                     f"{'yes' if om <= 50 else ('best only' if ob <= 50 else 'no')} |")
+    lines += [
+        "",
+        "| other | median (best) ms |",
+        "| --- | ---: |",
+        f"| preparation (ray distances + blur σ = {r.sigma_px:.0f} px), once | {prep_ms:.0f} |",
+        f"| gamma_space=True render (thesis maths; decode per frame) | {gm:.1f} ({gb:.1f}) |",
+        f"| `fog()` one-shot (prepares every call) | {one_m:.0f} ({one_b:.0f}) |",
+        f"| depth-aware brush: 50-point stroke, radius 40 px | {sm:.0f} ({sb:.0f}) |",
+        "| thesis (reported, 3.3 GHz PC, not measured here) | ~1000 |",
+        "",
+        f"Ratio thesis / ours (density change, median): {1000 / rows[0][1]:.0f}×; "
+        f"one-shot / prepared: {one_m / rows[0][1]:.0f}×.",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if not args.no_write:
+        res = ROOT / "benchmarks" / "results"
+        res.mkdir(parents=True, exist_ok=True)
+        (res / "fog.md").write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
