@@ -296,17 +296,43 @@ def _effect_gt(cdir: Path, scene, job, seed: int):
     return img, notes
 
 
-def _reference_image(job, shape):
+def _reference_image(job, shape, path=None):
     from reference.io import read_image
 
-    if job.reference_path is None:
+    path = job.reference_path if path is None else path
+    if path is None:
         return None
-    r = read_image(job.reference_path)
+    r = read_image(path)
     if r.shape[:2] != tuple(shape[:2]):
         import cv2
 
         r = cv2.resize(r, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
     return r
+
+
+def _split_cached(cdir: Path, scene, job, e_ref, e_gt) -> dict:
+    """The error split; the ``model`` parts (E(gt) vs references) do not depend on the
+    matcher or refiner and are computed once per scene and job (cached as JSON). The
+    noise-free extra references are scored without FLIP (its cost dominates a task)."""
+    from .image_metrics import IMAGE_METRICS, image_metrics
+
+    cheap = tuple(m for m in IMAGE_METRICS if m != "flip")
+    out = {"depth": image_metrics(e_gt, e_ref)}
+    refs = {"": (job.reference_path, IMAGE_METRICS)}
+    refs.update({f"-{k}": (p, cheap) for k, p in job.extra_references.items()})
+    for suffix, (path, metrics) in refs.items():
+        if path is None:
+            continue
+        r_img = _reference_image(job, scene.left.shape, path)
+        mpath = cdir / f"effect__{_safe(job.effect)}_{_safe(job.id)}__model{suffix}.json"
+        if mpath.exists():
+            model = json.loads(mpath.read_text())
+        else:
+            model = image_metrics(r_img, e_gt, metrics=metrics)
+            _save_json(mpath, model)
+        out[f"model{suffix}"] = model
+        out[f"total{suffix}"] = image_metrics(r_img, e_ref, metrics=metrics)
+    return out
 
 
 def evaluate_task(ref: SceneRef, matcher: str, refiner: str, raw: dict, effects: tuple, cache: str,
@@ -379,7 +405,7 @@ def evaluate_task(ref: SceneRef, matcher: str, refiner: str, raw: dict, effects:
 
 
 def _effect_rows(base, scene, disp, effects, cdir, tag, seed) -> list[dict]:
-    from .effects import available_effects, effect_jobs, error_split, run_effect
+    from .effects import available_effects, effect_jobs, run_effect
 
     rows = []
     avail = available_effects()
@@ -400,8 +426,7 @@ def _effect_rows(base, scene, disp, effects, cdir, tag, seed) -> list[dict]:
             e_ref, notes = run_effect(job.effect, scene, disp, job.params, seed=seed)
             sec = time.perf_counter() - t0
             _preview(cdir / f"effect__{_safe(job.effect)}_{_safe(job.id)}__{tag}.png", e_ref)
-            r_img = _reference_image(job, scene.left.shape)
-            split = error_split(e_ref, e_gt, r_img)
+            split = _split_cached(cdir, scene, job, e_ref, e_gt)
         except Exception as exc:
             status, note = _fail_note(exc)
             rows.append(_row(**eb, metric="error", status=status, note=f"{job.effect} failed: {note}"))
@@ -445,16 +470,21 @@ def _client(scheduler: str | None, workers: int):
 
     if scheduler:
         return Client(scheduler), None
-    old = os.environ.get("STEREOFX_QUIET")
-    os.environ["STEREOFX_QUIET"] = "1"  # workers inherit this: only the runner reports progress
+    # Workers inherit the environment: only the runner reports progress, and each worker's
+    # native thread pools (OpenMP in FLIP and OpenCV, numba) get their share of the cores.
+    threads = str(max(1, (os.cpu_count() or 1) // max(1, workers)))
+    env = {"STEREOFX_QUIET": "1", "OMP_NUM_THREADS": threads, "NUMBA_NUM_THREADS": threads}
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
     try:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                                silence_logs=logging.ERROR)
     finally:
-        if old is None:
-            os.environ.pop("STEREOFX_QUIET", None)
-        else:
-            os.environ["STEREOFX_QUIET"] = old
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     return Client(cluster), cluster
 
 

@@ -11,15 +11,13 @@ ones). ``--perf`` times every stage next to its peers and writes a ratio table.
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 from reference.errors import StereofxError
 
-QUICK_SYNTH = {"count": 8, "size": "160x120", "spp": 16}
+QUICK_SYNTH = {"count": 8, "size": "160x120", "spp": 32}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,8 +49,9 @@ def quick_dataset(out: Path, *, synth: dict | None = None) -> tuple[list[Path], 
 
     * ``middlebury/motorcycle-half``: the real Motorcycle pair at 370×250 (disparities
       halved), written as a Middlebury folder (im0, im1, calib.txt, disp0GT.pfm);
-    * ``synth/``: ``stereofx synth --count 8 --size 160x120 --spp 16`` (all families), when
-      the synth package is available; otherwise a note says why it is missing.
+    * ``synth/``: 8 scenes at 160×120 with 32 spp cycling through every synth family
+      (:func:`synth.dataset.generate`), when the synth package is available; otherwise a
+      note says why they are missing.
     """
     import cv2
     import numpy as np
@@ -74,26 +73,49 @@ def quick_dataset(out: Path, *, synth: dict | None = None) -> tuple[list[Path], 
     cfg = {**QUICK_SYNTH, **(synth or {})}
     sdir = data / "synth"
     done = sdir / ".complete"
-    if not done.exists():
-        try:
-            import synth.cli  # noqa: F401
-        except ImportError as exc:
-            notes.append(f"synthetic scenes skipped: the synth command is not available ({exc})")
-            return dirs, notes
-        sdir.mkdir(parents=True, exist_ok=True)
-        cmd = [sys.executable, "-m", "stereofx", "synth", "--count", str(cfg["count"]), "--size", cfg["size"],
-               "--spp", str(cfg["spp"]), "--out", str(sdir)]
-        print(f"bench: rendering the quick synthetic set: {' '.join(cmd[2:])}", file=sys.stderr)
+    try:
+        families = _synth_families()
+    except ImportError as exc:
+        notes.append(f"synthetic scenes skipped: the synth package is not available ({exc})")
+        return dirs, notes
+    if not families:
+        notes.append("synthetic scenes skipped: no scene family of synth imports")
+        return dirs, notes
+    w, h = (int(v) for v in cfg["size"].lower().split("x"))
+    stamp = f"families={','.join(families)} count={cfg['count']} size={w}x{h} spp={cfg['spp']}"
+    if not done.exists() or done.read_text().splitlines()[:1] != [stamp]:
+        import shutil
+
+        from synth.dataset import generate, plan, scene_name
+
+        wanted = {scene_name(f, s) for f, s in plan(families, int(cfg["count"]))}
+        if sdir.exists():  # scenes of an older quick configuration are dropped
+            for old in sdir.iterdir():
+                if old.is_dir() and old.name not in wanted:
+                    shutil.rmtree(old)
+        print(f"bench: rendering {cfg['count']} quick synthetic scenes ({', '.join(families)}; {w}×{h}, "
+              f"{cfg['spp']} spp) into {sdir}", file=sys.stderr)
         t0 = time.perf_counter()
-        res = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=None if os.environ.get("STEREOFX_QUIET") != "1"
-                             else subprocess.PIPE, text=True)
-        if res.returncode != 0:
-            err = (res.stderr or "").strip().splitlines()[-1:] if res.stderr else []
-            notes.append(f"synthetic scenes skipped: 'stereofx synth' failed ({' '.join(err) or res.returncode})")
-            return dirs, notes
-        done.write_text(f"{' '.join(cmd[2:])}\n{time.perf_counter() - t0:.1f} s\n")
+        try:
+            generate(sdir, families=families, count=int(cfg["count"]), width=w, height=h, spp=int(cfg["spp"]),
+                     workers=int(cfg.get("workers", 1)))
+        except Exception as exc:  # a renderer failure leaves the real scene to benchmark
+            notes.append(f"synthetic scenes incomplete: synth failed ({type(exc).__name__}: {exc})")
+            if not any(sdir.glob("*/meta.json")):
+                return dirs, notes
+        else:
+            done.write_text(f"{stamp}\n{time.perf_counter() - t0:.1f} s\n")
     dirs.append(sdir)
     return dirs, notes
+
+
+def _synth_families() -> list[str]:
+    """The synth scene families whose module is present (families land one by one)."""
+    import importlib.util
+
+    from synth.scenes import FAMILIES
+
+    return [f for f, mod in FAMILIES.items() if importlib.util.find_spec(mod) is not None]
 
 
 def run(args) -> int:

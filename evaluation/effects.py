@@ -26,14 +26,16 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from reference.errors import StereofxError
 
-__all__ = ["EFFECTS", "available_effects", "EffectJob", "effect_jobs", "run_effect", "gt_depth", "error_split",
-           "default_params"]
+__all__ = ["EFFECTS", "available_effects", "EffectJob", "effect_jobs", "run_effect", "gt_depth", "gt_disparity",
+           "error_split", "default_params", "translate_params"]
 
 #: effect name -> (module, function, which map it takes: "depth" or "disparity")
 EFFECTS: dict[str, tuple[str, str, str]] = {
@@ -72,6 +74,16 @@ class EffectJob:
     reference_path: str | None = None
     noise_floor_db: float = float("nan")
     notes: list = field(default_factory=list)
+    #: further references of the same parameters: ``{"analytic": path}`` for synth's noise-free
+    #: fog twin (Koschmieder's law on the HDR image with exact ray distances)
+    extra_references: dict = field(default_factory=dict)
+
+
+def _floor(v) -> float:
+    try:
+        return float(v) if v is not None else float("nan")
+    except (TypeError, ValueError):
+        return float("nan")
 
 
 def _finite_depth(scene):
@@ -107,22 +119,30 @@ def effect_jobs(scene, effects) -> list[EffectJob]:
     depth part can be scored) and a note saying so.
     """
     refs = list((scene.meta or {}).get("references", []) or [])
+
+    def path_of(r):
+        if r.get("file") and scene.path is not None:
+            p = scene.path / r["file"]
+            if p.exists():
+                return str(p)
+        stem = Path(str(r.get("file", ""))).stem or str(r.get("id", ""))
+        return str(scene.references[stem]) if stem in scene.references else None
+
     jobs = []
     for effect in effects:
         mine = [r for r in refs if r.get("effect") == effect]
         if mine:
             for r in mine:
-                path = None
-                if r.get("file") and scene.path is not None:
-                    p = scene.path / r["file"]
-                    path = str(p) if p.exists() else None
-                stem = f"{effect}_{r.get('id', len(jobs))}"
-                if path is None and stem in scene.references:
-                    path = str(scene.references[stem])
-                job = EffectJob(effect, str(r.get("id", stem)), dict(r.get("params", {})), path,
-                                float(r.get("noise_floor_db", np.nan)))
+                path = path_of(r)
+                job = EffectJob(effect, str(r.get("id", f"{effect}_{len(jobs)}")), dict(r.get("params", {})), path,
+                                _floor(r.get("noise_floor_db")))
                 if path is None:
                     job.notes.append(f"reference file {r.get('file')!r} missing: model/total not scored")
+                for t in refs:
+                    if t.get("twin_of") == r.get("id") and str(t.get("effect", "")).endswith("-analytic"):
+                        tp = path_of(t)
+                        if tp is not None:
+                            job.extra_references["analytic"] = tp
                 jobs.append(job)
         else:
             job = EffectJob(effect, "default", default_params(effect, scene))
@@ -156,6 +176,36 @@ def gt_disparity(scene) -> np.ndarray:
     if scene.disparity is None:
         return scene.camera.disparity(scene.depth)
     return interpolate_background(scene.disparity)
+
+
+#: reference parameters that describe how the reference was *rendered* and have no effect
+#: keyword (consumed by :func:`translate_params` or meaningless for the 2-D effect)
+_RENDER_ONLY = {"albedo", "medium_box_m", "fog_base_height_m", "camera_height_m", "height_falloff_per_m",
+                "pixel_pitch_um", "psf_size", "wavelengths_nm", "cat_eye"}
+
+
+def translate_params(effect: str, params: dict, scene) -> tuple[dict, list]:
+    """Map a reference's render parameters onto the effect function's keywords.
+
+    fog: a height falloff ``k > 0`` becomes ``height_fog={"falloff_per_m": k,
+    "camera_height_m", "h0_m": fog_base_height_m, "pitch_deg"}`` (pitch from the camera's
+    forward vector in ``meta.json``, z up); bokeh: a cat's-eye spec is noted, not modelled.
+    Returns ``(keywords, notes)``.
+    """
+    p = dict(params)
+    notes = []
+    if effect == "fog":
+        k = float(p.get("height_falloff_per_m", 0.0) or 0.0)
+        if k > 0:
+            fwd = ((scene.meta or {}).get("camera") or {}).get("forward")
+            pitch = math.degrees(math.asin(max(-1.0, min(1.0, float(fwd[2]))))) if fwd and len(fwd) == 3 else 0.0
+            p["height_fog"] = {"falloff_per_m": k, "camera_height_m": float(p.get("camera_height_m", 1.6)),
+                               "h0_m": float(p.get("fog_base_height_m", 0.0)), "pitch_deg": pitch}
+    if effect == "bokeh" and p.get("cat_eye"):
+        notes.append("reference has a cat's-eye lens: rendered without it (swirl=0)")
+    for k in _RENDER_ONLY:
+        p.pop(k, None)
+    return p, notes
 
 
 def _kwargs_for(func, params: dict, extras: dict):
@@ -192,21 +242,22 @@ def run_effect(effect: str, scene, disparity, params: dict, *, seed: int = 0):
     if scene.alpha is not None:
         a = np.asarray(scene.alpha)
         extras["alpha"] = (a.astype(np.float32) / float(np.iinfo(a.dtype).max)) if a.dtype.kind == "u" else a
-    params = dict(params)
-    if effect == "star" and "disparity" in params:
-        params.pop("disparity")
+    params, notes = translate_params(effect, params, scene)
+    if effect == "star":
+        params.pop("disparity", None)
     kw, dropped = _kwargs_for(func, params, extras)
     out = func(scene.left, first, **kw)
     if isinstance(out, tuple):  # some effects return (image, info)
         out = out[0]
-    notes = [f"parameter {k!r} not accepted by {effect}; dropped" for k in dropped]
+    notes += [f"parameter {k!r} not accepted by {effect}; dropped" for k in dropped]
     return np.asarray(out, dtype=np.float32), notes
 
 
-def error_split(effect_refined, effect_gt, reference=None, *, metrics=None) -> dict:
+def error_split(effect_refined, effect_gt, reference=None, *, metrics=None, extra_references=None) -> dict:
     """``{"depth": {...}, "model": {...}, "total": {...}}`` of image metrics (see module doc).
 
-    ``model`` and ``total`` are absent without a reference.
+    ``model`` and ``total`` are absent without a reference. Each entry of
+    ``extra_references`` (``{name: image}``) adds ``model-<name>`` and ``total-<name>``.
     """
     from .image_metrics import IMAGE_METRICS, image_metrics
 
@@ -215,4 +266,7 @@ def error_split(effect_refined, effect_gt, reference=None, *, metrics=None) -> d
     if reference is not None:
         out["model"] = image_metrics(reference, effect_gt, metrics=metrics)
         out["total"] = image_metrics(reference, effect_refined, metrics=metrics)
+    for name, img in (extra_references or {}).items():
+        out[f"model-{name}"] = image_metrics(img, effect_gt, metrics=metrics)
+        out[f"total-{name}"] = image_metrics(img, effect_refined, metrics=metrics)
     return out
