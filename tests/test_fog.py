@@ -304,3 +304,23 @@ def test_blur_is_close_to_an_exact_gaussian(motorcycle_half, sigma):
     inner = (slice(int(2 * sigma), -int(2 * sigma)),) * 2  # the reduced path treats the border slightly differently
     assert np.abs(got - exact)[inner].max() < 0.01 * img.max()
     assert np.abs(got - exact).mean() < 0.002 * img.max()
+
+
+@pytest.mark.parametrize("pitch, roll, height", [(-12.0, 0.0, 1.1), (5.0, 4.0, 2.5)])
+def test_ground_fit_recovers_the_camera_pose(pitch, roll, height):
+    cam = StereoCamera(focal_px=300.0, baseline_m=0.1, cx=159.5, cy=119.5, width=320, height=240)
+    truth = HeightFog(pitch_deg=pitch, roll_deg=roll, camera_height_m=height)
+    up = truth.up_vector(cam)
+    rays = cam.rays().astype(np.float64)
+    down = -(rays @ up)  # how fast each ray descends
+    with np.errstate(divide="ignore"):
+        s = np.where(down > 1e-6, height / np.where(down > 1e-6, down, 1), np.inf)  # ray distance to the ground
+    z = (s * rays[..., 2]).astype(np.float32)
+    z[~np.isfinite(z)] = np.inf
+    fit = HeightFog.from_ground(z, cam, falloff_per_m=0.7)
+    assert fit.pitch_deg == pytest.approx(pitch, abs=0.05)
+    assert fit.roll_deg == pytest.approx(roll, abs=0.05)
+    assert fit.camera_height_m == pytest.approx(height, rel=1e-3)
+    assert fit.falloff_per_m == 0.7
+    with pytest.raises(StereofxError, match="at least 50"):
+        HeightFog.from_ground(np.full((240, 320), np.inf, np.float32), cam)

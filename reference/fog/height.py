@@ -103,6 +103,57 @@ class HeightFog:
             raise StereofxError(f"height fog has no option(s) {sorted(unknown)}; valid: {sorted(names)}")
         return cls(**data)
 
+    @classmethod
+    def from_ground(cls, depth, camera, *, falloff_per_m: float = 0.5, h0_m: float = 0.0, region=None,
+                    scale: float = 1.0) -> "HeightFog":
+        """Height fog whose ground is the plane fitted to the depth in ``region``.
+
+        Fits a plane to the 3-D points ``z·(x', y', 1)`` of ``region`` (default: the bottom
+        15 % of the rows, where the ground usually is) by least squares (SVD), twice
+        refitted without the points whose residual exceeds 2.5× the median; the plane's
+        normal gives pitch and roll, its distance from the camera centre the camera
+        height. Raises when the region holds fewer than 50 finite depths or the plane is
+        vertical (no ground in view).
+
+        Parameters
+        ----------
+        depth : (M, N) z-depth (metres, ``inf`` sky); relative depth works in relative units.
+        camera : StereoCamera
+        falloff_per_m, h0_m : see the class.
+        region : (M, N) bool array, optional
+        scale : float
+            Divide the fitted height by this (the renderer's relative unit), default 1.
+        """
+        z = np.asarray(depth, dtype=np.float64)
+        h, w = z.shape
+        if region is None:
+            region = np.zeros((h, w), bool)
+            region[int(round(0.85 * h)):] = True
+        region = np.asarray(region, bool) & np.isfinite(z) & (z > 0)
+        if region.sum() < 50:
+            raise StereofxError(f"ground fit needs at least 50 finite depths in the region, got {int(region.sum())}")
+        ys, xs = np.nonzero(region)
+        zz = z[ys, xs]
+        pts = np.stack([(xs - camera.cx) / camera.focal_px * zz, (ys - camera.cy) / camera.focal_px * zz, zz], 1)
+        keep = np.ones(len(pts), bool)
+        for _ in range(3):
+            c = pts[keep].mean(axis=0)
+            n = np.linalg.svd(pts[keep] - c, full_matrices=False)[2][-1]
+            res = np.abs((pts - c) @ n)
+            keep = res <= 2.5 * max(np.median(res[keep]), 1e-12)
+        if n[1] > 0:
+            n = -n  # up points against the image's y (down) axis
+        if n[1] > -0.2:
+            raise StereofxError("the fitted ground plane is nearly vertical; give a region that shows the ground")
+        height = float(-(c @ n))  # camera centre above the plane along the normal
+        if height <= 0:
+            raise StereofxError("the fitted ground plane is above the camera; give a region that shows the ground")
+        pitch = float(np.degrees(np.arcsin(np.clip(n[2], -1, 1))))
+        cp = np.sqrt(max(1 - n[2] ** 2, 1e-12))
+        roll = float(np.degrees(np.arctan2(n[0] / cp, -n[1] / cp)))
+        return cls(falloff_per_m=falloff_per_m, camera_height_m=height / scale, h0_m=h0_m, pitch_deg=pitch,
+                   roll_deg=roll)
+
     def up_vector(self, camera) -> np.ndarray:
         """World up in camera coordinates for ``camera`` (uses ``horizon_row`` if set)."""
         pitch = np.radians(self.pitch_deg)
