@@ -194,3 +194,27 @@ def test_bad_input():
         star(img, None, texture="filter:4")
     assert find_highlights(np.zeros((8, 8, 3), np.float32)) == []
     np.testing.assert_array_equal(star(np.zeros((8, 8, 3), np.float32), np.zeros((8, 8)), texture="filter:4"), 0)
+
+
+def test_baselines_uniform_on_every_clipped_region_and_random_sizes():
+    from reference.baselines.star import BASELINES, baseline
+
+    img = night([(80, 60, 4.0, YELLOW), (220, 90, 3.0, (0.05, 1.0, 0.1))])
+    img[130:133, 20:60] = 1.0  # a long reflection: no highlight, but the tutorials star it too
+    out, hs = baseline(img, method="uniform", texture="filter:4", size_px=40, return_highlights=True,
+                       texture_size=127)
+    assert len(hs) == 3 and len(find_highlights(img)) == 2
+    np.testing.assert_allclose([star_size_px(h.luminance) for h in hs], 40.0)
+    assert all(h.color == (1.0, 1.0, 1.0) for h in hs)  # monochrome: the clipped pixels have no colour
+    assert np.abs(out[131, 40:] - img[131, 40:]).max() > 0.01
+    a, hs_a = baseline(img, method="random", texture="filter:4", seed=1, return_highlights=True, texture_size=127)
+    b, hs_b = baseline(img, method="random", texture="filter:4", seed=1, return_highlights=True, texture_size=127)
+    c, hs_c = baseline(img, method="random", texture="filter:4", seed=2, return_highlights=True, texture_size=127)
+    np.testing.assert_array_equal(a, b)
+    sizes = [star_size_px(h.luminance) for h in hs_a]
+    assert len(sizes) == 2 and all(0.02 * W <= s <= 0.12 * W for s in sizes)
+    assert sizes != [star_size_px(h.luminance) for h in hs_c]
+    assert hs_a[1].color_class == "green"  # colours are kept
+    assert set(BASELINES) == {"uniform", "random"}
+    with pytest.raises(StereofxError, match="valid: random, uniform"):
+        baseline(img, method="photoshop")

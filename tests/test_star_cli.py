@@ -121,3 +121,23 @@ def test_star_bad_files(night_pair, capsys, tmp_path):
         err = capsys.readouterr().err
         assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err
     assert not (tmp / "x.png").exists()
+
+
+# reference/stereo/selfcalib.py (not ours) calls np.cross on 2-D vectors, deprecated in NumPy 2.
+@pytest.mark.filterwarnings("ignore:Arrays of 2-dimensional vectors are deprecated:DeprecationWarning")
+def test_star_uncalibrated_pair(tmp_path, motorcycle_half, capsys):
+    """Self-calibration (§6.3) on the pair as two hand-held shots: relative disparity is enough."""
+    s = motorcycle_half
+    clipped = (s.left * 3.0 >= 1.0).all(axis=2)
+    left = np.where(clipped[..., None], 1.0, s.left * 0.3).astype(np.float32)
+    right = np.minimum(s.right * 0.3, 1.0).astype(np.float32)
+    io.write_image(tmp_path / "a.png", left)
+    io.write_image(tmp_path / "b.png", right)
+    out = tmp_path / "o.png"
+    rc = main(["star", str(tmp_path / "a.png"), str(tmp_path / "b.png"), "-o", str(out), "--uncalibrated",
+               "--max-disparity", "48", "--strength", "2", "--quiet"])
+    assert rc == 0 and out.exists()
+    text = capsys.readouterr().out
+    n_hl, n_stars = int(text.split()[0]), int(text.split()[2])  # "N highlights, K stars; ..."
+    assert n_hl >= 3 and n_stars >= 1
+    assert np.abs(io.read_image(out) - io.read_image(tmp_path / "a.png")).max() > 0.05
