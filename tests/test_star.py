@@ -206,7 +206,7 @@ def test_baselines_uniform_on_every_clipped_region_and_random_sizes():
     assert len(hs) == 3 and len(find_highlights(img)) == 2
     np.testing.assert_allclose([star_size_px(h.luminance) for h in hs], 40.0)
     assert all(h.color == (1.0, 1.0, 1.0) for h in hs)  # monochrome: the clipped pixels have no colour
-    assert np.abs(out[131, 40:] - img[131, 40:]).max() > 0.01
+    assert np.abs(out[115:129, 38:42] - img[115:129, 38:42]).max() > 0.01  # its vertical ray
     a, hs_a = baseline(img, method="random", texture="filter:4", seed=1, return_highlights=True, texture_size=127)
     b, hs_b = baseline(img, method="random", texture="filter:4", seed=1, return_highlights=True, texture_size=127)
     c, hs_c = baseline(img, method="random", texture="filter:4", seed=2, return_highlights=True, texture_size=127)
