@@ -324,3 +324,14 @@ def test_ground_fit_recovers_the_camera_pose(pitch, roll, height):
     assert fit.falloff_per_m == 0.7
     with pytest.raises(StereofxError, match="at least 50"):
         HeightFog.from_ground(np.full((240, 320), np.inf, np.float32), cam)
+
+
+def test_height_fog_from_reference_params_and_dict_round_trip():
+    hf = HeightFog.from_reference_params({"height_falloff_per_m": 0.08, "fog_base_height_m": 0.1,
+                                          "camera_height_m": 1.8}, pitch_deg=2.0)
+    assert (hf.falloff_per_m, hf.h0_m, hf.camera_height_m, hf.pitch_deg) == (0.08, 0.1, 1.8, 2.0)
+    assert HeightFog.from_dict(hf.to_dict()) == hf
+    with pytest.raises(StereofxError, match="camera_height_m"):
+        HeightFog.from_reference_params({"height_falloff_per_m": 0.08})
+    with pytest.raises(StereofxError, match="no option"):
+        HeightFog.from_dict({"falloff": 1})

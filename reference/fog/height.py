@@ -104,6 +104,20 @@ class HeightFog:
         return cls(**data)
 
     @classmethod
+    def from_reference_params(cls, params: dict, *, pitch_deg: float = 0.0, roll_deg: float = 0.0) -> "HeightFog":
+        """From a synthetic fog reference's parameters (``scene.meta["references"][i]["params"]``).
+
+        Maps ``height_falloff_per_m`` → ``falloff_per_m``, ``fog_base_height_m`` → ``h0_m``
+        and ``camera_height_m``; the camera's orientation is not in those parameters.
+        """
+        try:
+            return cls(falloff_per_m=float(params.get("height_falloff_per_m", 0.0)),
+                       camera_height_m=float(params["camera_height_m"]),
+                       h0_m=float(params.get("fog_base_height_m", 0.0)), pitch_deg=pitch_deg, roll_deg=roll_deg)
+        except KeyError:
+            raise StereofxError("reference parameters lack camera_height_m") from None
+
+    @classmethod
     def from_ground(cls, depth, camera, *, falloff_per_m: float = 0.5, h0_m: float = 0.0, region=None,
                     scale: float = 1.0) -> "HeightFog":
         """Height fog whose ground is the plane fitted to the depth in ``region``.
