@@ -44,15 +44,40 @@ def is_complete(folder) -> bool:
     return all((folder / f).exists() for f in m.get("files", []))
 
 
-def _exposure(hdr: np.ndarray, emitter_cov: np.ndarray, key: float = 0.9, percentile: float = 99.0) -> float:
-    """Camera exposure: the ``percentile``-th luminance of the non-emitter pixels maps to ``key``."""
+def _exposure(hdr: np.ndarray, emitter_cov: np.ndarray, rule: dict | None = None) -> float:
+    """Camera exposure from the non-emitter pixels of the left HDR image.
+
+    ``{"rule": "percentile", "percentile": 99, "value": 0.9}`` (default; day scenes): that
+    percentile of luminance maps to ``value``. ``{"rule": "key", "key": 0.1}`` (night
+    scenes, exposed for the dark street as a photographer would): the log-average
+    luminance maps to ``key`` (Reinhard et al. 2002), so lamps clip by a wide margin.
+    """
     from reference.color import luminance
 
+    rule = dict(rule or {})
     lum = luminance(hdr)
     m = emitter_cov < 0.01
     vals = lum[m] if m.any() else lum.ravel()
-    ref = float(np.percentile(vals, percentile)) if vals.size else 0.0
-    return key / ref if ref > 0 else 1.0
+    if not vals.size:
+        return 1.0
+    if rule.get("rule", "percentile") == "key":
+        ref = float(np.exp(np.mean(np.log(vals + 1e-6))))
+        return float(rule.get("key", 0.1)) / ref if ref > 0 else 1.0
+    ref = float(np.percentile(vals, float(rule.get("percentile", 99.0))))
+    return float(rule.get("value", 0.9)) / ref if ref > 0 else 1.0
+
+
+def _two_seeds(render, spp: int, seed: int, noise_floor: bool):
+    """A stochastic reference as the mean of two half-``spp`` renders with different seeds;
+    its noise floor is the PSNR between the two halves (8-bit sRGB), i.e. the floor at
+    ``spp/2`` — the full reference is about 3 dB cleaner. Returns ``(image, floor_db)``."""
+    from .references import psnr_8bit
+
+    if not noise_floor or spp < 2:
+        return render(spp, seed), None
+    a = render(spp // 2, seed)
+    b = render(spp - spp // 2, seed + 1000)
+    return (0.5 * (a + b)).astype(np.float32), psnr_8bit(a, b)
 
 
 def _write_ref(gt: Path, rid: str, image: np.ndarray, files: list) -> str:
@@ -83,20 +108,21 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
     references : list of dict, optional
         ``{"id", "effect", "params"}`` specs; default: the family's list.
     noise_floor : bool
-        Render every stochastic reference a second time with another seed and record the
-        PSNR between the two 8-bit outputs as ``noise_floor_db``.
+        Render every stochastic reference as two half-``spp`` renders with different seeds
+        (the reference is their mean) and record the PSNR between the two 8-bit outputs as
+        ``noise_floor_db`` (with ``noise_floor_spp``).
     ss : int
         Supersampling (``ss × ss`` rays per pixel) of the alpha matte and emitter pass.
 
     Returns
     -------
     dict
-        The ``meta.json`` content (with per-pass ``timings_s``).
+        The ``meta.json`` content plus per-pass ``timings_s`` (written to ``timings.json``).
     """
     from reference.io import write_scene
 
     from .ground_truth import coverage_passes, lights_in_view, occlusion_mask, scribbles_from_alpha, view_geometry
-    from .references import (bokeh_render, fit_air, fog_render, fog_twin, optical_depth, psnr_8bit, star_render)
+    from .references import bokeh_render, fit_air, fog_render, fog_twin, optical_depth, star_render
     from .render import load_scene, render_view
     from .scenes import build_scene
 
@@ -122,7 +148,7 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
     hdr0 = timed("hdr", render_view, ms, 0, spp=spp, seed=seed)
     hdr1 = timed("hdr", render_view, ms, 1, spp=spp, seed=seed)
     samples = 2 * spp * width * height
-    exposure = _exposure(hdr0, cov["emitter_coverage"])
+    exposure = _exposure(hdr0, cov["emitter_coverage"], desc.get("exposure"))
     alpha = cov["alpha"] if subject_ids else None
     scribbles = scribbles_from_alpha(alpha) if alpha is not None else None
     lights = lights_in_view(ms, g0)
@@ -155,13 +181,9 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
         if effect == "fog":
             fogp = dict(desc["fog"])
             fogp.update(params)
-            img = exposure * timed("fog", fog_render, desc, fogp, spp=spp, seed=rseed)
+            img, floor = _two_seeds(lambda n, sd: exposure * timed("fog", fog_render, desc, fogp, spp=n, seed=sd),
+                                    spp, rseed, noise_floor)
             samples += spp * width * height
-            floor = None
-            if noise_floor:
-                img2 = exposure * timed("fog", fog_render, desc, fogp, spp=spp, seed=rseed + 1000)
-                samples += spp * width * height
-                floor = psnr_8bit(img, img2)
             if t_pix is None:
                 t_pix = np.where(g0["hit"], np.linalg.norm(g0["p"] - rig.centre(0), axis=-1), np.inf)
             tau = np.exp(-optical_depth(fogp, rig.centre(0), g0["directions"].reshape(-1, 3),
@@ -173,7 +195,8 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
                        "air": [float(a) for a in air], "omega": 0.0, "distance": "ray",
                        "medium_box_m": fogp["box"], "camera_height_m": float(rig.centre(0)[2])}
             refs_out.append({"id": rid, "effect": "fog", "file": _write_ref(gt, rid, img, files), "params": fparams,
-                             "noise_floor_db": floor, "spp": spp, "renderer": "mitsuba volpath"})
+                             "noise_floor_db": floor, "noise_floor_spp": spp // 2, "spp": spp,
+                             "renderer": "mitsuba volpath"})
             twin_id = rid.replace("fog", "fogtwin", 1)
             twin = fog_twin(clear, tau, air)
             refs_out.append({"id": twin_id, "effect": "fog-analytic", "file": _write_ref(gt, twin_id, twin, files),
@@ -190,15 +213,12 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
                 # offset of the secondary disc in units of the pupil diameter, per unit tan θ
                 ce["offset_per_tan_theta"] = float(ce["stop_distance_mm"] / 1000.0 / (2 * radius))
                 bp["cat_eye"] = ce
-            img = exposure * timed("bokeh", bokeh_render, ms, bp, spp=spp, seed=rseed)
+            img, floor = _two_seeds(lambda n, sd: exposure * timed("bokeh", bokeh_render, ms, bp, spp=n, seed=sd),
+                                    spp, rseed, noise_floor)
             samples += spp * width * height
-            floor = None
-            if noise_floor:
-                img2 = exposure * timed("bokeh", bokeh_render, ms, bp, spp=spp, seed=rseed + 1000)
-                samples += spp * width * height
-                floor = psnr_8bit(img, img2)
             refs_out.append({"id": rid, "effect": "bokeh", "file": _write_ref(gt, rid, img, files), "params": bp,
-                             "noise_floor_db": floor, "spp": spp, "renderer": "mitsuba path, thin lens (synth.render)"})
+                             "noise_floor_db": floor, "noise_floor_spp": spp // 2, "spp": spp,
+                             "renderer": "mitsuba path, thin lens (synth.render)"})
         elif effect == "star":
             sp = {"blades": 6, "f_number": 16.0, "rotation_deg": 0.0, "pixel_pitch_um": rig.pixel_pitch_um}
             sp.update(params)
@@ -226,12 +246,15 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
         "units": {"hdr": "linear radiance before exposure", "gt": "exposed linear (1.0 = clip)",
                   "depth": "z along the optical axis, m, +inf sky", "disparity": "px, x_right = x_left - d"},
         "focus_depth_m": focus, "subject": [s["name"] for s in desc["shapes"] if s.get("subject")],
-        "references": refs_out, "samples": int(samples), "timings_s": {k: round(v, 4) for k, v in timings.items()},
-        "files": files, "complete": True,
+        "references": refs_out, "samples": int(samples), "files": files + ["timings.json"], "complete": True,
     }
     if "plane_depths_m" in desc:
         meta["plane_depths_m"] = [float(z) for z in desc["plane_depths_m"]]
+    # timings vary from run to run: kept out of meta.json so same seed → identical meta.json
+    write_json(folder / "timings.json", {"timings_s": {k: round(v, 4) for k, v in timings.items()},
+                                         "samples": int(samples), "variant": current_variant()})
     write_json(folder / "meta.json", meta)
+    meta["timings_s"] = timings
     return meta
 
 
@@ -299,7 +322,7 @@ def generate(out, *, families=("planes", "landscape", "portrait", "night_street"
                 raise StereofxError(f"cannot reach Dask scheduler {scheduler!r}: {exc}") from None
         else:
             cluster = LocalCluster(n_workers=max(1, int(workers)), threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+                                   dashboard_address=":0")
             client = Client(cluster)
         with client:
             futures = [client.submit(_task, f, fam, s, int(width), int(height), int(spp), bool(noise_floor),

@@ -24,6 +24,7 @@ unclipped: 1.0 = white clip), so they compare directly with effects applied to `
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -89,7 +90,7 @@ def optical_depth(fog: dict, origin, dirs, t_hit) -> np.ndarray:
     return sigma * val
 
 
-def fog_render(desc: dict, fog: dict, *, spp: int, seed: int, max_depth: int = 8) -> np.ndarray:
+def fog_render(desc: dict, fog: dict, *, spp: int, seed: int, max_depth: int = 6) -> np.ndarray:
     """Left view through the fog medium (linear radiance), path traced with ``volpath``."""
     ms = load_scene(desc, fog=fog, integrator="volpath", max_depth=max_depth)
     return render_view(ms, 0, spp=spp, seed=seed)
@@ -157,17 +158,28 @@ def star_pixel_pitch_um(rig) -> float:
     return rig.pixel_pitch_um
 
 
+@functools.lru_cache(maxsize=16)
+def _psf(blades: int, size: int, f_number: float, pitch_um: float, rotation_deg: float) -> np.ndarray:
+    from reference.diffraction import star_psf
+
+    # pupil grid: the sampled pupil's spectrum repeats every m·λN/p px; keep that period
+    # (at the bluest 400 nm) at least the PSF window, capped at 1024 samples for speed
+    m = int(math.ceil(size / (0.4 * f_number / pitch_um)))
+    m = max(256, min(1024, m + (m % 2)))
+    psf = star_psf(f"blades:{blades}", size=size, f_number=f_number, pixel_pitch_um=pitch_um,
+                   rotation_deg=rotation_deg, pupil_samples=m)
+    psf.setflags(write=False)
+    return psf
+
+
 def star_render(hdr: np.ndarray, emitted: np.ndarray, params: dict, *, pixel_pitch_um: float,
                 psf_size: int) -> np.ndarray:
     """``(hdr − emitted) + emitted ⊛ PSF``, the PSF of :func:`reference.diffraction.star_psf`
     for ``blades:N`` at ``f_number``, rotated by ``rotation_deg`` (linear, same units as input)."""
     from scipy.signal import fftconvolve
 
-    from reference.diffraction import star_psf
-
-    blades = int(params["blades"])
-    psf = star_psf(f"blades:{blades}", size=int(psf_size) | 1, f_number=float(params["f_number"]),
-                   pixel_pitch_um=float(pixel_pitch_um), rotation_deg=float(params.get("rotation_deg", 0.0)))
+    psf = _psf(int(params["blades"]), int(psf_size) | 1, float(params["f_number"]), float(pixel_pitch_um),
+               float(params.get("rotation_deg", 0.0)))
     base = np.maximum(hdr - emitted, 0.0)
     out = np.empty_like(hdr)
     for ch in range(3):

@@ -78,13 +78,18 @@ def _fog_medium(mi, fog: dict):
 
 
 GRID_Z = 256
+#: the height profile is held constant more than this far below ``fog_base_height_m``
+#: (keeps the medium's majorant, hence the render time, bounded; only rays that go that
+#: far below the base — under the terrain in our scenes — see the difference)
+CLAMP_BELOW_M = 10.0
 
 
 def height_profile(fog: dict, n: int = GRID_Z):
     """Node heights (voxel centres, m) and relative density of the height-varying fog grid.
 
     Density relative to ``density_per_m`` is ``exp(−falloff·(h − fog_base_height_m))``
-    (as :class:`reference.fog.HeightFog` has it); the medium's grid stores it at ``n`` voxel centres
+    (as :class:`reference.fog.HeightFog` has it), held constant below
+    ``fog_base_height_m − CLAMP_BELOW_M``; the medium's grid stores it at ``n`` voxel centres
     ``zmin + (k + ½)·(zmax − zmin)/n`` with trilinear interpolation (clamped beyond the
     end nodes), exactly what :func:`synth.references.optical_depth` integrates.
     """
@@ -92,7 +97,7 @@ def height_profile(fog: dict, n: int = GRID_Z):
     h = lo[2] + (np.arange(n) + 0.5) / n * (hi[2] - lo[2])
     base = float(fog.get("fog_base_height_m", 0.0))
     fall = float(fog.get("height_falloff_per_m", 0.0))
-    return h, np.exp(-fall * (h - base))
+    return h, np.exp(-fall * (np.maximum(h, base - CLAMP_BELOW_M) - base))
 
 
 @dataclass
@@ -108,7 +113,7 @@ class MitsubaScene:
     variant: str = ""
 
 
-def load_scene(desc: dict, *, fog: dict | None = None, integrator: str | None = None, max_depth: int = 6,
+def load_scene(desc: dict, *, fog: dict | None = None, integrator: str | None = None, max_depth: int = 4,
                emitters_only: bool = False) -> MitsubaScene:
     """Turn a scene description into a Mitsuba scene.
 

@@ -7,5 +7,5 @@ BOKEH_BLADES = {"id": "bokeh_1", "effect": "bokeh", "params": {"f_number": 2.0, 
 BOKEH_CATEYE = {"id": "bokeh_2", "effect": "bokeh",
                 "params": {"f_number": 2.0, "aperture": "circle",
                            "cat_eye": {"stop_distance_mm": 40.0, "secondary_scale": 1.25}}}
-STAR_6 = {"id": "star_0", "effect": "star", "params": {"blades": 6, "f_number": 16.0, "rotation_deg": 0.0}}
-STAR_5 = {"id": "star_1", "effect": "star", "params": {"blades": 5, "f_number": 16.0, "rotation_deg": 15.0}}
+STAR_6 = {"id": "star_0", "effect": "star", "params": {"blades": 6, "f_number": 22.0, "rotation_deg": 0.0}}
+STAR_5 = {"id": "star_1", "effect": "star", "params": {"blades": 5, "f_number": 22.0, "rotation_deg": 15.0}}
