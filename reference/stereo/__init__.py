@@ -90,7 +90,6 @@ def match(left, right, *, method: str = "default", cost: str | None = None, max_
     ndarray, float32, shape (M, N)
         Disparity in pixels (``x_right = x_left − d``), NaN invalid.
     """
-    from ..progress import progress
     from ..validation import as_image, check_same_size
 
     if method not in MATCHERS:
@@ -108,11 +107,13 @@ def match(left, right, *, method: str = "default", cost: str | None = None, max_
     if dmax != max_disparity or not (1 <= dmax < n):
         raise StereofxError(f"max_disparity must be an integer between 1 and the image width − 1 ({n - 1}), "
                             f"got {max_disparity!r}")
-    big = a.shape[0] * a.shape[1] * (dmax + 1) > 4_000_000
-    with progress(1, f"matching ({method})") as bar:
-        d = MATCHERS[method](a, b, cost=cost, max_disparity=dmax, **options)
-        bar.update(note="" if big else "")
-    return d
+    try:
+        return MATCHERS[method](a, b, cost=cost, max_disparity=dmax, **options)
+    except TypeError as exc:
+        if "unexpected keyword" in str(exc):
+            bad = str(exc).split("argument")[-1].strip()
+            raise StereofxError(f"matcher {method!r} has no option {bad}") from None
+        raise
 
 
 def __getattr__(name):
