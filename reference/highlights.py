@@ -165,6 +165,27 @@ def clipped_mask(image, *, clip_level: float = 1.0) -> np.ndarray:
     return (img[..., 0] >= clip_level) & (img[..., 1] >= clip_level) & (img[..., 2] >= clip_level)
 
 
+def checked_image(image) -> np.ndarray:
+    """:func:`reference.validation.as_image`, with a fast path for float32 ``(M, N, 3)``
+    input (one OpenCV pass for finiteness and sign, no copy)."""
+    import cv2
+
+    a = image
+    if isinstance(a, np.ndarray) and a.dtype == np.float32 and a.ndim == 3 and a.shape[2] == 3 \
+            and a.flags.c_contiguous and a.size:
+        # one pass: no NaN/inf and nothing below 0
+        if cv2.checkRange(a.reshape(-1, 1), True, 0.0, float(np.finfo(np.float32).max))[0]:
+            return a
+    return as_image(image)
+
+
+def _clip_mask(img: np.ndarray, clip_level: float) -> np.ndarray:
+    import cv2
+
+    big = float(np.finfo(np.float32).max)
+    return cv2.inRange(img, (clip_level,) * 3, (big,) * 3) > 0
+
+
 def _components(mask: np.ndarray):
     """4-connected components: labels, stats (x, y, w, h, area), centroids (µ10/µ00, µ01/µ00)."""
     import cv2
@@ -204,15 +225,13 @@ def find_highlights(image, *, clip_level: float = 1.0, max_aspect: float = 1.5, 
     list of Highlight
         Ordered by row-major position of the regions' first pixel.
     """
-    img = as_image(image)
+    img = checked_image(image)
     positive(clip_level, "clip_level")
     if max_aspect < 1:
         raise StereofxError(f"max_aspect must be ≥ 1, got {max_aspect!r}")
     positive(neighborhood, "neighborhood")
     h_img, w_img = img.shape[:2]
-    mask = (img[..., 0] >= clip_level) & (img[..., 1] >= clip_level) & (img[..., 2] >= clip_level)
-    if not mask.any():
-        return []
+    mask = _clip_mask(img, float(clip_level))
     n, labels, stats, centroids = _components(mask)
     if n <= 1:
         return []
@@ -238,38 +257,67 @@ def find_highlights(image, *, clip_level: float = 1.0, max_aspect: float = 1.5, 
     radius = np.sqrt(r2[1:]) + 0.5
     if shape_filter:
         cand &= (radius > min_radius_px) & (radius < max_r)
+    keep = np.nonzero(cand)[0]
+    cx_all, cy_all = centroids[keep + 1, 0], centroids[keep + 1, 1]
+    hue, sat, col = _neighbour_colours(img, cx_all, cy_all, neighborhood * radius[keep], gamma_space)
     out: list[Highlight] = []
-    for k in np.nonzero(cand)[0]:
+    for i, k in enumerate(keep):
         label = k + 1
-        cx, cy = float(centroids[label, 0]), float(centroids[label, 1])
-        r = float(radius[k])
-        hue, sat, col = _neighbour_colour(img, cx, cy, neighborhood * r, gamma_space)
-        cls = color_class(hue, sat)
+        cls = color_class(float(hue[i]), float(sat[i]))
         x0, y0, ww, hh = (int(v) for v in stats[label, :4])
-        out.append(Highlight(index=len(out), x=cx, y=cy, radius_px=r, area_px=int(stats[label, 4]),
-                             aspect=float(aspect[k]), bbox=(x0, y0, x0 + ww, y0 + hh), hue_deg=hue, saturation=sat,
-                             color=col, color_class=cls, c_color=CLASS_WEIGHTS[cls]))
+        out.append(Highlight(index=len(out), x=float(cx_all[i]), y=float(cy_all[i]), radius_px=float(radius[k]),
+                             area_px=int(stats[label, 4]), aspect=float(aspect[k]), bbox=(x0, y0, x0 + ww, y0 + hh),
+                             hue_deg=float(hue[i]), saturation=float(sat[i]),
+                             color=tuple(float(v) for v in col[i]), color_class=cls, c_color=CLASS_WEIGHTS[cls]))
     return out
 
 
-def _neighbour_colour(img, cx, cy, radius, gamma_space):
-    """Hue, saturation (encoded HSV) of the most saturated pixel within ``radius`` (5.29)."""
-    h_img, w_img = img.shape[:2]
-    x0, x1 = max(0, int(np.floor(cx - radius))), min(w_img, int(np.ceil(cx + radius)) + 1)
-    y0, y1 = max(0, int(np.floor(cy - radius))), min(h_img, int(np.ceil(cy + radius)) + 1)
-    crop = img[y0:y1, x0:x1]
-    enc = crop if gamma_space else linear_to_srgb(np.minimum(crop, 1.0))
-    hsv = rgb_to_hsv(np.minimum(enc, 1.0))
-    yy, xx = np.mgrid[y0:y1, x0:x1]
-    inside = (xx - cx) ** 2 + (yy - cy) ** 2 <= radius * radius
-    sat = np.where(inside, hsv[..., 1], -1.0)
-    # Most saturated; ties go to the brighter pixel (a fringe rather than a dark noisy one).
-    score = sat * 4.0 + np.where(inside, hsv[..., 2], 0.0) * 1e-3
-    i = int(np.argmax(score))
-    hue, s = float(hsv.reshape(-1, 3)[i, 0]), float(max(sat.reshape(-1)[i], 0.0))
-    enc_col = hsv_to_rgb(np.array([hue, s, 1.0], np.float32))
+def _disc_pixels(shape, cx, cy, radius):
+    """Row, column and owner index of the pixels within ``radius[i]`` of ``(cx[i], cy[i])``."""
+    rows, cols = shape[:2]
+    ys, xs, owners = [], [], []
+    for i in range(len(cx)):
+        r = float(radius[i])
+        x0, x1 = max(0, int(np.floor(cx[i] - r))), min(cols, int(np.ceil(cx[i] + r)) + 1)
+        y0, y1 = max(0, int(np.floor(cy[i] - r))), min(rows, int(np.ceil(cy[i] + r)) + 1)
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        inside = (xx - cx[i]) ** 2 + (yy - cy[i]) ** 2 <= r * r
+        ys.append(yy[inside])
+        xs.append(xx[inside])
+        owners.append(np.full(int(inside.sum()), i, np.int64))
+    if not ys:
+        z = np.zeros(0, np.int64)
+        return z, z, z
+    return np.concatenate(ys), np.concatenate(xs), np.concatenate(owners)
+
+
+def _neighbour_colours(img, cx, cy, radius, gamma_space):
+    """Hue, saturation (encoded HSV) and linear colour of the most saturated pixel within
+    ``radius`` of each centroid (5.29), vectorised over the highlights. Ties go to the
+    brighter pixel (a fringe rather than a dark noisy one)."""
+    n = len(cx)
+    if n == 0:
+        return np.zeros(0), np.zeros(0), np.zeros((0, 3))
+    ys, xs, owner = _disc_pixels(img.shape, cx, cy, radius)
+    px = np.minimum(img[ys, xs], 1.0)
+    mx, mn = px.max(axis=1), px.min(axis=1)
+    if not gamma_space:  # the encoding is monotonic: encode just the extremes
+        mx, mn = linear_to_srgb(mx), linear_to_srgb(mn)
+    sat = np.where(mx > 0, (mx - mn) / np.where(mx > 0, mx, 1.0), 0.0)
+    score = sat * 4.0 + mx * 1e-3
+    # owners are contiguous and ascending: the first pixel reaching its owner's best score
+    starts = np.r_[0, np.nonzero(np.diff(owner))[0] + 1]
+    counts = np.diff(np.r_[starts, owner.size])
+    top = np.repeat(np.maximum.reduceat(score, starts), counts)
+    hits = np.flatnonzero(score >= top)
+    _, first = np.unique(owner[hits], return_index=True)
+    best = hits[first]
+    sel = px[best]
+    hsv = rgb_to_hsv(sel if gamma_space else linear_to_srgb(sel))
+    hue, s = hsv[:, 0].astype(np.float64), hsv[:, 1].astype(np.float64)
+    enc_col = hsv_to_rgb(np.stack([hue, s, np.ones(n)], axis=1).astype(np.float32))
     col = enc_col if gamma_space else srgb_to_linear(enc_col)
-    return hue, s, tuple(float(v) for v in col)
+    return hue, s, np.asarray(col, np.float64)
 
 
 def _sample_disparity(disp, h: Highlight, fallback: str, min_valid: int):
@@ -343,13 +391,42 @@ def estimate_luminance(highlights, disparity, *, strength: float = 1.0, fallback
     disp = np.asarray(disparity, dtype=np.float32)
     if disp.ndim != 2:
         raise StereofxError(f"disparity must have shape (M, N), got {disp.shape}")
-    disp = np.where(np.isfinite(disp), disp, np.nan)
+    hs = list(highlights)
+    own = _region_medians(disp, hs)
     out = []
-    for h in highlights:
-        d, source = _sample_disparity(disp, h, fallback, int(min_valid))
+    for h, d in zip(hs, own):
+        if np.isfinite(d):
+            source = "region"
+        else:
+            d, source = _sample_disparity(disp, h, fallback, int(min_valid))
         v = strength * h.c_color * max(d, 0.0) ** 2 if np.isfinite(d) else float("nan")
-        out.append(dataclasses.replace(h, disparity=d, depth_source=source, luminance=float(v)))
+        out.append(dataclasses.replace(h, disparity=float(d), depth_source=source, luminance=float(v)))
     return out
+
+
+def _region_medians(disp, hs) -> np.ndarray:
+    """Median valid disparity on each highlight's disc (radius ``max(R_S, 1)``), NaN if none."""
+    n = len(hs)
+    med = np.full(n, np.nan)
+    if n == 0:
+        return med
+    cx = np.array([h.x for h in hs])
+    cy = np.array([h.y for h in hs])
+    r = np.maximum(np.array([h.radius_px for h in hs]), 1.0)
+    ys, xs, owner = _disc_pixels(disp.shape, cx, cy, r)
+    vals = disp[ys, xs]
+    ok = np.isfinite(vals)
+    vals, owner = vals[ok].astype(np.float64), owner[ok]
+    if vals.size == 0:
+        return med
+    order = np.lexsort((vals, owner))
+    vals, owner = vals[order], owner[order]
+    starts = np.r_[0, np.nonzero(np.diff(owner))[0] + 1]
+    ends = np.r_[starts[1:], owner.size]
+    lo = starts + (ends - starts - 1) // 2
+    hi = starts + (ends - starts) // 2
+    med[owner[starts]] = 0.5 * (vals[lo] + vals[hi])
+    return med
 
 
 def _window_sigma(window_px: float) -> float:

@@ -268,8 +268,10 @@ def render_stars(image, highlights, texture, *, c_star: float = 1.0, variations:
 
     from .color import linear_to_srgb, srgb_to_linear
 
-    img = as_image(image)
-    tex = np.asarray(texture, dtype=np.float32)
+    from .highlights import checked_image
+
+    img = checked_image(image)
+    tex = np.ascontiguousarray(texture, dtype=np.float32)
     if tex.ndim != 3 or tex.shape[0] != tex.shape[1] or tex.shape[2] != 3:
         raise StereofxError(f"texture must be (T, T, 3), got {tex.shape}; use get_texture()")
     k_var = int(variations)
@@ -305,9 +307,13 @@ def render_stars(image, highlights, texture, *, c_star: float = 1.0, variations:
         if x1 <= x0 or y1 <= y0:
             continue
         w, hh = x1 - x0, y1 - y0
-        acc = np.zeros((hh, w, 3), np.float32)
-        total = 0.0
-        for theta, omega in [(0.0, 1.0)] + list(zip(thetas, omegas)):
+        copies = [(0.0, 1.0)] + list(zip(thetas, omegas))
+        total = float(sum(om for _, om in copies))
+        col = np.asarray(h.color, np.float32)
+        if gamma_space:
+            col = linear_to_srgb(col)
+        acc = None
+        for theta, omega in copies:
             t = math.radians(theta)
             k = s_l / n_s
             a = k * np.array([[math.cos(t), math.sin(t)], [-math.sin(t), math.cos(t)]])
@@ -315,16 +321,16 @@ def render_stars(image, highlights, texture, *, c_star: float = 1.0, variations:
             mat = np.hstack([a, off[:, None]])
             warped = cv2.warpAffine(src, mat, (w, hh), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                     borderMode=cv2.BORDER_CONSTANT, borderValue=(0.0, 0.0, 0.0))
-            acc += float(omega) * warped
-            total += float(omega)
-        acc /= total
-        col = np.asarray(h.color, np.float32)
-        if gamma_space:
-            col = linear_to_srgb(col)
-        out[y0:y1, x0:x1] += acc * col
+            weight = (col * (float(omega) / total)).astype(np.float32)
+            if acc is None:
+                acc = np.multiply(warped, weight, out=warped)
+            else:
+                acc += warped * weight
+        view = out[y0:y1, x0:x1]
+        np.add(view, acc, out=view)
     if gamma_space:
         out = srgb_to_linear(np.clip(out, 0.0, 1.0))
-    return out.astype(np.float32)
+    return out.astype(np.float32, copy=False)
 
 
 def tone_map(image, tone: str = "clip") -> np.ndarray:
@@ -412,7 +418,9 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
     """
     from .highlights import estimate_luminance, find_highlights
 
-    img = as_image(image)
+    from .highlights import checked_image
+
+    img = checked_image(image)
     if tone not in TONES:
         raise StereofxError(f"tone must be one of {', '.join(TONES)}, got {tone!r}")
     strength = positive(strength, "strength", allow_zero=True)
@@ -424,7 +432,9 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
     else:
         hs = list(highlights)
     if disparity is not None:
-        disp = as_disparity(disparity, shape=img.shape)
+        disp = disparity
+        if not (isinstance(disp, np.ndarray) and disp.dtype == np.float32 and disp.shape == img.shape[:2]):
+            disp = as_disparity(disparity, shape=img.shape)  # converts and names a size mismatch
         hs = estimate_luminance(hs, disp, strength=strength, fallback=fallback)
     elif any(h.depth_source == "unset" for h in hs):
         raise StereofxError("highlights without luminance need a disparity map")
