@@ -104,7 +104,7 @@ def motorcycle_gallery(out: Path) -> list[tuple[str, str]]:
     add("moto_texture", r.render(density_per_m=0.8, air=air, omega=0.3, texture=tex), "texture T (mist), rho=0.8/m")
     add("moto_texture_map", np.repeat(tex[..., None], 3, 2), "the texture T", encoded=True)
     strokes = [Stroke([(40, 60), (250, 40), (500, 30), (700, 60), (720, 250)], radius_px=70, feather=0.5),
-               Stroke([(360, 260), (420, 300)], radius_px=60, strength=1.0)]
+               Stroke([(20, 250), (720, 250)], radius_px=45, strength=1.0)]  # starts behind the bike, crosses it
     mask = paint_mask(depth.shape, depth, strokes)
     (out / "moto_strokes.json").write_text(json.dumps([st.to_dict() for st in strokes], indent=1) + "\n")
     add("moto_mask", r.render(density_per_m=1.2, air=air, omega=0.3, mask=mask), "painted mask M (depth-aware brush)")

@@ -153,8 +153,7 @@ def stroke_coverage(shape, depth, stroke: Stroke, *, depth_aware: bool = True) -
     cov = np.zeros((h, w), np.float64)
     ld = _log_depth(depth) if depth_aware else None
     r = stroke.radius_px
-    soft = max(r * stroke.feather, 1.0)
-    inner = r - soft
+    soft = max(r * stroke.feather, 1.0)  # width of the soft edge (at least 1 px of anti-aliasing)
     pts = _resample(np.asarray(stroke.points, dtype=np.float64), max(0.5, r / 2))
     # Reference depth: the surface under the first sample that has a valid depth, then tracked.
     refs = np.full(len(pts), np.nan)
@@ -193,7 +192,7 @@ def stroke_coverage(shape, depth, stroke: Stroke, *, depth_aware: bool = True) -
         else:
             t = np.zeros_like(xx)
         dist = np.hypot(xx - (a[0] + t * ab[0]), yy - (a[1] + t * ab[1]))
-        u = np.clip((r - dist) / soft, 0.0, 1.0) if inner < r else (dist <= r).astype(np.float64)
+        u = np.clip((r - dist) / soft, 0.0, 1.0)
         fp = u * u * (3.0 - 2.0 * u)
         if depth_aware:
             fp = fp * _depth_weight(ld[y0:y1, x0:x1], ref, stroke.depth_tolerance)
