@@ -134,19 +134,24 @@ def lights_in_view(ms: MitsubaScene, geometry: dict) -> list:
 
     Each: ``centroid_px [x, y]`` (projection of the lamp centre in im0), ``depth_m`` (z),
     ``radiance`` (linear RGB), ``radius_m``, ``radius_px`` (``f·r/z``), ``color_name``,
-    ``visible`` (the centre pixel's first hit is this lamp) and ``in_frame``.
+    ``visible`` (the ray from the left camera to the lamp's centre hits this lamp first) and
+    ``in_frame``.
     """
     rig = ms.rig
     out = []
     h, w = geometry["z"].shape
-    for lamp in ms.desc.get("lights", []):
+    lamps = ms.desc.get("lights", [])
+    seen = np.zeros(len(lamps), bool)
+    if lamps:
+        c = rig.centre(0)
+        centres = np.array([lamp["center"] for lamp in lamps], np.float64)
+        hit = cast_rays(ms, c[None, :], centres - c)
+        seen = np.array([hit["shape"][i] == ms.shape_index.get(lamp["name"], -1) for i, lamp in enumerate(lamps)])
+    for k, lamp in enumerate(lamps):
         (xy, z) = rig.project(np.asarray(lamp["center"], np.float64), 0)
         x, y = float(xy[0]), float(xy[1])
         in_frame = bool(z > 0 and -0.5 <= x < w - 0.5 and -0.5 <= y < h - 0.5)
-        visible = False
-        if in_frame:
-            i, j = int(round(y)), int(round(x))
-            visible = bool(geometry["shape"][i, j] == ms.shape_index.get(lamp["name"], -1))
+        visible = bool(in_frame and seen[k])
         out.append({"name": lamp["name"], "centroid_px": [x, y], "depth_m": float(z),
                     "radiance": list(lamp["radiance"]), "radius_m": float(lamp["radius_m"]),
                     "radius_px": float(rig.focal_px * lamp["radius_m"] / z) if z > 0 else 0.0,
