@@ -77,6 +77,37 @@ def test_cli_fog_matches_and_refines_without_disparity(pair_files):
     assert code == 0 and io.read_image(out).shape[:2] == (64, 96)
 
 
+def test_cli_height_fog_with_fitted_ground(tmp_path):
+    from reference.fog import FogRenderer, HeightFog
+
+    # A floor seen by a level camera 1.2 m up: depth from the ray/plane intersection, a wall at 6 m.
+    h, w = 60, 80
+    cam = StereoCamera(focal_px=70.0, baseline_m=0.2, cx=39.5, cy=29.5, width=w, height=h)
+    rows = np.arange(h)[:, None] - cam.cy
+    with np.errstate(divide="ignore"):
+        z = np.where(rows > 0, 1.2 * cam.focal_px / np.where(rows > 0, rows, 1), np.inf)
+    z = np.minimum(np.broadcast_to(z, (h, w)), 6.0).astype(np.float32)
+    disp = cam.disparity(z)
+    rng = np.random.default_rng(1)
+    left = rng.random((h, w, 3), dtype=np.float32)
+    io.write_image(tmp_path / "im0.png", left)
+    io.write_image(tmp_path / "im1.png", left)
+    io.write_disparity(tmp_path / "d.pfm", disp)
+    io.write_calib(tmp_path / "calib.txt", io.calib_from_camera(cam, ndisp=16))
+    out = tmp_path / "hf.exr"
+    assert main(["fog", str(tmp_path / "im0.png"), str(tmp_path / "im1.png"), "-o", str(out), "--disparity",
+                 str(tmp_path / "d.pfm"), "--refine", "none", "--density", "0.5", "--height-fog",
+                 "falloff=2,ground=fit", "--omega", "0", "--quiet"]) == 0
+    depth = cam.depth(io.read_disparity(tmp_path / "d.pfm"))
+    hf = HeightFog.from_ground(depth, cam, falloff_per_m=2.0)
+    assert hf.camera_height_m == pytest.approx(1.2, rel=0.02) and abs(hf.pitch_deg) < 0.5
+    expected = FogRenderer(io.read_image(tmp_path / "im0.png"), depth, camera=cam).render(
+        density_per_m=0.5, omega=0, height_fog=hf)
+    np.testing.assert_allclose(io.read_image(out), expected, atol=2e-3)
+    assert main(["fog", str(tmp_path / "im0.png"), str(tmp_path / "im1.png"), "-o", str(out), "--disparity",
+                 str(tmp_path / "d.pfm"), "--height-fog", "pitch=3,ground=fit", "--quiet"]) == 2
+
+
 def test_cli_baselines(pair_files):
     folder, _ = pair_files
     left = io.read_image(folder / "im0.png")

@@ -11,6 +11,7 @@ Examples::
     stereofx fog scene/im0.png scene/im1.png -o fog.png --density 0.2 --air 0.8,0.85,0.9
     stereofx fog L.png R.png -o fog.png --disparity d.pfm --refine none --arc 0,0.2,0.3,0.2,0.6,1,0.8,1
     stereofx fog L.png R.png -o fog.png --height-fog falloff=0.8,camera_height=1.5,pitch=5
+    stereofx fog L.png R.png -o fog.png --height-fog falloff=2,ground=fit
     stereofx fog L.png R.png -o haze.png --baseline gradient --set top=0.7
 """
 
@@ -54,7 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--no-extend", action="store_true", help="arc without horizontal end segments")
     g.add_argument("--height-fog", metavar="K=V,...",
                    help="exponential height fog: falloff (1/m), camera_height (m), h0 (m), pitch (deg), roll (deg), "
-                        "horizon_row (px); e.g. falloff=0.5,camera_height=1.6")
+                        "horizon_row (px), e.g. falloff=0.5,camera_height=1.6; or ground=fit to take the camera's "
+                        "height and tilt from a plane fitted to the bottom of the depth map, e.g. falloff=2,ground=fit")
     g.add_argument("--distance", choices=("ray", "z"), default="ray",
                    help="path length along each ray (default) or the thesis' z-depth")
     g.add_argument("--sky-distance", type=float, default=float("inf"), metavar="M",
@@ -69,17 +71,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _height_fog(text: str):
+    """``k=v,...`` → HeightFog, or ``(options, True)`` for ``ground=fit`` (fitted once the depth is known)."""
     from ..fog import HeightFog
 
     opts = {}
-    for key, value in parse_settings([t for t in text.split(",") if t.strip()]).items():
+    settings = parse_settings([t for t in text.split(",") if t.strip()])
+    fit = settings.pop("ground", None)
+    if fit is not None and fit != "fit":
+        raise StereofxError(f"--height-fog ground must be 'fit', got {fit!r}")
+    for key, value in settings.items():
         field = _HEIGHT_KEYS.get(key, key)
         if field not in HeightFog.__dataclass_fields__:
             raise StereofxError(f"--height-fog has no key {key!r}; valid: {', '.join(_HEIGHT_KEYS)}")
         if isinstance(value, (str, bool)):
             raise StereofxError(f"--height-fog {key} must be a number, got {value!r}")
         opts[field] = value
-    return HeightFog(**opts)
+    if fit:
+        unknown = set(opts) - {"falloff_per_m", "h0_m"}
+        if unknown:
+            raise StereofxError(f"--height-fog ground=fit estimates the camera pose; drop {sorted(unknown)}")
+        return opts, True
+    return HeightFog(**opts), False
 
 
 def _texture(path, shape):
@@ -127,7 +139,7 @@ def run(args) -> int:
     from ..fog import BezierArc, FogRenderer, paint_mask
 
     arc = BezierArc.from_flat(parse_floats(args.arc, 8, "--arc"), extend=not args.no_extend) if args.arc else None
-    height_fog = _height_fog(args.height_fog) if args.height_fog else None
+    height_fog, fit_ground = _height_fog(args.height_fog) if args.height_fog else (None, False)
     strokes = _strokes(args.strokes) if args.strokes else None
     pair = load_pair(args)
     left = pair.left
@@ -141,6 +153,12 @@ def run(args) -> int:
         mask = paint_mask(mask if mask is not None else left.shape[:2], pair.result.depth, strokes)
     renderer = FogRenderer(left, pair.result.depth, camera=camera, sigma_px=args.sigma, distance=args.distance,
                            sky_distance_m=args.sky_distance, gamma_space=args.gamma_space)
+    if fit_ground:
+        from ..camera import StereoCamera
+        from ..fog import HeightFog
+
+        cam = camera or StereoCamera.relative(left.shape[1], left.shape[0])
+        height_fog = HeightFog.from_ground(pair.result.depth, cam, scale=renderer.scale, **height_fog)
     out = renderer.render(density_per_m=args.density, air=air, omega=args.omega, texture=texture, mask=mask, arc=arc,
                           height_fog=height_fog)
     write_result(args.output, out, tone=args.tone)
