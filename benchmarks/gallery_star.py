@@ -1,0 +1,188 @@
+"""Star-effect gallery: textures, strengths, variations, baselines on real and synthetic pairs.
+
+Run:  .venv/bin/python benchmarks/gallery_star.py [--scene DIR | --no-synth] [--spp 16]
+
+Writes PNGs to ``docs/img/star/``:
+
+- Motorcycle (Middlebury 2014, real): a night version — everything darkened ×0.08 except the
+  spots that clip when the photo is exposed 2× longer (they are set to 1.0, as a camera
+  would store them) — with the **ground-truth disparity** (its holes are left invalid, so
+  highlights there use the neighbourhood fallback and are marked in the overlay);
+- a synthetic night street rendered by ``synth`` (Mitsuba 3) with its ground-truth
+  disparity, next to the physically rendered star reference (HDR emitters ⊛ Fraunhofer
+  PSF); rendered here unless ``--scene`` names an existing scene folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+MAX_W = 560
+
+
+def save(out: Path, name: str, image, *, encoded: bool = False) -> str:
+    import cv2
+
+    from reference import io
+
+    img = np.asarray(image, np.float32)
+    if img.shape[1] > MAX_W:
+        h = int(round(img.shape[0] * MAX_W / img.shape[1]))
+        img = cv2.resize(img, (MAX_W, h), interpolation=cv2.INTER_AREA)
+    path = out / f"{name}.png"
+    io.write_image(path, img, encoded=encoded)
+    return path.name
+
+
+def night_motorcycle():
+    from reference.data import motorcycle
+
+    s = motorcycle()
+    clipped = (s.left * 2.0 >= 1.0).all(axis=2)
+    night = np.where(clipped[..., None], 1.0, s.left * 0.08).astype(np.float32)
+    return night, s.disparity
+
+
+def highlight_overlay(image, highlights):
+    """sRGB picture with a circle per highlight: green = own depth, orange = fallback, red = none."""
+    import cv2
+
+    from reference.color import linear_to_srgb
+
+    enc = (linear_to_srgb(np.clip(image, 0, 1)) * 255).astype(np.uint8)[..., ::-1].copy()
+    colours = {"region": (80, 220, 80), "fallback": (0, 160, 255), "none": (60, 60, 255)}
+    for h in highlights:
+        cv2.circle(enc, (int(round(h.x)), int(round(h.y))), int(round(h.radius_px * 2 + 3)),
+                   colours.get(h.depth_source, (255, 255, 255)), 1, cv2.LINE_AA)
+    return enc[..., ::-1].astype(np.float32) / 255.0
+
+
+def texture_sheet(names, size=127):
+    from reference.star import get_texture
+
+    tiles = [np.clip(get_texture(n, size=size), 0, 1) for n in names]
+    return np.concatenate(tiles, axis=1)
+
+
+def motorcycle_gallery(out: Path) -> list:
+    from reference.baselines.star import baseline
+    from reference.star import star
+
+    img, disp = night_motorcycle()
+    items = []
+
+    def add(name, image, caption, **kw):
+        items.append((save(out, name, image, **kw), caption))
+
+    add("moto_input", img, "input: night version of Motorcycle (brightest spots clipped)")
+    base, hs = star(img, disp, texture="blades:6", strength=2.0, return_highlights=True)
+    add("moto_highlights", highlight_overlay(img, hs), "registered highlights (green: own depth, orange: fallback)",
+        encoded=False)
+    add("moto_blades6", base, "physical 6-blade star (6 spikes), strength 2")
+    add("moto_blades7", star(img, disp, texture="blades:7", strength=2.0), "physical 7-blade star (14 spikes)")
+    add("moto_blades8_curved", star(img, disp, texture="blades:8:0:0.4", strength=2.0),
+        "8 curved blades (curvature 0.4): weaker spikes")
+    add("moto_filter4", star(img, disp, texture="filter:4", strength=2.0), "4-point star filter")
+    add("moto_snowflake", star(img, disp, texture="snowflake", strength=2.0), "non-realistic: snowflake")
+    for c in (0.5, 8.0):
+        add(f"moto_strength_{c:g}", star(img, disp, texture="blades:6", strength=c), f"strength C = {c:g}")
+    add("moto_variations", star(img, disp, texture="filter:4", strength=2.0, variations=3, seed=1),
+        "4-point filter with 3 seeded rotated copies (6.8)")
+    add("moto_reinhard", star(img, disp, texture="blades:6", strength=8.0, tone="reinhard"),
+        "strength 8, Reinhard tone mapping instead of clipping")
+    add("moto_thesis_gamma", star(img, disp, texture="blades:6", strength=2.0, gamma_space=True),
+        "thesis switch: stars added to sRGB-encoded values")
+    add("moto_baseline_uniform", baseline(img, method="uniform", texture="blades:6"),
+        "baseline: uniform stars on every clipped region (tutorials)")
+    add("moto_baseline_random", baseline(img, method="random", texture="blades:6", seed=0),
+        "baseline: random-sized stars (Fig. 6.11)")
+    names = ["blades:5", "blades:6", "blades:7", "blades:8:0:0.4", "circle", "filter:4", "filter:6", "filter:8",
+             "sparkle", "snowflake", "halo", "burst"]
+    add("textures", np.concatenate([texture_sheet(names[:6]), texture_sheet(names[6:])], axis=0),
+        "textures: " + ", ".join(names))
+    fallback = [h for h in hs if h.depth_source == "fallback"]
+    report = {"highlights": len(hs), "fallback": [[round(h.x, 1), round(h.y, 1)] for h in fallback],
+              "disparity": "Middlebury ground truth (holes left invalid → neighbourhood fallback)"}
+    return items, report
+
+
+def synthetic_gallery(out: Path, scene_dir: Path) -> tuple:
+    from reference import io
+    from reference.baselines.star import baseline
+    from reference.star import star
+
+    scene = io.read_scene(scene_dir)
+    img, disp = scene.left, scene.disparity
+    items = []
+
+    def add(name, image, caption, **kw):
+        items.append((save(out, name, image, **kw), caption))
+
+    add("synth_input", img, "synthetic night street (Mitsuba 3), 8-bit clipped left view")
+    refs = [r for r in scene.meta.get("references", []) if r.get("effect") == "star"]
+    report = {"scene": str(scene_dir), "references": []}
+    for ref in refs:
+        p = ref["params"]
+        spec = f"blades:{int(p['blades'])}:{float(p.get('rotation_deg', 0.0)):g}"
+        ours, hs = star(img, disp, texture=spec, strength=2.0, return_highlights=True)
+        add(f"synth_{ref['id']}_ours", ours, f"ours, {spec}, GT disparity, strength 2")
+        png = scene_dir / "gt" / f"{ref['id']}.png"
+        exr = scene_dir / "gt" / f"{ref['id']}.exr"
+        if png.exists() or exr.exists():
+            gt = io.read_image(exr if exr.exists() else png)
+            add(f"synth_{ref['id']}_reference", gt, f"physical reference: HDR emitters ⊛ PSF of {p['blades']} "
+                                                    f"blades at f/{p['f_number']:g}")
+        report["references"].append({"id": ref["id"], "params": p, "highlights": len(hs),
+                                     "fallback": sum(h.depth_source == "fallback" for h in hs)})
+    add("synth_baseline_uniform", baseline(img, method="uniform", texture="blades:6"), "baseline: uniform")
+    add("synth_baseline_random", baseline(img, method="random", texture="blades:6", seed=0), "baseline: random")
+    return items, report
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(ROOT / "docs" / "img" / "star"))
+    ap.add_argument("--scene", help="an existing synthetic night-street scene folder (default: render one)")
+    ap.add_argument("--no-synth", action="store_true", help="Motorcycle only")
+    ap.add_argument("--spp", type=int, default=16, help="samples per pixel when rendering the synthetic scene")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("STEREOFX_QUIET", "1")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    items, report = motorcycle_gallery(out)
+    print(f"motorcycle: {len(items)} images in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    if not args.no_synth:
+        scene = Path(args.scene) if args.scene else None
+        if scene is None:
+            from synth.dataset import generate_scene
+            from synth.scenes import build_scene
+
+            scene = Path(tempfile.mkdtemp(prefix="stereofx-star-gallery-")) / "night_street"
+            desc = build_scene("night_street", seed=0, width=480, height=320)
+            refs = [r for r in desc["references"] if r["effect"] == "star"]
+            t1 = time.perf_counter()
+            generate_scene(scene, family="night_street", seed=0, width=480, height=320, spp=args.spp,
+                           references=refs, noise_floor=False)
+            print(f"synthetic night street rendered in {time.perf_counter() - t1:.0f} s: {scene}", file=sys.stderr)
+        s_items, s_report = synthetic_gallery(out, scene)
+        items += s_items
+        report["synthetic"] = s_report
+    (out / "gallery.json").write_text(json.dumps({"images": items, "report": report}, indent=1) + "\n")
+    print(f"gallery written to {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
