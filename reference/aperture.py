@@ -260,7 +260,7 @@ def mean_transmission(texture) -> float:
     return float(np.mean(np.asarray(texture, dtype=np.float64)))
 
 
-def scale_to_coc(texture, coc_px) -> np.ndarray:
+def scale_to_coc(texture, coc_px, *, mean: float | None = None) -> np.ndarray:
     """Point-spread kernel of a shaped aperture for a circle of confusion ``coc_px`` (5.33–5.36).
 
     The texture is scaled to width ``w = φ̂·sqrt(π / (4·ᾱ_t))`` so its light-carrying area
@@ -274,6 +274,9 @@ def scale_to_coc(texture, coc_px) -> np.ndarray:
     coc_px : float ≥ 0
         Disc-equivalent diameter in pixels; below about one pixel the kernel is the
         identity (an in-focus pixel maps to itself).
+    mean : float, optional
+        Use this ``ᾱ_t`` instead of the texture's own mean (e.g. the unvignetted main
+        aperture's, for a cat's-eye texture that should keep the main aperture's scale).
 
     Returns
     -------
@@ -287,7 +290,7 @@ def scale_to_coc(texture, coc_px) -> np.ndarray:
     phi = float(coc_px)
     if not np.isfinite(phi) or phi < 0:
         raise StereofxError(f"coc_px must be a finite number ≥ 0, got {coc_px!r}")
-    mean = mean_transmission(t)
+    mean = mean_transmission(t) if mean is None else float(mean)
     if mean <= 0:
         raise StereofxError("texture passes no light (mean transmission 0)")
     w = phi * math.sqrt(math.pi / (4.0 * mean))

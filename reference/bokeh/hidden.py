@@ -26,82 +26,122 @@ __all__ = ["extend_background"]
 
 
 @njit(cache=True)
+def _candidate(signed, hs, hrgb, rgb, y, x, threshold, step, out_rgb):
+    """Best (farthest) hidden surface offered to pixel (y, x) by its 8 neighbours; NaN if none."""
+    h, w = signed.shape
+    sp = signed[y, x]
+    best = np.inf
+    for dy in range(-1, 2):
+        for dx in range(-1, 2):
+            if dy == 0 and dx == 0:
+                continue
+            yy = y + dy
+            xx = x + dx
+            if yy < 0 or yy >= h or xx < 0 or xx >= w:
+                continue
+            q = hs[yy, xx]
+            if np.isnan(q):
+                q = signed[yy, xx]
+            if q < sp - threshold and q < best:
+                best = q
+    if best == np.inf:
+        return np.nan
+    if step > 0.5 * max(abs(sp), abs(best)) + 1.0:
+        return np.nan
+    n = 0
+    r = 0.0
+    g = 0.0
+    b = 0.0
+    for dy in range(-1, 2):
+        for dx in range(-1, 2):
+            if dy == 0 and dx == 0:
+                continue
+            yy = y + dy
+            xx = x + dx
+            if yy < 0 or yy >= h or xx < 0 or xx >= w:
+                continue
+            if not np.isnan(hs[yy, xx]):
+                q = hs[yy, xx]
+                src = hrgb
+            else:
+                q = signed[yy, xx]
+                src = rgb
+            if q <= best + 0.5 * threshold:
+                n += 1
+                r += src[yy, xx, 0]
+                g += src[yy, xx, 1]
+                b += src[yy, xx, 2]
+    out_rgb[0] = r / n
+    out_rgb[1] = g / n
+    out_rgb[2] = b / n
+    return best
+
+
+@njit(cache=True)
 def _extend(signed, rgb, threshold, max_steps):
     h, w = signed.shape
     hs = np.full((h, w), np.nan)
     hrgb = np.zeros((h, w, 3))
     step_of = np.zeros((h, w), np.int32)
-    new_s = np.empty((h, w))
-    new_rgb = np.empty((h, w, 3))
+    seen = np.zeros((h, w), np.int32)  # last step a pixel was queued as a candidate
+    # Step-1 candidates: pixels with a neighbour behind them.
+    cand = np.empty(h * w, np.int64)
+    nc = 0
+    for y in range(h):
+        for x in range(w):
+            sp = signed[y, x]
+            hit = False
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    yy = y + dy
+                    xx = x + dx
+                    if 0 <= yy < h and 0 <= xx < w and signed[yy, xx] < sp - threshold:
+                        hit = True
+            if hit:
+                cand[nc] = y * w + x
+                nc += 1
+    new_idx = np.empty(h * w, np.int64)
+    new_s = np.empty(h * w)
+    new_rgb = np.empty((h * w, 3))
+    tmp = np.empty(3)
     for step in range(1, max_steps + 1):
-        changed = 0
-        for y in range(h):
-            for x in range(w):
-                new_s[y, x] = np.nan
-                if not np.isnan(hs[y, x]):
-                    continue
-                sp = signed[y, x]
-                best = np.inf
-                for dy in range(-1, 2):
-                    for dx in range(-1, 2):
-                        if dy == 0 and dx == 0:
-                            continue
-                        yy = y + dy
-                        xx = x + dx
-                        if yy < 0 or yy >= h or xx < 0 or xx >= w:
-                            continue
-                        q = hs[yy, xx]
-                        if np.isnan(q):
-                            q = signed[yy, xx]
-                        if q < sp - threshold and q < best:
-                            best = q
-                if best == np.inf:
-                    continue
-                limit = 0.5 * max(abs(sp), abs(best)) + 1.0
-                if step > limit:
-                    continue
-                n = 0
-                r = 0.0
-                g = 0.0
-                b = 0.0
-                for dy in range(-1, 2):
-                    for dx in range(-1, 2):
-                        if dy == 0 and dx == 0:
-                            continue
-                        yy = y + dy
-                        xx = x + dx
-                        if yy < 0 or yy >= h or xx < 0 or xx >= w:
-                            continue
-                        if not np.isnan(hs[yy, xx]):
-                            q = hs[yy, xx]
-                            cr = hrgb[yy, xx, 0]
-                            cg = hrgb[yy, xx, 1]
-                            cb = hrgb[yy, xx, 2]
-                        else:
-                            q = signed[yy, xx]
-                            cr = rgb[yy, xx, 0]
-                            cg = rgb[yy, xx, 1]
-                            cb = rgb[yy, xx, 2]
-                        if q <= best + 0.5 * threshold:
-                            n += 1
-                            r += cr
-                            g += cg
-                            b += cb
-                new_s[y, x] = best
-                new_rgb[y, x, 0] = r / n
-                new_rgb[y, x, 1] = g / n
-                new_rgb[y, x, 2] = b / n
-                changed += 1
-        if changed == 0:
+        nn = 0
+        for i in range(nc):
+            y = cand[i] // w
+            x = cand[i] % w
+            if not np.isnan(hs[y, x]):
+                continue
+            best = _candidate(signed, hs, hrgb, rgb, y, x, threshold, step, tmp)
+            if np.isnan(best):
+                continue
+            new_idx[nn] = cand[i]
+            new_s[nn] = best
+            new_rgb[nn, 0] = tmp[0]
+            new_rgb[nn, 1] = tmp[1]
+            new_rgb[nn, 2] = tmp[2]
+            nn += 1
+        if nn == 0:
             break
-        for y in range(h):
-            for x in range(w):
-                if not np.isnan(new_s[y, x]):
-                    hs[y, x] = new_s[y, x]
-                    hrgb[y, x, 0] = new_rgb[y, x, 0]
-                    hrgb[y, x, 1] = new_rgb[y, x, 1]
-                    hrgb[y, x, 2] = new_rgb[y, x, 2]
-                    step_of[y, x] = step
+        nc = 0
+        for i in range(nn):
+            y = new_idx[i] // w
+            x = new_idx[i] % w
+            hs[y, x] = new_s[i]
+            hrgb[y, x, 0] = new_rgb[i, 0]
+            hrgb[y, x, 1] = new_rgb[i, 1]
+            hrgb[y, x, 2] = new_rgb[i, 2]
+            step_of[y, x] = step
+        for i in range(nn):
+            y = new_idx[i] // w
+            x = new_idx[i] % w
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    yy = y + dy
+                    xx = x + dx
+                    if 0 <= yy < h and 0 <= xx < w and np.isnan(hs[yy, xx]) and seen[yy, xx] != step:
+                        seen[yy, xx] = step
+                        cand[nc] = yy * w + xx
+                        nc += 1
     return hs, hrgb, step_of
 
 

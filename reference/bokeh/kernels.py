@@ -29,7 +29,6 @@ from ..errors import StereofxError
 __all__ = ["ApertureModel", "coc_level", "level_coc", "KernelBank"]
 
 _BASE = 192      # texture resolution for the main aperture
-_SWIRL_BASE = 96  # texture resolution for cat-eye variants
 _STEP_SMALL = 0.0625  # CoC quantisation below _SMALL_MAX px
 _SMALL_MAX = 4.0
 _RATIO = 1.01    # geometric CoC quantisation above (1 % steps)
@@ -68,7 +67,7 @@ class ApertureModel:
     """
 
     def __init__(self, aperture="circle", shape=(1, 1), *, swirl: float = 0.0, secondary_scale: float = 1.25,
-                 n_angles: int = 48, n_offsets: int = 12):
+                 n_angles: int = 32, n_offsets: int = 8):
         self.spec = aperture
         self.height, self.width = int(shape[0]), int(shape[1])
         self.swirl = float(swirl)
@@ -84,8 +83,7 @@ class ApertureModel:
         self.is_circle = isinstance(aperture, str) and aperture.strip().lower() == "circle"
         self.n_angles = int(n_angles)
         self.n_offsets = int(n_offsets)
-        self._swirl_tex = ap.get_aperture(aperture, _SWIRL_BASE) if self.swirl > 0 else None
-        self._cat_cache: dict = {}
+        self._base_cache: dict = {}
 
     # -- geometry ---------------------------------------------------------------
     def swirl_geometry(self, x, y):
@@ -102,14 +100,33 @@ class ApertureModel:
 
     def dense(self, coc_px: float, x: float = 0.0, y: float = 0.0) -> np.ndarray:
         """Exact (unquantised) kernel ``(k, k)`` summing to 1 for a source at pixel ``(x, y)``."""
+        base = ap.scale_to_coc(self.texture, coc_px)
         if self.swirl <= 0:
-            return ap.scale_to_coc(self.texture, coc_px)
+            return base
         off, dx, dy = self.swirl_geometry(x, y)
-        tex = ap.cat_eye(self._swirl_tex, float(off), direction=(float(dx), float(dy)),
-                         secondary_scale=self.secondary_scale)
-        if float(tex.max()) <= 0:
-            tex = self._swirl_tex
-        return _scale(tex, coc_px, self.mean)
+        return self._vignette(base, float(coc_px), float(off), float(dx), float(dy))
+
+    def _vignette(self, base, coc_px, off, dx, dy):
+        """``base`` kernel × coverage of the secondary disc (5.37–5.38), renormalised.
+
+        In pixels the main aperture is ``w = φ̂·sqrt(π/(4ᾱ_t))`` wide; the secondary disc has
+        diameter ``secondary_scale·w`` and its centre is ``off·w`` from the kernel centre along
+        ``(dx, dy)``. Coverage is anti-aliased by 4×4 supersampling.
+        """
+        k = base.shape[0]
+        if k < 3 or off <= 0:
+            return base
+        wpx = coc_px * math.sqrt(math.pi / (4.0 * self.mean))
+        r2 = 0.5 * self.secondary_scale * wpx
+        cx, cy = off * wpx * dx, off * wpx * dy
+        t = (np.arange(k * 4, dtype=np.float64) + 0.5) / 4.0 - k / 2.0
+        inside = ((t[None, :] - cx) ** 2 + (t[:, None] - cy) ** 2) <= r2 * r2
+        cover = inside.reshape(k, 4, k, 4).mean(axis=(1, 3))
+        ker = base.astype(np.float64) * cover
+        total = ker.sum()
+        if total <= 1e-12:
+            return base
+        return (ker / total).astype(np.float32)
 
     # -- fast path -----------------------------------------------------------------
     def keys(self, coc_px, x, y) -> np.ndarray:
@@ -117,6 +134,8 @@ class ApertureModel:
         level = coc_level(coc_px).astype(np.int64)
         if self.swirl <= 0:
             return level
+        # Cat's-eye kernels vary in three ways: use 2 % CoC steps above 4 px to keep their number down.
+        level = np.where(level > _N_SMALL, _N_SMALL + 2 * ((level - _N_SMALL) // 2), level)
         off, dx, dy = self.swirl_geometry(x, y)
         ang = np.mod(np.rint(np.arctan2(dy, dx) / (2 * math.pi) * self.n_angles), self.n_angles).astype(np.int64)
         oq = np.clip(np.rint(off / self.swirl * (self.n_offsets - 1)), 0, self.n_offsets - 1).astype(np.int64)
@@ -133,32 +152,18 @@ class ApertureModel:
         ang = (key // self.n_offsets) % self.n_angles
         level = key // (self.n_offsets * self.n_angles)
         phi = float(level_coc(level))
+        base = self._base_cache.get(level)
+        if base is None:
+            base = self._base_cache[level] = ap.scale_to_coc(self.texture, phi)
         if level <= 16 or oq == 0:
-            return _scale(self._swirl_tex, phi, self.mean)
-        tex = self._cat_cache.get((ang, oq))
-        if tex is None:
-            off = self.swirl * oq / (self.n_offsets - 1)
-            a = 2 * math.pi * ang / self.n_angles
-            tex = ap.cat_eye(self._swirl_tex, off, direction=(math.cos(a), math.sin(a)),
-                             secondary_scale=self.secondary_scale)
-            if float(tex.max()) <= 0:
-                tex = self._swirl_tex
-            self._cat_cache[(ang, oq)] = tex
-        return _scale(tex, phi, self.mean)
+            return base
+        off = self.swirl * oq / (self.n_offsets - 1)
+        a = 2 * math.pi * ang / self.n_angles
+        return self._vignette(base, phi, off, math.cos(a), math.sin(a))
 
     def bank(self, keys) -> "KernelBank":
         """Sparse-derivative kernels for the given unique keys."""
         return KernelBank(self, np.unique(np.asarray(keys, dtype=np.int64)))
-
-
-def _scale(tex, coc_px, mean):
-    """scale_to_coc with the width set by the *main* aperture's mean transmission."""
-    t = np.asarray(tex, dtype=np.float32)
-    own = ap.mean_transmission(t)
-    if own <= 0:
-        return ap.scale_to_coc(t, coc_px)
-    # scale_to_coc uses the texture's own mean; rescale φ so the width matches the main aperture's.
-    return ap.scale_to_coc(t, float(coc_px) * math.sqrt(own / mean))
 
 
 class KernelBank:

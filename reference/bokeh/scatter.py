@@ -34,6 +34,8 @@ def _render(h, w, ys, xs, rgb, kidx, bin_starts, kstart, kdy, kdx, kval, khalf, 
     wp = w + 2 * pad + 2
     buf = np.zeros((hp, wp, 4))
     acc = np.zeros((h, w, 4))
+    row_lo = np.full(hp, wp, np.int64)
+    row_hi = np.full(hp, -1, np.int64)
     n_bins = bin_starts.size - 1
     for b in range(n_bins):
         s0 = bin_starts[b]
@@ -42,8 +44,6 @@ def _render(h, w, ys, xs, rgb, kidx, bin_starts, kstart, kdy, kdx, kval, khalf, 
             continue
         y0 = hp
         y1 = -1
-        x0 = wp
-        x1 = -1
         for s in range(s0, s1):
             k = kidx[s]
             hk = khalf[k]
@@ -53,10 +53,11 @@ def _render(h, w, ys, xs, rgb, kidx, bin_starts, kstart, kdy, kdx, kval, khalf, 
                 y0 = yc - hk
             if yc + hk > y1:
                 y1 = yc + hk
-            if xc - hk < x0:
-                x0 = xc - hk
-            if xc + hk + 1 > x1:
-                x1 = xc + hk + 1
+            for yy in range(yc - hk, yc + hk + 1):
+                if xc - hk < row_lo[yy]:
+                    row_lo[yy] = xc - hk
+                if xc + hk + 1 > row_hi[yy]:
+                    row_hi[yy] = xc + hk + 1
             r = rgb[s, 0]
             g = rgb[s, 1]
             bl = rgb[s, 2]
@@ -68,15 +69,21 @@ def _render(h, w, ys, xs, rgb, kidx, bin_starts, kstart, kdy, kdx, kval, khalf, 
                 buf[yy, xx, 1] += v * g
                 buf[yy, xx, 2] += v * bl
                 buf[yy, xx, 3] += v
-        # prefix sums along rows, composite, clear
+        # Prefix sums along each touched row (rows are independent), composite, clear.
         for yy in range(y0, y1 + 1):
+            lo = row_lo[yy]
+            hi = row_hi[yy]
+            if hi < lo:
+                continue
+            row_lo[yy] = wp
+            row_hi[yy] = -1
             c0 = 0.0
             c1 = 0.0
             c2 = 0.0
             c3 = 0.0
             y = yy - pad
             inside_y = 0 <= y < h
-            for xx in range(x0, x1 + 1):
+            for xx in range(lo, hi + 1):
                 c0 += buf[yy, xx, 0]
                 c1 += buf[yy, xx, 1]
                 c2 += buf[yy, xx, 2]
