@@ -153,13 +153,25 @@ def main(argv=None) -> int:
          lambda i=0: numpy_direct(img, blur, r.length(height_fog=hf), rho=0.1 + 0.01 * (i % 10), air=(0.8,) * 3,
                                   omega=0.3)),
     ]
+    out8 = np.empty(img.shape, np.uint8)
+    display = [
+        lambda i=0: r.render_srgb8(density_per_m=0.1 + 0.01 * (i % 10), out=out8),
+        lambda i=0: r.render_srgb8(air=(0.7, 0.8, 0.9 - 0.01 * (i % 10)), omega=0.1 * (i % 5), out=out8),
+        lambda i=0: r.render_srgb8(arc=arcs[i % len(arcs)], out=out8),
+        lambda i=0: r.render_srgb8(mask=masks[i % 3], out=out8),
+        lambda i=0: r.render_srgb8(texture=texture, mask=masks[i % 3], arc=arcs[i % 40], out=out8),
+        lambda i=0: r.render_srgb8(height_fog=hf, density_per_m=0.1 + 0.01 * (i % 10), out=out8),
+    ]
     rows = []
-    for name, ours, peer in cases:
+    for (name, ours, peer), disp in zip(cases, display):
         om, ob = timeit(ours, args.repeats)
+        dm, db = timeit(disp, args.repeats)
         pm, pb = timeit(peer, max(5, args.repeats // 3))
-        rows.append((name, om, ob, pm, pb))
-        print(f"{name}: ours {om:.1f} ms (best {ob:.1f}), numpy {pm:.1f} ms (best {pb:.1f})", file=sys.stderr)
+        rows.append((name, om, ob, dm, db, pm, pb))
+        print(f"{name}: ours {om:.1f} ms (best {ob:.1f}), display {dm:.1f} ({db:.1f}), numpy {pm:.1f} ms "
+              f"(best {pb:.1f})", file=sys.stderr)
     gm, gb = timeit(lambda i=0: r.render(gamma_space=True, out=out), max(5, args.repeats // 3))
+    g8m, g8b = timeit(lambda i=0: r.render_srgb8(gamma_space=True, out=out8), max(5, args.repeats // 3))
     one_m, one_b = timeit(lambda i=0: fog(img, depth, camera=cam, density_per_m=0.1 + 0.01 * (i % 10)), 3)
     stroke = Stroke([(300 + 30 * k, 1000 + 10 * np.sin(k)) for k in range(50)], radius_px=40)
     sm, sb = timeit(lambda i=0: paint_mask((h, w), depth, [stroke]), 5)
@@ -182,18 +194,20 @@ def main(argv=None) -> int:
         f"- repeats: {args.repeats} per case for ours, {max(5, args.repeats // 3)} for the numpy peer; "
         "median (best) in ms",
         "",
-        "| re-render after … | FogRenderer.render | numpy (direct) | speed-up (median) | ≤ 50 ms? |",
-        "| --- | ---: | ---: | ---: | :---: |",
+        "| re-render after … | `render` (float32 linear) | `render_srgb8` (uint8 display) | numpy (direct) | "
+        "speed-up of `render` (median) | `render` ≤ 50 ms? |",
+        "| --- | ---: | ---: | ---: | ---: | :---: |",
     ]
-    for name, om, ob, pm, pb in rows:
-        lines.append(f"| {name} | {om:.1f} ({ob:.1f}) | {pm:.1f} ({pb:.1f}) | {pm / om:.1f}× | "
+    for name, om, ob, dm, db, pm, pb in rows:
+        lines.append(f"| {name} | {om:.1f} ({ob:.1f}) | {dm:.1f} ({db:.1f}) | {pm:.1f} ({pb:.1f}) | {pm / om:.1f}× | "
                      f"{'yes' if om <= 50 else ('best only' if ob <= 50 else 'no')} |")
     lines += [
         "",
         "| other | median (best) ms |",
         "| --- | ---: |",
         f"| preparation (ray distances + blur σ = {r.sigma_px:.0f} px), once | {prep_ms:.0f} |",
-        f"| gamma_space=True render (thesis maths; decode per frame) | {gm:.1f} ({gb:.1f}) |",
+        f"| gamma_space=True `render` (thesis maths; numpy decode per frame) | {gm:.1f} ({gb:.1f}) |",
+        f"| gamma_space=True `render_srgb8` (no decode needed) | {g8m:.1f} ({g8b:.1f}) |",
         f"| `fog()` one-shot (prepares every call) | {one_m:.0f} ({one_b:.0f}) |",
         f"| depth-aware brush: 50-point stroke, radius 40 px | {sm:.0f} ({sb:.0f}) |",
         "| thesis (reported, 3.3 GHz PC, not measured here) | ~1000 |",

@@ -335,3 +335,19 @@ def test_height_fog_from_reference_params_and_dict_round_trip():
         HeightFog.from_reference_params({"height_falloff_per_m": 0.08})
     with pytest.raises(StereofxError, match="no option"):
         HeightFog.from_dict({"falloff": 1})
+
+
+@pytest.mark.parametrize("gamma", [False, True])
+def test_display_render_is_the_encoded_render(scene, gamma):
+    img, cam = scene
+    rng = np.random.default_rng(11)
+    depth = (rng.random(img.shape[:2]) * 10 + 1).astype(np.float32)
+    r = FogRenderer(img * 1.3, depth, camera=cam)  # some values above 1: clipped for display
+    kw = dict(density_per_m=0.2, air=AIR, omega=0.4, arc=BezierArc((0, 0.2), (0.3, 0.3), (0.6, 0.9), (0.9, 1.0)),
+              gamma_space=gamma)
+    want = np.round(np.clip(linear_to_srgb(np.clip(r.render(**kw), 0, 1)), 0, 1) * 255).astype(int)
+    got = r.render_srgb8(**kw)
+    assert got.dtype == np.uint8 and got.shape == img.shape
+    assert np.abs(got.astype(int) - want).max() <= 1
+    out = np.empty(img.shape, np.uint8)
+    assert r.render_srgb8(**kw, out=out) is out

@@ -327,6 +327,54 @@ class FogRenderer:
             arc_kernel(t, arc.lut(lut_size))
         return t
 
+    def render_srgb8(self, *, density_per_m: float = DEFAULTS["density_per_m"], air=DEFAULTS["air"],
+                     omega: float = DEFAULTS["omega"], sigma_px: float | None = None, texture=None, mask=None,
+                     arc=None, height_fog=None, distance: str | None = None, sky_distance_m: float | None = None,
+                     gamma_space: bool | None = None, lut_size: int = DEFAULTS["lut_size"], out=None) -> np.ndarray:
+        """Like :meth:`render`, straight to a display image: uint8 ``(M, N, 3)`` sRGB, clipped.
+
+        For an editor that shows frames: the mix and the sRGB encoding are one pass (a
+        65536-entry table; within one code value of encoding :meth:`render`'s output),
+        a quarter of the bytes are written, and ``gamma_space=True`` costs nothing extra
+        (the mix is already encoded).
+        """
+        from ._kernels import mix_kernel_u8
+
+        shape = self.image.shape
+        if out is not None and not (isinstance(out, np.ndarray) and out.shape == shape and out.dtype == np.uint8
+                                    and out.flags.c_contiguous):
+            raise StereofxError(f"out must be a C-contiguous uint8 array of shape {shape}")
+        src, blur, t, lut, use_lut, air_v, om, gamma = self._frame(density_per_m, air, omega, sigma_px, texture, mask,
+                                                                   arc, height_fog, distance, sky_distance_m,
+                                                                   gamma_space, lut_size)
+        if out is None:
+            out = np.empty(shape, np.uint8)
+        mix_kernel_u8(src, blur, t, lut, use_lut, air_v, om, _encode_table(gamma), out)
+        return out
+
+    def _frame(self, density_per_m, air, omega, sigma_px, texture, mask, arc, height_fog, distance, sky_distance_m,
+               gamma_space, lut_size):
+        """Everything a frame needs before the final pass."""
+        shape = self.image.shape
+        air_lin = _as_air(air)
+        om = positive(omega, "omega", allow_zero=True)
+        arc = _as_arc(arc)
+        use_lut = arc is not None and not arc.is_identity
+        lut = arc.lut(lut_size) if use_lut else np.zeros(2, np.float32)
+        gamma = self.gamma_space if gamma_space is None else bool(gamma_space)
+        if self._tau_buf is None:
+            self._tau_buf = np.empty(shape[:2], np.float32)
+        t = self._tau(density_per_m, texture, mask, height_fog, distance, sky_distance_m, out=self._tau_buf)
+        if gamma:
+            from ..color import linear_to_srgb
+
+            air_v = linear_to_srgb(air_lin.astype(np.float32)).astype(np.float64)
+        else:
+            air_v = air_lin
+        src = self._source(gamma)
+        blur = self.blurred(sigma_px, gamma_space=gamma) if om > 0 else np.zeros((1, 1, 3), np.float32)
+        return src, blur, t, lut, use_lut, air_v, om, gamma
+
     def render(self, *, density_per_m: float = DEFAULTS["density_per_m"], air=DEFAULTS["air"],
                omega: float = DEFAULTS["omega"], sigma_px: float | None = None, texture=None, mask=None, arc=None,
                height_fog=None, distance: str | None = None, sky_distance_m: float | None = None,
@@ -345,23 +393,9 @@ class FogRenderer:
         if out is not None and not (isinstance(out, np.ndarray) and out.shape == shape and out.dtype == np.float32
                                     and out.flags.c_contiguous):
             raise StereofxError(f"out must be a C-contiguous float32 array of shape {shape}")
-        air_lin = _as_air(air)
-        om = positive(omega, "omega", allow_zero=True)
-        arc = _as_arc(arc)
-        use_lut = arc is not None and not arc.is_identity
-        lut = arc.lut(lut_size) if use_lut else np.zeros(2, np.float32)
-        gamma = self.gamma_space if gamma_space is None else bool(gamma_space)
-        if self._tau_buf is None:
-            self._tau_buf = np.empty(shape[:2], np.float32)
-        t = self._tau(density_per_m, texture, mask, height_fog, distance, sky_distance_m, out=self._tau_buf)
-        if gamma:
-            from ..color import linear_to_srgb
-
-            air_v = linear_to_srgb(air_lin.astype(np.float32)).astype(np.float64)
-        else:
-            air_v = air_lin
-        src = self._source(gamma)
-        blur = self.blurred(sigma_px, gamma_space=gamma) if om > 0 else np.zeros((1, 1, 3), np.float32)
+        src, blur, t, lut, use_lut, air_v, om, gamma = self._frame(density_per_m, air, omega, sigma_px, texture, mask,
+                                                                   arc, height_fog, distance, sky_distance_m,
+                                                                   gamma_space, lut_size)
         if out is None:
             out = np.empty(shape, np.float32)
         mix_kernel(src, blur, t, lut, use_lut, air_v, om, out)
@@ -370,6 +404,22 @@ class FogRenderer:
 
             out[...] = srgb_to_linear(out)
         return out
+
+
+_ENCODE: dict = {}
+
+
+def _encode_table(gamma: bool) -> np.ndarray:
+    """8-bit output table indexed by ``round(v·(n−1))``: sRGB curve (linear input) or identity ramp."""
+    if gamma not in _ENCODE:
+        if gamma:
+            v = np.linspace(0.0, 1.0, 256)
+        else:
+            from ..color import linear_to_srgb
+
+            v = linear_to_srgb(np.linspace(0.0, 1.0, 65536, dtype=np.float64).astype(np.float32)).astype(np.float64)
+        _ENCODE[gamma] = np.round(np.clip(v, 0, 1) * 255).astype(np.uint8)
+    return _ENCODE[gamma]
 
 
 def fog(image, depth, *, camera: StereoCamera | None = None, density_per_m: float = DEFAULTS["density_per_m"],
