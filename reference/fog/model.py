@@ -204,7 +204,8 @@ class FogRenderer:
     Preparation validates the image and depth and computes the path lengths; blurred
     images (one per ``sigma_px``) and height-fog lengths (one per :class:`HeightFog`) are
     computed on first use and cached. :meth:`render` is then one fused parallel pass
-    (numba) over the image: about 10 float operations per pixel.
+    (numba) over the image: about 10 float operations per pixel. A renderer reuses an
+    internal buffer between frames, so use one per thread.
 
     Parameters
     ----------
