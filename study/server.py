@@ -54,6 +54,7 @@ SID_RE = re.compile(r"^[A-Za-z0-9_-]{22,64}$")
 TOKEN_RE = re.compile(r"^[A-Za-z0-9_-]{6,64}$")
 PROLIFIC_RE = re.compile(r"^[A-Za-z0-9]{1,64}$")
 MAX_RT_MS = 86_400_000.0
+_MEDIA = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".webp": "image/webp", ".gif": "image/gif"}
 
 SECURITY_HEADERS = [
     (b"content-security-policy",
@@ -180,6 +181,15 @@ class StudyService:
                 self._image_id(t[side]["image"])
         self._plan = lru_cache(maxsize=8192)(self._make_plan)
         self._results_cache: tuple[float, dict] | None = None
+        self._participants: dict[str, dict] = {}
+        # stimuli are small: keep them in memory (up to a budget) and serve them without file I/O
+        self.image_bytes: dict[str, tuple[bytes, str]] = {}
+        budget = 512 * 2**20
+        for iid, f in self.images.items():
+            if f.is_file() and f.stat().st_size <= budget:
+                data = f.read_bytes()
+                budget -= len(data)
+                self.image_bytes[iid] = (data, '"' + hashlib.sha256(data).hexdigest()[:32] + '"')
 
     def _all_catch_trials(self) -> list[dict]:
         from study.design import catch_image_path
@@ -220,14 +230,15 @@ class StudyService:
             return "t:" + token
         return ("l:" + token) if token is not None else ("r:" + secrets.token_urlsafe(18))
 
-    def state(self, participant: dict) -> dict:
+    def state(self, participant: dict, *, answered: int | None = None) -> dict:
         plan = self.plan(participant["seed"])
-        answered = self.storage.answered(participant["id"])
+        if answered is None:
+            answered = len(self.storage.answered(participant["id"]))
         return {
             "session": participant["id"],
             "n_trials": len(plan),
-            "next_index": len(answered),
-            "done": participant["finished_at"] is not None or len(answered) >= len(plan),
+            "next_index": answered,
+            "done": participant["finished_at"] is not None or answered >= len(plan),
             "trials": [{"index": t["index"], "part": t["part"], "left": "/img/" + self._image_ids[t["left"]["image"]],
                         "right": "/img/" + self._image_ids[t["right"]["image"]]} for t in plan],
         }
@@ -248,12 +259,26 @@ class StudyService:
         if not created:
             raise ApiError(409, "this participation link or token has already been used; "
                                 "each person may take part once")
-        return self.state(p), 201
+        return self.state(p, answered=0), 201
 
-    def submit(self, sid: str, data: dict) -> dict:
-        p = self.storage.participant(sid)
+    def _seed_and_size(self, sid: str) -> dict | None:
+        """A participant's (immutable) seed and trial count, cached after the first look-up."""
+        p = self._participants.get(sid)
         if p is None:
-            raise ApiError(404, "no such session")
+            p = self.storage.participant(sid)
+            if p is None:
+                return None
+            if len(self._participants) > 200_000:
+                self._participants.clear()
+            self._participants[sid] = p = {"seed": p["seed"], "n_trials": p["n_trials"]}
+        return p
+
+    async def submit(self, sid: str, data: dict) -> dict:
+        p = self._participants.get(sid)
+        if p is None:
+            p = await run_in_threadpool(self._seed_and_size, sid)
+            if p is None:
+                raise ApiError(404, "no such session")
         index, side, rt = data.get("index"), data.get("side"), data.get("rt_ms")
         n = int(p["n_trials"])
         if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
@@ -264,12 +289,12 @@ class StudyService:
             raise ApiError(400, f"rt_ms must be a number of milliseconds in [0, {MAX_RT_MS:.0f}], got {str(rt)[:20]!r}")
         trial = self.plan(p["seed"])[index]
         try:
-            status = self.storage.submit(sid, trial, side=side, rt_ms=float(rt))
+            status = await self.storage.submit_async(sid, trial, side=side, rt_ms=float(rt))
         except StorageConflict as exc:
             raise ApiError(409, str(exc)) from None
         except NotFound as exc:
             raise ApiError(404, str(exc)) from None
-        nxt = index + 1 if status == "stored" else len(self.storage.answered(sid))
+        nxt = index + 1 if status == "stored" else len(await run_in_threadpool(self.storage.answered, sid))
         return {"status": status, "next_index": nxt, "done": nxt >= n}
 
     def results(self) -> dict:
@@ -335,7 +360,15 @@ def create_app(config: ServerConfig) -> Starlette:
         return FileResponse(f, headers={"cache-control": "no-cache"})
 
     async def image(request: Request):
-        f = service.images.get(request.path_params["iid"])
+        iid = request.path_params["iid"]
+        cached = service.image_bytes.get(iid)
+        if cached is not None:
+            data, etag = cached
+            headers = {"cache-control": "private, max-age=3600", "etag": etag}
+            if request.headers.get("if-none-match") == etag:
+                return Response(status_code=304, headers=headers)
+            return Response(data, media_type=_MEDIA.get(Path(iid).suffix, "application/octet-stream"), headers=headers)
+        f = service.images.get(iid)
         if f is None:
             return _err(404, "no such image")
         return FileResponse(f, headers={"cache-control": "private, max-age=3600"})
@@ -368,7 +401,7 @@ def create_app(config: ServerConfig) -> Starlette:
     async def responses(request: Request):
         sid = _sid(request)
         data = await read_json(request, max_body, {"index", "side", "rt_ms"})
-        return _ok(await run_in_threadpool(service.submit, sid, data))
+        return _ok(await service.submit(sid, data))
 
     @api
     async def results(request: Request):

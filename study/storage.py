@@ -154,12 +154,15 @@ class Storage:
             The stored participant row, and whether this call created it.
         """
         with self._tx() as cur:
-            cur.execute(self._q("INSERT INTO participants (id, access_key, seed, n_trials, started_at) "
-                                "VALUES (?, ?, ?, ?, ?) ON CONFLICT (access_key) DO NOTHING"),
-                        (participant_id, access_key, int(seed), int(n_trials), now_utc()))
-            cur.execute(self._q("SELECT id, access_key, seed, n_trials, started_at, finished_at "
-                                "FROM participants WHERE access_key = ?"), (access_key,))
-            row = self._participant(cur.fetchone())
+            return self._start_in(cur, participant_id, access_key, seed, n_trials)
+
+    def _start_in(self, cur, participant_id: str, access_key: str, seed: int, n_trials: int) -> tuple[dict, bool]:
+        cur.execute(self._q("INSERT INTO participants (id, access_key, seed, n_trials, started_at) "
+                            "VALUES (?, ?, ?, ?, ?) ON CONFLICT (access_key) DO NOTHING"),
+                    (participant_id, access_key, int(seed), int(n_trials), now_utc()))
+        cur.execute(self._q("SELECT id, access_key, seed, n_trials, started_at, finished_at "
+                            "FROM participants WHERE access_key = ?"), (access_key,))
+        row = self._participant(cur.fetchone())
         return row, row["id"] == participant_id
 
     @staticmethod
@@ -206,33 +209,49 @@ class Storage:
         StorageConflict
             A different answer to an answered trial, or a trial out of order.
         """
+        with self._tx(lock_participant=participant_id) as cur:
+            return self._submit_in(cur, participant_id, trial, side, rt_ms)
+
+    async def submit_async(self, participant_id: str, trial: dict, *, side: str, rt_ms: float) -> str:
+        """:meth:`submit` for async callers (runs it on this storage's own worker threads)."""
+        import asyncio
+
+        if getattr(self, "_executor", None) is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._executor = ThreadPoolExecutor(max_workers=32, thread_name_prefix="storage")
+        loop = asyncio.get_running_loop()
+        return await loop.run_in_executor(self._executor, lambda: self.submit(participant_id, trial, side=side,
+                                                                               rt_ms=rt_ms))
+
+    def _submit_in(self, cur, participant_id: str, trial: dict, side: str, rt_ms: float) -> str:
+        """The statements of :meth:`submit`, inside an open transaction."""
         index = int(trial["index"])
         chosen = trial["left"]["cond"] if side == "left" else trial["right"]["cond"]
-        with self._tx(lock_participant=participant_id) as cur:
-            cur.execute(self._q("SELECT n_trials, finished_at FROM participants WHERE id = ?"), (participant_id,))
-            prow = cur.fetchone()
-            if prow is None:
-                raise NotFound(f"no participant session {participant_id[:8]}…")
-            n_trials = int(prow[0])
-            cur.execute(self._q("SELECT chosen_side FROM responses WHERE participant_id = ? AND trial_index = ?"),
-                        (participant_id, index))
-            prev = cur.fetchone()
-            if prev is not None:
-                if prev[0] == side:
-                    return "duplicate"
-                raise StorageConflict(f"trial {index} was already answered ({prev[0]}); answers cannot be changed")
-            cur.execute(self._q("SELECT COUNT(*) FROM responses WHERE participant_id = ?"), (participant_id,))
-            count = int(cur.fetchone()[0])
-            if index != count:
-                raise StorageConflict(f"trial {index} is out of order: the next trial to answer is {count}")
-            cur.execute(self._q(
-                "INSERT INTO responses (participant_id, trial_index, part, item, kind, left_cond, right_cond, "
-                "chosen_side, chosen_cond, rt_ms, received_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"),
-                (participant_id, index, trial["part"], trial["item"], trial["kind"], trial["left"]["cond"],
-                 trial["right"]["cond"], side, chosen, float(rt_ms), now_utc()))
-            if count + 1 >= n_trials:
-                cur.execute(self._q("UPDATE participants SET finished_at = ? WHERE id = ? AND finished_at IS NULL"),
-                            (now_utc(), participant_id))
+        cur.execute(self._q("SELECT n_trials FROM participants WHERE id = ?"), (participant_id,))
+        prow = cur.fetchone()
+        if prow is None:
+            raise NotFound(f"no participant session {participant_id[:8]}…")
+        n_trials = int(prow[0])
+        cur.execute(self._q("SELECT chosen_side FROM responses WHERE participant_id = ? AND trial_index = ?"),
+                    (participant_id, index))
+        prev = cur.fetchone()
+        if prev is not None:
+            if prev[0] == side:
+                return "duplicate"
+            raise StorageConflict(f"trial {index} was already answered ({prev[0]}); answers cannot be changed")
+        cur.execute(self._q("SELECT COUNT(*) FROM responses WHERE participant_id = ?"), (participant_id,))
+        count = int(cur.fetchone()[0])
+        if index != count:
+            raise StorageConflict(f"trial {index} is out of order: the next trial to answer is {count}")
+        cur.execute(self._q(
+            "INSERT INTO responses (participant_id, trial_index, part, item, kind, left_cond, right_cond, "
+            "chosen_side, chosen_cond, rt_ms, received_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"),
+            (participant_id, index, trial["part"], trial["item"], trial["kind"], trial["left"]["cond"],
+             trial["right"]["cond"], side, chosen, float(rt_ms), now_utc()))
+        if count + 1 >= n_trials:
+            cur.execute(self._q("UPDATE participants SET finished_at = ? WHERE id = ? AND finished_at IS NULL"),
+                        (now_utc(), participant_id))
         return "stored"
 
     # --- reading for results, admin and analysis ----------------------------------------
@@ -275,8 +294,41 @@ class Storage:
         return out
 
 
+class _Job:
+    """One submission waiting for the group commit; completion via an Event or an asyncio future."""
+
+    __slots__ = ("args", "done", "result", "error", "loop", "future")
+
+    def __init__(self, args, loop=None, future=None):
+        self.args = args
+        self.done = threading.Event()
+        self.result = None
+        self.error: BaseException | None = None
+        self.loop, self.future = loop, future
+
+    def finish(self) -> None:
+        self.done.set()
+        if self.future is not None:
+            self.loop.call_soon_threadsafe(self._resolve)
+
+    def _resolve(self) -> None:
+        if self.future.done():
+            return
+        if self.error is not None:
+            self.future.set_exception(self.error)
+        else:
+            self.future.set_result(self.result)
+
+
 class SQLiteStorage(Storage):
-    """SQLite back end: one file, WAL, ``BEGIN IMMEDIATE`` writes, one connection per thread."""
+    """SQLite back end: one file, WAL, ``BEGIN IMMEDIATE`` writes, one connection per thread.
+
+    Submissions use *group commit*: one writer thread takes every submission waiting at that
+    moment into one ``BEGIN IMMEDIATE … COMMIT`` transaction, each inside its own savepoint
+    (so one refused answer never undoes another), and acknowledges them only after the commit.
+    With ``synchronous=FULL`` each commit costs one fsync, so batching is what lets a single
+    file keep up with hundreds of concurrent participants without giving up durability.
+    """
 
     placeholder = "?"
 
@@ -294,6 +346,88 @@ class SQLiteStorage(Storage):
         self._write_lock = threading.Lock()
         self._all: list[sqlite3.Connection] = []
         self._all_lock = threading.Lock()
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self._writer: threading.Thread | None = None
+        self._writer_lock = threading.Lock()
+        self.max_batch = 256
+
+    def _ensure_writer(self) -> None:
+        if self._writer is None:
+            with self._writer_lock:
+                if self._writer is None:
+                    self._writer = threading.Thread(target=self._write_loop, name="sqlite-group-commit", daemon=True)
+                    self._writer.start()
+
+    def _run_job(self, fn, *args):
+        self._ensure_writer()
+        job = _Job((fn, args))
+        self._jobs.put(job)
+        job.done.wait()
+        if job.error is not None:
+            raise job.error
+        return job.result
+
+    def submit(self, participant_id: str, trial: dict, *, side: str, rt_ms: float) -> str:
+        return self._run_job(self._submit_in, participant_id, trial, side, rt_ms)
+
+    def start(self, *, participant_id: str, access_key: str, seed: int, n_trials: int) -> tuple[dict, bool]:
+        return self._run_job(self._start_in, participant_id, access_key, seed, n_trials)
+
+    async def submit_async(self, participant_id: str, trial: dict, *, side: str, rt_ms: float) -> str:
+        import asyncio
+
+        self._ensure_writer()
+        loop = asyncio.get_running_loop()
+        job = _Job((self._submit_in, (participant_id, trial, side, rt_ms)), loop, loop.create_future())
+        self._jobs.put(job)
+        return await job.future
+
+    def _write_loop(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            batch = [job]
+            while len(batch) < self.max_batch:
+                try:
+                    nxt = self._jobs.get_nowait()
+                except queue.Empty:
+                    break
+                if nxt is None:
+                    self._jobs.put(None)
+                    break
+                batch.append(nxt)
+            self._commit_batch(batch)
+
+    def _commit_batch(self, batch: list[_Job]) -> None:
+        try:
+            c = self._conn()
+            with self._write_lock:
+                cur = c.cursor()
+                cur.execute("BEGIN IMMEDIATE")
+                try:
+                    for job in batch:
+                        cur.execute("SAVEPOINT answer")
+                        try:
+                            fn, args = job.args
+                            job.result = fn(cur, *args)
+                        except StereofxError as exc:
+                            job.error = exc
+                            cur.execute("ROLLBACK TO answer")
+                        cur.execute("RELEASE answer")
+                    cur.execute("COMMIT")
+                except BaseException:
+                    if c.in_transaction:
+                        cur.execute("ROLLBACK")
+                    raise
+                finally:
+                    cur.close()
+        except BaseException as exc:  # nothing of this batch was stored: tell every waiting request
+            for job in batch:
+                job.result, job.error = None, exc
+        finally:
+            for job in batch:
+                job.finish()
 
     def _conn(self) -> sqlite3.Connection:
         c = getattr(self._local, "conn", None)
@@ -333,6 +467,10 @@ class SQLiteStorage(Storage):
             cur.close()
 
     def close(self) -> None:
+        if self._writer is not None:
+            self._jobs.put(None)
+            self._writer.join(timeout=30)
+            self._writer = None
         with self._all_lock:
             for c in self._all:
                 try:
