@@ -280,12 +280,12 @@ def _task(folder: str, family: str, seed: int, width: int, height: int, spp: int
     meta = generate_scene(folder, family=family, seed=seed, width=width, height=height, spp=spp,
                           noise_floor=noise_floor)
     return {"folder": folder, "status": "rendered", "seconds": time.perf_counter() - t0,
-            "samples": meta["samples"], "variant": meta["variant"]}
+            "samples": meta["samples"], "variant": meta["variant"], "pid": os.getpid()}
 
 
 def generate(out, *, families=("planes", "landscape", "portrait", "night_street"), count: int = 4,
              width: int = 320, height: int = 240, spp: int = 32, seed: int = 0, scheduler: str | None = None,
-             workers: int = 1, noise_floor: bool = True) -> list:
+             workers: int = 1, noise_floor: bool = True, connect_timeout_s: float = 20.0) -> list:
     """Render a batch of scenes into ``out/<family>-<seed>/`` on Dask distributed.
 
     A local cluster (``workers`` processes, one thread each: each render already uses all
@@ -317,7 +317,7 @@ def generate(out, *, families=("planes", "landscape", "portrait", "night_street"
     try:
         if scheduler:
             try:
-                client = Client(scheduler, timeout="20s")
+                client = Client(scheduler, timeout=f"{float(connect_timeout_s)}s")
             except OSError as exc:
                 raise StereofxError(f"cannot reach Dask scheduler {scheduler!r}: {exc}") from None
         else:

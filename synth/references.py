@@ -163,9 +163,10 @@ def _psf(blades: int, size: int, f_number: float, pitch_um: float, rotation_deg:
     from reference.diffraction import star_psf
 
     # pupil grid: the sampled pupil's spectrum repeats every m·λN/p px; keep that period
-    # (at the bluest 400 nm) at least the PSF window, capped at 1024 samples for speed
+    # (at the bluest 400 nm) at least the PSF window, capped at 512 samples for speed (at
+    # tiny image sizes the period is then shorter than the window: the faint far tails wrap)
     m = int(math.ceil(size / (0.4 * f_number / pitch_um)))
-    m = max(256, min(1024, m + (m % 2)))
+    m = max(256, min(512, m + (m % 2)))
     psf = star_psf(f"blades:{blades}", size=size, f_number=f_number, pixel_pitch_um=pitch_um,
                    rotation_deg=rotation_deg, pupil_samples=m)
     psf.setflags(write=False)

@@ -1,0 +1,67 @@
+"""``stereofx synth`` end to end, and its folders as input to the other commands, unchanged."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+
+def _stereofx(*args, cwd=None):
+    env = dict(os.environ, STEREOFX_QUIET="1")
+    return subprocess.run([sys.executable, "-m", "stereofx", *map(str, args)], capture_output=True, text=True,
+                          env=env, cwd=cwd, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def synth_out(tmp_path_factory):
+    out = tmp_path_factory.mktemp("synth_cli")
+    r = _stereofx("synth", "--families", "night_street", "--count", "1", "--seed", "1", "--size", "64x48",
+                  "--spp", "2", "--out", out, "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "1 rendered, 0 skipped" in r.stdout and "llvm_ad_rgb" in r.stdout
+    return out
+
+
+def test_synth_cli_writes_folders_and_resumes(synth_out):
+    assert sorted(p.name for p in synth_out.iterdir()) == ["night_street-00001"]
+    r = _stereofx("synth", "--families", "night_street", "--count", "1", "--seed", "1", "--size", "64x48",
+                  "--spp", "2", "--out", synth_out, "--quiet")
+    assert r.returncode == 0 and "0 rendered, 1 skipped" in r.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--families", "castle"], "unknown scene family 'castle'"),
+    (["--size", "64by48"], "--size must be WxH"),
+    (["--spp", "0"], "--spp must be"),
+])
+def test_synth_cli_user_errors_are_one_line(tmp_path, args, message):
+    r = _stereofx("synth", "--out", tmp_path / "x", *args)
+    assert r.returncode == 2
+    assert message in r.stderr and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_folders_feed_fog_bokeh_and_star_unchanged(synth_out, tmp_path):
+    from reference.io import read_image
+
+    portrait = night = synth_out / "night_street-00001"  # night street: lamps, and a car as the subject
+    runs = {
+        # ground-truth disparity as it is stored
+        "fog_gt.png": ["fog", portrait / "im0.png", portrait / "im1.png", "--disparity", portrait / "disp0GT.pfm"],
+        "bokeh_gt.png": ["bokeh", portrait / "im0.png", portrait / "im1.png", "--disparity", portrait / "disp0GT.pfm",
+                         "--alpha", portrait / "alpha0.png", "--f-number", "2"],
+        "star_gt.png": ["star", night / "im0.png", night / "im1.png", "--disparity", night / "disp0GT.pfm"],
+        # depth estimated from the pair (calib.txt beside im0) and refined, as for a real photo pair
+        "bokeh_est.png": ["bokeh", portrait / "im0.png", portrait / "im1.png", "--scribbles",
+                          portrait / "scribbles0.png", "--f-number", "2", "--max-disparity", "32"],
+    }
+    for name, args in runs.items():
+        r = _stereofx(*args, "-o", tmp_path / name, "--quiet")
+        assert r.returncode == 0, (name, r.stderr)
+        img = read_image(tmp_path / name)
+        assert img.shape == (48, 64, 3)
