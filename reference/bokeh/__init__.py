@@ -92,7 +92,8 @@ def render_bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None
                  swirl: float = 0.0, secondary_scale: float = 1.25, highlights: bool = True,
                  highlight_strength: float = 1.0, disparity=None, rng=None, seed: int | None = None,
                  exact: bool = False, occlusion: str = "saturate", hidden: bool = True, gamma_space: bool = False,
-                 bin_width_px: float = 1.0, max_coc_px: float | None = None, thesis_form: bool = False) -> BokehResult:
+                 bin_width_px: float = 1.0, max_coc_px: float | None = None, thesis_form: bool = False,
+                 cat_eye: dict | None = None) -> BokehResult:
     """Depth-aware bokeh; see :func:`bokeh` for the parameters. Returns a :class:`BokehResult`."""
     from .. import color
     from ..progress import progress
@@ -116,6 +117,16 @@ def render_bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None
     lens = lens_from_camera(camera, w, focal_length_mm=focal_length_mm,
                             equivalent_focal_length_mm=equivalent_focal_length_mm, sensor_width_mm=sensor_width_mm)
     f_real, f_ff, w_ss = lens
+    if cat_eye:
+        if swirl:
+            raise StereofxError("give swirl or cat_eye, not both")
+        try:
+            per_tan = float(cat_eye["offset_per_tan_theta"])
+        except (KeyError, TypeError, ValueError):
+            raise StereofxError(f"cat_eye needs a number 'offset_per_tan_theta', got {cat_eye!r}") from None
+        secondary_scale = float(cat_eye.get("secondary_scale", secondary_scale))
+        focal_px = camera.focal_px * w / camera.width if camera is not None else f_real / w_ss * w
+        swirl = per_tan * float(np.hypot((w - 1) / 2.0, (h - 1) / 2.0)) / focal_px
     d_focus = focus_depth(z, focus_depth_m=focus_depth_m, focus_point=focus_point, alpha=alpha)
     signed = signed_coc_px(z, f_number=f_number, focus_depth_m=d_focus, width_px=w, focal_length_mm=f_real,
                            sensor_width_mm=w_ss, thesis_form=thesis_form).astype(np.float64)
@@ -204,7 +215,7 @@ def bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None, alpha
           swirl: float = 0.0, secondary_scale: float = 1.25, highlights: bool = True, highlight_strength: float = 1.0,
           disparity=None, rng=None, seed: int | None = None, exact: bool = False, occlusion: str = "saturate",
           hidden: bool = True, gamma_space: bool = False, bin_width_px: float = 1.0, max_coc_px: float | None = None,
-          thesis_form: bool = False) -> np.ndarray:
+          thesis_form: bool = False, cat_eye: dict | None = None) -> np.ndarray:
     """Render a shallow depth of field (thesis §5.4).
 
     Parameters
@@ -252,6 +263,11 @@ def bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None, alpha
         Cap on the CoC diameter (default half the shorter image side).
     thesis_form : bool
         Use the thesis' printed CoC formula (``w_SS²``) instead of the derived one.
+    cat_eye : dict, optional
+        A physical secondary stop as in a synthetic scene's ``meta.json``
+        (``offset_per_tan_theta``: shift of the stop's disc in pupil diameters per unit
+        ``tan θ``; ``secondary_scale``); turned into ``swirl = offset_per_tan_theta ·
+        tan θ_corner``. Give it or ``swirl``, not both.
 
     Returns
     -------
@@ -270,4 +286,4 @@ def bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None, alpha
                         aperture=aperture, swirl=swirl, secondary_scale=secondary_scale, highlights=highlights,
                         highlight_strength=highlight_strength, disparity=disparity, rng=rng, seed=seed, exact=exact,
                         occlusion=occlusion, hidden=hidden, gamma_space=gamma_space, bin_width_px=bin_width_px,
-                        max_coc_px=max_coc_px, thesis_form=thesis_form).image
+                        max_coc_px=max_coc_px, thesis_form=thesis_form, cat_eye=cat_eye).image

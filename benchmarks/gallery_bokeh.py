@@ -1,0 +1,159 @@
+"""Bokeh gallery: renders every image of docs/bokeh.md into docs/img/bokeh/.
+
+    .venv/bin/python benchmarks/gallery_bokeh.py                 # Motorcycle only
+    .venv/bin/python benchmarks/gallery_bokeh.py --synth DIR     # + synthetic scenes (scene folders in DIR)
+
+Synthetic scene folders come from ``stereofx synth`` (e.g. ``stereofx synth --families
+portrait night_street --count 2 --size 480x320 --spp 16 --out DIR``); without ``--synth``
+only the Motorcycle part is rebuilt. Motorcycle uses its ground-truth disparity with
+holes filled by the scanline refinement (matching/refinement are evaluated elsewhere),
+its calibrated field of view on a 36 mm sensor (a 48 mm lens), focus on the engine.
+Images are written as 8-bit sRGB PNG, at most 480 px wide, linear results clipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+OUT = ROOT / "docs" / "img" / "bokeh"
+WIDTH = 480
+
+
+def save(name: str, image, *, width: int = WIDTH):
+    import cv2
+
+    from reference import io
+
+    img = np.clip(np.asarray(image, np.float32), 0.0, 1.0)
+    if img.shape[1] > width:
+        h = int(round(img.shape[0] * width / img.shape[1]))
+        img = cv2.resize(img, (width, h), interpolation=cv2.INTER_AREA)
+    p = OUT / f"{name}.png"
+    io.write_image(p, img)
+    print(f"{p.relative_to(ROOT)}  {p.stat().st_size // 1024} KB", flush=True)
+    return p
+
+
+def coc_picture(coc, vmax):
+    """CoC map as a grey ramp (white = vmax px), for display."""
+    from reference.color import srgb_to_linear
+
+    g = np.clip(np.asarray(coc, np.float32) / vmax, 0, 1)
+    return srgb_to_linear(np.repeat(g[..., None], 3, axis=2))
+
+
+def crop_zoom(image, y0, y1, x0, x1, factor=3):
+    import cv2
+
+    c = np.ascontiguousarray(image[y0:y1, x0:x1])
+    return cv2.resize(c, ((x1 - x0) * factor, (y1 - y0) * factor), interpolation=cv2.INTER_NEAREST)
+
+
+def motorcycle_part():
+    from reference.baselines.bokeh import baseline
+    from reference.bokeh import render_bokeh
+    from reference.data import motorcycle
+    from reference.refine import refine
+
+    s = motorcycle()
+    disp = refine(s.disparity, s.left, method="scanline")
+    z = s.camera.depth(disp)
+    fp = (330, 250)  # the engine
+    common = dict(focus_point=fp, camera=s.camera, disparity=disp, seed=0)
+    save("motorcycle_input", s.left)
+    base = render_bokeh(s.left, z, f_number=1.0, **common)
+    save("motorcycle_f1.0", base.image)
+    save("motorcycle_coc_f1.0", coc_picture(base.coc_px, 12.0))
+    for F in (2.0, 5.6):
+        save(f"motorcycle_f{F:g}", render_bokeh(s.left, z, f_number=F, **common).image)
+    save("motorcycle_f1.0_medium_format", render_bokeh(s.left, z, f_number=1.0, sensor_width_mm=54.0, **common).image)
+    for name, spec in (("blades6", "blades:6:0:0.15"), ("heart", "heart"), ("star", "star")):
+        save(f"motorcycle_f1.0_{name}", render_bokeh(s.left, z, f_number=1.0, aperture=spec,
+                                                      sensor_width_mm=54.0, **common).image)
+    save("motorcycle_f1.0_swirl", render_bokeh(s.left, z, f_number=1.0, swirl=0.7, sensor_width_mm=54.0,
+                                               **common).image)
+    # Occlusion: focus on the back shelves so the motorcycle is a blurred foreground; zoom on its
+    # silhouette (headlight, handlebar, fork) with our rule + hidden background vs the thesis' rule.
+    back = dict(common, focus_point=(600, 60))
+    ours = render_bokeh(s.left, z, f_number=1.0, sensor_width_mm=54.0, **back).image
+    thesis = render_bokeh(s.left, z, f_number=1.0, sensor_width_mm=54.0, occlusion="thesis", hidden=False,
+                          **back).image
+    gamma = render_bokeh(s.left, z, f_number=1.0, sensor_width_mm=54.0, gamma_space=True, **back).image
+    save("motorcycle_focus_back", ours)
+    box = (40, 240, 440, 680)
+    save("motorcycle_zoom_input", crop_zoom(s.left, *box, factor=2))
+    save("motorcycle_zoom_ours", crop_zoom(ours, *box, factor=2))
+    save("motorcycle_zoom_thesis_rule", crop_zoom(thesis, *box, factor=2))
+    save("motorcycle_zoom_gamma_space", crop_zoom(gamma, *box, factor=2))
+    # Depth-free baseline (SPEC §7): matte = the motorcycle, from its ground-truth disparity.
+    zf = base.focus_depth_m
+    alpha = (np.isfinite(z) & (z < zf * 1.25)).astype(np.float32)
+    from scipy import ndimage
+
+    alpha = ndimage.binary_opening(alpha > 0, iterations=2).astype(np.float32)
+    phi = float(np.median(np.abs(render_bokeh(s.left, z, f_number=1.0, sensor_width_mm=54.0, highlights=False,
+                                              **common).coc_px)[alpha < 0.5]))
+    save("motorcycle_depth_free", baseline(s.left, method="depth-free", alpha=alpha, coc_px=phi))
+
+
+def synth_part(folder: Path):
+    from reference import io
+    from reference.bokeh import render_bokeh
+
+    for scene_dir in sorted(p for p in folder.iterdir() if (p / "meta.json").exists()):
+        sc = io.read_scene(scene_dir)
+        name = scene_dir.name.split("-")[0]
+        depth = sc.depth if sc.depth is not None else sc.camera.depth(sc.disparity)
+        cam = (sc.meta or {}).get("camera", {})
+        save(f"{name}_input", sc.left)
+        for ref in (sc.meta or {}).get("references", []):
+            if ref.get("effect") != "bokeh":
+                continue
+            p = ref["params"]
+            stem = Path(ref["file"]).stem
+            r = render_bokeh(sc.left, depth, f_number=p["f_number"], focus_depth_m=p["focus_depth_m"],
+                             focal_length_mm=p.get("focal_length_mm", cam.get("focal_length_mm")),
+                             sensor_width_mm=p.get("sensor_width_mm", cam.get("sensor_width_mm")),
+                             aperture=p.get("aperture", "circle"), cat_eye=p.get("cat_eye"), camera=sc.camera,
+                             disparity=sc.disparity, seed=0)
+            ref_img = io.read_exr(sc.references[stem]) if stem in sc.references else None
+            save(f"{name}_{stem}_ours", r.image)
+            if ref_img is not None:
+                save(f"{name}_{stem}_reference", ref_img)
+            if stem.endswith("_0"):
+                off = render_bokeh(sc.left, depth, f_number=p["f_number"], focus_depth_m=p["focus_depth_m"],
+                                   focal_length_mm=p.get("focal_length_mm", cam.get("focal_length_mm")),
+                                   sensor_width_mm=p.get("sensor_width_mm", cam.get("sensor_width_mm")),
+                                   camera=sc.camera, highlights=False)
+                save(f"{name}_{stem}_no_highlights", off.image)
+                if sc.alpha is not None:
+                    from reference.baselines.bokeh import baseline
+
+                    a = sc.alpha.astype(np.float32) / float(np.iinfo(sc.alpha.dtype).max)
+                    phi = float(np.median(r.coc_px[a < 0.5])) if (a < 0.5).any() else 0.0
+                    save(f"{name}_depth_free", baseline(sc.left, method="depth-free", alpha=a, coc_px=phi))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--synth", type=Path, default=None, help="folder of synthetic scene folders")
+    ap.add_argument("--no-motorcycle", action="store_true")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("STEREOFX_QUIET", "1")
+    OUT.mkdir(parents=True, exist_ok=True)
+    if not args.no_motorcycle:
+        motorcycle_part()
+    if args.synth is not None:
+        synth_part(args.synth)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
