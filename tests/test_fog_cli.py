@@ -69,6 +69,22 @@ def test_cli_fog_calibrated_with_everything(pair_files, tmp_path):
     assert np.abs(got - expected).max() > 0.01
 
 
+def test_cli_thesis_switches(pair_files):
+    folder, disp = pair_files
+    left = io.read_image(folder / "im0.png")
+    cam = _calibrate(folder, left.shape)
+    sky = disp.copy()
+    sky[:6] = 0.0  # disparity 0: infinitely far
+    io.write_disparity(folder / "sky.pfm", sky)
+    out = folder / "thesis.exr"
+    assert main(["fog", str(folder / "im0.png"), str(folder / "im1.png"), "-o", str(out), "--disparity",
+                 str(folder / "sky.pfm"), "--refine", "none", "--density", "0.4", "--gamma-space", "--distance", "z",
+                 "--sky-distance", "50", "--sigma", "1.5", "--quiet"]) == 0
+    expected = fog(left, cam.depth(sky), camera=cam, density_per_m=0.4, gamma_space=True, distance="z",
+                   sky_distance_m=50.0, sigma_px=1.5)
+    np.testing.assert_allclose(io.read_image(out), expected, atol=2e-3)
+
+
 def test_cli_fog_matches_and_refines_without_disparity(pair_files):
     folder, _ = pair_files
     out = folder / "fog.png"
