@@ -1,6 +1,6 @@
 """Star-effect gallery: textures, strengths, variations, baselines on real and synthetic pairs.
 
-Run:  .venv/bin/python benchmarks/gallery_star.py [--scene DIR | --no-synth] [--spp 16]
+Run:  .venv/bin/python benchmarks/gallery_star.py [--scene DIR | --no-synth] [--spp 64]
 
 Writes PNGs to ``docs/img/star/``:
 
@@ -131,12 +131,19 @@ def synthetic_gallery(out: Path, scene_dir: Path) -> tuple:
 
     add("synth_input", img, "synthetic night street (Mitsuba 3), 8-bit clipped left view")
     refs = [r for r in scene.meta.get("references", []) if r.get("effect") == "star"]
-    report = {"scene": str(scene_dir), "references": []}
+    # The scene's disparities are small (a few px at 480 px): pick C_intensity so that the
+    # nearest registered light gets a star 35 % of the width wide (a user's choice, stated).
+    from reference.highlights import estimate_luminance, find_highlights
+
+    d_near = max([h.disparity for h in estimate_luminance(find_highlights(img), disp)
+                  if np.isfinite(h.disparity)] or [1.0])
+    strength = float((0.35 * img.shape[1] / max(d_near, 1e-3)) ** 2)
+    report = {"scene": scene_dir.name, "strength": strength, "references": []}
     for ref in refs:
         p = ref["params"]
         spec = f"blades:{int(p['blades'])}:{float(p.get('rotation_deg', 0.0)):g}"
-        ours, hs = star(img, disp, texture=spec, strength=2.0, return_highlights=True)
-        add(f"synth_{ref['id']}_ours", ours, f"ours, {spec}, GT disparity, strength 2")
+        ours, hs = star(img, disp, texture=spec, strength=strength, return_highlights=True)
+        add(f"synth_{ref['id']}_ours", ours, f"ours, {spec}, GT disparity, strength {strength:.0f}")
         png = scene_dir / "gt" / f"{ref['id']}.png"
         exr = scene_dir / "gt" / f"{ref['id']}.exr"
         if png.exists() or exr.exists():
@@ -155,7 +162,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "img" / "star"))
     ap.add_argument("--scene", help="an existing synthetic night-street scene folder (default: render one)")
     ap.add_argument("--no-synth", action="store_true", help="Motorcycle only")
-    ap.add_argument("--spp", type=int, default=16, help="samples per pixel when rendering the synthetic scene")
+    ap.add_argument("--spp", type=int, default=64, help="samples per pixel when rendering the synthetic scene")
     args = ap.parse_args(argv)
     os.environ.setdefault("STEREOFX_QUIET", "1")
     out = Path(args.out)

@@ -60,13 +60,25 @@ def night_scene(width: int, height: int, lights: int, seed: int = 0):
     return img, disp
 
 
-def timeit(fn, repeat: int):
-    times = []
+CPU = {}  # id(fn result) → median process CPU seconds, filled by timeit
+
+
+def timeit(fn, repeat: int, key: str | None = None):
+    """Median wall time (and, under ``key``, median process CPU time) of ``repeat`` calls.
+
+    On a shared machine other jobs stretch the wall time; the CPU time of this process is
+    what the code itself costs (an upper bound of the idle wall time for single-threaded
+    code; OpenCV may use a second thread)."""
+    times, cpu = [], []
     out = None
     for _ in range(repeat):
+        c = time.process_time()
         t = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    if key:
+        CPU[key] = statistics.median(cpu)
     return statistics.median(times), out
 
 
@@ -127,7 +139,9 @@ def machine() -> str:
     except OSError:
         pass
     nproc = subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip() or str(os.cpu_count())
-    return f"{cpu}, nproc {nproc}, Python {platform.python_version()}, NumPy {np.__version__}"
+    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
+    return (f"{cpu}, nproc {nproc}, Python {platform.python_version()}, NumPy {np.__version__}; "
+            f"load average at the end {load} (the machine is shared: other jobs inflate the times)")
 
 
 def main(argv=None) -> int:
@@ -148,41 +162,44 @@ def main(argv=None) -> int:
     tex = get_texture("blades:6")  # warm-up: imports, texture cache
     hs = estimate_luminance(find_highlights(img), disp, strength=4.0)
     render_stars(img, hs, tex)
+    peer_registration(img[:200, :300])  # warm the peers too (imports, first-call costs)
+    peer_render(img[:200, :300], [], tex)
+    peer_texture_fft("blades:6", 63, (550.0,), 2.0)
     rows = []
 
-    t_reg, hs = timeit(lambda: estimate_luminance(find_highlights(img), disp, strength=4.0), args.repeat)
-    t_reg_peer, peer_hs = timeit(lambda: peer_registration(img), max(1, args.repeat // 2))
+    t_reg, hs = timeit(lambda: estimate_luminance(find_highlights(img), disp, strength=4.0), args.repeat, "reg")
+    t_reg_peer, peer_hs = timeit(lambda: peer_registration(img), max(1, args.repeat // 2), "reg_peer")
     assert len(peer_hs) == len(hs), (len(peer_hs), len(hs))
     sizes = [np.sqrt(h.luminance) for h in hs]
-    t_ren, _ = timeit(lambda: render_stars(img, hs, tex), args.repeat)
+    t_ren, _ = timeit(lambda: render_stars(img, hs, tex), args.repeat, "ren")
     t_ren_var, _ = timeit(lambda: render_stars(img, hs, tex, variations=2, rng=np.random.default_rng(0)),
-                          args.repeat)
-    t_ren_peer, _ = timeit(lambda: peer_render(img, hs, tex), max(1, args.repeat // 2))
-    t_all, _ = timeit(lambda: star(img, disp, texture=tex, strength=4.0), args.repeat)
+                          args.repeat, "ren_var")
+    t_ren_peer, _ = timeit(lambda: peer_render(img, hs, tex), max(1, args.repeat // 2), "ren_peer")
+    t_all, _ = timeit(lambda: star(img, disp, texture=tex, strength=4.0), args.repeat, "all")
 
     def cold_texture():
         diff._cached_texture.cache_clear()
         return star_texture("blades:6", size=255)
 
-    t_tex, _ = timeit(cold_texture, args.repeat)
+    t_tex, _ = timeit(cold_texture, args.repeat, "tex")
     px_per_ld = (255 / 2.0) / 25.0
     t_tex_peer, _ = timeit(lambda: peer_texture_fft("blades:6", 511, DEFAULT_WAVELENGTHS_NM, 2 * px_per_ld),
-                           max(1, args.repeat // 2))
-    t_psf, _ = timeit(lambda: star_psf("blades:6", size=255, f_number=8.0, pixel_pitch_um=2.0), 3)
+                           max(1, args.repeat // 2), "tex_peer")
+    t_psf, _ = timeit(lambda: star_psf("blades:6", size=255, f_number=8.0, pixel_pitch_um=2.0), 3, "psf")
     t_psf_scaled, _ = timeit(lambda: star_psf("blades:6", size=255, f_number=8.0, pixel_pitch_um=2.0,
-                                              spectral="scaled"), 3)
+                                              spectral="scaled"), 3, "psf_scaled")
 
     size_txt = f"{args.width}×{args.height}"
-    rows.append(("registration (find + luminance, 5.26–5.32)", size_txt, t_reg, "skimage label+regionprops",
-                 t_reg_peer))
-    rows.append(("rendering (6.6–6.7), physical blades:6", size_txt, t_ren, "one fftconvolve, fixed size",
-                 t_ren_peer))
-    rows.append(("rendering with 2 variations (6.8)", size_txt, t_ren_var, "", None))
-    rows.append(("star() end to end (depth given)", size_txt, t_all, "thesis (incl. depth), 3 s", 3.0))
-    rows.append(("physical texture blades:6, 255², 16 λ (cold)", "255×255", t_tex,
-                 "numpy FFT per λ, same scale", t_tex_peer))
-    rows.append(("star_psf exact (16 MFTs), 255²", "255×255", t_psf, "", None))
-    rows.append(("star_psf spectral='scaled', 255²", "255×255", t_psf_scaled, "", None))
+    rows.append(("registration (find + luminance, 5.26–5.32)", size_txt, t_reg, "reg",
+                 "skimage label+regionprops", t_reg_peer, "reg_peer"))
+    rows.append(("rendering (6.6–6.7), physical blades:6", size_txt, t_ren, "ren",
+                 "one fftconvolve, fixed size", t_ren_peer, "ren_peer"))
+    rows.append(("rendering with 2 variations (6.8)", size_txt, t_ren_var, "ren_var", "", None, None))
+    rows.append(("star() end to end (depth given)", size_txt, t_all, "all", "thesis (incl. depth), 3 s", 3.0, None))
+    rows.append(("physical texture blades:6, 255², 16 λ (cold)", "255×255", t_tex, "tex",
+                 "numpy FFT per λ, same scale", t_tex_peer, "tex_peer"))
+    rows.append(("star_psf exact (16 MFTs), 255²", "255×255", t_psf, "psf", "", None, None))
+    rows.append(("star_psf spectral='scaled', 255²", "255×255", t_psf_scaled, "psf_scaled", "", None, None))
 
     lines = [
         "# Star effect: speed",
@@ -195,15 +212,17 @@ def main(argv=None) -> int:
         f"median of {args.repeat} runs (peers: of {max(1, args.repeat // 2)})",
         "- goals: registration + rendering ≤ 0.3 s at 3000×2000; physical texture ≤ 0.5 s",
         "",
-        "| step | size | ours (s) | peer | peer (s) | peer / ours |",
-        "| --- | --- | ---: | --- | ---: | ---: |",
+        "| step | size | ours wall (s) | ours CPU (s) | peer | peer wall (s) | peer CPU (s) | peer / ours (wall) |",
+        "| --- | --- | ---: | ---: | --- | ---: | ---: | ---: |",
     ]
-    for name, sz, ours, peer, peer_t in rows:
+    for name, sz, ours, key, peer, peer_t, peer_key in rows:
         ratio = f"{peer_t / ours:.1f}×" if peer_t else ""
         peer_s = f"{peer_t:.3f}" if peer_t else ""
-        lines.append(f"| {name} | {sz} | {ours:.3f} | {peer} | {peer_s} | {ratio} |")
-    lines += ["", f"Registration + rendering: **{t_reg + t_ren:.3f} s** (goal ≤ 0.3 s); "
-                  f"texture: **{t_tex:.3f} s** (goal ≤ 0.5 s).", ""]
+        peer_c = f"{CPU[peer_key]:.3f}" if peer_key else ""
+        lines.append(f"| {name} | {sz} | {ours:.3f} | {CPU[key]:.3f} | {peer} | {peer_s} | {peer_c} | {ratio} |")
+    lines += ["", f"Registration + rendering: **{t_reg + t_ren:.3f} s wall, {CPU['reg'] + CPU['ren']:.3f} s CPU** "
+                  f"(goal ≤ 0.3 s); physical texture: **{t_tex:.3f} s wall, {CPU['tex']:.3f} s CPU** (goal ≤ 0.5 s).",
+              ""]
     text = "\n".join(lines)
     print(text)
     out = Path(args.output)
