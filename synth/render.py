@@ -30,6 +30,10 @@ def _mi():
     return mi, dr
 
 
+def _is_scalar(mi) -> bool:
+    return mi.variant().startswith("scalar")
+
+
 # ----------------------------------------------------------------------------- conversion
 def _texture(mi, value):
     if isinstance(value, np.ndarray):
@@ -53,10 +57,11 @@ def _mesh(mi, dr, shape, props_extra):
         props[k] = v
     m = mi.Mesh(shape["name"], len(V), len(F), props, has_vertex_texcoords=UV is not None)
     p = mi.traverse(m)
-    p["vertex_positions"] = dr.ravel(mi.Point3f(np.ascontiguousarray(V.T, dtype=np.float32)))
-    p["faces"] = dr.ravel(mi.Vector3u(np.ascontiguousarray(F.T, dtype=np.uint32)))
+    # flat buffers, built with the parameter's own array type (JIT or scalar variants alike)
+    p["vertex_positions"] = type(p["vertex_positions"])(np.ascontiguousarray(V, dtype=np.float32).ravel())
+    p["faces"] = type(p["faces"])(np.ascontiguousarray(F, dtype=np.uint32).ravel())
     if UV is not None:
-        p["vertex_texcoords"] = dr.ravel(mi.Point2f(np.ascontiguousarray(UV.T, dtype=np.float32)))
+        p["vertex_texcoords"] = type(p["vertex_texcoords"])(np.ascontiguousarray(UV, dtype=np.float32).ravel())
     p.update()
     return m
 
@@ -175,9 +180,12 @@ def load_scene(desc: dict, *, fog: dict | None = None, integrator: str | None = 
     d["sensor"] = sensor
     scene = mi.load_dict(d)
     index = {}
-    for sh in scene.shapes():
-        pid = dr.reinterpret_array(mi.UInt32, mi.ShapePtr(sh))
-        index[sh.id()] = int(np.asarray(pid)[0])
+    for k, sh in enumerate(scene.shapes()):
+        if _is_scalar(mi):
+            index[sh.id()] = k + 1  # cast_rays numbers shapes by their position in scene.shapes()
+        else:
+            pid = dr.reinterpret_array(mi.UInt32, mi.ShapePtr(sh))
+            index[sh.id()] = int(np.asarray(pid).ravel()[0])
     return MitsubaScene(desc=desc, rig=rig, scene=scene, medium=medium, fog=fog, shape_index=index,
                         variant=mi.variant())
 
@@ -237,6 +245,8 @@ def render_view(ms: MitsubaScene, view: int = 0, *, spp: int = 16, seed: int = 0
     spp = int(spp)
     if spp < 1:
         raise StereofxError(f"spp must be ≥ 1, got {spp}")
+    if _is_scalar(mi):
+        return _render_view_scalar(mi, ms, view, spp=spp, seed=seed, lens=lens)
     npix = w * h
     per = max(1, min(spp, chunk // npix)) if npix < chunk else 1
     rows_per = h if npix * per <= chunk or per > 1 else max(1, chunk // w)
@@ -301,6 +311,34 @@ def render_view(ms: MitsubaScene, view: int = 0, *, spp: int = 16, seed: int = 0
     return np.maximum(img, 0.0)
 
 
+def _sensor_dict(mi, ms: MitsubaScene, view: int, lens: Lens | None = None, spp: int = 4) -> dict:
+    rig = ms.rig
+    c = rig.centre(view)
+    sensor = {"type": "perspective", "fov": rig.fov_x_deg, "fov_axis": "x", "near_clip": 0.01,
+              "to_world": mi.ScalarTransform4f().look_at(origin=c.tolist(), target=(c + rig.forward).tolist(),
+                                                         up=rig.up.tolist()),
+              "film": {"type": "hdrfilm", "width": int(rig.width), "height": int(rig.height),
+                       "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+              "sampler": {"type": "independent", "sample_count": int(spp)}}
+    if lens is not None and lens.radius_m > 0:
+        sensor.update(type="thinlens", aperture_radius=float(lens.radius_m), focus_distance=float(lens.focus_m))
+    if ms.medium is not None:
+        sensor["medium"] = ms.medium
+    return sensor
+
+
+def _render_view_scalar(mi, ms: MitsubaScene, view: int, *, spp: int, seed: int, lens: Lens | None):
+    """Last-resort path for ``scalar_rgb``: Mitsuba's own ``perspective``/``thinlens`` sensors
+    (same geometry, box filter). Shaped apertures and the secondary stop need the vectorised
+    ray generation of the JIT variants."""
+    if lens is not None and (lens.samples is not None or lens.stop is not None):
+        raise StereofxError(f"shaped apertures and cat-eye stops need a JIT variant (llvm_ad_rgb or cuda_ad_rgb), "
+                            f"but Mitsuba runs {mi.variant()}")
+    sensor = mi.load_dict(_sensor_dict(mi, ms, view, lens, spp))
+    img = mi.render(ms.scene, sensor=sensor, spp=int(spp), seed=int(seed) * 2 + int(view))
+    return np.maximum(np.asarray(img, dtype=np.float32)[..., :3], 0.0)
+
+
 def render_plain(ms: MitsubaScene, *, spp: int = 16, seed: int = 0) -> np.ndarray:
     """A plain :func:`mitsuba.render` of the left view through the scene's perspective sensor."""
     mi, dr = _mi()
@@ -319,6 +357,8 @@ def cast_rays(ms: MitsubaScene, origins: np.ndarray, directions: np.ndarray) -> 
     o = np.ascontiguousarray(np.broadcast_to(origins, directions.shape).T, dtype=np.float32)
     dd = np.asarray(directions, np.float64)
     dd = dd / np.linalg.norm(dd, axis=1, keepdims=True)
+    if _is_scalar(mi):
+        return _cast_rays_scalar(mi, ms, o.T, dd)
     ray = mi.Ray3f(mi.Point3f(o), mi.Vector3f(np.ascontiguousarray(dd.T, dtype=np.float32)))
     si = ms.scene.ray_intersect(ray)
     valid = np.asarray(si.is_valid(), dtype=bool)
@@ -331,3 +371,27 @@ def cast_rays(ms: MitsubaScene, origins: np.ndarray, directions: np.ndarray) -> 
     p = np.asarray(si.p, np.float64).T
     return {"t": t, "p": p, "shape": shape, "emitter": is_em, "radiance": np.where(is_em[:, None], rad, 0.0),
             "directions": dd}
+
+
+def _cast_rays_scalar(mi, ms: MitsubaScene, origins: np.ndarray, dirs: np.ndarray) -> dict:
+    """One ray at a time (``scalar_rgb`` fallback; slow but exact)."""
+    n = len(dirs)
+    shapes = {id(sh): k + 1 for k, sh in enumerate(ms.scene.shapes())}
+    ids = {sh.id(): k + 1 for k, sh in enumerate(ms.scene.shapes())}
+    t = np.full(n, np.inf)
+    p = np.zeros((n, 3))
+    shape = np.zeros(n, np.int64)
+    is_em = np.zeros(n, bool)
+    rad = np.zeros((n, 3))
+    for i in range(n):
+        si = ms.scene.ray_intersect(mi.Ray3f(mi.Point3f(*map(float, origins[i])), mi.Vector3f(*map(float, dirs[i]))))
+        if not si.is_valid():
+            continue
+        t[i] = float(si.t)
+        p[i] = [float(v) for v in si.p]
+        shape[i] = ids.get(si.shape.id(), shapes.get(id(si.shape), 0))
+        em = si.shape.emitter()
+        if em is not None:
+            is_em[i] = True
+            rad[i] = [float(v) for v in em.eval(si)]
+    return {"t": t, "p": p, "shape": shape, "emitter": is_em, "radiance": rad, "directions": dirs}

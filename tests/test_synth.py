@@ -328,3 +328,30 @@ def test_bad_inputs_raise_stereofx_error():
     with pytest.raises(StereofxError, match="count"):
         plan(["planes"], 0)
     assert plan(["planes", "portrait"], 3, seed=7) == [("planes", 7), ("portrait", 8), ("planes", 9)]
+
+
+def test_scalar_variant_fallback_renders_a_scene(tmp_path):
+    """The last fallback (scalar_rgb) in a fresh process: same geometry, Mitsuba's own sensors."""
+    import subprocess
+    import sys
+
+    code = f"""
+import json, numpy as np
+from synth.variants import choose_variant
+v = choose_variant(("scalar_rgb",))
+from synth.dataset import generate_scene
+from reference.io import read_scene
+m = generate_scene({str(tmp_path / 's')!r}, family="planes", seed=0, width=20, height=14, spp=2, ss=1,
+                   references=[{{"id": "bokeh_0", "effect": "bokeh", "params": {{"f_number": 2.0}}}}])
+s = read_scene({str(tmp_path / 's')!r})
+z = s.camera.focal_px * s.camera.baseline_m / s.disparity
+err = np.min(np.abs(z[..., None] - np.array(m["plane_depths_m"])[None, None]), axis=-1).max()
+print(json.dumps({{"variant": m["variant"], "err": float(err), "refs": sorted(s.references)}}))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                       env=dict(__import__("os").environ, STEREOFX_QUIET="1"))
+    assert r.returncode == 0, r.stderr
+    import json
+
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["variant"] == "scalar_rgb" and res["err"] < 1e-4 and res["refs"] == ["bokeh_0"]
