@@ -13,8 +13,9 @@ import pytest
 from reference.refine.scanline import scanline_fill
 from reference.stereo import match
 
-# Measured on this pair (benchmarks/results/stereo.md): default 8.4 %, OpenCV SGBM 9.5 %, SGBM_3WAY 9.6 %.
-BOUND_BAD2 = 9.0
+# Measured on this pair (benchmarks/results/stereo.md): default 6.9 %, OpenCV SGBM 9.5 %, SGBM_3WAY 9.6 %
+# (CNES Pandora census-SGM 7.0 %).
+BOUND_BAD2 = 7.5
 
 
 def bad2(d, gt):

@@ -106,3 +106,32 @@ def remove_speckles(disparity, *, max_size: int, max_diff: float = 1.0) -> np.nd
     cv2.filterSpeckles(q, -32768, int(max_size), int(round(max_diff * scale)))
     d[q == -32768] = np.nan
     return d
+
+
+@njit(cache=True, parallel=True)
+def _nan_median3(d):
+    m, n = d.shape
+    out = d.copy()
+    for y in prange(m):
+        buf = np.empty(9, np.float32)
+        for x in range(n):
+            if not np.isfinite(d[y, x]):
+                continue
+            k = 0
+            for yy in range(max(0, y - 1), min(m, y + 2)):
+                for xx in range(max(0, x - 1), min(n, x + 2)):
+                    v = d[yy, xx]
+                    if np.isfinite(v):  # insertion sort into buf[:k]
+                        i = k
+                        while i > 0 and buf[i - 1] > v:
+                            buf[i] = buf[i - 1]
+                            i -= 1
+                        buf[i] = v
+                        k += 1
+            out[y, x] = buf[k // 2] if k % 2 == 1 else np.float32(0.5) * (buf[k // 2 - 1] + buf[k // 2])
+    return out
+
+
+def median3(disparity) -> np.ndarray:
+    """3×3 median of the valid values around each valid pixel (Hirschmüller 2008 §3.5); NaN stays NaN."""
+    return _nan_median3(np.ascontiguousarray(disparity, dtype=np.float32))

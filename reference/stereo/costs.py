@@ -28,8 +28,9 @@ from ..validation import as_image, check_same_size
 __all__ = ["COSTS", "cost_volume", "to_gray", "census_transform", "ssd", "zssd", "zncc", "census", "window_radius",
            "DEFAULT_RADIUS"]
 
-#: Default window radius ``(ry, rx)`` per cost: census 7×9 = 63 bits fits one 64-bit word.
-DEFAULT_RADIUS = {"ssd": (2, 2), "zssd": (2, 2), "zncc": (2, 2), "census": (3, 4)}
+#: Default window radius ``(ry, rx)`` per cost: 5×5 for all (census: 25 bits, as CNES Pandora's
+#: census default; larger census windows, e.g. 7×9 = 63 bits, fatten foreground edges more).
+DEFAULT_RADIUS = {"ssd": (2, 2), "zssd": (2, 2), "zncc": (2, 2), "census": (2, 2)}
 
 # ZNCC of a window pair whose variance product is below this (grey values in [0, 1]) is
 # undefined (a flat window); its cost is set to 1, "no evidence either way".
@@ -181,7 +182,7 @@ def _hamming_volume(cl, cr, dmax, out):
     return out
 
 
-def census_transform(gray, *, radius=(3, 4)) -> np.ndarray:
+def census_transform(gray, *, radius=(2, 2)) -> np.ndarray:
     """Mean-census bit strings (ZCEN, thesis 3.22): bit ``k`` is set when window pixel ``k`` is
     brighter than the window mean.
 

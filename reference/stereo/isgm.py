@@ -52,7 +52,8 @@ def _mask_band(q, lo, hi, worst):
 def isgm(left, right, *, cost: str = "census", max_disparity: int = 64, levels: int = 3, band: int = 2,
          radius=None, paths: int = 8, c1: float | None = None, p2: float | None = None, edge_threshold: float = 8.0,
          path_weights=(2, 1, 1), subpixel: str = "parabola", lr_tolerance: float | None = 1.0,
-         uniqueness: float = 0.05, speckle_size: int | None = None, speckle_diff: float = 1.0) -> np.ndarray:
+         uniqueness: float = 0.05, speckle_size: int | None = None, speckle_diff: float = 1.0,
+         median: bool = True) -> np.ndarray:
     """Coarse-to-fine SGM: each level searches a band around the upsampled coarser result.
 
     Parameters
@@ -116,6 +117,6 @@ def isgm(left, right, *, cost: str = "census", max_disparity: int = 64, levels: 
             del q
             ss = speckle_size if speckle_size is None else max(0, int(speckle_size) >> (2 * k))
             prior = finish(two, max_disparity=dmax_k, subpixel=subpixel, lr_tolerance=lr_tolerance,
-                           uniqueness=uniqueness, speckle_size=ss, speckle_diff=speckle_diff)
+                           uniqueness=uniqueness, speckle_size=ss, speckle_diff=speckle_diff, median=median)
             bar.update(note=f"level {k}")
     return prior

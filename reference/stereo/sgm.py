@@ -261,19 +261,19 @@ def right_disparity(volume) -> np.ndarray:
 def default_penalties(cost: str, radius) -> tuple[float, float]:
     """``(c1, p2)`` in the cost's units.
 
-    Census: ``c1 ≈ n/9``, ``p2 ≈ 1.37 n`` for an ``n``-pixel window, i.e. 7 and 86 for the
-    63-bit 9×7 window (the values of Hernández-Juárez et al. 2016, GPU SGM). ZNCC (range
-    ``[0, 2]``): the same fractions of its range. SSD/ZSSD have no natural unit; their
-    penalties are set per pair from the median cost (see :func:`sgm`).
+    Census: ``c1 = 8·n/25``, ``p2 = 32·n/25`` for an ``n``-pixel window, i.e. 8 and 32 for
+    the default 5×5 window: the census-SGM values CNES Pandora documents (Cournet et al.
+    2020). ZNCC (range ``[0, 2]``): the same fractions of its range. SSD/ZSSD have no
+    natural unit; their penalties are set per pair from the median cost (see :func:`sgm`).
     """
     from .costs import window_radius
 
     ry, rx = window_radius(radius, cost)
     npx = (2 * ry + 1) * (2 * rx + 1)
     if cost == "census":
-        return npx / 9.0, npx * 1.37
+        return 8.0 * npx / 25.0, 32.0 * npx / 25.0
     if cost == "zncc":
-        return 0.22, 2.7
+        return 2.0 * 8.0 / 25.0, 2.0 * 32.0 / 25.0
     return float("nan"), float("nan")
 
 
@@ -324,12 +324,13 @@ def _finish_kernel(two, ratio, mode, lr_tol, dmax):
 
 
 def finish(sweeps, *, max_disparity: int, subpixel: str = "parabola", lr_tolerance: float | None = 1.0,
-           uniqueness: float = 0.05, speckle_size: int | None = None, speckle_diff: float = 1.0) -> np.ndarray:
+           uniqueness: float = 0.05, speckle_size: int | None = None, speckle_diff: float = 1.0,
+           median: bool = False) -> np.ndarray:
     """Winner-take-all, checks and sub-pixel fit on the two aggregated sweeps → disparity with NaN.
 
     ``sweeps`` is the ``(2, M, N, D)`` uint16 output of the aggregation (their sum is ``S``).
     """
-    from .checks import remove_speckles
+    from .checks import median3, remove_speckles
     from .subpixel import SUBPIXEL
 
     if subpixel not in SUBPIXEL:
@@ -340,6 +341,8 @@ def finish(sweeps, *, max_disparity: int, subpixel: str = "parabola", lr_toleran
         raise StereofxError(f"lr_tolerance must be ≥ 0 or None, got {lr_tolerance!r}")
     disp = _finish_kernel(sweeps, float(uniqueness), SUBPIXEL.index(subpixel),
                           -1.0 if lr_tolerance is None else float(lr_tolerance), int(max_disparity))
+    if median:
+        disp = median3(disp)
     m, n = disp.shape
     if speckle_size is None:
         speckle_size = max(4, int(round(m * n / 2000)))
@@ -351,7 +354,7 @@ def finish(sweeps, *, max_disparity: int, subpixel: str = "parabola", lr_toleran
 def sgm(left, right, *, cost: str = "census", max_disparity: int = 64, radius=None, paths: int = 8,
         c1: float | None = None, p2: float | None = None, edge_threshold: float = 8.0, path_weights=None,
         subpixel: str = "parabola", lr_tolerance: float | None = 1.0, uniqueness: float = 0.05,
-        speckle_size: int | None = None, speckle_diff: float = 1.0) -> np.ndarray:
+        speckle_size: int | None = None, speckle_diff: float = 1.0, median: bool = True) -> np.ndarray:
     """Semi-global matching: data cost → SGM aggregation (3.24) → winner → checks → sub-pixel.
 
     Parameters
@@ -381,6 +384,8 @@ def sgm(left, right, *, cost: str = "census", max_disparity: int = 64, radius=No
         Remove similar-disparity blobs smaller than this (default ``M·N/2000``); 0 disables.
     speckle_diff : float
         Largest step inside a blob, pixels.
+    median : bool
+        3×3 median of the valid disparities (Hirschmüller 2008 §3.5), before speckle removal.
 
     Returns
     -------
@@ -407,7 +412,7 @@ def sgm(left, right, *, cost: str = "census", max_disparity: int = 64, radius=No
         del q
         bar.update(note="aggregation")
         d = finish(two, max_disparity=int(max_disparity), subpixel=subpixel, lr_tolerance=lr_tolerance,
-                   uniqueness=uniqueness, speckle_size=speckle_size, speckle_diff=speckle_diff)
+                   uniqueness=uniqueness, speckle_size=speckle_size, speckle_diff=speckle_diff, median=median)
         bar.update(note="checks")
     return d
 
