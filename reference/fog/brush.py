@@ -109,20 +109,19 @@ class Stroke:
 
 
 def _log_depth(depth) -> np.ndarray:
+    """Log-depth (NaN where invalid); computed per window so a stroke costs what it covers."""
     d = np.asarray(depth, dtype=np.float64)
-    if d.ndim != 2:
-        raise StereofxError(f"depth must have shape (M, N), got {d.shape}")
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(d > 0, np.log(np.where(d > 0, d, 1.0)), np.nan)
 
 
-def _sample(ld: np.ndarray, x: float, y: float) -> float:
+def _sample(depth: np.ndarray, x: float, y: float) -> float:
     """Median log-depth of the 3×3 pixels around (x, y) (nan if none valid or outside)."""
-    h, w = ld.shape
+    h, w = depth.shape
     xi, yi = int(round(x)), int(round(y))
     if not (0 <= xi < w and 0 <= yi < h):
         return np.nan
-    win = ld[max(0, yi - 1): yi + 2, max(0, xi - 1): xi + 2].ravel()
+    win = _log_depth(depth[max(0, yi - 1): yi + 2, max(0, xi - 1): xi + 2]).ravel()
     win = win[~np.isnan(win)]
     return float(np.median(win)) if win.size else np.nan
 
@@ -150,17 +149,35 @@ def _depth_weight(ld: np.ndarray, ref: float, tol: float) -> np.ndarray:
 def stroke_coverage(shape, depth, stroke: Stroke, *, depth_aware: bool = True) -> np.ndarray:
     """Coverage ``c ∈ [0, 1]`` of one stroke, float32 ``(M, N)`` (before strength)."""
     h, w = shape[:2]
-    cov = np.zeros((h, w), np.float64)
-    ld = _log_depth(depth) if depth_aware else None
+    full = np.zeros((h, w), np.float32)
+    cov, (y0, y1, x0, x1) = _coverage_box((h, w), depth, stroke, depth_aware=depth_aware)
+    full[y0:y1, x0:x1] = cov
+    return full
+
+
+def _coverage_box(shape, depth, stroke: Stroke, *, depth_aware: bool = True):
+    """Coverage inside the stroke's bounding box (clipped to the image) and that box."""
+    h, w = shape[:2]
+    depth = np.asarray(depth)
+    if depth.ndim != 2:
+        raise StereofxError(f"depth must have shape (M, N), got {depth.shape}")
     r = stroke.radius_px
     soft = max(r * stroke.feather, 1.0)  # width of the soft edge (at least 1 px of anti-aliasing)
     pts = _resample(np.asarray(stroke.points, dtype=np.float64), max(0.5, r / 2))
+    reach = r + 1.0
+    bx0 = max(0, int(np.floor(pts[:, 0].min() - reach)))
+    bx1 = min(w, int(np.ceil(pts[:, 0].max() + reach)) + 1)
+    by0 = max(0, int(np.floor(pts[:, 1].min() - reach)))
+    by1 = min(h, int(np.ceil(pts[:, 1].max() + reach)) + 1)
+    bx1, by1 = max(bx0, bx1), max(by0, by1)
+    box = (by0, by1, bx0, bx1)
+    cov = np.zeros((by1 - by0, bx1 - bx0), np.float64)
     # Reference depth: the surface under the first sample that has a valid depth, then tracked.
     refs = np.full(len(pts), np.nan)
     if depth_aware:
         ref = np.nan
         for i, (x, y) in enumerate(pts):
-            c = _sample(ld, x, y)
+            c = _sample(depth, x, y)
             if np.isnan(ref):
                 ref = c
             elif not np.isnan(c):
@@ -170,13 +187,12 @@ def stroke_coverage(shape, depth, stroke: Stroke, *, depth_aware: bool = True) -
                     ref = c
             refs[i] = ref
         if np.isnan(refs).all():
-            return cov.astype(np.float32)  # the stroke never touches valid depth
+            return cov.astype(np.float32), box  # the stroke never touches valid depth
         first = int(np.argmax(~np.isnan(refs)))
         refs[:first] = refs[first]
     segs = [(pts[0], pts[0], refs[0])] if len(pts) == 1 else [
         (pts[i], pts[i + 1], refs[i + 1] if np.isinf(refs[i + 1]) or np.isinf(refs[i]) or not depth_aware
          else 0.5 * (refs[i] + refs[i + 1])) for i in range(len(pts) - 1)]
-    reach = r + 1.0
     for a, b, ref in segs:
         x0 = max(0, int(np.floor(min(a[0], b[0]) - reach)))
         x1 = min(w, int(np.ceil(max(a[0], b[0]) + reach)) + 1)
@@ -195,9 +211,10 @@ def stroke_coverage(shape, depth, stroke: Stroke, *, depth_aware: bool = True) -
         u = np.clip((r - dist) / soft, 0.0, 1.0)
         fp = u * u * (3.0 - 2.0 * u)
         if depth_aware:
-            fp = fp * _depth_weight(ld[y0:y1, x0:x1], ref, stroke.depth_tolerance)
-        np.maximum(cov[y0:y1, x0:x1], fp, out=cov[y0:y1, x0:x1])
-    return cov.astype(np.float32)
+            fp = fp * _depth_weight(_log_depth(depth[y0:y1, x0:x1]), ref, stroke.depth_tolerance)
+        win = cov[y0 - by0:y1 - by0, x0 - bx0:x1 - bx0]
+        np.maximum(win, fp, out=win)
+    return cov.astype(np.float32), box
 
 
 def paint_mask(mask_or_shape, depth, strokes, *, depth_aware: bool = True) -> np.ndarray:
@@ -238,14 +255,17 @@ def paint_mask(mask_or_shape, depth, strokes, *, depth_aware: bool = True) -> np
         raise StereofxError(f"depth has shape {d.shape} but the mask is {mask.shape}")
     if isinstance(strokes, (Stroke, dict)):
         strokes = [strokes]
-    out = mask.astype(np.float64)
+    out = mask  # a fresh float32 copy
     for s in strokes:
         s = Stroke.from_dict(s) if isinstance(s, dict) else s
         if not isinstance(s, Stroke):
             raise StereofxError(f"strokes must be Stroke objects or dicts, got {type(s).__name__}")
-        a = s.strength * stroke_coverage(mask.shape, d, s, depth_aware=depth_aware).astype(np.float64)
+        cov, (y0, y1, x0, x1) = _coverage_box(mask.shape, d, s, depth_aware=depth_aware)
+        a = s.strength * cov.astype(np.float64)
+        win = out[y0:y1, x0:x1].astype(np.float64)
         if s.erase:
-            out *= 1.0 - a
+            win *= 1.0 - a
         else:
-            out += a * (1.0 - out)
-    return np.clip(out, 0.0, 1.0).astype(np.float32)
+            win += a * (1.0 - win)
+        out[y0:y1, x0:x1] = np.clip(win, 0.0, 1.0)
+    return out
