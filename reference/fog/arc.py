@@ -128,7 +128,8 @@ class BezierArc:
             raise StereofxError(f"arc ends at tau={xs[3]:g} < 1 without a horizontal segment; set extend or x3=1")
         if self.require_monotone and not self.monotone:
             raise StereofxError("arc is not monotone in tau (fog would thin out with depth somewhere); "
-                                f"order the f values y0 ≤ y1 ≤ y2 ≤ y3, got y = {tuple(p[1] for p in self.points)}")
+                                "order the f values y0 ≤ y1 ≤ y2 ≤ y3, got y = "
+                                f"{tuple(p[1] for p in self.points)}")
 
     # -- construction -------------------------------------------------------------
     @classmethod

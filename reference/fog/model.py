@@ -100,7 +100,8 @@ def _as_depth(depth, shape) -> np.ndarray:
                             "first (e.g. --refine)")
     bad = int((d <= 0).sum())
     if bad:
-        raise StereofxError(f"depth must be > 0 (metres, +inf for sky), got {bad} pixels ≤ 0 (min {float(d.min()):g})")
+        raise StereofxError(f"depth must be > 0 (metres, +inf for sky), got {bad} pixels ≤ 0 "
+                            f"(min {float(d.min()):g})")
     return d
 
 
