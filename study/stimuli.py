@@ -115,6 +115,11 @@ def make_effect_study(inputs: str | Path, out_dir: str | Path, *, effects=("boke
             scene = read_scene(folder)
             for e in effects:
                 ours, base = fx.render_pair(scene, e, seed=seed + si, max_size=max_size)
+                if np.array_equal(ours, base):
+                    import sys
+
+                    print(f"note: {e} on {folder.name}: ours and the baseline are identical "
+                          "(no clipped highlights for stars?)", file=sys.stderr)
                 (out / e).mkdir(parents=True, exist_ok=True)
                 a, b = f"{e}/{si}_{folder.name}_ours.png", f"{e}/{si}_{folder.name}_baseline.png"
                 write_image(out / a, ours)

@@ -5,14 +5,28 @@ from __future__ import annotations
 import numpy as np
 
 from reference.data import write_motorcycle
-from reference.io import read_image
+from reference.io import read_image, write_scene
 from stereofx.cli import main
 from study.design import load_study, trial_plan
 
 
-def test_stimuli_from_real_scene_folders(tmp_path, capsys):
+def _with_lamps(scene, folder):
+    """The Motorcycle pair with three clipped lamps painted at their true disparity (stars need highlights)."""
+    left, right = scene.left.copy(), scene.right.copy()
+    h, w = left.shape[:2]
+    yy, xx = np.mgrid[0:h, 0:w]
+    for x, y in ((0.3 * w, 0.2 * h), (0.6 * w, 0.25 * h), (0.8 * w, 0.15 * h)):
+        d = float(np.nanmedian(scene.disparity[int(y) - 3:int(y) + 3, int(x) - 3:int(x) + 3]))
+        left[(xx - x) ** 2 + (yy - y) ** 2 < 36] = 1.0
+        right[(xx - (x - d)) ** 2 + (yy - y) ** 2 < 36] = 1.0
+    write_scene(folder, left=left, right=right, camera=scene.camera, ndisp=int(scene.calib.get("ndisp", 128)),
+                disparity=scene.disparity)
+
+
+def test_stimuli_from_real_scene_folders(tmp_path, capsys, motorcycle):
     inputs = tmp_path / "inputs"
     write_motorcycle(inputs / "motorcycle")
+    _with_lamps(motorcycle, inputs / "motorcycle-lamps")
     out = tmp_path / "study"
     assert main(["study", "stimuli", "--effect", "bokeh", "--effect", "fog", "--effect", "star", "--inputs",
                  str(inputs), "--out", str(out), "--max-size", "160", "--catch-trials", "1"]) == 0
@@ -21,12 +35,12 @@ def test_stimuli_from_real_scene_folders(tmp_path, capsys):
     assert [p["name"] for p in m["parts"]] == ["bokeh", "fog", "star"]
     assert m["question"] == "Which photo is more natural-looking? Click on it!" and m["method"] == "ours"
     for part in m["parts"]:
-        (item,) = part["items"]
-        ours, base = (read_image(out / item["conditions"][c]) for c in ("ours", "baseline"))
+        assert len(part["items"]) == 2
+        ours, base = (read_image(out / part["items"][1]["conditions"][c]) for c in ("ours", "baseline"))
         assert ours.shape == base.shape and max(ours.shape[:2]) == 160
         assert np.abs(ours - base).max() > 0.02  # the two renderings differ
     plan = trial_plan(study, seed=5)
-    assert {t["kind"] for t in plan} == {"main", "catch"} and len(plan) == 6
+    assert {t["kind"] for t in plan} == {"main", "catch"} and len(plan) == 9
 
 
 def test_stimuli_errors_are_one_line(tmp_path, capsys):
