@@ -27,6 +27,7 @@ _TABLE: dict[str, tuple[str, str]] = {
     "gaussian": ("gaussian", "refine_gaussian"),
     "joint-bilateral": ("joint_bilateral", "refine_joint_bilateral"),
     "segment-median": ("segment_median", "refine_segment_median"),
+    "matting-layered": ("matting_layered", "refine_matting_layered"),
     "scanline": ("scanline", "refine_scanline"),
 }
 

@@ -77,7 +77,7 @@ def thesis_parameters(shape, guide) -> dict:
 
 
 def joint_bilateral_filter(disparity, guide, *, radius: int, sigma_spatial: float, sigma_color: float,
-                           mask=None, stride: int | None = None) -> np.ndarray:
+                           mask=None, stride: int | None = None, target=None) -> np.ndarray:
     """One pass of the joint bilateral filter (3.27) over valid pixels.
 
     Parameters
@@ -95,6 +95,8 @@ def joint_bilateral_filter(disparity, guide, *, radius: int, sigma_spatial: floa
         so nothing bleeds across the layer boundary (§5.3 step 5).
     stride : int, optional
         Tap spacing inside the window (1 = exact); default ``max(1, round(radius/10))``.
+    target : ndarray of bool, (M, N), optional
+        Compute only these pixels (within ``mask``); the others are copied from ``disparity``.
 
     Returns
     -------
@@ -107,10 +109,11 @@ def joint_bilateral_filter(disparity, guide, *, radius: int, sigma_spatial: floa
     sigma_color = positive(sigma_color, "sigma_color")
     s = max(1, int(round(radius / 10))) if stride is None else int_option(stride, "stride", low=1)
     valid = np.isfinite(d)
-    target = np.ones(d.shape, bool) if mask is None else np.asarray(mask, bool)
-    if target.shape != d.shape:
-        raise StereofxError(f"mask has shape {target.shape} but disparity has {d.shape}")
-    valid &= target
+    layer = np.ones(d.shape, bool) if mask is None else np.asarray(mask, bool)
+    if layer.shape != d.shape:
+        raise StereofxError(f"mask has shape {layer.shape} but disparity has {d.shape}")
+    valid &= layer
+    compute = layer if target is None else layer & np.asarray(target, bool)
     nr = radius // s
     offs = np.arange(-nr, nr + 1) * s
     wsp = np.exp(-(offs.astype(np.float64) ** 2) / (2 * sigma_spatial**2))
@@ -119,8 +122,10 @@ def joint_bilateral_filter(disparity, guide, *, radius: int, sigma_spatial: floa
     centres = (np.arange(_LUT_SIZE) + 0.5) / lut_scale
     lut = np.exp(-centres * inv)
     out = np.empty(d.shape, np.float32)
-    _jbf_kernel(np.where(valid, d, 0.0).astype(np.float32), valid.view(np.uint8), g, target.view(np.uint8),
+    _jbf_kernel(np.where(valid, d, 0.0).astype(np.float32), valid.view(np.uint8), g, compute.view(np.uint8),
                 nr, s, wsp, lut, lut_scale, out)
+    if target is not None:
+        out = np.where(compute, out, np.where(layer, d, np.nan)).astype(np.float32)
     return out
 
 
@@ -186,7 +191,7 @@ def _iterate(d, guide, *, radius, sigma_spatial, sigma_color, iterations, stride
         if not hole.any():
             break
         nxt = joint_bilateral_filter(cur, guide, radius=radius, sigma_spatial=sigma_spatial,
-                                     sigma_color=sigma_color, mask=layer, stride=stride)
+                                     sigma_color=sigma_color, mask=layer, stride=stride, target=hole)
         got = hole & np.isfinite(nxt)
         if not got.any():
             break
