@@ -264,13 +264,18 @@ def render_stars(image, highlights, texture, *, c_star: float = 1.0, variations:
     -------
     (M, N, 3) float32 linear RGB.
     """
+    from .highlights import checked_image
+
+    return _render_stars(checked_image(image), highlights, texture, c_star=c_star, variations=variations, rng=rng,
+                         max_rotation_deg=max_rotation_deg, gamma_space=gamma_space, max_size_px=max_size_px)
+
+
+def _render_stars(img, highlights, texture, *, c_star, variations, rng, max_rotation_deg, gamma_space, max_size_px):
+    """:func:`render_stars` on an already checked image."""
     import cv2
 
     from .color import linear_to_srgb, srgb_to_linear
 
-    from .highlights import checked_image
-
-    img = checked_image(image)
     tex = np.ascontiguousarray(texture, dtype=np.float32)
     if tex.ndim != 3 or tex.shape[0] != tex.shape[1] or tex.shape[2] != 3:
         raise StereofxError(f"texture must be (T, T, 3), got {tex.shape}; use get_texture()")
@@ -416,9 +421,7 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
     >>> len(hs), hs[0].depth_source, out.shape
     (1, 'region', (64, 400, 3))
     """
-    from .highlights import estimate_luminance, find_highlights
-
-    from .highlights import checked_image
+    from .highlights import _find_highlights, checked_image, estimate_luminance
 
     img = checked_image(image)
     if tone not in TONES:
@@ -428,7 +431,14 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
     if highlights is None:
         if disparity is None:
             raise StereofxError("star needs a disparity map (or highlights with their luminance)")
-        hs = find_highlights(img, **find_options)
+        opts = dict(clip_level=1.0, max_aspect=1.5, min_radius_px=2.0, max_radius_frac=0.03, neighborhood=1.5,
+                    shape_filter=True, gamma_space=False)
+        unknown = set(find_options) - set(opts)
+        if unknown:
+            raise StereofxError(f"unknown option(s) {', '.join(sorted(unknown))}; valid: {', '.join(opts)} "
+                                "and the parameters of star()")
+        opts.update(find_options)
+        hs = _find_highlights(img, **opts)
     else:
         hs = list(highlights)
     if disparity is not None:
@@ -439,9 +449,12 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
     elif any(h.depth_source == "unset" for h in hs):
         raise StereofxError("highlights without luminance need a disparity map")
     rng = np.random.default_rng(seed)
-    out = render_stars(img, hs, tex, c_star=c_star, variations=variations, rng=rng,
-                       max_rotation_deg=max_rotation_deg, gamma_space=gamma_space)
-    out = tone_map(out, tone)
+    out = _render_stars(img, hs, tex, c_star=c_star, variations=variations, rng=rng,
+                        max_rotation_deg=max_rotation_deg, gamma_space=gamma_space, max_size_px=None)
+    if tone == "clip":  # our own fresh array: clip in place
+        np.clip(out, 0.0, 1.0, out=out)
+    else:
+        out = tone_map(out, tone)
     return (out, hs) if return_highlights else out
 
 
