@@ -225,7 +225,14 @@ def find_highlights(image, *, clip_level: float = 1.0, max_aspect: float = 1.5, 
     list of Highlight
         Ordered by row-major position of the regions' first pixel.
     """
-    img = checked_image(image)
+    return _find_highlights(checked_image(image), clip_level=clip_level, max_aspect=max_aspect,
+                            min_radius_px=min_radius_px, max_radius_frac=max_radius_frac, neighborhood=neighborhood,
+                            shape_filter=shape_filter, gamma_space=gamma_space)
+
+
+def _find_highlights(img, *, clip_level, max_aspect, min_radius_px, max_radius_frac, neighborhood, shape_filter,
+                     gamma_space) -> list[Highlight]:
+    """:func:`find_highlights` on an already checked float32 image."""
     positive(clip_level, "clip_level")
     if max_aspect < 1:
         raise StereofxError(f"max_aspect must be ≥ 1, got {max_aspect!r}")
@@ -247,13 +254,19 @@ def find_highlights(image, *, clip_level: float = 1.0, max_aspect: float = 1.5, 
     if not cand.any():
         return []
     # Exact circumradius about the centroid for the candidates.
-    ys, xs = np.nonzero(mask)
-    lab = labels[ys, xs]
-    keep_pix = cand[lab - 1]
-    ys, xs, lab = ys[keep_pix], xs[keep_pix], lab[keep_pix]
-    d2 = (xs - centroids[lab, 0]) ** 2 + (ys - centroids[lab, 1]) ** 2
     r2 = np.zeros(n, np.float64)
-    np.maximum.at(r2, lab, d2)
+    cand_idx = np.nonzero(cand)[0]
+    if cand_idx.size <= 4096:  # few candidates: their bounding boxes only
+        for k in cand_idx:
+            x0, y0, ww, hh = stats[k + 1, :4]
+            yy, xx = np.nonzero(labels[y0:y0 + hh, x0:x0 + ww] == k + 1)
+            r2[k + 1] = float(((xx + (x0 - centroids[k + 1, 0])) ** 2 + (yy + (y0 - centroids[k + 1, 1])) ** 2).max())
+    else:  # many: one pass over all clipped pixels
+        ys, xs = np.nonzero(mask)
+        lab = labels[ys, xs]
+        keep_pix = cand[lab - 1]
+        ys, xs, lab = ys[keep_pix], xs[keep_pix], lab[keep_pix]
+        np.maximum.at(r2, lab, (xs - centroids[lab, 0]) ** 2 + (ys - centroids[lab, 1]) ** 2)
     radius = np.sqrt(r2[1:]) + 0.5
     if shape_filter:
         cand &= (radius > min_radius_px) & (radius < max_r)
@@ -273,22 +286,31 @@ def find_highlights(image, *, clip_level: float = 1.0, max_aspect: float = 1.5, 
 
 
 def _disc_pixels(shape, cx, cy, radius):
-    """Row, column and owner index of the pixels within ``radius[i]`` of ``(cx[i], cy[i])``."""
+    """Row, column and owner index of the pixels within ``radius[i]`` of ``(cx[i], cy[i])``,
+    owners ascending. Vectorised: highlights are grouped by their integer half-size."""
     rows, cols = shape[:2]
-    ys, xs, owners = [], [], []
-    for i in range(len(cx)):
-        r = float(radius[i])
-        x0, x1 = max(0, int(np.floor(cx[i] - r))), min(cols, int(np.ceil(cx[i] + r)) + 1)
-        y0, y1 = max(0, int(np.floor(cy[i] - r))), min(rows, int(np.ceil(cy[i] + r)) + 1)
-        yy, xx = np.mgrid[y0:y1, x0:x1]
-        inside = (xx - cx[i]) ** 2 + (yy - cy[i]) ** 2 <= r * r
-        ys.append(yy[inside])
-        xs.append(xx[inside])
-        owners.append(np.full(int(inside.sum()), i, np.int64))
-    if not ys:
+    cx, cy, radius = (np.asarray(v, np.float64).reshape(-1) for v in (cx, cy, radius))
+    n = cx.size
+    if n == 0:
         z = np.zeros(0, np.int64)
         return z, z, z
-    return np.concatenate(ys), np.concatenate(xs), np.concatenate(owners)
+    half = np.ceil(radius).astype(np.int64) + 1
+    parts = []
+    for k in np.unique(half):
+        idx = np.nonzero(half == k)[0]
+        d = np.arange(-k, k + 1)
+        dy, dx = (a.reshape(-1) for a in np.meshgrid(d, d, indexing="ij"))
+        y = np.floor(cy[idx]).astype(np.int64)[:, None] + dy[None, :]
+        x = np.floor(cx[idx]).astype(np.int64)[:, None] + dx[None, :]
+        ok = ((x - cx[idx, None]) ** 2 + (y - cy[idx, None]) ** 2 <= radius[idx, None] ** 2)
+        ok &= (y >= 0) & (y < rows) & (x >= 0) & (x < cols)
+        own = np.broadcast_to(idx[:, None], ok.shape)
+        parts.append((y[ok], x[ok], own[ok]))
+    ys = np.concatenate([p[0] for p in parts])
+    xs = np.concatenate([p[1] for p in parts])
+    owner = np.concatenate([p[2] for p in parts])
+    order = np.argsort(owner, kind="stable")
+    return ys[order], xs[order], owner[order]
 
 
 def _neighbour_colours(img, cx, cy, radius, gamma_space):
@@ -300,7 +322,8 @@ def _neighbour_colours(img, cx, cy, radius, gamma_space):
         return np.zeros(0), np.zeros(0), np.zeros((0, 3))
     ys, xs, owner = _disc_pixels(img.shape, cx, cy, radius)
     px = np.minimum(img[ys, xs], 1.0)
-    mx, mn = px.max(axis=1), px.min(axis=1)
+    r, g, b = px[:, 0], px[:, 1], px[:, 2]
+    mx, mn = np.maximum(np.maximum(r, g), b), np.minimum(np.minimum(r, g), b)  # faster than axis=1
     if not gamma_space:  # the encoding is monotonic: encode just the extremes
         mx, mn = linear_to_srgb(mx), linear_to_srgb(mn)
     sat = np.where(mx > 0, (mx - mn) / np.where(mx > 0, mx, 1.0), 0.0)

@@ -326,13 +326,14 @@ def _render_stars(img, highlights, texture, *, c_star, variations, rng, max_rota
             mat = np.hstack([a, off[:, None]])
             warped = cv2.warpAffine(src, mat, (w, hh), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                     borderMode=cv2.BORDER_CONSTANT, borderValue=(0.0, 0.0, 0.0))
-            weight = (col * (float(omega) / total)).astype(np.float32)
+            weight = tuple(float(v) * float(omega) / total for v in col) + (0.0,)
+            # OpenCV's per-channel scalar ops on the (strided) window: several times numpy's
             if acc is None:
-                acc = np.multiply(warped, weight, out=warped)
+                acc = cv2.multiply(warped, weight, dst=warped)
             else:
-                acc += warped * weight
+                cv2.add(acc, cv2.multiply(warped, weight, dst=warped), dst=acc)
         view = out[y0:y1, x0:x1]
-        np.add(view, acc, out=view)
+        cv2.add(view, acc, dst=view)
     if gamma_space:
         out = srgb_to_linear(np.clip(out, 0.0, 1.0))
     return out.astype(np.float32, copy=False)
