@@ -26,7 +26,7 @@ import numpy as np
 from .. import aperture as ap
 from ..errors import StereofxError
 
-__all__ = ["ApertureModel", "coc_level", "level_coc", "KernelBank"]
+__all__ = ["ApertureModel", "coc_level", "level_coc", "KernelBank", "disc_rows"]
 
 _BASE = 192      # texture resolution for the main aperture
 _STEP_SMALL = 0.0625  # CoC quantisation below _SMALL_MAX px
@@ -48,6 +48,33 @@ def level_coc(level) -> np.ndarray:
     """Inverse of :func:`coc_level`: the CoC diameter a level stands for."""
     lv = np.asarray(level, dtype=np.float64)
     return np.where(lv <= _N_SMALL, lv * _STEP_SMALL, _SMALL_MAX * _RATIO ** (lv - _N_SMALL))
+
+
+def disc_rows(coc_px: float) -> np.ndarray:
+    """Disc kernel of diameter ``coc_px`` whose rows are single intervals (sum 1).
+
+    Row ``dy`` holds the exact area of the disc inside the band ``[dy − ½, dy + ½]``, spread
+    as a centred interval of that length with fractional end pixels: exact vertical
+    anti-aliasing and energy, at most four derivative entries per row (the horizontal edge
+    within a row is treated as vertical). Below one pixel it is the identity.
+    """
+    r = 0.5 * float(coc_px)
+    if r <= 1e-6:
+        return np.ones((1, 1), np.float32)
+    half = max(0, int(math.ceil(r - 0.5)))
+
+    def prim(t):
+        t = np.clip(t, -r, r)
+        return t * np.sqrt(np.maximum(r * r - t * t, 0.0)) + r * r * np.arcsin(t / r)
+
+    dy = np.arange(-half, half + 1, dtype=np.float64)
+    length = prim(dy + 0.5) - prim(dy - 0.5)  # band area = interval length (band height 1)
+    x = np.arange(-half, half + 1, dtype=np.float64)
+    lo = -0.5 * length[:, None]
+    hi = 0.5 * length[:, None]
+    cover = np.clip(np.minimum(x[None, :] + 0.5, hi) - np.maximum(x[None, :] - 0.5, lo), 0.0, None)
+    total = cover.sum()
+    return (cover / total).astype(np.float32)
 
 
 class ApertureModel:
@@ -98,9 +125,16 @@ class ApertureModel:
         safe = np.where(r > 0, r, 1.0)
         return off, np.where(r > 0, rx / safe, 1.0), np.where(r > 0, ry / safe, 0.0)
 
+    def base_kernel(self, coc_px: float) -> np.ndarray:
+        """The main aperture's kernel (no vignetting): :func:`disc_rows` for the circle, else the
+        texture scaled by the mean-transmission rule (5.36)."""
+        if self.is_circle:
+            return disc_rows(coc_px)
+        return ap.scale_to_coc(self.texture, coc_px)
+
     def dense(self, coc_px: float, x: float = 0.0, y: float = 0.0) -> np.ndarray:
         """Exact (unquantised) kernel ``(k, k)`` summing to 1 for a source at pixel ``(x, y)``."""
-        base = ap.scale_to_coc(self.texture, coc_px)
+        base = self.base_kernel(coc_px)
         if self.swirl <= 0:
             return base
         off, dx, dy = self.swirl_geometry(x, y)
@@ -147,14 +181,14 @@ class ApertureModel:
 
     def kernel_for_key(self, key: int) -> np.ndarray:
         if self.swirl <= 0:
-            return ap.scale_to_coc(self.texture, float(level_coc(key)))
+            return self.base_kernel(float(level_coc(key)))
         oq = key % self.n_offsets
         ang = (key // self.n_offsets) % self.n_angles
         level = key // (self.n_offsets * self.n_angles)
         phi = float(level_coc(level))
         base = self._base_cache.get(level)
         if base is None:
-            base = self._base_cache[level] = ap.scale_to_coc(self.texture, phi)
+            base = self._base_cache[level] = self.base_kernel(phi)
         if level <= 16 or oq == 0:
             return base
         off = self.swirl * oq / (self.n_offsets - 1)
