@@ -162,3 +162,15 @@ def test_deterministic(planes_pair):
     a = match(left, right, max_disparity=16)
     b = match(left, right, max_disparity=16)
     np.testing.assert_array_equal(a, b)
+
+
+def test_median3_matches_nanmedian(rng):
+    from reference.stereo.checks import median3
+
+    d = rng.random((30, 40)).astype(np.float32) * 50
+    d[rng.random(d.shape) < 0.2] = np.nan
+    got = median3(d)
+    pad = np.pad(d, 1, constant_values=np.nan)
+    win = np.lib.stride_tricks.sliding_window_view(pad, (3, 3)).reshape(30, 40, 9)
+    want = np.where(np.isfinite(d), np.nanmedian(np.where(np.isfinite(d)[..., None], win, 0), axis=2), np.nan)
+    np.testing.assert_allclose(got, want.astype(np.float32), rtol=1e-6)

@@ -108,6 +108,16 @@ def remove_speckles(disparity, *, max_size: int, max_diff: float = 1.0) -> np.nd
     return d
 
 
+@njit(cache=True, inline="always")
+def _med9(p):
+    """Median of 9 values by the 19-exchange network of Paeth (Graphics Gems, 1990); sorts ``p`` partly."""
+    for i, j in ((1, 2), (4, 5), (7, 8), (0, 1), (3, 4), (6, 7), (1, 2), (4, 5), (7, 8), (0, 3), (5, 8), (4, 7),
+                 (3, 6), (1, 4), (2, 5), (4, 7), (4, 2), (6, 4), (4, 2)):
+        if p[i] > p[j]:
+            p[i], p[j] = p[j], p[i]
+    return p[4]
+
+
 @njit(cache=True, parallel=True)
 def _nan_median3(d):
     m, n = d.shape
@@ -121,13 +131,19 @@ def _nan_median3(d):
             for yy in range(max(0, y - 1), min(m, y + 2)):
                 for xx in range(max(0, x - 1), min(n, x + 2)):
                     v = d[yy, xx]
-                    if np.isfinite(v):  # insertion sort into buf[:k]
-                        i = k
-                        while i > 0 and buf[i - 1] > v:
-                            buf[i] = buf[i - 1]
-                            i -= 1
-                        buf[i] = v
+                    if np.isfinite(v):
+                        buf[k] = v
                         k += 1
+            if k == 9:
+                out[y, x] = _med9(buf)
+                continue
+            for i in range(1, k):  # insertion sort of the k < 9 valid values
+                v = buf[i]
+                j = i
+                while j > 0 and buf[j - 1] > v:
+                    buf[j] = buf[j - 1]
+                    j -= 1
+                buf[j] = v
             out[y, x] = buf[k // 2] if k % 2 == 1 else np.float32(0.5) * (buf[k // 2 - 1] + buf[k // 2])
     return out
 
