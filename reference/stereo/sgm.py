@@ -14,8 +14,14 @@ a jump inside a flat region::
 
 which is (3.24) with ``c2 = p2 · edge_threshold`` (and ``P2 ≥ c1`` always).
 
-Aggregation is compiled with numba; the paths are split between two threads (each
-sums into its own buffer), so memory is ``3 · M · N · D`` float32 at most.
+Aggregation is compiled with numba in 16-bit integers (census costs are integers; other
+costs are quantised, see :func:`quantize_costs`). The 8 paths are grouped into two sweeps
+over the rows, as OpenCV's SGBM does: a top-down sweep carries the left-to-right,
+downward and both downward-diagonal paths, a bottom-up sweep the other four; each needs
+only the previous row's path costs, and the two sweeps run on two threads. A fused pass
+then sums them, picks the winner, applies the uniqueness and left–right checks (the
+right image's winners come from the same aggregated volume, Hirschmüller 2008 §3.4) and
+fits the sub-pixel offset. Memory: the cost volume plus two ``M·N·D`` uint16 volumes.
 """
 
 from __future__ import annotations
