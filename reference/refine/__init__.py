@@ -28,6 +28,10 @@ _TABLE: dict[str, tuple[str, str]] = {
     "joint-bilateral": ("joint_bilateral", "refine_joint_bilateral"),
     "segment-median": ("segment_median", "refine_segment_median"),
     "matting-layered": ("matting_layered", "refine_matting_layered"),
+    "weighted-median": ("weighted_median", "refine_weighted_median"),
+    "wls": ("wls", "refine_wls"),
+    "guided": ("guided", "refine_guided"),
+    "bilateral-solver": ("bilateral_solver", "refine_bilateral_solver"),
     "scanline": ("scanline", "refine_scanline"),
 }
 

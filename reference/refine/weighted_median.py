@@ -1,0 +1,113 @@
+"""Joint weighted median refinement (Ma, Shen & Jia 2013, "Constant time weighted median
+filtering for stereo matching and beyond", ICCV; Zhang, Xu & Jia 2014, "100+ times
+faster weighted median filter", CVPR).
+
+``d'(p) = argmin_v Σ_{q ∈ W_p} w(p, q) |v − d(q)|``: the weighted median of the valid
+disparities in the ``(2r+1)²`` window, with weights
+``w(p, q) = exp(−‖I(p) − I(q)‖² / (2σ²))`` from the guide. This is the post-processing of
+Ma et al. for stereo (their weights are the guided-filter kernel; the Gaussian colour
+weight is the common variant and the one OpenCV's ``weightedMedianFilter`` calls
+``WMF_EXP``). Exact per pixel (sort of the window's values, numba); the constant-time
+histogram schemes of the papers are faster for large windows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from ..validation import positive
+from ._common import finish, guide_of, inputs, int_option
+
+__all__ = ["weighted_median_filter", "refine_weighted_median"]
+
+
+@njit(parallel=True, cache=True)
+def _wmf(d, guide, r, inv2s2, target, out):
+    m, n = d.shape
+    w = 2 * r + 1
+    for y in prange(m):
+        vals = np.empty(w * w, np.float32)
+        wts = np.empty(w * w, np.float64)
+        for x in range(n):
+            if not target[y, x]:
+                out[y, x] = d[y, x]
+                continue
+            cnt = 0
+            total = 0.0
+            for yy in range(max(0, y - r), min(m, y + r + 1)):
+                for xx in range(max(0, x - r), min(n, x + r + 1)):
+                    v = d[yy, xx]
+                    if v != v:
+                        continue
+                    dr = guide[yy, xx, 0] - guide[y, x, 0]
+                    dg = guide[yy, xx, 1] - guide[y, x, 1]
+                    db = guide[yy, xx, 2] - guide[y, x, 2]
+                    wt = np.exp(-(dr * dr + dg * dg + db * db) * inv2s2)
+                    vals[cnt] = v
+                    wts[cnt] = wt
+                    total += wt
+                    cnt += 1
+            if cnt == 0:
+                out[y, x] = np.nan
+                continue
+            order = np.argsort(vals[:cnt])
+            half = 0.5 * total
+            acc = 0.0
+            res = vals[order[cnt - 1]]
+            for i in range(cnt):
+                acc += wts[order[i]]
+                if acc >= half:
+                    res = vals[order[i]]
+                    break
+            out[y, x] = res
+
+
+def weighted_median_filter(disparity, guide, *, radius: int, sigma: float, target=None) -> np.ndarray:
+    """One pass (only over ``target`` pixels when given); NaN where the window holds no valid value."""
+    d = np.ascontiguousarray(disparity, dtype=np.float32)
+    out = np.empty_like(d)
+    t = np.ones(d.shape, np.uint8) if target is None else np.ascontiguousarray(target, dtype=np.uint8)
+    _wmf(d, np.ascontiguousarray(guide, dtype=np.float32), int(radius), 1.0 / (2 * sigma * sigma), t, out)
+    return out
+
+
+def refine_weighted_median(disparity, image, *, radius: int | None = None, sigma: float = 0.1,
+                           max_passes: int = 64) -> np.ndarray:
+    """Joint weighted median refinement.
+
+    Parameters
+    ----------
+    disparity : array_like, (M, N)
+        Disparity in pixels, NaN missing.
+    image : array_like, (M, N, 3)
+        Base image (guide: sRGB encoding in ``[0, 1]``).
+    radius : int, optional
+        Window half-width; default ``max(2, Ncols/100)``.
+    sigma : float
+        Colour weight width on the guide's ``[0, 1]`` scale.
+    max_passes : int
+        Holes wider than the window are closed by further passes over the still-missing
+        pixels (then the scanline fill).
+
+    Returns
+    -------
+    ndarray, float32 (M, N), dense.
+    """
+    d, img = inputs(disparity, image)
+    r = max(2, int(round(d.shape[1] / 100))) if radius is None else int_option(radius, "radius", low=1)
+    sigma = positive(sigma, "sigma")
+    if not np.isfinite(d).any():
+        return np.zeros_like(d)
+    g = guide_of(img)
+    cur = weighted_median_filter(d, g, radius=r, sigma=sigma)
+    for _ in range(int(max_passes)):
+        hole = ~np.isfinite(cur)
+        if not hole.any():
+            break
+        nxt = weighted_median_filter(cur, g, radius=r, sigma=sigma, target=hole)
+        got = hole & np.isfinite(nxt)
+        if not got.any():
+            break
+        cur[got] = nxt[got]
+    return finish(cur)
