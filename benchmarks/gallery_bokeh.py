@@ -24,14 +24,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 OUT = ROOT / "docs" / "img" / "bokeh"
 WIDTH = 480
+SYNTH_WIDTH = 400  # path-traced noise compresses badly
 
 
-def save(name: str, image, *, width: int = WIDTH):
+def save(name: str, image, *, width: int | None = None):
     import cv2
 
     from reference import io
 
     img = np.clip(np.asarray(image, np.float32), 0.0, 1.0)
+    width = width or (WIDTH if name.startswith("motorcycle") else SYNTH_WIDTH)
     if img.shape[1] > width:
         h = int(round(img.shape[0] * width / img.shape[1]))
         img = cv2.resize(img, (width, h), interpolation=cv2.INTER_AREA)
@@ -92,6 +94,18 @@ def motorcycle_part():
     save("motorcycle_zoom_ours", crop_zoom(ours, *box, factor=2))
     save("motorcycle_zoom_thesis_rule", crop_zoom(thesis, *box, factor=2))
     save("motorcycle_zoom_gamma_space", crop_zoom(gamma, *box, factor=2))
+    # Highlights: a night version (as in the star gallery: pixels whose every channel is ≥ ½ are
+    # clipped to 1, the rest darkened ×0.08), focused on the back so the chrome's clipped glints
+    # become out-of-focus light spots; restored (coloured, bright) vs not.
+    clipped = (s.left * 2.0 >= 1.0).all(axis=2)
+    night = np.where(clipped[..., None], 1.0, s.left * 0.08).astype(np.float32)
+    save("motorcycle_night_input", night)
+    for tag, kw in (("highlights", {}), ("no_highlights", dict(highlights=False)),
+                    ("highlights_blades6", dict(aperture="blades:6:0:0.1")), ("highlights_heart", dict(aperture="heart"))):
+        r = render_bokeh(night, z, f_number=1.0, sensor_width_mm=54.0, highlight_strength=0.3, **back, **kw)
+        if tag == "highlights":
+            print(f"  night: {len(r.highlights)} highlights restored", flush=True)
+        save(f"motorcycle_night_{tag}", r.image)
     # Depth-free baseline (SPEC §7): matte = the motorcycle, from its ground-truth disparity.
     zf = base.focus_depth_m
     alpha = (np.isfinite(z) & (z < zf * 1.25)).astype(np.float32)
@@ -104,14 +118,20 @@ def motorcycle_part():
 
 
 def synth_part(folder: Path):
+    """Per scene: input; ours next to each physically rendered bokeh reference (same parameters);
+    then a shallow-focus set (focus at the 10th-percentile depth, f-number giving a largest CoC of
+    6 % of the width) with apertures, swirl,
+    highlights on/off and the depth-free baseline."""
     from reference import io
-    from reference.bokeh import render_bokeh
+    from reference.baselines.bokeh import baseline
+    from reference.bokeh import render_bokeh, signed_coc_px
 
     for scene_dir in sorted(p for p in folder.iterdir() if (p / "meta.json").exists()):
         sc = io.read_scene(scene_dir)
         name = scene_dir.name.split("-")[0]
         depth = sc.depth if sc.depth is not None else sc.camera.depth(sc.disparity)
         cam = (sc.meta or {}).get("camera", {})
+        lens = dict(focal_length_mm=cam.get("focal_length_mm"), sensor_width_mm=cam.get("sensor_width_mm"))
         save(f"{name}_input", sc.left)
         for ref in (sc.meta or {}).get("references", []):
             if ref.get("effect") != "bokeh":
@@ -119,26 +139,32 @@ def synth_part(folder: Path):
             p = ref["params"]
             stem = Path(ref["file"]).stem
             r = render_bokeh(sc.left, depth, f_number=p["f_number"], focus_depth_m=p["focus_depth_m"],
-                             focal_length_mm=p.get("focal_length_mm", cam.get("focal_length_mm")),
-                             sensor_width_mm=p.get("sensor_width_mm", cam.get("sensor_width_mm")),
+                             focal_length_mm=p.get("focal_length_mm", lens["focal_length_mm"]),
+                             sensor_width_mm=p.get("sensor_width_mm", lens["sensor_width_mm"]),
                              aperture=p.get("aperture", "circle"), cat_eye=p.get("cat_eye"), camera=sc.camera,
                              disparity=sc.disparity, seed=0)
-            ref_img = io.read_exr(sc.references[stem]) if stem in sc.references else None
             save(f"{name}_{stem}_ours", r.image)
-            if ref_img is not None:
-                save(f"{name}_{stem}_reference", ref_img)
-            if stem.endswith("_0"):
-                off = render_bokeh(sc.left, depth, f_number=p["f_number"], focus_depth_m=p["focus_depth_m"],
-                                   focal_length_mm=p.get("focal_length_mm", cam.get("focal_length_mm")),
-                                   sensor_width_mm=p.get("sensor_width_mm", cam.get("sensor_width_mm")),
-                                   camera=sc.camera, highlights=False)
-                save(f"{name}_{stem}_no_highlights", off.image)
-                if sc.alpha is not None:
-                    from reference.baselines.bokeh import baseline
-
-                    a = sc.alpha.astype(np.float32) / float(np.iinfo(sc.alpha.dtype).max)
-                    phi = float(np.median(r.coc_px[a < 0.5])) if (a < 0.5).any() else 0.0
-                    save(f"{name}_depth_free", baseline(sc.left, method="depth-free", alpha=a, coc_px=phi))
+            if stem in sc.references:
+                save(f"{name}_{stem}_reference", io.read_exr(sc.references[stem]))
+        fin = depth[np.isfinite(depth)]
+        zf = float(np.percentile(fin, 10))
+        # f-number such that the largest CoC is 6 % of the width (a strong, clearly visible blur).
+        c1 = float(np.nanmax(np.abs(signed_coc_px(depth, f_number=1.0, focus_depth_m=zf, width_px=sc.left.shape[1],
+                                                  focal_length_mm=lens["focal_length_mm"],
+                                                  sensor_width_mm=lens["sensor_width_mm"]))))
+        F = max(c1 / (0.06 * sc.left.shape[1]), 0.5)
+        common = dict(f_number=F, focus_depth_m=zf, camera=sc.camera, disparity=sc.disparity, seed=0, **lens)
+        print(f"{name}: focus {zf:.2f} m, f/{F:.2f}", flush=True)
+        r = render_bokeh(sc.left, depth, **common)
+        save(f"{name}_shallow", r.image)
+        save(f"{name}_shallow_no_highlights", render_bokeh(sc.left, depth, highlights=False, **common).image)
+        save(f"{name}_shallow_blades6", render_bokeh(sc.left, depth, aperture="blades:6:0:0.1", **common).image)
+        save(f"{name}_shallow_heart", render_bokeh(sc.left, depth, aperture="heart", **common).image)
+        save(f"{name}_shallow_swirl", render_bokeh(sc.left, depth, swirl=0.6, **common).image)
+        if sc.alpha is not None:
+            a = sc.alpha.astype(np.float32) / float(np.iinfo(sc.alpha.dtype).max)
+            phi = float(np.median(r.coc_px[a < 0.5])) if (a < 0.5).any() else 0.0
+            save(f"{name}_depth_free", baseline(sc.left, method="depth-free", alpha=a, coc_px=phi))
 
 
 def main(argv=None) -> int:
