@@ -17,7 +17,7 @@ from pathlib import Path
 
 from reference.errors import StereofxError
 
-QUICK_SYNTH = {"count": 8, "size": "160x120", "spp": 32}
+QUICK_SYNTH = {"count": 8, "size": "160x120", "spp": 16}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,7 +49,7 @@ def quick_dataset(out: Path, *, synth: dict | None = None) -> tuple[list[Path], 
 
     * ``middlebury/motorcycle-half``: the real Motorcycle pair at 370×250 (disparities
       halved), written as a Middlebury folder (im0, im1, calib.txt, disp0GT.pfm);
-    * ``synth/``: 8 scenes at 160×120 with 32 spp cycling through every synth family
+    * ``synth/``: 8 scenes at 160×120 with 16 spp cycling through every synth family
       (:func:`synth.dataset.generate`), when the synth package is available; otherwise a
       note says why they are missing.
     """

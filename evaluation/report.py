@@ -137,7 +137,7 @@ h1{font-size:26px;margin-bottom:4px} h2{margin-top:36px;border-bottom:2px solid 
 h3{margin-top:22px} table{border-collapse:collapse;margin:8px 0 16px;font-size:13px}
 th,td{border:1px solid #ddd;padding:3px 7px;text-align:left;vertical-align:top} th{background:#f3f3f3}
 td.num{text-align:right;font-variant-numeric:tabular-nums} .muted{color:#777} .box{background:#f7f9fc;
-border:1px solid #dde4ee;padding:10px 14px;border-radius:6px} .grid td{text-align:center;font-size:12px}
+border:1px solid #dde4ee;padding:10px 14px;border-radius:6px} .grid td,.grid th{text-align:center;font-size:11px;padding:2px}
 .grid img{display:block;margin:auto} tr.tier1 td{background:#eef8ee} code{background:#f3f3f3;padding:0 3px}
 .win{font-weight:600}
 """
@@ -278,50 +278,58 @@ def _grid_html(run, out: Path, df, *, width: int) -> str:
         title = f"{html.escape(dataset)} / {html.escape(scene_name)} — matcher <code>{html.escape(matcher)}</code>"
         if effect:
             title += f" — effect <code>{html.escape(effect)}</code> ({html.escape(refid)})"
-        rows = ["<table class=grid><tr><th>refinement</th><th>disparity</th>"
-                + ("<th>effect from it</th>" if effect else "") + "<th>scores</th></tr>"]
-        # ground-truth row
-        cells = ["<td><b>ground truth</b></td>"]
-        cells.append(f"<td><img src='{_b64(disparity_png(gt, vmin=vmin, vmax=vmax, width=width))}'></td>"
-                     if gt is not None else "<td>–</td>")
-        if effect:
-            g = _png_file(cdir / f"{stem}__gt.png", width)
-            cells.append(f"<td><img src='{_b64(g)}'></td>" if g else "<td>–</td>")
+        # columns: ground truth, then the raw disparity and every refinement (as the thesis' figures);
+        # rows: disparity, the effect produced from it, scores
+        cols = []  # (header, disparity png, effect png, score html)
         ref_png = None
         if effect and refid != "default":
             for r in (scene.meta or {}).get("references", []):
                 if r.get("effect") == effect and str(r.get("id")) == refid and r.get("file"):
                     ref_png = _png_file((scene.path / r["file"]).with_suffix(".png"), width)
-        cells.append("<td>" + (f"physical reference:<br><img src='{_b64(ref_png)}'>" if ref_png else "") + "</td>")
-        rows.append("<tr>" + "".join(cells) + "</tr>")
+        cols.append(("ground truth",
+                     disparity_png(gt, vmin=vmin, vmax=vmax, width=width) if gt is not None else None,
+                     _png_file(cdir / f"{stem}__gt.png", width) if effect else None,
+                     "effect from GT depth" + (" (below: physical reference)" if ref_png else "")))
         for refiner in refiners:
             pfm = cdir / f"disp__{matcher}__{refiner}.pfm"
             if not pfm.exists():
                 continue
             d = read_disparity(pfm)
-            cells = [f"<td>{html.escape(refiner)}{' (raw)' if refiner == 'none' else ''}</td>",
-                     f"<td><img src='{_b64(disparity_png(d, vmin=vmin, vmax=vmax, width=width))}'></td>"]
             sel = df[(df["scene"] == scene_name) & (df["dataset"] == dataset) & (df["matcher"] == matcher)
                      & (df["refiner"] == refiner) & (df["status"] == "ok")]
             score = sel[(sel["kind"] == "disparity") & (sel["region"] == "nonocc") & (sel["metric"] == "total_bad-2")]
             txt = f"bad-2 {100 * score['value'].iloc[0]:.1f}%" if len(score) else ""
             if effect:
-                e = _png_file(cdir / f"{stem}__{matcher}__{refiner}.png", width)
-                cells.append(f"<td><img src='{_b64(e)}'></td>" if e else "<td class=muted>–</td>")
                 es = sel[(sel["kind"] == "effect") & (sel["effect"] == effect) & (sel["reference"] == refid)
                          & (sel["metric"] == "psnr")]
                 for part in ("depth", "total"):
                     v = es[es["part"] == part]["value"]
                     if len(v):
-                        txt += f"<br>{part} PSNR {min(float(v.iloc[0]), 100):.1f} dB"
-            cells.append(f"<td>{txt}</td>")
-            rows.append("<tr>" + "".join(cells) + "</tr>")
+                        txt += f"<br>{part} {min(float(v.iloc[0]), 100):.1f} dB"
+            cols.append((f"{refiner} (raw)" if refiner == "none" else refiner,
+                         disparity_png(d, vmin=vmin, vmax=vmax, width=width),
+                         _png_file(cdir / f"{stem}__{matcher}__{refiner}.png", width) if effect else None, txt))
+
+        def img(png):
+            return f"<img src='{_b64(png)}'>" if png else "<span class=muted>–</span>"
+
+        rows = ["<table class=grid><tr><th></th>" + "".join(f"<th>{html.escape(c[0])}</th>" for c in cols) + "</tr>",
+                "<tr><th>disparity</th>" + "".join(f"<td>{img(c[1])}</td>" for c in cols) + "</tr>"]
+        if effect:
+            rows.append(f"<tr><th>{html.escape(effect)}</th>" + "".join(f"<td>{img(c[2])}</td>" for c in cols)
+                        + "</tr>")
+        rows.append("<tr><th>scores</th>" + "".join(f"<td>{c[3]}</td>" for c in cols) + "</tr>")
+        if ref_png:
+            rows.append(f"<tr><th>reference</th><td>{img(ref_png)}</td><td colspan={len(cols) - 1} "
+                        "class=muted style='text-align:left'>physically rendered reference (Mitsuba 3) with the "
+                        "same parameters; <i>total</i> PSNR compares each effect to it, <i>depth</i> PSNR to the "
+                        "effect from ground-truth depth</td></tr>")
         rows.append("</table>")
         parts.append(f"<h3>{title}</h3>" + "".join(rows))
     return "".join(parts)
 
 
-def write_report(out, *, table=None, title: str = "stereofx benchmark", thumb_width: int = 220,
+def write_report(out, *, table=None, title: str = "stereofx benchmark", thumb_width: int = 128,
                  perf_markdown: str | None = None) -> Path:
     """Write ``OUT/report.html`` for the run in ``out`` (its ``results.parquet`` and ``run.json``).
 

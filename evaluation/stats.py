@@ -10,7 +10,7 @@ same blocks; blocks where a strategy has no value are dropped for the pairs invo
   signed-rank test (Wilcoxon 1945; zero differences dropped, Wilcoxon's convention) and
   paired t-test, both two-sided, p-values Holm-corrected (Holm 1979) over all pairs of the
   family.
-* :func:`ranking` — strategies ordered by mean, each with the strategies it beats
+* :func:`ranking` — strategies ordered by their mean rank within blocks (then mean), each with the strategies it beats
   significantly (Holm-corrected Wilcoxon ``p < alpha``) and a *tier*: a strategy starts a
   new tier when the tier's leader is significantly better than it.
 
@@ -174,7 +174,10 @@ def ranking(df, *, kind="disparity", metric="total_bad-2", effect="", part="", r
     wide = blocks(df, kind=kind, metric=metric, effect=effect, part=part, region=region, method=method)
     ranks = (-wide if hib else wide).rank(axis=1, method="average")
     summ["mean_rank"] = [float(ranks[m].mean()) for m in summ[method]]
-    summ = summ.sort_values(["mean", "mean_rank"], ascending=[not hib, True]).reset_index(drop=True)
+    # order by mean rank within blocks (consistent with the paired tests when some methods
+    # miss some blocks), then by mean
+    summ["_key"] = -summ["mean"] if hib else summ["mean"]
+    summ = summ.sort_values(["mean_rank", "_key"]).drop(columns="_key").reset_index(drop=True)
     comp = paired_comparisons(df, kind=kind, metric=metric, effect=effect, part=part, region=region,
                               method=method, alpha=alpha)
     beats = {m: [] for m in summ[method]}

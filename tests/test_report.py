@@ -43,7 +43,7 @@ def test_report_is_one_self_contained_page(bench_out):
     grid = text[text.index("Image grids"):]
     assert "ground truth" in grid and "none (raw)" in grid
     for r in refiners:
-        assert f"<td>{r}</td>" in grid
+        assert f"<th>{r}</th>" in grid
     assert grid.count("<img") >= 2 * (len(refiners) + 1)
 
 
