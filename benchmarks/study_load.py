@@ -188,6 +188,7 @@ def check(server, told, n_trials):
 
 
 def run_config(name, study, db_url, workers, args):
+    load_before = os.getloadavg()[0]
     server = ServerProcess(study, db_url=db_url, workers=workers)
     try:
         n_trials = httpx.get(server.base + "/api/study").json()["n_trials"]
@@ -201,7 +202,7 @@ def run_config(name, study, db_url, workers, args):
                 "lat": {k: (pct(v, 50), pct(v, 99), len(v)) for k, v in lat.items()},
                 "all_p50": pct([x for v in lat.values() for x in v], 50),
                 "all_p99": pct([x for v in lat.values() for x in v], 99),
-                "errors": dict(errors), "n_trials": n_trials})
+                "errors": dict(errors), "n_trials": n_trials, "loadavg": (load_before, os.getloadavg()[0])})
     print(f"{name}: {total} requests in {wall:.1f} s ({res['rps']:.0f}/s), p50 {res['all_p50']:.1f} ms, "
           f"p99 {res['all_p99']:.1f} ms, lost {res['lost']}, duplicated {res['duplicated']}, errors {dict(errors)}",
           flush=True)
@@ -223,11 +224,13 @@ def markdown(results, args, command):
         "loopback (127.0.0.1) only",
         "- checked after each run against the admin export: every answer the server acknowledged is stored once "
         "with the side sent",
+        "- the machine is shared: the 1-minute load average (other jobs on the same 2 cores) is given per row; "
+        "latencies rise with it",
         "",
         "| back end | processes | requests | wall s | req/s | p50 ms (all) | p99 ms (all) | p50 / p99 ms answer POST "
         "| p50 / p99 ms session start | p50 / p99 ms image | errors | lost | duplicated | complete participants "
-        "| p99 vs SQLite |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| p99 vs SQLite | load avg before / after |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in results:
         L = r["lat"]
@@ -239,13 +242,16 @@ def markdown(results, args, command):
         lines.append(f"| {r['name']} | {r['workers']} | {r['requests']} | {r['wall_s']:.1f} | {r['rps']:.0f} | "
                      f"{r['all_p50']:.1f} | {r['all_p99']:.1f} | {pp('POST responses')} | {pp('POST /api/sessions')} | "
                      f"{pp('GET /img')} | {errs} | {r['lost']} | {r['duplicated']} | "
-                     f"{r['complete']}/{args.participants} | {r['all_p99'] / base['all_p99']:.2f} |")
+                     f"{r['complete']}/{args.participants} | {r['all_p99'] / base['all_p99']:.2f} | "
+                     f"{r['loadavg'][0]:.1f} / {r['loadavg'][1]:.1f} |")
     ok = results[0]
-    goal = ok["all_p99"] < 100 and ok["lost"] == 0 and ok["duplicated"] == 0 and ok["mismatched"] == 0
+    worst_kind, worst = max(((k, v[1]) for k, v in ok["lat"].items()), key=lambda kv: kv[1])
+    goal = worst < 100 and ok["lost"] == 0 and ok["duplicated"] == 0 and ok["mismatched"] == 0
     lines += ["",
-              f"Goal (issue 9: {args.participants} concurrent participants on SQLite, p99 < 100 ms, zero lost or "
-              f"duplicated responses): **{'met' if goal else 'NOT met'}** (p99 {ok['all_p99']:.1f} ms over all "
-              f"requests; answer POST p99 {ok['lat'].get('POST responses', (0, float('nan')))[1]:.1f} ms).", ""]
+              f"Goal (issue 9: {args.participants} concurrent participants on SQLite, p99 < 100 ms for every kind of "
+              f"request, zero lost or duplicated responses): **{'met' if goal else 'NOT met'}** on this run "
+              f"(slowest p99: {worst_kind} {worst:.1f} ms; lost {ok['lost']}, duplicated {ok['duplicated']}, "
+              f"wrong side {ok['mismatched']}).", ""]
     return "\n".join(lines)
 
 

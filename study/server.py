@@ -33,6 +33,7 @@ import math
 import os
 import re
 import secrets
+import sys
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -289,7 +290,7 @@ class StudyService:
             raise ApiError(400, f"rt_ms must be a number of milliseconds in [0, {MAX_RT_MS:.0f}], got {str(rt)[:20]!r}")
         trial = self.plan(p["seed"])[index]
         try:
-            status = await self.storage.submit_async(sid, trial, side=side, rt_ms=float(rt))
+            status = await self.storage.submit_async(sid, trial, side=side, rt_ms=float(rt), n_trials=n)
         except StorageConflict as exc:
             raise ApiError(409, str(exc)) from None
         except NotFound as exc:
@@ -488,6 +489,7 @@ def app_from_env() -> Starlette:
 
     ``STEREOFX_STUDY_DIR``, ``STEREOFX_STUDY_DB``, ``STEREOFX_ADMIN_TOKEN``.
     """
+    sys.setswitchinterval(0.001)
     return create_app(ServerConfig(study_dir=Path(os.environ["STEREOFX_STUDY_DIR"]),
                                    db_url=os.environ.get("STEREOFX_STUDY_DB") or None,
                                    admin_token=os.environ.get("STEREOFX_ADMIN_TOKEN") or None))
@@ -510,6 +512,7 @@ def serve(config: ServerConfig, *, host: str = "127.0.0.1", port: int = 8000, wo
         uvicorn.run("study.server:app_from_env", factory=True, host=host, port=port, workers=workers,
                     access_log=False, log_level="warning")
         return
+    sys.setswitchinterval(0.001)  # the group-commit thread gets the GIL back quickly after each fsync
     app = create_app(config)
     announce(f"study server on http://{host}:{port}/ ; database {config.database().split('://')[0]}; "
              f"admin token: {app.state.admin_token}")

@@ -184,7 +184,7 @@ class Storage:
                                 "ORDER BY trial_index"), (participant_id,))
             return [(int(a), b) for a, b in cur.fetchall()]
 
-    def submit(self, participant_id: str, trial: dict, *, side: str, rt_ms: float) -> str:
+    def submit(self, participant_id: str, trial: dict, *, side: str, rt_ms: float, n_trials: int | None = None) -> str:
         """Store one response in its own transaction; idempotent.
 
         Parameters
@@ -196,6 +196,9 @@ class Storage:
         side : {"left", "right"}
         rt_ms : float
             Response time in milliseconds.
+        n_trials : int, optional
+            The participant's number of trials, if the caller knows it (saves a statement
+            on every trial but the last).
 
         Returns
         -------
@@ -210,9 +213,10 @@ class Storage:
             A different answer to an answered trial, or a trial out of order.
         """
         with self._tx(lock_participant=participant_id) as cur:
-            return self._submit_in(cur, participant_id, trial, side, rt_ms)
+            return self._submit_in(cur, participant_id, trial, side, rt_ms, n_trials)
 
-    async def submit_async(self, participant_id: str, trial: dict, *, side: str, rt_ms: float) -> str:
+    async def submit_async(self, participant_id: str, trial: dict, *, side: str, rt_ms: float,
+                           n_trials: int | None = None) -> str:
         """:meth:`submit` for async callers (runs it on this storage's own worker threads)."""
         import asyncio
 
@@ -222,17 +226,33 @@ class Storage:
             self._executor = ThreadPoolExecutor(max_workers=32, thread_name_prefix="storage")
         loop = asyncio.get_running_loop()
         return await loop.run_in_executor(self._executor, lambda: self.submit(participant_id, trial, side=side,
-                                                                               rt_ms=rt_ms))
+                                                                               rt_ms=rt_ms, n_trials=n_trials))
 
-    def _submit_in(self, cur, participant_id: str, trial: dict, side: str, rt_ms: float) -> str:
-        """The statements of :meth:`submit`, inside an open transaction."""
+    def _submit_in(self, cur, participant_id: str, trial: dict, side: str, rt_ms: float,
+                   n_trials: int | None = None) -> str:
+        """The statements of :meth:`submit`, inside an open transaction.
+
+        The common case is one statement: an INSERT that only inserts when the participant
+        exists, the trial is the next one, and it is not answered yet (the primary key); the
+        reason for a refusal is looked up only when nothing was inserted.
+        """
         index = int(trial["index"])
         chosen = trial["left"]["cond"] if side == "left" else trial["right"]["cond"]
-        cur.execute(self._q("SELECT n_trials FROM participants WHERE id = ?"), (participant_id,))
-        prow = cur.fetchone()
-        if prow is None:
-            raise NotFound(f"no participant session {participant_id[:8]}…")
-        n_trials = int(prow[0])
+        cur.execute(self._q(
+            "INSERT INTO responses (participant_id, trial_index, part, item, kind, left_cond, right_cond, "
+            "chosen_side, chosen_cond, rt_ms, received_at) "
+            "SELECT ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ? "
+            "WHERE EXISTS (SELECT 1 FROM participants WHERE id = ?) "
+            "AND (SELECT COUNT(*) FROM responses WHERE participant_id = ?) = ? "
+            "ON CONFLICT (participant_id, trial_index) DO NOTHING"),
+            (participant_id, index, trial["part"], trial["item"], trial["kind"], trial["left"]["cond"],
+             trial["right"]["cond"], side, chosen, float(rt_ms), now_utc(), participant_id, participant_id, index))
+        if cur.rowcount == 1:
+            if n_trials is None or index + 1 >= n_trials:  # maybe the last trial: mark the participation finished
+                cur.execute(self._q("UPDATE participants SET finished_at = ? WHERE id = ? AND finished_at IS NULL "
+                                    "AND n_trials <= (SELECT COUNT(*) FROM responses WHERE participant_id = ?)"),
+                            (now_utc(), participant_id, participant_id))
+            return "stored"
         cur.execute(self._q("SELECT chosen_side FROM responses WHERE participant_id = ? AND trial_index = ?"),
                     (participant_id, index))
         prev = cur.fetchone()
@@ -240,19 +260,12 @@ class Storage:
             if prev[0] == side:
                 return "duplicate"
             raise StorageConflict(f"trial {index} was already answered ({prev[0]}); answers cannot be changed")
+        cur.execute(self._q("SELECT COUNT(*) FROM participants WHERE id = ?"), (participant_id,))
+        if int(cur.fetchone()[0]) == 0:
+            raise NotFound(f"no participant session {participant_id[:8]}…")
         cur.execute(self._q("SELECT COUNT(*) FROM responses WHERE participant_id = ?"), (participant_id,))
         count = int(cur.fetchone()[0])
-        if index != count:
-            raise StorageConflict(f"trial {index} is out of order: the next trial to answer is {count}")
-        cur.execute(self._q(
-            "INSERT INTO responses (participant_id, trial_index, part, item, kind, left_cond, right_cond, "
-            "chosen_side, chosen_cond, rt_ms, received_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"),
-            (participant_id, index, trial["part"], trial["item"], trial["kind"], trial["left"]["cond"],
-             trial["right"]["cond"], side, chosen, float(rt_ms), now_utc()))
-        if count + 1 >= n_trials:
-            cur.execute(self._q("UPDATE participants SET finished_at = ? WHERE id = ? AND finished_at IS NULL"),
-                        (now_utc(), participant_id))
-        return "stored"
+        raise StorageConflict(f"trial {index} is out of order: the next trial to answer is {count}")
 
     # --- reading for results, admin and analysis ----------------------------------------
     def accumulated(self) -> list[tuple[str, str, str, int]]:
@@ -324,8 +337,9 @@ class SQLiteStorage(Storage):
     """SQLite back end: one file, WAL, ``BEGIN IMMEDIATE`` writes, one connection per thread.
 
     Submissions use *group commit*: one writer thread takes every submission waiting at that
-    moment into one ``BEGIN IMMEDIATE … COMMIT`` transaction, each inside its own savepoint
-    (so one refused answer never undoes another), and acknowledges them only after the commit.
+    moment into one ``BEGIN IMMEDIATE … COMMIT`` transaction and acknowledges them only after
+    the commit. Each submission writes with one INSERT (atomic by itself) and refuses with
+    SELECTs only, so one refused answer never undoes another.
     With ``synchronous=FULL`` each commit costs one fsync, so batching is what lets a single
     file keep up with hundreds of concurrent participants without giving up durability.
     """
@@ -367,18 +381,19 @@ class SQLiteStorage(Storage):
             raise job.error
         return job.result
 
-    def submit(self, participant_id: str, trial: dict, *, side: str, rt_ms: float) -> str:
-        return self._run_job(self._submit_in, participant_id, trial, side, rt_ms)
+    def submit(self, participant_id: str, trial: dict, *, side: str, rt_ms: float, n_trials: int | None = None) -> str:
+        return self._run_job(self._submit_in, participant_id, trial, side, rt_ms, n_trials)
 
     def start(self, *, participant_id: str, access_key: str, seed: int, n_trials: int) -> tuple[dict, bool]:
         return self._run_job(self._start_in, participant_id, access_key, seed, n_trials)
 
-    async def submit_async(self, participant_id: str, trial: dict, *, side: str, rt_ms: float) -> str:
+    async def submit_async(self, participant_id: str, trial: dict, *, side: str, rt_ms: float,
+                           n_trials: int | None = None) -> str:
         import asyncio
 
         self._ensure_writer()
         loop = asyncio.get_running_loop()
-        job = _Job((self._submit_in, (participant_id, trial, side, rt_ms)), loop, loop.create_future())
+        job = _Job((self._submit_in, (participant_id, trial, side, rt_ms, n_trials)), loop, loop.create_future())
         self._jobs.put(job)
         return await job.future
 
@@ -407,14 +422,13 @@ class SQLiteStorage(Storage):
                 cur.execute("BEGIN IMMEDIATE")
                 try:
                     for job in batch:
-                        cur.execute("SAVEPOINT answer")
+                        # each job writes with single statements (atomic on their own) and refuses with
+                        # SELECTs only, so a refused job leaves nothing to undo: no savepoint needed
                         try:
                             fn, args = job.args
                             job.result = fn(cur, *args)
                         except StereofxError as exc:
                             job.error = exc
-                            cur.execute("ROLLBACK TO answer")
-                        cur.execute("RELEASE answer")
                     cur.execute("COMMIT")
                 except BaseException:
                     if c.in_transaction:
