@@ -45,13 +45,18 @@ def save(out: Path, name: str, image, *, encoded: bool = False) -> str:
     return path.name
 
 
-def night_motorcycle():
+def _night(image):
+    clipped = (image * 2.0 >= 1.0).all(axis=2)
+    return np.where(clipped[..., None], 1.0, image * 0.08).astype(np.float32)
+
+
+def night_motorcycle(*, right: bool = False):
     from reference.data import motorcycle
 
     s = motorcycle()
-    clipped = (s.left * 2.0 >= 1.0).all(axis=2)
-    night = np.where(clipped[..., None], 1.0, s.left * 0.08).astype(np.float32)
-    return night, s.disparity
+    if right:
+        return _night(s.left), _night(s.right), s.disparity
+    return _night(s.left), s.disparity
 
 
 def highlight_overlay(image, highlights):
@@ -76,7 +81,10 @@ def texture_sheet(names, size=127):
 
 
 def motorcycle_gallery(out: Path) -> list:
+    import dataclasses
+
     from reference.baselines.star import baseline
+    from reference.highlights import estimate_luminance
     from reference.star import star
 
     img, disp = night_motorcycle()
@@ -107,13 +115,28 @@ def motorcycle_gallery(out: Path) -> list:
         "baseline: uniform stars on every clipped region (tutorials)")
     add("moto_baseline_random", baseline(img, method="random", texture="blades:6", seed=0),
         "baseline: random-sized stars (Fig. 6.11)")
+    # The whole pipeline from the pair alone: self-calibration (uncalibrated, §6.3), SGM,
+    # joint-bilateral refinement, disparity sampled at the highlights.
+    from reference.pipeline import depth_from_pair
+
+    left, right, _ = night_motorcycle(right=True)
+    res = depth_from_pair(left, right, uncalibrated=True, max_disparity=64, refine="joint-bilateral")
+    matched, hs_m = star(left, res.disparity, texture="blades:6", strength=2.0, return_highlights=True)
+    add("moto_uncalibrated", matched, "depth from the pair alone: self-calibration + SGM + joint bilateral")
+    raw_sources = estimate_luminance(hs_m, res.raw, fallback="none")
+    add("moto_uncalibrated_highlights", highlight_overlay(left, [
+        dataclasses.replace(h, depth_source="fallback" if r.depth_source == "none" else h.depth_source)
+        for h, r in zip(hs_m, raw_sources)]), "highlights without valid matched disparity (orange)")
     names = ["blades:5", "blades:6", "blades:7", "blades:8:0:0.4", "circle", "filter:4", "filter:6", "filter:8",
              "sparkle", "snowflake", "halo", "burst"]
     add("textures", np.concatenate([texture_sheet(names[:6]), texture_sheet(names[6:])], axis=0),
         "textures: " + ", ".join(names))
     fallback = [h for h in hs if h.depth_source == "fallback"]
     report = {"highlights": len(hs), "fallback": [[round(h.x, 1), round(h.y, 1)] for h in fallback],
-              "disparity": "Middlebury ground truth (holes left invalid → neighbourhood fallback)"}
+              "disparity": "Middlebury ground truth (holes left invalid → neighbourhood fallback)",
+              "uncalibrated": {"report": res.report, "highlights": len(hs_m),
+                               "no_matched_disparity": [[round(h.x, 1), round(h.y, 1)] for h, r in
+                                                        zip(hs_m, raw_sources) if r.depth_source == "none"]}}
     return items, report
 
 
