@@ -25,7 +25,7 @@ def scene(tmp_path, planes_pair):
 def test_refine_command_writes_dense_pfm(scene):
     tmp, gt = scene
     rc = main(["refine", str(tmp / "d.pfm"), str(tmp / "im0.png"), "-o", str(tmp / "o.pfm"), "--method",
-               "segment-median", "--set", "k=2", "--segments-preview", str(tmp / "seg.png"), "--quiet"])
+               "segment-median", "--set", "k=2", "--set", "sky=false", "--segments-preview", str(tmp / "seg.png"), "--quiet"])
     assert rc == 0
     out = io.read_disparity(tmp / "o.pfm")
     assert np.isfinite(out).all() and np.mean(np.abs(out - gt) < 1) > 0.9
