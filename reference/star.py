@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import StereofxError
-from .validation import as_disparity, as_image, positive
+from .validation import as_disparity, positive
 
 __all__ = ["star", "render_stars", "get_texture", "TEXTURES", "TONES", "tone_map", "star_size_px"]
 
@@ -94,7 +94,6 @@ def _sparkle(n: int) -> np.ndarray:
 def _snowflake(n: int) -> np.ndarray:
     out = _rays(n, [90 + 60 * k for k in range(6)], [0.95] * 6, width=0.010, falloff=1.0)
     r, th = _polar(n)
-    c = n // 2
     for k in range(6):
         a = math.radians(90 + 60 * k)
         for pos, ln in ((0.35, 0.25), (0.6, 0.18)):
@@ -108,7 +107,6 @@ def _snowflake(n: int) -> np.ndarray:
                 across = -dx * math.sin(b) + dy * math.cos(b)
                 t = np.clip(1.0 - along / ln, 0.0, 1.0) * (along > 0)
                 out = np.maximum(out, 0.8 * t * np.exp(-0.5 * (across / 0.008) ** 2))
-    del c
     return np.maximum(out, _glow(n, 0.06))
 
 
