@@ -100,6 +100,7 @@ def test_star_with_matching_on_a_real_pair(tmp_path, motorcycle_half, capsys):
     (["--curvature", "2", "--blades", "6"], "--curvature"),
     (["--strength", "-1"], "--strength"),
     (["--variations", "-2"], "--variations"),
+    (["--curvature", "0.3"], "go with --blades"),
 ])
 def test_star_bad_input(night_pair, capsys, args, message):
     tmp, left, right, pfm, _ = night_pair

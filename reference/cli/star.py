@@ -56,6 +56,8 @@ def _texture_spec(args) -> str:
         if not (0.0 <= args.curvature <= 1.0):
             raise StereofxError(f"--curvature must be in [0, 1], got {args.curvature}")
         return f"blades:{args.blades}:{args.rotation:g}:{args.curvature:g}"
+    if args.rotation or args.curvature:
+        raise StereofxError("--rotation and --curvature go with --blades N (or put them in --texture blades:N:R:C)")
     return args.texture or "blades:6"
 
 
