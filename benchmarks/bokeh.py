@@ -205,6 +205,51 @@ def tolerance_study(n_scenes: int):
     return rows
 
 
+def psnr_srgb(a, b) -> float:
+    """PSNR (dB) of two linear images after clipping to [0, 1] and sRGB encoding."""
+    from reference.color import linear_to_srgb
+
+    x = linear_to_srgb(np.clip(a, 0, 1)).astype(np.float64)
+    y = linear_to_srgb(np.clip(b, 0, 1)).astype(np.float64)
+    return float(10 * np.log10(1.0 / max(np.mean((x - y) ** 2), 1e-12)))
+
+
+def synth_study(folder: Path):
+    """Ours (and variants) against each physically rendered thin-lens reference in scene folders."""
+    from reference import io
+    from reference.baselines.bokeh import baseline
+    from reference.bokeh import render_bokeh
+
+    rows = []
+    for meta in sorted(folder.glob("*/meta.json")):
+        sc = io.read_scene(meta.parent)
+        z = sc.depth if sc.depth is not None else sc.camera.depth(sc.disparity)
+        a = None
+        if sc.alpha is not None:
+            a = sc.alpha.astype(np.float32) / float(np.iinfo(sc.alpha.dtype).max)
+        for ref in sc.meta.get("references", []):
+            if ref.get("effect") != "bokeh":
+                continue
+            p = ref["params"]
+            stem = Path(ref["file"]).stem
+            R = io.read_exr(sc.references[stem])
+            kw = dict(f_number=p["f_number"], focus_depth_m=p["focus_depth_m"], focal_length_mm=p["focal_length_mm"],
+                      sensor_width_mm=p["sensor_width_mm"], aperture=p.get("aperture", "circle"),
+                      cat_eye=p.get("cat_eye"), camera=sc.camera, disparity=sc.disparity, seed=0)
+            ours = render_bokeh(sc.left, z, **kw)
+            row = {"scene": meta.parent.name, "ref": stem, "aperture": p.get("aperture", "circle"),
+                   "cat_eye": bool(p.get("cat_eye")), "max_coc": float(ours.coc_px.max()),
+                   "input": psnr_srgb(sc.left, R), "ours": psnr_srgb(ours.image, R),
+                   "thesis rule": psnr_srgb(render_bokeh(sc.left, z, occlusion="thesis", hidden=False, **kw).image, R),
+                   "no highlights": psnr_srgb(render_bokeh(sc.left, z, highlights=False, **kw).image, R),
+                   "gamma space": psnr_srgb(render_bokeh(sc.left, z, gamma_space=True, **kw).image, R)}
+            if a is not None and (a < 0.5).any():
+                phi = float(np.median(ours.coc_px[a < 0.5]))
+                row["depth-free"] = psnr_srgb(baseline(sc.left, alpha=a, coc_px=phi, aperture=kw["aperture"]), R)
+            rows.append(row)
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -212,6 +257,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-coc", type=float, default=40.0)
     ap.add_argument("--scenes", type=int, default=12, help="random scenes for the tolerance study")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--synth", type=Path, default=None, help="folder of synthetic scene folders: score vs references")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
     os.environ.setdefault("STEREOFX_QUIET", "1")
@@ -334,6 +380,19 @@ def main(argv=None) -> int:
                "composited as one layer) and the CoC quantisation (1/16 px below 4 px, 1 % above). The tests "
                "(`tests/test_bokeh.py`) hold the fast path to mean |Δ| < 0.01 and 99th percentile < 0.08 "
                "(saturate) / 0.15 (thesis rule, whose all-or-nothing cut amplifies a bin's approximation).")
+    if args.synth is not None:
+        srows = synth_study(args.synth)
+        cols = ["input", "ours", "thesis rule", "no highlights", "gamma space", "depth-free"]
+        out.append("\n## Against physically rendered thin-lens references (synthetic scenes)\n")
+        out.append(f"Scenes in `{args.synth}` from `stereofx synth` (Mitsuba 3 thin lens, same f-number, focus, "
+                   "lens, aperture and secondary stop); ground-truth depth; PSNR in dB on clipped sRGB (higher is "
+                   "better). `input` is the all-sharp image; `depth-free` the SPEC §7 baseline with the scene's matte.\n")
+        out.append("| scene | reference | aperture | cat's eye | largest CoC (px) | " + " | ".join(cols) + " |")
+        out.append("| --- | --- | --- | --- | ---: | " + " | ".join("---:" for _ in cols) + " |")
+        for r in srows:
+            vals = " | ".join(f"{r[c]:.2f}" if c in r else "" for c in cols)
+            out.append(f"| {r['scene']} | {r['ref']} | {r['aperture']} | {'yes' if r['cat_eye'] else 'no'} | "
+                       f"{r['max_coc']:.1f} | {vals} |")
     text = "\n".join(out) + "\n"
     print(text)
     if not args.no_write:
