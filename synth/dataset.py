@@ -163,11 +163,11 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
              "hdr0.exr", "hdr1.exr", "lights.json"]
     if alpha is not None:
         files += ["alpha0.png", "scribbles0.png"]
+    if (folder / "meta.json").exists():  # a stale meta from an unfinished run must not mark it complete
+        (folder / "meta.json").unlink()
     timed("write", write_scene, folder, left=exposure * hdr0, right=exposure * hdr1, camera=cam, ndisp=ndisp,
           disparity=g0["disparity"], mask_nocc=occ, disparity_right=g1["disparity"], depth=g0["z"],
           hdr_left=hdr0, hdr_right=hdr1, alpha=alpha, scribbles=scribbles, lights=lights, meta=None)
-    if (folder / "meta.json").exists():  # a stale meta from an unfinished run must not mark it complete
-        (folder / "meta.json").unlink()
     gt = folder / "gt"
     gt.mkdir(exist_ok=True)
     refs_out = []
@@ -188,7 +188,7 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
                 t_pix = np.where(g0["hit"], np.linalg.norm(g0["p"] - rig.centre(0), axis=-1), np.inf)
             tau = np.exp(-optical_depth(fogp, rig.centre(0), g0["directions"].reshape(-1, 3),
                                         t_pix.ravel())).reshape(g0["z"].shape).astype(np.float32)
-            air = fit_air(img, clear, tau)
+            air = fit_air(img, clear, tau, valid=(clear.max(axis=-1) < 1.0) & (cov["emitter_coverage"] == 0))
             fparams = {"density_per_m": float(fogp["density_per_m"]), "albedo": float(fogp["albedo"]),
                        "height_falloff_per_m": float(fogp.get("height_falloff_per_m", 0.0)),
                        "fog_base_height_m": float(fogp.get("fog_base_height_m", 0.0)),

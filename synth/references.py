@@ -96,11 +96,14 @@ def fog_render(desc: dict, fog: dict, *, spp: int, seed: int, max_depth: int = 6
     return render_view(ms, 0, spp=spp, seed=seed)
 
 
-def fit_air(fogged: np.ndarray, clear: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """Least-squares airlight ``C`` of Koschmieder's law ``fogged ≈ τ·clear + (1 − τ)·C``, per channel."""
+def fit_air(fogged: np.ndarray, clear: np.ndarray, tau: np.ndarray, *, valid=None) -> np.ndarray:
+    """Least-squares airlight ``C`` of Koschmieder's law ``fogged ≈ τ·clear + (1 − τ)·C``, per channel,
+    over the ``valid`` pixels (default all; the writer leaves out clipped pixels and emitters)."""
     w = (1.0 - tau)[..., None]
+    if valid is not None and np.any(valid):
+        w = w * np.asarray(valid, np.float64)[..., None]
     num = (w * (fogged - tau[..., None] * clear)).sum(axis=(0, 1))
-    den = (w * w).sum(axis=(0, 1))
+    den = (w * (1.0 - tau)[..., None]).sum(axis=(0, 1))
     if float(den.min() if np.ndim(den) else den) <= 1e-12:
         return np.zeros(3, np.float32)
     return np.maximum(num / den, 0.0).astype(np.float32)

@@ -65,3 +65,21 @@ def test_folders_feed_fog_bokeh_and_star_unchanged(synth_out, tmp_path):
         assert r.returncode == 0, (name, r.stderr)
         img = read_image(tmp_path / name)
         assert img.shape == (48, 64, 3)
+
+
+def test_folders_feed_depth_unchanged(synth_out, tmp_path):
+    """``stereofx depth`` on the folder as written (calib.txt beside im0 gives the range):
+    its disparity is close to the ground truth on most non-occluded pixels."""
+    import numpy as np
+
+    from reference.io import read_disparity, read_scene
+
+    folder = synth_out / "night_street-00001"
+    r = _stereofx("depth", folder / "im0.png", folder / "im1.png", "-o", tmp_path / "d.pfm", "--quiet")
+    assert r.returncode == 0, r.stderr
+    est = read_disparity(tmp_path / "d.pfm")
+    s = read_scene(folder)
+    assert est.shape == s.disparity.shape
+    ok = np.isfinite(est) & (s.mask_nocc == 255)
+    assert ok.mean() > 0.3
+    assert np.median(np.abs(est[ok] - s.disparity[ok])) < 2.0
