@@ -23,7 +23,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 OUT = ROOT / "docs" / "img" / "bokeh"
-WIDTH = 480
+WIDTH = 460
 SYNTH_WIDTH = 400  # path-traced noise compresses badly
 
 
@@ -167,6 +167,33 @@ def synth_part(folder: Path):
             save(f"{name}_depth_free", baseline(sc.left, method="depth-free", alpha=a, coc_px=phi))
 
 
+def overview():
+    """docs/img/bokeh/overview.png: a labelled 3×2 grid of gallery images (for the README)."""
+    import cv2
+
+    tiles = [("motorcycle_input", "input"), ("motorcycle_f1.0_medium_format", "f/1.0, focus on the engine"),
+             ("motorcycle_f1.0_swirl", "swirl (cat's eyes)"),
+             ("motorcycle_night_no_highlights", "night, highlights off"),
+             ("motorcycle_night_highlights", "night, highlights restored"),
+             ("motorcycle_night_highlights_heart", "heart aperture")]
+    tw = 264
+    cells = []
+    for name, label in tiles:
+        im = cv2.imread(str(OUT / f"{name}.png"))
+        if im is None:
+            return
+        im = cv2.resize(im, (tw, int(round(im.shape[0] * tw / im.shape[1]))), interpolation=cv2.INTER_AREA)
+        cv2.rectangle(im, (0, 0), (tw, 18), (0, 0, 0), -1)
+        cv2.putText(im, label, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 255), 1, cv2.LINE_AA)
+        cells.append(im)
+    h = min(c.shape[0] for c in cells)
+    cells = [c[:h] for c in cells]
+    grid = np.concatenate([np.concatenate(cells[:3], axis=1), np.concatenate(cells[3:], axis=1)], axis=0)
+    p = OUT / "overview.png"
+    cv2.imwrite(str(p), grid, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    print(f"{p.relative_to(ROOT)}  {p.stat().st_size // 1024} KB", flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--synth", type=Path, default=None, help="folder of synthetic scene folders")
@@ -178,6 +205,7 @@ def main(argv=None) -> int:
         motorcycle_part()
     if args.synth is not None:
         synth_part(args.synth)
+    overview()
     return 0
 
 
