@@ -435,6 +435,9 @@ def _effect_rows(base, scene, disp, effects, cdir, tag, seed) -> list[dict]:
         for part, vals in split.items():
             for k, v in vals.items():
                 rows.append(_row(**eb, part=part, metric=k, value=float(v), noise_floor_db=job.noise_floor_db))
+        if np.array_equal(e_gt, scene.left):
+            notes.append(f"{job.effect} from ground truth left the image unchanged (nothing to apply it to, e.g. "
+                         "no highlight passed the size rule)")
         for note in sorted(set(job.notes + notes_gt + notes)):
             rows.append(_row(**{**eb, "kind": "note"}, metric="note", note=note))
     return rows

@@ -97,7 +97,7 @@ def default_params(effect: str, scene) -> dict:
 
     fog: density so that transmittance is ½ at the median depth (``ρ = ln 2 / median``);
     bokeh: f/2 focused at the 25th-percentile depth (near subject, blurred background);
-    star: the implementation's defaults.
+    star: the implementation's defaults (a 6-blade aperture).
     """
     z = _finite_depth(scene)
     if effect == "fog":
@@ -189,7 +189,8 @@ def translate_params(effect: str, params: dict, scene) -> tuple[dict, list]:
 
     fog: a height falloff ``k > 0`` becomes ``height_fog={"falloff_per_m": k,
     "camera_height_m", "h0_m": fog_base_height_m, "pitch_deg"}`` (pitch from the camera's
-    forward vector in ``meta.json``, z up); bokeh: a cat's-eye spec is noted, not modelled.
+    forward vector in ``meta.json``, z up); bokeh: a cat's-eye spec is noted, not modelled;
+    star: ``blades=n`` becomes ``texture="blades:n"`` (the physical pattern of that aperture).
     Returns ``(keywords, notes)``.
     """
     p = dict(params)
@@ -203,17 +204,25 @@ def translate_params(effect: str, params: dict, scene) -> tuple[dict, list]:
                                "h0_m": float(p.get("fog_base_height_m", 0.0)), "pitch_deg": pitch}
     if effect == "bokeh" and p.get("cat_eye"):
         notes.append("reference has a cat's-eye lens: rendered without it (swirl=0)")
+    if effect == "star" and "blades" in p:
+        # the reference's n-blade aperture → star's physical Fraunhofer texture of that aperture
+        p.setdefault("texture", f"blades:{int(p.pop('blades'))}")
+        if p.pop("rotation_deg", 0.0):
+            notes.append("reference star is rotated: rendered unrotated")
+        p.pop("f_number", None)  # the pattern's shape does not depend on it; its scale is star's own (6.6)
     for k in _RENDER_ONLY:
         p.pop(k, None)
     return p, notes
 
 
 def _kwargs_for(func, params: dict, extras: dict):
-    sig = inspect.signature(func).parameters
-    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.values())
+    # only *named* keywords: a ``**options`` catch-all (star's highlight-finder options)
+    # is not a licence to pass everything
+    sig = {k: p for k, p in inspect.signature(func).parameters.items()
+           if p.kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)}
     kw, dropped = {}, []
     for k, v in {**extras, **params}.items():
-        if k in sig or takes_any:
+        if k in sig:
             kw[k] = v
         elif k in params:
             dropped.append(k)
