@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/gallery_bokeh.py                 # Motorcycle only
     .venv/bin/python benchmarks/gallery_bokeh.py --synth DIR     # + synthetic scenes (scene folders in DIR)
+    .venv/bin/python benchmarks/gallery_bokeh.py --synth DIR --render   # render them first if missing
 
 Synthetic scene folders come from ``stereofx synth`` (e.g. ``stereofx synth --families
 portrait night_street --count 2 --size 480x320 --spp 16 --out DIR``); without ``--synth``
@@ -198,9 +199,24 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--synth", type=Path, default=None, help="folder of synthetic scene folders")
     ap.add_argument("--no-motorcycle", action="store_true")
+    ap.add_argument("--render", action="store_true",
+                    help="first render the synthetic scenes into --synth (night_street seed 1, portrait seed 2, 480×320) if "
+                         "they are not there yet (Mitsuba 3; minutes)")
+    ap.add_argument("--spp", type=int, default=64, help="samples per pixel for --render (default 64)")
     args = ap.parse_args(argv)
     os.environ.setdefault("STEREOFX_QUIET", "1")
     OUT.mkdir(parents=True, exist_ok=True)
+    if args.render:
+        if args.synth is None:
+            ap.error("--render needs --synth DIR")
+        from synth.dataset import generate_scene
+
+        for i, family in enumerate(("night_street", "portrait")):  # = stereofx synth --seed 1 --count 2
+            folder = args.synth / f"{family}-{i + 1:05d}"
+            if not (folder / "meta.json").exists():
+                print(f"rendering {folder} …", flush=True)
+                generate_scene(folder, family=family, seed=i + 1, width=480, height=320, spp=args.spp,
+                               noise_floor=False)
     if not args.no_motorcycle:
         motorcycle_part()
     if args.synth is not None:
