@@ -175,9 +175,45 @@ def synthetic_gallery(out: Path, scene_dir: Path) -> tuple:
                                                     f"blades at f/{p['f_number']:g}")
         report["references"].append({"id": ref["id"], "params": p, "highlights": len(hs),
                                      "fallback": sum(h.depth_source == "fallback" for h in hs)})
+    report["registration_vs_lights"] = compare_with_lights(scene_dir, estimate_luminance(find_highlights(img), disp))
     add("synth_baseline_uniform", baseline(img, method="uniform", texture="blades:6"), "baseline: uniform")
     add("synth_baseline_random", baseline(img, method="random", texture="blades:6", seed=0), "baseline: random")
     return items, report
+
+
+EXPECTED_CLASS = {"sodium": "yellow", "amber": "yellow", "red": "red", "green": "green", "cool": "other",
+                  "white": "other"}
+
+
+def compare_with_lights(scene_dir: Path, highlights) -> dict:
+    """Registered highlights against the scene's true emitters (``lights.json``): which lamps
+    were found, whether the colour class is right, and whether ``V_S`` orders the lamps
+    like their true irradiance at the camera (∝ radiance · radius² / depth²)."""
+    from scipy.stats import spearmanr
+
+    from reference import io
+
+    lights = io.read_json(scene_dir / "lights.json")
+    lights = lights if isinstance(lights, list) else lights.get("lights", [])
+    rows = []
+    for light in lights:
+        if not (light.get("visible", True) and light.get("in_frame", True)):
+            continue
+        x, y = light["centroid_px"]
+        near = [h for h in highlights if np.hypot(h.x - x, h.y - y) <= max(3.0, 1.5 * light["radius_px"])]
+        h = min(near, key=lambda h: np.hypot(h.x - x, h.y - y)) if near else None
+        true_e = float(np.mean(light["radiance"]) * light["radius_m"] ** 2 / light["depth_m"] ** 2)
+        rows.append({"name": light["name"], "colour": light.get("color_name"), "found": h is not None,
+                     "class": None if h is None else h.color_class,
+                     "class_ok": None if h is None else h.color_class == EXPECTED_CLASS.get(light.get("color_name")),
+                     "luminance": None if h is None else float(h.luminance), "true_irradiance": true_e})
+    found = [r for r in rows if r["found"] and np.isfinite(r["luminance"])]
+    rho = float(spearmanr([r["luminance"] for r in found], [r["true_irradiance"] for r in found])[0]) \
+        if len(found) >= 3 else float("nan")
+    return {"lights": len(rows), "found": sum(r["found"] for r in rows),
+            "class_correct": sum(bool(r["class_ok"]) for r in rows),
+            "spearman_luminance_vs_true_irradiance": rho,
+            "false_highlights": max(0, len(highlights) - sum(r["found"] for r in rows)), "per_light": rows}
 
 
 def main(argv=None) -> int:
