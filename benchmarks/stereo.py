@@ -57,7 +57,8 @@ def _texture(rng, h, w):
 
 
 def synthetic_pair(seed: int, width: int = 450, height: int = 375):
-    """``(left, right, disparity)``: layered scene, exact disparity (x_right = x_left − d)."""
+    """``(left, right, disparity, thin)``: layered scene, exact disparity (x_right = x_left − d),
+    ``thin`` the mask of the 3–5 px wide bars as seen in the left image."""
     import cv2
 
     rng = np.random.default_rng(seed)
@@ -74,10 +75,12 @@ def synthetic_pair(seed: int, width: int = 450, height: int = 375):
     cx, cy, r = rng.uniform(100, w - 100), rng.uniform(80, h - 80), rng.uniform(30, 60)
     layers.append(((xx - cx) ** 2 + (yy - cy) ** 2 < r * r, (float(rng.uniform(40, 52)), 0.0, 0.0),
                    _texture(rng, h, w)))
+    bars = []
     for _ in range(2):  # thin bars, 3–5 px wide: the structures SGM tends to lose
         x0, bw = rng.integers(40, w - 40), int(rng.integers(3, 6))
         mask = (xx >= x0) & (xx < x0 + bw) & (yy >= rng.integers(0, h // 3))
         layers.append((mask, (float(rng.uniform(50, 58)), 0.0, 0.0), _texture(rng, h, w)))
+        bars.append(mask)
     left = np.zeros((h, w, 3), np.float32)
     disp = np.zeros((h, w), np.float32)
     for mask, (a, b, c), tex in layers:  # nearer layers are listed later and have larger d
@@ -100,7 +103,8 @@ def synthetic_pair(seed: int, width: int = 450, height: int = 375):
     right = 0.97 * right + 0.01
     left += rng.normal(0, 0.004, left.shape).astype(np.float32)
     right += rng.normal(0, 0.004, right.shape).astype(np.float32)
-    return np.clip(left, 0, 1), np.clip(right, 0, 1), disp
+    thin = np.logical_or.reduce(bars) & (disp >= 50)
+    return np.clip(left, 0, 1), np.clip(right, 0, 1), disp, thin
 
 
 # ----------------------------------------------------------------------------- peers
@@ -196,7 +200,7 @@ def main(argv=None) -> int:
     from reference.data import motorcycle
 
     s = motorcycle()
-    pairs = {"Motorcycle 741×500": (s.left, s.right, s.disparity)}
+    pairs = {"Motorcycle 741×500": (s.left, s.right, s.disparity, None)}
     for seed in (1, 2):
         pairs[f"synthetic #{seed} 450×375"] = synthetic_pair(seed)
     tmp = Path(tempfile.mkdtemp(prefix="stereofx-bench-"))
@@ -210,8 +214,9 @@ def main(argv=None) -> int:
     times: dict = {}
     quality: dict = {}
     invalid: dict = {}
+    thin_q: dict = {}
     try:
-        for pname, (left, right, gt) in pairs.items():
+        for pname, (left, right, gt, thin) in pairs.items():
             print(f"{pname}: warming up", file=sys.stderr)
             for m in methods:  # warm-up: JIT caches, OpenCV threads
                 match(left[:64, :128], right[:64, :128], method=m, max_disparity=32)
@@ -224,6 +229,8 @@ def main(argv=None) -> int:
                     if r == 0:
                         quality[(pname, m)] = bad2(d, gt)
                         invalid[(pname, m)] = 100.0 * float(np.isnan(d).mean())
+                        if thin is not None:
+                            thin_q[(pname, m)] = bad2(d, np.where(thin, gt, np.nan))
             if pandora is not None:
                 key = pname.split()[0] + pname.split()[1]
                 pandora.prepare(key, left, right)
@@ -235,11 +242,13 @@ def main(argv=None) -> int:
                     if r == 0:
                         quality[(pname, "pandora")] = bad2(d, gt)
                         invalid[(pname, "pandora")] = 100.0 * float(np.isnan(d).mean())
+                        if thin is not None:
+                            thin_q[(pname, "pandora")] = bad2(d, np.where(thin, gt, np.nan))
             print(f"{pname}: done", file=sys.stderr)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     all_methods = methods + (["pandora"] if pandora is not None else [])
-    text = report(pairs, all_methods, times, quality, invalid, rounds, prounds, argv)
+    text = report(pairs, all_methods, times, quality, invalid, thin_q, rounds, prounds, argv)
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = out.with_suffix(".md.tmp")
@@ -254,7 +263,7 @@ NAMES = {"default": "ours: default (SGM 8 paths, census 5×5)", "sgm4": "ours: S
          "opencv-hh4": "OpenCV HH4", "pandora": "CNES Pandora census-SGM"}
 
 
-def report(pairs, methods, times, quality, invalid, rounds, prounds, argv) -> str:
+def report(pairs, methods, times, quality, invalid, thin_q, rounds, prounds, argv) -> str:
     lines = ["# Stereo matching benchmark", "",
              f"- date: {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
              f"- machine: {machine_text()}",
@@ -263,18 +272,25 @@ def report(pairs, methods, times, quality, invalid, rounds, prounds, argv) -> st
              f"rounds ({prounds} for Pandora); bad-2.0 over all pixels with ground truth after the same scanline "
              f"hole fill; 'invalid' = share of NaN before filling.",
              "- ratios: time ÷ OpenCV SGBM_3WAY's time and bad-2 ÷ Pandora's bad-2 on the same pair in this run.",
+             "- 'thin bars': bad-2.0 on the pixels of the 3–5 px wide bars only (synthetic pairs), where a "
+             "coarse-to-fine search (iSGM) is meant to help.",
              ""]
     for pname in pairs:
         base_t = times.get((pname, "opencv-sgbm-3way"))
         base_q = quality.get((pname, "pandora"))
-        lines += [f"## {pname}", "", "| method | bad-2.0 (%) | invalid (%) | time (s) | time ÷ SGBM_3WAY | bad-2 ÷ Pandora |",
-                  "| --- | ---: | ---: | ---: | ---: | ---: |"]
+        has_thin = any(k[0] == pname for k in thin_q)
+        lines += [f"## {pname}", "", "| method | bad-2.0 (%) | invalid (%) | time (s) | time ÷ SGBM_3WAY | bad-2 ÷ Pandora |"
+                  + (" thin bars bad-2.0 (%) |" if has_thin else ""),
+                  "| --- | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if has_thin else "")]
         for m in methods:
             if (pname, m) not in times:
                 continue
             t, q = times[(pname, m)], quality[(pname, m)]
             rq = f"{q / base_q:.2f}" if base_q else "–"
-            lines.append(f"| {NAMES.get(m, m)} | {q:.2f} | {invalid[(pname, m)]:.1f} | {t:.3f} | {t / base_t:.1f}× | {rq} |")
+            row = f"| {NAMES.get(m, m)} | {q:.2f} | {invalid[(pname, m)]:.1f} | {t:.3f} | {t / base_t:.1f}× | {rq} |"
+            if has_thin:
+                row += f" {thin_q[(pname, m)]:.1f} |"
+            lines.append(row)
         lines.append("")
     # Verdict on the issue's goal.
     lines += ["## Goal: Pandora's quality at ≤ 3× SGBM_3WAY's time", ""]
