@@ -328,3 +328,22 @@ def test_motorcycle_focus_on_object_keeps_it_sharp(motorcycle_half):
     zf = r.focus_depth_m
     sharp = np.isfinite(z) & (np.abs(z - zf) < 0.01 * zf)
     assert np.abs(r.image[sharp] - s.left[sharp]).mean() < 0.05
+
+
+def test_cat_eye_dict_maps_to_swirl():
+    from reference.camera import StereoCamera
+
+    h, w = 27, 39
+    cam = StereoCamera(focal_px=50.0, baseline_m=0.1, cx=19.0, cy=13.0, width=w, height=h)
+    img = np.zeros((h, w, 3), np.float32)
+    img[5, 33] = 1.0
+    z = np.full((h, w), depth_for(-10.0, w), np.float32)
+    ce = {"offset_per_tan_theta": 1.2, "secondary_scale": 1.0}
+    a = run(img, z, camera=cam, cat_eye=ce, hidden=False).image
+    swirl = 1.2 * math.hypot((w - 1) / 2, (h - 1) / 2) / cam.focal_px
+    b = run(img, z, camera=cam, swirl=swirl, secondary_scale=1.0, hidden=False).image
+    assert np.array_equal(a, b)
+    with pytest.raises(StereofxError, match="not both"):
+        run(img, z, camera=cam, cat_eye=ce, swirl=0.3)
+    with pytest.raises(StereofxError, match="offset_per_tan_theta"):
+        run(img, z, cat_eye={"secondary_scale": 1.0})
