@@ -210,3 +210,19 @@ def test_ranking_tiers_and_direction():
     assert np.isfinite(r2["mean"]).all()
     ranks = stats.primary_rankings(df, effect_metric="psnr")
     assert any(k.startswith("fog") for k in ranks)
+
+
+def test_findings_are_computed_from_the_table():
+    from evaluation.findings import compare, findings_markdown
+
+    rng = np.random.default_rng(2)
+    base = rng.uniform(0.1, 0.2, 12)
+    df = _table({"segment-median": base - 0.02 + rng.normal(0, 0.001, 12), "joint-bilateral": base,
+                 "gaussian": base + 0.01}, metric="flip", part="total")
+    c = compare(df, "segment-median", "joint-bilateral", kind="effect", metric="flip", effect="fog", part="total")
+    assert c["n"] == 12 and c["diff"] == pytest.approx(-0.02, abs=0.002) and c["p_w"] < 0.01
+    md = findings_markdown(df)
+    assert "### fog: total error, FLIP" in md
+    line = next(ln for ln in md.splitlines() if ln.startswith("- C1 fog: segment-median beats joint bilateral"))
+    assert "**holds**" in line
+    assert "not enough shared scenes" in next(ln for ln in md.splitlines() if ln.startswith("- C2 bokeh:"))
