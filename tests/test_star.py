@@ -218,3 +218,32 @@ def test_baselines_uniform_on_every_clipped_region_and_random_sizes():
     assert set(BASELINES) == {"uniform", "random"}
     with pytest.raises(StereofxError, match="valid: random, uniform"):
         baseline(img, method="photoshop")
+
+
+@pytest.mark.parametrize("blades, spikes", [(6, 6), (7, 14)])
+def test_rendered_star_of_n_blades_has_the_physical_spike_count(blades, spikes):
+    from test_diffraction import spike_angles
+
+    from reference.cli.star import _texture_spec
+
+    class Args:  # what `stereofx star --blades N` passes on
+        texture, rotation, curvature = None, 0.0, 0.0
+
+    Args.blades = blades
+    img = night([(160, 80, 3.0, (1.0, 1.0, 1.0))], background=0.0)
+    out, (h,) = star(img, np.full((H, W), 75.0, np.float32), texture=_texture_spec(Args), strength=12.0, tone="none",
+                     return_highlights=True)
+    added = out - img
+    c = int(round(h.y)), int(round(h.x))
+    patch = added[c[0] - 70:c[0] + 71, c[1] - 70:c[1] + 71]
+    assert star_size_px(h.luminance) > 110  # N_S = sqrt(12 · 0.2) · 75 ≈ 116 px
+    assert len(spike_angles(patch, 20, 45, prominence=0.3, log=False)) == spikes
+
+
+def test_given_highlights_are_used():
+    img = night([(80, 60, 4.0, YELLOW), (220, 90, 3.0, (0.05, 1.0, 0.1))])
+    disp = np.full((H, W), 25.0, np.float32)
+    hs = find_highlights(img)
+    out, used = star(img, disp, texture="filter:4", highlights=hs[:1], return_highlights=True, tone="none")
+    assert len(used) == 1 and used[0].depth_source == "region"
+    assert np.abs(out - img)[:, 180:].max() == 0  # the dropped one got no star
