@@ -247,8 +247,9 @@ def _find_highlights(img, *, clip_level, max_aspect, min_radius_px, max_radius_f
     aspect = np.maximum(bw, bh) / np.minimum(bw, bh)
     max_r = max_radius_frac * w_img
     if shape_filter:
-        # Cheap bounds before the exact radius: R ≥ max(w, h)/2 and R ≤ hypot(w, h)/2 + 0.5.
-        cand = (aspect < max_aspect) & (np.maximum(bw, bh) / 2.0 < max_r) & (np.hypot(bw, bh) / 2.0 + 0.5 > min_radius_px)
+        # Cheap bounds before the exact radius: max(w, h)/2 ≤ R ≤ hypot(w, h) + 0.5 (the centroid
+        # lies in the bounding box, so no pixel centre is farther than its diagonal).
+        cand = (aspect < max_aspect) & (np.maximum(bw, bh) / 2.0 < max_r) & (np.hypot(bw, bh) + 0.5 > min_radius_px)
     else:
         cand = np.ones(n - 1, bool)
     if not cand.any():
