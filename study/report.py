@@ -27,9 +27,6 @@ def _png(fig) -> str:
 
 
 def _items_plot(a: Analysis) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     parts = list(dict.fromkeys(a.items["part"]))
@@ -88,6 +85,9 @@ def _table(df: pd.DataFrame | None) -> str:
 
 def render_report(a: Analysis, *, title: str = "2AFC study report") -> str:
     """The report as one HTML string."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)  # no display needed
     parts_rows = pd.DataFrame([{
         "part": t.part, "items": t.n_items, "mean delta": t.mean_delta, "sd (ddof=1)": t.sd_delta, "t": round(t.t, 2),
         "df": t.df, "p one-sided": _fmt_p(t.p_one_sided), "t critical": round(t.t_critical, 2),

@@ -244,22 +244,28 @@ class StudyService:
                         "right": "/img/" + self._image_ids[t["right"]["image"]]} for t in plan],
         }
 
-    def start(self, data: dict) -> tuple[dict, int]:
+    async def start(self, data: dict) -> tuple[dict, int]:
         resume = data.get("resume")
         if resume is not None:
             if not isinstance(resume, str) or not SID_RE.match(resume):
                 raise ApiError(400, "resume must be a session id")
-            p = self.storage.participant(resume)
+            p = await run_in_threadpool(self.storage.participant, resume)
             if p is None:
                 raise ApiError(404, "no such session to resume")
-            return self.state(p), 200
-        key = self.access_key(self.study.manifest["access"], data.get("token"), data.get("prolific_pid"))
+            return await run_in_threadpool(self.state, p), 200
+        mode = self.study.manifest["access"]
+        if mode == "tokens":  # needs a database read
+            key = await run_in_threadpool(self.access_key, mode, data.get("token"), data.get("prolific_pid"))
+        else:
+            key = self.access_key(mode, data.get("token"), data.get("prolific_pid"))
         sid = secrets.token_urlsafe(24)
         seed = secrets.randbits(62)
-        p, created = self.storage.start(participant_id=sid, access_key=key, seed=seed, n_trials=self.n_trials)
+        p, created = await self.storage.start_async(participant_id=sid, access_key=key, seed=seed,
+                                                    n_trials=self.n_trials)
         if not created:
             raise ApiError(409, "this participation link or token has already been used; "
                                 "each person may take part once")
+        self._participants[sid] = {"seed": p["seed"], "n_trials": p["n_trials"]}
         return self.state(p, answered=0), 201
 
     def _seed_and_size(self, sid: str) -> dict | None:
@@ -381,7 +387,7 @@ def create_app(config: ServerConfig) -> Starlette:
     @api
     async def sessions(request: Request):
         data = await read_json(request, max_body, {"token", "prolific_pid", "resume"})
-        state, status = await run_in_threadpool(service.start, data)
+        state, status = await service.start(data)
         return _ok(state, status)
 
     def _sid(request: Request) -> str:

@@ -215,18 +215,24 @@ class Storage:
         with self._tx(lock_participant=participant_id) as cur:
             return self._submit_in(cur, participant_id, trial, side, rt_ms, n_trials)
 
-    async def submit_async(self, participant_id: str, trial: dict, *, side: str, rt_ms: float,
-                           n_trials: int | None = None) -> str:
-        """:meth:`submit` for async callers (runs it on this storage's own worker threads)."""
+    async def _in_thread(self, fn):
         import asyncio
 
         if getattr(self, "_executor", None) is None:
             from concurrent.futures import ThreadPoolExecutor
 
             self._executor = ThreadPoolExecutor(max_workers=32, thread_name_prefix="storage")
-        loop = asyncio.get_running_loop()
-        return await loop.run_in_executor(self._executor, lambda: self.submit(participant_id, trial, side=side,
-                                                                               rt_ms=rt_ms, n_trials=n_trials))
+        return await asyncio.get_running_loop().run_in_executor(self._executor, fn)
+
+    async def submit_async(self, participant_id: str, trial: dict, *, side: str, rt_ms: float,
+                           n_trials: int | None = None) -> str:
+        """:meth:`submit` for async callers (runs it on this storage's own worker threads)."""
+        return await self._in_thread(lambda: self.submit(participant_id, trial, side=side, rt_ms=rt_ms,
+                                                         n_trials=n_trials))
+
+    async def start_async(self, **kw) -> tuple[dict, bool]:
+        """:meth:`start` for async callers."""
+        return await self._in_thread(lambda: self.start(**kw))
 
     def _submit_in(self, cur, participant_id: str, trial: dict, side: str, rt_ms: float,
                    n_trials: int | None = None) -> str:
@@ -387,15 +393,21 @@ class SQLiteStorage(Storage):
     def start(self, *, participant_id: str, access_key: str, seed: int, n_trials: int) -> tuple[dict, bool]:
         return self._run_job(self._start_in, participant_id, access_key, seed, n_trials)
 
-    async def submit_async(self, participant_id: str, trial: dict, *, side: str, rt_ms: float,
-                           n_trials: int | None = None) -> str:
+    async def _job_async(self, fn, *args):
         import asyncio
 
         self._ensure_writer()
         loop = asyncio.get_running_loop()
-        job = _Job((self._submit_in, (participant_id, trial, side, rt_ms, n_trials)), loop, loop.create_future())
+        job = _Job((fn, args), loop, loop.create_future())
         self._jobs.put(job)
         return await job.future
+
+    async def submit_async(self, participant_id: str, trial: dict, *, side: str, rt_ms: float,
+                           n_trials: int | None = None) -> str:
+        return await self._job_async(self._submit_in, participant_id, trial, side, rt_ms, n_trials)
+
+    async def start_async(self, *, participant_id: str, access_key: str, seed: int, n_trials: int):
+        return await self._job_async(self._start_in, participant_id, access_key, seed, n_trials)
 
     def _write_loop(self) -> None:
         while True:
