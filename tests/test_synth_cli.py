@@ -67,9 +67,10 @@ def test_folders_feed_fog_bokeh_and_star_unchanged(synth_out, tmp_path):
         assert img.shape == (48, 64, 3)
 
 
-def test_folders_feed_depth_unchanged(synth_out, tmp_path):
+def test_folders_feed_depth_and_refine_unchanged(synth_out, tmp_path):
     """``stereofx depth`` on the folder as written (calib.txt beside im0 gives the range):
-    its disparity is close to the ground truth on most non-occluded pixels."""
+    its disparity is close to the ground truth on most non-occluded pixels; ``stereofx refine``
+    takes it with the folder's image, scribbles and matte."""
     import numpy as np
 
     from reference.io import read_disparity, read_scene
@@ -83,3 +84,12 @@ def test_folders_feed_depth_unchanged(synth_out, tmp_path):
     ok = np.isfinite(est) & (s.mask_nocc == 255)
     assert ok.mean() > 0.3
     assert np.median(np.abs(est[ok] - s.disparity[ok])) < 2.0
+
+    for method, extra in (("segment-median", []), ("matting-layered", ["--scribbles", folder / "scribbles0.png"]),
+                          ("wls", ["--alpha", folder / "alpha0.png", "--disparity-right", folder / "disp1GT.pfm"])):
+        out = tmp_path / f"r_{method}.pfm"
+        r = _stereofx("refine", tmp_path / "d.pfm", folder / "im0.png", "-o", out, "--method", method, *extra,
+                      "--quiet")
+        assert r.returncode == 0, (method, r.stderr)
+        ref = read_disparity(out)
+        assert ref.shape == est.shape and np.isfinite(ref).mean() > 0.9, method
