@@ -49,14 +49,19 @@ def test_participant_completes_study_in_chromium(study, tmp_path):
             page.on("console", lambda m: problems.append(m.text)
                     if m.type == "error" and "ERR_CONNECTION_RESET" not in m.text else None)
             page.on("pageerror", lambda e: problems.append(str(e)))
-            # a flaky network: every third answer's first attempt is dropped before it reaches the server
-            seen = {"n": 0, "dropped": 0}
+            # a flaky network: every third answer request is dropped before it reaches the server, and
+            # every fifth reaches the server but its reply is lost (the retry must not duplicate it)
+            seen = {"n": 0, "dropped": 0, "reply_lost": 0}
 
             def flaky(route):
                 seen["n"] += 1
                 if seen["n"] % 3 == 0:
                     seen["dropped"] += 1
                     route.abort("connectionreset")
+                elif seen["n"] % 5 == 0:
+                    route.fetch()  # the server stores the answer ...
+                    seen["reply_lost"] += 1
+                    route.abort("connectionreset")  # ... but the browser never hears back
                 else:
                     route.continue_()
 
@@ -102,7 +107,7 @@ def test_participant_completes_study_in_chromium(study, tmp_path):
             if os.environ.get("STEREOFX_SCREENSHOTS"):
                 for name in ("trial.png", "results.png"):
                     shutil.copy(tmp_path / name, Path(os.environ["STEREOFX_SCREENSHOTS"]) / name)
-            assert seen["dropped"] >= 2, "the flaky route should have dropped some answers"
+            assert seen["dropped"] >= 2 and seen["reply_lost"] >= 1, "the flaky route should have interfered"
             assert outside == [] and problems == []
 
             # a second participation with the same link, in a fresh browser profile, is refused
