@@ -18,7 +18,7 @@ import numpy as np
 
 from . import stats
 
-__all__ = ["findings_markdown", "compare"]
+__all__ = ["findings_markdown", "claims", "compare"]
 
 
 def compare(df, a: str, b: str, *, kind: str, metric: str, effect: str = "", part: str = "", region: str = ""):
@@ -103,6 +103,13 @@ def findings_markdown(df, *, run: dict | None = None) -> str:
         if len(r):
             lines += [f"### {metric} ({region}), lower is better", ""] + _rank_md(r) + [""]
     lines += ["## The thesis' claims", ""]
+    lines += [f"- {c}" for c in claims(df)]
+    return "\n".join(lines) + "\n"
+
+
+def claims(df) -> list[str]:
+    """One line per thesis claim C1–C3 with its paired test and verdict."""
+    lines = []
     checks = [
         ("C1 fog: segment-median beats Gaussian", "segment-median", "gaussian",
          dict(kind="effect", metric="flip", effect="fog", part="total")),
@@ -123,11 +130,11 @@ def findings_markdown(df, *, run: dict | None = None) -> str:
     ]
     for title, a, b, kw in checks:
         _, text = _claim(df, a, b, **kw)
-        lines.append(f"- {title}: {text}")
+        lines.append(f"{title}: {text}")
     r = stats.ranking(df, kind="effect", metric="psnr", effect="star", part="depth")
     if len(r):
         spread = float(r["mean"].max() - r["mean"].min())
-        lines.append(f"- C3 star: spread of mean star depth-part PSNR across refinements {_fmt(spread, 3)} dB; "
+        lines.append(f"C3 star: spread of mean star depth-part PSNR across refinements {_fmt(spread, 3)} dB; "
                      f"tiers {sorted(set(r['tier']))}; joint-bilateral in tier "
                      f"{int(r.loc[r['refiner'] == 'joint-bilateral', 'tier'].iloc[0]) if (r['refiner'] == 'joint-bilateral').any() else '–'}.")
-    return "\n".join(lines) + "\n"
+    return lines

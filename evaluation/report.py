@@ -377,6 +377,15 @@ produces, next to the ground truth.</div>""")
         h.append(f"<img src='{_b64(_plot_ranking(name, r, metric))}'>")
         h.append(_table(r))
 
+    from .findings import claims
+
+    h.append("<h2>The thesis' claims, tested</h2><ul>")
+    for c in claims(df):
+        c = html.escape(c).replace("**", "")
+        h.append(f"<li>{c}</li>")
+    h.append("</ul><p class=muted>C1: §4.3, Figs. 4.14–4.15; C2: §5.3, Figs. 5.13–5.14; C3: §6.3. Single planned "
+             "comparisons, unadjusted p; 'not shown' = not significant at 0.05 on this data.</p>")
+
     h.append("<h2>Effect error split</h2>")
     effects = [e for e in run.get("effects", []) if ((df["kind"] == "effect") & (df["effect"] == e)
                                                        & (df["status"] == "ok")).any()]

@@ -36,7 +36,7 @@ def test_report_is_one_self_contained_page(bench_out):
     srcs = re.findall(r"src='([^']*)'", text) + re.findall(r'src="([^"]*)"', text)
     assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
     assert "<link" not in text and "<script" not in text
-    for section in ("Rankings", "Effect error split", "Disparity metrics", "Image grids", "Timings",
+    for section in ("Rankings", "thesis' claims", "Effect error split", "Disparity metrics", "Image grids", "Timings",
                     "Skipped and failed", "How to read this page", "Speed against peers"):
         assert section in text
     # the image grid shows ground truth, the raw disparity and every refinement
