@@ -267,7 +267,7 @@ def report(pairs, methods, times, quality, invalid, thin_q, rounds, prounds, arg
     lines = ["# Stereo matching benchmark", "",
              f"- date: {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
              f"- machine: {machine_text()}",
-             f"- command: `.venv/bin/python benchmarks/stereo.py {' '.join(argv or sys.argv[1:])}`".replace(" `", " `"),
+             f"- command: `{' '.join(['.venv/bin/python', 'benchmarks/stereo.py', *(argv or sys.argv[1:])])}`",
              f"- disparities 0…{MAX_DISPARITY} (64 levels) for every method; time = best of {rounds} interleaved "
              f"rounds ({prounds} for Pandora); bad-2.0 over all pixels with ground truth after the same scanline "
              f"hole fill; 'invalid' = share of NaN before filling.",
