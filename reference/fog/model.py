@@ -336,9 +336,9 @@ class FogRenderer:
         """Like :meth:`render`, straight to a display image: uint8 ``(M, N, 3)`` sRGB, clipped.
 
         For an editor that shows frames: the mix and the sRGB encoding are one pass (a
-        65536-entry table; within one code value of encoding :meth:`render`'s output),
-        a quarter of the bytes are written, and ``gamma_space=True`` costs nothing extra
-        (the mix is already encoded).
+        65536-entry table; within one code value of encoding :meth:`render`'s output) —
+        much cheaper than encoding a float frame afterwards — and ``gamma_space=True``
+        costs nothing extra (the mix is already encoded).
         """
         from ._kernels import mix_kernel_u8
 
