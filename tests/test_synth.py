@@ -355,3 +355,39 @@ print(json.dumps({{"variant": m["variant"], "err": float(err), "refs": sorted(s.
 
     res = json.loads(r.stdout.strip().splitlines()[-1])
     assert res["variant"] == "scalar_rgb" and res["err"] < 1e-4 and res["refs"] == ["bokeh_0"]
+
+
+def _moments(img, cx, cy, r):
+    lum = img.mean(axis=-1).astype(np.float64)
+    yy, xx = np.mgrid[0:img.shape[0], 0:img.shape[1]]
+    m = (xx - cx) ** 2 + (yy - cy) ** 2 < r * r
+    w = lum * m
+    mx, my = (w * xx).sum() / w.sum(), (w * yy).sum() / w.sum()  # moments about the blur's own centroid
+    dx, dy = xx - mx, yy - my
+    c = np.array([[(w * dx * dx).sum(), (w * dx * dy).sum()], [(w * dx * dy).sum(), (w * dy * dy).sum()]]) / w.sum()
+    vals, vecs = np.linalg.eigh(c)
+    return vals, vecs, float(w.sum())
+
+
+def test_secondary_stop_gives_cat_eyes_towards_the_corners():
+    from synth.references import bokeh_render
+    from synth.render import load_scene
+    from synth.scenes import build_scene
+
+    f_mm, z = 100.0, 1.2
+    desc = build_scene("planes", seed=0, width=64, height=48, focal_length_mm=f_mm, background_only=True,
+                       lights=[(0.0, z, 1.5, 0.01, (1.0, 1.0, 1.0)), (0.15, z, 1.5 - 0.1, 0.01, (1.0, 1.0, 1.0))])
+    ms = load_scene(desc)
+    (c0, _), (c1, _) = ms.rig.project(np.array([0.0, z, 1.5])), ms.rig.project(np.array([0.15, z, 1.5 - 0.1]))
+    base = {"f_number": 2.0, "focus_depth_m": 4.0, "focal_length_mm": f_mm, "aperture": "circle"}
+    plain = bokeh_render(ms, base, spp=512, seed=0)
+    eye = bokeh_render(ms, dict(base, cat_eye={"stop_distance_mm": 150.0, "secondary_scale": 1.1}), spp=512, seed=0)
+    r = 7.0
+    v0, _, e0 = _moments(eye, *c0, r)
+    v1, vec1, e1 = _moments(eye, *c1, r)
+    p1 = _moments(plain, *c1, r)
+    assert v0[0] / v0[1] > 0.85  # the centre stays round
+    assert v1[0] / v1[1] < 0.75  # the corner light becomes a cat's eye ...
+    radial = (c1 - np.array([31.5, 23.5])) / np.linalg.norm(c1 - np.array([31.5, 23.5]))
+    assert abs(float(vec1[:, 0] @ radial)) > 0.8  # ... squeezed along the radial direction
+    assert e1 < 0.9 * p1[2] and e0 == pytest.approx(_moments(plain, *c0, r)[2], rel=0.05)  # vignetting off-axis only
