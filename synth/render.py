@@ -144,13 +144,23 @@ def load_scene(desc: dict, *, fog: dict | None = None, integrator: str | None = 
     if sun:
         d["sun"] = {"type": "directional", "direction": [float(c) for c in sun["direction"]],
                     "irradiance": {"type": "rgb", "value": [float(c) for c in sun["irradiance"]]}}
+    # next-event estimation picks an emitter with probability ∝ sampling_weight: weight the
+    # spherical lamps by their power (radiance · area), the dim night sky hardly at all
+    lamp_w = {s["name"]: float(np.mean(s["emission"])) * s["radius"] ** 2 for s in desc["shapes"]
+              if s["kind"] == "sphere" and s.get("emission") is not None}
+    mean_w = float(np.mean(list(lamp_w.values()))) if lamp_w else 1.0
+    if lamp_w and "sky" in d:
+        d["sky"]["sampling_weight"] = 0.02
     for s in desc["shapes"]:
         extra = {}
         em = s.get("emission")
         if emitters_only and em is None:
             continue
         if em is not None:
-            extra["emitter"] = mi.load_dict({"type": "area", "radiance": _texture(mi, em)})
+            ed = {"type": "area", "radiance": _texture(mi, em)}
+            if s["name"] in lamp_w:
+                ed["sampling_weight"] = max(lamp_w[s["name"]] / mean_w, 1e-3)
+            extra["emitter"] = mi.load_dict(ed)
         extra["bsdf"] = mi.load_dict(_bsdf(mi, s["material"]))
         if s["kind"] == "mesh":
             d[s["name"]] = _mesh(mi, dr, s, extra)
