@@ -378,8 +378,9 @@ def main(argv=None) -> int:
         out.append(f"| {rule} | {'yes' if hidden else 'no'} | {aperture} | {m:.4f} | {wm:.4f} | {p99:.4f} | {mx:.4f} |")
     out.append("\nThe differences come from the depth bins (1 px of signed CoC: discs closer in depth than that are "
                "composited as one layer) and the CoC quantisation (1/16 px below 4 px, 1 % above). The tests "
-               "(`tests/test_bokeh.py`) hold the fast path to mean |Δ| < 0.01 and 99th percentile < 0.08 "
-               "(saturate) / 0.15 (thesis rule, whose all-or-nothing cut amplifies a bin's approximation).")
+               "(`tests/test_bokeh.py`) hold the fast path to a worst-scene mean |Δ| < 0.01 and 99th percentile "
+               "< 0.08 with the default saturate rule, and < 0.03 / < 0.2 with the thesis rule, whose "
+               "all-or-nothing cut turns a bin's small approximation into a whole disc kept or dropped.")
     if args.synth is not None:
         srows = synth_study(args.synth)
         cols = ["input", "ours", "thesis rule", "no highlights", "gamma space", "depth-free"]
