@@ -227,7 +227,8 @@ def get_aperture(spec, size) -> np.ndarray:
             raise StereofxError("an aperture array must be 2-D, finite, in [0, 1] and not all zero")
         s = max(a.shape)
         sq = np.zeros((s, s), np.float32)
-        sq[(s - a.shape[0]) // 2:(s - a.shape[0]) // 2 + a.shape[0], (s - a.shape[1]) // 2:(s - a.shape[1]) // 2 + a.shape[1]] = a
+        y0, x0 = (s - a.shape[0]) // 2, (s - a.shape[1]) // 2
+        sq[y0:y0 + a.shape[0], x0:x0 + a.shape[1]] = a
         return np.clip(cv2.resize(sq, (n, n), interpolation=cv2.INTER_AREA if n < s else cv2.INTER_LINEAR), 0, 1)
     if not isinstance(spec, (str, Path)):
         raise StereofxError(f"aperture must be a name, a path or an array, got {type(spec).__name__}")
@@ -242,7 +243,8 @@ def get_aperture(spec, size) -> np.ndarray:
             rot = float(parts[1]) if len(parts) > 1 else 0.0
             curv = float(parts[2]) if len(parts) > 2 else 0.0
         except ValueError:
-            raise StereofxError(f"aperture 'blades' needs 'blades:N[:rotation_deg[:curvature]]' with numbers, got {text!r}") from None
+            raise StereofxError("aperture 'blades' needs 'blades:N[:rotation_deg[:curvature]]' with numbers, "
+                                f"got {text!r}") from None
         return polygon(k, n, rotation_deg=rot, curvature=curv)
     if ":" not in text and name in APERTURES:
         return APERTURES[name](n)

@@ -40,7 +40,8 @@ def signed_coc_px(depth, *, f_number, focus_depth_m, width_px, focal_length_mm=N
                                       sensor_width_mm=sensor_width_mm)
     d_focus = positive(focus_depth_m, "focus_depth_m") * 1000.0  # mm
     if d_focus <= f_real:
-        raise StereofxError(f"focus_depth_m must be beyond the focal length ({f_real / 1000:.4g} m), got {focus_depth_m!r}")
+        raise StereofxError(f"focus_depth_m must be beyond the focal length ({f_real / 1000:.4g} m), "
+                            f"got {focus_depth_m!r}")
     w_ff = FULL_FRAME_WIDTH_MM
     sensor_term = w_ss * w_ss if thesis_form else w_ss
     k = n_cols * f_ff * f_ff * sensor_term / (w_ff * F * (d_focus * w_ff - f_ff * w_ss))
@@ -118,7 +119,8 @@ def focus_depth(depth, *, focus_depth_m=None, focus_point=None, alpha=None) -> f
         a = np.asarray(alpha, dtype=np.float64)
         ok = np.isfinite(z) & (z > 0) & (a > 0)
         if not ok.any() or a[ok].sum() <= 0:
-            raise StereofxError("the main object's matte covers no pixel with finite depth; give focus_depth_m or focus_point")
+            raise StereofxError("the main object's matte covers no pixel with finite depth; "
+                                "give focus_depth_m or focus_point")
         return float((a[ok] * z[ok]).sum() / a[ok].sum())
     c = z[int(h * 0.4):max(int(h * 0.6), int(h * 0.4) + 1), int(w * 0.4):max(int(w * 0.6), int(w * 0.4) + 1)]
     c = c[np.isfinite(c) & (c > 0)]
