@@ -108,46 +108,50 @@ def remove_speckles(disparity, *, max_size: int, max_diff: float = 1.0) -> np.nd
     return d
 
 
-@njit(cache=True, inline="always")
-def _med9(p):
-    """Median of 9 values by the 19-exchange network of Paeth (Graphics Gems, 1990); sorts ``p`` partly."""
-    for i, j in ((1, 2), (4, 5), (7, 8), (0, 1), (3, 4), (6, 7), (1, 2), (4, 5), (7, 8), (0, 3), (5, 8), (4, 7),
-                 (3, 6), (1, 4), (2, 5), (4, 7), (4, 2), (6, 4), (4, 2)):
-        if p[i] > p[j]:
-            p[i], p[j] = p[j], p[i]
-    return p[4]
+_MED9 = ((1, 2), (4, 5), (7, 8), (0, 1), (3, 4), (6, 7), (1, 2), (4, 5), (7, 8), (0, 3), (5, 8), (4, 7), (3, 6),
+         (1, 4), (2, 5), (4, 7), (4, 2), (6, 4), (4, 2))  # Paeth's median-of-9 exchange network (Graphics Gems, 1990)
 
 
 @njit(cache=True, parallel=True)
-def _nan_median3(d):
+def _nan_median3(d, todo):
+    """Median of the valid values in each 3×3 window, at the pixels marked in ``todo``."""
     m, n = d.shape
     out = d.copy()
     for y in prange(m):
         buf = np.empty(9, np.float32)
         for x in range(n):
-            if not np.isfinite(d[y, x]):
+            if not todo[y, x]:
                 continue
             k = 0
             for yy in range(max(0, y - 1), min(m, y + 2)):
                 for xx in range(max(0, x - 1), min(n, x + 2)):
                     v = d[yy, xx]
-                    if np.isfinite(v):
-                        buf[k] = v
+                    if np.isfinite(v):  # insertion sort into buf[:k]
+                        i = k
+                        while i > 0 and buf[i - 1] > v:
+                            buf[i] = buf[i - 1]
+                            i -= 1
+                        buf[i] = v
                         k += 1
-            if k == 9:
-                out[y, x] = _med9(buf)
-                continue
-            for i in range(1, k):  # insertion sort of the k < 9 valid values
-                v = buf[i]
-                j = i
-                while j > 0 and buf[j - 1] > v:
-                    buf[j] = buf[j - 1]
-                    j -= 1
-                buf[j] = v
             out[y, x] = buf[k // 2] if k % 2 == 1 else np.float32(0.5) * (buf[k // 2 - 1] + buf[k // 2])
     return out
 
 
 def median3(disparity) -> np.ndarray:
-    """3×3 median of the valid values around each valid pixel (Hirschmüller 2008 §3.5); NaN stays NaN."""
-    return _nan_median3(np.ascontiguousarray(disparity, dtype=np.float32))
+    """3×3 median of the valid values around each valid pixel (Hirschmüller 2008 §3.5); NaN stays NaN.
+
+    Windows with 9 valid values go through a vectorised exchange network; the others (next
+    to holes and borders) through a compiled insertion sort of their valid values.
+    """
+    d = np.ascontiguousarray(disparity, dtype=np.float32)
+    m, n = d.shape
+    pad = np.pad(d, 1, constant_values=np.nan)
+    p = [pad[i:i + m, j:j + n].copy() for i in range(3) for j in range(3)]
+    full = np.logical_and.reduce([np.isfinite(v) for v in p])
+    for i, j in _MED9:
+        lo = np.minimum(p[i], p[j])
+        p[j] = np.maximum(p[i], p[j])
+        p[i] = lo
+    out = _nan_median3(d, np.isfinite(d) & ~full)
+    out[full] = p[4][full]
+    return out
