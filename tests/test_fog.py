@@ -351,3 +351,18 @@ def test_display_render_is_the_encoded_render(scene, gamma):
     assert np.abs(got.astype(int) - want).max() <= 1
     out = np.empty(img.shape, np.uint8)
     assert r.render_srgb8(**kw, out=out) is out
+
+
+def test_maps_outside_the_unit_range_are_clipped_and_nan_refused(scene):
+    img, cam = scene
+    depth = np.full(img.shape[:2], 3.0, np.float32)
+    r = FogRenderer(img, depth, camera=cam)
+    big = np.full(img.shape[:2], 7.0, np.float32)
+    np.testing.assert_array_equal(r.render(mask=big, texture=-big), r.render(mask=np.ones_like(big),
+                                                                                texture=np.zeros_like(big)))
+    bad = np.ones(img.shape[:2], np.float32)
+    bad[2, 2] = np.nan
+    with pytest.raises(StereofxError, match="NaN"):
+        r.render(mask=bad)
+    with pytest.raises(StereofxError, match="NaN"):
+        r.render(texture=bad.astype(np.float64))

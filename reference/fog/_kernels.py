@@ -106,3 +106,34 @@ def mix_kernel_u8(image, blur, tau, lut, use_lut, air, omega, encode, out):
             out[y, x, 1] = encode[int(v1 * m1 + half)]
             out[y, x, 2] = encode[int(v2 * m1 + half)]
     return out
+
+
+@njit(parallel=True, cache=True)
+def optical_kernel(length, texture, mask, use_texture, use_mask, neg_rho, out):
+    """``out = −ρ·g·clip(T)·clip(M)`` (the exponent of τ) in one parallel pass.
+
+    Returns the number of non-finite texture/mask values met (the caller raises), so
+    float32 maps need no separate validation pass per frame.
+    """
+    h, w = length.shape
+    r = np.float32(neg_rho)
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    bad = 0
+    for y in prange(h):
+        nb = 0
+        for x in range(w):
+            k = r * length[y, x]
+            if use_texture:
+                tv = texture[y, x]
+                if not np.isfinite(tv):
+                    nb += 1
+                k *= min(max(tv, zero), one)
+            if use_mask:
+                mv = mask[y, x]
+                if not np.isfinite(mv):
+                    nb += 1
+                k *= min(max(mv, zero), one)
+            out[y, x] = k
+        bad += nb
+    return bad

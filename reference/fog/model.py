@@ -105,13 +105,19 @@ def _as_depth(depth, shape) -> np.ndarray:
     return d
 
 
+def _frame_map(value, name: str, shape) -> np.ndarray:
+    """Per-frame texture/mask: a float32 C-contiguous map of the image's size is used as it is
+    (the kernel clips it to ``[0, 1]`` and counts non-finite values; never modified); anything
+    else goes through :func:`_as_map`."""
+    if isinstance(value, np.ndarray) and value.dtype == np.float32 and value.shape == tuple(shape[:2]) \
+            and value.flags.c_contiguous:
+        return value
+    return _as_map(value, name, shape)
+
+
 def _as_map(value, name: str, shape) -> np.ndarray:
     """Texture/mask → float32 ``(M, N)`` in ``[0, 1]`` (RGB maps are averaged)."""
     a = np.asarray(value)
-    if a.dtype == np.float32 and a.shape == tuple(shape[:2]) and a.flags.c_contiguous and a.size:
-        lo, hi = float(a.min()), float(a.max())  # NaN fails both tests and takes the checking path below
-        if 0.0 <= lo and hi <= 1.0:
-            return a  # fast path for the interactive editor: already a valid map (read only, never modified)
     if a.ndim == 3 and a.shape[2] in (3, 4):
         a = np.mean([as_mask(a[..., c], name) for c in range(3)], axis=0)
     m = as_mask(a, name, shape=shape)
@@ -302,11 +308,17 @@ class FogRenderer:
         shape = self.image.shape
         g = self._capped(distance, sky_distance_m, height_fog)
         t = np.empty(shape[:2], np.float32) if out is None else out
-        np.multiply(g, np.float32(-rho), out=t)
-        if texture is not None:
-            t *= _as_map(texture, "texture", shape)
-        if mask is not None:
-            t *= _as_map(mask, "mask", shape)
+        if texture is None and mask is None:
+            np.multiply(g, np.float32(-rho), out=t)
+        else:
+            from ._kernels import optical_kernel
+
+            dummy = np.zeros((1, 1), np.float32)
+            tex = dummy if texture is None else _frame_map(texture, "texture", shape)
+            msk = dummy if mask is None else _frame_map(mask, "mask", shape)
+            bad = optical_kernel(g, tex, msk, texture is not None, mask is not None, -rho, t)
+            if bad:
+                raise StereofxError(f"texture/mask contain {bad} NaN or infinite values")
         np.exp(t, out=t)
         return t
 
