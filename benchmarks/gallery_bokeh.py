@@ -107,7 +107,8 @@ def motorcycle_part():
         if tag == "highlights":
             print(f"  night: {len(r.highlights)} highlights restored", flush=True)
         save(f"motorcycle_night_{tag}", r.image)
-    # Depth-free baseline (SPEC §7): matte = the motorcycle, from its ground-truth disparity.
+    # Depth-free baseline (SPEC §7): matte = everything nearer than 1.25× the focus distance (GT depth):
+    # the motorcycle and the floor in front of the shelves.
     zf = base.focus_depth_m
     alpha = (np.isfinite(z) & (z < zf * 1.25)).astype(np.float32)
     from scipy import ndimage
