@@ -104,3 +104,23 @@ def test_lr_consistency():
     dr = np.array([[1, 1, 0, 0]], np.float32)
     # x=0: d=0 → right x=0: dr=1 → |0−1| ≤ 1 ok; x=1: → x=0: 1 ok; x=2 → x=1: 1 ok; x=3: 5 → x=−2 outside
     assert lr_consistency(dl, dr).tolist() == [[True, True, True, False]]
+
+
+def test_weighted_median_matches_sorting_definition(rng):
+    g = rng.random((9, 11, 3)).astype(np.float32)
+    d = np.round(rng.random((9, 11)) * 6).astype(np.float32)  # ties on purpose
+    d[rng.random((9, 11)) < 0.2] = nan
+    out = weighted_median_filter(d, g, radius=2, sigma=0.3)
+    for y in range(9):
+        for x in range(11):
+            ys, xs = slice(max(0, y - 2), y + 3), slice(max(0, x - 2), x + 3)
+            v = d[ys, xs].ravel()
+            w = np.exp(-((g[ys, xs] - g[y, x]) ** 2).sum(axis=2).ravel() / (2 * 0.09))
+            ok = ~np.isnan(v)
+            if not ok.any():
+                assert np.isnan(out[y, x])
+                continue
+            order = np.argsort(v[ok], kind="stable")
+            cw = np.cumsum(w[ok][order])
+            expect = v[ok][order][np.searchsorted(cw, 0.5 * cw[-1] * (1 - 1e-6))]
+            assert out[y, x] == expect

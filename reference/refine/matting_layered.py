@@ -41,13 +41,14 @@ def _fill_layer(layer_d, layer):
 
 
 def layered_joint_bilateral(d_object, d_surroundings, alpha, guide, *, radius, sigma_spatial, sigma_color,
-                            iterations: int = 3, stride=None):
+                            iterations: int = 3, stride=None, alpha_tolerance: float = 0.0):
     """Steps 5–6: joint bilateral per layer (no bleeding across the silhouette), α merge (5.17).
 
-    Returns ``(merged, d3_object, d3_surroundings)``; the layer maps are NaN outside their layer.
+    Layers are Ω_o = {α > tol}, Ω_s = {α < 1 − tol}; returns ``(merged, d3_object,
+    d3_surroundings)``, the layer maps NaN outside their layer.
     """
     a = np.asarray(alpha, np.float32)
-    obj, sur = a > 0, a < 1
+    obj, sur = a > alpha_tolerance, a < 1 - alpha_tolerance
     kw = dict(radius=radius, sigma_spatial=sigma_spatial, sigma_color=sigma_color, iterations=iterations,
               stride=stride)
     d3o = _fill_layer(_iterate(d_object, guide, mask=obj, **kw), obj) if obj.any() else np.full(a.shape, np.nan)
@@ -61,7 +62,9 @@ def layered_joint_bilateral(d_object, d_surroundings, alpha, guide, *, radius, s
     elif not o_ok and not s_ok:
         z = np.zeros(a.shape, np.float32)
         return z, z.copy(), z.copy()
-    merged = a * np.nan_to_num(d3o, nan=0.0) + (1 - a) * np.nan_to_num(d3s, nan=0.0)
+    # (5.17); where α is within the tolerance of 0 or 1 only one layer is defined: it gets the whole weight.
+    w = np.where(obj & sur, a, np.where(obj, 1.0, 0.0)).astype(np.float32)
+    merged = w * np.nan_to_num(d3o, nan=0.0) + (1 - w) * np.nan_to_num(d3s, nan=0.0)
     return merged.astype(np.float32), d3o.astype(np.float32), d3s.astype(np.float32)
 
 
@@ -69,7 +72,8 @@ def refine_matting_layered(disparity, image, *, scribbles=None, alpha=None, iter
                            radius: int | None = None, sigma_spatial: float | None = None,
                            sigma_color: float | None = None, fringe_factor: float = 1.1, n_sigma: float = 3.0,
                            left_band: bool = True, relax: float = C_RELAX, outlier: float = T_OUTLIER,
-                           stride: int | None = None, matting_options: dict | None = None,
+                           stride: int | None = None, alpha_tolerance: float = 0.02,
+                           matting_options: dict | None = None,
                            info: dict | None = None) -> np.ndarray:
     """Matting-guided layered joint bilateral refinement (bokeh, thesis §5.3).
 
@@ -93,6 +97,11 @@ def refine_matting_layered(disparity, image, *, scribbles=None, alpha=None, iter
         Step 1 switch and constants (4.2)–(4.3).
     stride : int, optional
         Joint-bilateral window sub-sampling (1 = exact).
+    alpha_tolerance : float
+        Ω_o = {α > tol}, Ω_s = {α < 1 − tol}. The thesis' (5.1)–(5.2) are ``tol = 0``; a
+        computed matte has faint non-zero tails almost everywhere, which would put nearly
+        every pixel in both layers, so the default ignores α below 2 %. ``0`` reproduces
+        the thesis.
     matting_options : dict, optional
         Passed to :func:`reference.refine.matting.closed_form_matte`.
     info : dict, optional
@@ -113,6 +122,11 @@ def refine_matting_layered(disparity, image, *, scribbles=None, alpha=None, iter
     else:
         raise StereofxError("matting-layered needs scribbles= (255 object, 0 background, 128 unmarked) or alpha=")
     d1 = remove_left_band_outliers(d, relax=relax, outlier=outlier) if left_band else d
+    tol = float(alpha_tolerance)
+    if not 0.0 <= tol < 0.5:
+        raise StereofxError(f"alpha_tolerance must be in [0, 0.5), got {alpha_tolerance!r}")
+    # Snap the matte's faint tails so the layers (5.1)–(5.2) and fringes use Ω_o = {α > tol}.
+    a = np.where(a <= tol, 0.0, np.where(a >= 1 - tol, 1.0, a)).astype(np.float32)
     d_o, d_s, fr = remove_fringe_outliers(d1, a, fringe_factor=fringe_factor, n_sigma=n_sigma)
     guide = guide_of(img)
     p = thesis_parameters(d.shape, guide)

@@ -7,7 +7,7 @@ disparities in the ``(2r+1)²`` window, with weights
 ``w(p, q) = exp(−‖I(p) − I(q)‖² / (2σ²))`` from the guide. This is the post-processing of
 Ma et al. for stereo (their weights are the guided-filter kernel; the Gaussian colour
 weight is the common variant and the one OpenCV's ``weightedMedianFilter`` calls
-``WMF_EXP``). Exact per pixel (sort of the window's values, numba); the constant-time
+``WMF_EXP``). Exact per pixel (weighted quickselect over the window, numba); the constant-time
 histogram schemes of the papers are faster for large windows.
 """
 
@@ -20,6 +20,46 @@ from ..validation import positive
 from ._common import finish, guide_of, inputs, int_option
 
 __all__ = ["weighted_median_filter", "refine_weighted_median"]
+
+
+@njit(cache=True)
+def _weighted_select(vals, wts, n, half):
+    """Smallest value v with Σ_{vals ≤ v} w ≥ half (weighted quickselect, expected O(n))."""
+    lo = 0
+    hi = n - 1
+    below = 0.0  # weight of elements known to lie below vals[lo:hi+1]
+    while lo < hi:
+        pivot = vals[(lo + hi) // 2]
+        # three-way partition of [lo, hi] into < pivot, == pivot, > pivot
+        i = lo
+        lt = lo
+        gt = hi
+        while i <= gt:
+            if vals[i] < pivot:
+                vals[i], vals[lt] = vals[lt], vals[i]
+                wts[i], wts[lt] = wts[lt], wts[i]
+                lt += 1
+                i += 1
+            elif vals[i] > pivot:
+                vals[i], vals[gt] = vals[gt], vals[i]
+                wts[i], wts[gt] = wts[gt], wts[i]
+                gt -= 1
+            else:
+                i += 1
+        w_lt = 0.0
+        for j in range(lo, lt):
+            w_lt += wts[j]
+        w_eq = 0.0
+        for j in range(lt, gt + 1):
+            w_eq += wts[j]
+        if below + w_lt >= half:
+            hi = lt - 1
+        elif below + w_lt + w_eq >= half:
+            return pivot
+        else:
+            below += w_lt + w_eq
+            lo = gt + 1
+    return vals[lo]
 
 
 @njit(parallel=True, cache=True)
@@ -51,16 +91,7 @@ def _wmf(d, guide, r, inv2s2, target, out):
             if cnt == 0:
                 out[y, x] = np.nan
                 continue
-            order = np.argsort(vals[:cnt])
-            half = 0.5 * total
-            acc = 0.0
-            res = vals[order[cnt - 1]]
-            for i in range(cnt):
-                acc += wts[order[i]]
-                if acc >= half:
-                    res = vals[order[i]]
-                    break
-            out[y, x] = res
+            out[y, x] = _weighted_select(vals, wts, cnt, 0.5 * total)
 
 
 def weighted_median_filter(disparity, guide, *, radius: int, sigma: float, target=None) -> np.ndarray:
