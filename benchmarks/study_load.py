@@ -104,7 +104,7 @@ class Conn:
         self.reader = self.writer = None
 
 
-async def participant(host, port, number, think_s, lat, told, errors, rng, retry_share):
+async def participant(host, port, number, think_s, ramp_s, lat, told, errors, rng, retry_share):
     conn = Conn(host, port)
 
     async def timed(kind, method, path, body=None):
@@ -121,7 +121,7 @@ async def participant(host, port, number, think_s, lat, told, errors, rng, retry
         return r
 
     try:
-        await asyncio.sleep(rng.random() * think_s * 3)  # staggered arrival
+        await asyncio.sleep(rng.random() * ramp_s)  # arrivals spread uniformly over the ramp
         await timed("GET /api/study", "GET", "/api/study")
         r = await timed("POST /api/sessions", "POST", "/api/sessions", {"token": f"load-{number:06d}"})
         if r is None or r[0] != 201:
@@ -151,14 +151,15 @@ async def participant(host, port, number, think_s, lat, told, errors, rng, retry
         conn.close()
 
 
-async def load(base, n, think_s, seed, time_limit_s, retry_share=0.05):
+async def load(base, n, think_s, ramp_s, seed, time_limit_s, retry_share=0.05):
     lat = defaultdict(list)
     errors = defaultdict(int)
     told: dict[str, dict[int, str]] = {}
     rng = random.Random(seed)
     host, port = base.split("//")[1].split(":")
     t0 = time.perf_counter()
-    tasks = [participant(host, int(port), i, think_s, lat, told, errors, random.Random(rng.random()), retry_share)
+    tasks = [participant(host, int(port), i, think_s, ramp_s, lat, told, errors, random.Random(rng.random()),
+                         retry_share)
              for i in range(n)]
     await asyncio.wait_for(asyncio.gather(*tasks), timeout=time_limit_s)
     wall = time.perf_counter() - t0
@@ -187,18 +188,19 @@ def check(server, told, n_trials):
             "extra": len(rows) - sum(len(a) for a in told.values()), "complete": complete}
 
 
-def run_config(name, study, db_url, workers, args):
+def run_config(name, study, db_url, workers, args, ramp_s=None):
+    ramp_s = args.ramp_s if ramp_s is None else ramp_s
     load_before = os.getloadavg()[0]
     server = ServerProcess(study, db_url=db_url, workers=workers)
     try:
         n_trials = httpx.get(server.base + "/api/study").json()["n_trials"]
-        lat, errors, told, wall = asyncio.run(load(server.base, args.participants, args.think_ms / 1000, args.seed,
+        lat, errors, told, wall = asyncio.run(load(server.base, args.participants, args.think_ms / 1000, ramp_s, args.seed,
                                                    args.time_limit))
         res = check(server, told, n_trials)
     finally:
         server.stop()
     total = sum(len(v) for v in lat.values())
-    res.update({"name": name, "workers": workers, "wall_s": wall, "requests": total, "rps": total / wall,
+    res.update({"name": name, "workers": workers, "ramp_s": ramp_s, "wall_s": wall, "requests": total, "rps": total / wall,
                 "lat": {k: (pct(v, 50), pct(v, 99), len(v)) for k, v in lat.items()},
                 "all_p50": pct([x for v in lat.values() for x in v], 50),
                 "all_p99": pct([x for v in lat.values() for x in v], 99),
@@ -219,7 +221,8 @@ def markdown(results, args, command):
         f"{cpu_model()}; Python {platform.python_version()}; load generator (asyncio, raw HTTP/1.1 keep-alive, one connection per participant) on the same cores",
         f"- command: `{command}`",
         f"- workload: {args.participants} concurrent simulated participants, {base['n_trials']} trials each "
-        f"(3 parts x 10 pairs, the thesis' design), staggered arrival; per trial 2 image GETs, a think time of "
+        f"(3 parts x 10 pairs, the thesis' design), arrivals spread uniformly over the ramp given per row (all "
+        f"participants are active together for most of the run); per trial 2 image GETs, a think time of "
         f"{args.think_ms:.0f} ms x U(0.5, 1.5), one answer POST; 5 % of answers sent twice (retry after a lost reply); "
         "loopback (127.0.0.1) only",
         "- checked after each run against the admin export: every answer the server acknowledged is stored once "
@@ -227,10 +230,10 @@ def markdown(results, args, command):
         "- the machine is shared: the 1-minute load average (other jobs on the same 2 cores) is given per row; "
         "latencies rise with it",
         "",
-        "| back end | processes | requests | wall s | req/s | p50 ms (all) | p99 ms (all) | p50 / p99 ms answer POST "
-        "| p50 / p99 ms session start | p50 / p99 ms image | errors | lost | duplicated | complete participants "
-        "| p99 vs SQLite | load avg before / after |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| back end | processes | arrivals over s | requests | wall s | req/s | p50 ms (all) | p99 ms (all) "
+        "| p50 / p99 ms answer POST | p50 / p99 ms session start | p50 / p99 ms GET /api/study | p50 / p99 ms image "
+        "| errors | lost | duplicated | complete participants | p99 (all) vs SQLite | load avg before / after |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in results:
         L = r["lat"]
@@ -239,9 +242,10 @@ def markdown(results, args, command):
             return f"{L[k][0]:.1f} / {L[k][1]:.1f}" if k in L else "-"
 
         errs = sum(v for k, v in r["errors"].items() if ":" not in k)
-        lines.append(f"| {r['name']} | {r['workers']} | {r['requests']} | {r['wall_s']:.1f} | {r['rps']:.0f} | "
-                     f"{r['all_p50']:.1f} | {r['all_p99']:.1f} | {pp('POST responses')} | {pp('POST /api/sessions')} | "
-                     f"{pp('GET /img')} | {errs} | {r['lost']} | {r['duplicated']} | "
+        lines.append(f"| {r['name']} | {r['workers']} | {r['ramp_s']:g} | {r['requests']} | {r['wall_s']:.1f} | "
+                     f"{r['rps']:.0f} | {r['all_p50']:.1f} | {r['all_p99']:.1f} | {pp('POST responses')} | "
+                     f"{pp('POST /api/sessions')} | {pp('GET /api/study')} | {pp('GET /img')} | {errs} | {r['lost']} | "
+                     f"{r['duplicated']} | "
                      f"{r['complete']}/{args.participants} | {r['all_p99'] / base['all_p99']:.2f} | "
                      f"{r['loadavg'][0]:.1f} / {r['loadavg'][1]:.1f} |")
     ok = results[0]
@@ -260,6 +264,8 @@ def main(argv=None):
     p.add_argument("--participants", type=int, default=200)
     p.add_argument("--think-ms", type=float, default=1000.0, help="mean think time per trial")
     p.add_argument("--backends", default="sqlite,postgres,postgres-2", help="comma list: sqlite, postgres, postgres-2")
+    p.add_argument("--ramp-s", type=float, default=10.0, help="arrivals spread uniformly over this many seconds")
+    p.add_argument("--burst", action="store_true", help="also run SQLite with every participant arriving within 1 s")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--time-limit", type=float, default=300.0, help="seconds per configuration")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "study_load.md")
@@ -284,6 +290,9 @@ def main(argv=None):
                     results.append(run_config("PostgreSQL 15", study, pg.create_database("load2"), 2, args))
                 else:
                     p.error(f"unknown back end {b!r}")
+            if args.burst:
+                results.append(run_config("SQLite, burst arrival", study, f"sqlite:///{Path(tmp) / 'burst.sqlite'}", 1,
+                                          args, ramp_s=1.0))
         finally:
             if pg is not None:
                 pg.stop()

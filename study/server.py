@@ -380,9 +380,10 @@ def create_app(config: ServerConfig) -> Starlette:
             return _err(404, "no such image")
         return FileResponse(f, headers={"cache-control": "private, max-age=3600"})
 
-    @api
+    config_body = json.dumps({**study.public_config(), "n_trials": service.n_trials, **pages}).encode()
+
     async def study_config(request: Request):
-        return _ok({**study.public_config(), "n_trials": service.n_trials, **pages})
+        return Response(config_body, media_type="application/json", headers={"cache-control": "no-store"})
 
     @api
     async def sessions(request: Request):
