@@ -155,7 +155,8 @@ def synth_part(folder: Path):
                                                   focal_length_mm=lens["focal_length_mm"],
                                                   sensor_width_mm=lens["sensor_width_mm"]))))
         F = max(c1 / (0.06 * sc.left.shape[1]), 0.5)
-        common = dict(f_number=F, focus_depth_m=zf, camera=sc.camera, disparity=sc.disparity, seed=0, **lens)
+        common = dict(f_number=F, focus_depth_m=zf, camera=sc.camera, disparity=sc.disparity, seed=0,
+                      highlight_strength=0.3, **lens)
         print(f"{name}: focus {zf:.2f} m, f/{F:.2f}", flush=True)
         r = render_bokeh(sc.left, depth, **common)
         save(f"{name}_shallow", r.image)
