@@ -90,13 +90,20 @@ def numpy_direct(image, blur, length, *, rho, air, omega, texture=None, mask=Non
     return t * image + (1 - t) * c_fog
 
 
+CPU: dict = {}
+
+
 def timeit(fn, repeats: int) -> tuple[float, float]:
+    """Median and best wall time (ms); the median CPU time of all threads goes to ``CPU[fn]``."""
     fn()  # warm-up (compilation, caches, first-touch)
-    ts = []
+    ts, cs = [], []
     for i in range(repeats):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         fn(i)
         ts.append(time.perf_counter() - t0)
+        cs.append(time.process_time() - c0)
+    CPU[fn] = float(np.median(cs)) * 1000
     return float(np.median(ts)) * 1000, float(np.min(ts)) * 1000
 
 
@@ -167,7 +174,7 @@ def main(argv=None) -> int:
         om, ob = timeit(ours, args.repeats)
         dm, db = timeit(disp, args.repeats)
         pm, pb = timeit(peer, max(5, args.repeats // 3))
-        rows.append((name, om, ob, dm, db, pm, pb))
+        rows.append((name, om, ob, dm, db, pm, pb, CPU[ours], CPU[peer]))
         print(f"{name}: ours {om:.1f} ms (best {ob:.1f}), display {dm:.1f} ({db:.1f}), numpy {pm:.1f} ms "
               f"(best {pb:.1f})", file=sys.stderr)
     gm, gb = timeit(lambda i=0: r.render(gamma_space=True, out=out), max(5, args.repeats // 3))
@@ -195,12 +202,12 @@ def main(argv=None) -> int:
         "median (best) in ms",
         "",
         "| re-render after … | `render` (float32 linear) | `render_srgb8` (uint8 display) | numpy (direct) | "
-        "speed-up of `render` (median) | `render` ≤ 50 ms? |",
-        "| --- | ---: | ---: | ---: | ---: | :---: |",
+        "speed-up of `render` (median) | `render` ≤ 50 ms? | CPU ms/frame, all threads: `render` / numpy |",
+        "| --- | ---: | ---: | ---: | ---: | :---: | ---: |",
     ]
-    for name, om, ob, dm, db, pm, pb in rows:
+    for name, om, ob, dm, db, pm, pb, oc, pc in rows:
         lines.append(f"| {name} | {om:.1f} ({ob:.1f}) | {dm:.1f} ({db:.1f}) | {pm:.1f} ({pb:.1f}) | {pm / om:.1f}× | "
-                     f"{'yes' if om <= 50 else ('best only' if ob <= 50 else 'no')} |")
+                     f"{'yes' if om <= 50 else ('best only' if ob <= 50 else 'no')} | {oc:.0f} / {pc:.0f} |")
     lines += [
         "",
         "| other | median (best) ms |",
@@ -214,6 +221,10 @@ def main(argv=None) -> int:
         "",
         f"Ratio thesis / ours (density change, median): {1000 / rows[0][1]:.0f}×; "
         f"one-shot / prepared: {one_m / rows[0][1]:.0f}×.",
+        "",
+        "CPU time is the process's CPU seconds per frame over all threads (median): unlike wall time it does "
+        "not count waiting for a core, so on a shared machine it is the steadier measure of the work; on an "
+        "idle 2-core machine the wall time of the parallel passes approaches about half of it.",
         "",
     ]
     text = "\n".join(lines)
