@@ -147,7 +147,7 @@ def segment_median(disparity, labels, *, k: int, max_iterations: int = 100000) -
 
 
 def refine_segment_median(disparity, image, *, k: int = 5, sky: bool = True, sky_threshold: float = T_SKY,
-                          left_band: bool = True, relax: float = C_RELAX, outlier: float = T_OUTLIER,
+                          sky_encoded: bool = True, left_band: bool = True, relax: float = C_RELAX, outlier: float = T_OUTLIER,
                           bin_size: float | None = None, bandwidth: float | None = None, segments=None,
                           confidence=None) -> np.ndarray:
     """Segment-constrained median refinement (fog, thesis §4.3).
@@ -161,7 +161,8 @@ def refine_segment_median(disparity, image, *, k: int = 5, sky: bool = True, sky
     k : int
         Median window half-width (4.4), a user parameter in the thesis; default 5 (11×11).
     sky : bool
-        Apply the sky rule (4.1) with ``sky_threshold`` (× Gmax, on the encoded blue value).
+        Apply the sky rule (4.1) with ``sky_threshold`` (× Gmax) on the sRGB-encoded blue
+        value (``sky_encoded=False``: on the linear value).
     left_band : bool
         Apply the left-band outlier removal (4.2)–(4.3) with ``relax`` (× Ncols) and
         ``outlier`` (× dmax).
@@ -192,7 +193,7 @@ def refine_segment_median(disparity, image, *, k: int = 5, sky: bool = True, sky
         if labels.shape != d.shape or not np.issubdtype(labels.dtype, np.integer):
             raise StereofxError(f"segments must be integer labels of shape {d.shape}, got {labels.dtype} {labels.shape}")
     if sky:
-        d = sky_rule(d, img, threshold=sky_threshold)
+        d = sky_rule(d, img, threshold=sky_threshold, encoded=sky_encoded)
     if left_band:
         d = remove_left_band_outliers(d, relax=relax, outlier=outlier)
     out, _ = segment_median(d, labels, k=k)
