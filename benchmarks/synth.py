@@ -91,6 +91,7 @@ def main(argv=None) -> int:
     families = list(FAMILIES)
     tmp = None
     out = Path(args.out) if args.out else Path(tmp := tempfile.mkdtemp(prefix="synth-bench-"))
+    load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     generate(out, families=families, count=args.count, width=w, height=h, spp=args.spp, workers=1)
     wall = time.perf_counter() - t0
@@ -114,6 +115,8 @@ def main(argv=None) -> int:
         f"- machine: {machine()}",
         f"- command: `.venv/bin/python benchmarks/synth.py --count {args.count} --size {args.size} --spp {args.spp}`",
         f"- Mitsuba variant used: `{variant}` (cuda_ad_rgb unavailable: no GPU)",
+        f"- 1-minute load average at start / end: {load0:.1f} / {os.getloadavg()[0]:.1f} "
+        f"(other jobs share the cores; timings on a busy machine are pessimistic)",
         f"- quick set: {args.count} scenes ({', '.join(families)} cycled), {w}×{h}, {args.spp} spp, "
         f"all ground truth and references, one local Dask worker: **{wall:.0f} s wall** "
         f"({'within' if wall <= 600 else 'over'} the 10-minute goal)",

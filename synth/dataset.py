@@ -126,13 +126,17 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
     from .render import load_scene, render_view
     from .scenes import build_scene
 
+    from reference.progress import progress
+
     t_all = time.perf_counter()
     timings: dict = {}
+    bar = progress(16, f"synth {family}-{seed}")
 
     def timed(name, fn, *a, **k):
         t0 = time.perf_counter()
         out = fn(*a, **k)
         timings[name] = timings.get(name, 0.0) + time.perf_counter() - t0
+        bar.update(1, name)
         return out
 
     folder = Path(folder)
@@ -254,6 +258,8 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
     write_json(folder / "timings.json", {"timings_s": {k: round(v, 4) for k, v in timings.items()},
                                          "samples": int(samples), "variant": current_variant()})
     write_json(folder / "meta.json", meta)
+    bar.update(bar.total, "done")
+    bar.close()
     meta["timings_s"] = timings
     return meta
 

@@ -238,7 +238,7 @@ def aperture_samples(texture: np.ndarray, *, count: int = 65536, seed: int = 0) 
 
 # ----------------------------------------------------------------------------- radiance
 def render_view(ms: MitsubaScene, view: int = 0, *, spp: int = 16, seed: int = 0, lens: Lens | None = None,
-                chunk: int = 1 << 20, progress=None) -> np.ndarray:
+                chunk: int = 1 << 20) -> np.ndarray:
     """Render the left (``view=0``) or right (``view=1``) camera image, linear radiance.
 
     Rays: pixel jitter uniform over the pixel (box filter); with ``lens`` a lens point
@@ -315,8 +315,6 @@ def render_view(ms: MitsubaScene, view: int = 0, *, spp: int = 16, seed: int = 0
         arr = np.asarray(L, dtype=np.float64).T.reshape(-1, k, 3)
         arr = np.nan_to_num(arr, nan=0.0, posinf=0.0, neginf=0.0)
         acc[r0 * w: r1 * w] += arr.sum(axis=1)
-        if progress is not None:
-            progress.update(0)
     img = (acc / spp).reshape(h, w, 3).astype(np.float32)
     return np.maximum(img, 0.0)
 

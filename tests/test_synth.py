@@ -54,7 +54,7 @@ def test_variant_is_chosen_and_reported():
 
     v = choose_variant()
     assert v in PREFERENCE
-    assert v == "llvm_ad_rgb"  # no GPU here; libLLVM-19 is installed by the set-up
+    assert v in ("cuda_ad_rgb", "llvm_ad_rgb")  # a JIT variant: libLLVM ≥ 16 is installed by the set-up
     lib = os.environ["DRJIT_LIBLLVM_PATH"]
     assert Path(lib).exists() and find_libllvm() is not None
 

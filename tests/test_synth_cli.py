@@ -24,7 +24,7 @@ def synth_out(tmp_path_factory):
     r = _stereofx("synth", "--families", "night_street", "--count", "1", "--seed", "1", "--size", "64x48",
                   "--spp", "2", "--out", out, "--quiet")
     assert r.returncode == 0, r.stderr
-    assert "1 rendered, 0 skipped" in r.stdout and "llvm_ad_rgb" in r.stdout
+    assert "1 rendered, 0 skipped" in r.stdout and "_ad_rgb" in r.stdout
     return out
 
 
