@@ -41,9 +41,15 @@ def _items_plot(a: Analysis) -> str:
         ax.bar(x, share, color=colours)
         ax.errorbar(x, share, yerr=err, fmt="none", ecolor="black", capsize=2, lw=0.8)
         ax.axhline(0.5, color="black", lw=0.8, ls="--")
-        ax.set_xticks(x, [str(i) for i in g["item"]], fontsize=8)
+        pairs = g[["cond_a", "cond_b"]].drop_duplicates()
+        if len(pairs) == 1:
+            ax.set_xticks(x, [str(i) for i in g["item"]], fontsize=8)
+            ax.set_title(f"{part}: share choosing {g['cond_a'].iloc[0]}")
+        else:  # several conditions: one bar per (item, pair), the share of the first of the pair
+            ax.set_xticks(x, [f"{i} {a}>{b}" for i, a, b in zip(g["item"], g["cond_a"], g["cond_b"])], fontsize=6,
+                          rotation=90)
+            ax.set_title(f"{part}: share choosing the first of each pair")
         ax.set_ylim(0, 1)
-        ax.set_title(f"{part}: share choosing {g['cond_a'].iloc[0]}")
         ax.set_xlabel("item")
     axes[0][0].set_ylabel("share (Wilson 95 %)")
     return _png(fig)
@@ -136,7 +142,7 @@ def render_report(a: Analysis, *, title: str = "2AFC study report") -> str:
         sections.append(f"<p class='note'>Note: {html.escape(n)}</p>")
     style = ("body{font-family:system-ui,sans-serif;max-width:70rem;margin:2rem auto;color:#222}"
              "table.t{border-collapse:collapse;font-size:0.85rem}table.t td,table.t th{padding:2px 8px;"
-             "border-bottom:1px solid #ddd;text-align:right}.warn{color:#c0392b;font-weight:bold}img{max-width:100%}")
+             "border-bottom:1px solid #ddd;text-align:right;white-space:nowrap}.warn{color:#c0392b;font-weight:bold}img{max-width:100%}")
     return (f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
             f"<style>{style}</style></head><body>" + "\n".join(sections) + "</body></html>\n")
 

@@ -202,9 +202,16 @@ def test_analyze_study_folder_from_database_with_report(tmp_path, capsys):
     assert page.count("data:image/png;base64,") >= 3 and "http://" not in page and "<script" not in page
     tables = json.loads(out_json.read_text())
     assert sum(r["n"] for r in tables["items"]) == 12 * 9
-    # export through the CLI: one row per stored response
+    # export through the CLI: one row per stored response; the CSV and --db give the same analysis
     assert main(["study", "export", str(d), "--out", str(tmp_path / "r.csv")]) == 0
     assert len(pd.read_csv(tmp_path / "r.csv")) == 12 * study.n_trials
+    capsys.readouterr()
+    assert main(["study", "analyze", str(tmp_path / "r.csv"), "--method", "ours", "--bootstrap", "0"]) == 0
+    from_csv = capsys.readouterr().out
+    assert main(["study", "analyze", "--db", f"sqlite:///{d / 'responses.sqlite'}", "--method", "ours",
+                 "--bootstrap", "0"]) == 0
+    from_db = capsys.readouterr().out
+    assert from_csv.split("Scaling")[0] == from_db.split("Scaling")[0] and "t = " in from_db
     with sqlite3.connect(d / "responses.sqlite") as c:
         assert c.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
 

@@ -30,6 +30,8 @@ def study(tmp_path_factory):
 
     m = json.loads((d / "study.json").read_text())
     m["instructions"] = ["instructions.html"]
+    (d / "consent.html").write_text("<p id='sfx-test-consent'>You take part anonymously. Do you agree?</p>")
+    m["consent"] = "consent.html"
     (d / "study.json").write_text(json.dumps(m))
     return d
 
@@ -71,6 +73,8 @@ def test_participant_completes_study_in_chromium(study, tmp_path):
             page.on("request", lambda r: outside.append(r.url) if not r.url.startswith(server.base) else None)
 
             page.goto(f"{server.base}/?token={token}")
+            page.wait_for_selector("#sfx-test-consent")
+            page.click("#jspsych-html-button-response-btngroup button[data-choice='0']")  # I agree
             page.wait_for_selector("#sfx-test-instructions")
             page.click("#jspsych-instructions-next")
             clicked: dict[int, str] = {}

@@ -334,3 +334,27 @@ def test_database_of_another_design_is_refused(backend, pg_if_needed, open_study
         assert start(s.base, token=_link()).status_code == 201
     with pytest.raises(StereofxError, match="different study design"):
         ServerProcess(token_study, db_url=url)
+
+
+def test_two_server_processes_share_one_database(backend, pg_if_needed, open_study, tmp_path_factory):
+    """A deployment with several server processes: a participant may hit either; the invariants hold."""
+    url = _db_url(backend, pg_if_needed, tmp_path_factory)
+    with ServerProcess(open_study, db_url=url) as a, ServerProcess(open_study, db_url=url) as b:
+        link = _link()
+        st = start(a.base, token=link).json()
+        assert start(b.base, token=link).status_code == 409  # the other process knows the link is used
+        results = {}
+
+        def send(server, i):
+            results[(server.port, i)] = answer(server.base, st["session"], i, "right").status_code
+
+        for i in range(st["n_trials"]):  # alternate processes, and send each answer to both at once
+            ts = [threading.Thread(target=send, args=(s, i)) for s in (a, b)]
+            for t in ts:
+                t.start()
+            for t in ts:
+                t.join()
+        assert set(results.values()) == {200}
+        rows = mine(b, st["session"])
+        assert [r["trial_index"] for r in rows] == list(range(st["n_trials"]))
+        assert start(b.base, resume=st["session"]).json()["done"]
