@@ -8,8 +8,13 @@ Same as ``stereofx bench --perf``.
 """
 
 import argparse
+import sys
+from pathlib import Path
 
-from evaluation.perf import run_perf
+# this file is named like the package it benchmarks: keep its folder off the import path
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+from evaluation.perf import run_perf  # noqa: E402
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

@@ -152,6 +152,10 @@ def run_perf(*, out=None, quick: bool = True, repeat: int = 2, write_repo_copy: 
         ndisp = 32
     h, w = left.shape[:2]
     mp = h * w
+    try:
+        load = " / ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        load = "?"
     rows = []
     lu8, ru8 = _u8(left), _u8(right)
     dense_gt = interpolate_background(gt)
@@ -174,6 +178,14 @@ def run_perf(*, out=None, quick: bool = True, repeat: int = 2, write_repo_copy: 
         raw = gt.copy()
         raw[np.random.default_rng(0).random(gt.shape) < 0.2] = np.nan
     filled = interpolate_background(raw)
+    # user-style strokes for the matting-guided strategy: eroded near (object) and far
+    # (background) thirds of the ground truth; 128 = unmarked
+    from scipy import ndimage
+
+    q1, q2 = np.nanpercentile(dense_gt, [35, 75])
+    scribbles = np.full(gt.shape, 128, np.uint8)
+    scribbles[ndimage.binary_erosion(dense_gt > q2, iterations=6)] = 255
+    scribbles[ndimage.binary_erosion(dense_gt < q1, iterations=6)] = 0
     peers = _peers(lu8, ru8, filled, ndisp)
     stages = [("match", n) for n in MATCHERS if n != "default"] + [("refine", n) for n in REFINERS]
     stages += [("effect", e) for e in ("fog", "bokeh", "star")]
@@ -185,7 +197,8 @@ def run_perf(*, out=None, quick: bool = True, repeat: int = 2, write_repo_copy: 
             try:
                 peer_time[key] = (pname, _best(fn, repeat)[0])
             except Exception as exc:  # a peer missing from this OpenCV build
-                peer_time[key] = (f"{pname} (failed: {type(exc).__name__})", float("nan"))
+                why = "not built into this OpenCV (needs Eigen)" if "EIGEN" in str(exc) else type(exc).__name__
+                peer_time[key] = (f"{pname} ({why})", float("nan"))
         bar.update(note="peers")
         for kind, name in stages:
             try:
@@ -193,7 +206,7 @@ def run_perf(*, out=None, quick: bool = True, repeat: int = 2, write_repo_copy: 
                     fn = lambda n=name: match(left, right, method=n, max_disparity=ndisp)  # noqa: E731
                     peer = peer_time["match"]
                 elif kind == "refine":
-                    fn = lambda n=name: refine(raw, left, method=n)  # noqa: E731
+                    fn = lambda n=name: refine(raw, left, method=n, scribbles=scribbles)  # noqa: E731
                     peer = peer_time.get(name, ("", float("nan")))
                 else:
                     from .effects import default_params, run_effect
@@ -232,7 +245,10 @@ def run_perf(*, out=None, quick: bool = True, repeat: int = 2, write_repo_copy: 
              f"- date: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}",
              f"- command: `stereofx bench --perf{' --quick' if quick else ''}` "
              f"(or `.venv/bin/python benchmarks/evaluation.py`)",
-             f"- timing: best of {repeat} after one warm-up; `first` includes compilation",
+             f"- timing: best of {repeat} after one warm-up; `first` includes compilation; load average at "
+             f"start {load} (other work on the machine slows every column alike; compare ratios)",
+             "- refinement input: the default matcher's raw disparity; peers get it background-filled; "
+             "matting gets strokes from the eroded near/far thirds of the ground truth",
              "- thesis times scaled linearly to this pixel count (2015 hardware: order of magnitude only)", "",
              "| stage | ours | ours s | first s | peer | peer s | ours/peer | thesis s (scaled) | ours/thesis |",
              "|---|---|---:|---:|---|---:|---:|---:|---:|"]
