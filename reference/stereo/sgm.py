@@ -40,32 +40,37 @@ DIRECTIONS = np.array([(0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1
 _BIG = 16000  # sentinel "cost" outside the label range; L_r never exceeds Cmax + P2 < _BIG
 
 
+# The kernels below index whole buffers instead of taking row views: a numba view costs
+# two atomic reference-count updates, which at ~10 views per pixel dominated the run time.
+
+
 @njit(cache=True, fastmath=True, inline="always")
-def _start(cost_row, cur, s, w):
-    nd = cost_row.shape[0]
+def _start(cost, y, x, dst, pd, kd, xd, s, w):
+    nd = cost.shape[2]
     mn = np.int16(_BIG)
     for d in range(nd):
-        v = np.int16(cost_row[d])
-        cur[d + 1] = v
+        v = np.int16(cost[y, x, d])
+        dst[pd, kd, xd, d + 1] = v
         mn = min(mn, v)
         s[d] = np.uint16(s[d] + np.uint16(w) * np.uint16(v))
     return mn
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _step(cost_row, lp, lmin, c1, pen2, cur, s, w):
-    """One SGM recursion step (Hirschmüller 2008 eq. 13); ``lp`` has sentinels at 0 and D+1.
+def _step(cost, y, x, src, ps, ks, xs, lmin, c1, pen2, dst, pd, kd, xd, s, w):
+    """One SGM recursion step (Hirschmüller 2008 eq. 13) from ``src[ps, ks, xs]`` into
+    ``dst[pd, kd, xd]`` (label axis with sentinels at 0 and D+1).
 
     All in int16 so the loop over ``d`` vectorises at full SIMD width."""
-    nd = cost_row.shape[0]
+    nd = cost.shape[2]
     c1_ = np.int16(c1)
     base = np.int16(lmin)
     jump = np.int16(lmin + pen2)
     mn = np.int16(_BIG)
     for d in range(nd):
-        a = min(min(lp[d + 1], np.int16(min(lp[d], lp[d + 2]) + c1_)), jump)
-        v = np.int16(np.int16(cost_row[d]) + np.int16(a - base))
-        cur[d + 1] = v
+        a = min(min(src[ps, ks, xs, d + 1], np.int16(min(src[ps, ks, xs, d], src[ps, ks, xs, d + 2]) + c1_)), jump)
+        v = np.int16(np.int16(cost[y, x, d]) + np.int16(a - base))
+        dst[pd, kd, xd, d + 1] = v
         mn = min(mn, v)
         s[d] = np.uint16(s[d] + np.uint16(w) * np.uint16(v))
     return mn
@@ -85,45 +90,41 @@ def _sweep(cost, gray, sign, diag, c1, p2, edge, wh, wv, wd, out):
     horizontal path along ``sign``, the vertical path and (``diag``) both diagonals that
     arrive from the previous row; writes their weighted sum to ``out``."""
     m, n, nd = cost.shape
-    prev = np.full((3, n, nd + 2), _BIG, np.int16)
-    cur = np.full((3, n, nd + 2), _BIG, np.int16)
-    pmin = np.zeros((3, n), np.int16)
-    cmin = np.zeros((3, n), np.int16)
-    lh = np.full(nd + 2, _BIG, np.int16)
-    lh2 = np.full(nd + 2, _BIG, np.int16)
+    L = np.full((2, 3, n, nd + 2), _BIG, np.int16)  # [row parity, direction, x, label]
+    Lmin = np.zeros((2, 3, n), np.int16)
+    H = np.full((2, 1, 1, nd + 2), _BIG, np.int16)  # horizontal path: [column parity, -, -, label]
     s = np.zeros(nd, np.uint16)
     hmin = np.int16(0)
     for yi in range(m):
         y = yi if sign > 0 else m - 1 - yi
         py = y - sign
+        pc, pp = yi & 1, 1 - (yi & 1)
         for xi in range(n):
             x = xi if sign > 0 else n - 1 - xi
-            c = cost[y, x]
             g = gray[y, x]
-            s[:] = 0
+            for d in range(nd):
+                s[d] = 0
+            hc = xi & 1
             if xi == 0:
-                hmin = _start(c, lh, s, wh)
+                hmin = _start(cost, y, x, H, hc, 0, 0, s, wh)
             else:
-                hmin = _step(c, lh, hmin, c1, _penalty(g, gray[y, x - sign], c1, p2, edge), lh2, s, wh)
-                lh, lh2 = lh2, lh
+                hmin = _step(cost, y, x, H, 1 - hc, 0, 0, hmin, c1, _penalty(g, gray[y, x - sign], c1, p2, edge),
+                             H, hc, 0, 0, s, wh)
             if yi == 0:
-                cmin[0, x] = _start(c, cur[0, x], s, wv)
+                Lmin[pc, 0, x] = _start(cost, y, x, L, pc, 0, x, s, wv)
             else:
-                cmin[0, x] = _step(c, prev[0, x], pmin[0, x], c1, _penalty(g, gray[py, x], c1, p2, edge),
-                                   cur[0, x], s, wv)
+                Lmin[pc, 0, x] = _step(cost, y, x, L, pp, 0, x, Lmin[pp, 0, x], c1,
+                                       _penalty(g, gray[py, x], c1, p2, edge), L, pc, 0, x, s, wv)
             if diag:
                 for k in range(1, 3):
                     qx = x - sign if k == 1 else x + sign
                     if yi == 0 or qx < 0 or qx >= n:
-                        cmin[k, x] = _start(c, cur[k, x], s, wd)
+                        Lmin[pc, k, x] = _start(cost, y, x, L, pc, k, x, s, wd)
                     else:
-                        cmin[k, x] = _step(c, prev[k, qx], pmin[k, qx], c1,
-                                           _penalty(g, gray[py, qx], c1, p2, edge), cur[k, x], s, wd)
-            o = out[y, x]
+                        Lmin[pc, k, x] = _step(cost, y, x, L, pp, k, qx, Lmin[pp, k, qx], c1,
+                                               _penalty(g, gray[py, qx], c1, p2, edge), L, pc, k, x, s, wd)
             for d in range(nd):
-                o[d] = s[d]
-        prev, cur = cur, prev
-        pmin, cmin = cmin, pmin
+                out[y, x, d] = s[d]
     return out
 
 
