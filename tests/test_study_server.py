@@ -358,3 +358,50 @@ def test_two_server_processes_share_one_database(backend, pg_if_needed, open_stu
         rows = mine(b, st["session"])
         assert [r["trial_index"] for r in rows] == list(range(st["n_trials"]))
         assert start(b.base, resume=st["session"]).json()["done"]
+
+
+def test_sigkill_under_concurrent_load_keeps_every_acknowledged_answer(backend, pg_if_needed, open_study,
+                                                                       tmp_path_factory):
+    url = _db_url(backend, pg_if_needed, tmp_path_factory)
+    s = ServerProcess(open_study, db_url=url)
+    sessions = [start(s.base, token=_link()).json() for _ in range(8)]
+    acked: dict[str, list[int]] = {st["session"]: [] for st in sessions}
+    stop = threading.Event()
+
+    def participant(st):
+        with httpx.Client(timeout=5) as c:
+            for i in range(st["n_trials"]):
+                if stop.is_set():
+                    return
+                try:
+                    r = c.post(f"{s.base}/api/sessions/{st['session']}/responses",
+                               json={"index": i, "side": "left", "rt_ms": 10})
+                except httpx.HTTPError:
+                    return  # the server died under us: this answer was never acknowledged
+                if r.status_code != 200:
+                    return
+                acked[st["session"]].append(i)
+
+    threads = [threading.Thread(target=participant, args=(st,)) for st in sessions]
+    for t in threads:
+        t.start()
+    import time
+
+    deadline = time.monotonic() + 20
+    while sum(map(len, acked.values())) < 20 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    s.kill()  # mid-flight: some answers are being committed right now
+    stop.set()
+    for t in threads:
+        t.join()
+    assert sum(map(len, acked.values())) >= 20
+    s2 = ServerProcess(open_study, db_url=url, port=s.port)
+    try:
+        for st in sessions:
+            stored = [r["trial_index"] for r in mine(s2, st["session"])]
+            assert stored[:len(acked[st["session"]])] == acked[st["session"]]  # nothing acknowledged is lost
+            assert stored == list(range(len(stored)))  # and what is stored is a clean prefix
+            assert len(stored) <= len(acked[st["session"]]) + 1  # at most the one in flight
+    finally:
+        s2.stop()
+        s.stop()
