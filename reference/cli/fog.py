@@ -63,6 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="distance given to the sky (default: infinite, pure fog colour)")
     g.add_argument("--gamma-space", action="store_true", help="thesis maths on sRGB-encoded values")
     g.add_argument("--tone", choices=("clip", "reinhard"), default="clip", help="output tone mapping")
+    g.add_argument("--recipe", metavar="JSON", help="replay an edit exported by 'stereofx edit' (its parameters, "
+                   "strokes and depth settings replace the options above)")
     b = parser.add_argument_group("depth-free baseline (SPEC §7)")
     b.add_argument("--baseline", choices=("uniform", "gradient"),
                    help="render a depth-free haze instead (uses --air, --gamma-space and --set)")
@@ -122,6 +124,10 @@ def run(args) -> int:
     from .. import io
     from ..validation import as_mask
 
+    if getattr(args, "recipe", None):
+        from ..recipe import run_fog
+
+        return run_fog(args)
     check_output_path(args.output)
     air = parse_floats(args.air, 3, "--air")
     if args.baseline:
