@@ -391,3 +391,21 @@ def test_secondary_stop_gives_cat_eyes_towards_the_corners():
     radial = (c1 - np.array([31.5, 23.5])) / np.linalg.norm(c1 - np.array([31.5, 23.5]))
     assert abs(float(vec1[:, 0] @ radial)) > 0.8  # ... squeezed along the radial direction
     assert e1 < 0.9 * p1[2] and e0 == pytest.approx(_moments(plain, *c0, r)[2], rel=0.05)  # vignetting off-axis only
+
+
+def test_fog_twin_equals_reference_fog_on_ground_truth_depth(family_folders):
+    """The contract with reference.fog: the twin's params fed to ``reference.fog.fog`` with the
+    GT depth reproduce the twin (up to 8-bit quantisation of im0) wherever im0 is not clipped."""
+    from reference.fog import fog
+    from reference.io import read_exr, read_scene
+
+    s = read_scene(family_folders["landscape"])
+    twin = next(r for r in s.meta["references"] if r["effect"] == "fog-analytic"
+                and r["params"]["height_falloff_per_m"] == 0)
+    p = twin["params"]
+    out = fog(s.left, s.depth, camera=s.camera, density_per_m=p["density_per_m"], air=p["air"], omega=p["omega"],
+              distance=p["distance"])
+    ref = read_exr(family_folders["landscape"] / twin["file"])
+    ok = np.isfinite(s.depth) & (s.left.max(axis=-1) < 0.99)
+    assert ok.mean() > 0.3
+    assert np.abs(out[ok] - ref[ok]).max() < 0.01
