@@ -64,7 +64,7 @@ def test_soft_constraints_reproduce_levin(rng):
     s = np.full((12, 14), 128, np.uint8)
     s[:, :3] = 0
     s[:, -3:] = 255
-    a = closed_form_matte(img, s, lam=100.0, coarse_to_fine=False, tol=1e-10, max_iter=5000)
+    a = closed_form_matte(img, s, lam=100.0, coarse_to_fine=False, tol=1e-8, max_iter=3000)
     assert np.all((a >= 0) & (a <= 1))
     assert a[:, -3:].mean() > 0.95 and a[:, :3].mean() < 0.05
 

@@ -111,16 +111,32 @@ def refine_matting_layered(disparity, image, *, scribbles=None, alpha=None, iter
     -------
     ndarray, float32 (M, N), dense.
     """
+    from ..progress import progress
+
     d, img = inputs(disparity, image)
     iterations = int_option(iterations, "iterations", low=1)
+    if alpha is None and scribbles is None:
+        raise StereofxError("matting-layered needs scribbles= (255 object, 0 background, 128 unmarked) or alpha=")
+    with progress(3, "matting-layered") as bar:
+        a, merged, d3o, d3s, fr = _run(d, img, scribbles, alpha, bar, iterations=iterations, radius=radius,
+                                       sigma_spatial=sigma_spatial, sigma_color=sigma_color,
+                                       fringe_factor=fringe_factor, n_sigma=n_sigma, left_band=left_band,
+                                       relax=relax, outlier=outlier, stride=stride, alpha_tolerance=alpha_tolerance,
+                                       matting_options=matting_options)
+    if info is not None:
+        info.update(alpha=a, d_object=d3o, d_surroundings=d3s, **fr)
+    return finish(merged)
+
+
+def _run(d, img, scribbles, alpha, bar, *, iterations, radius, sigma_spatial, sigma_color, fringe_factor, n_sigma,
+         left_band, relax, outlier, stride, alpha_tolerance, matting_options):
     if alpha is not None:
         a = as_mask(alpha, "alpha", shape=d.shape)
-    elif scribbles is not None:
+    else:
         from .matting import closed_form_matte
 
         a = closed_form_matte(img, scribbles, **(matting_options or {}))
-    else:
-        raise StereofxError("matting-layered needs scribbles= (255 object, 0 background, 128 unmarked) or alpha=")
+    bar.update(note="matte")
     d1 = remove_left_band_outliers(d, relax=relax, outlier=outlier) if left_band else d
     tol = float(alpha_tolerance)
     if not 0.0 <= tol < 0.5:
@@ -133,8 +149,8 @@ def refine_matting_layered(disparity, image, *, scribbles=None, alpha=None, iter
     radius = p["radius"] if radius is None else int_option(radius, "radius", low=0)
     sigma_spatial = (radius + 0.5) / 3.0 if sigma_spatial is None else sigma_spatial
     sigma_color = p["sigma_color"] if sigma_color is None else sigma_color
+    bar.update(note="fringes")
     merged, d3o, d3s = layered_joint_bilateral(d_o, d_s, a, guide, radius=radius, sigma_spatial=sigma_spatial,
                                                sigma_color=sigma_color, iterations=iterations, stride=stride)
-    if info is not None:
-        info.update(alpha=a, d_object=d3o, d_surroundings=d3s, **fr)
-    return finish(merged)
+    bar.update(note="layers")
+    return a, merged, d3o, d3s, fr

@@ -186,6 +186,9 @@ def refine_segment_median(disparity, image, *, k: int = 5, sky: bool = True, sky
         from ..validation import as_mask
 
         d[as_mask(confidence, "confidence", shape=d.shape) <= 0] = np.nan
+    from ..progress import progress
+
+    bar = progress(2, "segment-median")
     if segments is None:
         labels = segment(img, bin_size=BIN_SIZE if bin_size is None else bin_size, bandwidth=bandwidth)
     else:
@@ -196,5 +199,8 @@ def refine_segment_median(disparity, image, *, k: int = 5, sky: bool = True, sky
         d = sky_rule(d, img, threshold=sky_threshold, encoded=sky_encoded)
     if left_band:
         d = remove_left_band_outliers(d, relax=relax, outlier=outlier)
-    out, _ = segment_median(d, labels, k=k)
+    bar.update(note="segmented")
+    with bar:
+        out, _ = segment_median(d, labels, k=k)
+        bar.update(note="median")
     return out
