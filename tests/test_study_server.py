@@ -282,20 +282,20 @@ def test_sigkill_mid_study_loses_no_accepted_response(backend, pg_if_needed, ope
         s.stop()
 
 
-def test_tokens_mode(backend, pg_if_needed, token_study, tmp_path_factory):
+def test_tokens_mode(backend, pg_if_needed, token_study, tmp_path_factory, capsys):
     url = _db_url(backend, pg_if_needed, tmp_path_factory)
-    from study.storage import open_storage
+    from stereofx.cli import main
 
-    st = open_storage(url)
-    st.init()
-    st.add_tokens(["invite-aaaa01", "invite-bbbb02"])
-    st.close()
+    assert main(["study", "tokens", str(token_study), "-n", "2", "--db", url, "--base-url", "http://example.org/s"]) == 0
+    links = capsys.readouterr().out.split()
+    assert len(links) == 2 and all(x.startswith("http://example.org/s/?token=") for x in links)
+    tok_a, tok_b = (x.split("=", 1)[1] for x in links)
     with ServerProcess(token_study, db_url=url) as s:
         assert start(s.base).status_code == 400
         assert start(s.base, token="invite-unknown").status_code == 403
-        assert start(s.base, token="invite-aaaa01").status_code == 201
-        assert start(s.base, token="invite-aaaa01").status_code == 409
-        assert start(s.base, token="invite-bbbb02").status_code == 201
+        assert start(s.base, token=tok_a).status_code == 201
+        assert start(s.base, token=tok_a).status_code == 409
+        assert start(s.base, token=tok_b).status_code == 201
 
 
 def test_prolific_ids_are_never_stored(backend, pg_if_needed, prolific_study, tmp_path_factory):
