@@ -172,8 +172,12 @@ def load_scene(desc: dict, *, fog: dict | None = None, integrator: str | None = 
             raise StereofxError(f"shape {s['name']!r}: unknown kind {s['kind']!r}")
     medium = None
     if fog is not None:
-        medium = _fog_medium(mi, fog)
         lo, hi = np.asarray(fog["box"], np.float64)
+        for view in (0, 1):
+            if not np.all((rig.centre(view) > lo) & (rig.centre(view) < hi)):
+                raise StereofxError(f"fog box {fog['box']} must contain both cameras "
+                                    f"(camera {view} is at {rig.centre(view).round(3).tolist()})")
+        medium = _fog_medium(mi, fog)
         d["fogbox"] = {"type": "cube", "bsdf": {"type": "null"}, "interior": medium,
                        "to_world": mi.ScalarTransform4f().translate(((lo + hi) / 2).tolist()).scale(((hi - lo) / 2).tolist())}
     integ = integrator or ("volpath" if fog is not None else "path")

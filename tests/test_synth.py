@@ -328,6 +328,15 @@ def test_bad_inputs_raise_stereofx_error():
     with pytest.raises(StereofxError, match="count"):
         plan(["planes"], 0)
     assert plan(["planes", "portrait"], 3, seed=7) == [("planes", 7), ("portrait", 8), ("planes", 9)]
+    from synth.render import load_scene
+
+    d = build_scene("planes", seed=0, width=16, height=12)
+    with pytest.raises(StereofxError, match="must contain both cameras"):
+        load_scene(d, fog=dict(d["fog"], box=[[0, 1, 0], [1, 2, 1]]))
+    with pytest.raises(StereofxError, match="aperture"):
+        from synth.render import aperture_samples
+
+        aperture_samples(np.zeros((8, 8)))
 
 
 def test_scalar_variant_fallback_renders_a_scene(tmp_path):
