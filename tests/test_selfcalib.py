@@ -79,3 +79,11 @@ def test_bad_options(motorcycle_half):
         self_calibrate(s.left, s.right, rectification="loop")
     with pytest.raises(StereofxError, match="221×250 but left image is 370×250"):
         self_calibrate(s.left, s.right[:, :221])
+
+
+def test_quasi_euclidean_alternative(motorcycle_half, calibrated):
+    s = motorcycle_half
+    right, _ = _warp(s.right, angle_deg=0.3, ty=1.5, scale=1.003, persp=2e-6)
+    r = self_calibrate(s.left, right, rectification="quasi-euclidean")
+    assert _bad2(r.disparity, s.disparity) <= calibrated + 2.0
+    assert r.vertical_error_px < 1.0

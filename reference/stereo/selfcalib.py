@@ -272,7 +272,7 @@ def self_calibrate(left, right, *, max_disparity: int | None = None, matcher: st
         RANSAC inlier distance to the epipolar line, pixels.
     n_features : int, optional
         ORB features per image (default ``M·N/10`` within 2000…30000).
-    rectification : {"quasi-euclidean", "hartley"}
+    rectification : {"hartley", "quasi-euclidean"}
         How the rectifying homographies are found from the RANSAC inliers:
         :func:`hartley_rectification` from ``F`` (default, as in the thesis) or
         :func:`quasi_euclidean_rectification` (rotations only, regularised).
@@ -293,6 +293,8 @@ def self_calibrate(left, right, *, max_disparity: int | None = None, matcher: st
     from . import match
     from ..validation import as_image, check_same_size
 
+    if rectification not in RECTIFICATIONS:
+        raise StereofxError(f"unknown rectification {rectification!r}; choose from {', '.join(RECTIFICATIONS)}")
     a = as_image(left, "left image", min_size=2)
     b = as_image(right, "right image", min_size=2)
     check_same_size(a, b)
@@ -312,10 +314,8 @@ def self_calibrate(left, right, *, max_disparity: int | None = None, matcher: st
         raise StereofxError(f"self-calibration found only {ninl} inlier pairs (of {pairs}); need at least {min_pairs}")
     if rectification == "hartley":
         h1, h2 = hartley_rectification(F, pl[inl], pr[inl], (m, n))
-    elif rectification == "quasi-euclidean":
-        h1, h2 = quasi_euclidean_rectification(pl[inl], pr[inl], (m, n))
     else:
-        raise StereofxError(f"unknown rectification {rectification!r}; choose from {', '.join(RECTIFICATIONS)}")
+        h1, h2 = quasi_euclidean_rectification(pl[inl], pr[inl], (m, n))
     # One common affine map keeps the rectified base image framed like the original (same
     # centre, same area, rows kept horizontal): applied to both, rows stay aligned.
     corners = np.array([[0, 0], [n - 1, 0], [n - 1, m - 1], [0, m - 1]], np.float64)
@@ -335,7 +335,7 @@ def self_calibrate(left, right, *, max_disparity: int | None = None, matcher: st
     h1, h2 = T @ h1, T @ h2
     ql, qr = _apply(h1, pl[inl]), _apply(h2, pr[inl])
     vertical = float(np.median(np.abs(ql[:, 1] - qr[:, 1])))
-    # Hartley's H_A centres the rectified disparities on 0; move the match image horizontally
+    # Rectification fixes rows, not the disparities' offset; move the match image horizontally
     # so the inliers' median disparity equals their median horizontal displacement in the
     # photos (exact for a pair that was nearly rectified), and further if needed so that
     # their disparities stay ≥ 2 px.
