@@ -1,0 +1,343 @@
+"""The editor's web app: a Starlette app made by :func:`create_app` around one :class:`EditSession`.
+
+Same framework and conventions as the study server (:mod:`study.server`): strict JSON
+bodies with only the documented keys (4xx with ``{"error": ...}`` naming the problem),
+security headers on every response (CSP ``default-src 'self'``, no framing, no
+referrer), loopback by default, no access log.
+
+Session token: :func:`create_app` is given (or makes) a random token; the printed URL
+carries it as ``/?token=...``; that first page load sets an ``HttpOnly; SameSite=Strict``
+cookie. Every other route (API, previews) needs the cookie or an ``X-Stereofx-Token``
+header and answers 403 otherwise; requests whose ``Host`` is not the server's own
+loopback name (DNS rebinding) or whose ``Origin`` is another site are refused too.
+Nothing is fetched from or sent to other machines; an uploaded texture is written only
+into the session's output folder.
+
+Routes (all ``/api/*`` answer JSON unless noted)
+------------------------------------------------
+``GET  /``  ``GET /static/{app.js,style.css}``     the page
+``GET  /api/state``                             recipe, jobs, highlights, undo/redo availability
+``POST /api/fog``          ``{"values", "commit"}``   fog parameters → the re-rendered preview (JPEG;
+                                                ``X-Render-Ms`` header: server render time)
+``GET  /api/preview/{original,fog,mask,matte,bokeh,star}``   images of the preview
+``GET  /api/preview/depth?kind=raw|refined``    colour-mapped disparity (PNG)
+``GET  /api/curve``                             fog amount vs distance (the plot beside the arc)
+``POST /api/strokes``      ``{"stroke"}`` | ``{"clear": true}``   depth-aware brush/eraser stroke (full-res px)
+``POST /api/texture``      raw PNG/JPEG body (``image/png``, ``image/jpeg``); ``POST /api/texture/clear``
+``POST /api/bokeh``        ``{"values", "commit", "render"}``   bokeh parameters; starts the preview job
+``POST /api/scribbles``    ``{"scribble"}`` | ``{"clear": true}``  fg/bg matting scribble; starts the matte job
+``POST /api/star``         ``{"values", "commit", "render"}``   star parameters (``disabled`` toggles highlights)
+``POST /api/refine``       ``{"method"}``           refinement strategy of the depth (job)
+``POST /api/undo``, ``POST /api/redo``
+``POST /api/export``       ``{"effect"}``           full-resolution result + recipe (job)
+``GET  /api/jobs/{name}``                        a job's stage, fraction and result
+"""
+
+from __future__ import annotations
+
+import hmac
+import secrets
+from pathlib import Path
+
+from starlette.applications import Starlette
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException
+from starlette.requests import Request
+from starlette.responses import FileResponse, JSONResponse, Response
+from starlette.routing import Route
+
+from reference.errors import StereofxError
+from study.server import ApiError, read_json
+
+from .session import EditSession
+
+STATIC = Path(__file__).with_name("static")
+COOKIE = "stereofx_edit"
+HEADER = "x-stereofx-token"
+_STATIC_FILES = {"app.js": "text/javascript", "style.css": "text/css"}
+_PREVIEWS = ("original", "fog", "mask", "matte", "bokeh", "star", "depth")
+
+SECURITY_HEADERS = [
+    (b"content-security-policy",
+     b"default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' blob: data:; connect-src 'self'; "
+     b"object-src 'none'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'"),
+    (b"x-content-type-options", b"nosniff"),
+    (b"x-frame-options", b"DENY"),
+    (b"referrer-policy", b"no-referrer"),
+    (b"cross-origin-opener-policy", b"same-origin"),
+    (b"cross-origin-resource-policy", b"same-origin"),
+    (b"cache-control", b"no-store"),
+]
+
+
+class _Headers:
+    """Pure ASGI middleware adding :data:`SECURITY_HEADERS` to every HTTP response."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+
+        async def send_with_headers(message):
+            if message["type"] == "http.response.start":
+                names = {k.lower() for k, _ in message.get("headers", [])}
+                message["headers"] = list(message.get("headers", [])) + [
+                    (k, v) for k, v in SECURITY_HEADERS if k not in names]
+            await send(message)
+
+        await self.app(scope, receive, send_with_headers)
+
+
+def _err(status: int, message: str) -> JSONResponse:
+    return JSONResponse({"error": message}, status_code=status)
+
+
+def _bool(data: dict, key: str, default: bool = False) -> bool:
+    v = data.get(key, default)
+    if not isinstance(v, bool):
+        raise ApiError(400, f"{key} must be true or false, got {v!r}")
+    return v
+
+
+def _obj(data: dict, key: str) -> dict:
+    v = data.get(key)
+    if not isinstance(v, dict):
+        raise ApiError(400, f"{key} must be a JSON object, got {type(v).__name__}")
+    return v
+
+
+def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=("127.0.0.1", "localhost"),
+               max_body_bytes: int = 2_000_000, max_upload_bytes: int = 50_000_000) -> Starlette:
+    """The editor app for ``session``; ``app.state.token`` is the session token."""
+    token = token or secrets.token_urlsafe(24)
+    index_html = (STATIC / "index.html").read_bytes()
+    hosts = {h.lower() for h in allowed_hosts}
+
+    def _host_ok(request: Request) -> bool:
+        host = request.headers.get("host", "")
+        name = host.rsplit(":", 1)[0] if not host.startswith("[") else host.split("]")[0] + "]"
+        return name.lower() in hosts
+
+    def _authorised(request: Request) -> bool:
+        given = request.headers.get(HEADER) or request.cookies.get(COOKIE) or ""
+        return bool(given) and hmac.compare_digest(given.encode(), token.encode())
+
+    def guard(handler):
+        async def wrapped(request: Request):
+            if not _host_ok(request):
+                return _err(403, "requests must be addressed to this machine's loopback name")
+            origin = request.headers.get("origin")
+            if origin is not None and request.method != "GET":
+                own = f"{request.url.scheme}://{request.headers.get('host', '')}"
+                if origin != own:
+                    return _err(403, f"cross-origin request from {origin[:80]!r} refused")
+            if not _authorised(request):
+                return _err(403, "this editor session needs its token: open the URL printed by 'stereofx edit'")
+            try:
+                return await handler(request)
+            except ApiError as exc:
+                return _err(exc.status, exc.message)
+            except StereofxError as exc:
+                return _err(422, str(exc))
+        return wrapped
+
+    async def index(request: Request):
+        if not _host_ok(request):
+            return _err(403, "requests must be addressed to this machine's loopback name")
+        given = request.query_params.get("token", "")
+        if given and hmac.compare_digest(given.encode(), token.encode()):
+            resp = Response(index_html, media_type="text/html; charset=utf-8")
+            resp.set_cookie(COOKIE, token, httponly=True, samesite="strict", path="/")
+            return resp
+        if _authorised(request):
+            return Response(index_html, media_type="text/html; charset=utf-8")
+        return _err(403, "this editor session needs its token: open the URL printed by 'stereofx edit'")
+
+    async def static(request: Request):
+        name = request.path_params["name"]
+        if name not in _STATIC_FILES:
+            return _err(404, "no such file")
+        return FileResponse(STATIC / name, media_type=_STATIC_FILES[name])
+
+    async def json_body(request: Request, allowed: set[str]) -> dict:
+        return await read_json(request, max_body_bytes, allowed)
+
+    @guard
+    async def state(request: Request):
+        return JSONResponse(await run_in_threadpool(session.state))
+
+    @guard
+    async def fog(request: Request):
+        data = await json_body(request, {"values", "commit"})
+        values = _obj(data, "values")
+        commit = _bool(data, "commit")
+        await run_in_threadpool(session.set_section, "fog", values, commit=commit)
+        jpeg, ms = await run_in_threadpool(session.render_fog_preview)
+        return Response(jpeg, media_type="image/jpeg", headers={"x-render-ms": f"{ms:.2f}"})
+
+    @guard
+    async def preview(request: Request):
+        kind = request.path_params["kind"]
+        if kind not in _PREVIEWS:
+            raise ApiError(404, f"no preview {kind!r}; valid: {', '.join(_PREVIEWS)}")
+        if kind == "original":
+            return Response(session.original_jpeg, media_type="image/jpeg")
+        if kind == "fog":
+            jpeg, ms = await run_in_threadpool(session.render_fog_preview)
+            return Response(jpeg, media_type="image/jpeg", headers={"x-render-ms": f"{ms:.2f}"})
+        if kind == "mask":
+            import numpy as np
+
+            from .session import encode_png
+
+            def mask_png():
+                m = session.mask_preview()
+                h, w = session.left_p.shape[:2]
+                rgba = np.zeros((h, w, 4), np.uint8)
+                if m is not None:
+                    rgba[..., 0], rgba[..., 1], rgba[..., 2] = 255, 120, 0
+                    rgba[..., 3] = np.round(np.clip(m, 0, 1) * 170).astype(np.uint8)
+                return encode_png(rgba)
+            return Response(await run_in_threadpool(mask_png), media_type="image/png")
+        if kind == "matte":
+            return Response(await run_in_threadpool(session.matte_png), media_type="image/png")
+        if kind == "depth":
+            k = request.query_params.get("kind", "refined")
+            return Response(await run_in_threadpool(session.depth_png, k), media_type="image/png")
+        data = session.bokeh_preview if kind == "bokeh" else session.star_preview
+        if data is None:
+            raise ApiError(404, f"no {kind} preview yet")
+        return Response(data, media_type="image/jpeg")
+
+    @guard
+    async def curve(request: Request):
+        return JSONResponse(await run_in_threadpool(session.curve))
+
+    @guard
+    async def strokes(request: Request):
+        data = await json_body(request, {"stroke", "clear"})
+        if _bool(data, "clear"):
+            await run_in_threadpool(session.clear_strokes)
+        else:
+            await run_in_threadpool(session.add_stroke, _obj(data, "stroke"))
+        return JSONResponse({"strokes": len(session.recipe["fog"]["strokes"])})
+
+    @guard
+    async def texture(request: Request):
+        ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        suffix = {"image/png": ".png", "image/jpeg": ".jpg"}.get(ctype)
+        if suffix is None:
+            raise ApiError(415, f"texture must be sent as image/png or image/jpeg, got {ctype[:40]!r}")
+        body = bytearray()
+        async for chunk in request.stream():
+            body += chunk
+            if len(body) > max_upload_bytes:
+                raise ApiError(413, f"texture exceeds {max_upload_bytes} bytes")
+        await run_in_threadpool(session.set_texture, bytes(body), suffix)
+        return JSONResponse({"texture": session.recipe["fog"]["texture"]})
+
+    @guard
+    async def texture_clear(request: Request):
+        await json_body(request, set())
+        await run_in_threadpool(session.clear_texture)
+        return JSONResponse({"texture": None})
+
+    def _effect_route(section: str, start):
+        @guard
+        async def route(request: Request):
+            data = await json_body(request, {"values", "commit", "render"})
+            values = _obj(data, "values") if "values" in data else {}
+            await run_in_threadpool(session.set_section, section, values, commit=_bool(data, "commit"))
+            if _bool(data, "render", True):
+                await run_in_threadpool(start)
+            return JSONResponse({"ok": True})
+        return route
+
+    @guard
+    async def scribbles(request: Request):
+        data = await json_body(request, {"scribble", "clear"})
+        if _bool(data, "clear"):
+            await run_in_threadpool(session.clear_scribbles)
+        else:
+            await run_in_threadpool(session.add_scribble, _obj(data, "scribble"))
+        await run_in_threadpool(session.start_matte)
+        return JSONResponse({"scribbles": len(session.recipe["bokeh"]["scribbles"])})
+
+    @guard
+    async def refine(request: Request):
+        data = await json_body(request, {"method"})
+        method = data.get("method")
+        if method is not None and not isinstance(method, str):
+            raise ApiError(400, f"method must be a string or null, got {method!r}")
+        await run_in_threadpool(session.start_refine, None if method in (None, "none") else method)
+        return JSONResponse({"ok": True})
+
+    def _history(step):
+        @guard
+        async def route(request: Request):
+            await json_body(request, set())
+            moved = await run_in_threadpool(step)
+            return JSONResponse({"moved": moved})
+        return route
+
+    @guard
+    async def export(request: Request):
+        data = await json_body(request, {"effect"})
+        effect = data.get("effect", "fog")
+        if not isinstance(effect, str):
+            raise ApiError(400, f"effect must be a string, got {effect!r}")
+        await run_in_threadpool(session.start_export, effect)
+        return JSONResponse({"ok": True})
+
+    @guard
+    async def job(request: Request):
+        name = request.path_params["name"]
+        if name not in session.jobs:
+            raise ApiError(404, f"no job {name!r}; valid: {', '.join(session.jobs)}")
+        return JSONResponse(session.jobs[name].status())
+
+    async def http_error(request: Request, exc: HTTPException):
+        return _err(exc.status_code, exc.detail if isinstance(exc.detail, str) else "error")
+
+    async def server_error(request: Request, exc: Exception):
+        return _err(500, "internal server error")
+
+    routes = [
+        Route("/", index, methods=["GET"]),
+        Route("/static/{name}", static, methods=["GET"]),
+        Route("/api/state", state, methods=["GET"]),
+        Route("/api/fog", fog, methods=["POST"]),
+        Route("/api/preview/{kind}", preview, methods=["GET"]),
+        Route("/api/curve", curve, methods=["GET"]),
+        Route("/api/strokes", strokes, methods=["POST"]),
+        Route("/api/texture", texture, methods=["POST"]),
+        Route("/api/texture/clear", texture_clear, methods=["POST"]),
+        Route("/api/bokeh", _effect_route("bokeh", session.start_bokeh), methods=["POST"]),
+        Route("/api/scribbles", scribbles, methods=["POST"]),
+        Route("/api/star", _effect_route("star", session.start_star), methods=["POST"]),
+        Route("/api/refine", refine, methods=["POST"]),
+        Route("/api/undo", _history(session.undo), methods=["POST"]),
+        Route("/api/redo", _history(session.redo), methods=["POST"]),
+        Route("/api/export", export, methods=["POST"]),
+        Route("/api/jobs/{name}", job, methods=["GET"]),
+    ]
+    app = Starlette(routes=routes, exception_handlers={HTTPException: http_error, 500: server_error})
+    app.add_middleware(_Headers)
+    app.state.token = token
+    app.state.session = session
+    return app
+
+
+def serve(session: EditSession, *, host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
+          announce=print) -> None:
+    """Compute depth in the background and serve the editor until interrupted."""
+    import uvicorn
+
+    hosts = ("127.0.0.1", "localhost", "[::1]") if host in ("127.0.0.1", "localhost", "::1") else (host,)
+    app = create_app(session, token=token, allowed_hosts=hosts)
+    session.start_depth()
+    shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
+    announce(f"stereofx editor: http://{shown}:{port}/?token={app.state.token}", flush=True)
+    uvicorn.run(app, host=host, port=port, access_log=False, log_level="warning", timeout_graceful_shutdown=3)
