@@ -107,6 +107,13 @@ def refine(disparity, image=None, *, method: str, **options):
     ------
     StereofxError
         Unknown method (the message lists the valid names), unknown option, bad input.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> d = np.array([[2, np.nan, np.nan, 7]], np.float32)
+    >>> refine(d, None, method="scanline")
+    array([[2., 2., 2., 7.]], dtype=float32)
     """
     if not isinstance(method, str) or method not in REFINERS:
         raise StereofxError(f"unknown refine method {method!r}; choose from {', '.join(sorted(REFINERS))}")
