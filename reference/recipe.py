@@ -307,8 +307,8 @@ def density_curve(fog_section: dict, lengths, *, scale: float = 1.0) -> dict:
     tau = np.exp(-fog_section["density_per_m"] * g)
     arc = fog_section["arc"]
     t_hat = BezierArc.from_dict(arc)(tau) if arc is not None else tau
-    return {"distance": [float(v) for v in g * scale], "transmittance": [float(v) for v in t_hat],
-            "fog": [float(1 - v) for v in t_hat]}
+    return {"distance": [float(v) for v in g * scale], "tau": [float(v) for v in tau],
+            "transmittance": [float(v) for v in t_hat], "fog": [float(1 - v) for v in t_hat]}
 
 
 def scribble_image(shape, scribbles) -> np.ndarray:

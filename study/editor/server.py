@@ -307,6 +307,7 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
     routes = [
         Route("/", index, methods=["GET"]),
         Route("/static/{name}", static, methods=["GET"]),
+        Route("/favicon.ico", lambda request: Response(status_code=204), methods=["GET"]),
         Route("/api/state", state, methods=["GET"]),
         Route("/api/fog", fog, methods=["POST"]),
         Route("/api/preview/{kind}", preview, methods=["GET"]),

@@ -436,6 +436,7 @@
     $("split-pos").addEventListener("input", split);
     $("export").addEventListener("click", async () => {
       const effect = panel === "depth" ? "fog" : panel;
+      E.lastExport = null;
       try {
         await api("/api/export", { effect });
         const j = await watch("export", `export (${effect}, full resolution)`);

@@ -1,0 +1,308 @@
+"""The interactive editor (issue 12), end to end: the real ``stereofx edit`` process, its HTTP API,
+and one session in real headless Chromium (Debian's, driven by Playwright) that paints a
+depth-aware stroke, drags the arc, loads a texture, scribbles a matte, undoes/redoes and
+exports — and the exported recipe replayed by ``stereofx fog --recipe`` gives the same pixels.
+
+The scene: two fronto-parallel planes at different depths — an orange square (disparity 16)
+in front of a blue background (disparity 4) — with a known disparity (``--disparity``,
+``--refine none``) so the planes are exact.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from reference import io
+from reference.fog import BezierArc
+from study.testing import free_port
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run", "--disable-quic"]
+W, H = 180, 120
+SQ = (slice(30, 90), slice(40, 100))  # rows, columns of the near plane (the square)
+TOKEN = "editor-test-token-0123456789"
+
+
+def _scene(d: Path) -> None:
+    rng = np.random.default_rng(1)
+    left = np.empty((H, W, 3), np.float32)
+    left[...] = (0.12, 0.22, 0.55)
+    left += (rng.random((H, W, 1)) * 0.06).astype(np.float32)
+    left[SQ] = (0.75, 0.35, 0.08)
+    left[SQ] += (rng.random((60, 60, 1)) * 0.04).astype(np.float32)
+    left[10:14, 150:154] = 1.0  # a clipped highlight for the star panel
+    disp = np.full((H, W), 4.0, np.float32)
+    disp[SQ] = 16.0
+    io.write_image(d / "L.png", left)
+    io.write_image(d / "R.png", left)
+    io.write_disparity(d / "d.pfm", disp)
+    tex = np.tile(np.linspace(0.2, 1.0, W, dtype=np.float32), (H, 1))
+    io.write_mask(d / "texture.png", tex)
+
+
+class Editor:
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self.port = free_port()
+        self.base = f"http://127.0.0.1:{self.port}"
+        self.out = folder / "export"
+        env = {**os.environ, "STEREOFX_QUIET": "1"}
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "stereofx.cli", "edit", "L.png", "R.png", "--disparity", "d.pfm", "--refine", "none",
+             "--port", str(self.port), "--out", str(self.out), "--token", TOKEN],
+            cwd=folder, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        line = self.proc.stdout.readline()
+        assert f"http://127.0.0.1:{self.port}/?token={TOKEN}" in line, line
+        self.url = line.split()[-1]
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                httpx.get(self.base + "/api/state", timeout=2)
+                break
+            except httpx.TransportError:
+                assert time.monotonic() < deadline, "editor did not start"
+                time.sleep(0.1)
+
+    def client(self) -> httpx.Client:
+        return httpx.Client(base_url=self.base, headers={"x-stereofx-token": TOKEN}, timeout=30)
+
+    def wait_ready(self):
+        with self.client() as c:
+            for _ in range(600):
+                s = c.get("/api/state").json()
+                if s["ready"]:
+                    return s
+                time.sleep(0.1)
+        raise AssertionError("depth never became ready")
+
+    def close(self):
+        self.proc.terminate()
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+@pytest.fixture(scope="module")
+def editor(tmp_path_factory):
+    d = tmp_path_factory.mktemp("editor")
+    _scene(d)
+    e = Editor(d)
+    try:
+        e.wait_ready()
+        yield e
+    finally:
+        e.close()
+
+
+def test_api_rejects_foreign_and_malformed_requests(editor):
+    with httpx.Client(base_url=editor.base, timeout=10) as anon:
+        r = anon.get("/api/state")
+        assert r.status_code == 403 and "token" in r.json()["error"]
+        assert anon.get("/").status_code == 403
+        assert anon.get("/?token=wrong-token").status_code == 403
+        assert anon.post("/api/fog", json={"values": {}}, headers={"x-stereofx-token": "nope"}).status_code == 403
+        # DNS rebinding: a page on another name that resolves here
+        r = anon.get("/api/state", headers={"host": f"evil.example:{editor.port}", "x-stereofx-token": TOKEN})
+        assert r.status_code == 403
+        r = anon.get("/")
+        assert "default-src 'self'" in r.headers["content-security-policy"]
+        assert r.headers["x-frame-options"] == "DENY"
+    with editor.client() as c:
+        r = c.post("/api/fog", json={"values": {}}, headers={"origin": "http://evil.example"})
+        assert r.status_code == 403 and "cross-origin" in r.json()["error"]
+        r = c.post("/api/fog", content=b"{not json", headers={"content-type": "application/json"})
+        assert r.status_code == 400 and "JSON" in r.json()["error"]
+        r = c.post("/api/fog", json={"values": {}, "extra": 1})
+        assert r.status_code == 400 and "extra" in r.json()["error"]
+        r = c.post("/api/fog", json={"values": {"density_per_m": -1}})
+        assert r.status_code == 422 and "density_per_m" in r.json()["error"]
+        r = c.post("/api/fog", json={"values": {"strokes": []}})
+        assert r.status_code == 422 and "strokes" in r.json()["error"]
+        r = c.post("/api/fog", json={"values": {"arc": {"points": [[0.5, 0], [0.9, 0.2], [0.1, 0.8], [0.6, 1]]}}})
+        assert r.status_code == 422 and "not a function of tau" in r.json()["error"]
+        r = c.post("/api/strokes", json={"stroke": {"points": [[5000, 5000]], "radius_px": 3}})
+        assert r.status_code == 422 and "outside" in r.json()["error"]
+        r = c.post("/api/strokes", json={"stroke": {"points": [[5, 5]], "radius_px": 3, "colour": 1}})
+        assert r.status_code == 422 and "colour" in r.json()["error"]
+        r = c.post("/api/texture", content=b"not an image", headers={"content-type": "image/png"})
+        assert r.status_code == 422 and "PNG or JPEG" in r.json()["error"]
+        r = c.post("/api/texture", content=b"x", headers={"content-type": "text/plain"})
+        assert r.status_code == 415
+        r = c.post("/api/scribbles", json={"scribble": {"points": [[1, 1]], "radius_px": 2, "label": "maybe"}})
+        assert r.status_code == 422 and "label" in r.json()["error"]
+        r = c.post("/api/refine", json={"method": "magic"})
+        assert r.status_code == 422 and "segment-median" in r.json()["error"]
+        assert c.get("/api/preview/secret").status_code == 404
+        assert c.get("/api/jobs/nothing").status_code == 404
+        assert c.post("/api/export", json={"effect": "glow"}).status_code == 422
+        s = c.get("/api/state").json()
+        assert s["recipe"]["fog"]["strokes"] == [] and s["undo"] is False  # nothing malformed got in
+
+
+@pytest.mark.filterwarnings("ignore::ResourceWarning")
+def test_editor_session_in_chromium(editor, tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    chromium = shutil.which("chromium")
+    assert chromium, "Debian's chromium must be installed (scripts/setup.sh)"
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS, headless=True)
+        try:
+            page = browser.new_context(viewport={"width": 1200, "height": 1300}).new_page()
+            problems, outside = [], []
+            page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: problems.append(str(e)))
+            page.on("request", lambda r: outside.append(r.url) if not r.url.startswith((editor.base, "blob:")) else None)
+            page.goto(editor.url)
+            page.wait_for_function("() => window.__editor.ready === true", timeout=60000)
+            box = page.locator("#draw").bounding_box()
+            scale = box["width"] / W
+
+            def at(x, y):  # full-resolution pixel → page coordinates
+                return box["x"] + (x + 0.5) * scale, box["y"] + (y + 0.5) * scale
+
+            def drag(points, steps=8):
+                page.mouse.move(*at(*points[0]))
+                page.mouse.down()
+                for p in points[1:]:
+                    page.mouse.move(*at(*p), steps=steps)
+                page.mouse.up()
+
+            def idle():
+                page.wait_for_function("() => window.__editor.busy === 0")
+
+            # 1. fog: density, then a depth-aware stroke that starts on the square and slides onto the background
+            page.fill("#fog-density", "4")
+            page.dispatch_event("#fog-density", "change")
+            page.check("#tool-brush")
+            page.fill("#brush-radius", "10")
+            page.fill("#brush-feather", "0")
+            drag([(55, 60), (95, 60), (160, 60)])
+            page.wait_for_function("() => document.querySelector('#stroke-count').textContent.startsWith('1 ')")
+            idle()
+            # 2. the arc: drag both control points and the near end point
+            page.locator("#arc").scroll_into_view_if_needed()
+            arc = page.locator("#arc").bounding_box()
+
+            def drag_handle(i, tau, f):
+                h = page.locator(f"#arc circle[data-i='{i}']").bounding_box()
+                page.mouse.move(h["x"] + h["width"] / 2, h["y"] + h["height"] / 2)
+                page.mouse.down()
+                page.mouse.move(arc["x"] + 14 + tau * 192, arc["y"] + 14 + (1 - f) * 192, steps=6)
+                page.mouse.up()
+                idle()
+
+            drag_handle(1, 0.1, 0.05)
+            drag_handle(2, 0.3, 0.9)
+            drag_handle(3, 0.85, 1.0)
+            # 3. a texture, loaded from a file
+            page.set_input_files("#texture-file", str(editor.folder / "texture.png"))
+            page.wait_for_function("() => document.querySelector('#texture-name').textContent === 'texture.png'")
+            idle()
+            # undo/redo of the texture
+            page.click("#undo")
+            page.wait_for_function("() => document.querySelector('#texture-name').textContent === 'none'")
+            page.click("#redo")
+            page.wait_for_function("() => document.querySelector('#texture-name').textContent === 'texture.png'")
+            idle()
+            page.check("#split")
+            page.screenshot(path=str(tmp_path / "fog.png"))
+            page.click("#export")
+            page.wait_for_function("() => window.__editor.lastExport && window.__editor.lastExport.effect === 'fog'",
+                                   timeout=60000)
+            fog_files = dict(page.evaluate("() => window.__editor.lastExport.files"))
+            recipe_fog = json.loads((editor.out / "edit.json").read_text())
+            fog_png = io.read_image(editor.out / "fog.png", linear=False)
+            mask = io.read_mask(editor.out / "mask.png").astype(np.float64) / 65535
+            # 4. bokeh: scribble the subject and the background; the matte is shown as an overlay
+            page.click("#tabs button[data-panel='bokeh']")
+            page.evaluate("() => window.scrollTo(0, 0)")
+            box = page.locator("#draw").bounding_box()
+            page.check("#tool-fg")
+            drag([(50, 40), (90, 50), (60, 80), (88, 84)])
+            page.wait_for_function("() => document.querySelector('#scribble-count').textContent.startsWith('1 ')")
+            page.check("#tool-bg")
+            drag([(10, 10), (170, 10), (170, 110), (10, 110), (10, 20)])
+            page.wait_for_function("() => document.querySelector('#scribble-count').textContent.startsWith('2 ')")
+            idle()
+            page.wait_for_function("() => document.querySelector('#overlay').naturalWidth > 0")
+            page.check("#tool-focus")
+            page.mouse.click(*at(70, 60))
+            page.wait_for_function("() => document.querySelector('#focus-text').textContent.includes('(70, 60)')")
+            idle()
+            page.click("#export")
+            page.wait_for_function("() => window.__editor.lastExport && window.__editor.lastExport.effect === 'bokeh'",
+                                   timeout=90000)
+            assert page.evaluate("() => window.__editor.lastRenderMs") > 0
+            assert outside == [], outside
+            assert problems == [], problems
+        finally:
+            browser.close()
+
+    # the brush painted the plane it started on, and only that plane
+    near = np.zeros((H, W), bool)
+    near[SQ] = True
+    band = np.zeros((H, W), bool)
+    band[54:67, 58:93] = True  # well inside the stroke's footprint on the square
+    assert mask[band & near].min() > 0.95
+    assert mask[~near].max() < 0.01, "the brush leaked onto the far plane"
+    assert fog_files == {"mask": "mask.png", "result": "fog.png", "recipe": "edit.json"}
+    # the arc the page shows is the one exported; its density curve is f_alpha(exp(-rho g))
+    pts = recipe_fog["fog"]["arc"]["points"]
+    assert pts[1] == pytest.approx([0.1, 0.05], abs=0.02) and pts[2] == pytest.approx([0.3, 0.9], abs=0.02)
+    assert pts[3] == pytest.approx([0.85, 1.0], abs=0.02)
+    curve = recipe_fog["density_curve"]
+    tau = np.array(curve["tau"])
+    assert recipe_fog["fog"]["density_per_m"] == 4
+    ratio = -np.log(tau[1:]) / 4 / np.array(curve["distance"][1:])  # tau = exp(-rho g), g ∝ distance
+    assert tau[0] == 1 and np.allclose(ratio, ratio[0], rtol=1e-9)
+    expect = BezierArc.from_dict(recipe_fog["fog"]["arc"])(tau)
+    assert np.allclose(curve["transmittance"], expect, atol=1e-12)
+    assert np.allclose(curve["fog"], 1 - expect, atol=1e-12)
+    near_end = tau >= pts[3][0]
+    assert near_end.any() and np.all(np.array(curve["fog"])[near_end] == 0)  # no fog nearer than the end point
+    assert not np.allclose(expect, tau, atol=0.02)  # not the identity any more
+    assert recipe_fog["fog"]["texture"] == "texture.png"
+
+    # the matte: subject ≈ 1, background ≈ 0
+    matte = io.read_mask(editor.out / "matte.png").astype(np.float64) / 65535
+    inner = np.zeros((H, W), bool)
+    inner[33:87, 43:97] = True
+    outer = np.ones((H, W), bool)
+    outer[26:94, 36:104] = False
+    assert matte[inner].mean() > 0.97 and matte[inner].min() > 0.8
+    assert matte[outer].mean() < 0.03 and matte[outer].max() < 0.2
+    bok = json.loads((editor.out / "edit.json").read_text())
+    assert bok["effect"] == "bokeh" and bok["bokeh"]["focus_point"] == pytest.approx([70, 60], abs=0.01)
+
+    # export → replay through the CLI → identical pixels (fog recipe, with strokes, arc and texture)
+    (tmp_path / "replay").mkdir()
+    rec_path = tmp_path / "replay" / "edit.json"
+    rec_path.write_text(json.dumps(recipe_fog))
+    shutil.copy(editor.out / "texture.png", tmp_path / "replay" / "texture.png")
+    out = tmp_path / "replay.png"
+    r = subprocess.run([sys.executable, "-m", "stereofx.cli", "fog", "L.png", "R.png", "--recipe", str(rec_path),
+                        "-o", str(out)], cwd=editor.folder, capture_output=True, text=True,
+                       env={**os.environ, "STEREOFX_QUIET": "1"}, timeout=120)
+    assert r.returncode == 0, r.stderr
+    replay = io.read_image(out, linear=False)
+    assert replay.shape == fog_png.shape
+    assert np.array_equal(replay, fog_png)
+    # and the fog really used the mask and texture: the masked pixels are foggier than the rest
+    assert not np.array_equal(fog_png[near & (mask > 0.9)], io.read_image(editor.folder / "L.png", linear=False)[
+        near & (mask > 0.9)])
+    if os.environ.get("STEREOFX_SCREENSHOTS"):
+        shutil.copy(tmp_path / "fog.png", Path(os.environ["STEREOFX_SCREENSHOTS"]) / "editor_fog_test.png")
