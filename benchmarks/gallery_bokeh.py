@@ -148,6 +148,23 @@ def synth_part(folder: Path):
             save(f"{name}_{stem}_ours", r.image)
             if stem in sc.references:
                 save(f"{name}_{stem}_reference", io.read_exr(sc.references[stem]))
+            if stem.endswith("_0") and sc.scribbles is not None and r.coc_px.max() > 2:
+                # The full pipeline, as `stereofx bokeh im0 im1 --scribbles scribbles0.png` runs it:
+                # matching, matting-layered refinement, closed-form matte for the focus.
+                from reference.pipeline import depth_from_pair
+                from reference.refine.matting import closed_form_matte
+
+                scr = sc.scribbles if sc.scribbles.dtype == np.uint8 else (sc.scribbles // 257).astype(np.uint8)
+                est = depth_from_pair(sc.left, sc.right, camera=sc.camera, max_disparity=sc.max_disparity(),
+                                      refine="matting-layered", refine_options={"scribbles": scr})
+                matte = closed_form_matte(sc.left, scr)
+                rp = render_bokeh(sc.left, est.depth, f_number=p["f_number"], alpha=matte,
+                                  focal_length_mm=p.get("focal_length_mm", lens["focal_length_mm"]),
+                                  sensor_width_mm=p.get("sensor_width_mm", lens["sensor_width_mm"]),
+                                  camera=sc.camera, disparity=est.disparity, seed=0)
+                save(f"{name}_{stem}_pipeline", rp.image)
+                print(f"  {name}: pipeline (matched + matting-layered) focus {rp.focus_depth_m:.2f} m vs "
+                      f"reference {p['focus_depth_m']:.2f} m", flush=True)
         fin = depth[np.isfinite(depth)]
         zf = float(np.percentile(fin, 10))
         # f-number such that the largest CoC is 6 % of the width (a strong, clearly visible blur).
