@@ -347,7 +347,7 @@ def main(argv=None) -> int:
                f"largest CoC is {args.max_coc:g} px (mean CoC {float(np.nanmean(coc)):.1f} px); times include "
                "highlight restoration, hidden-background extension and kernel building unless noted.\n")
     out.append("| case | CPU time of best run (s) | wall, best (s) | wall, median (s) | first call (s) | "
-               "2-D scatter CPU / this CPU |")
+               "circle 2-D scatter CPU / this CPU |")
     out.append("| --- | ---: | ---: | ---: | ---: | ---: |")
     plain = peers[0][4]
     for name, best, med, first, cpu in rows + peers:
