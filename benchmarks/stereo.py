@@ -212,6 +212,7 @@ def main(argv=None) -> int:
         except ImportError as exc:
             print(f"Pandora peer unavailable ({exc}); install the 'evaluation' extra", file=sys.stderr)
     times: dict = {}
+    cpu: dict = {}
     quality: dict = {}
     invalid: dict = {}
     thin_q: dict = {}
@@ -222,10 +223,11 @@ def main(argv=None) -> int:
                 match(left[:64, :128], right[:64, :128], method=m, max_disparity=32)
             for r in range(rounds):
                 for m in methods:
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     d = match(left, right, method=m, max_disparity=MAX_DISPARITY)
-                    dt = time.perf_counter() - t0
+                    dt, dc = time.perf_counter() - t0, time.process_time() - c0
                     times[(pname, m)] = min(dt, times.get((pname, m), np.inf))
+                    cpu[(pname, m)] = min(dc, cpu.get((pname, m), np.inf))
                     if r == 0:
                         quality[(pname, m)] = bad2(d, gt)
                         invalid[(pname, m)] = 100.0 * float(np.isnan(d).mean())
@@ -235,10 +237,11 @@ def main(argv=None) -> int:
                 key = pname.split()[0] + pname.split()[1]
                 pandora.prepare(key, left, right)
                 for r in range(prounds):
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     d = pandora(key, MAX_DISPARITY)
-                    dt = time.perf_counter() - t0
+                    dt, dc = time.perf_counter() - t0, time.process_time() - c0
                     times[(pname, "pandora")] = min(dt, times.get((pname, "pandora"), np.inf))
+                    cpu[(pname, "pandora")] = min(dc, cpu.get((pname, "pandora"), np.inf))
                     if r == 0:
                         quality[(pname, "pandora")] = bad2(d, gt)
                         invalid[(pname, "pandora")] = 100.0 * float(np.isnan(d).mean())
@@ -248,7 +251,7 @@ def main(argv=None) -> int:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     all_methods = methods + (["pandora"] if pandora is not None else [])
-    text = report(pairs, all_methods, times, quality, invalid, thin_q, rounds, prounds, argv)
+    text = report(pairs, all_methods, times, cpu, quality, invalid, thin_q, rounds, prounds, argv)
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = out.with_suffix(".md.tmp")
@@ -263,7 +266,7 @@ NAMES = {"default": "ours: default (SGM 8 paths, census 5×5)", "sgm4": "ours: S
          "opencv-hh4": "OpenCV HH4", "pandora": "CNES Pandora census-SGM"}
 
 
-def report(pairs, methods, times, quality, invalid, thin_q, rounds, prounds, argv) -> str:
+def report(pairs, methods, times, cpu, quality, invalid, thin_q, rounds, prounds, argv) -> str:
     lines = ["# Stereo matching benchmark", "",
              f"- date: {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
              f"- machine: {machine_text()}",
@@ -272,6 +275,8 @@ def report(pairs, methods, times, quality, invalid, thin_q, rounds, prounds, arg
              f"rounds ({prounds} for Pandora); bad-2.0 over all pixels with ground truth after the same scanline "
              f"hole fill; 'invalid' = share of NaN before filling.",
              "- ratios: time ÷ OpenCV SGBM_3WAY's time and bad-2 ÷ Pandora's bad-2 on the same pair in this run.",
+             "- 'CPU (s)': processor time of the call summed over its threads (best round): less sensitive to "
+             "other jobs on a shared machine than the wall time.",
              "- 'thin bars': bad-2.0 on the pixels of the 3–5 px wide bars only (synthetic pairs), where a "
              "coarse-to-fine search (iSGM) is meant to help.",
              ""]
@@ -279,15 +284,18 @@ def report(pairs, methods, times, quality, invalid, thin_q, rounds, prounds, arg
         base_t = times.get((pname, "opencv-sgbm-3way"))
         base_q = quality.get((pname, "pandora"))
         has_thin = any(k[0] == pname for k in thin_q)
-        lines += [f"## {pname}", "", "| method | bad-2.0 (%) | invalid (%) | time (s) | time ÷ SGBM_3WAY | bad-2 ÷ Pandora |"
-                  + (" thin bars bad-2.0 (%) |" if has_thin else ""),
-                  "| --- | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if has_thin else "")]
+        base_c = cpu.get((pname, "opencv-sgbm-3way"))
+        lines += [f"## {pname}", "", "| method | bad-2.0 (%) | invalid (%) | time (s) | time ÷ SGBM_3WAY | CPU (s) | "
+                  "CPU ÷ SGBM_3WAY | bad-2 ÷ Pandora |" + (" thin bars bad-2.0 (%) |" if has_thin else ""),
+                  "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if has_thin else "")]
         for m in methods:
             if (pname, m) not in times:
                 continue
             t, q = times[(pname, m)], quality[(pname, m)]
             rq = f"{q / base_q:.2f}" if base_q else "–"
-            row = f"| {NAMES.get(m, m)} | {q:.2f} | {invalid[(pname, m)]:.1f} | {t:.3f} | {t / base_t:.1f}× | {rq} |"
+            c = cpu[(pname, m)]
+            row = (f"| {NAMES.get(m, m)} | {q:.2f} | {invalid[(pname, m)]:.1f} | {t:.3f} | {t / base_t:.1f}× | "
+                   f"{c:.3f} | {c / base_c:.1f}× | {rq} |")
             if has_thin:
                 row += f" {thin_q[(pname, m)]:.1f} |"
             lines.append(row)
@@ -296,6 +304,7 @@ def report(pairs, methods, times, quality, invalid, thin_q, rounds, prounds, arg
     lines += ["## Goal: Pandora's quality at ≤ 3× SGBM_3WAY's time", ""]
     for pname in pairs:
         t = times[(pname, "default")] / times[(pname, "opencv-sgbm-3way")]
+        tc = cpu[(pname, "default")] / cpu[(pname, "opencv-sgbm-3way")]
         q = quality[(pname, "default")]
         qp = quality.get((pname, "pandora"))
         qs = quality[(pname, "opencv-sgbm-3way")]
@@ -305,7 +314,7 @@ def report(pairs, methods, times, quality, invalid, thin_q, rounds, prounds, arg
         else:
             qual = "met" if q <= qp * 1.05 else "not met"
             qual += f" (ours {q:.2f} % vs Pandora {qp:.2f} %)"
-        lines.append(f"- {pname}: time {t:.1f}× SGBM_3WAY — {speed}; quality {qual}; "
+        lines.append(f"- {pname}: time {t:.1f}× SGBM_3WAY (CPU {tc:.1f}×) — {speed}; quality {qual}; "
                      f"vs SGBM_3WAY {q:.2f} % vs {qs:.2f} %.")
     lines.append("")
     return "\n".join(lines)

@@ -170,15 +170,29 @@ def _ctpop(typingctx, v):
 
 
 @njit(cache=True, parallel=True)
-def _hamming_volume(cl, cr, dmax, out):
+def _hamming_volume(cl, cr, dmax, out, fill):
     m, n, nw = cl.shape
     for y in prange(m):
-        for x in range(n):
-            for d in range(min(dmax, x) + 1):
-                s = np.uint64(0)
-                for w in range(nw):
-                    s += _ctpop(cl[y, x, w] ^ cr[y, x - d, w])
-                out[y, x, d] = s
+        if nw == 1:  # one word per pixel (windows up to 64 pixels): contiguous row copies
+            a = cl[y, :, 0].copy()
+            b = cr[y, :, 0].copy()
+            for x in range(n):
+                lim = min(dmax, x)
+                av = a[x]
+                for d in range(lim + 1):
+                    out[y, x, d] = _ctpop(av ^ b[x - d])
+                for d in range(lim + 1, dmax + 1):
+                    out[y, x, d] = fill
+        else:
+            for x in range(n):
+                lim = min(dmax, x)
+                for d in range(lim + 1):
+                    s = np.uint64(0)
+                    for w in range(nw):
+                        s += _ctpop(cl[y, x, w] ^ cr[y, x - d, w])
+                    out[y, x, d] = s
+                for d in range(lim + 1, dmax + 1):
+                    out[y, x, d] = fill
     return out
 
 
@@ -196,12 +210,14 @@ def census_transform(gray, *, radius=(2, 2)) -> np.ndarray:
     (M, N, W) uint64
         ``W = ceil((2ry+1)(2rx+1) / 64)`` words; window pixels in row-major order.
     """
+    import cv2
+
     ry, rx = window_radius(radius, "census")
-    g = np.asarray(gray, dtype=np.float32)
-    gp = _pad(g, ry, rx)
-    mean = _box(gp, ry, rx) / float((2 * ry + 1) * (2 * rx + 1))
-    # Compare in float32 (images are float32): the mean rounded to float32 decides ties the same way.
-    gp, mean = gp.astype(np.float32), mean.astype(np.float32)
+    g = np.ascontiguousarray(gray, dtype=np.float32)
+    # Window means in float64 (exact enough that ties with a pixel value are decided as the
+    # formula says), compared in float32 like the pixels.
+    gp = cv2.copyMakeBorder(g, ry, ry, rx, rx, cv2.BORDER_REPLICATE)
+    mean = (_box(gp.astype(np.float64), ry, rx) / float((2 * ry + 1) * (2 * rx + 1))).astype(np.float32)
     nwords = ((2 * ry + 1) * (2 * rx + 1) + 63) // 64
     return _census_bits(gp, mean, ry, rx, nwords)
 
@@ -235,18 +251,21 @@ def census(left, right, *, max_disparity, radius=None) -> np.ndarray:
     gl, gr, dmax = _check_pair(left, right, max_disparity)
     r = window_radius(radius, "census")
     cl, cr = census_transform(gl, radius=r), census_transform(gr, radius=r)
-    out = np.full((gl.shape[0], gl.shape[1], dmax + 1), np.nan, np.float32)
-    return _hamming_volume(cl, cr, dmax, out)
+    out = np.empty((gl.shape[0], gl.shape[1], dmax + 1), np.float32)
+    return _hamming_volume(cl, cr, dmax, out, np.float32(np.nan))
 
 
-def census_u16(left, right, *, max_disparity, radius=None) -> np.ndarray:
-    """Census costs as a uint16 ``(M, N, D)`` volume for the compiled SGM; where ``x − d < 0``
-    the cost is the window size (the largest possible), not NaN."""
+def census_int(left, right, *, max_disparity, radius=None) -> np.ndarray:
+    """Census costs as an integer ``(M, N, D)`` volume for the compiled SGM (uint8 for windows
+    up to 255 pixels, else uint16); where ``x − d < 0`` the cost is the window size (the
+    largest possible), not NaN."""
     gl, gr, dmax = _check_pair(left, right, max_disparity)
     ry, rx = window_radius(radius, "census")
     cl, cr = census_transform(gl, radius=(ry, rx)), census_transform(gr, radius=(ry, rx))
-    out = np.full((gl.shape[0], gl.shape[1], dmax + 1), (2 * ry + 1) * (2 * rx + 1), np.uint16)
-    return _hamming_volume(cl, cr, dmax, out)
+    npx = (2 * ry + 1) * (2 * rx + 1)
+    dtype = np.uint8 if npx <= 255 else np.uint16
+    out = np.empty((gl.shape[0], gl.shape[1], dmax + 1), dtype)
+    return _hamming_volume(cl, cr, dmax, out, dtype(npx))
 
 
 #: name → cost-volume function ``f(left, right, *, max_disparity, radius=None) -> (M, N, D)``.

@@ -427,17 +427,17 @@ def sgm(left, right, *, cost: str = "census", max_disparity: int = 64, radius=No
 def quantized_cost(gl, gr, *, cost: str, max_disparity: int, radius=None):
     """Integer cost volume for the compiled aggregation and the default penalties in its units.
 
-    Returns ``(q, scale, c1, p2)``: ``q`` uint16 ``(M, N, D)``, ``scale`` the factor from
+    Returns ``(q, scale, c1, p2)``: ``q`` uint8/uint16 ``(M, N, D)``, ``scale`` the factor from
     the cost's units to ``q``'s, and ``(c1, p2)`` in the cost's units.
     """
-    from .costs import COSTS, census_u16, window_radius
+    from .costs import COSTS, census_int, window_radius
 
     if cost not in COSTS:
         raise StereofxError(f"unknown cost {cost!r}; choose from {', '.join(sorted(COSTS))}")
     r = window_radius(radius, cost)
     dc1, dp2 = default_penalties(cost, r)
     if cost == "census":
-        return census_u16(gl, gr, max_disparity=max_disparity, radius=r), 1.0, dc1, dp2
+        return census_int(gl, gr, max_disparity=max_disparity, radius=r), 1.0, dc1, dp2
     vol = COSTS[cost](gl, gr, max_disparity=max_disparity, radius=r)
     if not np.isfinite(dc1):
         med = float(np.nanmedian(vol[::4, ::4])) or 1.0
