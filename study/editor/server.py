@@ -198,7 +198,7 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
                 rgba = np.zeros((h, w, 4), np.uint8)
                 if m is not None:
                     rgba[..., 0], rgba[..., 1], rgba[..., 2] = 255, 120, 0
-                    rgba[..., 3] = np.round(np.clip(m, 0, 1) * 170).astype(np.uint8)
+                    rgba[..., 3] = np.round(np.clip(m, 0, 1) * 110).astype(np.uint8)
                 return encode_png(rgba)
             return Response(await run_in_threadpool(mask_png), media_type="image/png")
         if kind == "matte":

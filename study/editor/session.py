@@ -515,7 +515,7 @@ class EditSession:
             rgba[..., 0] = 40
             rgba[..., 1] = 200
             rgba[..., 2] = 255
-            rgba[..., 3] = np.round((1 - a) * 150).astype(np.uint8)
+            rgba[..., 3] = np.round((1 - a) * 120).astype(np.uint8)
         s = scribble_image((h, w), scr)
         rgba[s == 255] = (60, 255, 60, 230)
         rgba[s == 0] = (255, 60, 60, 230)

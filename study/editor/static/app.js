@@ -10,6 +10,7 @@
   let scale = 1, PW = 1, PH = 1;
   const IDENTITY = [[0, 0], [1 / 3, 1 / 3], [2 / 3, 2 / 3], [1, 1]];
   let arcPts = IDENTITY.map((p) => p.slice());
+  let arcDrag = null;     // index of the arc handle being dragged
 
   // ---------------------------------------------------------------- helpers
   function status(text, isError) {
@@ -96,6 +97,7 @@
   const fogDone = () => new Promise((r) => fogWaiters.push(r));
   async function pumpFog() {
     fogInflight = true;
+    E.busy++;
     try {
       while (fogPending) {
         const req = fogPending;
@@ -109,6 +111,7 @@
         } catch (e) { status(e.message, true); await refreshState(); }
       }
     } finally {
+      E.busy--;
       fogInflight = false;
       const w = fogWaiters; fogWaiters = [];
       w.forEach((f) => f());
@@ -118,9 +121,10 @@
 
   async function showOverlay() {
     const ov = $("overlay");
+    ov.hidden = false;
     if (panel === "fog" && $("show-mask").checked) await loadInto(ov, "/api/preview/mask?v=" + E.version);
     else if (panel === "bokeh" && $("show-matte").checked) await loadInto(ov, "/api/preview/matte?v=" + E.version);
-    else ov.removeAttribute("src");
+    else { ov.removeAttribute("src"); ov.hidden = true; }
   }
 
   async function refreshView() {
@@ -159,7 +163,7 @@
       $("hf-pitch").value = f.height_fog.pitch_deg ?? 0;
     }
     $("arc-enable").checked = !!f.arc;
-    arcPts = (f.arc ? f.arc.points : IDENTITY).map((p) => p.slice());
+    if (arcDrag === null) arcPts = (f.arc ? f.arc.points : IDENTITY).map((p) => p.slice());
     $("stroke-count").textContent = `${f.strokes.length} stroke(s)`;
     $("texture-name").textContent = f.texture || "none";
     $("bokeh-f").value = b.f_number;
@@ -231,27 +235,26 @@
   }
   function setupArc() {
     const svg = $("arc");
-    let drag = null;
     svg.addEventListener("pointerdown", (e) => {
       const c = e.target.closest("circle.handle");
       if (!c) return;
-      drag = +c.dataset.i;
+      arcDrag = +c.dataset.i;
       svg.setPointerCapture(e.pointerId);
       if (!$("arc-enable").checked) $("arc-enable").checked = true;
     });
     svg.addEventListener("pointermove", (e) => {
-      if (drag === null) return;
+      if (arcDrag === null) return;
       const r = svg.getBoundingClientRect();
       const x = ((e.clientX - r.left) * 220 / r.width - AP) / AS, y = 1 - ((e.clientY - r.top) * 220 / r.height - AP) / AS;
-      clampArc(drag, x, y);
+      clampArc(arcDrag, x, y);
       drawArc();
       fog({ arc: arcValue() }, false);
     });
     const end = async () => {
-      if (drag === null) return;
-      drag = null;
-      await fog({ arc: arcValue() }, true);
-      await drawCurve();
+      if (arcDrag === null) return;
+      arcDrag = null;
+      E.busy++;
+      try { await fog({ arc: arcValue() }, true); await drawCurve(); } finally { E.busy--; }
     };
     svg.addEventListener("pointerup", end);
     svg.addEventListener("pointercancel", end);
@@ -286,9 +289,12 @@
       if (t === "none" || !E.ready) return;
       if (t === "focus") {
         const p = toFull(pos(e));
-        await api("/api/bokeh", { values: { focus_point: p.map((v) => +v.toFixed(2)) }, commit: true, render: true });
-        await refreshState(); fillControls();
-        await watch("bokeh", "bokeh preview"); await refreshState(); await refreshView();
+        E.busy++;
+        try {
+          await api("/api/bokeh", { values: { focus_point: p.map((v) => +v.toFixed(2)) }, commit: true, render: true });
+          await refreshState(); fillControls();
+          await watch("bokeh", "bokeh preview"); await refreshState(); await refreshView();
+        } catch (err) { status(err.message, true); } finally { E.busy--; }
         return;
       }
       pts = [pos(e)];
@@ -311,6 +317,7 @@
       if (!pts) return;
       const t = tool(), full = pts.map((p) => toFull(p).map((v) => +v.toFixed(2)));
       pts = null;
+      E.busy++;
       try {
         if (t === "brush" || t === "eraser") {
           await api("/api/strokes", { stroke: { points: full, radius_px: +(radius / scale).toFixed(3),
@@ -326,7 +333,7 @@
           await refreshState();
           await showOverlay();
         }
-      } catch (e) { status(e.message, true); }
+      } catch (e) { status(e.message, true); } finally { E.busy--; }
       ctx.clearRect(0, 0, cv.width, cv.height);
     };
     cv.addEventListener("pointerup", up);
@@ -446,6 +453,12 @@
     });
     // tabs
     document.querySelectorAll("#tabs button").forEach((b) => b.addEventListener("click", async () => {
+      E.busy++;
+      try { await switchPanel(b); } catch (e) { status(e.message, true); } finally { E.busy--; }
+    }));
+  }
+  async function switchPanel(b) {
+    {
       panel = b.dataset.panel;
       document.querySelectorAll("#tabs button").forEach((x) => x.classList.toggle("active", x === b));
       document.querySelectorAll(".panel").forEach((p) => { p.hidden = p.id !== "panel-" + panel; });
@@ -454,7 +467,7 @@
       if (panel === "star" && S.jobs.star.state === "idle") {
         await api("/api/star", { commit: false, render: true }); await watch("star", "stars"); await refreshState(); await refreshView();
       }
-    }));
+    }
   }
 
   // ---------------------------------------------------------------- start
