@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import os
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -332,7 +333,8 @@ def generate(out, *, families=("planes", "landscape", "portrait", "night_street"
             client = Client(cluster)
         with client:
             futures = [client.submit(_task, f, fam, s, int(width), int(height), int(spp), bool(noise_floor),
-                                     key=f"synth-{Path(f).name}-{width}x{height}-{spp}", pure=False)
+                                     key=f"synth-{Path(f).name}-{width}x{height}-{spp}-{uuid.uuid4().hex[:8]}",
+                                     pure=False)
                        for f, fam, s in todo]
             with progress(len(futures), "synth") as bar:
                 for fut in as_completed(futures):
