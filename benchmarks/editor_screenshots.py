@@ -135,7 +135,7 @@ def main() -> int:
             page.check("#tool-bg")
             drag([(20, 40), (300, 30), (720, 40), (730, 200)])
             _wait_status(page, "matting: done")
-            page.fill("#bokeh-f", "1.4")
+            page.fill("#bokeh-f", "1.0")
             page.dispatch_event("#bokeh-f", "change")
             _wait_status(page, "bokeh preview: done")
             page.screenshot(path=str(a.out / "bokeh.png"))
