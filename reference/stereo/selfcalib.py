@@ -110,7 +110,7 @@ def feature_pairs(left, right, *, n_features: int | None = None, ratio: float = 
     gl, gr = _gray_u8(left), _gray_u8(right)
     m, n = gl.shape
     if n_features is None:
-        n_features = int(np.clip(m * n / 10, 2000, 30000))
+        n_features = int(np.clip(m * n / 10, 2000, 12000))
     orb = cv2.ORB_create(nfeatures=int(n_features), fastThreshold=7)
     kl, dl = orb.detectAndCompute(gl, None)
     kr, dr = orb.detectAndCompute(gr, None)
@@ -271,7 +271,7 @@ def self_calibrate(left, right, *, max_disparity: int | None = None, matcher: st
     ransac_px : float
         RANSAC inlier distance to the epipolar line, pixels.
     n_features : int, optional
-        ORB features per image (default ``M·N/10`` within 2000…30000).
+        ORB features per image (default ``M·N/10`` within 2000…12000; brute-force matching is quadratic in it).
     rectification : {"hartley", "quasi-euclidean"}
         How the rectifying homographies are found from the RANSAC inliers:
         :func:`hartley_rectification` from ``F`` (default, as in the thesis) or
