@@ -32,7 +32,8 @@ from numba import njit, prange
 from ..errors import StereofxError
 from .subpixel import fit_offset
 
-__all__ = ["aggregate", "DIRECTIONS", "winner_take_all", "right_disparity"]
+__all__ = ["sgm", "aggregate", "finish", "quantize_costs", "quantized_cost", "default_penalties", "DIRECTIONS",
+           "winner_take_all", "right_disparity"]
 
 #: (dy, dx) scanline directions: the first 4 for ``paths=4``, all 8 for ``paths=8``.
 DIRECTIONS = np.array([(0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)], np.int64)
