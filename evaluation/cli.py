@@ -34,6 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     what.add_argument("--perf", action="store_true",
                       help="also time every stage next to its peers (OpenCV SGBM, ximgproc filters, a 2-D scatter "
                            "bokeh, the thesis' times) and write perf.md")
+    what.add_argument("--realism", action="store_true",
+                      help="before/after table of every effect's models against physical references "
+                           "(evaluation.realism; with --count N --size WxH --spp S)")
+    what.add_argument("--count", type=int, default=4, help="--realism: held-out synthetic scenes (default 4)")
+    what.add_argument("--size", default="320x240", help="--realism: scene size WxH (default 320x240)")
+    what.add_argument("--spp", type=int, default=64, help="--realism: samples per pixel (default 64)")
     how = parser.add_argument_group("where and how")
     how.add_argument("--out", metavar="DIR", help="output folder (default: out/quick with --quick, out/bench otherwise)")
     how.add_argument("--scheduler", metavar="ADDRESS", help="use this Dask scheduler instead of a local cluster")
@@ -121,6 +127,10 @@ def _synth_families() -> list[str]:
 def run(args) -> int:
     from .benchmark import run_benchmark
 
+    if args.realism:
+        from .realism import run_cli
+
+        return run_cli(args)
     if args.quick and args.data:
         raise StereofxError("give either --quick or --data DIR, not both")
     if not args.quick and not args.data and not args.perf:
