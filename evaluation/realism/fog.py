@@ -1,0 +1,161 @@
+"""Fog realism study: the thesis model (best fit) beside the physically grounded model.
+
+For every fog reference of a scene (``gt/fog_k.exr``: Mitsuba ``volpath`` through the
+fog medium), both models run on the **exact** input — the exposed HDR left image and the
+ground-truth depth — and are scored by PSNR on the 8-bit sRGB output:
+
+* ``thesis`` — :func:`reference.fog.fog` ((4.6)–(4.8), exact ray distances, height fog
+  when the reference has one), with ρ, ω, σ and the air colour **fitted to the reference
+  itself** (least squares on the display values): the best the thesis model can do, an
+  upper bound that favours it;
+* ``thesis (recorded)`` — the same with the reference's own density and the
+  least-squares airlight synth records (its Koschmieder twin);
+* ``physical`` — :func:`reference.fog.physical.physical_fog` with the fog's recorded
+  physical parameters (visibility from σt, albedo, layer top, falloff, camera height)
+  and the scene's true sun and sky (from the scene description, as a photographer would
+  set them) — **nothing fitted on these scenes**;
+* ``physical (auto light)`` — the same with sun direction, sun irradiance and sky radiance
+  estimated from the image ("auto").
+
+Parts: ``overall`` and ``surfaces`` (pixels with finite depth).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import Row, corrected_psnr, psnr_8bit, register
+
+FAMILIES = ("landscape", "portrait", "night_street", "planes")
+
+
+def _light_from_desc(desc: dict, exposure: float) -> dict:
+    """True sun (elevation, azimuth from the view direction, + right) and sky radiance, exposed units."""
+    rig = desc["rig"]
+    fwd = np.asarray(rig.get("forward", (0.0, 1.0, 0.0)), np.float64)
+    fwd = fwd / np.linalg.norm(fwd)
+    up = np.array([0.0, 0.0, 1.0])
+    right = np.cross(fwd, up)
+    out = {"sky_radiance": exposure * np.asarray(desc.get("environment", (0, 0, 0)), np.float64)}
+    sun = desc.get("sun")
+    if sun:
+        s = -np.asarray(sun["direction"], np.float64)
+        s /= np.linalg.norm(s)
+        el = math.degrees(math.asin(max(-1.0, min(1.0, s[2]))))
+        fh = fwd - up * fwd[2]
+        fh /= np.linalg.norm(fh)
+        az = math.degrees(math.atan2(s @ right, s @ fh))
+        out["sun"] = (el, az)
+        out["sun_irradiance"] = exposure * np.asarray(sun["irradiance"], np.float64)
+    else:
+        out["sun"] = (45.0, 0.0)
+        out["sun_irradiance"] = np.zeros(3)
+    out["pitch_deg"] = math.degrees(math.asin(max(-1.0, min(1.0, fwd[2]))))
+    return out
+
+
+def physical_params(params: dict, desc: dict, exposure: float) -> dict:
+    """Keywords of :func:`physical_fog` for a synth fog reference (recorded params + true light)."""
+    base = float(params.get("fog_base_height_m", 0.0))
+    box = params.get("medium_box_m") or [[0, 0, -40.0], [0, 0, 60.0]]
+    light = _light_from_desc(desc, exposure)
+    return {"density_per_m": float(params["density_per_m"]), "albedo": float(params.get("albedo", 0.9)),
+            "layer_top_m": float(box[1][2]) - base, "height_falloff_per_m": float(params.get("height_falloff_per_m", 0)),
+            "camera_height_m": float(params["camera_height_m"]) - base, "pitch_deg": light["pitch_deg"],
+            "sun": light["sun"], "sun_irradiance": light["sun_irradiance"], "sky_radiance": light["sky_radiance"]}
+
+
+def _thesis_kwargs(params: dict, scene) -> dict:
+    from ..effects import translate_params
+
+    kw, _ = translate_params("fog", params, scene)
+    kw.pop("air", None)
+    kw.pop("omega", None)
+    kw.pop("density_per_m", None)
+    kw.pop("distance", None)
+    return kw
+
+
+def fit_thesis(clear, depth, camera, reference, *, params: dict, scene, max_iter: int = 300) -> tuple:
+    """Best-fit thesis fog: ρ, ω, σ (px) and air colour minimising the display-space MSE to ``reference``.
+
+    Returns ``(image, fitted)``. Nelder–Mead on log ρ, log ω, log σ and the air colour,
+    started from the recorded density and airlight; pixels subsampled for speed.
+    """
+    from scipy.optimize import minimize
+
+    from reference.color import linear_to_srgb
+    from reference.fog import FogRenderer
+
+    kw = _thesis_kwargs(params, scene)
+    r = FogRenderer(clear, depth, camera=camera, distance="ray")
+    target = linear_to_srgb(np.clip(reference, 0, 1))
+    rho0 = float(params["density_per_m"])
+    air0 = np.asarray(params.get("air", (0.8, 0.8, 0.8)), np.float64)
+
+    def render(x):
+        rho, om, sg = math.exp(x[0]), math.exp(x[1]), math.exp(x[2])
+        air = np.maximum(x[3:6], 0.0)
+        return r.render(density_per_m=rho, air=tuple(air), omega=om, sigma_px=min(max(sg, 0.5), 200.0), **kw)
+
+    def loss(x):
+        out = linear_to_srgb(np.clip(render(x), 0, 1))
+        return float(np.mean((out - target) ** 2))
+
+    x0 = np.array([math.log(rho0), math.log(0.05), math.log(max(2.0, 0.02 * max(clear.shape))), *air0])
+    res = minimize(loss, x0, method="Nelder-Mead", options={"maxiter": max_iter, "xatol": 1e-3, "fatol": 1e-7})
+    x = res.x if res.fun <= loss(x0) else x0
+    fitted = {"density_per_m": math.exp(x[0]), "omega": math.exp(x[1]), "sigma_px": math.exp(x[2]),
+              "air": [float(v) for v in np.maximum(x[3:6], 0)]}
+    return render(x), fitted
+
+
+@register("fog", families=FAMILIES, order=10)
+def fog_study(scene, ctx) -> list:
+    """Thesis fog (best fit) vs physical fog against every fog reference of the scene."""
+    from reference.fog import fog
+    from reference.fog.physical import physical_fog
+
+    refs = ctx.references("fog")
+    if not refs:
+        return []
+    clear = ctx.clear_hdr()
+    depth = ctx.gt_depth()
+    desc = ctx.desc()
+    surf = np.isfinite(depth)
+    rows = []
+    for ref in refs:
+        R = ctx.reference(ref["id"])
+        floor = ref.get("noise_floor_db")
+        floor = float(floor) if floor is not None else float("nan")
+        params = ref["params"]
+        images = {}
+        fit_img, fitted = fit_thesis(clear, depth, scene.camera, R, params=params, scene=scene)
+        images["thesis (best fit)"] = (fit_img, "fitted to this reference: " + ", ".join(
+            f"{k}={v:.3g}" if not isinstance(v, list) else f"{k}=({', '.join(f'{c:.3g}' for c in v)})"
+            for k, v in fitted.items()), False)
+        kw = _thesis_kwargs(params, scene)
+        images["thesis (recorded)"] = (fog(clear, depth, camera=scene.camera, density_per_m=params["density_per_m"],
+                                           air=tuple(params["air"]), omega=0.0, distance="ray", **kw),
+                                       "recorded density and least-squares airlight, ω = 0", False)
+        pk = physical_params(params, desc, ctx.exposure)
+        images["physical"] = (physical_fog(clear, depth, camera=scene.camera, **pk),
+                              "recorded fog params, true sun and sky; nothing fitted", True)
+        auto = {k: v for k, v in pk.items() if k not in ("sun", "sun_irradiance", "sky_radiance")}
+        try:
+            images["physical (auto light)"] = (physical_fog(clear, depth, camera=scene.camera, **auto),
+                                               "sun direction, sun and sky light estimated from the image", False)
+        except Exception as exc:  # e.g. no sky pixels to estimate the sky from
+            rows.append(Row("fog", ctx.family, scene.name, ref["id"], "physical (auto light)", status="error",
+                            note=str(exc)).as_dict())
+        for model, (img, note, default) in images.items():
+            for part, mask in (("overall", None), ("surfaces", surf)):
+                if mask is not None and not mask.any():
+                    continue
+                rows.append(Row("fog", ctx.family, scene.name, ref["id"], model, part=part, split="model",
+                                psnr_db=psnr_8bit(R, img, mask), noise_floor_db=floor,
+                                psnr_vs_clean_db=corrected_psnr(R, img, floor, mask), default=default,
+                                note=note).as_dict())
+    return rows
