@@ -49,6 +49,11 @@ def _start(folder: Path, port: int):
     return proc, line.split()[-1]
 
 
+def _clear_status(page):
+    """Forget the last status line, so that waiting for "… done" waits for the next job."""
+    page.evaluate("() => { document.querySelector('#status').textContent = ''; }")
+
+
 def _wait_status(page, text, timeout=180000):
     page.wait_for_function(f"() => document.querySelector('#status').textContent.includes({text!r})", timeout=timeout)
     page.wait_for_function("() => window.__editor.busy === 0", timeout=timeout)
@@ -133,8 +138,10 @@ def main() -> int:
             page.check("#tool-fg")
             drag([(200, 330), (330, 250), (470, 230), (560, 330)])
             page.check("#tool-bg")
+            _clear_status(page)
             drag([(20, 40), (300, 30), (720, 40), (730, 200)])
             _wait_status(page, "matting: done")
+            _clear_status(page)
             page.fill("#bokeh-f", "1.0")
             page.dispatch_event("#bokeh-f", "change")
             _wait_status(page, "bokeh preview: done")
@@ -147,11 +154,13 @@ def main() -> int:
             page2.wait_for_function("() => window.__editor.ready === true", timeout=180000)
             page2.click("#tabs button[data-panel='star']")
             _wait_status(page2, "stars: done")
+            _clear_status(page2)
             page2.fill("#star-strength", "3")
             page2.dispatch_event("#star-strength", "change")
             _wait_status(page2, "stars: done")
             first = page2.locator(".hl-toggle").first
             if first.count():
+                _clear_status(page2)
                 first.uncheck()
                 _wait_status(page2, "stars: done")
             page2.screenshot(path=str(a.out / "star.png"))

@@ -113,9 +113,11 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
     """The editor app for ``session``; ``app.state.token`` is the session token."""
     token = token or secrets.token_urlsafe(24)
     index_html = (STATIC / "index.html").read_bytes()
-    hosts = {h.lower() for h in allowed_hosts}
+    hosts = None if allowed_hosts is None else {h.lower() for h in allowed_hosts}
 
     def _host_ok(request: Request) -> bool:
+        if hosts is None:  # listening on every interface: the user chose to be reachable by any name
+            return True
         host = request.headers.get("host", "")
         name = host.rsplit(":", 1)[0] if not host.startswith("[") else host.split("]")[0] + "]"
         return name.lower() in hosts
@@ -336,7 +338,13 @@ def serve(session: EditSession, *, host: str = "127.0.0.1", port: int = 8765, to
     """Compute depth in the background and serve the editor until interrupted."""
     import uvicorn
 
-    hosts = ("127.0.0.1", "localhost", "[::1]") if host in ("127.0.0.1", "localhost", "::1") else (host,)
+    if host in ("127.0.0.1", "localhost", "::1"):
+        hosts = ("127.0.0.1", "localhost", "[::1]")
+    elif host in ("0.0.0.0", "::", ""):
+        hosts = None
+        announce("note: listening on every interface; anyone who can reach this machine and has the token can edit")
+    else:
+        hosts = (host if ":" not in host else f"[{host}]",)
     app = create_app(session, token=token, allowed_hosts=hosts)
     session.start_depth()
     shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
