@@ -320,7 +320,366 @@ print("model-analytic PSNR (formula check):", syn_table["model-analytic PSNR"].r
 ]
 
 # ======================================================================================
-NOTEBOOKS = {"fog": FOG}
+BOKEH = [
+    md(r'''
+# Depth-aware bokeh — thesis chapter 5
+
+Reproduces the bokeh experiments of the thesis with the public API:
+
+* **depth vs no depth** (Fig. 5.12): our depth-aware lens blur against the depth-free
+  baseline (the matted object pasted over one uniform blur);
+* **refinement** (Figs. 5.13–5.15): bokeh from a matched depth refined by each strategy,
+  scored against bokeh from the ground-truth depth, and the thesis' `matting-layered`
+  strategy on a synthetic scene with scribbles;
+* **highlights** (Fig. 5.16), **apertures** (Fig. 5.17), **swirly bokeh** (Fig. 5.18);
+* **the circle-of-confusion formula (5.20) checked against thin-lens renders**: the blur
+  diameter fitted to a Mitsuba thin-lens reference on each plane of a synthetic scene,
+  against `coc_diameter_px`.
+
+Inputs: Motorcycle (Middlebury, real, with ground-truth disparity) and a synthetic
+`planes` scene rendered here (three textured planes at 2, 4 and 8 m, focus on the nearest).
+Small inputs (`STEREOFX_NOTEBOOK_SMALL=1`, the test suite): Motorcycle at ¼ size, the
+synthetic scene at 160×120 and 16 spp. Full size: Motorcycle 741×500, the scene at 320×240
+and 64 spp — a few minutes on 2 cores.
+'''),
+    code(SETUP),
+    md(r'''
+## 1. Depth vs no depth (Fig. 5.12)
+
+Motorcycle with its ground-truth disparity (holes filled by the `scanline` refinement), its
+calibrated field of view on a 36 mm sensor, f/1.0, focus on the engine. The depth-free
+baseline needs the main object: here the ground-truth depth nearer than 1.25× the focus
+distance.
+'''),
+    code(r'''
+from reference.data import motorcycle
+from reference.refine import refine
+from reference.bokeh import bokeh, render_bokeh, coc_diameter_px
+from reference.baselines.bokeh import baseline
+from evaluation.image_metrics import psnr, ssim
+
+K = 4 if SMALL else 1
+scene = shrink(motorcycle(), K)
+cam, L = scene.camera, scene.left
+gt = refine(scene.disparity, L, method="scanline")
+depth = cam.depth(gt)
+lens = dict(camera=cam, sensor_width_mm=36.0, focus_point=(330 // K, 250 // K), seed=0)
+res = render_bokeh(L, depth, f_number=1.0, **lens)
+matte = (depth < 1.25 * res.focus_depth_m).astype(np.float32)
+background_coc = float(np.median(res.coc_px[matte < 0.5]))
+flat = baseline(L, method="depth-free", alpha=matte, coc_px=background_coc, aperture="circle")
+print(f"focus {res.focus_depth_m:.2f} m, CoC up to {res.coc_px.max():.1f} px, baseline blur {background_coc:.1f} px")
+grid([L, res.image, flat, res.coc_px], ["input", "ours, f/1.0 (depth-aware)", "depth-free baseline", "CoC (px)"],
+     cols=4, width=3.0)
+'''),
+    md(r'''
+## 2. Refinement (Figs. 5.13–5.15)
+
+The same lens on the *matched* depth (census SGM) after each refinement, against the bokeh
+from ground truth. Errors show at the silhouettes: a background pixel given the
+foreground's depth stays sharp, a foreground pixel given the background's is blurred away.
+'''),
+    code(r'''
+from reference.stereo import match
+from evaluation.disparity_metrics import disparity_metrics, edge_metrics
+
+raw = match(L, scene.right, max_disparity=int(np.ceil(scene.max_disparity() / K)))
+methods = ["gaussian", "joint-bilateral", "segment-median", "weighted-median", "bilateral-solver", "scanline"]
+outs, rows = {}, []
+for m in methods:
+    d = refine(raw, L, method=m)
+    outs[m] = bokeh(L, cam.depth(d), f_number=1.0, focus_depth_m=res.focus_depth_m, **{k: v for k, v in lens.items() if k != "focus_point"})
+    rows.append(dict(method=m, bad2=disparity_metrics(d, scene.disparity)["bad-2"],
+                     edge_bleed=edge_metrics(d, scene.disparity)["edge_bleed"],
+                     psnr_vs_bokeh_from_gt=psnr(res.image, outs[m]), ssim=ssim(res.image, outs[m])))
+import pandas as pd
+ref_table = table(pd.DataFrame(rows).sort_values("psnr_vs_bokeh_from_gt", ascending=False))
+grid([outs[m] for m in ["gaussian", "joint-bilateral", "segment-median"]] + [res.image],
+     ["gaussian", "joint-bilateral", "segment-median", "from ground truth"], cols=4, width=3.0)
+'''),
+    md(r'''
+## 3. Highlights (Fig. 5.16), apertures (Fig. 5.17), swirl (Fig. 5.18)
+
+Motorcycle is a daylight photo, so highlights are tested on a night version: pixels ≥ ½ in
+every channel are clipped to 1 (as a camera stores an over-exposed lamp), the rest darkened
+×0.08. Focus is moved to the back so the glints are out of focus. Clipped highlights are
+restored to HDR values (SPEC §4) before blurring, which turns grey, dim spots into bright
+coloured discs of the aperture's shape.
+'''),
+    code(r'''
+night = np.where((L >= 0.5).all(axis=2, keepdims=True), 1.0, 0.08 * L).astype(np.float32)
+far = dict(camera=cam, sensor_width_mm=54.0, focus_depth_m=float(np.percentile(depth, 95)), seed=0)
+off = bokeh(night, depth, f_number=1.0, highlights=False, **far)
+on = render_bokeh(night, depth, f_number=1.0, highlight_strength=0.3, disparity=gt, **far)
+heart = bokeh(night, depth, f_number=1.0, highlight_strength=0.3, disparity=gt, aperture="heart", **far)
+print(f"{len(on.highlights)} highlights restored; brightest output value off/on: {off.max():.2f} / {on.image.max():.2f}")
+grid([night, off, on.image, heart], ["night input", "highlights off", "highlights on", "… through a heart"],
+     cols=4, width=3.0)
+shapes = ["circle", "blades:6", "heart", "star"]
+grid([bokeh(night, depth, f_number=1.0, highlight_strength=0.3, disparity=gt, aperture=a, **far) for a in shapes],
+     shapes, cols=4, width=3.0)
+swirl = bokeh(L, depth, f_number=1.0, swirl=0.7, **lens)
+grid([res.image, swirl], ["circle", "swirl 0.7 (cat's eyes towards the corners)"], cols=2, width=4.5)
+'''),
+    md(r'''
+## 4. The CoC formula against thin-lens renders
+
+`synth` renders a physical thin lens (Mitsuba, exact disc sampling of the pupil) focused on
+the nearest of three planes. For each farther plane we fit the diameter of the disc blur
+that best turns the sharp image into the render (inside the plane, away from its edges) and
+compare it with `coc_diameter_px` — the thesis' (5.20) with the corrected sensor term.
+'''),
+    code(r'''
+import cv2
+from reference.aperture import get_aperture, scale_to_coc
+from reference.io import read_exr
+from evaluation.effects import run_effect, gt_disparity
+
+W, H, SPP = (160, 120, 16) if SMALL else (320, 240, 64)
+F_NUMBER = 1.0
+syn = synthetic(f"bokeh-planes-{W}", "planes", width=W, height=H, spp=SPP, depths=[8.0, 4.0, 2.0],
+                references=[{"id": "bokeh_0", "effect": "bokeh", "params": {"f_number": F_NUMBER, "aperture": "circle"}}])
+ref = syn.meta["references"][0]
+reference = read_exr(syn.path / ref["file"])
+sharp = syn.left
+zgt = syn.depth if syn.depth is not None else syn.camera.depth(syn.disparity)
+p = ref["params"]
+disc = get_aperture("circle", 129)
+rows = []
+for z_plane in syn.meta.get("plane_depths_m", [8.0, 4.0, 2.0]):
+    region = np.abs(zgt - z_plane) < 0.01 * z_plane
+    predicted = float(coc_diameter_px(np.float32(z_plane), f_number=p["f_number"], focus_depth_m=p["focus_depth_m"],
+                                      width_px=W, focal_length_mm=p["focal_length_mm"], sensor_width_mm=p["sensor_width_mm"]))
+    inner = cv2.erode(region.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=int(2 * predicted) + 4) > 0
+    if inner.sum() < 30:
+        continue
+    trial = np.arange(0.0, 2.5 * predicted + 2, 0.25)
+    err = [np.mean((cv2.filter2D(sharp, -1, scale_to_coc(disc, c), borderType=cv2.BORDER_REFLECT) - reference)[inner] ** 2)
+           for c in trial]
+    rows.append(dict(plane_m=z_plane, pixels=int(inner.sum()), coc_formula_px=predicted, coc_fitted_px=float(trial[np.argmin(err)])))
+coc_table = table(rows)
+'''),
+    code(r'''
+ours_gt, _ = run_effect("bokeh", syn, gt_disparity(syn), p)
+flat_syn = baseline(sharp, method="depth-free", alpha=(syn.alpha / np.iinfo(syn.alpha.dtype).max).astype(np.float32),
+                    coc_px=float(coc_table["coc_formula_px"].max()) if len(coc_table) else 4.0, aperture="circle")
+# the thesis' pipeline for bokeh: match, refine with matting-layered from the scribbles
+from reference.stereo import match as match_pair
+syn_raw = match_pair(syn.left, syn.right, max_disparity=syn.max_disparity())
+pipe_d = refine(syn_raw, syn.left, method="matting-layered", scribbles=syn.scribbles)
+pipe, _ = run_effect("bokeh", syn, pipe_d, p)
+jbf, _ = run_effect("bokeh", syn, refine(syn_raw, syn.left, method="joint-bilateral"), p)
+scores = table([dict(image=n, psnr_vs_thin_lens=psnr(reference, im), ssim=ssim(reference, im))
+                for n, im in [("sharp input", sharp), ("depth-free baseline", flat_syn), ("ours, GT depth", ours_gt),
+                              ("ours, matched + matting-layered", pipe), ("ours, matched + joint-bilateral", jbf)]])
+grid([sharp, reference, ours_gt, pipe], ["sharp input", "thin-lens render", "ours, GT depth", "ours, matting-layered"],
+     cols=4, width=3.0)
+'''),
+    md(r'''
+## What was found
+
+* **Depth vs no depth (Fig. 5.12).** As in the thesis, the depth-free baseline blurs the
+  whole background by one amount, so the floor right behind the motorcycle is as blurred
+  as the far shelves; ours grows the blur with distance from the focus plane.
+* **Refinement (Figs. 5.13–5.15).** The table ranks the strategies by how close their bokeh
+  comes to the bokeh from ground truth; errors concentrate at silhouettes (`edge_bleed`).
+  On the synthetic scene the thesis' `matting-layered` strategy (from scribbles) is scored
+  against a thin-lens render next to the joint bilateral filter.
+* **Highlights (Fig. 5.16)** turn clipped spots into bright discs (output values well above 1
+  before tone mapping), **apertures (Fig. 5.17)** change the disc's shape and **swirl
+  (Fig. 5.18)** squeezes discs into cat's eyes towards the corners, as in the thesis.
+* **CoC formula.** On the defocused planes the fitted blur diameter agrees with
+  `coc_diameter_px` to a fraction of a pixel (the fit's grid is 0.25 px; the 4 m plane shows
+  only a narrow strip, so its fit is the least certain). The in-focus plane (formula ≈ 0.2 px)
+  fits about 2 px: its texture is magnified so much at 2 m that blurs below ~2 px barely
+  change it, and the render's Monte-Carlo noise then favours a little blur — that row does
+  not measure the formula. Against the thin-lens render, ours (ground-truth depth, and the
+  matched depth refined by `matting-layered`) scores above the sharp input; the margin over
+  the depth-free baseline is small on this scene, whose background is one plane at one
+  blur — exactly the case the baseline gets right.
+* **Differences from the thesis, and why:** the printed CoC has `w_SS²` where the
+  derivation gives `w_SS` (SPEC erratum; `thesis_form=True` reproduces the print); we blur
+  in linear light (`gamma_space=True` for the thesis); the occlusion rule keeps only the
+  fraction of the last layer needed (`occlusion="thesis"` for (5.25)) and pushes hidden
+  background behind blurred foreground edges (`hidden=False` for the thesis). See
+  `docs/bokeh.md`.
+'''),
+    code(END),
+]
+
+# ======================================================================================
+STAR = [
+    md(r'''
+# Depth-aware diffraction stars — thesis chapter 6
+
+Reproduces the star experiments of the thesis with the public API:
+
+* **strengths, textures and variations** (Figs. 6.9–6.10, 6.13): `C_star`/strength, physical
+  n-blade, star-filter and non-realistic textures, seeded rotated copies (6.8);
+* **uniform vs random vs depth-aware** (Figs. 6.11–6.12): the depth-free baselines against
+  stars sized by the recovered luminance `V_S ∝ d²` (5.32);
+* **physical star textures vs f-number**: the Fraunhofer pattern of the aperture
+  (`reference.diffraction.star_psf`) measured against `λN/p`, and its spike counts;
+* **ground truth**: highlights registered on a synthetic night street against its true
+  lamps (`lights.json`), and our stars next to the physically rendered reference.
+
+Inputs: a night version of Motorcycle (spots that clip when the exposure is doubled set to
+1.0, the rest ×0.08) with its ground-truth disparity, and a synthetic `night_street` scene.
+Small inputs (test suite): Motorcycle at ½ size, the night street at 160×120, 4 spp.
+Full size: Motorcycle 741×500, the night street at 480×320, 32 spp (a few minutes).
+'''),
+    code(SETUP),
+    md(r'''
+## 1. Strengths, textures, variations (Figs. 6.9, 6.10, 6.13)
+'''),
+    code(r'''
+from reference.data import motorcycle
+from reference.star import star, get_texture
+from reference.highlights import find_highlights, estimate_luminance
+
+K = 2 if SMALL else 1
+scene = shrink(motorcycle(), K)
+L, disp = scene.left, scene.disparity
+night = np.where((2 * L >= 1).all(axis=2, keepdims=True), 1.0, 0.08 * L).astype(np.float32)
+hs = estimate_luminance(find_highlights(night), disp)
+print(f"{len(hs)} highlights registered; own depth for {sum(h.depth_source == 'region' for h in hs)}, "
+      f"fallback for {sum(h.depth_source == 'fallback' for h in hs)}")
+table([dict(x=h.x, y=h.y, radius_px=h.radius_px, color=h.color_class, disparity=h.disparity, luminance=h.luminance)
+       for h in sorted(hs, key=lambda h: -h.luminance)[:8]])
+strengths = [0.5, 2.0, 8.0]
+grid([night] + [star(night, disp, texture="blades:6", strength=s) for s in strengths],
+     ["night input"] + [f"blades:6, strength {s}" for s in strengths], cols=4, width=3.0)
+textures = ["blades:6", "blades:7", "filter:4", "snowflake"]
+grid([star(night, disp, texture=t, strength=2.0) for t in textures], textures, cols=4, width=3.0)
+grid([get_texture(t, size=127) for t in textures], [f"texture {t}" for t in textures], cols=4, width=2.2)
+grid([star(night, disp, texture="filter:4", strength=2.0, variations=v, seed=1) for v in (0, 3)],
+     ["filter:4", "filter:4 + 3 seeded rotated copies (6.8)"], cols=2, width=4.5)
+'''),
+    md(r'''
+## 2. Uniform vs random vs depth-aware (Figs. 6.11, 6.12)
+
+The depth-free baselines of SPEC §7: `uniform` puts one white star of one size on every
+clipped region (no shape filter, no colour), `random` draws sizes at random for the
+registered highlights. Ours sizes each star by its disparity: nearer lamps, bigger stars.
+'''),
+    code(r'''
+from reference.baselines.star import baseline
+from scipy.stats import spearmanr
+
+ours, hs2 = star(night, disp, texture="blades:6", strength=2.0, return_highlights=True)
+grid([baseline(night, method="uniform"), baseline(night, method="random", seed=2), ours],
+     ["baseline: uniform", "baseline: random sizes", "ours: depth-aware"], cols=3, width=4.0)
+d = np.array([h.disparity for h in hs2]); v = np.array([h.luminance for h in hs2])
+ok = np.isfinite(d) & np.isfinite(v)
+if ok.sum() > 2:
+    rho = spearmanr(d[ok], v[ok])[0]
+    print(f"Spearman(disparity, luminance V_S) over {ok.sum()} highlights = {rho:.2f} "
+          "(within a colour class V_S ∝ d², so nearer lamps get bigger stars)")
+'''),
+    md(r'''
+## 3. Physical star textures vs f-number
+
+The star texture is the Fraunhofer pattern of the aperture, `I(u) ∝ |F{P}(u/λf)|²`, computed
+per wavelength with a matrix Fourier transform, so the angular scale is exact: one `λ/D`
+spans `λN/p` pixels. The pattern must therefore grow linearly with the f-number `N` — checked
+below on the radius holding half the energy, and on the first dark ring of a circular
+aperture (1.22 λ/D).
+'''),
+    code(r'''
+from reference.diffraction import star_psf, pixels_per_lambda_over_d
+
+SIZE = 127 if SMALL else 255
+PITCH = 1.0   # µm: a fine pixel pitch so the pattern spans many pixels and can be measured
+yy, xx = np.indices((SIZE, SIZE)) - SIZE // 2
+rr = np.hypot(xx, yy).ravel()
+order = np.argsort(rr)
+def r50(psf):
+    """Radius (px) holding half of the energy, interpolated between pixel centres."""
+    c = np.cumsum(psf.sum(axis=2).ravel()[order]); c /= c[-1]
+    return float(np.interp(0.5, c, rr[order]))
+rows, psfs = [], []
+for N in (4, 8, 16, 22):
+    psf = star_psf("blades:6", size=SIZE, f_number=N, pixel_pitch_um=PITCH, spectral="scaled")
+    psfs.append(psf)
+    rows.append(dict(f_number=N, lambda_N_over_p_px=pixels_per_lambda_over_d(550, N, PITCH), r50_px=r50(psf)))
+fn = table(rows)
+fn["r50 / (λN/p)"] = fn.r50_px / fn.lambda_N_over_p_px
+display(fn.round(3))
+grid([p / p.max() ** 0.6 for p in psfs], [f"blades:6, f/{N}" for N in (4, 8, 16, 22)], cols=4, width=2.6)
+
+airy = star_psf("circle", size=SIZE, f_number=8, pixel_pitch_um=PITCH, wavelengths_nm=(550.0,))[..., 1]
+profile = airy[SIZE // 2, SIZE // 2:]
+first_zero = int(np.argmax((profile[1:-1] < profile[:-2]) & (profile[1:-1] <= profile[2:]))) + 1
+print(f"circle, 550 nm, f/8, {PITCH} µm pixels: first dark ring at {first_zero} px; theory 1.22·λN/p = "
+      f"{1.22 * pixels_per_lambda_over_d(550, 8, PITCH):.2f} px")
+'''),
+    md(r'''
+## 4. Ground truth: a synthetic night street
+
+`synth` knows every lamp (`lights.json`: projected centre, depth, radiance, visibility). We
+count how many visible lamps the thesis' registration (5.26–5.32) finds within 3 px, whether
+its luminance order follows the lamps' true irradiance, and compare our stars with the
+physically rendered reference (the emitters convolved with the aperture's diffraction PSF).
+'''),
+    code(r'''
+from reference.io import read_exr
+from evaluation.image_metrics import psnr
+
+W, H, SPP = (160, 120, 4) if SMALL else (480, 320, 32)
+syn = synthetic(f"star-night-{W}", "night_street", width=W, height=H, spp=SPP,
+                references=[{"id": "star_0", "effect": "star", "params": {"blades": 6, "f_number": 22.0, "rotation_deg": 0.0}}])
+lamps = [l for l in (syn.lights or []) if l.get("visible") and l.get("in_frame")]
+found = estimate_luminance(find_highlights(syn.left), syn.disparity)
+pairs = []
+for l in lamps:
+    cx, cy = l["centroid_px"]
+    dist = [np.hypot(h.x - cx, h.y - cy) for h in found]
+    if dist and min(dist) <= 3.0:
+        pairs.append((l, found[int(np.argmin(dist))]))
+print(f"{len(lamps)} visible lamps, {len(found)} highlights registered, {len(pairs)} lamps matched within 3 px")
+if len(pairs) > 2:
+    true_irr = [np.mean(l["radiance"]) * l["radius_m"] ** 2 / l["depth_m"] ** 2 for l, _ in pairs]
+    print(f"Spearman(true irradiance, V_S) over matched lamps = {spearmanr(true_irr, [h.luminance for _, h in pairs])[0]:.2f}")
+table([dict(lamp_color=l.get("color_name"), depth_m=l["depth_m"], radius_px=l["radius_px"],
+            class_found=h.color_class, disparity=h.disparity) for l, h in pairs])
+ref = syn.meta["references"][0]
+reference = read_exr(syn.path / ref["file"])
+ours_syn = star(syn.left, syn.disparity, texture="blades:6", strength=2.0)
+print(f"PSNR vs physical reference: input {psnr(reference, syn.left):.2f} dB, ours {psnr(reference, ours_syn):.2f} dB, "
+      f"uniform baseline {psnr(reference, baseline(syn.left, method='uniform')):.2f} dB")
+grid([syn.left, reference, ours_syn], ["synthetic night street", "physical reference (6 blades, f/22)", "ours, blades:6"],
+     cols=3, width=4.0)
+'''),
+    md(r'''
+## What was found
+
+* **Strengths, textures, variations** behave as in the thesis: strength scales every star
+  by `sqrt`, the physical 6-blade aperture gives 6 spikes and the 7-blade one 14 (odd blade
+  counts double), star-filter and non-realistic textures are pasted the same way, and
+  variations add seeded rotated copies.
+* **Depth-aware vs baselines.** The uniform baseline stars every clipped region, including
+  elongated reflections the shape filter rejects, all in white and at one size; random sizes
+  ignore depth. Ours follows disparity (the Spearman correlation printed above is high but
+  not 1: `V_S` also depends on the colour class, 5.32).
+* **f-number.** The half-energy radius grows linearly with `N` (its ratio to `λN/p` is
+  constant in the table) and the first dark ring of the circular aperture falls at
+  1.22 λN/p (to the pixel, on a 1 µm pixel pitch chosen so the pattern spans several pixels): the physical texture has the right angular scale for any lens.
+* **Ground truth.** Against the true lamps the registration finds only part of them: distant
+  lamps are too small for the shape filter (`R_S > 2`), and lamps whose clipped area merges
+  with a neighbour are rejected as elongated; at the test size (160×120) almost nothing is
+  large enough. The luminance order of the matched lamps follows their true irradiance only
+  partly — the thesis assumes lamps of one colour are equally strong. These are the thesis'
+  rules measured, not tuned (see `docs/star.md` for the 480×320 numbers).
+* **Differences from the thesis, and why:** light is added in linear RGB (thesis: sRGB,
+  `gamma_space=True`), highlights without valid disparity take the surrounding depth
+  (`fallback="none"` is the thesis' "no depth, no star"), the centroid erratum `µ01/µ00` is
+  fixed, and textures are physical diffraction patterns instead of loaded images.
+'''),
+    code(END),
+]
+
+# ======================================================================================
+NOTEBOOKS = {"fog": FOG, "bokeh": BOKEH, "star": STAR}
 
 
 def build(name: str) -> nbformat.NotebookNode:
