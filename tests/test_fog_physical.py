@@ -1,0 +1,126 @@
+"""Physically grounded fog (reference.fog.physical): closed forms and numerical quadrature."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from reference.camera import StereoCamera
+from reference.errors import StereofxError
+from reference.fog.physical import FOG_MODELS, column_depth, estimate_lighting, fog_model, physical_fog
+
+
+def _camera(w=24, h=18, f=20.0):
+    return StereoCamera(focal_px=f, cx=(w - 1) / 2, cy=(h - 1) / 2, baseline_m=0.1, width=w, height=h)
+
+
+def test_column_depth_matches_quadrature():
+    for k in (0.0, 0.08):
+        for h in (-3.0, 0.0, 7.5, 40.0, 70.0):
+            num, _ = quad(lambda x: 0.03 * (math.exp(-k * x) if k else 1.0), min(h, 60.0), 60.0)
+            assert column_depth(h, sigma0=0.03, top=60.0, falloff=k) == pytest.approx(num, rel=1e-9, abs=1e-12)
+
+
+def test_zero_density_returns_the_image():
+    cam = _camera()
+    rng = np.random.default_rng(0)
+    img = rng.uniform(0.05, 0.8, (18, 24, 3)).astype(np.float32)
+    depth = rng.uniform(2, 50, (18, 24)).astype(np.float32)
+    out = physical_fog(img, depth, camera=cam, density_per_m=0.0, sun=(40, 10), sun_irradiance=(2, 2, 2),
+                       sky_radiance=(0.3, 0.4, 0.6), glow=False)
+    np.testing.assert_allclose(out, img, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("falloff", [0.0, 0.08])
+def test_single_scattering_equals_numerical_quadrature(falloff):
+    """Black scene, sun only: L = ∫ σ ϖ e^{−OD(t)} E e^{−C(h(t))/μ}/(4π) dt, integrated by scipy."""
+    cam = _camera()
+    depth = np.full((18, 24), 80.0, np.float32)
+    img = np.zeros((18, 24, 3), np.float32)
+    sigma, top, hc, alb, el = 0.03, 25.0, 1.7, 0.9, 35.0
+    E = np.array([3.0, 2.0, 1.0])
+    out, info = physical_fog(img, depth, camera=cam, density_per_m=sigma, layer_top_m=top, height_falloff_per_m=falloff,
+                             camera_height_m=hc, albedo=alb, sun=(el, 20.0), sun_irradiance=E, sky_radiance=(0, 0, 0),
+                             ground_albedo=0.0, multiple_scattering=False, glow=False, steps=400, return_info=True)
+    mu = math.sin(math.radians(el))
+    dens = lambda h: sigma * (math.exp(-falloff * h) if falloff else 1.0) if h <= top else 0.0  # noqa: E731
+    rays = cam.rays().astype(np.float64)
+    up = np.array([0.0, -1.0, 0.0])
+    for (y, x) in [(0, 0), (9, 12), (17, 23), (3, 20)]:
+        r = rays[y, x]
+        u = float(r @ up)
+        D = float(cam.ray_distance(depth)[y, x])
+
+        def od(t):
+            return quad(lambda s: dens(hc + u * s), 0.0, t, limit=200)[0]
+
+        def integrand(t):
+            h = hc + u * t
+            return dens(h) * alb * math.exp(-od(t)) * math.exp(-column_depth(h, sigma0=sigma, top=top,
+                                                                              falloff=falloff) / mu) / (4 * math.pi)
+
+        want = quad(integrand, 0.0, D, limit=200)[0] * E
+        np.testing.assert_allclose(out[y, x], want, rtol=0.01)
+        assert info["transmittance"][y, x] == pytest.approx(math.exp(-od(D)), rel=1e-6)
+
+
+def test_fog_dims_sunlit_surfaces_and_brightens_far_ones():
+    cam = _camera()
+    img = np.full((18, 24, 3), 0.3, np.float32)
+    depth = np.full((18, 24), 3.0, np.float32)
+    depth[:, 12:] = 300.0
+    kw = dict(camera=cam, density_per_m=0.02, layer_top_m=60.0, sun=(30, 0), sun_irradiance=(3, 3, 3),
+              sky_radiance=(0.5, 0.6, 0.8), glow=False)
+    out = physical_fog(img, depth, **kw)
+    koschmieder_near = math.exp(-0.02 * 3.0) * 0.3
+    # near: hardly any fog along the ray, but less light reaches the surface through the layer
+    assert out[9, 2].mean() < 0.95 * koschmieder_near
+    # far: the in-scattered light dominates and is brighter than the surface
+    assert out[9, 20].mean() > out[9, 2].mean()
+    # no diffusion term: the surfaces get darker still (only the directly transmitted light)
+    single = physical_fog(img, depth, multiple_scattering=False, **kw)
+    assert single[9, 2].mean() < out[9, 2].mean()
+
+
+def test_glow_spreads_lamp_light():
+    cam = _camera(48, 36, 40.0)
+    img = np.full((36, 48, 3), 0.01, np.float32)
+    img[18, 24] = 50.0
+    depth = np.full((36, 48), 30.0, np.float32)
+    kw = dict(camera=cam, density_per_m=0.03, sun=(30, 0), sun_irradiance=(0, 0, 0), sky_radiance=(0.02, 0.02, 0.02))
+    with_glow = physical_fog(img, depth, glow=True, **kw)
+    without = physical_fog(img, depth, glow=False, **kw)
+    halo = with_glow - without
+    assert halo[18, 26].min() > 0 and halo[18, 26].mean() > halo[18, 31].mean() > 0
+    lost = 50.0 * 0.9 * (1 - math.exp(-0.03 * 30.0))
+    assert halo.sum(axis=(0, 1)).mean() == pytest.approx(lost, rel=0.2)  # energy the fog scattered
+
+
+def test_auto_lighting_estimates():
+    cam = _camera(40, 30, 30.0)
+    rng = np.random.default_rng(1)
+    depth = np.full((30, 40), np.inf, np.float32)
+    depth[15:] = 2.0 * 29.0 / np.maximum(np.arange(15, 30) - 14.5, 0.5)[:, None] / 30.0 * 15  # ground plane-ish
+    img = np.full((30, 40, 3), 0.2, np.float32)
+    img[:15] = rng.normal((0.4, 0.5, 0.7), 0.01, (15, 40, 3))
+    light = estimate_lighting(img, depth, camera=cam, sun=(40.0, 0.0), sun_irradiance=(1, 1, 1))
+    np.testing.assert_allclose(light["sky_radiance"], (0.4, 0.5, 0.7), atol=0.01)
+    with pytest.raises(StereofxError, match="sky_radiance"):
+        estimate_lighting(img, np.full((30, 40), 5.0, np.float32), camera=cam)
+
+
+def test_user_errors_and_registry():
+    img = np.zeros((18, 24, 3), np.float32)
+    depth = np.ones((18, 24), np.float32)
+    with pytest.raises(StereofxError, match="camera"):
+        physical_fog(img, depth, camera=None)
+    with pytest.raises(StereofxError, match="albedo"):
+        physical_fog(img, depth, camera=_camera(), albedo=1.5, sky_radiance=(0, 0, 0), sun=(30, 0),
+                     sun_irradiance=(1, 1, 1))
+    with pytest.raises(StereofxError, match="visibility_m"):
+        physical_fog(img, depth, camera=_camera(), visibility_m=-3)
+    assert set(FOG_MODELS) == {"thesis", "physical"}
+    assert fog_model("physical") is physical_fog
+    with pytest.raises(StereofxError, match="thesis, physical"):
+        fog_model("nope")
