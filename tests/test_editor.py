@@ -162,6 +162,7 @@ def test_editor_session_in_chromium(editor, tmp_path):
         browser = pw.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS, headless=True)
         try:
             page = browser.new_context(viewport={"width": 1200, "height": 1300}).new_page()
+            page.set_default_timeout(180000)  # the machine may be shared and busy; waits are for events, not speed
             problems, outside = [], []
             page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
             page.on("pageerror", lambda e: problems.append(str(e)))

@@ -186,6 +186,8 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
             raise ApiError(404, f"no preview {kind!r}; valid: {', '.join(_PREVIEWS)}")
         if kind == "original":
             return Response(session.original_jpeg, media_type="image/jpeg")
+        if not session.ready:
+            raise ApiError(409, "depth is not ready yet")
         if kind == "fog":
             jpeg, ms = await run_in_threadpool(session.render_fog_preview)
             return Response(jpeg, media_type="image/jpeg", headers={"x-render-ms": f"{ms:.2f}"})
