@@ -495,8 +495,9 @@ grid([sharp, reference, ours_gt, pipe], ["sharp input", "thin-lens render", "our
   change it, and the render's Monte-Carlo noise then favours a little blur — that row does
   not measure the formula. Against the thin-lens render, ours (ground-truth depth, and the
   matched depth refined by `matting-layered`) scores above the sharp input; the margin over
-  the depth-free baseline is small on this scene, whose background is one plane at one
-  blur — exactly the case the baseline gets right.
+  the depth-free baseline is small on this scene: its background is two flat planes with
+  similar blurs, nearly the one-blur case the baseline assumes (on Motorcycle, whose depth
+  varies continuously, section 1 shows the difference).
 * **Differences from the thesis, and why:** the printed CoC has `w_SS²` where the
   derivation gives `w_SS` (SPEC erratum; `thesis_form=True` reproduces the print); we blur
   in linear light (`gamma_space=True` for the thesis); the occlusion rule keeps only the
@@ -602,7 +603,8 @@ for N in (4, 8, 16, 22):
     psf = star_psf("blades:6", size=SIZE, f_number=N, pixel_pitch_um=PITCH, spectral="scaled")
     psfs.append(psf)
     rows.append(dict(f_number=N, lambda_N_over_p_px=pixels_per_lambda_over_d(550, N, PITCH), r50_px=r50(psf)))
-fn = table(rows)
+import pandas as pd
+fn = pd.DataFrame(rows)
 fn["r50 / (λN/p)"] = fn.r50_px / fn.lambda_N_over_p_px
 display(fn.round(3))
 grid([p / p.max() ** 0.6 for p in psfs], [f"blades:6, f/{N}" for N in (4, 8, 16, 22)], cols=4, width=2.6)
@@ -661,8 +663,8 @@ grid([syn.left, reference, ours_syn], ["synthetic night street", "physical refer
   elongated reflections the shape filter rejects, all in white and at one size; random sizes
   ignore depth. Ours follows disparity (the Spearman correlation printed above is high but
   not 1: `V_S` also depends on the colour class, 5.32).
-* **f-number.** The half-energy radius grows linearly with `N` (its ratio to `λN/p` is
-  constant in the table) and the first dark ring of the circular aperture falls at
+* **f-number.** The half-energy radius grows linearly with `N`: its ratio to `λN/p` stays
+  near ½ for every f-number (the ±10 % drift is pixel sampling of the smallest patterns) and the first dark ring of the circular aperture falls at
   1.22 λN/p (to the pixel, on a 1 µm pixel pitch chosen so the pattern spans several pixels): the physical texture has the right angular scale for any lens.
 * **Ground truth.** Against the true lamps the registration finds only part of them: distant
   lamps are too small for the shape filter (`R_S > 2`), and lamps whose clipped area merges
@@ -679,7 +681,145 @@ grid([syn.left, reference, ours_syn], ["synthetic night street", "physical refer
 ]
 
 # ======================================================================================
-NOTEBOOKS = {"fog": FOG, "bokeh": BOKEH, "star": STAR}
+STUDY = [
+    md(r'''
+# The perceptual study — thesis chapter 7
+
+Reproduces the thesis' analysis of its two-alternative forced-choice study (59 participants,
+3 parts × 10 image pairs, "Which photo is more natural-looking?") from its published vote
+counts, Table 7.1, with `study.analysis`:
+
+1. **Table 7.1 and its t-tests** (one-sample, one-sided, on the per-item vote differences
+   Δ = x − y, α = 0.005);
+2. **the modern analysis of the same data**: exact binomial tests per item with Holm
+   correction, Wilson intervals, sign and Wilcoxon tests, Bradley–Terry and Thurstone scales
+   with bootstrap intervals — and, on simulated per-participant data shaped like the
+   thesis' study, what the vote table cannot give (participants as samples, a mixed-effects
+   logistic model, side bias and fast responders);
+3. **a power analysis** for a follow-up study.
+
+No rendering here; small inputs (`STEREOFX_NOTEBOOK_SMALL=1`) only reduce the bootstrap
+and the number of simulated participants. Full size: about a minute.
+'''),
+    code(SETUP),
+    md(r'''
+## 1. Table 7.1 and the thesis' t-tests
+'''),
+    code(r'''
+import pandas as pd
+from study.analysis import thesis_table, item_table, part_tests, analyze, format_text, power_binomial, power_items
+
+votes = thesis_table()
+items = item_table(votes)
+table(items[["part", "item", "x", "y", "delta"]].pivot(index="item", columns="part", values="delta")
+      .rename(columns=lambda c: f"Δ {c}"))
+tests = part_tests(items, alpha=0.005)
+thesis_tests = table([dict(part=t.part, n=t.n_items, mean_delta=t.mean_delta, sd=t.sd_delta, t=t.t, df=t.df, p_one_sided=t.p_one_sided,
+            t_crit=t.t_critical, H0_mu_le_0="rejected" if t.reject else "kept", t_population_sd=t.t_population_sd)
+       for t in tests])
+'''),
+    md(r'''
+The thesis reports t = 9.93 (fog), 4.83 (bokeh), 4.43 (star): the same values truncated
+(SPEC §8), all above t_crit(9) = 3.25, so "the method is preferred" holds for every part. The
+thesis writes H0 as µ ≥ 0 and says it is accepted; the test actually done is H0: µ ≤ 0,
+which is *rejected* (erratum).
+
+## 2. The modern analysis of the same data
+'''),
+    code(r'''
+B = 200 if SMALL else 2000
+a = analyze(votes, bootstrap=B, seed=0)
+print(format_text(a))
+'''),
+    code(r'''
+sc = a.scaling
+fig, ax = plt.subplots(figsize=(6, 2.6))
+ours = sc[sc.condition == "ours"].reset_index(drop=True)
+ax.errorbar(ours.bt_log_strength, range(len(ours)), xerr=[ours.bt_log_strength - ours.bt_lo, ours.bt_hi - ours.bt_log_strength],
+            fmt="o", capsize=4)
+ax.set_yticks(range(len(ours)), ours.part); ax.axvline(0, color="gray", lw=0.8)
+ax.set_xlabel(f"Bradley–Terry log-strength of 'ours' (95 % bootstrap, {B} resamples)"); plt.tight_layout(); plt.show()
+worse = a.items[a.items.verdict.str.contains("WORSE")]
+ns = a.items[a.items.verdict == "n.s."]
+print(f"{(a.items.p_holm < 0.05).sum()} of {len(a.items)} items significant after Holm; "
+      f"{len(ns)} not significant; significantly worse for the method: {list(zip(worse.part, worse.item))}")
+'''),
+    md(r'''
+The vote table has lost who voted what, so per-participant analyses need the responses. The
+kit's server stores them; here we simulate a study of the thesis' shape (3 parts, 10 items,
+59 participants; fewer under small inputs) with a known preference for the method, two
+participants who always click the left image and two who answer in ~200 ms, and check that
+the analysis finds them.
+'''),
+    code(r'''
+from study.stimuli import make_demo_study
+from study.design import load_study
+from study.testing import simulate_responses
+
+n_items, n_people = (4, 16) if SMALL else (10, 59)
+folder = make_demo_study(WORK / "demo-study", items=n_items, width=64)
+st = load_study(folder)
+resp = pd.DataFrame(simulate_responses(st, n_people, preference={"ours": 0.8}, seed=3, side_bias={1: 1.0, 2: 1.0}, fast={3, 4}))
+sim = analyze(resp, method="ours", bootstrap=B // 4, seed=0)
+table(sim.parts and [dict(part=t.part, mean_delta=t.mean_delta, t=t.t, p=t.p_one_sided) for t in sim.parts])
+if sim.mixed is not None:
+    table(sim.mixed)
+if sim.participants is not None:
+    table(sim.participants.head(6))
+for k, v in (sim.quality or {}).items():
+    if isinstance(v, pd.DataFrame):
+        print(f"{k}:"); table(v)
+    else:
+        print(f"{k}: {v}")
+'''),
+    md(r'''
+## 3. Power for a follow-up study
+
+Two questions: how many votes does one *item* need to show a preference of share `p` with an
+exact binomial test (5 %, power 80 %), and how many *items* per part does the thesis' t-test
+need for a given standardised effect `d = mean(Δ)/sd(Δ)` at its α = 0.005?
+'''),
+    code(r'''
+table([dict(share_for_method=p, votes_per_item=power_binomial(p, alpha=0.05, power=0.8)) for p in (0.55, 0.6, 0.65, 0.7, 0.8)])
+observed = {t.part: t.mean_delta / t.sd_delta for t in tests}
+table([dict(part=k, observed_d=v, items_needed=power_items(v, alpha=0.005, power=0.8)) for k, v in observed.items()] +
+      [dict(part="smaller effect", observed_d=d, items_needed=power_items(d, alpha=0.005, power=0.8)) for d in (0.5, 1.0)])
+# a Monte-Carlo check of the binomial power at p = 0.65
+from scipy.stats import binomtest
+rng = np.random.default_rng(0)
+n = power_binomial(0.65, alpha=0.05, power=0.8)
+sims = 400 if SMALL else 4000
+hits = np.mean([binomtest(int(k), n, 0.5).pvalue < 0.05 for k in rng.binomial(n, 0.65, sims)])
+print(f"n = {n} votes at p = 0.65: simulated power {hits:.3f} ({sims} simulated items)")
+'''),
+    md(r'''
+## What was found
+
+* **Table 7.1 reproduces**: the part means, standard deviations and t statistics are the
+  thesis' (its 9.93/4.83 are 9.94/4.84 truncated), and every part rejects H0: µ ≤ 0 at
+  α = 0.005. The thesis' wording (H0: µ ≥ 0 "accepted") is an erratum.
+* **The modern analysis changes the story at the item level**: after Holm correction 20 of
+  the 30 items favour the method, 9 are not significant (fog 3, 7, 8; star 3, 5–9), and bokeh
+  item 0 is significantly *worse* for the method (15 : 44) — a t-test on the part's mean hides
+  it. Bradley–Terry and Thurstone scales order the parts bokeh > fog > star with bootstrap
+  intervals clear of 0. A t-test over 10 items treats items as the sample; with 59 voters per
+  item the binomial per-item view is the natural one.
+* **Per-participant data** (simulated here, stored by the kit's server in a real study)
+  allows the analyses the vote table cannot support: a mixed-effects model with participant
+  and item effects, participants as samples, and quality flags; the simulated side-biased and
+  fast participants are flagged.
+* **Power**: with an exact binomial test per item (5 %, power 80 %) a follow-up needs about
+  200 votes per item to detect a 60 % preference, 90 for 65 % and 49 for 70 % (the Monte-Carlo
+  check agrees) — the thesis' 59 votes per item could only show shares of about 70 % or more,
+  which is why 9 of its items are not significant. Its parts had large standardised effects
+  (d ≈ 1.4–3.1), so 5–10 items suffice for its t-test at α = 0.005; a smaller effect (d = 0.5)
+  would need about 50 items per part.
+'''),
+    code(END),
+]
+
+# ======================================================================================
+NOTEBOOKS = {"fog": FOG, "bokeh": BOKEH, "star": STAR, "study": STUDY}
 
 
 def build(name: str) -> nbformat.NotebookNode:
