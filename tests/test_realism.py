@@ -1,0 +1,97 @@
+"""Realism machinery (evaluation.realism): registry, runner, table, CLI, and the fog study on a real render."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from evaluation import realism
+from evaluation.realism import Row, corrected_psnr, psnr_8bit, register, run_realism, write_tables
+
+
+@pytest.fixture(scope="module")
+def planes_scene(tmp_path_factory):
+    """A tiny real synth scene (planes family, Mitsuba render) with fog and bokeh references."""
+    from synth.dataset import generate_scene
+
+    folder = tmp_path_factory.mktemp("realism") / "planes-00000"
+    generate_scene(folder, family="planes", seed=0, width=40, height=30, spp=4,
+                   references=[{"id": "fog_0", "effect": "fog", "params": {"density_per_m": 0.05}}])
+    return folder
+
+
+def test_psnr_helpers():
+    a = np.full((4, 5, 3), 0.5, np.float32)
+    assert psnr_8bit(a, a) == float("inf")
+    b = a.copy()
+    b[0, 0] = 0.6
+    p = psnr_8bit(a, b)
+    assert 20 < p < 60
+    mask = np.zeros((4, 5), bool)
+    mask[1:] = True
+    assert psnr_8bit(a, b, mask) == float("inf")
+    # removing the reference's noise can only raise the PSNR; a noise-free floor changes nothing much
+    assert corrected_psnr(a, b, 40.0) > p
+    assert corrected_psnr(a, b, 200.0) == pytest.approx(p, abs=1e-6)
+    assert np.isnan(corrected_psnr(a, b, None))
+
+
+def test_registry_runner_and_tables(planes_scene, tmp_path):
+    calls = []
+
+    @register("dummy", families=("planes",), order=99)
+    def dummy(scene, ctx):
+        calls.append(scene.name)
+        img = ctx.clear_hdr()
+        return [Row("dummy", ctx.family, scene.name, "none", "thesis", psnr_db=psnr_8bit(img, img)),
+                {"effect": "dummy", "family": ctx.family, "scene": scene.name, "reference": "none", "model": "new",
+                 "metric": "spearman", "value": 0.95}]
+
+    @register("broken", families=("planes",), order=98)
+    def broken(scene, ctx):
+        raise ValueError("boom")
+
+    try:
+        rows, notes = run_realism([planes_scene.parent], effects=["dummy", "broken"])
+    finally:
+        realism.STUDIES.pop("dummy")
+        realism.STUDIES.pop("broken")
+    assert calls == ["planes-00000"]
+    assert [r["status"] for r in rows] == ["error", "ok", "ok"]
+    assert "boom" in rows[0]["note"]
+    md = write_tables(rows, tmp_path / "realism.md", header="# t\n", notes=notes)
+    text = md.read_text()
+    assert "| dummy | planes | none | overall | model | thesis | PSNR dB | ∞ |" in text
+    assert "spearman" in text and (tmp_path / "realism.csv").read_text().count("\n") == 4
+    with pytest.raises(Exception, match="unknown realism effect"):
+        run_realism([planes_scene.parent], effects=["nope"])
+
+
+def test_fog_study_on_a_real_render(planes_scene):
+    rows, _ = run_realism([planes_scene], effects=["fog"])
+    ok = [r for r in rows if r["status"] == "ok"]
+    models = {r["model"] for r in ok}
+    assert {"thesis (best fit)", "thesis (recorded)", "physical"} <= models
+    for r in ok:
+        assert np.isfinite(r["psnr_db"]) and r["psnr_db"] > 10
+        assert r["effect"] == "fog" and r["reference"] == "fog_0"
+    assert [r["model"] for r in ok if r["default"]] == ["physical", "physical"]  # overall + surfaces
+    # the best fit is at least as good as the recorded thesis parameters (it starts there)
+    by = {(r["model"], r["part"]): r["psnr_db"] for r in ok}
+    assert by[("thesis (best fit)", "overall")] >= by[("thesis (recorded)", "overall")] - 1e-6
+
+
+def test_bench_realism_cli(planes_scene, tmp_path):
+    out = tmp_path / "o"
+    res = subprocess.run([sys.executable, "-m", "stereofx", "bench", "--realism", "--data", str(planes_scene.parent),
+                          "--effects", "fog", "--out", str(out)], capture_output=True, text=True,
+                         env={**__import__("os").environ, "STEREOFX_QUIET": "1"})
+    assert res.returncode == 0, res.stderr
+    assert "thesis (best fit)" in (out / "realism.md").read_text()
+    bad = subprocess.run([sys.executable, "-m", "stereofx", "bench", "--realism", "--size", "big", "--out", str(out)],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "--size" in bad.stderr and "Traceback" not in bad.stderr
+    meta = json.loads((planes_scene / "meta.json").read_text())
+    assert meta["family"] == "planes"
