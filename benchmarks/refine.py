@@ -48,12 +48,18 @@ def machine() -> str:
     return f"{nproc} cores (nproc {nproc}), {cpu}, {platform.system()} {platform.release()}; load average at start {' '.join(load)}"
 
 
+LAST_CPU = [0.0]
+
+
 def timed(fn, *args, repeat: int = 1, **kw):
+    """Best wall time of ``repeat`` calls; the CPU time (all threads) of that call goes to LAST_CPU."""
     best, out = np.inf, None
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         out = fn(*args, **kw)
-        best = min(best, time.perf_counter() - t)
+        wall, cpu = time.perf_counter() - t, time.process_time() - c
+        if wall < best:
+            best, LAST_CPU[0] = wall, cpu
     return out, best
 
 
@@ -166,6 +172,9 @@ def accuracy(n_synth):
         for name in sorted(REFINERS):
             out, t = timed(refine, case["raw"], case["left"], method=name, **opts)
             entries.append((name, out, t))
+        if case["alpha"] is not None:  # the bokeh refinement with a perfect matte: its ceiling
+            out, t = timed(refine, case["raw"], case["left"], method="matting-layered", alpha=a)
+            entries.append(("matting-layered, ground-truth matte", out, t))
         for name, out, t in entries:
             row = {"scene": case["name"], "method": name, "time_s": t}
             for rname, mask in regions.items():
@@ -248,32 +257,41 @@ def speed(quick):
     # 1. segment-median at 2400×1600
     img, d, _ = scaled_case(2400, 1600)
     _, t = timed(refine, d, img, method="segment-median", repeat=2)
+    c_sm = LAST_CPU[0]
     filled = scanline_fill(d)
     u8 = (guide_of(img) * 255).astype(np.uint8)
     _, t_wmf = timed(xi.weightedMedianFilter, u8, filled, 5, 25.5)
     _, t_med = timed(cv2.medianBlur, filled, 5)
-    rows.append(("segment-median (k = 5, 11×11), incl. segmentation", "2400×1600", t, "≤ 3",
+    rows.append(("segment-median (k = 5, 11×11), incl. segmentation", "2400×1600", t, c_sm, "≤ 3",
                  f"cv2.ximgproc.weightedMedianFilter r=5: {t_wmf:.2f} s; cv2.medianBlur 5×5 (largest float size): {t_med:.2f} s"))
 
     # 2. matting-layered at 1200×800 (matting included)
     img, d, scr = scaled_case(1200, 800)
     info = {}
     _, t_ml = timed(refine, d, img, method="matting-layered", scribbles=scr)
+    c_ml = LAST_CPU[0]
     a, t_m = timed(closed_form_matte, img, scr, info=info)
-    peer = "skipped (--quick)"
+    peer = "pymatting skipped (--quick)"
     if not quick:
+        import cv2 as _cv
         import pymatting
 
-        tri = np.where(scr == 255, 1.0, np.where(scr == 0, 0.0, 0.5))
-        ap, t_p = timed(pymatting.estimate_alpha_cf, guide_of(img).astype(np.float64), tri)
-        peer = f"pymatting.estimate_alpha_cf (ichol-PCG): {t_p:.1f} s; mean |α_ours − α_pymatting| = {np.abs(a - ap).mean():.4f}"
-    rows.append(("matting-layered (closed-form matte + 2 layers × 3 JBF passes)", "1200×800", t_ml, "≤ 10",
+        # pymatting at 600×400 (its ichol-PCG needs minutes at 1200×800 here), ours at the same size
+        si = _cv.resize(img, (600, 400), interpolation=_cv.INTER_AREA)
+        ss = _cv.resize(scr, (600, 400), interpolation=_cv.INTER_NEAREST)
+        a6, t_o6 = timed(closed_form_matte, si, ss)
+        tri = np.where(ss == 255, 1.0, np.where(ss == 0, 0.0, 0.5))
+        ap, t_p = timed(pymatting.estimate_alpha_cf, guide_of(si).astype(np.float64), tri)
+        peer = (f"at 600×400: ours {t_o6:.1f} s vs pymatting.estimate_alpha_cf (ichol-PCG) {t_p:.1f} s, "
+                f"mean |α_ours − α_pymatting| = {np.abs(a6 - ap).mean():.4f}")
+    rows.append(("matting-layered (closed-form matte + 2 layers × 3 JBF passes)", "1200×800", t_ml, c_ml, "≤ 10",
                  f"of which matting alone {t_m:.2f} s (CG iterations per level {info['iterations']}); {peer}"))
 
     # 3. joint bilateral, thesis window m = Ncols/30 = 40 (81×81) at 1200×800
     g = guide_of(img)
     p = thesis_parameters(d.shape, g)
     _, t_j = timed(refine, d, img, method="joint-bilateral", repeat=2)
+    c_j = LAST_CPU[0]
     _, t_j1 = timed(joint_bilateral_filter, d, g, radius=p["radius"], sigma_spatial=p["sigma_spatial"],
                     sigma_color=p["sigma_color"], repeat=2)
     peer = "skipped (--quick)"
@@ -282,7 +300,7 @@ def speed(quick):
                         p["sigma_color"], p["sigma_spatial"])
         peer = f"cv2.ximgproc.jointBilateralFilter d=81 (exact, on the hole-filled map): {t_cv:.2f} s"
     rows.append((f"joint-bilateral, m = {p['radius']} (81×81), stride {max(1, round(p['radius'] / 10))}", "1200×800",
-                 t_j, "≤ 2", f"one filter pass {t_j1:.2f} s; {peer}"))
+                 t_j, c_j, "≤ 2", f"one filter pass {t_j1:.2f} s; {peer}"))
     # its approximation error against the exact filter, on a 300×200 crop with the same parameters
     cd, cg = d[300:500, 450:750], g[300:500, 450:750]
     ex, t_ex = timed(joint_bilateral_filter, cd, cg, radius=p["radius"], sigma_spatial=p["sigma_spatial"],
@@ -310,28 +328,34 @@ def speed(quick):
     # 5. baselines vs OpenCV at 1200×800
     filled = scanline_fill(d)
     _, t = timed(refine, d, img, method="guided")
+    c = LAST_CPU[0]
     _, t_cv = timed(xi.guidedFilter, g, filled, max(2, round(1200 / 60)), 1e-3)
-    rows.append(("guided (r = 20, ε = 1e-3)", "1200×800", t, "—", f"cv2.ximgproc.guidedFilter: {t_cv:.2f} s"))
+    rows.append(("guided (r = 20, ε = 1e-3)", "1200×800", t, c, "—", f"cv2.ximgproc.guidedFilter: {t_cv:.2f} s"))
     _, t = timed(refine, d, img, method="weighted-median")
+    c = LAST_CPU[0]
     _, t_cv = timed(xi.weightedMedianFilter, (g * 255).astype(np.uint8), filled, 12, 25.5)
-    rows.append(("weighted-median (r = 12, exact sort)", "1200×800", t, "—",
+    rows.append(("weighted-median (r = 12, exact weighted quickselect)", "1200×800", t, c, "—",
                  f"cv2.ximgproc.weightedMedianFilter r=12 (on the hole-filled map): {t_cv:.2f} s"))
     _, t = timed(refine, d, img, method="wls")
+    c = LAST_CPU[0]
     u8 = (g * 255).astype(np.uint8)
     wls = xi.createDisparityWLSFilterGeneric(False)
     d16 = np.nan_to_num(d * 16, nan=0).astype(np.int16)
     _, t_cv = timed(wls.filter, d16, u8)
     _, t_fgs = timed(xi.fastGlobalSmootherFilter, u8, filled, 8000.0, 1.5)
-    rows.append(("wls (Farbman energy, exact sparse LU)", "1200×800", t, "—",
+    rows.append(("wls (Farbman energy, exact sparse LU)", "1200×800", t, c, "—",
                  f"cv2.ximgproc DisparityWLSFilter (FGS): {t_cv:.2f} s; fastGlobalSmootherFilter: {t_fgs:.2f} s"))
     _, t = timed(refine, d, img, method="bilateral-solver")
-    rows.append(("bilateral-solver (own, Barron & Poole 2016)", "1200×800", t, "—",
+    c = LAST_CPU[0]
+    rows.append(("bilateral-solver (own, Barron & Poole 2016)", "1200×800", t, c, "—",
                  "no OpenCV peer: the pip build lacks createFastBilateralSolverFilter"))
     _, t = timed(refine, d, img, method="gaussian")
+    c = LAST_CPU[0]
     _, t_cv = timed(cv2.GaussianBlur, filled, (0, 0), 12.0)
-    rows.append(("gaussian (normalised, σ = 12)", "1200×800", t, "—", f"cv2.GaussianBlur σ=12 (not normalised): {t_cv:.3f} s"))
+    rows.append(("gaussian (normalised, σ = 12)", "1200×800", t, c, "—", f"cv2.GaussianBlur σ=12 (not normalised): {t_cv:.3f} s"))
     _, t = timed(refine, d, img, method="scanline")
-    rows.append(("scanline", "1200×800", t, "—", "—"))
+    c = LAST_CPU[0]
+    rows.append(("scanline", "1200×800", t, c, "—", "—"))
     return rows, acc
 
 
@@ -355,9 +379,10 @@ def main(argv=None) -> int:
              "- times are wall-clock seconds of one warm call (best of 2 where marked in the code); other jobs shared "
              "the machine, so treat ratios measured in this run as the result, absolute seconds as upper bounds.",
              "", "## Speed (issue goals) and OpenCV / pymatting peers, same run", "",
-             "| method | size | ours s | goal s | peers (same run) |", "| --- | --- | ---: | ---: | --- |"]
-    for name, size, t, goal, peer in srows:
-        lines.append(f"| {name} | {size} | {t:.2f} | {goal} | {peer} |")
+             "| method | size | ours wall s | ours CPU s (all threads) | goal s | peers (same run, wall) |",
+             "| --- | --- | ---: | ---: | ---: | --- |"]
+    for name, size, t, cpu, goal, peer in srows:
+        lines.append(f"| {name} | {size} | {t:.2f} | {cpu:.2f} | {goal} | {peer} |")
     lines += ["", "## Accuracy of the approximations", ""] + sacc
     lines += ["", "## Every method on the same raw disparity", "", *notes]
     lines += accuracy_tables(arows)

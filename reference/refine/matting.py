@@ -45,33 +45,46 @@ def _window_stats(img, r, eps, mu, dinv):
     for y in prange(r, m - r):
         for x in range(r, n - r):
             s = np.zeros(3)
-            ss = np.zeros((3, 3))
             for yy in range(y - r, y + r + 1):
                 for xx in range(x - r, x + r + 1):
                     for c in range(3):
-                        v = img[yy, xx, c]
-                        s[c] += v
-                        for e in range(3):
-                            ss[c, e] += v * img[yy, xx, e]
+                        s[c] += img[yy, xx, c]
             for c in range(3):
                 mu[y, x, c] = s[c] / nw
-            a = np.empty((3, 3))
+            # two-pass covariance: positive semi-definite even in flat (dark, clipped) windows
+            a = np.zeros((3, 3))
+            for yy in range(y - r, y + r + 1):
+                for xx in range(x - r, x + r + 1):
+                    for c in range(3):
+                        dc = img[yy, xx, c] - mu[y, x, c]
+                        for e in range(3):
+                            a[c, e] += dc * (img[yy, xx, e] - mu[y, x, e])
             for c in range(3):
                 for e in range(3):
-                    a[c, e] = ss[c, e] / nw - mu[y, x, c] * mu[y, x, e]
+                    a[c, e] /= nw
                 a[c, c] += eps / nw
-            # 3×3 symmetric inverse by cofactors
-            c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
-            c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
-            c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
-            det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
-            inv = 1.0 / det
-            dinv[y, x, 0] = c00 * inv
-            dinv[y, x, 1] = c01 * inv
-            dinv[y, x, 2] = c02 * inv
-            dinv[y, x, 3] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * inv
-            dinv[y, x, 4] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * inv
-            dinv[y, x, 5] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * inv
+            # 3×3 SPD inverse via Cholesky A = L Lᵀ, A⁻¹ = L⁻ᵀ L⁻¹ (stable where Σ is nearly
+            # singular, i.e. flat or clipped windows; cofactors lose definiteness there)
+            l00 = np.sqrt(a[0, 0])
+            l10 = a[1, 0] / l00
+            l20 = a[2, 0] / l00
+            l11 = np.sqrt(max(a[1, 1] - l10 * l10, 1e-300))
+            l21 = (a[2, 1] - l20 * l10) / l11
+            l22 = np.sqrt(max(a[2, 2] - l20 * l20 - l21 * l21, 1e-300))
+            # M = L⁻¹ (lower triangular)
+            m00 = 1.0 / l00
+            m11 = 1.0 / l11
+            m22 = 1.0 / l22
+            m10 = -l10 * m00 / l11
+            m21 = -l21 * m11 / l22
+            m20 = -(l20 * m00 + l21 * m10) / l22
+            # A⁻¹ = Mᵀ M
+            dinv[y, x, 0] = m00 * m00 + m10 * m10 + m20 * m20
+            dinv[y, x, 1] = m10 * m11 + m20 * m21
+            dinv[y, x, 2] = m20 * m22
+            dinv[y, x, 3] = m11 * m11 + m21 * m21
+            dinv[y, x, 4] = m21 * m22
+            dinv[y, x, 5] = m22 * m22
 
 
 @njit(cache=True)
@@ -299,17 +312,29 @@ def _solve(op, known, values, x0, lam, tol, max_iter):
     bnorm = max(float(np.sqrt((b * b).sum())), 1e-30)
     rel = float(np.sqrt((res * res).sum())) / bnorm
     it = 0
+    best_x, best_rel = x.copy(), rel
     while it < max_iter and rel > tol:
         q = free * op.apply(p, extra)
-        alpha = rz / max(float((p * q).sum()), 1e-300)
+        pq = float((p * q).sum())
+        if not np.isfinite(pq) or pq <= 0.0:
+            break  # loss of positive definiteness in floating point (near-flat colour regions)
+        alpha = rz / pq
         x += alpha * p
         res -= alpha * q
         rel = float(np.sqrt((res * res).sum())) / bnorm
+        if not np.isfinite(rel):
+            break
+        if rel < best_rel:
+            best_x, best_rel = x.copy(), rel
         z = pre * res
         rz_new = float((res * z).sum())
-        p = z + (rz_new / max(rz, 1e-300)) * p
+        if not np.isfinite(rz_new) or rz_new <= 0.0:
+            break
+        p = z + (rz_new / rz) * p
         rz = rz_new
         it += 1
+    if rel > best_rel or not np.isfinite(rel):
+        x, rel = best_x, best_rel
     return x, it, rel
 
 
@@ -378,6 +403,9 @@ def closed_form_matte(image, scribbles, *, radius: int = 1, epsilon: float = EPS
     guide = guide_of(img).astype(np.float64)
     its: list[int] = []
     alpha, rel = _matte(guide, fg, bg, radius, epsilon, lam, tol, max_iter, coarse_to_fine, min_coarse_pixels, its)
+    if not np.isfinite(alpha).all():
+        bad = ~np.isfinite(alpha)
+        alpha = np.where(bad, _nearest_known(fg, bg), alpha)
     if info is not None:
         info.update(iterations=its, residual=rel)
     return np.clip(alpha, 0.0, 1.0).astype(np.float32)
@@ -399,10 +427,12 @@ def _matte(guide, fg, bg, r, eps, lam, tol, max_iter, c2f, min_px, its, direct_m
         g2 = cv2.resize(guide, (hn, hm), interpolation=cv2.INTER_AREA)
         f2 = cv2.resize(fg.astype(np.float32), (hn, hm), interpolation=cv2.INTER_AREA)
         b2 = cv2.resize(bg.astype(np.float32), (hn, hm), interpolation=cv2.INTER_AREA)
-        fg2, bg2 = f2 > 0.5, (b2 > 0.5) & ~(f2 > 0.5)
+        # a coarse pixel is marked when any of its fine pixels is (thin strokes survive), unless both kinds are
+        fg2, bg2 = (f2 > 0) & ~(b2 > 0), (b2 > 0) & ~(f2 > 0)
         if fg2.any() and bg2.any():
             a2, _ = _matte(g2, fg2, bg2, r, eps, lam, tol, max_iter, c2f, min_px, its)
-            x0 = cv2.resize(a2.astype(np.float64), (n, m), interpolation=cv2.INTER_LINEAR)
+            a2 = np.clip(np.nan_to_num(a2, nan=0.5), 0.0, 1.0)
+            x0 = cv2.resize(a2, (n, m), interpolation=cv2.INTER_LINEAR)
             coarsest = False
     if x0 is None:
         x0 = np.where(known > 0, values, 0.5 * np.ones_like(values))
@@ -410,7 +440,10 @@ def _matte(guide, fg, bg, r, eps, lam, tol, max_iter, c2f, min_px, its, direct_m
     op = _Operator(np.ascontiguousarray(guide), r, eps)
     if coarsest and np.isinf(lam) and m * n <= direct_max_pixels:
         its.append(0)
-        return _direct(guide, fg, bg, r, eps), 0.0
+        x = _direct(guide, fg, bg, r, eps)
+        if np.isfinite(x).all():
+            return x, 0.0
+        x0 = _nearest_known(fg, bg).astype(np.float64)  # singular in floating point: fall back to CG
     if coarsest:
         tol, max_iter = tol / 10.0, 10 * max_iter
     x, it, rel = _solve(op, known, values, x0, lam, tol, max_iter)
