@@ -2,6 +2,7 @@
 
     .venv/bin/python notebooks/make_notebooks.py            # write the four .ipynb (no outputs)
     .venv/bin/python notebooks/make_notebooks.py --execute  # … and run them at full size in place
+    .venv/bin/python notebooks/make_notebooks.py --update-text   # new markdown, outputs kept
     STEREOFX_NOTEBOOK_SMALL=1 .venv/bin/python notebooks/make_notebooks.py --execute   # small inputs
 
 The notebooks use only the public API of ``reference``, ``evaluation``, ``study`` and
@@ -807,7 +808,9 @@ print(f"n = {n} votes at p = 0.65: simulated power {hits:.3f} ({sims} simulated 
 * **Per-participant data** (simulated here, stored by the kit's server in a real study)
   allows the analyses the vote table cannot support: a mixed-effects model with participant
   and item effects, participants as samples, and quality flags; the simulated side-biased and
-  fast participants are flagged.
+  fast participants are flagged (a per-participant side test at p ≈ 0.005 can also flag an
+  ordinary participant by chance among dozens — read the flags with the number of tests in
+  mind).
 * **Power**: with an exact binomial test per item (5 %, power 80 %) a follow-up needs about
   200 votes per item to detect a 60 % preference, 90 for 65 % and 49 for 70 % (the Monte-Carlo
   check agrees) — the thesis' 59 votes per item could only show shares of about 70 % or more,
@@ -834,10 +837,22 @@ def main(argv=None) -> int:
     ap.add_argument("names", nargs="*", default=list(NOTEBOOKS), help="notebooks to write (default: all)")
     ap.add_argument("--execute", action="store_true", help="execute each notebook in place after writing it")
     ap.add_argument("--timeout", type=int, default=3600, help="per-cell timeout when executing (s)")
+    ap.add_argument("--update-text", action="store_true",
+                    help="only replace the markdown cells of the existing (executed) notebooks, keeping their outputs")
     args = ap.parse_args(argv)
     for name in args.names:
         nb = build(name)
         path = HERE / f"{name}.ipynb"
+        if args.update_text:
+            old = nbformat.read(path, as_version=4)
+            if [c.cell_type for c in old.cells] != [c.cell_type for c in nb.cells] or any(
+                    a.source != b.source for a, b in zip(old.cells, nb.cells) if a.cell_type == "code"):
+                raise SystemExit(f"{path}: code cells changed; execute it again instead")
+            for a, b in zip(old.cells, nb.cells):
+                a.source = b.source
+            nbformat.write(old, path)
+            print(path)
+            continue
         if args.execute:
             import time
 
