@@ -81,7 +81,7 @@ def render(matched: bool = False) -> tuple[dict, dict]:
     timings["fog"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    bokeh_params = dict(f_number=1.0, sensor_width_mm=36.0, focus_point=(330, 250), seed=0)
+    bokeh_params = dict(f_number=1.0, sensor_width_mm=54.0, focus_point=(330, 250), seed=0)  # same view, 1.5× the blur of 36 mm
     res = render_bokeh(left, cam.depth(disp["bokeh"]), camera=cam, **bokeh_params)
     out["bokeh"] = (left, res.image)
     params["bokeh"] = dict(bokeh_params, focus_point=list(bokeh_params["focus_point"]),
