@@ -42,7 +42,7 @@ from .errors import StereofxError
 
 __all__ = ["RECIPE_VERSION", "default_recipe", "validate_recipe", "read_recipe", "write_recipe", "depth_args",
            "load_depth", "fog_mask", "load_texture", "render_fog", "fog_camera", "scribble_image", "matte_from_scribbles",
-           "render_bokeh_recipe", "render_star_recipe", "density_curve", "run_fog"]
+           "render_bokeh_recipe", "render_star_recipe", "density_curve", "run_fog", "run_bokeh", "run_star"]
 
 RECIPE_VERSION = 1
 
@@ -367,10 +367,8 @@ def render_star_recipe(image, disparity, recipe: dict, *, highlights=None):
     return out, found
 
 
-def run_fog(args) -> int:
-    """``stereofx fog LEFT RIGHT --recipe edit.json -o OUT``: replay an exported edit (the recipe's
-    depth settings replace the command line's)."""
-    from .cli.common import check_output_path, write_result
+def _replay_pair(args):
+    from .cli.common import check_output_path
 
     check_output_path(args.output)
     recipe, base = read_recipe(args.recipe)
@@ -379,6 +377,37 @@ def run_fog(args) -> int:
     h, w = pair.left.shape[:2]
     if recipe["size"] is not None and recipe["size"] != [w, h]:
         raise StereofxError(f"recipe is for a {recipe['size'][0]}×{recipe['size'][1]} image but LEFT is {w}×{h}")
+    return recipe, base, pair
+
+
+def run_bokeh(args) -> int:
+    """``stereofx bokeh LEFT RIGHT --recipe edit.json -o OUT``: replay the recipe's bokeh section
+    (its scribbles are matted as in the editor's export)."""
+    from .cli.common import write_result
+
+    recipe, _, pair = _replay_pair(args)
+    out, _ = render_bokeh_recipe(pair.left, pair.result.depth, recipe, camera=pair.result.camera,
+                                 disparity=pair.result.disparity)
+    write_result(args.output, out, tone=getattr(args, "tone", "clip"))
+    return 0
+
+
+def run_star(args) -> int:
+    """``stereofx star LEFT RIGHT --recipe edit.json -o OUT``: replay the recipe's star section."""
+    from .cli.common import write_result
+
+    recipe, _, pair = _replay_pair(args)
+    out, _ = render_star_recipe(pair.left, pair.result.disparity, recipe)
+    write_result(args.output, out)
+    return 0
+
+
+def run_fog(args) -> int:
+    """``stereofx fog LEFT RIGHT --recipe edit.json -o OUT``: replay an exported edit (the recipe's
+    depth settings replace the command line's)."""
+    from .cli.common import write_result
+
+    recipe, base, pair = _replay_pair(args)
     out = render_fog(pair.left, pair.result.depth, recipe, camera=fog_camera(pair), base=base)
     write_result(args.output, out, tone=getattr(args, "tone", "clip"))
     return 0

@@ -100,3 +100,56 @@ def test_session_export_replays_to_identical_pixels(tmp_path, capsys):
     code = main(["fog", str(tmp_path / "L.png"), str(tmp_path / "R.png"), "--recipe", str(tmp_path / "bad.json"),
                  "-o", str(tmp_path / "x.png")])
     assert code == 2 and "10×10" in capsys.readouterr().err and not (tmp_path / "x.png").exists()
+
+
+def test_bokeh_and_star_exports_replay_to_identical_pixels(tmp_path):
+    from study.editor.session import EditSession
+
+    left, _ = _pair(tmp_path, w=200, h=100)
+    img = left.copy()
+    img[20:25, 150:155] = 1.0  # two clipped highlights
+    img[70:75, 30:35] = 1.0
+    io.write_image(tmp_path / "L.png", img)
+    from reference.camera import StereoCamera
+
+    cam = StereoCamera(focal_px=200.0, baseline_m=0.05, cx=99.5, cy=49.5, width=200, height=100)
+    io.write_calib(tmp_path / "calib.txt", io.calib_from_camera(cam, ndisp=32))  # metric depth: 0.8 m and 3.3 m
+    s = EditSession(tmp_path / "L.png", tmp_path / "R.png", out_dir=tmp_path / "out", disparity=tmp_path / "d.pfm",
+                    refine=None)
+    s.start_depth()
+    s.jobs["depth"].wait(60)
+    assert s.ready and len(s.highlights) == 2, s.jobs["depth"].status()
+    s.add_scribble({"points": [[10, 50], [80, 50]], "radius_px": 2, "label": "fg"})
+    s.add_scribble({"points": [[130, 50], [190, 50]], "radius_px": 2, "label": "bg"})
+    s.set_section("bokeh", {"f_number": 1.2, "aperture": "blades:6"}, commit=True)
+    s.set_section("star", {"strength": 3.0, "disabled": [1]}, commit=True)  # the near, bright one
+    for effect in ("bokeh", "star"):
+        s.start_export(effect)
+        s.jobs["export"].wait(120)
+        assert s.jobs["export"].state == "done", s.jobs["export"].status()
+        code = main([effect, str(tmp_path / "L.png"), str(tmp_path / "R.png"), "--recipe",
+                     str(tmp_path / "out" / "edit.json"), "-o", str(tmp_path / f"replay_{effect}.png")])
+        assert code == 0
+        a = io.read_image(tmp_path / "out" / f"{effect}.png", linear=False)
+        b = io.read_image(tmp_path / f"replay_{effect}.png", linear=False)
+        assert np.array_equal(a, b), effect
+        if effect == "bokeh":
+            assert not np.array_equal(a, io.read_image(tmp_path / "L.png", linear=False))
+    # the switched-off highlight got no star, the other one did
+    out = io.read_image(tmp_path / "out" / "star.png", linear=False)
+    src = io.read_image(tmp_path / "L.png", linear=False)
+
+    def ring(h):
+        y, x = int(round(h.y)), int(round(h.x))
+        return (slice(max(0, y - 12), y + 13), slice(max(0, x - 12), x + 13))
+
+    on, off = s.highlights[0], s.highlights[1]
+    assert off.x < 100 and off.depth_source == "unset"  # index 1: the near lamp (the brighter star)
+    assert np.abs(out[ring(off)] - src[ring(off)]).max() == 0
+    # switched back on, the near lamp gets its star
+    s.set_section("star", {"disabled": []}, commit=True)
+    s.start_export("star")
+    s.jobs["export"].wait(120)
+    out2 = io.read_image(tmp_path / "out" / "star.png", linear=False)
+    assert np.abs(out2[ring(off)] - src[ring(off)]).max() > 0.05
+    assert np.array_equal(out2[ring(on)], out[ring(on)])
