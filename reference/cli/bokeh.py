@@ -23,7 +23,10 @@ def add_arguments(parser) -> None:
     add_pair_arguments(parser, default_refine=None)
     add_output_argument(parser)
     g = parser.add_argument_group("bokeh")
-    g.add_argument("--f-number", type=float, required=True, metavar="F", help="f-number: the blur strength (5.20)")
+    g.add_argument("--f-number", type=float, default=None, metavar="F",
+                   help="f-number: the blur strength (5.20); required unless --recipe")
+    g.add_argument("--recipe", metavar="JSON", help="replay an edit exported by 'stereofx edit' (its bokeh section, "
+                   "scribbles and depth settings replace the options)")
     m = g.add_mutually_exclusive_group()
     m.add_argument("--scribbles", metavar="PNG", help="matting strokes (255 object, 0 background, 128 unmarked)")
     m.add_argument("--alpha", metavar="PNG", help="matte of the main object (8/16-bit)")
@@ -68,6 +71,12 @@ def run(args) -> int:
     from ..validation import positive
     from .common import check_output_path, load_pair, parse_floats, write_result
 
+    if getattr(args, "recipe", None):
+        from ..recipe import run_bokeh
+
+        return run_bokeh(args)
+    if args.f_number is None:
+        raise StereofxError("--f-number is required (or --recipe)")
     out_path = check_output_path(args.output)
     positive(args.f_number, "--f-number")
     if args.focus_depth is not None:
