@@ -47,6 +47,8 @@ def add_arguments(parser) -> None:
     g.add_argument("--star-size", type=float, default=None, metavar="PX",
                    help="edge length of the uniform baseline's stars (default 8%% of the width)")
     g.add_argument("--table", metavar="JSON", help="also write the highlight table (position, colour, depth source)")
+    g.add_argument("--recipe", metavar="JSON", help="replay an edit exported by 'stereofx edit' (its star section and "
+                   "depth settings replace the options above)")
 
 
 def _texture_spec(args) -> str:
@@ -67,6 +69,10 @@ def run(args) -> int:
     from ..validation import check_same_size, positive
     from .common import check_output_path, load_pair, write_result
 
+    if getattr(args, "recipe", None):
+        from ..recipe import run_star
+
+        return run_star(args)
     out_path = check_output_path(args.output)
     table_path = check_output_path(args.table) if args.table else None
     positive(args.strength, "--strength", allow_zero=True)
