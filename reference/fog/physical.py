@@ -64,7 +64,7 @@ __all__ = ["physical_fog", "PHYSICAL_DEFAULTS", "column_depth", "estimate_lighti
 #: Defaults of :func:`physical_fog`.
 PHYSICAL_DEFAULTS = {"visibility_m": 200.0, "albedo": 0.9, "layer_top_m": 60.0, "height_falloff_per_m": 0.0,
                      "camera_height_m": 1.6, "steps": 48,
-                     "ground_albedo": 0.15}
+                     "ground_albedo": 0.15}  # used when "auto" finds no ground
 
 #: optical depth beyond which the view ray contributes nothing (e^-15 ≈ 3e-7)
 _OD_MAX = 15.0
@@ -177,7 +177,7 @@ def estimate_lighting(image, depth, *, camera: StereoCamera, pitch_deg: float = 
     sky = ~np.isfinite(z)
     out = {}
     if isinstance(sky_radiance, str):
-        cand = sky & (img.max(axis=-1) < 0.999)
+        cand = sky & ~_clipped(img)
         if cand.sum() < 10:
             raise StereofxError("sky_radiance='auto' needs unclipped sky pixels (depth = inf); give sky_radiance=(r, g, b)")
         out["sky_radiance"] = np.median(img[cand], axis=0).astype(np.float64)
@@ -186,7 +186,7 @@ def estimate_lighting(image, depth, *, camera: StereoCamera, pitch_deg: float = 
     rays = camera.rays(z.shape).astype(np.float64)
     pts = rays * camera.ray_distance(np.where(sky, 0, z)).astype(np.float64)[..., None]
     n = _normals(pts)
-    surf = ~sky & (img.max(axis=-1) < 0.999) & (np.linalg.norm(n, axis=-1) > 0.5)
+    surf = ~sky & ~_clipped(img) & (np.linalg.norm(n, axis=-1) > 0.5)
     lum = luminance(img)[surf].astype(np.float64)
     ns = n[surf]
     vf = 0.5 * (1 + ns @ up)
@@ -220,6 +220,12 @@ def estimate_lighting(image, depth, *, camera: StereoCamera, pitch_deg: float = 
     return out
 
 
+def _clipped(img) -> np.ndarray:
+    """Pixels at a camera's white clip (max channel within 0.1 % of 1.0); HDR values above are kept."""
+    m = img.max(axis=-1)
+    return np.abs(m - 1.0) < 1e-3
+
+
 def _expn(n, x):
     from scipy.special import expn
 
@@ -233,7 +239,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                  height_falloff_per_m: float = PHYSICAL_DEFAULTS["height_falloff_per_m"],
                  camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"], pitch_deg: float = 0.0,
                  roll_deg: float = 0.0, sun="auto", sun_irradiance="auto", sky_radiance="auto",
-                 ground_albedo=PHYSICAL_DEFAULTS["ground_albedo"], multiple_scattering: bool = True,
+                 ground_albedo="auto", multiple_scattering: bool = True,
                  shadows: bool = False, glow: bool = True, steps: int = PHYSICAL_DEFAULTS["steps"],
                  return_info: bool = False):
     """Physically grounded fog on a clear photo from its depth (see the module docstring).
@@ -265,9 +271,9 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
         Direction towards the sun; azimuth from the view direction, positive to the right.
     sun_irradiance, sky_radiance : "auto" or (3,) floats
         In the image's linear units (the clear image's exposure); see :func:`estimate_lighting`.
-    ground_albedo : float or "auto"
-        Reflectance of the ground (light bounced up into the fog); "auto": from the surfaces
-        that face up.
+    ground_albedo : "auto", float or (3,) floats
+        Reflectance of the ground (light bounced up into the fog); "auto": the median of
+        ``π·I/E_clear`` over the surfaces that face up (0.15 where there are none).
     multiple_scattering : bool
         Diffusion approximation of the scattered light (default) or single scattering only.
     shadows : bool
@@ -336,9 +342,18 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     # ground bounce
     n = _normals(pts)
     n = np.where(sky[..., None], up, n)
+    vf0 = 0.5 * (1 + np.sum(n * up, axis=-1))
     if isinstance(ground_albedo, str):
-        ground_albedo = 0.15
-    rho_g = float(ground_albedo)
+        # "auto": the clear image over its clear-day irradiance on surfaces facing up
+        cs0 = np.maximum(np.sum(n * s, axis=-1), 0.0)
+        e0 = cs0[..., None] * Es + (math.pi * vf0)[..., None] * Ls
+        flat = ~sky & (np.sum(n * up, axis=-1) > 0.8) & (e0.min(axis=-1) > 1e-6) & ~_clipped(img)
+        if flat.sum() >= 10:
+            rho_g = np.clip(np.median(math.pi * img[flat] / e0[flat], axis=0) / math.pi, 0.0, 1.0)
+        else:
+            rho_g = np.full(3, PHYSICAL_DEFAULTS["ground_albedo"])
+    else:
+        rho_g = np.broadcast_to(np.asarray(ground_albedo, np.float64), (3,)).copy()
     w_alb = float(albedo)
 
     F0 = Es * mu_s + math.pi * Ls  # horizontal irradiance entering the layer's top (3,)
@@ -358,7 +373,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
         beam, diffuse = light_at(h)
         # sun beam through the isotropic phase function; diffuse light from above (radiance
         # diffuse/π over the upper hemisphere) and from below (ρ_g of it, the ground's share)
-        return beam / (4.0 * math.pi) + diffuse / math.pi * (0.5 * (1.0 + rho_g))
+        return beam / (4.0 * math.pi) + diffuse / math.pi * (0.5 * (1.0 + rho_g[None, :]))
 
     M = img.shape[0] * img.shape[1]
     uf, Df = u.ravel(), Dcap.ravel()
