@@ -1,0 +1,108 @@
+"""Bokeh realism study: thesis occlusion rule vs the library default vs layered partial occlusion.
+
+For every bokeh reference of a scene (``gt/bokeh_k.exr``: Mitsuba path tracing through a
+thin lens focused at the reference's ``focus_depth_m``), each model runs on the **exact**
+input — the exposed HDR left image (unclipped), the ground-truth depth and, for the layered
+model, synth's exact matte — with the reference's lens (f-number, focal length, sensor,
+aperture; the cat's-eye stop where the reference has one), and is scored by PSNR on the
+8-bit sRGB output, ``overall`` and in a ``band`` around the subject's silhouette:
+
+* ``thesis`` — :func:`reference.bokeh.bokeh` with ``occlusion="thesis", hidden=False``
+  (5.21–5.25, linear light);
+* ``saturate+hidden`` — the library's single-layer default (Porter–Duff *saturate* and
+  the morphological hidden-surface push of :mod:`reference.bokeh.hidden`);
+* ``layered`` — :func:`reference.bokeh.partial_occlusion.layered_bokeh`: matte-separated
+  foreground over a pull–push-inpainted background.
+
+Nothing is fitted. The band is every pixel within ``max(3, 2 % of the width)`` px of a
+fractional (0.02 < α < 0.98) or edge matte pixel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import Row, corrected_psnr, psnr_8bit, register
+
+FAMILIES = ("portrait", "night_street", "landscape", "planes")
+
+
+def scene_matte(scene):
+    """The scene's matte as float in [0, 1], or None."""
+    if scene.alpha is None:
+        return None
+    a = np.asarray(scene.alpha)
+    if a.ndim == 3:
+        a = a[..., 0]
+    return (a.astype(np.float32) / float(np.iinfo(a.dtype).max)) if a.dtype.kind == "u" else a.astype(np.float32)
+
+
+def silhouette_band(alpha, *, width_px=None) -> np.ndarray:
+    """Pixels within ``width_px`` (default ``max(3, 0.02·width)``) of the matte's edge."""
+    from scipy import ndimage
+
+    a = np.asarray(alpha, np.float64)
+    w = max(3, int(round(0.02 * a.shape[1]))) if width_px is None else int(width_px)
+    solid = a >= 0.5
+    edge = ((a > 0.02) & (a < 0.98)) | (solid ^ ndimage.binary_erosion(solid))
+    if not edge.any():
+        return np.zeros(a.shape, bool)
+    return ndimage.binary_dilation(edge, structure=np.ones((3, 3), bool), iterations=w)
+
+
+def lens_kwargs(params: dict, scene) -> dict:
+    """Keywords of :func:`reference.bokeh.bokeh` for a synth bokeh reference."""
+    kw = {"f_number": float(params["f_number"]), "focus_depth_m": float(params["focus_depth_m"]),
+          "camera": scene.camera, "seed": 0, "aperture": params.get("aperture", "circle")}
+    if params.get("focal_length_mm"):
+        kw["focal_length_mm"] = float(params["focal_length_mm"])
+    if params.get("sensor_width_mm"):
+        kw["sensor_width_mm"] = float(params["sensor_width_mm"])
+    ce = params.get("cat_eye")
+    if ce and "offset_per_tan_theta" in ce:
+        kw["cat_eye"] = {"offset_per_tan_theta": float(ce["offset_per_tan_theta"]),
+                         "secondary_scale": float(ce.get("secondary_scale", 1.25))}
+    return kw
+
+
+def bokeh_models(image, depth, alpha, kw) -> dict:
+    """``{model: (image, note, is_library_default)}`` for one input image."""
+    from reference.bokeh import bokeh
+    from reference.bokeh.partial_occlusion import layered_bokeh
+
+    out = {"thesis": (bokeh(image, depth, occlusion="thesis", hidden=False, highlights=False, **kw),
+                      "occlusion rule (5.25), no hidden surfaces", False),
+           "saturate+hidden": (bokeh(image, depth, highlights=False, **kw),
+                               "single layer: saturate rule + hidden-surface push", True)}
+    if alpha is not None:
+        out["layered"] = (layered_bokeh(image, depth, alpha=alpha, **kw),
+                          "matte layers, pull-push background (partial occlusion)", False)
+    return out
+
+
+@register("bokeh", families=FAMILIES, order=20)
+def bokeh_study(scene, ctx) -> list:
+    """Thesis occlusion vs single-layer default vs layered partial occlusion, exact HDR input."""
+    refs = ctx.references("bokeh")
+    if not refs:
+        return []
+    hdr = ctx.clear_hdr()
+    depth = ctx.gt_depth()
+    alpha = scene_matte(scene)
+    band = silhouette_band(alpha) if alpha is not None else None
+    rows = []
+    for ref in refs:
+        R = ctx.reference(ref["id"])
+        floor = ref.get("noise_floor_db")
+        floor = float(floor) if floor is not None else float("nan")
+        kw = lens_kwargs(ref["params"], scene)
+        note_lens = f"f/{kw['f_number']:g} {kw['aperture']}" + (" cat-eye" if "cat_eye" in kw else "")
+        for model, (img, note, default) in bokeh_models(hdr, depth, alpha, kw).items():
+            for part, mask in (("overall", None), ("band", band)):
+                if part == "band" and (mask is None or not mask.any()):
+                    continue
+                rows.append(Row("bokeh", ctx.family, scene.name, ref["id"], model, part=part, split="model",
+                                psnr_db=psnr_8bit(R, img, mask), noise_floor_db=floor,
+                                psnr_vs_clean_db=corrected_psnr(R, img, floor, mask), default=default,
+                                note=f"{note}; {note_lens}; true HDR input").as_dict())
+    return rows

@@ -1,0 +1,148 @@
+"""Star realism study: the star effect against the HDR ⊗ Fraunhofer reference (issue 11).
+
+synth's star reference is ``(hdr − emitted) + emitted ⊛ PSF``: every lamp's *true* energy
+spread by the physical diffraction pattern of the aperture
+(:func:`reference.diffraction.star_psf` at the camera's real pixel pitch and f-number). So
+physics says: every star has the **same size and shape** (the PSF does not depend on the
+lamp), and its **energy is the lamp's flux**. The thesis (6.6) instead sizes a star by
+``sqrt(V_S)`` with ``V_S ∝ d²`` (5.32) and adds a peak-1 texture.
+
+Models, from the clipped 8-bit image with the ground-truth disparity:
+
+* ``thesis`` — :func:`reference.star.star` with the reference's blade count (its physical
+  Fraunhofer texture), thesis sizes and luminances, ``tone="none"``;
+* ``physical`` — :func:`physical_star`: clipped regions carry the flux of
+  :func:`reference.highlights_energy.recover_energy`, convolved with the same PSF as the
+  reference (size and energy per lamp as the physics says);
+* ``physical, true HDR`` — :func:`physical_star` with the true emitter energy replaced by
+  the exposed HDR values on the clipped regions (what a perfect recovery would give).
+
+Rows: PSNR on the 8-bit output (``overall``), and per-lamp flux (``metric`` rows): the
+reference's and each model's luminance summed over each clipped region that holds a visible
+lamp of ``lights.json``, grown by half the
+PSF size minus the local background, ranked against the reference's (``spearman``, goal
+≥ 0.9) and ``log10_ratio_mae``; ``size`` rows compare the star's second-moment radius
+(px) per lamp with the reference's (``size_ratio_median``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import Row, corrected_psnr, psnr_8bit, register
+
+FAMILIES = ("night_street",)
+
+
+def star_psf_for(params: dict, meta: dict, width: int) -> np.ndarray:
+    """The reference's PSF (same call as synth's star renderer)."""
+    from reference.diffraction import star_psf
+
+    pitch = float(params.get("pixel_pitch_um") or meta["camera"].get("pixel_pitch_um"))
+    size = int(params.get("psf_size") or max(15, (width // 8) | 1)) | 1
+    f_number = float(params.get("f_number", 22.0))
+    m = int(math.ceil(size / (0.4 * f_number / pitch)))
+    m = max(256, min(512, m + (m % 2)))
+    return star_psf(f"blades:{int(params.get('blades', 6))}", size=size, f_number=f_number, pixel_pitch_um=pitch,
+                    rotation_deg=float(params.get("rotation_deg", 0.0)), pupil_samples=m)
+
+
+def physical_star(image, psf, *, emitters=None, **energy_options) -> np.ndarray:
+    """``base + emitters ⊛ psf``: the clipped regions' recovered light spread by the PSF.
+
+    Parameters
+    ----------
+    image : (M, N, 3) float
+        Linear RGB with clipped highlights.
+    psf : (S, S, 3) float
+        Point-spread function (sums to ~1 per channel).
+    emitters : (M, N, 3) float, optional
+        Emitter light to spread (default: :func:`reference.highlights_energy.recover_energy`
+        on the clipped regions).
+    **energy_options
+        Passed to :func:`reference.highlights_energy.recover_energy`.
+    """
+    from scipy.signal import fftconvolve
+
+    from reference.highlights_energy import recover_energy, region_labels
+
+    img = np.asarray(image, np.float32)
+    _, lab = region_labels(img)
+    m = lab > 0
+    em = recover_energy(img, **energy_options) if emitters is None else np.asarray(emitters, np.float32)
+    em = np.where(m[..., None], em, 0.0)
+    base = np.where(m[..., None], 0.0, img)
+    out = np.empty_like(img)
+    for c in range(3):
+        out[..., c] = fftconvolve(em[..., c], psf[..., c], mode="same")
+    return (base + np.maximum(out, 0.0)).astype(np.float32)
+
+
+def _second_moment_radius(image, base, labels, lab, half) -> float:
+    y = np.maximum((np.asarray(image, np.float64) - base) @ np.array([0.2126, 0.7152, 0.0722]), 0.0)
+    ys, xs = np.nonzero(labels == lab)
+    cy, cx = ys.mean(), xs.mean()
+    y0, y1 = max(0, int(cy) - half), min(y.shape[0], int(cy) + half + 1)
+    x0, x1 = max(0, int(cx) - half), min(y.shape[1], int(cx) + half + 1)
+    sub = y[y0:y1, x0:x1]
+    if sub.sum() <= 0:
+        return float("nan")
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    return float(np.sqrt((sub * ((yy - cy) ** 2 + (xx - cx) ** 2)).sum() / sub.sum()))
+
+
+@register("star", families=FAMILIES, order=40)
+def star_study(scene, ctx) -> list:
+    """Thesis star vs physical (energy ⊛ Fraunhofer) star against the HDR ⊗ Fraunhofer reference."""
+    from reference.highlights_energy import region_labels
+    from reference.star import star
+
+    from ..effects import gt_disparity
+    from .highlights import _scores, lamp_truth, region_flux
+
+    refs = ctx.references("star")
+    if not refs:
+        return []
+    im8 = np.asarray(scene.left, np.float32)
+    _, labels = region_labels(im8)
+    depth = ctx.gt_depth()
+    disp = gt_disparity(scene)
+    hdr = ctx.clear_hdr()
+    w = im8.shape[1]
+    rows = []
+    for ref in refs:
+        R = ctx.reference(ref["id"])
+        params = ref["params"]
+        psf = star_psf_for(params, ctx.meta, w)
+        half = psf.shape[0] // 2
+        models = {
+            "thesis": (star(im8, disp, texture=f"blades:{int(params.get('blades', 6))}", tone="none"),
+                       "thesis sizes sqrt(V), V = C·C_color·d² (5.32, 6.6)", True),
+            "physical": (physical_star(im8, psf, depth=depth, focal_px=scene.camera.focal_px),
+                         "energy recovery ⊛ the reference's Fraunhofer PSF", False),
+            "physical, true HDR": (physical_star(im8, psf, emitters=hdr),
+                                   "true HDR on the clipped regions ⊛ PSF (perfect recovery)", False),
+        }
+        regions = sorted(lamp_truth(ctx, labels))  # clipped regions holding a visible lamp
+        ref_flux = region_flux(R, labels, regions, grow_px=max(3, half))
+        ref_flux = {k: v for k, v in ref_flux.items() if v > 0}
+        for model, (img, note, default) in models.items():
+            rows.append(Row("star", ctx.family, scene.name, ref["id"], model, part="overall", split="model",
+                            psnr_db=psnr_8bit(R, img), noise_floor_db=float("nan"),
+                            psnr_vs_clean_db=psnr_8bit(R, img), default=default, note=note).as_dict())
+            rho, lr, k = _scores(ref_flux, region_flux(img, labels, list(ref_flux), grow_px=max(3, half)))
+            for metric, val in (("spearman", rho), ("log10_ratio_mae", lr)):
+                rows.append(Row("star", ctx.family, scene.name, ref["id"], model, part="lamp flux", metric=metric,
+                                value=val, default=default, note=f"{note}; {k} lamp regions").as_dict())
+            ratios = []
+            for lab in list(ref_flux)[:40]:
+                rr = _second_moment_radius(R, np.where((labels > 0)[..., None], 0, hdr), labels, lab, half)
+                rm = _second_moment_radius(img, np.where((labels > 0)[..., None], 0, im8), labels, lab, half)
+                if np.isfinite(rr) and np.isfinite(rm) and rr > 0:
+                    ratios.append(rm / rr)
+            rows.append(Row("star", ctx.family, scene.name, ref["id"], model, part="star size", metric="size_ratio_median",
+                            value=float(np.median(ratios)) if ratios else float("nan"), default=default,
+                            note="second-moment radius of the added light, model / reference").as_dict())
+    return rows
