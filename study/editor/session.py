@@ -14,7 +14,6 @@ re-renders synchronously on the preview (one fused pass of
 
 from __future__ import annotations
 
-import copy
 import math
 import threading
 import time
@@ -163,7 +162,7 @@ class EditSession:
         h, w = self.left.shape[:2]
         rec["size"] = [w, h]
         self.recipe = validate_recipe(rec)
-        self.history = [copy.deepcopy(self.recipe)]
+        self.history = [self.recipe]
         self.pos = 0
         self.scale = preview_scale(w, h, int(max_preview_px))
         self.preview_size = (max(1, round(w * self.scale)), max(1, round(h * self.scale)))
@@ -199,7 +198,7 @@ class EditSession:
         def work(job):
             job.report(0.05, "computing depth (matching and refinement)")
             with self.lock:
-                rec = copy.deepcopy(self.recipe)
+                rec = self.recipe
             pair = load_depth(rec, self.left_path, self.right_path)
             pair.uncalibrated = rec["depth"]["uncalibrated"]
             job.report(0.8, "preparing the preview")
@@ -279,14 +278,19 @@ class EditSession:
         self.jobs["refine"].start(work)
 
     # -- history ------------------------------------------------------------------------
+    # Recipes are treated as immutable values (copy on write): a change makes new section dicts
+    # and new lists, so history entries are shared, never copied, and a slider move costs no
+    # deep copy or re-validation of hundreds of stroke points. Callers validate what they add.
+    def _copy(self) -> dict:
+        return {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.recipe.items()}
+
     def _commit(self, change) -> None:
-        """Apply ``change(recipe_copy)``, validate, and record it as one undo step."""
-        rec = copy.deepcopy(self.recipe)
+        """Apply ``change(shallow_copy)`` (already validated values) and record it as one undo step."""
+        rec = self._copy()
         change(rec)
-        rec = validate_recipe(rec)
         self._apply(rec)
         del self.history[self.pos + 1:]
-        self.history.append(copy.deepcopy(rec))
+        self.history.append(rec)
         if len(self.history) > MAX_HISTORY:
             self.history.pop(0)
         self.pos = len(self.history) - 1
@@ -298,6 +302,13 @@ class EditSession:
             self._mask_p, self._mask_n = None, 0
         self.version += 1
 
+    def _validated(self, section: str, values: dict) -> dict:
+        """``values`` checked against the recipe schema (with the section's other scalar keys)."""
+        cur = {k: v for k, v in self.recipe[section].items() if k not in ("strokes", "scribbles")}
+        cur.update(values)
+        checked = validate_recipe({"stereofx_recipe": 1, section: cur})[section]
+        return {k: checked[k] for k in values}
+
     def set_section(self, section: str, values: dict, *, commit: bool) -> None:
         """Update keys of the fog/bokeh/star section (validated); ``commit`` records an undo step."""
         if section not in EFFECTS:
@@ -307,12 +318,13 @@ class EditSession:
         if bad:
             raise StereofxError(f"{sorted(bad)} cannot be set here; use their own requests")
         with self.lock:
+            checked = self._validated(section, values)
             if commit:
-                self._commit(lambda r: r[section].update(values))
+                self._commit(lambda r: r[section].update(checked))
             else:
-                rec = copy.deepcopy(self.recipe)
-                rec[section].update(values)
-                self._apply(validate_recipe(rec))
+                rec = self._copy()
+                rec[section].update(checked)
+                self._apply(rec)
 
     def undo(self) -> bool:
         return self._step(-1)
@@ -327,7 +339,7 @@ class EditSession:
                 return False
             refine_before = self.recipe["depth"]["refine"]
             self.pos = new
-            self._apply(copy.deepcopy(self.history[new]))
+            self._apply(self.history[new])
             refine_after = self.recipe["depth"]["refine"]
         if refine_after != refine_before and self.ready:
             # re-run the refinement the restored state names (without a new undo step)
@@ -347,7 +359,7 @@ class EditSession:
                    for x, y in s["points"]):
             raise StereofxError(f"the stroke lies outside the {w}×{h} image")
         with self.lock:
-            self._commit(lambda r: r["fog"]["strokes"].append(s))
+            self._commit(lambda r: r["fog"].__setitem__("strokes", r["fog"]["strokes"] + [s]))
 
     def clear_strokes(self) -> None:
         with self.lock:
@@ -444,8 +456,11 @@ class EditSession:
     # -- bokeh ----------------------------------------------------------------------
     def add_scribble(self, scribble: dict) -> None:
         self._need_ready()
+        if isinstance(scribble, dict) and isinstance(scribble.get("points"), list) and len(scribble["points"]) > 20000:
+            raise StereofxError("a scribble may have at most 20000 points")
+        checked = validate_recipe({"stereofx_recipe": 1, "bokeh": {"scribbles": [scribble]}})["bokeh"]["scribbles"][0]
         with self.lock:
-            self._commit(lambda r: r["bokeh"]["scribbles"].append(scribble))
+            self._commit(lambda r: r["bokeh"].__setitem__("scribbles", r["bokeh"]["scribbles"] + [checked]))
 
     def clear_scribbles(self) -> None:
         with self.lock:
@@ -459,7 +474,7 @@ class EditSession:
         """Matte at preview size from the scribbles (background job)."""
         self._need_ready()
         with self.lock:
-            scr = copy.deepcopy(self.recipe["bokeh"]["scribbles"])
+            scr = self.recipe["bokeh"]["scribbles"]
 
         def work(job):
             job.report(0.1, "matting (closed form)")
@@ -475,7 +490,7 @@ class EditSession:
         """Bokeh at preview size (background job): matte, then the lens blur."""
         self._need_ready()
         with self.lock:
-            rec = copy.deepcopy(self.recipe)
+            rec = self.recipe
 
         def work(job):
             b = rec["bokeh"]
@@ -484,9 +499,9 @@ class EditSession:
             with self.lock:
                 self.matte_preview = matte
             job.report(0.4, "rendering bokeh")
-            prec = copy.deepcopy(rec)
+            prec = rec
             if b["focus_point"] is not None:
-                prec["bokeh"]["focus_point"] = self.to_preview(b["focus_point"]).tolist()
+                prec = {**rec, "bokeh": {**b, "focus_point": self.to_preview(b["focus_point"]).tolist()}}
             cam = self.pair.result.camera
             import cv2
 
@@ -525,7 +540,7 @@ class EditSession:
     def start_star(self) -> None:
         self._need_ready()
         with self.lock:
-            rec = copy.deepcopy(self.recipe)
+            rec = self.recipe
 
         def work(job):
             job.report(0.2, f"rendering stars on {len(self.highlights)} highlights (full resolution)")
@@ -577,7 +592,7 @@ class EditSession:
             raise StereofxError(f"export effect must be one of {', '.join(EFFECTS)}, got {effect!r}")
         self._need_ready()
         with self.lock:
-            rec = copy.deepcopy(self.recipe)
+            rec = dict(self.recipe)
             rec["effect"] = effect
             if effect == "fog":
                 rec["density_curve"] = self.curve()
@@ -620,7 +635,7 @@ class EditSession:
         with self.lock:
             from reference.refine import REFINERS
 
-            return {"ready": self.ready, "version": self.version, "recipe": copy.deepcopy(self.recipe),
+            return {"ready": self.ready, "version": self.version, "recipe": self.recipe,
                     "size": self.recipe["size"], "preview": list(self.preview_size), "scale": self.scale,
                     "undo": self.pos > 0, "redo": self.pos < len(self.history) - 1,
                     "jobs": {n: j.status() for n, j in self.jobs.items()},
