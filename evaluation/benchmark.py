@@ -480,7 +480,7 @@ def _client(scheduler: str | None, workers: int):
     old = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
     try:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                                silence_logs=logging.ERROR)
     finally:
         for k, v in old.items():
