@@ -295,24 +295,32 @@ print("model-analytic PSNR (formula check):", syn_table["model-analytic PSNR"].r
 ## What was found
 
 * **Refinement vs fog (Figs. 4.13–4.15).** As in the thesis, the strategies differ most at
-  silhouettes: the Gaussian fill smears the foreground's depth into the background (highest
-  `edge_bleed`, a visible halo of too-thin fog around the motorcycle), the joint bilateral
-  filter keeps edges better, and the segment-constrained median keeps them best of the
-  thesis' three. Unlike the thesis we can rank them by numbers — the tables above give the
-  disparity errors and the fog PSNR against fog from ground truth; the order of the
-  edge-aware methods can change with the input size (the small test run is a smoke test at
-  185×125, where segments are a few pixels wide).
+  silhouettes. On full-size Motorcycle the Gaussian fill and the joint bilateral filter give
+  in-between depths to about 40–50 % of the silhouette pixels (`edge_bleed` 0.48 / 0.41: the
+  halo of too-thin fog around the motorcycle in the figure), the thesis' segment-constrained
+  median to 8 %, like the weighted median. **But fog hardly cares indoors:** every strategy's
+  fog is within 36–38 dB of the fog from ground truth, and the ranking by fog PSNR is not the
+  ranking by disparity error (the segment median is last by a fraction of a dB): fog is a
+  smooth function of depth, so a few pixels of wrong depth at an edge cost little — what the
+  thesis judged by eye as a visible halo is a small error in numbers.
+* **Outdoors the sky rule decides.** On the synthetic landscape every strategy without the
+  thesis' sky rule (4.1) leaves the sky at some finite disparity (`bad-2` ≈ 0.35); the
+  segment median sets it to infinity (`bad-2` 0.05) and its fog is 33 dB from the fog on
+  ground truth against 17–26 dB for the others — the largest effect of a refinement on fog in
+  this notebook, and one the thesis did not measure.
 * **Density tools (Figs. 4.7–4.9)** behave as described: the texture modulates the
   density, the depth-aware brush paints only the surface it starts on (the floor) and the
   arc removes fog near the camera and caps it far away.
-* **Ground truth.** On ground-truth depth our fog equals the analytic twin (a very high
-  *model-analytic* PSNR): the closed form with ray distances is right — the thesis' z-depth
-  (`distance="z"`) would not be. Against the path-traced medium the *model* PSNR is much
-  lower: the thesis' model (one fog colour plus a blurred image) cannot express sunlight
-  scattered unevenly in the medium or volumetric shadows. Where this differs from the
-  thesis: it had no ground truth, so it could not separate the model's error from the depth
-  error; here the model error dominates for good refinements, and depth errors matter mostly
-  at silhouettes.
+* **Ground truth.** On ground-truth depth our fog agrees with the analytic twin to 36–37 dB
+  (*model-analytic*); `docs/fog.md` shows it is exact on surfaces — the residual is the sky
+  (the twin ends at the medium box, ours puts the sky at infinity) and the clipped pixels
+  of the 8-bit input (the twin fogs the HDR image). Against the path-traced medium
+  (*model*) it is 18 dB (homogeneous) and 23 dB (height fog): the thesis' model, one fog
+  colour plus a blurred image, cannot express sunlight scattered unevenly in the medium or
+  volumetric shadows. Note that *total* against the path-traced render does not rank the
+  refinements the way *depth* does (the sky-less strategies score higher there because their
+  errors happen to cancel the model's in the sky); the analytic *total* does. The thesis had
+  no ground truth, so it could not separate these two error sources.
 * **Differences from the thesis, and why:** linear-light mixing (thesis: gamma-encoded,
   `gamma_space=True` reproduces it), ray distance instead of z-depth (`distance="z"`), and an
   explicit sky (`depth = +inf` → pure fog colour). See `docs/fog.md`.
