@@ -490,22 +490,26 @@ grid([sharp, reference, ours_gt, pipe], ["sharp input", "thin-lens render", "our
 * **Depth vs no depth (Fig. 5.12).** As in the thesis, the depth-free baseline blurs the
   whole background by one amount, so the floor right behind the motorcycle is as blurred
   as the far shelves; ours grows the blur with distance from the focus plane.
-* **Refinement (Figs. 5.13–5.15).** The table ranks the strategies by how close their bokeh
-  comes to the bokeh from ground truth; errors concentrate at silhouettes (`edge_bleed`).
-  On the synthetic scene the thesis' `matting-layered` strategy (from scribbles) is scored
-  against a thin-lens render next to the joint bilateral filter.
+* **Refinement (Figs. 5.13–5.15).** On full-size Motorcycle all strategies' bokeh lies within
+  34–35.5 dB of the bokeh from ground truth, and as for fog the order is not the order of
+  silhouette errors (`edge_bleed` 0.08 for the medians, 0.41–0.48 for the Gaussian and joint
+  bilateral fills, yet the simple `scanline` fill scores best): at f/1.0 and CoC ≤ 11 px a
+  wrong depth at an edge moves a few pixels of blur. On the synthetic planes the thesis'
+  `matting-layered` strategy (from scribbles) comes 0.5 dB closer to the thin-lens render
+  than the joint bilateral filter (34.7 vs 34.2 dB), and 1.4 dB short of ground-truth depth.
 * **Highlights (Fig. 5.16)** turn clipped spots into bright discs (output values well above 1
   before tone mapping), **apertures (Fig. 5.17)** change the disc's shape and **swirl
   (Fig. 5.18)** squeezes discs into cat's eyes towards the corners, as in the thesis.
 * **CoC formula.** On the defocused planes the fitted blur diameter agrees with
-  `coc_diameter_px` to a fraction of a pixel (the fit's grid is 0.25 px; the 4 m plane shows
-  only a narrow strip, so its fit is the least certain). The in-focus plane (formula ≈ 0.2 px)
+  `coc_diameter_px` to within the fit's 0.25 px grid (full size: 8.50 vs 8.55 px at 8 m,
+  5.75 vs 5.70 px at 4 m; the 4 m plane shows only a narrow strip). The in-focus plane (formula ≈ 0.2 px)
   fits about 2 px: its texture is magnified so much at 2 m that blurs below ~2 px barely
   change it, and the render's Monte-Carlo noise then favours a little blur — that row does
   not measure the formula. Against the thin-lens render, ours (ground-truth depth, and the
-  matched depth refined by `matting-layered`) scores above the sharp input; the margin over
-  the depth-free baseline is small on this scene: its background is two flat planes with
-  similar blurs, nearly the one-blur case the baseline assumes (on Motorcycle, whose depth
+  matched depth refined by `matting-layered`) scores well above the sharp input (36.2 and
+  34.7 vs 29.5 dB at full size); the margin over the depth-free baseline (34.6 dB) is 1.6 dB
+  with ground-truth depth and vanishes with matched depth on this scene: its background is
+  two flat planes, nearly the one-blur case the baseline assumes (on Motorcycle, whose depth
   varies continuously, section 1 shows the difference).
 * **Differences from the thesis, and why:** the printed CoC has `w_SS²` where the
   derivation gives `w_SS` (SPEC erratum; `thesis_form=True` reproduces the print); we blur
@@ -675,12 +679,17 @@ grid([syn.left, reference, ours_syn], ["synthetic night street", "physical refer
 * **f-number.** The half-energy radius grows linearly with `N`: its ratio to `λN/p` stays
   near ½ for every f-number (the ±10 % drift is pixel sampling of the smallest patterns) and the first dark ring of the circular aperture falls at
   1.22 λN/p (to the pixel, on a 1 µm pixel pitch chosen so the pattern spans several pixels): the physical texture has the right angular scale for any lens.
-* **Ground truth.** Against the true lamps the registration finds only part of them: distant
-  lamps are too small for the shape filter (`R_S > 2`), and lamps whose clipped area merges
-  with a neighbour are rejected as elongated; at the test size (160×120) almost nothing is
-  large enough. The luminance order of the matched lamps follows their true irradiance only
-  partly — the thesis assumes lamps of one colour are equally strong. These are the thesis'
-  rules measured, not tuned (see `docs/star.md` for the 480×320 numbers).
+* **Ground truth.** Against the true lamps the registration finds only part of them (full
+  size, 480×320: 5 of 14 visible lamps matched within 3 px, 8 highlights registered):
+  distant lamps are too small for the shape filter (`R_S > 2`), and lamps whose clipped area
+  merges with a neighbour are rejected as elongated; at the test size (160×120) almost nothing
+  is large enough. The colour class is right for only some of the matched lamps (the rule
+  takes the most saturated neighbour, which on a noisy render can be a noise pixel), and the
+  luminance order follows the lamps' true irradiance only partly (Spearman ≈ 0.6) — the thesis
+  assumes lamps of one colour are equally strong. The scene's disparities are 0.5–2.3 px, so
+  its stars stay a few pixels wide and the PSNR against the physical reference barely moves,
+  while the uniform baseline loses 15 dB by starring every clipped spot. These are the
+  thesis' rules measured, not tuned.
 * **Differences from the thesis, and why:** light is added in linear RGB (thesis: sRGB,
   `gamma_space=True`), highlights without valid disparity take the surrounding depth
   (`fallback="none"` is the thesis' "no depth, no star"), the centroid erratum `µ01/µ00` is
