@@ -17,7 +17,9 @@ Model (two layers, composited with the "over" operator, Porter & Duff 1984):
    (``α ≤ 0.02``) inpainted under the subject.
 2. **Background inpainted from its own pixels** by pull–push (Gortler et al. 1996, "The
    Lumigraph", §3.2 — normalised box-filter pyramid): colour ``B`` and inverse depth
-   ``1/z_B`` from weights ``(1 − α)^p`` so mixed pixels count by their background share.
+   ``1/z_B`` from weights ``(1 − α)^p`` so mixed pixels count by their background share
+   (``p = 8``: chosen on synth portraits of seeds 500–501 among 1–64, never on scored scenes;
+   larger ``p`` trusts mixed pixels less).
 3. **Foreground colour** ``F = (I − (1 − α) B) / α`` (the compositing equation solved for
    ``F``), clipped to ``[0, I/α]``, and the nearest opaque colour where ``α`` is tiny.
 4. **Render** the background layer ``(B, z_B)`` with :func:`reference.bokeh.render_bokeh`
@@ -88,7 +90,7 @@ def pull_push(values, weights, *, levels: int | None = None) -> np.ndarray:
     return est[..., 0] if squeeze else est
 
 
-def layers_from_matte(image, depth, alpha, *, core: float = 0.98, free: float = 0.02, power: float = 2.0) -> dict:
+def layers_from_matte(image, depth, alpha, *, core: float = 0.98, free: float = 0.02, power: float = 8.0) -> dict:
     """Foreground colour and depth, inpainted background colour and depth (module doc, steps 1–3).
 
     Returns a dict with ``F`` (M, N, 3), ``B`` (M, N, 3), ``z_fg``, ``z_bg`` (M, N) and ``alpha``.
