@@ -209,7 +209,7 @@ grid([L] + [fogged(refined[m]) for m in show] + [fog_gt], ["input"] + [f"fog, {m
 `τ̂ = f_α(exp(−ρ·g·T·M))`: a texture `T` modulates the density (here a seeded smooth noise),
 a mask `M` painted with the depth-aware brush (`Stroke`, `paint_mask`) restricts it to the
 surface the stroke starts on, and the Bézier arc `f_α` reshapes the transmittance (here: no
-fog in the nearest part of the scene and at most 80 % fog).
+fog where τ > 0.6, i.e. nearer than −ln 0.6 / ρ, and at most 20 % fog far away: τ̂ ≥ 0.8).
 '''),
     code(r'''
 import cv2
