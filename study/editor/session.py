@@ -238,10 +238,11 @@ class EditSession:
             sigma_full = f["sigma_px"] or default_sigma(self.left.shape)
             self.pair, self.depth, self.disparity, self.camera = pair, depth, disparity, cam
             self.depth_p = np.ascontiguousarray(depth_p, dtype=np.float32)
-            self.renderer = FogRenderer(self.left_p, self.depth_p, camera=cam_p, sigma_px=sigma_full * self.scale,
-                                        distance=f["distance"],
-                                        sky_distance_m=math.inf if f["sky_distance_m"] is None else f["sky_distance_m"],
-                                        gamma_space=f["gamma_space"])
+            self._renderer_args = dict(camera=cam_p, sigma_px=sigma_full * self.scale, distance=f["distance"],
+                                       sky_distance_m=math.inf if f["sky_distance_m"] is None else f["sky_distance_m"],
+                                       gamma_space=f["gamma_space"])
+            self.renderer = FogRenderer(self.left_p, self.depth_p, **self._renderer_args)
+            self._variants = set()
             self._mask_p, self._mask_n = None, 0
             self.version += 1
 
@@ -433,6 +434,16 @@ class EditSession:
             mask, texture = self.mask_preview(), self.texture_preview()
             if self._frame is None or self._frame.shape != self.left_p.shape:
                 self._frame = np.empty(self.left_p.shape, np.uint8)
+            # The renderer caches one blurred image per σ and one length map per height fog (each a
+            # full preview-sized array): dragging σ or the height-fog sliders through many values would
+            # pile them up, so start a fresh renderer after a few distinct ones (costs one preparation).
+            self._variants.add((sigma, None if p["height_fog"] is None else p["height_fog"], f["distance"],
+                                f["sky_distance_m"], f["gamma_space"]))
+            if len(self._variants) > 6:
+                from reference.fog import FogRenderer
+
+                self.renderer = FogRenderer(self.left_p, self.depth_p, **self._renderer_args)
+                self._variants = set()
             t0 = time.perf_counter()
             self.renderer.render_srgb8(sigma_px=sigma, mask=mask, texture=texture, distance=f["distance"],
                                        sky_distance_m=math.inf if f["sky_distance_m"] is None else f["sky_distance_m"],
