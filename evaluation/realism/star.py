@@ -19,8 +19,8 @@ Models, from the clipped 8-bit image with the ground-truth disparity:
 
 Rows: PSNR on the 8-bit output (``overall``), and per-lamp flux (``metric`` rows): the
 reference's and each model's luminance summed over each clipped region that holds a visible
-lamp of ``lights.json``, grown by half the
-PSF size minus the local background, ranked against the reference's (``spearman``, goal
+lamp of ``lights.json``, grown by 3 px (at the cameras' real pixel pitch nearly all
+of a star's energy lands there; wider windows overlap neighbouring lamps) minus the local background, ranked against the reference's (``spearman``, goal
 ≥ 0.9) and ``log10_ratio_mae``; ``size`` rows compare the star's second-moment radius
 (px) per lamp with the reference's (``size_ratio_median``).
 """
@@ -126,13 +126,13 @@ def star_study(scene, ctx) -> list:
                                    "true HDR on the clipped regions ⊛ PSF (perfect recovery)", False),
         }
         regions = sorted(lamp_truth(ctx, labels))  # clipped regions holding a visible lamp
-        ref_flux = region_flux(R, labels, regions, grow_px=max(3, half))
+        ref_flux = region_flux(R, labels, regions, grow_px=3)
         ref_flux = {k: v for k, v in ref_flux.items() if v > 0}
         for model, (img, note, default) in models.items():
             rows.append(Row("star", ctx.family, scene.name, ref["id"], model, part="overall", split="model",
                             psnr_db=psnr_8bit(R, img), noise_floor_db=float("nan"),
                             psnr_vs_clean_db=psnr_8bit(R, img), default=default, note=note).as_dict())
-            rho, lr, k = _scores(ref_flux, region_flux(img, labels, list(ref_flux), grow_px=max(3, half)))
+            rho, lr, k = _scores(ref_flux, region_flux(img, labels, list(ref_flux), grow_px=3))
             for metric, val in (("spearman", rho), ("log10_ratio_mae", lr)):
                 rows.append(Row("star", ctx.family, scene.name, ref["id"], model, part="lamp flux", metric=metric,
                                 value=val, default=default, note=f"{note}; {k} lamp regions").as_dict())
