@@ -150,6 +150,30 @@ def test_api_rejects_foreign_and_malformed_requests(editor):
         assert c.post("/api/export", json={"effect": "glow"}).status_code == 422
         s = c.get("/api/state").json()
         assert s["recipe"]["fog"]["strokes"] == [] and s["undo"] is False  # nothing malformed got in
+        r = c.post("/api/fog", json={"values": {"height_fog": {"falloff_per_m": 0.5, "altitude": 3}}})
+        assert r.status_code == 422 and "altitude" in r.json()["error"]
+        # height fog renders, and a refinement chosen in the depth view is undone like any other change
+        r = c.post("/api/fog", json={"values": {"height_fog": {"falloff_per_m": 0.8, "camera_height_m": 2.0}}})
+        assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg" and float(r.headers["x-render-ms"]) > 0
+        assert c.post("/api/fog", json={"values": {"height_fog": None}}).status_code == 200
+
+        def refined(method):
+            for _ in range(600):
+                j = c.get("/api/jobs/refine").json()
+                if j["state"] != "running":
+                    break
+                time.sleep(0.05)
+            assert j["state"] == "done", j
+            st = c.get("/api/state").json()
+            assert st["recipe"]["depth"]["refine"] == method
+            return st
+
+        assert c.post("/api/refine", json={"method": "gaussian"}).status_code == 200
+        assert refined("gaussian")["undo"] is True
+        assert c.get("/api/preview/depth?kind=raw").headers["content-type"] == "image/png"
+        assert c.get("/api/preview/depth?kind=blue").status_code == 422
+        assert c.post("/api/undo", json={}).json() == {"moved": True}
+        assert refined(None)["undo"] is False
 
 
 @pytest.mark.filterwarnings("ignore::ResourceWarning")

@@ -14,6 +14,7 @@ re-renders synchronously on the preview (one fused pass of
 
 from __future__ import annotations
 
+import copy
 import math
 import threading
 import time
