@@ -223,4 +223,6 @@ def effective_length(length, camera, height_fog: HeightFog, *, scale: float = 1.
     g = np.where(finite, g, g_inf)
     with np.errstate(over="ignore", invalid="ignore"):
         out = g * base / scale
+    # Downward rays deep into dense fog exceed float32: they are opaque, so store inf explicitly.
+    out = np.where(out > np.finfo(np.float32).max, np.inf, out)
     return out.astype(np.float32)
