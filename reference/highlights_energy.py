@@ -20,15 +20,19 @@ Model (per clipped region, 8-connected pixels with any channel ``≥ clip_level`
   lights a scene is a roughly fixed factor brighter than the surfaces it lights (street
   lamps ~10⁴ cd/m² over streets of ~1 cd/m², IES RP-8 and CIE 115 road-lighting figures).
   The factor is an explicit parameter; its default was fitted on synthetic night streets of
-  seeds 500–501 (never on scored scenes; see ``docs/realism.md``). A region's own surround
-  refines it: with ``glow=True`` the excess light in a ring of ``glow_ring_px`` around the
-  region over the local background (lens glow, light on the fixture) scales ``L`` by
-  ``(glow / glow_ref)^glow_exponent`` relative to the image's median glow, so a lamp that
-  lights up its surroundings more than the others gets more energy.
-* **Colour.** The hue of the region's partially clipped pixels and its ring (light minus
-  local background), normalised to luminance 1; white when nothing is coloured.
+  seeds 500–501 (never on scored scenes; see ``docs/realism.md``).
+* **Light cast on the surroundings** (with depth): a brighter source lights the surfaces
+  around it more. ``G`` = the unclipped luminance within ``glow_window_m`` (3 m at the
+  source's depth) of the region times ``(z/f_px)²`` (the surface area one pixel covers
+  there), so ``G ∝`` the source's intensity for a given albedo and geometry; each flux is
+  scaled by ``G / median(G)`` over the image's sources.
+* **Depth bound.** No source is larger than ``source_radius_m`` at its nearest depth; the
+  rest of a larger region is clipped lit surface at ``surface_level`` clip units per pixel.
+* **Colour.** The hue of the light in a ring around the region (minus the local
+  background), normalised to luminance 1; white when nothing is coloured.
 
-The recovered flux ``Φ = L · A`` (luminance × px²) is spread uniformly over the region's
+The recovered flux ``Φ = (L · A + surface_level · surplus pixels) · G / median(G)``
+(luminance × px²) is spread uniformly over the region's
 clipped pixels in the region's colour (never below their clipped value), which keeps both
 the position and the shape of the source for bokeh and stars.
 """
@@ -52,6 +56,9 @@ DEFAULT_KEY_RATIO = 2.0e4
 DEFAULT_SOURCE_RADIUS_M = 0.1
 #: exposed luminance of clipped lit surface around a source (clip level = 1)
 DEFAULT_SURFACE_LEVEL = 20.0
+#: window (m) and exponent of the light a source casts on its surroundings (with depth)
+DEFAULT_GLOW_WINDOW_M = 3.0
+DEFAULT_GLOW_EXPONENT = 1.0
 
 
 @dataclass(frozen=True)
@@ -119,6 +126,7 @@ def estimate_energy(image, *, key_ratio: float = DEFAULT_KEY_RATIO, clip_level: 
                     depth=None, focal_px: float | None = None, source_radius_m: float = DEFAULT_SOURCE_RADIUS_M,
                     surface_level: float = DEFAULT_SURFACE_LEVEL, pixel_dilation: bool = True,
                     min_area_px: float = 0.5, ring_px: int = 2, min_pixels: int = 1,
+                    glow_window_m: float = DEFAULT_GLOW_WINDOW_M, glow_exponent: float = DEFAULT_GLOW_EXPONENT,
                     labels=None) -> list[LampEstimate]:
     """Recover the source of every clipped region (module doc).
 
@@ -144,6 +152,12 @@ def estimate_energy(image, *, key_ratio: float = DEFAULT_KEY_RATIO, clip_level: 
         Smallest source area (sub-pixel sources).
     ring_px : int
         Width of the ring whose light (over the local background) gives the colour.
+    glow_window_m, glow_exponent : float
+        With ``depth``: the light a source casts on its surroundings. ``G`` = unclipped
+        luminance within ``glow_window_m`` (m, at the source's depth) of the region, times
+        ``(z/f_px)²`` (the area it covers: ``G ∝`` the source's intensity for surfaces at
+        a given distance); each flux is scaled by ``(G / median G)^glow_exponent`` over
+        the image's regions. ``glow_exponent=0`` turns it off.
     min_pixels : int
         Smaller regions are ignored.
     labels : (n, labels), optional
@@ -179,10 +193,29 @@ def estimate_energy(image, *, key_ratio: float = DEFAULT_KEY_RATIO, clip_level: 
         zmin = np.asarray(ndimage.minimum(zr, lab, idx), np.float64)
         r_max = positive(focal_px, "focal_px") * positive(source_radius_m, "source_radius_m") / zmin
         area = np.minimum(area, np.maximum(math.pi * r_max ** 2, min_area_px))
+    glow_scale = np.ones(n)
+    if depth is not None and glow_exponent > 0:
+        yy, xx = np.mgrid[:lab.shape[0], :lab.shape[1]]
+        ylum = _luma(img)
+        free = lab == 0
+        g = np.zeros(n)
+        for i in range(n):
+            zi = zmin[i] if np.isfinite(zmin[i]) else np.nan
+            if not np.isfinite(zi):
+                continue
+            rp = max(2.0, focal_px * glow_window_m / zi)
+            y0, y1 = max(0, int(cy[i] - rp)), min(lab.shape[0], int(cy[i] + rp) + 2)
+            x0, x1 = max(0, int(cx[i] - rp)), min(lab.shape[1], int(cx[i] + rp) + 2)
+            m = ((yy[y0:y1, x0:x1] - cy[i]) ** 2 + (xx[y0:y1, x0:x1] - cx[i]) ** 2 <= rp * rp) & free[y0:y1, x0:x1]
+            g[i] = float(ylum[y0:y1, x0:x1][m].sum()) * (zi / focal_px) ** 2
+        ok = g > 0
+        if ok.any():
+            ref = float(np.median(g[ok]))
+            glow_scale = np.where(ok, (np.maximum(g, 1e-30) / ref) ** float(glow_exponent), 1.0)
     r = np.sqrt(area / math.pi)
     footprint = (math.pi * r * r + 4.0 * r + 1.0) if pixel_dilation else area
     surface = np.maximum(counts - footprint, 0.0)
-    flux = radiance * area + surface_level * surface
+    flux = (radiance * area + surface_level * surface) * glow_scale
     # colour: light in a ring around the region over the local background
     grown = ndimage.grey_dilation(lab, footprint=np.ones((2 * ring_px + 1,) * 2, bool))
     ring = (lab == 0) & (grown > 0)
@@ -203,7 +236,8 @@ def estimate_energy(image, *, key_ratio: float = DEFAULT_KEY_RATIO, clip_level: 
         lc = float(_luma(c))
         col = c / lc if lc > 1e-6 else np.ones(3)
         out.append(LampEstimate(label=i + 1, x=float(cx[i]), y=float(cy[i]), pixels=int(counts[i]),
-                                radius_px=float(r[i]), area_px=float(area[i]), radiance=float(radiance),
+                                radius_px=float(r[i]), area_px=float(area[i]),
+                                radiance=float(radiance * glow_scale[i]),
                                 flux=float(flux[i]), color=tuple(float(v) for v in col), glow=lc))
     return out
 
