@@ -331,3 +331,104 @@ def test_editor_session_in_chromium(editor, tmp_path):
         near & (mask > 0.9)])
     if os.environ.get("STEREOFX_SCREENSHOTS"):
         shutil.copy(tmp_path / "fog.png", Path(os.environ["STEREOFX_SCREENSHOTS"]) / "editor_fog_test.png")
+
+
+@pytest.mark.filterwarnings("ignore::ResourceWarning")
+def test_every_control_works_without_page_errors(editor):
+    """Click through every panel and control once (sliders, colour, selects, eraser, height fog,
+    texture removal, star options, highlight toggle, depth views and refinement, undo/redo, split):
+    no page error, no failed request, and each change lands in the recipe."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=shutil.which("chromium"), args=CHROMIUM_ARGS, headless=True)
+        try:
+            page = browser.new_context(viewport={"width": 1200, "height": 1300}).new_page()
+            page.set_default_timeout(180000)
+            problems = []
+            page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: problems.append(str(e)))
+            page.goto(editor.url)
+            page.wait_for_function("() => window.__editor.ready === true")
+
+            def idle():
+                page.wait_for_function("() => window.__editor.busy === 0")
+
+            def change(sel, value):
+                page.fill(sel, value)
+                page.dispatch_event(sel, "input")
+                page.dispatch_event(sel, "change")
+                idle()
+
+            change("#fog-omega", "0.8")
+            change("#fog-sigma", "7")
+            page.evaluate("() => { const c = document.querySelector('#fog-air'); c.value = '#ff8000';"
+                          " c.dispatchEvent(new Event('change')); }")
+            idle()
+            page.select_option("#fog-distance", "z")
+            idle()
+            page.check("#fog-gamma")
+            idle()
+            page.check("#hf-enable")
+            idle()
+            change("#hf-falloff", "1.2")
+            page.uncheck("#fog-gamma")
+            idle()
+            page.check("#tool-eraser")
+            box = page.locator("#draw").bounding_box()
+            page.mouse.move(box["x"] + 60, box["y"] + 60)
+            page.mouse.down()
+            page.mouse.move(box["x"] + 80, box["y"] + 62, steps=4)
+            page.mouse.up()
+            idle()
+            page.click("#texture-clear")
+            idle()
+            page.uncheck("#arc-enable")
+            page.dispatch_event("#arc-enable", "change")
+            idle()
+            page.check("#split")
+            change("#split-pos", "20")
+            for name in ("star", "depth", "bokeh", "fog"):
+                page.click(f"#tabs button[data-panel='{name}']")
+                idle()
+                if name == "star":
+                    page.select_option("#star-texture", "filter:4")
+                    page.wait_for_function("() => document.querySelectorAll('.hl-toggle').length > 0")
+                    idle()
+                    change("#star-variations", "2")
+                    page.locator(".hl-toggle").first.uncheck()
+                    idle()
+                if name == "depth":
+                    page.select_option("#depth-kind", "raw")
+                    idle()
+                    page.select_option("#depth-refine", "gaussian")
+                    page.wait_for_function("() => document.querySelector('#status').textContent.includes('refinement: done')")
+                    idle()
+                if name == "bokeh":
+                    page.select_option("#bokeh-aperture", "heart")
+                    page.wait_for_function("() => document.querySelector('#status').textContent.includes('bokeh preview: done')")
+                    idle()
+                    change("#bokeh-swirl", "0.3")
+            with editor.client() as c:
+                r = c.get("/api/state").json()["recipe"]
+            f = r["fog"]
+            assert f["omega"] == 0.8 and f["sigma_px"] == 7 and f["distance"] == "z" and f["gamma_space"] is False
+            assert f["air"][0] == 1.0 and 0.2 < f["air"][1] < 0.23 and f["air"][2] == 0  # #ff8000, linear
+            assert f["height_fog"]["falloff_per_m"] == 1.2 and f["arc"] is None and f["texture"] is None
+            assert f["strokes"][-1]["erase"] is True
+            assert r["star"]["texture"] == "filter:4" and r["star"]["variations"] == 2 and r["star"]["disabled"] == [0]
+            assert r["depth"]["refine"] == "gaussian"
+            assert r["bokeh"]["aperture"] == "heart" and r["bokeh"]["swirl"] == 0.3
+            # undo walks back through them, redo forward again
+            for _ in range(3):
+                page.click("#undo")
+                idle()
+            with editor.client() as c:
+                assert c.get("/api/state").json()["recipe"]["bokeh"]["aperture"] == "circle"
+            page.click("#redo")
+            idle()
+            with editor.client() as c:
+                assert c.get("/api/state").json()["recipe"]["bokeh"]["aperture"] == "heart"
+            assert problems == [], problems
+        finally:
+            browser.close()
