@@ -97,7 +97,29 @@ def findings_markdown(df, *, run: dict | None = None) -> str:
                 model = model.drop_duplicates(["dataset", "scene", "reference"])["value"].clip(upper=stats.PSNR_CAP)
                 lines += ["", f"Model error alone (effect from ground-truth depth vs reference): mean PSNR "
                           f"{_fmt(model.mean(), 4)} dB; reference noise floor: mean {_fmt(floor.mean(), 4)} dB."]
-    lines += ["", "## Disparity", ""]
+    lines += ["", "## By scene family (means; PSNR capped at 100 dB)", ""]
+    fam = df.assign(family=df["scene"].str.replace(r"-\d+$", "", regex=True))
+    views = [("fog depth-part PSNR (dB)", dict(kind="effect", effect="fog", part="depth", metric="psnr")),
+             ("fog PSNR against the noise-free analytic twin (dB)",
+              dict(kind="effect", effect="fog", part="total-analytic", metric="psnr")),
+             ("bokeh depth-part PSNR (dB)", dict(kind="effect", effect="bokeh", part="depth", metric="psnr")),
+             ("disparity total_bad-2, non-occluded", dict(kind="disparity", region="nonocc", metric="total_bad-2"))]
+    for title, q in views:
+        sub = fam[(fam["status"] == "ok")]
+        for k, v in q.items():
+            sub = sub[sub[k] == v]
+        if sub.empty:
+            continue
+        sub = sub.assign(value=sub["value"].clip(upper=stats.PSNR_CAP))
+        t = sub.pivot_table(index="family", columns="refiner", values="value", aggfunc="mean")
+        lines += [f"### {title}", "", "| family | " + " | ".join(t.columns) + " |",
+                  "|---|" + "---:|" * len(t.columns)]
+        for f, row in t.iterrows():
+            best = row.max() if q["metric"] == "psnr" else row.min()
+            cells = [(f"**{_fmt(v, 3)}**" if v == best else _fmt(v, 3)) for v in row]
+            lines.append(f"| {f} | " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += ["## Disparity", ""]
     for metric, region in (("total_bad-2", "nonocc"), ("edge_bleed", "disc"), ("soft_edge", "disc")):
         r = stats.ranking(df, kind="disparity", metric=metric, region=region)
         if len(r):
