@@ -176,7 +176,6 @@ def test_api_rejects_foreign_and_malformed_requests(editor):
         assert refined(None)["undo"] is False
 
 
-@pytest.mark.filterwarnings("ignore::ResourceWarning")
 def test_editor_session_in_chromium(editor, tmp_path):
     from playwright.sync_api import sync_playwright
 
@@ -333,7 +332,6 @@ def test_editor_session_in_chromium(editor, tmp_path):
         shutil.copy(tmp_path / "fog.png", Path(os.environ["STEREOFX_SCREENSHOTS"]) / "editor_fog_test.png")
 
 
-@pytest.mark.filterwarnings("ignore::ResourceWarning")
 def test_every_control_works_without_page_errors(editor):
     """Click through every panel and control once (sliders, colour, selects, eraser, height fog,
     texture removal, star options, highlight toggle, depth views and refinement, undo/redo, split):
