@@ -40,7 +40,8 @@ def preview_scale(width: int, height: int, max_pixels: int) -> float:
 def encode_jpeg(rgb8: np.ndarray, quality: int = 88) -> bytes:
     import cv2
 
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb8[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    # cvtColor is a vectorised pass; a numpy channel flip + copy costs more than the encoding itself
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb8, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
         raise StereofxError("could not encode the preview")
     return buf.tobytes()
