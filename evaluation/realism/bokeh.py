@@ -16,6 +16,12 @@ aperture; the cat's-eye stop where the reference has one), and is scored by PSNR
 
 Nothing is fitted. The band is every pixel within ``max(3, 2 % of the width)`` px of a
 fractional (0.02 < α < 0.98) or edge matte pixel.
+
+Error split (``split`` column): ``model`` = each model on the exact depth vs the reference;
+with ``ESTIMATED_DEPTH`` the same models also run on the depth estimated from the 8-bit
+pair (the library's default matcher, no refinement, holes filled by the renderer) and give
+``depth`` (PSNR of E(estimated) against E(exact depth)) and ``total`` (E(estimated) vs the
+reference) rows, ``overall`` only.
 """
 
 from __future__ import annotations
@@ -25,6 +31,18 @@ import numpy as np
 from . import Row, corrected_psnr, psnr_8bit, register
 
 FAMILIES = ("portrait", "night_street", "landscape", "planes")
+#: also score on depth estimated from the pair (the depth/total split)
+ESTIMATED_DEPTH = True
+
+
+def estimated_depth(scene) -> np.ndarray:
+    """Depth from the 8-bit pair with the default matcher (NaN holes kept)."""
+    from reference.pipeline import depth_from_pair
+
+    res = depth_from_pair(np.asarray(scene.left, np.float32), np.asarray(scene.right, np.float32),
+                          camera=scene.camera)
+    z = np.asarray(res.depth, np.float32)
+    return np.where(np.isfinite(z) | np.isinf(z), z, np.nan).astype(np.float32)
 
 
 def scene_matte(scene):
@@ -91,13 +109,31 @@ def bokeh_study(scene, ctx) -> list:
     alpha = scene_matte(scene)
     band = silhouette_band(alpha) if alpha is not None else None
     rows = []
+    z_est = None
+    if ESTIMATED_DEPTH and scene.right is not None:
+        try:
+            z_est = estimated_depth(scene)
+        except Exception as exc:  # a failing matcher must not hide the model rows
+            rows.append(Row("bokeh", ctx.family, scene.name, "", "", split="total", status="error",
+                            note=f"depth estimation failed: {exc}").as_dict())
     for ref in refs:
         R = ctx.reference(ref["id"])
         floor = ref.get("noise_floor_db")
         floor = float(floor) if floor is not None else float("nan")
         kw = lens_kwargs(ref["params"], scene)
         note_lens = f"f/{kw['f_number']:g} {kw['aperture']}" + (" cat-eye" if "cat_eye" in kw else "")
-        for model, (img, note, default) in bokeh_models(hdr, depth, alpha, kw).items():
+        exact = bokeh_models(hdr, depth, alpha, kw)
+        if z_est is not None:
+            for model, (img, note, default) in bokeh_models(hdr, z_est, alpha, kw).items():
+                base = exact[model][0]
+                rows.append(Row("bokeh", ctx.family, scene.name, ref["id"], model, part="overall", split="depth",
+                                psnr_db=psnr_8bit(base, img), default=default,
+                                note=f"E(estimated depth) vs E(exact depth); {note_lens}").as_dict())
+                rows.append(Row("bokeh", ctx.family, scene.name, ref["id"], model, part="overall", split="total",
+                                psnr_db=psnr_8bit(R, img), noise_floor_db=floor,
+                                psnr_vs_clean_db=corrected_psnr(R, img, floor), default=default,
+                                note=f"estimated depth (default matcher); {note_lens}").as_dict())
+        for model, (img, note, default) in exact.items():
             for part, mask in (("overall", None), ("band", band)):
                 if part == "band" and (mask is None or not mask.any()):
                     continue
