@@ -42,6 +42,15 @@ def run(args) -> int:
         raise StereofxError(f"--port must be 1..65535, got {args.port}")
     if args.preview_pixels < 10_000:
         raise StereofxError(f"--preview-pixels must be at least 10000, got {args.preview_pixels}")
+    import socket
+
+    try:  # fail with one clear line (before computing anything) when the port is taken
+        with socket.socket(socket.AF_INET6 if ":" in args.host else socket.AF_INET, socket.SOCK_STREAM) as sock:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind((args.host, args.port))
+    except OSError as exc:
+        raise StereofxError(f"cannot listen on {args.host}:{args.port} ({exc.strerror or exc}); "
+                            "choose another --port or --host") from None
     session = EditSession(args.left, args.right, out_dir=args.out, disparity=args.disparity, calib=args.calib,
                           uncalibrated=args.uncalibrated, matcher=args.matcher, max_disparity=args.max_disparity,
                           refine=args.refine, max_preview_px=args.preview_pixels)
