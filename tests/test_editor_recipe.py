@@ -153,3 +153,17 @@ def test_bokeh_and_star_exports_replay_to_identical_pixels(tmp_path):
     out2 = io.read_image(tmp_path / "out" / "star.png", linear=False)
     assert np.abs(out2[ring(off)] - src[ring(off)]).max() > 0.05
     assert np.array_equal(out2[ring(on)], out[ring(on)])
+
+
+def test_edit_command_refuses_a_taken_port(tmp_path, capsys):
+    import socket
+
+    _pair(tmp_path)
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.listen(1)
+        port = sock.getsockname()[1]
+        code = main(["edit", str(tmp_path / "L.png"), str(tmp_path / "R.png"), "--disparity", str(tmp_path / "d.pfm"),
+                     "--refine", "none", "--port", str(port), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and f"cannot listen on 127.0.0.1:{port}" in err and "Traceback" not in err
