@@ -437,7 +437,9 @@
     });
     const split = () => {
       $("viewer").classList.toggle("split", $("split").checked);
-      $("before-clip").style.width = $("split-pos").value + "%";
+      const v = +$("split-pos").value;
+      $("before-clip").style.clipPath = `inset(0 ${100 - v}% 0 0)`;
+      $("split-line").style.left = v + "%";
     };
     $("split").addEventListener("change", split);
     $("split-pos").addEventListener("input", split);
@@ -490,9 +492,8 @@
     [PW, PH] = S.preview; scale = S.scale;
     const cv = $("draw");
     cv.width = PW; cv.height = PH;
-    $("viewer").style.width = PW + "px";
-    $("viewer").style.height = PH + "px";
-    $("before").style.width = PW + "px";
+    $("viewer").style.width = PW + "px";      // at most the preview's size, shrunk to fit the window
+    $("viewer").style.aspectRatio = `${PW} / ${PH}`;
     fillControls();
     await refreshView();
     await drawCurve();
