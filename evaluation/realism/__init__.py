@@ -23,7 +23,7 @@ Registry API (for the effect engineers — plug a study in with three lines)
   exception) and the runner records one ``status="error"`` row instead of stopping;
 * ``ctx`` gives ``family``, ``meta`` (the scene's ``meta.json``), ``folder`` (Path),
   ``exposure``, ``clear_hdr()`` (exposed linear HDR left image, the exact input),
-  ``gt_depth()``, ``reference(id)`` (exposed linear reference image), ``ref_meta(id)`` and
+  ``gt_depth()``, ``estimated_depth(dense=True)`` (default matcher on the 8-bit pair, cached), ``reference(id)`` (exposed linear reference image), ``ref_meta(id)`` and
   ``desc()`` (the scene description rebuilt from the seed: sun, sky, lamps — no render);
 * module :mod:`evaluation.realism.fog` registers itself on import; add your module name to
   :data:`STUDY_MODULES` (``evaluation.realism.bokeh`` etc. are already listed and skipped
@@ -205,6 +205,30 @@ class RealismContext:
         from reference.io import read_exr
 
         return np.asarray(read_exr(self.folder / self.ref_meta(rid)["file"]), np.float32)[..., :3]
+
+    def estimated_depth(self, *, dense: bool = True) -> np.ndarray:
+        """Depth (m) from the scene's 8-bit pair with the library's default matcher, cached per scene.
+
+        ``dense=True`` fills the matcher's holes as KITTI does (background interpolation of
+        the disparity), since most effects need a dense map; the sky stays ``+inf``."""
+        key = "dense" if dense else "raw"
+        cache = self.__dict__.setdefault("_est", {})
+        if key not in cache:
+            if "raw" not in cache:
+                from reference.pipeline import depth_from_pair
+
+                res = depth_from_pair(np.asarray(self.scene.left, np.float32), np.asarray(self.scene.right, np.float32),
+                                      camera=self.scene.camera)
+                cache["raw"] = np.asarray(res.depth, np.float32)
+            if dense:
+                from ..disparity_metrics import interpolate_background
+
+                cam = self.scene.camera
+                d = cam.disparity(np.where(np.isnan(cache["raw"]), np.nan, cache["raw"]))
+                d = interpolate_background(np.where(np.isfinite(d), d, np.nan).astype(np.float32))
+                z = cam.depth(np.maximum(d, 0.0))
+                cache["dense"] = np.where(np.isfinite(z), z, np.inf).astype(np.float32)
+        return cache[key]
 
     def desc(self) -> dict:
         """The scene description rebuilt from family and seed (lights, sun, sky; nothing rendered)."""

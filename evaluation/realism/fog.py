@@ -29,6 +29,8 @@ import numpy as np
 from . import Row, corrected_psnr, psnr_8bit, register
 
 FAMILIES = ("landscape", "portrait", "night_street", "planes")
+#: also run both models on the depth estimated from the 8-bit pair (the depth/total split)
+ESTIMATED_DEPTH = True
 
 
 def _light_from_desc(desc: dict, exposure: float) -> dict:
@@ -150,6 +152,8 @@ def fog_study(scene, ctx) -> list:
         except Exception as exc:  # e.g. no sky pixels to estimate the sky from
             rows.append(Row("fog", ctx.family, scene.name, ref["id"], "physical (auto light)", status="error",
                             note=str(exc)).as_dict())
+        if ESTIMATED_DEPTH and scene.right is not None:
+            rows += _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk)
         for model, (img, note, default) in images.items():
             for part, mask in (("overall", None), ("surfaces", surf)):
                 if mask is not None and not mask.any():
@@ -158,4 +162,34 @@ def fog_study(scene, ctx) -> list:
                                 psnr_db=psnr_8bit(R, img, mask), noise_floor_db=floor,
                                 psnr_vs_clean_db=corrected_psnr(R, img, floor, mask), default=default,
                                 note=note).as_dict())
+    return rows
+
+
+def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk) -> list:
+    """``depth`` (E(estimated) vs E(exact)) and ``total`` (E(estimated) vs R) rows of the
+    best-fit thesis (its parameters as fitted on the exact depth) and the physical model."""
+    from reference.fog import fog
+    from reference.fog.physical import physical_fog
+
+    try:
+        z_est = ctx.estimated_depth()
+    except Exception as exc:  # a failing matcher must not hide the model rows
+        return [Row("fog", ctx.family, scene.name, ref["id"], "", split="total", status="error",
+                    note=f"depth estimation failed: {exc}").as_dict()]
+    depth = ctx.gt_depth()
+    kw = _thesis_kwargs(ref["params"], scene)
+    th = dict(density_per_m=fitted["density_per_m"], omega=fitted["omega"], sigma_px=fitted["sigma_px"],
+              air=tuple(fitted["air"]), distance="ray", **kw)
+    pairs = {"thesis (best fit)": (fog(clear, depth, camera=scene.camera, **th),
+                                   fog(clear, z_est, camera=scene.camera, **th), False),
+             "physical": (physical_fog(clear, depth, camera=scene.camera, **pk),
+                          physical_fog(clear, z_est, camera=scene.camera, **pk), True)}
+    rows = []
+    for model, (exact, est, default) in pairs.items():
+        rows.append(Row("fog", ctx.family, scene.name, ref["id"], model, split="depth", psnr_db=psnr_8bit(exact, est),
+                        noise_floor_db=float("nan"), default=default,
+                        note="E(estimated depth) vs E(exact depth); default matcher, holes filled").as_dict())
+        rows.append(Row("fog", ctx.family, scene.name, ref["id"], model, split="total", psnr_db=psnr_8bit(R, est),
+                        noise_floor_db=floor, psnr_vs_clean_db=corrected_psnr(R, est, floor), default=default,
+                        note="estimated depth (default matcher) vs the reference").as_dict())
     return rows

@@ -78,12 +78,13 @@ def column_depth(h, *, sigma0: float, top: float, falloff: float) -> np.ndarray:
     hc = np.minimum(h, top)
     if falloff <= 0:
         return sigma0 * (top - hc)
+    hc = np.maximum(hc, -50.0 / falloff)  # far below the base (a wrong depth): density held at e^50·σ₀
     return sigma0 / falloff * (np.exp(-falloff * hc) - math.exp(-falloff * top))
 
 
 def _density(h, sigma0, top, falloff):
     h = np.asarray(h, np.float64)
-    d = sigma0 * (np.exp(-falloff * h) if falloff > 0 else np.ones_like(h))
+    d = sigma0 * (np.exp(-falloff * np.maximum(h, -50.0 / falloff)) if falloff > 0 else np.ones_like(h))
     return np.where(h <= top, d, 0.0)
 
 
@@ -239,7 +240,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                  height_falloff_per_m: float = PHYSICAL_DEFAULTS["height_falloff_per_m"],
                  camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"], pitch_deg: float = 0.0,
                  roll_deg: float = 0.0, sun="auto", sun_irradiance="auto", sky_radiance="auto",
-                 ground_albedo="auto", multiple_scattering: bool = True,
+                 ground_albedo="auto", multiple_scattering: bool = True, upwelling: str = "ground",
                  shadows: bool = False, glow: bool = True, steps: int = PHYSICAL_DEFAULTS["steps"],
                  return_info: bool = False):
     """Physically grounded fog on a clear photo from its depth (see the module docstring).
@@ -369,11 +370,24 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
             diffuse = np.maximum(np.exp(-kd * C)[..., None] * F0 - beam * mu_s, 0.0)
         return beam, diffuse
 
+    # diffuse reflectance of the fog below a point: a semi-infinite isotropic medium reflects
+    # A = (1 − s)/(1 + s), s = √(1 − ϖ) (two-stream, e.g. Bohren & Clothiaux 2006 §6); a
+    # slab of optical depth τ_b over the ground blends towards ρ_g as e^{−2κτ_b}
+    s2 = math.sqrt(max(1.0 - w_alb, 0.0))
+    A_fog = (1.0 - s2) / (1.0 + s2)
+    C_ground = float(column_depth(0.0, sigma0=sigma0, top=top, falloff=k))
+
     def mean_radiance(h):
         beam, diffuse = light_at(h)
+        if upwelling == "fog" and kd is not None:
+            tb = np.maximum(C_ground - column_depth(np.maximum(h, 0.0), sigma0=sigma0, top=top, falloff=k), 0.0)
+            w = np.exp(-2.0 * kd * tb)[..., None]
+            beta = w * rho_g[None, :] + (1.0 - w) * A_fog
+        else:
+            beta = rho_g[None, :]
         # sun beam through the isotropic phase function; diffuse light from above (radiance
-        # diffuse/π over the upper hemisphere) and from below (ρ_g of it, the ground's share)
-        return beam / (4.0 * math.pi) + diffuse / math.pi * (0.5 * (1.0 + rho_g[None, :]))
+        # diffuse/π over the upper hemisphere) and from below (β of it)
+        return beam / (4.0 * math.pi) + diffuse / math.pi * (0.5 * (1.0 + beta))
 
     M = img.shape[0] * img.shape[1]
     uf, Df = u.ravel(), Dcap.ravel()
