@@ -77,9 +77,13 @@ def test_fog_study_on_a_real_render(planes_scene):
     for r in ok:
         assert np.isfinite(r["psnr_db"]) and r["psnr_db"] > 10
         assert r["effect"] == "fog" and r["reference"] == "fog_0"
-    assert [r["model"] for r in ok if r["default"]] == ["physical", "physical"]  # overall + surfaces
+    model_rows = [r for r in ok if r["split"] == "model"]
+    assert [r["model"] for r in model_rows if r["default"]] == ["physical", "physical"]  # overall + surfaces
+    # the depth/total split: both models also run on the depth estimated from the pair
+    assert {(r["model"], r["split"]) for r in ok if r["split"] != "model"} == {
+        (m, s) for m in ("thesis (best fit)", "physical") for s in ("depth", "total")}
     # the best fit is at least as good as the recorded thesis parameters (it starts there)
-    by = {(r["model"], r["part"]): r["psnr_db"] for r in ok}
+    by = {(r["model"], r["part"]): r["psnr_db"] for r in model_rows}
     assert by[("thesis (best fit)", "overall")] >= by[("thesis (recorded)", "overall")] - 1e-6
 
 
