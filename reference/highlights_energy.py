@@ -27,7 +27,8 @@ Model (per clipped region, 8-connected pixels with any channel ``≥ clip_level`
   there), so ``G ∝`` the source's intensity for a given albedo and geometry; each flux is
   scaled by ``G / median(G)`` over the image's sources.
 * **Depth bound.** No source is larger than ``source_radius_m`` at its nearest depth; the
-  rest of a larger region is clipped lit surface at ``surface_level`` clip units per pixel.
+  rest of a larger region (more than ``bound_above_px`` pixels) is clipped lit surface at
+  ``surface_level`` clip units per pixel.
 * **Colour.** The hue of the light in a ring around the region (minus the local
   background), normalised to luminance 1; white when nothing is coloured.
 
@@ -56,6 +57,8 @@ DEFAULT_KEY_RATIO = 2.0e4
 DEFAULT_SOURCE_RADIUS_M = 0.1
 #: exposed luminance of clipped lit surface around a source (clip level = 1)
 DEFAULT_SURFACE_LEVEL = 20.0
+#: regions of at most this many pixels (a 3×3 block) are one source: no depth bound on them
+DEFAULT_BOUND_ABOVE_PX = 9
 #: window (m) and exponent of the light a source casts on its surroundings (with depth)
 DEFAULT_GLOW_WINDOW_M = 3.0
 DEFAULT_GLOW_EXPONENT = 1.0
@@ -126,7 +129,7 @@ def estimate_energy(image, *, key_ratio: float = DEFAULT_KEY_RATIO, clip_level: 
                     depth=None, focal_px: float | None = None, source_radius_m: float = DEFAULT_SOURCE_RADIUS_M,
                     surface_level: float = DEFAULT_SURFACE_LEVEL, pixel_dilation: bool = True,
                     min_area_px: float = 0.5, ring_px: int = 2, min_pixels: int = 1,
-                    glow_window_m: float = DEFAULT_GLOW_WINDOW_M, glow_exponent: float = DEFAULT_GLOW_EXPONENT,
+                    bound_above_px: int = DEFAULT_BOUND_ABOVE_PX, glow_window_m: float = DEFAULT_GLOW_WINDOW_M, glow_exponent: float = DEFAULT_GLOW_EXPONENT,
                     labels=None) -> list[LampEstimate]:
     """Recover the source of every clipped region (module doc).
 
@@ -143,6 +146,9 @@ def estimate_energy(image, *, key_ratio: float = DEFAULT_KEY_RATIO, clip_level: 
     source_radius_m : float
         Largest plausible source radius (m): a region larger than a disc of this size at its
         (nearest) depth is the source plus the surface it lights.
+    bound_above_px : int
+        Only regions of more pixels get that bound (smaller ones are a single, possibly
+        sub-pixel source: their footprint is all there is to go by).
     surface_level : float
         Exposed luminance of clipped lit surface (units of the clip level).
     pixel_dilation : bool
@@ -192,7 +198,8 @@ def estimate_energy(image, *, key_ratio: float = DEFAULT_KEY_RATIO, clip_level: 
         zr = np.where(np.isfinite(z) & (z > 0), z, np.inf)
         zmin = np.asarray(ndimage.minimum(zr, lab, idx), np.float64)
         r_max = positive(focal_px, "focal_px") * positive(source_radius_m, "source_radius_m") / zmin
-        area = np.minimum(area, np.maximum(math.pi * r_max ** 2, min_area_px))
+        bounded = np.minimum(area, np.maximum(math.pi * r_max ** 2, min_area_px))
+        area = np.where(counts > bound_above_px, bounded, area)
     glow_scale = np.ones(n)
     if depth is not None and glow_exponent > 0:
         yy, xx = np.mgrid[:lab.shape[0], :lab.shape[1]]
