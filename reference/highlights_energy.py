@@ -129,7 +129,8 @@ def estimate_energy(image, *, key_ratio: float = DEFAULT_KEY_RATIO, clip_level: 
                     depth=None, focal_px: float | None = None, source_radius_m: float = DEFAULT_SOURCE_RADIUS_M,
                     surface_level: float = DEFAULT_SURFACE_LEVEL, pixel_dilation: bool = True,
                     min_area_px: float = 0.5, ring_px: int = 2, min_pixels: int = 1,
-                    bound_above_px: int = DEFAULT_BOUND_ABOVE_PX, glow_window_m: float = DEFAULT_GLOW_WINDOW_M, glow_exponent: float = DEFAULT_GLOW_EXPONENT,
+                    bound_above_px: int = DEFAULT_BOUND_ABOVE_PX, glow_window_m: float = DEFAULT_GLOW_WINDOW_M,
+                    glow_exponent: float = DEFAULT_GLOW_EXPONENT,
                     labels=None) -> list[LampEstimate]:
     """Recover the source of every clipped region (module doc).
 

@@ -20,7 +20,8 @@ Models, from the clipped 8-bit image with the ground-truth disparity:
 Rows: PSNR on the 8-bit output (``overall``), and per-lamp flux (``metric`` rows): the
 reference's and each model's luminance summed over each clipped region that holds a visible
 lamp of ``lights.json``, grown by 3 px (at the cameras' real pixel pitch nearly all
-of a star's energy lands there; wider windows overlap neighbouring lamps) minus the local background, ranked against the reference's (``spearman``, goal
+of a star's energy lands there; wider windows overlap neighbouring lamps) minus the local
+background, ranked against the reference's (``spearman``, goal
 ≥ 0.9) and ``log10_ratio_mae``; ``size`` rows compare the star's second-moment radius
 (px) per lamp with the reference's (``size_ratio_median``).
 """
@@ -142,7 +143,8 @@ def star_study(scene, ctx) -> list:
                 rm = _second_moment_radius(img, np.where((labels > 0)[..., None], 0, im8), labels, lab, half)
                 if np.isfinite(rr) and np.isfinite(rm) and rr > 0:
                     ratios.append(rm / rr)
-            rows.append(Row("star", ctx.family, scene.name, ref["id"], model, part="star size", metric="size_ratio_median",
+            rows.append(Row("star", ctx.family, scene.name, ref["id"], model, part="star size",
+                            metric="size_ratio_median",
                             value=float(np.median(ratios)) if ratios else float("nan"), default=default,
                             note="second-moment radius of the added light, model / reference").as_dict())
     return rows
