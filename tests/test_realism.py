@@ -78,7 +78,8 @@ def test_fog_study_on_a_real_render(planes_scene):
         assert np.isfinite(r["psnr_db"]) and r["psnr_db"] > 10
         assert r["effect"] == "fog" and r["reference"] == "fog_0"
     model_rows = [r for r in ok if r["split"] == "model"]
-    assert [r["model"] for r in model_rows if r["default"]] == ["physical", "physical"]  # overall + surfaces
+    # planes: the thesis model stays the default (the physical one is the default for landscapes only)
+    assert [r["model"] for r in model_rows if r["default"]] == ["thesis (best fit)", "thesis (best fit)"]
     # the depth/total split: both models also run on the depth estimated from the pair
     assert {(r["model"], r["split"]) for r in ok if r["split"] != "model"} == {
         (m, s) for m in ("thesis (best fit)", "physical") for s in ("depth", "total")}

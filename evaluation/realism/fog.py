@@ -29,6 +29,10 @@ import numpy as np
 from . import Row, corrected_psnr, psnr_8bit, register
 
 FAMILIES = ("landscape", "portrait", "night_street", "planes")
+#: the recommended default per family (docs/realism.md): the physical model where it wins on
+#: the held-out table — sunlit fog layers (landscape) — and the thesis model elsewhere
+#: (a fog box open to the sky behind the camera, lamp-lit night fog)
+DEFAULT_MODEL = {"landscape": "physical"}
 #: also run both models on the depth estimated from the 8-bit pair (the depth/total split)
 ESTIMATED_DEPTH = True
 
@@ -128,6 +132,7 @@ def fog_study(scene, ctx) -> list:
     desc = ctx.desc()
     surf = np.isfinite(depth)
     rows = []
+    default_model = DEFAULT_MODEL.get(ctx.family, "thesis")
     for ref in refs:
         R = ctx.reference(ref["id"])
         floor = ref.get("noise_floor_db")
@@ -137,14 +142,14 @@ def fog_study(scene, ctx) -> list:
         fit_img, fitted = fit_thesis(clear, depth, scene.camera, R, params=params, scene=scene)
         images["thesis (best fit)"] = (fit_img, "fitted to this reference: " + ", ".join(
             f"{k}={v:.3g}" if not isinstance(v, list) else f"{k}=({', '.join(f'{c:.3g}' for c in v)})"
-            for k, v in fitted.items()), False)
+            for k, v in fitted.items()), default_model == "thesis")
         kw = _thesis_kwargs(params, scene)
         images["thesis (recorded)"] = (fog(clear, depth, camera=scene.camera, density_per_m=params["density_per_m"],
                                            air=tuple(params["air"]), omega=0.0, distance="ray", **kw),
                                        "recorded density and least-squares airlight, ω = 0", False)
         pk = physical_params(params, desc, ctx.exposure)
         images["physical"] = (physical_fog(clear, depth, camera=scene.camera, **pk),
-                              "recorded fog params, true sun and sky; nothing fitted", True)
+                              "recorded fog params, true sun and sky; nothing fitted", default_model == "physical")
         auto = {k: v for k, v in pk.items() if k not in ("sun", "sun_irradiance", "sky_radiance")}
         try:
             images["physical (auto light)"] = (physical_fog(clear, depth, camera=scene.camera, **auto),
@@ -153,7 +158,7 @@ def fog_study(scene, ctx) -> list:
             rows.append(Row("fog", ctx.family, scene.name, ref["id"], "physical (auto light)", status="error",
                             note=str(exc)).as_dict())
         if ESTIMATED_DEPTH and scene.right is not None:
-            rows += _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk)
+            rows += _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model)
         for model, (img, note, default) in images.items():
             for part, mask in (("overall", None), ("surfaces", surf)):
                 if mask is not None and not mask.any():
@@ -165,7 +170,7 @@ def fog_study(scene, ctx) -> list:
     return rows
 
 
-def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk) -> list:
+def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model="physical") -> list:
     """``depth`` (E(estimated) vs E(exact)) and ``total`` (E(estimated) vs R) rows of the
     best-fit thesis (its parameters as fitted on the exact depth) and the physical model."""
     from reference.fog import fog
@@ -181,9 +186,9 @@ def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk) -> list:
     th = dict(density_per_m=fitted["density_per_m"], omega=fitted["omega"], sigma_px=fitted["sigma_px"],
               air=tuple(fitted["air"]), distance="ray", **kw)
     pairs = {"thesis (best fit)": (fog(clear, depth, camera=scene.camera, **th),
-                                   fog(clear, z_est, camera=scene.camera, **th), False),
+                                   fog(clear, z_est, camera=scene.camera, **th), default_model == "thesis"),
              "physical": (physical_fog(clear, depth, camera=scene.camera, **pk),
-                          physical_fog(clear, z_est, camera=scene.camera, **pk), True)}
+                          physical_fog(clear, z_est, camera=scene.camera, **pk), default_model == "physical")}
     rows = []
     for model, (exact, est, default) in pairs.items():
         rows.append(Row("fog", ctx.family, scene.name, ref["id"], model, split="depth", psnr_db=psnr_8bit(exact, est),
