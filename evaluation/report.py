@@ -356,7 +356,8 @@ def write_report(out, *, table=None, title: str = "stereofx benchmark", thumb_wi
              f"<code>results.parquet</code> beside this page.</p>")
     h.append("""<div class=box><b>How to read this page.</b> Each refinement strategy turns a matcher's raw disparity
 (holes = invalid) into a dense one; each effect is then rendered from it. <b>Rankings</b> order strategies by their
-mean over scenes (and matchers); the bar is a 95% bootstrap confidence interval; a strategy's <i>tier</i> changes
+mean rank within blocks (a block = one scene × matcher × effect reference); the bar is the mean with a 95%
+bootstrap confidence interval; a strategy's <i>tier</i> changes
 only when the tier's leader beats it significantly (Wilcoxon signed-rank, paired by scene and matcher,
 Holm-corrected, p&lt;0.05) — strategies in one tier are not distinguishable on this data. <b>Error split</b>:
 <i>depth</i> = effect(refined depth) vs effect(ground-truth depth), what depth errors cost; <i>model</i> =
