@@ -11,9 +11,9 @@ Models, from the clipped 8-bit image with the ground-truth disparity:
 
 * ``thesis`` — :func:`reference.star.star` with the reference's blade count (its physical
   Fraunhofer texture), thesis sizes and luminances, ``tone="none"``;
-* ``physical`` — :func:`physical_star`: clipped regions carry the flux of
-  :func:`reference.highlights_energy.recover_energy`, convolved with the same PSF as the
-  reference (size and energy per lamp as the physics says);
+* ``physical`` — :func:`physical_star`: each clipped region's source flux from
+  :func:`reference.highlights_energy.estimate_energy`, convolved with the same PSF as the
+  reference (size and energy per lamp as the physics says), added to the clipped image;
 * ``physical, true HDR`` — :func:`physical_star` with the true emitter energy replaced by
   the exposed HDR values on the clipped regions (what a perfect recovery would give).
 
@@ -51,7 +51,7 @@ def star_psf_for(params: dict, meta: dict, width: int) -> np.ndarray:
 
 
 def physical_star(image, psf, *, emitters=None, **energy_options) -> np.ndarray:
-    """``base + emitters ⊛ psf``: the clipped regions' recovered light spread by the PSF.
+    """``image + emitters ⊛ psf``: the clipped sources' recovered light spread by the PSF.
 
     Parameters
     ----------
@@ -60,21 +60,29 @@ def physical_star(image, psf, *, emitters=None, **energy_options) -> np.ndarray:
     psf : (S, S, 3) float
         Point-spread function (sums to ~1 per channel).
     emitters : (M, N, 3) float, optional
-        Emitter light to spread (default: :func:`reference.highlights_energy.recover_energy`
-        on the clipped regions).
+        Emitter light to spread, used on the clipped regions only (default: each region's
+        *source* flux ``radiance · area`` of :func:`reference.highlights_energy.estimate_energy`
+        spread over its pixels; the lit-surface part of a region is not an emitter and stays
+        as it is, as in synth's reference).
     **energy_options
-        Passed to :func:`reference.highlights_energy.recover_energy`.
+        Passed to :func:`reference.highlights_energy.estimate_energy`.
     """
     from scipy.signal import fftconvolve
 
-    from reference.highlights_energy import recover_energy, region_labels
+    from reference.highlights_energy import estimate_energy, region_labels
 
     img = np.asarray(image, np.float32)
-    _, lab = region_labels(img)
+    n, lab = region_labels(img)
     m = lab > 0
-    em = recover_energy(img, **energy_options) if emitters is None else np.asarray(emitters, np.float32)
-    em = np.where(m[..., None], em, 0.0)
-    base = np.where(m[..., None], 0.0, img)
+    if emitters is None:
+        em = np.zeros_like(img)
+        for e in estimate_energy(img, labels=(n, lab), **energy_options):
+            r = lab == e.label
+            em[r] = (e.radiance * e.area_px / float(r.sum())) * np.asarray(e.color, np.float32)
+        base = img
+    else:
+        em = np.where(m[..., None], np.asarray(emitters, np.float32), 0.0)
+        base = np.where(m[..., None], 0.0, img)
     out = np.empty_like(img)
     for c in range(3):
         out[..., c] = fftconvolve(em[..., c], psf[..., c], mode="same")
