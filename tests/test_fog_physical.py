@@ -124,3 +124,18 @@ def test_user_errors_and_registry():
     assert fog_model("physical") is physical_fog
     with pytest.raises(StereofxError, match="thesis, physical"):
         fog_model("nope")
+
+
+def test_upwelling_from_the_fog_below_brightens_the_sky_only():
+    cam = _camera()
+    img = np.full((18, 24, 3), 0.3, np.float32)
+    depth = np.full((18, 24), np.inf, np.float32)
+    depth[9:] = 40.0
+    kw = dict(camera=cam, density_per_m=0.04, height_falloff_per_m=0.08, layer_top_m=60.0, camera_height_m=1.7,
+              sun=(35, 0), sun_irradiance=(3, 3, 3), sky_radiance=(0.5, 0.6, 0.8), ground_albedo=0.1, glow=False)
+    ground = physical_fog(img, depth, **kw)
+    fog_up = physical_fog(img, depth, upwelling="fog", **kw)
+    assert (fog_up >= ground - 1e-6).all()
+    assert fog_up[0].mean() > ground[0].mean() * 1.02  # sky rays climb over fog that reflects light up
+    with pytest.raises(StereofxError, match="upwelling"):
+        physical_fog(img, depth, upwelling="sky", **kw)

@@ -277,6 +277,11 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
         ``π·I/E_clear`` over the surfaces that face up (0.15 where there are none).
     multiple_scattering : bool
         Diffusion approximation of the scattered light (default) or single scattering only.
+    upwelling : {"ground", "fog"}
+        What lights the fog from below: the ground's reflection of the diffuse light
+        (default), or also the fog column below each point, reflecting as a two-stream slab
+        (``A = (1 − √(1−ϖ))/(1 + √(1−ϖ))`` blended with the ground by ``e^{−2κτ_below}``);
+        "fog" brightens the sky seen through a height fog, darkens nothing.
     shadows : bool
         Screen-space sun shadows in the clear-day irradiance (otherwise every surface
         that faces the sun counts as lit).
@@ -356,6 +361,8 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     else:
         rho_g = np.broadcast_to(np.asarray(ground_albedo, np.float64), (3,)).copy()
     w_alb = float(albedo)
+    if upwelling not in ("ground", "fog"):
+        raise StereofxError(f"upwelling must be 'ground' or 'fog', got {upwelling!r}")
 
     F0 = Es * mu_s + math.pi * Ls  # horizontal irradiance entering the layer's top (3,)
     kd = math.sqrt(max(3.0 * (1.0 - w_alb), 0.0)) if multiple_scattering else None
