@@ -14,6 +14,8 @@ ground-truth depth — and are scored by PSNR on the 8-bit sRGB output:
   physical parameters (visibility from σt, albedo, layer top, falloff, camera height)
   and the scene's true sun and sky (from the scene description, as a photographer would
   set them) — **nothing fitted on these scenes**;
+* ``physical (upwelling=fog)`` — the same with the fog below each point reflecting light
+  up (the option, not the default);
 * ``physical (auto light)`` — the same with sun direction, sun irradiance and sky radiance
   estimated from the image ("auto").
 
@@ -150,6 +152,8 @@ def fog_study(scene, ctx) -> list:
         pk = physical_params(params, desc, ctx.exposure)
         images["physical"] = (physical_fog(clear, depth, camera=scene.camera, **pk),
                               "recorded fog params, true sun and sky; nothing fitted", default_model == "physical")
+        images["physical (upwelling=fog)"] = (physical_fog(clear, depth, camera=scene.camera, upwelling="fog", **pk),
+                                              "the fog column below also reflects light up (option)", False)
         auto = {k: v for k, v in pk.items() if k not in ("sun", "sun_irradiance", "sky_radiance")}
         try:
             images["physical (auto light)"] = (physical_fog(clear, depth, camera=scene.camera, **auto),
