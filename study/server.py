@@ -148,10 +148,12 @@ async def read_json(request: Request, max_bytes: int, allowed: set[str]) -> dict
 
 
 class SecurityHeaders:
-    """Pure ASGI middleware adding :data:`SECURITY_HEADERS` to every HTTP response."""
+    """Pure ASGI middleware adding security headers (default :data:`SECURITY_HEADERS`) to every
+    HTTP response that does not set them itself. The editor passes its own list."""
 
-    def __init__(self, app):
+    def __init__(self, app, headers=None):
         self.app = app
+        self.headers = list(SECURITY_HEADERS if headers is None else headers)
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -161,7 +163,7 @@ class SecurityHeaders:
             if message["type"] == "http.response.start":
                 names = {k.lower() for k, _ in message.get("headers", [])}
                 message["headers"] = list(message.get("headers", [])) + [
-                    (k, v) for k, v in SECURITY_HEADERS if k not in names]
+                    (k, v) for k, v in self.headers if k not in names]
             await send(message)
 
         await self.app(scope, receive, send_with_headers)

@@ -47,7 +47,7 @@ from starlette.responses import FileResponse, JSONResponse, Response
 from starlette.routing import Route
 
 from reference.errors import StereofxError
-from study.server import ApiError, read_json
+from study.server import ApiError, SecurityHeaders, read_json
 
 from .session import EditSession
 
@@ -68,26 +68,6 @@ SECURITY_HEADERS = [
     (b"cross-origin-resource-policy", b"same-origin"),
     (b"cache-control", b"no-store"),
 ]
-
-
-class _Headers:
-    """Pure ASGI middleware adding :data:`SECURITY_HEADERS` to every HTTP response."""
-
-    def __init__(self, app):
-        self.app = app
-
-    async def __call__(self, scope, receive, send):
-        if scope["type"] != "http":
-            return await self.app(scope, receive, send)
-
-        async def send_with_headers(message):
-            if message["type"] == "http.response.start":
-                names = {k.lower() for k, _ in message.get("headers", [])}
-                message["headers"] = list(message.get("headers", [])) + [
-                    (k, v) for k, v in SECURITY_HEADERS if k not in names]
-            await send(message)
-
-        await self.app(scope, receive, send_with_headers)
 
 
 def _err(status: int, message: str) -> JSONResponse:
@@ -329,7 +309,7 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
         Route("/api/jobs/{name}", job, methods=["GET"]),
     ]
     app = Starlette(routes=routes, exception_handlers={HTTPException: http_error, 500: server_error})
-    app.add_middleware(_Headers)
+    app.add_middleware(SecurityHeaders, headers=SECURITY_HEADERS)
     app.state.token = token
     app.state.session = session
     return app
