@@ -181,7 +181,7 @@ def gt_disparity(scene) -> np.ndarray:
 #: reference parameters that describe how the reference was *rendered* and have no effect
 #: keyword (consumed by :func:`translate_params` or meaningless for the 2-D effect)
 _RENDER_ONLY = {"albedo", "medium_box_m", "fog_base_height_m", "camera_height_m", "height_falloff_per_m",
-                "pixel_pitch_um", "psf_size", "wavelengths_nm", "cat_eye"}
+                "pixel_pitch_um", "psf_size", "wavelengths_nm"}
 
 
 def translate_params(effect: str, params: dict, scene) -> tuple[dict, list]:
@@ -189,8 +189,9 @@ def translate_params(effect: str, params: dict, scene) -> tuple[dict, list]:
 
     fog: a height falloff ``k > 0`` becomes ``height_fog={"falloff_per_m": k,
     "camera_height_m", "h0_m": fog_base_height_m, "pitch_deg"}`` (pitch from the camera's
-    forward vector in ``meta.json``, z up); bokeh: a cat's-eye spec is noted, not modelled;
-    star: ``blades=n`` becomes ``texture="blades:n"`` (the physical pattern of that aperture).
+    forward vector in ``meta.json``, z up); bokeh: a cat's-eye spec passes through as ``cat_eye``;
+    star: ``blades=n`` (and ``rotation_deg``) becomes ``texture="blades:n:rotation"`` (the physical
+    pattern of that aperture).
     Returns ``(keywords, notes)``.
     """
     p = dict(params)
@@ -202,13 +203,10 @@ def translate_params(effect: str, params: dict, scene) -> tuple[dict, list]:
             pitch = math.degrees(math.asin(max(-1.0, min(1.0, float(fwd[2]))))) if fwd and len(fwd) == 3 else 0.0
             p["height_fog"] = {"falloff_per_m": k, "camera_height_m": float(p.get("camera_height_m", 1.6)),
                                "h0_m": float(p.get("fog_base_height_m", 0.0)), "pitch_deg": pitch}
-    if effect == "bokeh" and p.get("cat_eye"):
-        notes.append("reference has a cat's-eye lens: rendered without it (swirl=0)")
     if effect == "star" and "blades" in p:
         # the reference's n-blade aperture → star's physical Fraunhofer texture of that aperture
-        p.setdefault("texture", f"blades:{int(p.pop('blades'))}")
-        if p.pop("rotation_deg", 0.0):
-            notes.append("reference star is rotated: rendered unrotated")
+        n, rot = int(p.pop("blades")), float(p.pop("rotation_deg", 0.0) or 0.0)
+        p.setdefault("texture", f"blades:{n}:{rot:g}" if rot else f"blades:{n}")
         p.pop("f_number", None)  # the pattern's shape does not depend on it; its scale is star's own (6.6)
     for k in _RENDER_ONLY:
         p.pop(k, None)
