@@ -93,6 +93,9 @@ def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparit
             report.update(inliers=int(cal.inliers), vertical_error_px=float(cal.vertical_error_px))
         else:
             raw = stereo.match(left, right, method=matcher, max_disparity=int(max_disparity))
+    if not np.isfinite(raw).any():
+        raise StereofxError("the disparity has no valid (finite) value: there is no depth to use"
+                            + ("" if disparity is not None else "; check the pair and --max-disparity"))
     if refine:
         from .refine import refine as run_refine
 

@@ -525,7 +525,7 @@ class PostgresStorage(Storage):
         try:
             self._pool.put(self._connect())
         except psycopg.OperationalError as exc:
-            raise StereofxError(f"cannot connect to PostgreSQL at {_redact(url)}: {str(exc).strip()}") from None
+            raise StereofxError(f"cannot connect to PostgreSQL at {_redact(url)}: {' '.join(str(exc).split())}") from None
 
     def _connect(self):
         conn = self._psycopg.connect(self.url, autocommit=True)

@@ -90,12 +90,17 @@ def run(args) -> int:
         if args.baseline == "uniform" and args.star_size is not None:
             opts["size_px"] = positive(args.star_size, "--star-size")
         image, hs = baseline(left, method=args.baseline, **opts)
+        if not hs:
+            raise StereofxError(f"no clipped regions in {args.left}: nothing to put stars on")
         print(f"{args.baseline} baseline: {len(hs)} stars (no depth)")
     else:
         pair = load_pair(args)
         image, hs = star(pair.left, pair.result.disparity, texture=texture, strength=args.strength,
                          variations=args.variations, seed=args.seed, tone=args.tone, fallback=args.fallback,
                          gamma_space=args.gamma_space, return_highlights=True)
+        if not hs:
+            raise StereofxError(f"no clipped highlights in {args.left} (4-connected R=G=B=max regions passing the "
+                                "shape filter, SPEC §4): nothing to put stars on")
         fell = [h for h in hs if h.depth_source == "fallback"]
         none = [h for h in hs if h.depth_source == "none"]
         lit = sum(1 for h in hs if h.luminance == h.luminance and h.luminance > 0)
