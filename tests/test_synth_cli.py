@@ -55,7 +55,9 @@ def test_folders_feed_fog_bokeh_and_star_unchanged(synth_out, tmp_path):
         "fog_gt.png": ["fog", portrait / "im0.png", portrait / "im1.png", "--disparity", portrait / "disp0GT.pfm"],
         "bokeh_gt.png": ["bokeh", portrait / "im0.png", portrait / "im1.png", "--disparity", portrait / "disp0GT.pfm",
                          "--alpha", portrait / "alpha0.png", "--f-number", "2"],
-        "star_gt.png": ["star", night / "im0.png", night / "im1.png", "--disparity", night / "disp0GT.pfm"],
+        # at 64 px the thesis' highlight rule 2 < R < 0.03·Ncols admits no region (checked below), so the
+        # folder feeds the depth-free star baseline here; the depth-aware star is run at larger sizes elsewhere
+        "star_uniform.png": ["star", night / "im0.png", night / "im1.png", "--baseline", "uniform"],
         # depth estimated from the pair (calib.txt beside im0) and refined, as for a real photo pair
         "bokeh_est.png": ["bokeh", portrait / "im0.png", portrait / "im1.png", "--scribbles",
                           portrait / "scribbles0.png", "--f-number", "2", "--max-disparity", "32"],
@@ -65,6 +67,11 @@ def test_folders_feed_fog_bokeh_and_star_unchanged(synth_out, tmp_path):
         assert r.returncode == 0, (name, r.stderr)
         img = read_image(tmp_path / name)
         assert img.shape == (48, 64, 3)
+    # the depth-aware star reads the folder and says clearly that it has nothing to work on
+    r = _stereofx("star", night / "im0.png", night / "im1.png", "--disparity", night / "disp0GT.pfm",
+                  "-o", tmp_path / "star_gt.png", "--quiet")
+    assert r.returncode == 2 and "nothing to put stars on" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "star_gt.png").exists()
 
 
 def test_folders_feed_depth_and_refine_unchanged(synth_out, tmp_path):
