@@ -60,6 +60,8 @@ import numpy as np
 
 from reference.errors import StereofxError
 
+from ..report import machine_text
+
 __all__ = ["Row", "Study", "STUDIES", "STUDY_MODULES", "register", "RealismContext", "psnr_8bit", "corrected_psnr",
            "run_realism", "write_tables", "realism_scenes", "DEFAULT_FAMILIES"]
 
@@ -362,21 +364,6 @@ def write_tables(rows: list[dict], md_path: Path, *, header: str = "", notes=())
     return md_path
 
 
-def _machine() -> str:
-    import os
-    import platform
-
-    cpu = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{os.cpu_count()} cores, {cpu or platform.processor()}"
-
-
 def run_cli(args) -> int:
     """``stereofx bench --realism``: render/reuse held-out scenes, run the studies, write the table."""
     import sys
@@ -397,7 +384,7 @@ def run_cli(args) -> int:
     rows, notes = run_realism(dirs, effects=args.effects)
     cmd = "stereofx " + " ".join(sys.argv[1:]) if sys.argv and "stereofx" in sys.argv[0] else \
         f"stereofx bench --realism --count {args.count} --size {w}x{h} --spp {args.spp}"
-    header = (f"# Realism against physics (issue 11)\n\nCommand: `{cmd}`  \nMachine: {_machine()}  \n"
+    header = (f"# Realism against physics (issue 11)\n\nCommand: `{cmd}`  \nMachine: {machine_text()}  \n"
               f"Date: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}  \n"
               f"Scenes: {len(_scene_folders(dirs))} held-out synthetic scenes (seeds ≥ {HELD_OUT_SEED}; nothing was "
               f"fitted or tuned on them), {w}×{h}, {args.spp} spp references; effects on the exact depth and the "
