@@ -253,6 +253,8 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
         "focus_depth_m": focus, "subject": [s["name"] for s in desc["shapes"] if s.get("subject")],
         "references": refs_out, "samples": int(samples), "files": files + ["timings.json"], "complete": True,
     }
+    if scene_options:
+        meta["scene_options"] = dict(scene_options)  # build_scene(family, seed=…, **these) rebuilds the scene
     if "plane_depths_m" in desc:
         meta["plane_depths_m"] = [float(z) for z in desc["plane_depths_m"]]
     # timings vary from run to run: kept out of meta.json so same seed → identical meta.json
@@ -281,19 +283,24 @@ def plan(families, count: int, seed: int = 0) -> list:
     return [(fams[i % len(fams)], int(seed) + i) for i in range(int(count))]
 
 
-def _task(folder: str, family: str, seed: int, width: int, height: int, spp: int, noise_floor: bool) -> dict:
+def _task(folder: str, family: str, seed: int, width: int, height: int, spp: int, noise_floor: bool,
+          scene_options: dict | None = None) -> dict:
     os.environ.setdefault("STEREOFX_QUIET", "1")
     t0 = time.perf_counter()
     meta = generate_scene(folder, family=family, seed=seed, width=width, height=height, spp=spp,
-                          noise_floor=noise_floor)
+                          noise_floor=noise_floor, scene_options=scene_options)
     return {"folder": folder, "status": "rendered", "seconds": time.perf_counter() - t0,
             "samples": meta["samples"], "variant": meta["variant"], "pid": os.getpid()}
 
 
 def generate(out, *, families=("planes", "landscape", "portrait", "night_street"), count: int = 4,
              width: int = 320, height: int = 240, spp: int = 32, seed: int = 0, scheduler: str | None = None,
-             workers: int = 1, noise_floor: bool = True, connect_timeout_s: float = 20.0) -> list:
+             workers: int = 1, noise_floor: bool = True, connect_timeout_s: float = 20.0,
+             scene_options: dict | None = None, family_spp: dict | None = None) -> list:
     """Render a batch of scenes into ``out/<family>-<seed>/`` on Dask distributed.
+
+    ``scene_options`` maps a family to the options of its builder (e.g.
+    ``{"night_street": {"lens": "tele"}}``), ``family_spp`` a family to its own spp.
 
     A local cluster (``workers`` processes, one thread each: each render already uses all
     cores through drjit) unless ``scheduler`` gives the address of a running one
@@ -332,7 +339,9 @@ def generate(out, *, families=("planes", "landscape", "portrait", "night_street"
                                    dashboard_address=":0")
             client = Client(cluster)
         with client:
-            futures = [client.submit(_task, f, fam, s, int(width), int(height), int(spp), bool(noise_floor),
+            opts, fspp = dict(scene_options or {}), dict(family_spp or {})
+            futures = [client.submit(_task, f, fam, s, int(width), int(height), int(fspp.get(fam, spp)),
+                                     bool(noise_floor), opts.get(fam),
                                      key=f"synth-{Path(f).name}-{width}x{height}-{spp}-{uuid.uuid4().hex[:8]}",
                                      pure=False)
                        for f, fam, s in todo]

@@ -19,7 +19,7 @@ from reference.errors import StereofxError
 from .rig import Rig
 from .variants import choose_variant
 
-__all__ = ["MitsubaScene", "load_scene", "render_view", "render_plain", "cast_rays", "Lens", "aperture_samples"]
+__all__ = ["MitsubaScene", "load_scene", "render_view", "render_plain", "cast_rays", "Lens", "aperture_samples", "SAMPLERS"]
 
 
 def _mi():
@@ -241,13 +241,32 @@ def aperture_samples(texture: np.ndarray, *, count: int = 65536, seed: int = 0) 
 
 
 # ----------------------------------------------------------------------------- radiance
+#: Mitsuba samplers :func:`render_view` accepts. ``ldsampler`` (Kollig & Keller's padded
+#: (0,2)-sequences) stratifies every dimension — pixel, lens point, emitter choice, BSDF —
+#: per pixel; on a night street lit by ~15 small lamps its bokeh reference at 64 spp is
+#: 2.8 dB cleaner than with ``independent`` (benchmarks/results/synth.md). Both are unbiased.
+SAMPLERS = ("ldsampler", "independent")
+
+
+def _wavefront_spp(spp: int, limit: int) -> int:
+    """Samples per pixel in one wavefront: the largest power of two ≤ ``limit`` dividing ``spp``
+    (stratified samplers need the pass offsets to be whole multiples of it)."""
+    k = 1
+    while k * 2 <= limit and spp % (k * 2) == 0:
+        k *= 2
+    return k
+
+
 def render_view(ms: MitsubaScene, view: int = 0, *, spp: int = 16, seed: int = 0, lens: Lens | None = None,
-                chunk: int = 1 << 20) -> np.ndarray:
+                chunk: int = 1 << 20, sampler: str = "ldsampler") -> np.ndarray:
     """Render the left (``view=0``) or right (``view=1``) camera image, linear radiance.
 
     Rays: pixel jitter uniform over the pixel (box filter); with ``lens`` a lens point
     uniform over the aperture and the ray through the in-focus point at ``lens.focus_m``;
     rays blocked by the secondary stop carry zero. Same ``seed`` → identical image.
+    ``sampler`` (one of :data:`SAMPLERS`) draws every random number of a pixel's ``spp``
+    paths from one per-pixel scrambled sequence, so the samples of a pixel stay stratified
+    across the passes the image is split into.
 
     Returns
     -------
@@ -259,10 +278,13 @@ def render_view(ms: MitsubaScene, view: int = 0, *, spp: int = 16, seed: int = 0
     spp = int(spp)
     if spp < 1:
         raise StereofxError(f"spp must be ≥ 1, got {spp}")
+    if sampler not in SAMPLERS:
+        raise StereofxError(f"unknown sampler {sampler!r}; choose from {', '.join(SAMPLERS)}")
     if _is_scalar(mi):
         return _render_view_scalar(mi, ms, view, spp=spp, seed=seed, lens=lens)
     npix = w * h
-    per = max(1, min(spp, chunk // npix)) if npix < chunk else 1
+    limit = max(1, min(spp, chunk // npix)) if npix < chunk else 1
+    per = limit if sampler == "independent" else _wavefront_spp(spp, limit)
     rows_per = h if npix * per <= chunk or per > 1 else max(1, chunk // w)
     acc = np.zeros((h * w, 3), np.float64)
     c = rig.centre(view)
@@ -279,15 +301,27 @@ def render_view(ms: MitsubaScene, view: int = 0, *, spp: int = 16, seed: int = 0
         for r0 in range(0, h, rows_per):
             passes.append((done, k, r0, min(h, r0 + rows_per)))
         done += k
+    base_seed = (int(seed) * 1000003 + view * 104729) & 0x7FFFFFFF
     for pi, (s0, k, r0, r1) in enumerate(passes):
         n = (r1 - r0) * w * k
-        sampler = mi.load_dict({"type": "independent"})
-        sampler.seed(dr.opaque(mi.UInt32, (int(seed) * 1000003 + pi * 7919 + view * 104729) & 0x7FFFFFFF), n)
+        if sampler == "independent":
+            smp = mi.load_dict({"type": "independent"})
+            smp.seed(dr.opaque(mi.UInt32, (base_seed + pi * 7919) & 0x7FFFFFFF), n)
+        else:
+            # one scrambled sequence per pixel (seeded by its global index), sample s0.. of it
+            count = 4  # ldsampler sequences come in powers of four; the first spp points are used
+            while count < spp:
+                count *= 4
+            smp = mi.load_dict({"type": sampler, "sample_count": count, "seed": base_seed})
+            smp.set_samples_per_wavefront(k)
+            smp.seed(r0 * w * k, n)
+            for _ in range(s0 // k):
+                smp.advance()
         idx = dr.arange(mi.UInt32, n)
         pix = idx // k
         px = mi.Float(pix % w)
         py = mi.Float(pix // w + r0)
-        jit = sampler.next_2d()
+        jit = smp.next_2d()
         u = (px + jit.x - w / 2.0) / f
         v = (py + jit.y - h / 2.0) / f
         F = mi.Vector3f(*fwd.tolist())
@@ -301,9 +335,9 @@ def render_view(ms: MitsubaScene, view: int = 0, *, spp: int = 16, seed: int = 0
             dirn = dr.normalize(d)
         else:
             if table is None:
-                lp = mi.warp.square_to_uniform_disk_concentric(sampler.next_2d())
+                lp = mi.warp.square_to_uniform_disk_concentric(smp.next_2d())
             else:
-                j = mi.UInt32(dr.minimum(sampler.next_1d() * len(lens.samples), len(lens.samples) - 1))
+                j = mi.UInt32(dr.minimum(smp.next_1d() * len(lens.samples), len(lens.samples) - 1))
                 lp = dr.gather(mi.Point2f, table, j)
             o = C + R * (lp.x * lens.radius_m) - U * (lp.y * lens.radius_m)
             target = C + d * lens.focus_m
@@ -314,7 +348,7 @@ def render_view(ms: MitsubaScene, view: int = 0, *, spp: int = 16, seed: int = 0
                 lat = (q - C) - F * dr.dot(q - C, F)
                 weight = dr.select(dr.squared_norm(lat) <= rad * rad, 1.0, 0.0)
         ray = mi.RayDifferential3f(mi.Ray3f(o, dirn))
-        L, valid, _ = integ.sample(ms.scene, sampler, ray, ms.medium, weight > 0)
+        L, valid, _ = integ.sample(ms.scene, smp, ray, ms.medium, weight > 0)
         L = L * weight
         arr = np.asarray(L, dtype=np.float64).T.reshape(-1, k, 3)
         arr = np.nan_to_num(arr, nan=0.0, posinf=0.0, neginf=0.0)

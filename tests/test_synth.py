@@ -418,3 +418,67 @@ def test_fog_twin_equals_reference_fog_on_ground_truth_depth(family_folders):
     ok = np.isfinite(s.depth) & (s.left.max(axis=-1) < 0.99)
     assert ok.mean() > 0.3
     assert np.abs(out[ok] - ref[ok]).max() < 0.01
+
+
+def test_stratified_sampler_is_unbiased_and_cleaner(planes_ms):
+    """ldsampler (default) and independent agree in expectation; ldsampler has less noise, also
+    when the image is split into several passes per pixel (chunk) or into row blocks."""
+    from synth.references import psnr_8bit
+    from synth.render import SAMPLERS, render_view
+
+    assert SAMPLERS[0] == "ldsampler"
+    ind = [render_view(planes_ms, 0, spp=16, seed=s, sampler="independent") for s in (1, 2)]
+    lds = [render_view(planes_ms, 0, spp=16, seed=s) for s in (1, 2)]
+    npix = ind[0].shape[0] * ind[0].shape[1]
+    split = render_view(planes_ms, 0, spp=16, seed=1, chunk=npix * 4)      # 4 passes of 4 spp
+    rows = render_view(planes_ms, 0, spp=16, seed=1, chunk=npix // 3)      # row blocks, 1 spp each
+    floor_ind, floor_lds = psnr_8bit(*ind), psnr_8bit(*lds)
+    assert floor_lds > floor_ind + 1.0
+    assert psnr_8bit(split, lds[1]) > floor_ind + 1.0 and psnr_8bit(rows, lds[1]) > floor_ind + 1.0
+    blur = lambda a: a.reshape(12, 4, 16, 4, 3).mean(axis=(1, 3))  # noqa: E731 - 4×4 block means
+    mean_ind, mean_lds = 0.5 * (ind[0] + ind[1]), 0.5 * (lds[0] + lds[1])
+    assert abs(float(mean_lds.mean() - mean_ind.mean())) < 0.01 * float(mean_ind.mean())
+    assert np.abs(blur(mean_lds) - blur(mean_ind)).mean() < 0.02
+    assert np.array_equal(split, render_view(planes_ms, 0, spp=16, seed=1, chunk=npix * 4))
+
+
+def test_unknown_sampler_is_a_clear_error(planes_ms):
+    from reference.errors import StereofxError
+    from synth.render import render_view
+
+    with pytest.raises(StereofxError, match="unknown sampler"):
+        render_view(planes_ms, 0, spp=4, sampler="sobol")
+
+
+def test_tele_night_street_defocuses_the_lamps_behind_the_subject(tmp_path):
+    """lens="tele": 85 mm, f/1.4, subject 5–6 m — lamp discs of several px (SPEC 5.20) where the
+    default 35 mm view keeps them below a pixel; the option is recorded so the scene rebuilds."""
+    import json
+
+    from reference.errors import StereofxError
+    from synth.dataset import generate_scene
+    from synth.references import coc_px
+    from synth.scenes import build_scene
+    from synth.scenes.night_street import TELE
+
+    wide = build_scene("night_street", seed=3, width=160, height=120)
+    tele = build_scene("night_street", seed=3, width=160, height=120, lens="tele")
+    assert tele["rig"]["focal_length_mm"] == TELE["focal_length_mm"] and wide["rig"]["focal_length_mm"] == 35.0
+    assert {r["params"]["f_number"] for r in tele["references"] if r["effect"] == "bokeh"} == {TELE["f_number"]}
+    subject = [s for s in tele["shapes"] if s.get("subject")][0]
+    assert TELE["car_distance_m"][0] <= subject["vertices"][:, 1].min() <= TELE["car_distance_m"][1]
+
+    def far_lamp_coc(desc, f_number, focus):
+        rig = desc["rig"]
+        f_px = rig["width"] * rig["focal_length_mm"] / rig["sensor_width_mm"]
+        return float(coc_px(40.0, focal_px=f_px, focal_length_mm=rig["focal_length_mm"], f_number=f_number,
+                            focus_depth_m=focus))
+
+    assert far_lamp_coc(wide, 2.0, 8.5) < 1.0 < 3.0 < far_lamp_coc(tele, TELE["f_number"], 5.5)
+    with pytest.raises(StereofxError, match="lens"):
+        build_scene("night_street", seed=3, width=160, height=120, lens="fisheye")
+    refs = [r for r in tele["references"] if r["effect"] == "star"][:1]
+    generate_scene(tmp_path / "s", family="night_street", seed=3, width=48, height=36, spp=4, ss=1, references=refs,
+                   scene_options={"lens": "tele"}, noise_floor=False)
+    meta = json.loads((tmp_path / "s" / "meta.json").read_text())
+    assert meta["scene_options"] == {"lens": "tele"} and meta["camera"]["focal_length_mm"] == TELE["focal_length_mm"]

@@ -238,7 +238,8 @@ class RealismContext:
             from synth.scenes import build_scene
 
             w, h = self.meta["size"]
-            self._desc = build_scene(self.family, seed=int(self.meta["seed"]), width=int(w), height=int(h))
+            self._desc = build_scene(self.family, seed=int(self.meta["seed"]), width=int(w), height=int(h),
+                                     **self.meta.get("scene_options", {}))
         return self._desc
 
 

@@ -22,10 +22,23 @@ COLOURS = {
 }
 
 
-def build(*, seed: int, width: int, height: int) -> dict:
+#: the ``lens="tele"`` option: an 85 mm view at f/1.4 on a car 5–6 m away, to one side of the
+#: frame — the night-bokeh
+#: photograph, where street lamps behind the subject turn into discs of ~4 % of the image
+#: width (at 35 mm and f/2 on a car 7–10 m away they stay below a pixel at 320 px)
+TELE = {"focal_length_mm": 85.0, "f_number": 1.4, "car_distance_m": (5.0, 6.0)}
+
+
+def build(*, seed: int, width: int, height: int, lens: str = "wide") -> dict:
+    """``lens``: ``"wide"`` (35 mm, default) or ``"tele"`` (:data:`TELE`)."""
+    if lens not in ("wide", "tele"):
+        from reference.errors import StereofxError
+
+        raise StereofxError(f"night_street lens must be 'wide' or 'tele', got {lens!r}")
     rng = np.random.default_rng(seed)
-    rig = Rig(width=width, height=height, focal_length_mm=35.0, sensor_width_mm=36.0, baseline_m=0.12,
-              position=(float(rng.uniform(-1.0, 1.0)), 0.0, 1.6))
+    tele = lens == "tele"
+    rig = Rig(width=width, height=height, focal_length_mm=TELE["focal_length_mm"] if tele else 35.0,
+              sensor_width_mm=36.0, baseline_m=0.12, position=(float(rng.uniform(-1.0, 1.0)), 0.0, 1.6))
     shapes, lights = [], []
 
     def lamp(name, centre, radius, colour, power):
@@ -66,11 +79,16 @@ def build(*, seed: int, width: int, height: int) -> dict:
             shapes.append(sphere_shape(f"signal_{col}", c, 0.09, diffuse([0.04 * v for v in COLOURS[col]])))
     # cars with tail lights; the nearest is the subject
     for k in range(2):
-        yc = float(rng.uniform(7, 10)) if k == 0 else float(rng.uniform(18, 35))
+        near = TELE["car_distance_m"] if tele else (7, 10)
+        yc = float(rng.uniform(*near)) if k == 0 else float(rng.uniform(18, 35))
         xc = float(rng.uniform(-2.5, 2.5))
+        if tele and k == 0:  # to one side, so the lamps down the street stay in view
+            xc = rig.position[0] + float(rng.choice([-1, 1]) * rng.uniform(0.7, 1.0))
         body = noise_texture(rng, size=32, colors=[tuple(rng.uniform(0.02, 0.5, 3)) for _ in range(2)], cells=4)
         shapes.append(mesh_shape(f"car{k}", box_mesh([xc - 0.9, yc, 0.25], [xc + 0.9, yc + 4.2, 1.4]),
                                  textured(body), subject=(k == 0)))
+        if tele and k == 0:  # the subject is parked: its tail lights are off
+            continue
         for s in (-1, 1):
             lamp(f"tail{k}_{'l' if s < 0 else 'r'}", (xc + s * 0.7, yc - 0.06, 0.95), 0.06, "red", 6000.0)
     for k in range(int(rng.integers(1, 3))):  # shop signs
@@ -79,7 +97,10 @@ def build(*, seed: int, width: int, height: int) -> dict:
              ["blue", "magenta", "green"][int(rng.integers(3))], 5000.0)
     fog = {"density_per_m": 0.03, "albedo": 0.9, "height_falloff_per_m": 0.0, "fog_base_height_m": 0.0,
            "box": [[-30.0, -5.0, -5.0], [30.0, 200.0, 40.0]]}
+    bokeh = [BOKEH_CIRCLE, BOKEH_BLADES]
+    if tele:
+        bokeh = [{**b, "params": {**b["params"], "f_number": TELE["f_number"]}} for b in bokeh]
     return {"family": "night_street", "seed": seed, "rig": rig.to_dict(), "shapes": shapes,
             "environment": [0.004, 0.005, 0.012], "sun": None, "lights": lights, "fog": fog,
             "exposure": {"rule": "key", "key": 0.1},
-            "references": [STAR_6, STAR_5, BOKEH_CIRCLE, BOKEH_BLADES, FOG_HOMOGENEOUS]}
+            "references": [STAR_6, STAR_5] + bokeh + [FOG_HOMOGENEOUS]}
