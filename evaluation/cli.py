@@ -37,9 +37,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     what.add_argument("--realism", action="store_true",
                       help="before/after table of every effect's models against physical references "
                            "(evaluation.realism; with --count N --size WxH --spp S)")
-    what.add_argument("--count", type=int, default=4, help="--realism: held-out synthetic scenes (default 4)")
+    what.add_argument("--count", type=int, default=6,
+                      help="--realism: held-out synthetic scenes, cycling through the families (default 6)")
     what.add_argument("--size", default="320x240", help="--realism: scene size WxH (default 320x240)")
-    what.add_argument("--spp", type=int, default=64, help="--realism: samples per pixel (default 64)")
+    what.add_argument("--spp", type=int, default=512,
+                      help="--realism: samples per pixel (default 512; night streets twice that)")
     how = parser.add_argument_group("where and how")
     how.add_argument("--out", metavar="DIR", help="output folder (default: out/quick with --quick, out/bench otherwise)")
     how.add_argument("--scheduler", metavar="ADDRESS", help="use this Dask scheduler instead of a local cluster")

@@ -63,7 +63,8 @@ from reference.errors import StereofxError
 from ..report import machine_text
 
 __all__ = ["Row", "Study", "STUDIES", "STUDY_MODULES", "register", "RealismContext", "psnr_8bit", "corrected_psnr",
-           "run_realism", "write_tables", "realism_scenes", "DEFAULT_FAMILIES"]
+           "run_realism", "write_tables", "realism_scenes", "scenes_text", "DEFAULT_FAMILIES", "FAMILY_OPTIONS",
+           "FAMILY_SPP_FACTOR"]
 
 #: modules that register studies when imported (missing ones are skipped with a note)
 STUDY_MODULES = ("evaluation.realism.fog", "evaluation.realism.bokeh", "evaluation.realism.highlights",
@@ -72,6 +73,12 @@ STUDY_MODULES = ("evaluation.realism.fog", "evaluation.realism.bokeh", "evaluati
 DEFAULT_FAMILIES = ("landscape", "portrait", "night_street")
 #: held-out seeds start here: no seed ≥ this was used to fit or tune anything
 HELD_OUT_SEED = 1000
+#: builder options per family for the realism scenes: the night street through an 85 mm f/1.4
+#: lens, so its lamps blur into discs (at 35 mm and 320 px they stay below a pixel and clipping
+#: would cost nothing measurable)
+FAMILY_OPTIONS = {"night_street": {"lens": "tele"}}
+#: spp multiplier per family: a street lit by ~15 small lamps needs more paths for the same noise
+FAMILY_SPP_FACTOR = {"night_street": 2}
 
 
 @dataclass
@@ -244,14 +251,16 @@ class RealismContext:
 
 
 # ----------------------------------------------------------------------------- runner
-def realism_scenes(out: Path, *, families=DEFAULT_FAMILIES, count: int = 3, size=(320, 240), spp: int = 64,
+def realism_scenes(out: Path, *, families=DEFAULT_FAMILIES, count: int = 6, size=(320, 240), spp: int = 512,
                    seed: int = HELD_OUT_SEED, workers: int = 1) -> list[Path]:
     """Render (or reuse: complete folders are skipped) ``count`` held-out scenes into ``out/scenes``."""
     from synth.dataset import generate
 
     sdir = Path(out) / "scenes"
     res = generate(sdir, families=list(families), count=int(count), width=int(size[0]), height=int(size[1]),
-                   spp=int(spp), seed=int(seed), workers=int(workers))
+                   spp=int(spp), seed=int(seed), workers=int(workers),
+                   scene_options={f: FAMILY_OPTIONS[f] for f in families if f in FAMILY_OPTIONS},
+                   family_spp={f: int(spp) * FAMILY_SPP_FACTOR[f] for f in families if f in FAMILY_SPP_FACTOR})
     return [Path(r["folder"]) for r in res]
 
 
@@ -365,6 +374,19 @@ def write_tables(rows: list[dict], md_path: Path, *, header: str = "", notes=())
     return md_path
 
 
+def scenes_text(dirs) -> str:
+    """``"landscape 320×240 512 spp ×2, night_street (lens=tele) 320×240 1024 spp ×2"`` from the meta files."""
+    import json
+    from collections import Counter
+
+    kinds = Counter()
+    for f in _scene_folders(dirs):
+        m = json.loads((f / "meta.json").read_text())
+        opts = "".join(f" ({k}={v})" for k, v in sorted(m.get("scene_options", {}).items()))
+        kinds[f"{m['family']}{opts} {m['size'][0]}×{m['size'][1]} {m['spp']} spp"] += 1
+    return ", ".join(f"{k} ×{n}" for k, n in sorted(kinds.items()))
+
+
 def run_cli(args) -> int:
     """``stereofx bench --realism``: render/reuse held-out scenes, run the studies, write the table."""
     import sys
@@ -388,7 +410,7 @@ def run_cli(args) -> int:
     header = (f"# Realism against physics (issue 11)\n\nCommand: `{cmd}`  \nMachine: {machine_text()}  \n"
               f"Date: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}  \n"
               f"Scenes: {len(_scene_folders(dirs))} held-out synthetic scenes (seeds ≥ {HELD_OUT_SEED}; nothing was "
-              f"fitted or tuned on them), {w}×{h}, {args.spp} spp references; effects on the exact depth and the "
+              f"fitted or tuned on them): {scenes_text(dirs)}; effects on the exact depth and the "
               f"exposed HDR input; PSNR on the 8-bit sRGB output. `vs clean ref` subtracts the reference's own noise "
               f"(module doc of evaluation.realism); `noise floor` = PSNR between the reference's two half-spp renders.\n")
     md = write_tables(rows, out / "realism.md", header=header, notes=notes)
