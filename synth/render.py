@@ -243,8 +243,9 @@ def aperture_samples(texture: np.ndarray, *, count: int = 65536, seed: int = 0) 
 # ----------------------------------------------------------------------------- radiance
 #: Mitsuba samplers :func:`render_view` accepts. ``ldsampler`` (Kollig & Keller's padded
 #: (0,2)-sequences) stratifies every dimension — pixel, lens point, emitter choice, BSDF —
-#: per pixel; on a night street lit by ~15 small lamps its bokeh reference at 64 spp is
-#: 2.8 dB cleaner than with ``independent`` (benchmarks/results/synth.md). Both are unbiased.
+#: per pixel: at the same spp its renders are 5–10 dB cleaner than ``independent`` on the
+#: daylight families and ~3 dB on night streets, where choosing one of ~15 lamps per path
+#: dominates the noise (benchmarks/results/sampler.md). Both are unbiased.
 SAMPLERS = ("ldsampler", "independent")
 
 
