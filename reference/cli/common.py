@@ -16,7 +16,53 @@ import numpy as np
 from ..errors import StereofxError
 
 __all__ = ["add_pair_arguments", "add_output_argument", "load_pair", "PairInput", "parse_floats", "parse_settings",
-           "check_output_path", "write_result"]
+           "check_output_path", "write_result", "GivenStore", "GivenFlag", "given", "parse_auto_floats"]
+
+
+def _mark(namespace, dest: str) -> None:
+    seen = set(getattr(namespace, "_given", ()) or ())
+    seen.add(dest)
+    setattr(namespace, "_given", seen)
+
+
+class GivenStore(argparse.Action):
+    """``store`` that also records, in ``args._given``, that the user typed the option.
+
+    Lets a command refuse an option that does not apply to the chosen model even when its
+    value equals the default (see :func:`given`)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        _mark(namespace, self.dest)
+
+
+class GivenFlag(argparse.Action):
+    """``store_true`` that records the option in ``args._given`` (see :class:`GivenStore`)."""
+
+    def __init__(self, option_strings, dest, default=False, required=False, help=None):
+        super().__init__(option_strings, dest, nargs=0, default=default, required=required, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, True)
+        _mark(namespace, self.dest)
+
+
+def given(args, dest: str) -> bool:
+    """Whether the option stored in ``dest`` was typed (options with :class:`GivenStore`/:class:`GivenFlag`)."""
+    return dest in (getattr(args, "_given", None) or ())
+
+
+def parse_auto_floats(text, n: int, name: str, *, nonnegative: bool = False):
+    """``"auto"`` → ``"auto"``; otherwise :func:`parse_floats` (``n`` numbers, ≥ 0 with ``nonnegative``)."""
+    if str(text).strip().lower() == "auto":
+        return "auto"
+    try:
+        vals = parse_floats(text, n, name)
+    except StereofxError:
+        raise StereofxError(f"{name} must be 'auto' or {n} comma-separated numbers, got {text!r}") from None
+    if nonnegative and any(v < 0 for v in vals):
+        raise StereofxError(f"{name} must be 'auto' or {n} numbers ≥ 0, got {text!r}")
+    return vals
 
 
 def add_output_argument(parser: argparse.ArgumentParser, *, help: str = "output image (PNG, TIFF, JPEG, EXR)") -> None:

@@ -13,6 +13,14 @@ Examples::
     stereofx fog L.png R.png -o fog.png --height-fog falloff=0.8,camera_height=1.5,pitch=5
     stereofx fog L.png R.png -o fog.png --height-fog falloff=2,ground=fit
     stereofx fog L.png R.png -o haze.png --baseline gradient --set top=0.7
+    stereofx fog scene/im0.png scene/im1.png -o fog.exr --model physical --visibility-m 150 --layer-top-m 40
+    stereofx fog scene/im0.png scene/im1.png -o fog.png --model physical --sun 35,-20 --height-falloff 0.05
+
+--model thesis (the default) is the thesis' Koschmieder mix with one fog colour (4.6)–(4.11);
+--model physical is the fog layer lit by the sun and the sky of
+:func:`reference.fog.physical.physical_fog` (issue 11), set with a photographer's
+quantities (visibility in metres, the layer's height, the sun's direction or "auto"). It
+needs metric depth: a calibration (calib.txt beside LEFT, or --calib).
 """
 
 from __future__ import annotations
@@ -22,8 +30,8 @@ import argparse
 import numpy as np
 
 from ..errors import StereofxError
-from .common import (add_output_argument, add_pair_arguments, check_output_path, load_pair, parse_floats,
-                     parse_settings, write_result)
+from .common import (GivenFlag, GivenStore, add_output_argument, add_pair_arguments, check_output_path, given,
+                     load_pair, parse_auto_floats, parse_floats, parse_settings, write_result)
 
 #: Short keys accepted by --height-fog, mapped to :class:`reference.fog.HeightFog` fields.
 _HEIGHT_KEYS = {"falloff": "falloff_per_m", "camera_height": "camera_height_m", "h0": "h0_m", "pitch": "pitch_deg",
@@ -35,13 +43,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_output_argument(parser)
     from ..fog import DEFAULTS
 
-    g = parser.add_argument_group("fog (thesis (4.6)-(4.11))")
-    g.add_argument("--density", type=float, default=DEFAULTS["density_per_m"], metavar="R",
+    parser.add_argument("--model", choices=("thesis", "physical"), default="thesis",
+                        help="fog model: 'thesis' (default) mixes each pixel with one fog colour by Koschmieder's "
+                             "law, thesis (4.6)-(4.11); 'physical' is a fog layer lit by the sun and the sky "
+                             "(visibility, layer height, sun), issue 11; it needs a calibration")
+    g = parser.add_argument_group("fog, thesis model (4.6)-(4.11) (--model thesis)")
+    g.add_argument("--density", action=GivenStore, type=float, default=DEFAULTS["density_per_m"], metavar="R",
                    help="optical density rho: per metre with a calibration, per median scene depth without "
                         f"(default {DEFAULTS['density_per_m']})")
-    g.add_argument("--air", default=",".join(f"{v:g}" for v in DEFAULTS["air"]), metavar="R,G,B",
+    g.add_argument("--air", action=GivenStore, default=",".join(f"{v:g}" for v in DEFAULTS["air"]), metavar="R,G,B",
                    help="air colour C_air, linear RGB (default %(default)s)")
-    g.add_argument("--omega", type=float, default=DEFAULTS["omega"], metavar="W",
+    g.add_argument("--omega", action=GivenStore, type=float, default=DEFAULTS["omega"], metavar="W",
                    help="weight of the blurred image in the fog colour (default %(default)s)")
     g.add_argument("--sigma", type=float, default=None, metavar="S",
                    help="blur of the fog colour in pixels (default 2%% of the longer side)")
@@ -52,24 +64,177 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "without --mask they paint onto an empty mask")
     g.add_argument("--arc", metavar="X0,Y0,X1,Y1,X2,Y2,X3,Y3",
                    help="Bezier tone arc f_alpha on transmittance, points ordered by increasing tau")
-    g.add_argument("--no-extend", action="store_true", help="arc without horizontal end segments")
+    g.add_argument("--no-extend", action=GivenFlag, help="arc without horizontal end segments")
     g.add_argument("--height-fog", metavar="K=V,...",
                    help="exponential height fog: falloff (1/m), camera_height (m), h0 (m), pitch (deg), roll (deg), "
                         "horizon_row (px), e.g. falloff=0.5,camera_height=1.6; or ground=fit to take the camera's "
                         "height and tilt from a plane fitted to the bottom of the depth map, e.g. falloff=2,ground=fit")
-    g.add_argument("--distance", choices=("ray", "z"), default="ray",
+    g.add_argument("--distance", action=GivenStore, choices=("ray", "z"), default="ray",
                    help="path length along each ray (default) or the thesis' z-depth")
-    g.add_argument("--sky-distance", type=float, default=float("inf"), metavar="M",
+    g.add_argument("--sky-distance", action=GivenStore, type=float, default=float("inf"), metavar="M",
                    help="distance given to the sky (default: infinite, pure fog colour)")
-    g.add_argument("--gamma-space", action="store_true", help="thesis maths on sRGB-encoded values")
-    g.add_argument("--tone", choices=("clip", "reinhard"), default="clip", help="output tone mapping")
+    g.add_argument("--gamma-space", action=GivenFlag, help="thesis maths on sRGB-encoded values")
+    parser.add_argument("--tone", choices=("clip", "reinhard"), default="clip",
+                        help="output tone mapping (both models)")
     g.add_argument("--recipe", metavar="JSON", help="replay an edit exported by 'stereofx edit' (its parameters, "
                    "strokes and depth settings replace the options above)")
+    _add_physical_arguments(parser)
     b = parser.add_argument_group("depth-free baseline (SPEC §7)")
     b.add_argument("--baseline", choices=("uniform", "gradient"),
                    help="render a depth-free haze instead (uses --air, --gamma-space and --set)")
     b.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="baseline option, e.g. amount=0.5 (uniform) or top=0.8, bottom=0, start=0, end=1 (gradient)")
+
+
+#: options of the thesis model, refused with --model physical: dest -> flag
+_THESIS_ONLY = {"density": "--density", "air": "--air", "omega": "--omega", "sigma": "--sigma", "texture": "--texture",
+                "mask": "--mask", "strokes": "--strokes", "arc": "--arc", "no_extend": "--no-extend",
+                "height_fog": "--height-fog", "distance": "--distance", "sky_distance": "--sky-distance",
+                "gamma_space": "--gamma-space", "recipe": "--recipe", "baseline": "--baseline", "set": "--set"}
+#: options of the physical model, refused with --model thesis: dest -> flag
+_PHYSICAL_ONLY = {"visibility_m": "--visibility-m", "layer_top_m": "--layer-top-m",
+                  "height_falloff": "--height-falloff", "camera_height_m": "--camera-height-m",
+                  "pitch_deg": "--pitch-deg", "roll_deg": "--roll-deg", "sun": "--sun",
+                  "sun_irradiance": "--sun-irradiance", "sky_radiance": "--sky-radiance", "albedo": "--albedo",
+                  "no_glow": "--no-glow", "no_multiple_scattering": "--no-multiple-scattering"}
+
+
+def _add_physical_arguments(parser: argparse.ArgumentParser) -> None:
+    from ..fog.physical import PHYSICAL_DEFAULTS as D
+
+    p = parser.add_argument_group(
+        "fog, physical model (--model physical; issue 11, reference.fog.physical.physical_fog)",
+        "A fog layer over the ground, lit by the sun and the sky; surfaces are dimmed by the light the layer "
+        "takes away and veiled by the light it scatters. Needs metric depth (a calibration).")
+    p.add_argument("--visibility-m", type=float, default=None, metavar="V",
+                   help="meteorological visibility at the ground (m): the distance at which a black object's "
+                        "contrast drops to 2 %%, extinction 3.912/V per metre (default "
+                        f"{D['visibility_m']:g})")
+    p.add_argument("--layer-top-m", type=float, default=None, metavar="H",
+                   help=f"height of the fog layer's top above the ground (m); clear air above (default "
+                        f"{D['layer_top_m']:g})")
+    p.add_argument("--height-falloff", type=float, default=None, metavar="K",
+                   help="density falls as exp(-K·height), K per metre: 0 is a uniform layer, larger values a "
+                        f"ground fog thinning upwards (default {D['height_falloff_per_m']:g})")
+    p.add_argument("--camera-height-m", type=float, default=None, metavar="H",
+                   help=f"camera height above the ground (m) (default {D['camera_height_m']:g})")
+    p.add_argument("--pitch-deg", type=float, default=None, metavar="DEG",
+                   help="camera tilt up from level (degrees) (default 0)")
+    p.add_argument("--roll-deg", type=float, default=None, metavar="DEG", help="camera roll (degrees) (default 0)")
+    p.add_argument("--sun", default=None, metavar="auto|ELEV,AZIM",
+                   help="direction towards the sun: elevation above the horizon and azimuth from the view "
+                        "direction, positive to the right, in degrees (e.g. 30,-45: 30° up, 45° to the left; ±180 behind); 'auto' "
+                        "(default) estimates it from the shading of the depth map's surfaces")
+    p.add_argument("--sun-irradiance", default=None, metavar="auto|R,G,B",
+                   help="sunlight falling on a surface facing the sun, linear RGB in the image's exposure "
+                        "(a white surface facing the sun shows about this/π); 'auto' (default) from the "
+                        "lit/shaded contrast")
+    p.add_argument("--sky-radiance", default=None, metavar="auto|R,G,B",
+                   help="brightness of the clear sky, linear RGB in the image's exposure; 'auto' (default) the "
+                        "median of the sky pixels (needs sky in the picture)")
+    p.add_argument("--albedo", type=float, default=None, metavar="A",
+                   help="share of the light a fog droplet scatters rather than absorbs, in [0, 1]: ~0.9-1 for "
+                        f"water fog, lower for smoke or smog (default {D['albedo']:g})")
+    p.add_argument("--no-glow", action="store_true",
+                   help="no glow around light sources far brighter than the sky (lamps, the sun disc)")
+    p.add_argument("--no-multiple-scattering", action="store_true",
+                   help="single scattering only (light scattered once); by default the light scattered many "
+                        "times inside the layer is approximated too")
+
+
+def _thesis_conflicts(args) -> list[str]:
+    """Thesis-model options the user gave (typed ones, or ones without a default)."""
+    out = []
+    for dest, flag in _THESIS_ONLY.items():
+        v = getattr(args, dest, None)
+        if given(args, dest) or (dest not in ("density", "air", "omega", "distance", "sky_distance", "gamma_space",
+                                             "no_extend") and v not in (None, False, [])):
+            out.append(flag)
+    return out
+
+
+def _physical_options(args) -> dict:
+    """Keywords for :func:`reference.fog.physical.physical_fog` from the options given (checked; cheap)."""
+    kw = {}
+    if args.visibility_m is not None:
+        if not (np.isfinite(args.visibility_m) and args.visibility_m > 0):
+            raise StereofxError(f"--visibility-m must be a distance > 0 m, got {args.visibility_m:g}")
+        kw["visibility_m"] = float(args.visibility_m)
+    if args.layer_top_m is not None:
+        if not (np.isfinite(args.layer_top_m) and args.layer_top_m > 0):
+            raise StereofxError(f"--layer-top-m must be a height > 0 m, got {args.layer_top_m:g}")
+        kw["layer_top_m"] = float(args.layer_top_m)
+    if args.height_falloff is not None:
+        if not (np.isfinite(args.height_falloff) and args.height_falloff >= 0):
+            raise StereofxError(f"--height-falloff must be ≥ 0 per metre, got {args.height_falloff:g}")
+        kw["height_falloff_per_m"] = float(args.height_falloff)
+    if args.camera_height_m is not None:
+        if not (np.isfinite(args.camera_height_m) and args.camera_height_m >= 0):
+            raise StereofxError(f"--camera-height-m must be a height ≥ 0 m above the ground, got "
+                                f"{args.camera_height_m:g}")
+        kw["camera_height_m"] = float(args.camera_height_m)
+    for dest, name, lim in (("pitch_deg", "--pitch-deg", 90.0), ("roll_deg", "--roll-deg", 180.0)):
+        v = getattr(args, dest)
+        if v is not None:
+            if not (np.isfinite(v) and -lim <= v <= lim):
+                raise StereofxError(f"{name} must be in [-{lim:g}, {lim:g}] degrees, got {v:g}")
+            kw[dest] = float(v)
+    if args.sun is not None:
+        sun = parse_auto_floats(args.sun, 2, "--sun")
+        if sun != "auto":
+            el, az = sun
+            if not 0 < el <= 90:
+                raise StereofxError(f"--sun elevation must be in (0, 90] degrees above the horizon, got {el:g}")
+            if not -360 <= az <= 360:
+                raise StereofxError(f"--sun azimuth must be in [-360, 360] degrees, got {az:g}")
+        kw["sun"] = sun
+    for dest, name in (("sun_irradiance", "--sun-irradiance"), ("sky_radiance", "--sky-radiance")):
+        v = getattr(args, dest)
+        if v is not None:
+            kw[dest] = parse_auto_floats(v, 3, name, nonnegative=True)
+    if args.albedo is not None:
+        if not (np.isfinite(args.albedo) and 0 <= args.albedo <= 1):
+            raise StereofxError(f"--albedo must be in [0, 1], got {args.albedo:g}")
+        kw["albedo"] = float(args.albedo)
+    if args.no_glow:
+        kw["glow"] = False
+    if args.no_multiple_scattering:
+        kw["multiple_scattering"] = False
+    return kw
+
+
+def _calibrated(args) -> bool:
+    from pathlib import Path
+
+    if getattr(args, "uncalibrated", False):
+        return False
+    return bool(args.calib) or (Path(args.left).parent / "calib.txt").exists()
+
+
+def _run_physical(args) -> int:
+    from ..fog.physical import physical_fog
+
+    bad = _thesis_conflicts(args)
+    if bad:
+        raise StereofxError(f"{', '.join(bad)} {'belongs' if len(bad) == 1 else 'belong'} to the thesis model (or its "
+                            "depth-free baseline); with --model physical use "
+                            "--visibility-m, --layer-top-m, --height-falloff, --sun … (see --help)"
+                            + (f"; --density {args.density:g} per metre is --visibility-m {3.912 / args.density:.4g}"
+                               if "--density" in bad and args.density > 0 else ""))
+    check_output_path(args.output)
+    kw = _physical_options(args)
+    if not _calibrated(args):
+        raise StereofxError("--model physical needs metric depth: give a calibration (calib.txt beside LEFT or "
+                            "--calib), not --uncalibrated")
+    pair = load_pair(args)
+    depth = pair.result.depth
+    nan = int(np.isnan(depth).sum())
+    if nan:
+        raise StereofxError(f"depth has {nan} invalid (NaN) pixels; the physical fog needs a dense depth — refine "
+                            "the disparity (e.g. --refine segment-median)")
+    out = physical_fog(pair.left, depth, camera=pair.result.camera, **kw)
+    write_result(args.output, out, tone=args.tone)
+    return 0
 
 
 def _height_fog(text: str):
@@ -124,6 +289,13 @@ def run(args) -> int:
     from .. import io
     from ..validation import as_mask
 
+    if args.model == "physical":
+        return _run_physical(args)
+    bad = [flag for dest, flag in _PHYSICAL_ONLY.items() if getattr(args, dest, None) not in (None, False)]
+    if bad:
+        raise StereofxError(f"{', '.join(bad)} {'belongs' if len(bad) == 1 else 'belong'} to the physical model: add "
+                            "--model physical (the default "
+                            "--model thesis takes --density, --air, --omega …)")
     if getattr(args, "recipe", None):
         from ..recipe import run_fog
 
