@@ -6,6 +6,16 @@ Examples::
     stereofx bokeh im0.png im1.png -o out.png --f-number 2 --disparity disp0GT.pfm --focus-point 320,240 \\
         --aperture blades:6 --swirl 0.4
     stereofx bokeh im0.png im1.png -o base.png --f-number 2 --alpha alpha0.png --baseline depth-free
+    stereofx bokeh im0.png im1.png -o out.exr --f-number 1.4 --alpha alpha0.png --partial-occlusion
+    stereofx bokeh im0.png im1.png -o out.png --f-number 2 --highlights energy
+
+Clipped highlights are restored first: ``--highlights thesis`` (default) by the thesis' rule
+(5.32), ``energy`` by :func:`reference.highlights_energy.recover_energy` (issue 11: a clipped
+lamp gets the energy a real lamp carries, from its size and the image's key), ``none`` keeps
+them clipped. ``--partial-occlusion`` renders the matte's object and the background as two
+layers (:func:`reference.bokeh.partial_occlusion.layered_bokeh`, issue 11) so the blurred
+background shows behind the object's edges and through hair; the default is the thesis'
+single-layer scatter (§5.4).
 """
 
 from __future__ import annotations
@@ -18,7 +28,7 @@ DEFAULT_REFINE = "matting-layered"
 
 
 def add_arguments(parser) -> None:
-    from .common import add_output_argument, add_pair_arguments
+    from .common import GivenStore, add_output_argument, add_pair_arguments
 
     add_pair_arguments(parser, default_refine=None)
     add_output_argument(parser)
@@ -42,8 +52,20 @@ def add_arguments(parser) -> None:
                       help="actual focal length (default: the calibrated field of view)")
     lens.add_argument("--equivalent-focal-length-mm", type=float, default=None, metavar="F",
                       help="full-frame equivalent focal length")
-    g.add_argument("--no-highlights", action="store_true", help="do not restore clipped highlights")
-    g.add_argument("--highlight-strength", type=float, default=1.0, metavar="C", help="C_intensity of (5.32)")
+    g.add_argument("--highlights", choices=("thesis", "energy", "none"), default=None,
+                   help="how clipped highlights get back the light the sensor lost before blurring: 'thesis' "
+                        "(default) the thesis' rule (5.32), brightness grows with the disparity squared; 'energy' "
+                        "a clipped lamp gets the energy of a real lamp (about 10^4 times the scene's average "
+                        "brightness over its estimated area; issue 11), so its bokeh disc stays bright; 'none' "
+                        "keeps them clipped")
+    g.add_argument("--no-highlights", action="store_true", help="same as --highlights none (kept for old scripts)")
+    g.add_argument("--highlight-strength", action=GivenStore, type=float, default=1.0, metavar="C",
+                   help="C_intensity of (5.32), for --highlights thesis")
+    g.add_argument("--partial-occlusion", action="store_true",
+                   help="render the main object (the matte of --alpha or --scribbles, required) and the background "
+                        "as two layers, as a real wide aperture sees around the object's edges: the blurred "
+                        "background continues behind the silhouette and through hair (issue 11). Default: the "
+                        "thesis' single-layer scatter (5.21)-(5.25)")
     g.add_argument("--occlusion", choices=("saturate", "thesis"), default="saturate", help="occlusion rule")
     g.add_argument("--no-hidden", action="store_true", help="do not extend the background behind foreground edges")
     g.add_argument("--gamma-space", action="store_true", help="blur sRGB-encoded values as the thesis did")
@@ -64,6 +86,47 @@ def _read_mask_for(path, shape, name):
     return m, as_mask(m, name)
 
 
+def _highlight_mode(args) -> str:
+    """``--highlights`` with ``--no-highlights`` as an alias of ``none``; conflicting or stray options refused."""
+    from .common import given
+
+    mode = args.highlights
+    if args.no_highlights:
+        if mode not in (None, "none"):
+            raise StereofxError(f"--no-highlights means --highlights none; it contradicts --highlights {mode}")
+        mode = "none"
+    mode = mode or "thesis"
+    if mode != "thesis" and given(args, "highlight_strength"):
+        raise StereofxError(f"--highlight-strength is C_intensity of the thesis' rule (5.32); it does nothing with "
+                            f"--highlights {mode}")
+    if args.baseline and args.highlights is not None:
+        raise StereofxError("--highlights chooses the depth-aware renderer's recovery; the depth-free baseline has "
+                            "none")
+    if mode == "thesis" and given(args, "highlight_strength"):
+        from ..validation import positive
+
+        positive(args.highlight_strength, "--highlight-strength", allow_zero=True)
+    return mode
+
+
+def _restore(pair, args, mode: str):
+    """The left image with its clipped highlights restored as ``mode`` says (linear HDR)."""
+    result = pair.result
+    if mode == "none":
+        return pair.left
+    if mode == "energy":
+        from ..highlights_energy import recover_energy
+
+        metric = pair.calib is not None and not args.uncalibrated
+        if metric:  # the source-size bound and the light cast around need metres
+            return recover_energy(pair.left, depth=result.depth, focal_px=result.camera.focal_px)
+        return recover_energy(pair.left)
+    from ..highlights import restore_highlights
+
+    restored, _ = restore_highlights(pair.left, result.disparity, strength=args.highlight_strength, seed=args.seed)
+    return restored
+
+
 def run(args) -> int:
     from .. import io
     from .. import aperture as ap
@@ -73,6 +136,9 @@ def run(args) -> int:
 
     if getattr(args, "recipe", None):
         from ..recipe import run_bokeh
+
+        if args.partial_occlusion or args.highlights is not None:
+            raise StereofxError("--recipe replays an edit with its own settings; drop --partial-occlusion/--highlights")
 
         return run_bokeh(args)
     if args.f_number is None:
@@ -87,6 +153,13 @@ def run(args) -> int:
         raise StereofxError(f"--swirl must be ≥ 0, got {args.swirl}")
     if args.baseline and not (args.alpha or args.scribbles):
         raise StereofxError("--baseline depth-free needs the main object: give --alpha or --scribbles")
+    mode = _highlight_mode(args)
+    if args.partial_occlusion:
+        if args.baseline:
+            raise StereofxError("--partial-occlusion renders the depth-aware layers; it does not go with --baseline")
+        if not (args.alpha or args.scribbles):
+            raise StereofxError("--partial-occlusion needs the main object's matte: give --alpha PNG or "
+                                "--scribbles PNG")
 
     left_shape = io.read_image(args.left).shape
     scribbles = alpha = None
@@ -123,12 +196,24 @@ def run(args) -> int:
         bg = (alpha < 0.5) & np.isfinite(coc)
         phi = float(np.median(coc[bg])) if bg.any() else 0.0
         image = baseline(pair.left, method=args.baseline, alpha=alpha, coc_px=phi, aperture=args.aperture)
-    else:
+    elif mode == "thesis" and not args.partial_occlusion:
         image = render_bokeh(pair.left, result.depth, f_number=args.f_number, focus_depth_m=args.focus_depth,
                              focus_point=focus_point, alpha=alpha, camera=result.camera, aperture=args.aperture,
-                             swirl=args.swirl, highlights=not args.no_highlights,
+                             swirl=args.swirl, highlights=True,
                              highlight_strength=args.highlight_strength, disparity=result.disparity, seed=args.seed,
                              occlusion=args.occlusion, hidden=not args.no_hidden, gamma_space=args.gamma_space,
                              thesis_form=args.thesis_coc, **lens_kw).image
+    else:
+        # highlights restored here (once), then the effect renders without its own recovery
+        work = _restore(pair, args, mode)
+        common = dict(f_number=args.f_number, focus_depth_m=args.focus_depth, focus_point=focus_point,
+                      camera=result.camera, aperture=args.aperture, swirl=args.swirl, occlusion=args.occlusion,
+                      hidden=not args.no_hidden, gamma_space=args.gamma_space, thesis_form=args.thesis_coc, **lens_kw)
+        if args.partial_occlusion:
+            from ..bokeh.partial_occlusion import layered_bokeh
+
+            image = layered_bokeh(work, result.depth, alpha=alpha, **common)
+        else:
+            image = render_bokeh(work, result.depth, alpha=alpha, highlights=False, **common).image
     write_result(out_path, image, tone=args.tone)
     return 0
