@@ -214,6 +214,11 @@ def test_fog_physical_needs_calibration_and_dense_depth(fog_scene, tmp_path, cap
     d[20:24, 5:9] = np.nan
     io.write_disparity(tmp_path / "d.pfm", d)
     assert "NaN" in _one_line_error(capsys, _fog(scene, out, "--model", "physical"), out)
+    # no sky in the picture: its radiance cannot be "auto"
+    d[np.isnan(d) | (d <= 0)] = 0.4
+    io.write_disparity(tmp_path / "d.pfm", d)
+    assert "--sky-radiance" in _one_line_error(capsys, _fog(scene, out, "--model", "physical"), out)
+    assert _fog(scene, out, "--model", "physical", "--sky-radiance", "0.1,0.12,0.2") == 0 and out.exists()
 
 
 # ----------------------------------------------------------------------------- bokeh

@@ -226,15 +226,33 @@ def _run_physical(args) -> int:
     if not _calibrated(args):
         raise StereofxError("--model physical needs metric depth: give a calibration (calib.txt beside LEFT or "
                             "--calib), not --uncalibrated")
-    pair = load_pair(args)
-    depth = pair.result.depth
-    nan = int(np.isnan(depth).sum())
-    if nan:
-        raise StereofxError(f"depth has {nan} invalid (NaN) pixels; the physical fog needs a dense depth — refine "
-                            "the disparity (e.g. --refine segment-median)")
-    out = physical_fog(pair.left, depth, camera=pair.result.camera, **kw)
+    from ..progress import progress
+
+    with progress(2, "physical fog") as bar:
+        pair = load_pair(args)
+        depth = pair.result.depth
+        nan = int(np.isnan(depth).sum())
+        if nan:
+            raise StereofxError(f"depth has {nan} invalid (NaN) pixels; the physical fog needs a dense depth — "
+                                "refine the disparity (e.g. --refine segment-median)")
+        bar.update(note="depth")
+        try:
+            out = physical_fog(pair.left, depth, camera=pair.result.camera, **kw)
+        except StereofxError as exc:  # name the command's options, not the function's keywords
+            msg = str(exc)
+            msg = msg.replace("=(r, g, b)", " R,G,B")
+            for key, flag in _KEYWORD_FLAGS.items():
+                msg = msg.replace(key, flag)
+            raise StereofxError(msg) from None
+        bar.update(note="fog")
     write_result(args.output, out, tone=args.tone)
     return 0
+
+
+#: physical_fog keywords -> the options that set them (for its error messages)
+_KEYWORD_FLAGS = {"sky_radiance": "--sky-radiance", "sun_irradiance": "--sun-irradiance",
+                  "visibility_m": "--visibility-m", "layer_top_m": "--layer-top-m",
+                  "height_falloff_per_m": "--height-falloff", "camera_height_m": "--camera-height-m"}
 
 
 def _height_fog(text: str):
