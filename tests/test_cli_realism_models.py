@@ -53,12 +53,13 @@ def fog_scene(tmp_path_factory):
     io.write_calib(d / "calib.txt", io.calib_from_camera(cam, ndisp=16))
     ring = ndimage.binary_dilation(lamp, iterations=3) & ~lamp
     return {"dir": d, "wall": wall & ~ndimage.binary_dilation(lamp, iterations=4), "ground": ground, "near": near,
-            "sky": ~np.isfinite(z), "ring": ring, "far_from_lamp": ~ndimage.binary_dilation(lamp, np.ones((3, 3), bool), iterations=10)}
+            "sky": ~np.isfinite(z), "ring": ring,
+            "far_from_lamp": ~ndimage.binary_dilation(lamp, np.ones((3, 3), bool), iterations=10)}
 
 
 @pytest.fixture(scope="module")
 def bokeh_scene(tmp_path_factory):
-    """90×120: a subject at 2 m (its matte and scribbles) before a textured background at 5 m with a clipped lamp."""
+    """90×120: a subject at 2 m (its matte and scribbles) before a textured background at 5 m, a clipped lamp at 3 m."""
     d = tmp_path_factory.mktemp("bokeh_scene")
     h, w = 90, 120
     cam = StereoCamera(focal_px=150.0, baseline_m=0.1, cx=w / 2 - 0.5, cy=h / 2 - 0.5, width=w, height=h)
@@ -72,6 +73,7 @@ def bokeh_scene(tmp_path_factory):
     lamp[20:24, 90:94] = True
     img[lamp] = 1.0
     z = np.where(subj, 2.0, 5.0).astype(np.float32)
+    z[lamp] = 3.0  # the lamp's globe hangs in front of the background (an emitter, not a lit patch of it)
     io.write_image(d / "im0.png", img)
     io.write_image(d / "im1.png", img)
     io.write_disparity(d / "d.pfm", cam.disparity(z))

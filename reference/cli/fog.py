@@ -123,8 +123,8 @@ def _add_physical_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--roll-deg", type=float, default=None, metavar="DEG", help="camera roll (degrees) (default 0)")
     p.add_argument("--sun", default=None, metavar="auto|ELEV,AZIM",
                    help="direction towards the sun: elevation above the horizon and azimuth from the view "
-                        "direction, positive to the right, in degrees (e.g. 30,-45: 30° up, 45° to the left; ±180 behind); 'auto' "
-                        "(default) estimates it from the shading of the depth map's surfaces")
+                        "direction, positive to the right, in degrees (e.g. 30,-45: 30° up, 45° to the left; "
+                        "±180 behind); 'auto' (default) estimates it from the shading of the depth map's surfaces")
     p.add_argument("--sun-irradiance", default=None, metavar="auto|R,G,B",
                    help="sunlight falling on a surface facing the sun, linear RGB in the image's exposure "
                         "(a white surface facing the sun shows about this/π); 'auto' (default) from the "
