@@ -17,8 +17,12 @@ For the new estimator its per-region ``radiance`` is scored against the lamps' t
 * ``clipped`` — the 8-bit image as is;
 * ``thesis (5.32)`` — :func:`reference.highlights.restore_highlights` with the
   ground-truth disparity (``V = C·C_color·d²``);
-* ``energy`` — :func:`reference.highlights_energy.recover_energy` with the exact depth
-  (its constants were fitted on seeds 500–501, never on these scenes);
+* ``energy`` — :func:`reference.highlights_energy.recover_energy` with the exact depth,
+  ``method="layers"`` (its default with depth): per-pixel source / lit-surface classes from
+  the depth layers of each clipped region, the source's light on the source's pixels
+  (constants fitted on dev seeds 500–503, never on these scenes);
+* ``energy (footprint)`` — the first model, ``method="footprint"`` (region size, a
+  source-size bound from depth, light cast around; fitted on seeds 500–501, 35 mm);
 * ``true HDR`` — the measurement applied to the exposed HDR image (checks the measure).
 
 **Bokeh from the clipped image** (PSNR rows, reference ``bokeh_k``): the layered
@@ -93,7 +97,8 @@ def _scores(truth: dict, est: dict) -> tuple[float, float, int]:
     e = np.maximum(np.array([est[k] for k in keys]), 1e-6)
     if len(keys) < 3:
         return float("nan"), float("nan"), len(keys)
-    rho = float(spearmanr(t, e)[0])
+    # a constant side (e.g. one radiance per image) has no rank correlation
+    rho = float("nan") if np.ptp(t) == 0 or np.ptp(e) == 0 else float(spearmanr(t, e)[0])
     return rho, float(np.mean(np.abs(np.log10(e / t)))), len(keys)
 
 
@@ -106,8 +111,9 @@ def restored_images(ctx, scene, depth) -> dict:
 
     im8 = np.asarray(scene.left, np.float32)
     thesis, _ = restore_highlights(im8, gt_disparity(scene), seed=0)
-    energy = recover_energy(im8, depth=depth, focal_px=scene.camera.focal_px)
-    return {"clipped": im8, "thesis (5.32)": thesis, "energy": energy}
+    energy = recover_energy(im8, depth=depth, focal_px=scene.camera.focal_px, method="layers")
+    footprint = recover_energy(im8, depth=depth, focal_px=scene.camera.focal_px, method="footprint")
+    return {"clipped": im8, "thesis (5.32)": thesis, "energy": energy, "energy (footprint)": footprint}
 
 
 @register("highlights", families=FAMILIES, order=30)
@@ -132,12 +138,15 @@ def highlights_study(scene, ctx) -> list:
         for metric, val in (("spearman", rho), ("log10_ratio_mae", lr)):
             rows.append(Row("highlights", ctx.family, scene.name, "lights.json", model, part="flux", metric=metric,
                             value=val, default=(model == "thesis (5.32)"), note=note).as_dict())
-    est = {e.label: e for e in estimate_energy(im8, labels=(n, labels), depth=depth, focal_px=scene.camera.focal_px)}
     t_rad = {k: v[1] for k, v in truth.items()}
-    rho, lr, k = _scores(t_rad, {k: e.radiance for k, e in est.items()})
-    for metric, val in (("spearman", rho), ("log10_ratio_mae", lr)):
-        rows.append(Row("highlights", ctx.family, scene.name, "lights.json", "energy", part="radiance",
-                        metric=metric, value=val, note=note + "; one radiance per image (key × ratio)").as_dict())
+    for model, method, how in (("energy", "layers", "one radiance per image (key × ratio)"),
+                               ("energy (footprint)", "footprint", "key × ratio × glow")):
+        est = {e.label: e for e in estimate_energy(im8, labels=(n, labels), depth=depth, method=method,
+                                                   focal_px=scene.camera.focal_px)}
+        rho, lr, k = _scores(t_rad, {k: e.radiance for k, e in est.items()})
+        for metric, val in (("spearman", rho), ("log10_ratio_mae", lr)):
+            rows.append(Row("highlights", ctx.family, scene.name, "lights.json", model, part="radiance",
+                            metric=metric, value=val, note=f"{note}; {how}").as_dict())
     # bokeh from the clipped image
     from reference.bokeh import bokeh
     from reference.bokeh.partial_occlusion import layered_bokeh

@@ -11,9 +11,11 @@ Models, from the clipped 8-bit image with the ground-truth disparity:
 
 * ``thesis`` — :func:`reference.star.star` with the reference's blade count (its physical
   Fraunhofer texture), thesis sizes and luminances, ``tone="none"``;
-* ``physical`` — :func:`physical_star`: each clipped region's source flux from
-  :func:`reference.highlights_energy.estimate_energy`, convolved with the same PSF as the
-  reference (size and energy per lamp as the physics says), added to the clipped image;
+* ``physical`` — :func:`physical_star`: the recovered *source* light of
+  :func:`reference.highlights_energy.recover_energy` (``method="layers"`` with the exact
+  depth: the pixels classed as source carry it, lit surface is no emitter), convolved with
+  the same PSF as the reference (size and energy per lamp as the physics says);
+* ``physical (footprint)`` — the same with the first energy model (``method="footprint"``);
 * ``physical, true HDR`` — :func:`physical_star` with the true emitter energy replaced by
   the exposed HDR values on the clipped regions (what a perfect recovery would give).
 
@@ -60,26 +62,28 @@ def physical_star(image, psf, *, emitters=None, **energy_options) -> np.ndarray:
     psf : (S, S, 3) float
         Point-spread function (sums to ~1 per channel).
     emitters : (M, N, 3) float, optional
-        Emitter light to spread, used on the clipped regions only (default: each region's
-        *source* flux ``radiance · area`` of :func:`reference.highlights_energy.estimate_energy`
-        spread over its pixels; the lit-surface part of a region is not an emitter and stays
-        as it is, as in synth's reference).
+        Emitter light to spread, used on the clipped regions only (default: the recovered
+        source light of :func:`reference.highlights_energy.recover_energy`,
+        ``return_emitters=True``; the lit-surface part of a region is not an emitter and stays
+        as it is, as in synth's reference: ``(hdr − emitted) + emitted ⊛ PSF``).
     **energy_options
-        Passed to :func:`reference.highlights_energy.estimate_energy`.
+        Passed to :func:`reference.highlights_energy.recover_energy` (``method``, ``depth``,
+        ``focal_px`` …).
     """
     from scipy.signal import fftconvolve
 
-    from reference.highlights_energy import estimate_energy, region_labels
+    from reference.highlights_energy import recover_energy, region_labels
 
     img = np.asarray(image, np.float32)
     n, lab = region_labels(img)
     m = lab > 0
     if emitters is None:
-        em = np.zeros_like(img)
-        for e in estimate_energy(img, labels=(n, lab), **energy_options):
-            r = lab == e.label
-            em[r] = (e.radiance * e.area_px / float(r.sum())) * np.asarray(e.color, np.float32)
-        base = img
+        hdr, em = recover_energy(img, return_emitters=True, **energy_options)
+        method = energy_options.get("method", "auto")
+        layers = method == "layers" or (method == "auto" and energy_options.get("depth") is not None)
+        # layers: the source pixels hold emitted light only (it is all in em); footprint: the
+        # region keeps its clipped value under the spread source flux, as before
+        base = np.where((em.max(axis=-1) > 0)[..., None], 0.0, hdr) if layers else img
     else:
         em = np.where(m[..., None], np.asarray(emitters, np.float32), 0.0)
         base = np.where(m[..., None], 0.0, img)
@@ -129,8 +133,11 @@ def star_study(scene, ctx) -> list:
         models = {
             "thesis": (star(im8, disp, texture=f"blades:{int(params.get('blades', 6))}", tone="none"),
                        "thesis sizes sqrt(V), V = C·C_color·d² (5.32, 6.6)", True),
-            "physical": (physical_star(im8, psf, depth=depth, focal_px=scene.camera.focal_px),
-                         "energy recovery ⊛ the reference's Fraunhofer PSF", False),
+            "physical": (physical_star(im8, psf, depth=depth, focal_px=scene.camera.focal_px, method="layers"),
+                         "energy recovery (layers) ⊛ the reference's Fraunhofer PSF", False),
+            "physical (footprint)": (physical_star(im8, psf, depth=depth, focal_px=scene.camera.focal_px,
+                                                   method="footprint"),
+                                     "energy recovery (footprint) ⊛ the reference's Fraunhofer PSF", False),
             "physical, true HDR": (physical_star(im8, psf, emitters=hdr),
                                    "true HDR on the clipped regions ⊛ PSF (perfect recovery)", False),
         }
