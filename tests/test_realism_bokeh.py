@@ -107,4 +107,5 @@ def test_studies_on_a_real_night_render(night_scene):
     # a perfect recovery convolved with the PSF ranks the lamps as the reference does
     assert by[("star", "physical, true HDR", "lamp flux", "spearman")][0]["value"] > 0.9
     assert by[("star", "physical, true HDR", "lamp flux", "log10_ratio_mae")][0]["value"] < 0.3
-    assert {"thesis", "physical"} <= {k[1] for k in by if k[0] == "star"}
+    assert {"thesis", "physical", "physical (footprint)"} <= {k[1] for k in by if k[0] == "star"}
+    assert ("highlights", "energy (footprint)", "flux", "spearman") in by
