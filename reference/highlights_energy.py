@@ -6,7 +6,7 @@ level at typical disparities — while a street lamp exposed for the street carr
 times the clip level per pixel it covers. That energy is what a blurred lamp spreads into its
 bokeh disc (and what a star's size follows), so a clipped photo renders dim, grey discs.
 
-Model (per clipped region, 8-connected pixels with any channel ``≥ clip_level``):
+Footprint model (per clipped region, 8-connected pixels with every channel ``≥ clip_level``):
 
 * **Area of the source.** A pixel clips when a source of exposed radiance ``L ≫ 1`` covers
   more than ``1/L`` of it, i.e. essentially whenever the source touches it; the clipped
@@ -57,6 +57,9 @@ confusion, not the lamp's). Per clipped region:
   ``min_source_radius_m`` (with ``focal_px``) is a **source**; small components touching
   a nearer source are its anti-aliased **rim** (pixels it covers partly, their centres on
   the background); the rest is **lit surface**.
+* **Sources set into a surface** (car lamps, lit signs: not in front of it): a round
+  lit-surface component of one layer with at least ``embed_min_px`` pixels holds a source
+  of ``embed_radius_m`` at its centre (its central ``π(f·r/z)²`` pixels).
 * **Area.** The source's pixels (their centres see the source), so ``A = n_source`` px².
 * **Flux.** ``Φ = L · A + surface_level · n_surface``, ``L = key_ratio · K`` as above;
   source pixels are set to ``L``, surface pixels to ``surface_level`` (clip units), rim
