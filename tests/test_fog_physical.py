@@ -42,7 +42,8 @@ def test_single_scattering_equals_numerical_quadrature(falloff):
     E = np.array([3.0, 2.0, 1.0])
     out, info = physical_fog(img, depth, camera=cam, density_per_m=sigma, layer_top_m=top, height_falloff_per_m=falloff,
                              camera_height_m=hc, albedo=alb, sun=(el, 20.0), sun_irradiance=E, sky_radiance=(0, 0, 0),
-                             ground_albedo=0.0, multiple_scattering=False, glow=False, steps=400, return_info=True)
+                             ground_albedo=0.0, multiple_scattering=False, glow=False, steps=400, occlusion=False,
+                             return_info=True)
     mu = math.sin(math.radians(el))
     dens = lambda h: sigma * (math.exp(-falloff * h) if falloff else 1.0) if h <= top else 0.0  # noqa: E731
     rays = cam.rays().astype(np.float64)
@@ -133,9 +134,9 @@ def test_upwelling_from_the_fog_below_brightens_the_sky_only():
     depth[9:] = 40.0
     kw = dict(camera=cam, density_per_m=0.04, height_falloff_per_m=0.08, layer_top_m=60.0, camera_height_m=1.7,
               sun=(35, 0), sun_irradiance=(3, 3, 3), sky_radiance=(0.5, 0.6, 0.8), ground_albedo=0.1, glow=False)
-    ground = physical_fog(img, depth, **kw)
-    fog_up = physical_fog(img, depth, upwelling="fog", **kw)
+    ground = physical_fog(img, depth, solver="diffusion", **kw)
+    fog_up = physical_fog(img, depth, upwelling="fog", solver="diffusion", **kw)
     assert (fog_up >= ground - 1e-6).all()
     assert fog_up[0].mean() > ground[0].mean() * 1.02  # sky rays climb over fog that reflects light up
     with pytest.raises(StereofxError, match="upwelling"):
-        physical_fog(img, depth, upwelling="sky", **kw)
+        physical_fog(img, depth, upwelling="sky", solver="diffusion", **kw)

@@ -13,9 +13,10 @@ ground-truth depth — and are scored by PSNR on the 8-bit sRGB output:
 * ``physical`` — :func:`reference.fog.physical.physical_fog` with the fog's recorded
   physical parameters (visibility from σt, albedo, layer top, falloff, camera height)
   and the scene's true sun and sky (from the scene description, as a photographer would
-  set them) — **nothing fitted on these scenes**;
-* ``physical (upwelling=fog)`` — the same with the fog below each point reflecting light
-  up (the option, not the default);
+  set them), the fog's box (``medium_box_m``) and the ground's extent (``ground_extent_m``)
+  — **nothing fitted on these scenes**;
+* ``physical (diffusion, before)`` — the earlier solver (``solver="diffusion"``: a
+  horizontally infinite layer, diffuse light by the diffusion approximation), for before/after;
 * ``physical (auto light)`` — the same with sun direction, sun irradiance and sky radiance
   estimated from the image ("auto").
 
@@ -64,15 +65,39 @@ def _light_from_desc(desc: dict, exposure: float) -> dict:
     return out
 
 
+def _looks_along_y(desc: dict) -> bool:
+    """The model's box frame is the camera's (x right, y forward): the world box maps onto it
+    by a translation when the rig looks along +y (yaw 0), as every synth family does."""
+    rig = desc["rig"]
+    if "forward" in rig:
+        f = np.asarray(rig["forward"], np.float64)
+        return bool(abs(f[0]) < 1e-9 and f[1] > 0)
+    return abs(float(rig.get("yaw_deg", 0.0))) < 1e-9
+
+
 def physical_params(params: dict, desc: dict, exposure: float) -> dict:
     """Keywords of :func:`physical_fog` for a synth fog reference (recorded params + true light)."""
     base = float(params.get("fog_base_height_m", 0.0))
     box = params.get("medium_box_m") or [[0, 0, -40.0], [0, 0, 60.0]]
     light = _light_from_desc(desc, exposure)
+    cam = np.asarray(desc["rig"].get("position", (0.0, 0.0, float(params["camera_height_m"]))), np.float64)
+    origin = np.array([cam[0], cam[1], base])  # the model's frame: x right, y forward from the camera, z from the base
     return {"density_per_m": float(params["density_per_m"]), "albedo": float(params.get("albedo", 0.9)),
+            "medium_box_m": (np.asarray(box, np.float64) - origin).tolist() if _looks_along_y(desc) else None,
             "layer_top_m": float(box[1][2]) - base, "height_falloff_per_m": float(params.get("height_falloff_per_m", 0)),
             "camera_height_m": float(params["camera_height_m"]) - base, "pitch_deg": light["pitch_deg"],
-            "sun": light["sun"], "sun_irradiance": light["sun_irradiance"], "sky_radiance": light["sky_radiance"]}
+            "sun": light["sun"], "sun_irradiance": light["sun_irradiance"], "sky_radiance": light["sky_radiance"],
+            "ground_extent_m": _ground_extent(desc, origin) if _looks_along_y(desc) else None}
+
+
+def _ground_extent(desc: dict, origin) -> list | None:
+    """Horizontal extent (x, y from the camera) of the scene's ground mesh ("ground" or "terrain"):
+    beyond it the light from below is the environment's (the scene's true geometry, as the sun is)."""
+    for sh in desc.get("shapes", []):
+        if sh.get("name") in ("ground", "terrain") and sh.get("vertices") is not None:
+            V = np.asarray(sh["vertices"], np.float64).reshape(-1, 3)
+            return [(V[:, :2].min(0) - origin[:2]).tolist(), (V[:, :2].max(0) - origin[:2]).tolist()]
+    return None
 
 
 def _thesis_kwargs(params: dict, scene) -> dict:
@@ -152,8 +177,10 @@ def fog_study(scene, ctx) -> list:
         pk = physical_params(params, desc, ctx.exposure)
         images["physical"] = (physical_fog(clear, depth, camera=scene.camera, **pk),
                               "recorded fog params, true sun and sky; nothing fitted", default_model == "physical")
-        images["physical (upwelling=fog)"] = (physical_fog(clear, depth, camera=scene.camera, upwelling="fog", **pk),
-                                              "the fog column below also reflects light up (option)", False)
+        before = {k: v for k, v in pk.items() if k not in ("medium_box_m", "ground_extent_m")}
+        images["physical (diffusion, before)"] = (
+            physical_fog(clear, depth, camera=scene.camera, solver="diffusion", **before),
+            "the earlier solver: horizontally infinite layer, diffusion approximation", False)
         auto = {k: v for k, v in pk.items() if k not in ("sun", "sun_irradiance", "sky_radiance")}
         try:
             images["physical (auto light)"] = (physical_fog(clear, depth, camera=scene.camera, **auto),

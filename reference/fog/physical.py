@@ -59,13 +59,15 @@ from ..camera import StereoCamera
 from ..errors import StereofxError
 from ..validation import as_image, positive
 
-__all__ = ["physical_fog", "PHYSICAL_DEFAULTS", "column_depth", "estimate_lighting", "FOG_MODELS", "fog_model"]
+__all__ = ["physical_fog", "PHYSICAL_DEFAULTS", "SOLVERS", "column_depth", "estimate_lighting", "FOG_MODELS", "fog_model"]
 
 #: Defaults of :func:`physical_fog`.
 PHYSICAL_DEFAULTS = {"visibility_m": 200.0, "albedo": 0.9, "layer_top_m": 60.0, "height_falloff_per_m": 0.0,
-                     "camera_height_m": 1.6, "steps": 48,
+                     "camera_height_m": 1.6, "steps": 48, "directions": 48, "iterations": 40,
                      "ground_albedo": 0.15}  # used when "auto" finds no ground
 
+#: how the scattered light field is solved (see the module docstring)
+SOLVERS = ("transfer", "diffusion")
 #: optical depth beyond which the view ray contributes nothing (e^-15 ≈ 3e-7)
 _OD_MAX = 15.0
 #: Koschmieder's constant: −ln(0.02)
@@ -242,6 +244,9 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                  roll_deg: float = 0.0, sun="auto", sun_irradiance="auto", sky_radiance="auto",
                  ground_albedo="auto", multiple_scattering: bool = True, upwelling: str = "ground",
                  shadows: bool = False, glow: bool = True, steps: int = PHYSICAL_DEFAULTS["steps"],
+                 solver: str = "transfer", medium_box_m=None, ground: bool = True, ground_extent_m=None,
+                 directions: int = PHYSICAL_DEFAULTS["directions"], iterations: int = PHYSICAL_DEFAULTS["iterations"],
+                 occlusion: bool = True,
                  return_info: bool = False):
     """Physically grounded fog on a clear photo from its depth (see the module docstring).
 
@@ -364,63 +369,73 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     if upwelling not in ("ground", "fog"):
         raise StereofxError(f"upwelling must be 'ground' or 'fog', got {upwelling!r}")
 
-    F0 = Es * mu_s + math.pi * Ls  # horizontal irradiance entering the layer's top (3,)
-    kd = math.sqrt(max(3.0 * (1.0 - w_alb), 0.0)) if multiple_scattering else None
+    if solver not in SOLVERS:
+        raise StereofxError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+    if solver == "transfer":
+        L_in, T, ratio, vis = _transfer_solve(
+            img, z, camera=camera, sky=sky, rays=rays, dist=dist, pts=pts, n=n, frame=(up, fwd, right), s=s,
+            sigma0=sigma0, top=top, falloff=k, hc=hc, mu_s=mu_s, Es=Es, Ls=Ls, rho_g=rho_g, albedo=w_alb,
+            multiple=multiple_scattering, shadows=shadows, box=medium_box_m, ground=ground,
+            ground_extent=ground_extent_m, directions=directions, steps=steps, iterations=iterations,
+            occlusion=occlusion)
+    else:  # "diffusion": the layer's diffuse flux decays with the diffusion eigenvalue (see the module doc)
+        F0 = Es * mu_s + math.pi * Ls  # horizontal irradiance entering the layer's top (3,)
+        kd = math.sqrt(max(3.0 * (1.0 - w_alb), 0.0)) if multiple_scattering else None
 
-    def light_at(h):
-        """Direct sun beam (normal irradiance) and diffuse downward irradiance at heights h (…, 3)."""
-        C = column_depth(h, sigma0=sigma0, top=top, falloff=k)
-        beam = np.exp(-C / mu_s)[..., None] * Es
-        if kd is None:  # single scattering: the sky only through its direct transmittance
-            diffuse = (math.pi * 2.0 * _expn(3, C))[..., None] * Ls
-        else:  # diffusion: total flux decays as e^{−k C}, what leaves the beam becomes diffuse
-            diffuse = np.maximum(np.exp(-kd * C)[..., None] * F0 - beam * mu_s, 0.0)
-        return beam, diffuse
+        def light_at(h):
+            """Direct sun beam (normal irradiance) and diffuse downward irradiance at heights h (…, 3)."""
+            C = column_depth(h, sigma0=sigma0, top=top, falloff=k)
+            beam = np.exp(-C / mu_s)[..., None] * Es
+            if kd is None:  # single scattering: the sky only through its direct transmittance
+                diffuse = (math.pi * 2.0 * _expn(3, C))[..., None] * Ls
+            else:  # diffusion: total flux decays as e^{−k C}, what leaves the beam becomes diffuse
+                diffuse = np.maximum(np.exp(-kd * C)[..., None] * F0 - beam * mu_s, 0.0)
+            return beam, diffuse
 
-    # diffuse reflectance of the fog below a point: a semi-infinite isotropic medium reflects
-    # A = (1 − s)/(1 + s), s = √(1 − ϖ) (two-stream, e.g. Bohren & Clothiaux 2006 §6); a
-    # slab of optical depth τ_b over the ground blends towards ρ_g as e^{−2κτ_b}
-    s2 = math.sqrt(max(1.0 - w_alb, 0.0))
-    A_fog = (1.0 - s2) / (1.0 + s2)
-    C_ground = float(column_depth(0.0, sigma0=sigma0, top=top, falloff=k))
+        # diffuse reflectance of the fog below a point: a semi-infinite isotropic medium reflects
+        # A = (1 − s)/(1 + s), s = √(1 − ϖ) (two-stream, e.g. Bohren & Clothiaux 2006 §6); a
+        # slab of optical depth τ_b over the ground blends towards ρ_g as e^{−2κτ_b}
+        s2 = math.sqrt(max(1.0 - w_alb, 0.0))
+        A_fog = (1.0 - s2) / (1.0 + s2)
+        C_ground = float(column_depth(0.0, sigma0=sigma0, top=top, falloff=k))
 
-    def mean_radiance(h):
-        beam, diffuse = light_at(h)
-        if upwelling == "fog" and kd is not None:
-            tb = np.maximum(C_ground - column_depth(np.maximum(h, 0.0), sigma0=sigma0, top=top, falloff=k), 0.0)
-            w = np.exp(-2.0 * kd * tb)[..., None]
-            beta = w * rho_g[None, :] + (1.0 - w) * A_fog
-        else:
-            beta = rho_g[None, :]
-        # sun beam through the isotropic phase function; diffuse light from above (radiance
-        # diffuse/π over the upper hemisphere) and from below (β of it)
-        return beam / (4.0 * math.pi) + diffuse / math.pi * (0.5 * (1.0 + beta))
+        def mean_radiance(h):
+            beam, diffuse = light_at(h)
+            if upwelling == "fog" and kd is not None:
+                tb = np.maximum(C_ground - column_depth(np.maximum(h, 0.0), sigma0=sigma0, top=top, falloff=k), 0.0)
+                w = np.exp(-2.0 * kd * tb)[..., None]
+                beta = w * rho_g[None, :] + (1.0 - w) * A_fog
+            else:
+                beta = rho_g[None, :]
+            # sun beam through the isotropic phase function; diffuse light from above (radiance
+            # diffuse/π over the upper hemisphere) and from below (β of it)
+            return beam / (4.0 * math.pi) + diffuse / math.pi * (0.5 * (1.0 + beta))
 
-    M = img.shape[0] * img.shape[1]
-    uf, Df = u.ravel(), Dcap.ravel()
-    L_in = np.zeros((M, 3))
-    K = int(steps)
-    od_prev = np.zeros(M)
-    for j in range(K):
-        t1 = Df * (j + 1) / K
-        tm = Df * (j + 0.5) / K
-        od1 = _segment_od(hc, uf, t1, sigma0, top, k)
-        seg = np.exp(-od_prev) - np.exp(-od1)  # = ∫ σ e^{−OD} dt over the segment
-        L_in += w_alb * seg[:, None] * mean_radiance(hc + uf * tm)
-        od_prev = od1
-    L_in = L_in.reshape(img.shape)
-    T = np.exp(-od_D)
-    # surfaces: clear-day irradiance → fogged irradiance, same reflectance
-    hs = hc + u * D
-    cos_s = np.maximum(np.sum(n * s, axis=-1), 0.0)
-    vis = _shadow(pts, np.where(sky, np.inf, z), camera, s) if shadows else np.ones(z.shape, bool)
-    vf = 0.5 * (1 + np.sum(n * up, axis=-1))
-    direct = cos_s * vis
-    E_clear = direct[..., None] * Es + (math.pi * vf)[..., None] * Ls
-    beam, diffuse = light_at(hs)
-    E_fog = direct[..., None] * beam + vf[..., None] * diffuse
-    ratio = np.where(E_clear > 1e-9, E_fog / np.maximum(E_clear, 1e-9), 1.0)
-    ratio = np.where(sky[..., None], 1.0, ratio)
+        M = img.shape[0] * img.shape[1]
+        uf, Df = u.ravel(), Dcap.ravel()
+        L_in = np.zeros((M, 3))
+        K = int(steps)
+        od_prev = np.zeros(M)
+        for j in range(K):
+            t1 = Df * (j + 1) / K
+            tm = Df * (j + 0.5) / K
+            od1 = _segment_od(hc, uf, t1, sigma0, top, k)
+            seg = np.exp(-od_prev) - np.exp(-od1)  # = ∫ σ e^{−OD} dt over the segment
+            L_in += w_alb * seg[:, None] * mean_radiance(hc + uf * tm)
+            od_prev = od1
+        L_in = L_in.reshape(img.shape)
+        T = np.exp(-od_D)
+        # surfaces: clear-day irradiance → fogged irradiance, same reflectance
+        hs = hc + u * D
+        cos_s = np.maximum(np.sum(n * s, axis=-1), 0.0)
+        vis = _shadow(pts, np.where(sky, np.inf, z), camera, s) if shadows else np.ones(z.shape, bool)
+        vf = 0.5 * (1 + np.sum(n * up, axis=-1))
+        direct = cos_s * vis
+        E_clear = direct[..., None] * Es + (math.pi * vf)[..., None] * Ls
+        beam, diffuse = light_at(hs)
+        E_fog = direct[..., None] * beam + vf[..., None] * diffuse
+        ratio = np.where(E_clear > 1e-9, E_fog / np.maximum(E_clear, 1e-9), 1.0)
+        ratio = np.where(sky[..., None], 1.0, ratio)
     out = T[..., None] * img * ratio + L_in
     if glow:
         out += _glow(img, z, T, Ls, w_alb, camera)
@@ -451,6 +466,332 @@ def _glow(img, z, T, Ls, albedo, camera, *, factor: float = 4.0):
     energy = src * (albedo * (1.0 - T))[..., None]
     out = np.stack([fftconvolve(energy[..., c], ker, mode="same") for c in range(3)], -1)
     return np.maximum(out, 0.0)  # what left the sources (T already removed it) lands around them
+
+
+# ----------------------------------------------------------------------------- escape-probability solver
+def _fibonacci_sphere(k: int) -> np.ndarray:
+    """``k`` nearly uniform unit directions (Fibonacci lattice; González 2010), world frame (x, y, z = up)."""
+    i = np.arange(k) + 0.5
+    z = 1.0 - 2.0 * i / k
+    phi = i * math.pi * (3.0 - math.sqrt(5.0))
+    r = np.sqrt(np.maximum(1.0 - z * z, 0.0))
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], -1)
+
+
+def _box_exit(p, w, lo, hi) -> np.ndarray:
+    """Distance from points ``p`` (N, 3) along directions ``w`` (K, 3) to the box's boundary (N, K)."""
+    t = np.full((p.shape[0], w.shape[0]), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for a in range(3):
+            wa = w[None, :, a]
+            pa = p[:, a, None]
+            ta = np.where(wa > 1e-12, (hi[a] - pa) / np.where(wa > 1e-12, wa, 1.0),
+                          np.where(wa < -1e-12, (lo[a] - pa) / np.where(wa < -1e-12, wa, 1.0), np.inf))
+            t = np.minimum(t, np.nan_to_num(ta, nan=np.inf))
+    return np.maximum(t, 0.0)
+
+
+class _Medium:
+    """The fog box in the world frame (x right, y forward — both horizontal, from the camera — and
+    z up from the fog base), its ground and its light: what the escape-probability solver needs."""
+
+    def __init__(self, *, sigma0, top, falloff, lo, hi, ground, ground_extent, Ls, Es, s_w):
+        self.sigma0, self.top, self.k = sigma0, top, falloff
+        self.lo, self.hi = lo, hi
+        self.ground, self.extent = ground, ground_extent
+        self.Ls, self.Es, self.s = Ls, Es, s_w
+
+    def od(self, p, w, t):
+        """Optical depth from ``p`` (N, 3) along ``w`` (K, 3) over lengths ``t`` (N, K), exact."""
+        h0 = np.broadcast_to(p[:, 2, None], t.shape)
+        u = np.broadcast_to(w[None, :, 2], t.shape)
+        return _segment_od(h0, u, t, self.sigma0, self.top, self.k)
+
+    def trace(self, p, w):
+        """Per point and direction: transmittance to where the ray leaves the fog (box side or
+        ground) and whether it ends on the ground (else: the environment). (N, K) each."""
+        t = _box_exit(p, w, self.lo, self.hi)
+        hit = np.zeros(t.shape, bool)
+        if self.ground:
+            down = w[None, :, 2] < -1e-9
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tg = np.where(down, np.maximum(p[:, 2, None], 0.0) / np.where(down, -w[None, :, 2], 1.0), np.inf)
+            hit = down & (tg <= t)
+            if self.extent is not None:
+                (x0, y0), (x1, y1) = self.extent
+                gx = p[:, 0, None] + w[None, :, 0] * np.where(hit, tg, 0.0)
+                gy = p[:, 1, None] + w[None, :, 1] * np.where(hit, tg, 0.0)
+                hit &= (gx >= x0) & (gx <= x1) & (gy >= y0) & (gy <= y1)
+            t = np.where(hit, tg, t)
+        return np.exp(-self.od(p, w, t)), hit
+
+    def sun_transmittance(self, p):
+        t = _box_exit(p, self.s[None, :], self.lo, self.hi)
+        return np.exp(-self.od(p, self.s[None, :], t))[:, 0]
+
+
+def _sh9(w) -> np.ndarray:
+    """Real spherical harmonics up to l = 2 at unit directions ``w`` (…, 3) → (…, 9)."""
+    x, y, zz = w[..., 0], w[..., 1], w[..., 2]
+    return np.stack([np.full_like(x, 0.282095), 0.488603 * y, 0.488603 * zz, 0.488603 * x, 1.092548 * x * y,
+                     1.092548 * y * zz, 0.315392 * (3 * zz * zz - 1), 1.092548 * x * zz, 0.546274 * (x * x - y * y)], -1)
+
+
+#: clamped-cosine convolution of the SH bands: irradiance ``E(n) = Σ Â_l L_lm Y_lm(n)``
+#: (Ramamoorthi & Hanrahan 2001, "An efficient representation for irradiance environment maps")
+_SH_A = np.array([math.pi] + [2 * math.pi / 3] * 3 + [math.pi / 4] * 5)
+
+
+def _march(med: "_Medium", G, W, *, m: int, od_max: float = 8.0, occluder=None):
+    """Short characteristics from nodes ``G`` (N, 3) along ``W`` (K, 3): ``m`` midpoints per ray
+    (N, K, m, 3), their weights ``∫ σ e^{−τ} dt`` per segment (N, K, m), the transmittance to the
+    ray's end (N, K) and whether it ends on the ground (N, K)."""
+    t_end = _box_exit(G, W, med.lo, med.hi)
+    Tend, hit = med.trace(G, W)
+    if med.ground:
+        down = W[None, :, 2] < -1e-9
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tg = np.where(down, np.maximum(G[:, 2, None], 0.0) / np.where(down, -W[None, :, 2], 1.0), np.inf)
+        t_end = np.where(hit, tg, t_end)
+    tc = np.minimum(t_end, 1e6)
+    big = med.od(G, W, tc) > od_max
+    if big.any():  # stop where the ray is opaque (bisection on the exact optical depth)
+        lo_t, hi_t = np.zeros(tc.shape), tc.copy()
+        for _ in range(30):
+            mid = 0.5 * (lo_t + hi_t)
+            over = med.od(G, W, mid) > od_max
+            hi_t, lo_t = np.where(over, mid, hi_t), np.where(over, lo_t, mid)
+        tc = np.where(big, hi_t, tc)
+    edges = tc[..., None] * (np.arange(m + 1) / m)
+    tau = np.stack([med.od(G, W, edges[..., j]) for j in range(m + 1)], -1)
+    wts = np.exp(-tau[..., :-1]) - np.exp(-tau[..., 1:])
+    mids = 0.5 * (edges[..., :-1] + edges[..., 1:])
+    X = G[:, None, None, :] + W[None, :, None, :] * mids[..., None]
+    blocked = np.zeros(Tend.shape, bool)
+    rad = np.zeros(Tend.shape + (3,))
+    if occluder is not None:  # the scene seen in the depth map stops the ray at its first crossing
+        seg_len = np.diff(edges, axis=-1)
+        inside, rad_s = occluder(X, seg_len)
+        blocked = inside.any(-1)
+        first = np.argmax(inside, axis=-1)
+        after = np.arange(m)[None, None, :] >= first[..., None]
+        wts = np.where(blocked[..., None] & after, 0.0, wts)
+        Tend = np.where(blocked, np.exp(-np.take_along_axis(tau, first[..., None], -1)[..., 0]), Tend)
+        rad = np.take_along_axis(rad_s, first[..., None, None], 2)[:, :, 0]
+        hit = hit & ~blocked
+    return X, wts, Tend, hit, blocked, rad
+
+
+def _depth_occluder(img, z, camera, R, cam):
+    """Screen-space occlusion of the light field by the scene in the depth map: a point in the
+    view frustum more than a thickness (1.5 m + 10 % of the depth, and the march's step) behind
+    the visible surface is inside that object; the ray ends there with the object's clear
+    radiance (the pixel's value), as in screen-space ambient occlusion (Bavoil & Sainz 2008)."""
+    h, w = z.shape
+    zmap = np.where(np.isfinite(z), z, np.inf)
+
+    def occ(X, seg_len):
+        P = (X - cam) @ R  # world → camera coordinates (R's rows are the camera axes)
+        pz = P[..., 2]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            xi = np.rint(camera.focal_px * P[..., 0] / pz + camera.cx)
+            yi = np.rint(camera.focal_px * P[..., 1] / pz + camera.cy)
+        ok = (pz > 0.05) & (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+        xi = np.where(ok, xi, 0).astype(np.int64)
+        yi = np.where(ok, yi, 0).astype(np.int64)
+        zo = zmap[yi, xi]
+        gap = pz - zo
+        inside = ok & np.isfinite(zo) & (gap > 0.02 * zo + 0.05) & (gap < 1.5 + 0.1 * zo + seg_len)
+        return inside, img[yi, xi]
+
+    return occ
+
+
+def _sun_visible(occ, q, s_w, *, steps: int = 12, max_m: float = 60.0) -> np.ndarray:
+    """1 where the sun is not blocked from world points ``q`` (N, 3) by the depth map's scene
+    (log-spaced steps towards the sun from 0.15 m to ``max_m``), else 0."""
+    d = 0.15 * (max_m / 0.15) ** (np.arange(steps) / (steps - 1))
+    X = q[:, None, :] + d[None, :, None] * s_w[None, None, :]
+    seg = np.broadcast_to(np.diff(np.concatenate([[0.0], d]))[None, :], X.shape[:2])
+    inside, _ = occ(X, seg)
+    return (~inside.any(-1)).astype(np.float64)
+
+
+def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0, top, falloff, hc, mu_s, Es, Ls,
+                    rho_g, albedo, multiple, shadows, box, ground, ground_extent, directions, steps, iterations,
+                    occlusion):
+    """In-scattered light, transmittance and surface irradiance ratio by discrete-ordinates source
+    iteration in a fog box (world frame of :class:`_Medium`); see the module docstring."""
+    from scipy.ndimage import map_coordinates
+
+    up, fwd, right = frame
+    R = np.stack([right, fwd, up])  # camera → world rotation (rows)
+    cam = np.array([0.0, 0.0, hc])
+    if box is None:
+        lo, hi = np.array([-np.inf, -np.inf, -np.inf]), np.array([np.inf, np.inf, top])
+    else:
+        bx = np.asarray(box, np.float64).reshape(2, 3)
+        lo, hi = np.minimum(bx[0], bx[1]), np.maximum(bx[0], bx[1])
+        if not np.all((cam > lo) & (cam < hi)):
+            raise StereofxError(f"medium_box_m {bx.tolist()} must contain the camera at {cam.tolist()} "
+                                "(x right, y forward from the camera, z up from the fog base)")
+    extent = None
+    if ground_extent is not None:
+        ge = np.asarray(ground_extent, np.float64).reshape(2, 2)
+        extent = (tuple(np.minimum(ge[0], ge[1])), tuple(np.maximum(ge[0], ge[1])))
+    s_w = R @ s
+    med = _Medium(sigma0=sigma0, top=top, falloff=falloff, lo=lo, hi=hi, ground=bool(ground), ground_extent=extent,
+                  Ls=Ls, Es=Es, s_w=s_w)
+    clear = _Medium(sigma0=0.0, top=top, falloff=0.0, lo=lo, hi=hi, ground=bool(ground), ground_extent=extent,
+                    Ls=Ls, Es=Es, s_w=s_w)
+    shape = z.shape
+    rw = rays.reshape(-1, 3) @ R.T
+    uf = rw[:, 2]
+    # the view ray inside the fog: to the surface or out of the box (the sky)
+    t_exit = _box_exit(cam[None, :], rw, lo, hi)[0]
+    D = np.where(sky.ravel(), t_exit, np.minimum(dist.ravel(), t_exit))
+    od_D = _segment_od(hc, uf, D, sigma0, top, falloff)
+    Dcap = np.where(np.isfinite(D), D, 1e6)
+    need = od_D > _OD_MAX
+    if need.any():  # the quadrature stops where the view ray's optical depth reaches _OD_MAX
+        lo_t, hi_t = np.zeros(int(need.sum())), Dcap[need].copy()
+        for _ in range(40):
+            mid = 0.5 * (lo_t + hi_t)
+            big = _segment_od(hc, uf[need], mid, sigma0, top, falloff) > _OD_MAX
+            hi_t, lo_t = np.where(big, mid, hi_t), np.where(big, lo_t, mid)
+        Dcap[need] = hi_t
+    surf = ~sky.ravel()
+    pw = pts.reshape(-1, 3) @ R.T + cam
+    nw = n.reshape(-1, 3) @ R.T
+    # grid over the fog the view rays and surfaces see, a few mean free paths beyond (clipped to
+    # the box); one node along a horizontal axis the problem does not depend on
+    ends = cam + rw * Dcap[:, None]
+    bb_lo, bb_hi = np.minimum(np.min(ends, 0), cam), np.maximum(np.max(ends, 0), cam)
+    if surf.any():
+        bb_lo, bb_hi = np.minimum(bb_lo, pw[surf].min(0)), np.maximum(bb_hi, pw[surf].max(0))
+    pad = 3.0 / max(sigma0, 1e-9)
+    ceiling = np.minimum(hi, [np.inf, np.inf, top])
+    core_lo, core_hi = np.maximum(bb_lo, lo), np.minimum(bb_hi, ceiling)
+    bb_lo = np.maximum(bb_lo - [pad, pad, 0.0], lo)
+    bb_hi = np.minimum(bb_hi + [pad, pad, 0.0], ceiling)
+    bb_lo[2] = max(bb_lo[2], min(0.0, float(bb_hi[2])) - 1.0)
+    bb_hi[2] = max(bb_hi[2], min(float(ceiling[2]), float(bb_hi[2]) + pad))  # light comes down from the top
+    one_d = extent is None and not (np.isfinite(lo[:2]).any() or np.isfinite(hi[:2]).any())
+    mfp = 1.0 / max(sigma0, 1e-9)
+    axes = []
+    for a in range(3):
+        if a < 2 and one_d:
+            axes.append(np.array([0.0]))
+            continue
+        if not bb_hi[a] > bb_lo[a]:
+            axes.append(np.array([float(bb_lo[a])]))
+            continue
+        # nodes: even over the span, denser within a few mean free paths of the box's walls
+        # (where the light from outside changes fastest)
+        nn = 64 if one_d else (14 if a == 2 else 6)
+        xs = [np.linspace(bb_lo[a], bb_hi[a], nn)]
+        if not one_d and core_hi[a] > core_lo[a]:  # denser over what the camera sees
+            xs.append(np.linspace(core_lo[a], core_hi[a], 8))
+        for wall, sgn in ((lo[a], 1.0), (hi[a], -1.0)):
+            if np.isfinite(wall):
+                xs.append(wall + sgn * mfp * np.array([0.0, 0.1, 0.25, 0.5, 1.0, 2.0]))
+        ax = np.unique(np.clip(np.concatenate(xs), bb_lo[a], bb_hi[a]))
+        keep = np.concatenate([[True], np.diff(ax) > 1e-6 * max(1.0, float(bb_hi[a] - bb_lo[a]))])
+        axes.append(ax[keep])
+    G = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    gshape = tuple(len(x) for x in axes)
+    # ground probe: where the ground's reflected light is evaluated (below the surfaces seen)
+    probe = np.array([float(np.median(pw[surf, 0])) if surf.any() else 0.0,
+                      float(np.median(pw[surf, 1])) if surf.any() else 0.0, 0.0])
+    probe[:2] = np.clip(probe[:2], lo[:2] + 1e-6, hi[:2] - 1e-6)
+    nodes = np.concatenate([G, probe[None, :]], 0)
+    K = max(int(directions), 8)
+    W = _fibonacci_sphere(K)
+    dw = 4.0 * math.pi / K
+    occ = _depth_occluder(img, z, camera, R, cam) if occlusion else None
+    X, wts, Tend, hit, blk, blk_rad = _march(med, nodes, W, m=12 if not one_d else 32, occluder=occ)
+
+    def coords(p):
+        return [np.zeros(p.shape[:-1]) if len(ax) == 1 else np.interp(p[..., a], ax, np.arange(len(ax), dtype=np.float64))
+                for a, ax in enumerate(axes)]
+
+    def interp(field, p):  # field (gshape…, C) at points p (…, 3) → (…, C), trilinear
+        c = [ci.ravel() for ci in coords(p)]
+        return np.stack([map_coordinates(field[..., ch], c, order=1, mode="nearest").reshape(p.shape[:-1])
+                         for ch in range(field.shape[-1])], -1)
+
+    Xc = [ci.ravel() for ci in coords(X)]
+    S_sun = albedo * med.sun_transmittance(nodes)[:, None] * Es[None, :] / (4.0 * math.pi)  # (N+1, 3)
+    upw = W[:, 2] > 0
+    # clear day: the ground under the sun and the (partly occluded) sky
+    Lk0_probe = np.where(blk[-1, :, None], blk_rad[-1], Ls)
+    Lg_clear = rho_g * (Es * mu_s + dw * np.sum(W[upw, 2, None] * Lk0_probe[upw], axis=0)) / math.pi
+    Lg = Lg_clear.copy()
+    Ts_probe = float(med.sun_transmittance(probe[None, :])[0])
+    S = S_sun.copy()
+    n_it = max(int(iterations), 1) if multiple else 1
+    for it in range(n_it):
+        Sg = S[:-1].reshape(*gshape, 3)
+        if it == 0:
+            marched = np.zeros(wts.shape + (3,))
+        else:
+            marched = np.stack([map_coordinates(Sg[..., ch], Xc, order=1, mode="nearest").reshape(wts.shape)
+                                for ch in range(3)], -1)
+        Lk = np.where(blk[..., None], blk_rad, np.where(hit[..., None], Lg, Ls)) * Tend[..., None] + \
+            np.sum(wts[..., None] * marched, axis=2)
+        if ground:  # the ground reflects what reaches it (Lambertian ρ_g), at the probe
+            E_down = Es * mu_s * Ts_probe + dw * np.sum(W[upw, 2, None] * Lk[-1, upw], axis=0)
+            Lg = rho_g * E_down / math.pi
+        S_new = S_sun + albedo * Lk.mean(1)
+        done = it > 0 and np.max(np.abs(S_new - S)) <= 1e-4 * max(float(np.max(S_new)), 1e-12)
+        S = S_new
+        if done:
+            break
+    J = (S - S_sun)[:-1].reshape(*gshape, 3)  # ϖ × the mean diffuse radiance
+    # view rays: the sun's single scattering exact at each point, the diffuse field interpolated
+    M = shape[0] * shape[1]
+    L_in = np.zeros((M, 3))
+    Kq = int(steps)
+    od_prev = np.zeros(M)
+    for j in range(Kq):
+        t1 = Dcap * (j + 1) / Kq
+        tm = Dcap * (j + 0.5) / Kq
+        od1 = _segment_od(hc, uf, t1, sigma0, top, falloff)
+        seg = np.exp(-od_prev) - np.exp(-od1)  # = ∫ σ e^{−OD} dt over the segment
+        q = cam + rw * tm[:, None]
+        Tq = med.sun_transmittance(q)
+        if occ is not None:  # light shafts: the sun is blocked where the depth map's scene is in the way
+            Tq = Tq * _sun_visible(occ, q, s_w)
+        Sq = albedo * Tq[:, None] * Es / (4.0 * math.pi) + interp(J, q)
+        L_in += seg[:, None] * Sq
+        od_prev = od1
+    T = np.exp(-od_D)
+    # surfaces: irradiance through the fog over the clear-day one (same geometry, σ = 0); the
+    # diffuse part from the order-2 spherical-harmonic projection of the radiance at the nodes
+    ratio = np.ones((M, 3))
+    vis = _shadow(pts, np.where(sky, np.inf, z), camera, s) if shadows else np.ones(shape, bool)
+    if surf.any():
+        Y = _sh9(W)  # (K, 9)
+        Lk_final = np.where(blk[..., None], blk_rad, np.where(hit[..., None], Lg, Ls)) * Tend[..., None] + (
+            np.sum(wts[..., None] * np.stack([map_coordinates(S[:-1].reshape(*gshape, 3)[..., ch], Xc, order=1,
+                                                              mode="nearest").reshape(wts.shape)
+                                              for ch in range(3)], -1), axis=2) if multiple or True else 0.0)
+        _, hit0 = clear.trace(nodes, W)
+        Lk0 = np.where(blk[..., None], blk_rad, np.where((hit0 & ~blk)[..., None], Lg_clear, Ls))
+        sh = np.einsum("nkc,ki->nic", Lk_final[:-1], Y) * dw  # (N, 9, 3)
+        sh0 = np.einsum("nkc,ki->nic", Lk0[:-1], Y) * dw
+        ps, ns = pw[surf], nw[surf]
+        Yn = _sh9(ns) * _SH_A  # (Ns, 9)
+        fsh = interp(sh.reshape(*gshape, 27), ps).reshape(-1, 9, 3)
+        fsh0 = interp(sh0.reshape(*gshape, 27), ps).reshape(-1, 9, 3)
+        E_diff = np.maximum(np.einsum("ni,nic->nc", Yn, fsh), 0.0)
+        E_diff0 = np.maximum(np.einsum("ni,nic->nc", Yn, fsh0), 0.0)
+        Ts = med.sun_transmittance(ps)
+        direct = (np.maximum(ns @ s_w, 0.0) * vis.ravel()[surf])[:, None]
+        E_fog = direct * Es * Ts[:, None] + E_diff
+        E_clear = direct * Es + E_diff0
+        ratio[surf] = np.where(E_clear > 1e-9, E_fog / np.maximum(E_clear, 1e-9), 1.0)
+    return L_in.reshape(img.shape), T.reshape(shape), ratio.reshape(img.shape), vis
 
 
 # ----------------------------------------------------------------------------- named models
