@@ -140,3 +140,39 @@ def test_upwelling_from_the_fog_below_brightens_the_sky_only():
     assert fog_up[0].mean() > ground[0].mean() * 1.02  # sky rays climb over fog that reflects light up
     with pytest.raises(StereofxError, match="upwelling"):
         physical_fog(img, depth, upwelling="sky", solver="diffusion", **kw)
+
+
+def test_transfer_conservative_fog_in_a_uniform_environment_stays_at_its_radiance():
+    """ϖ = 1, no ground, no sun, the environment's radiance L from every direction: the fog is in
+    radiative equilibrium, every ray sees exactly L (all scattering orders summed by the solver)."""
+    cam = _camera()
+    img = np.full((18, 24, 3), 0.4, np.float32)
+    depth = np.full((18, 24), np.inf, np.float32)
+    L = np.array([0.4, 0.5, 0.7])
+    img[:] = L
+    kw = dict(camera=cam, density_per_m=0.05, albedo=1.0, layer_top_m=20.0, camera_height_m=5.0,
+              medium_box_m=((-15, -10, -10), (15, 30, 20)), ground=False, sun=(40, 0), sun_irradiance=(0, 0, 0),
+              sky_radiance=L, occlusion=False, glow=False)
+    out = physical_fog(img, depth, **kw)
+    np.testing.assert_allclose(out, np.broadcast_to(L, out.shape), rtol=0.03)
+    single = physical_fog(img, depth, multiple_scattering=False, **kw)
+    assert (single.mean(axis=(0, 1)) < 0.97 * L).all()  # single scattering alone loses light
+
+
+def test_transfer_box_ground_and_occlusion():
+    cam = _camera()
+    img = np.full((18, 24, 3), 0.2, np.float32)
+    depth = np.full((18, 24), 12.0, np.float32)  # a wall across the view
+    kw = dict(camera=cam, density_per_m=0.06, albedo=0.85, layer_top_m=25.0, camera_height_m=1.6,
+              medium_box_m=((-40, -5, -5), (40, 60, 25)), sun=(50, 0), sun_irradiance=(3, 3, 3),
+              sky_radiance=(0.5, 0.6, 0.7), ground_albedo=0.1, glow=False)
+    base = physical_fog(img, depth, **kw)
+    assert np.isfinite(base).all() and (base >= 0).all()
+    # the sun behind the wall: its shadow darkens the fog in front of it
+    assert physical_fog(img, depth, occlusion=False, **kw).mean() > base.mean()
+    # a dark ground only under the scene: more light from below than an unbounded one
+    assert physical_fog(img, depth, ground_extent_m=((-3, -1), (3, 13)), **kw).mean() > base.mean()
+    with pytest.raises(StereofxError, match="medium_box_m"):
+        physical_fog(img, depth, **dict(kw, medium_box_m=((-1, 2, 0), (1, 5, 3))))
+    with pytest.raises(StereofxError, match="solver"):
+        physical_fog(img, depth, solver="montecarlo", **kw)

@@ -21,19 +21,42 @@ module models that from the depth map, per pixel ``p`` with viewing ray ``r`` an
   ``2π·L_sky·E₃(C)`` (``Eₙ`` the exponential integrals; Chandrasekhar 1960, *Radiative
   Transfer*, §I.3), light reflected by the ground below, and — for the surface — a
   screen-space shadow test toward the sun.
-* **Multiple scattering** — an honest approximation, not a solution: the diffusion
-  approximation of the diffuse light field. The total downward flux of sun and sky decays
-  with the diffusion eigenvalue, ``F(h) = F₀·e^{−κ C(h)}``, ``κ = √(3(1 − ϖ))`` for
-  isotropic scattering (Ishimaru 1978, *Wave Propagation and Scattering in Random Media*,
-  §9; the ``σ_tr = √(3σ_a σ_t')`` of Jensen et al. 2001); what is not in the direct beam
-  any more is diffuse light, ``F − μ_s E_sun e^{−C/μ_s}``, arriving from above with
-  radiance ``F_d/π`` and from below with ``ρ_g`` of that (the ground's share). The view ray
-  then scatters the direct beam and this diffuse field once (quadrature with ``steps``
-  segments, exact transmittance per segment). ``multiple_scattering=False`` keeps single
-  scattering of the sun and the directly transmitted sky only.
-* **Surfaces**: the clear image ``I`` is divided by its clear-day irradiance
-  ``E_clear = E_sun·max(n·s, 0)·V + π L_sky·(1 + n·up)/2`` (normals from the depth map)
-  and multiplied by the fogged one, so each surface keeps its own reflectance.
+* **The fog's light field** (``solver="transfer"``, the default). The fog fills a box
+  (``medium_box_m``; default: a layer unbounded sideways), over a Lambertian ground at the
+  fog base (``ground_extent_m``: its horizontal extent, default unbounded; beyond it, and
+  outside the box, the environment's radiance ``L_sky`` arrives from every direction, as
+  from a uniform environment map). The source function ``S = ϖ(E_sun·T_sun/4π + J)``
+  (isotropic phase function; ``J`` the mean diffuse radiance) is solved on a grid by
+  **discrete ordinates with source iteration** (Chandrasekhar 1960, ch. I; Lewis & Miller
+  1984, *Computational Methods of Neutron Transport*, ch. 3–4): along ``directions``
+  Fibonacci-lattice directions from every node, the radiance is the background (sky,
+  ground or an object, below) times the exact transmittance to the box's wall, plus the
+  segment integrals ``∫σe^{−τ}S dt`` of the current ``S``; each iteration adds one
+  scattering order, until it stops changing (``iterations`` at most; 1 =
+  ``multiple_scattering=False``, single scattering). The ground reflects what reaches it
+  (ρ_g/π times its irradiance, updated each iteration at a probe point under the scene).
+  **Screen-space occlusion**: the scene in the depth map blocks the light field — a march
+  point in the view frustum just behind a visible surface is inside that object, the ray
+  ends there with that surface's clear radiance — and casts sun shadows into the fog
+  (light shafts), as screen-space ambient occlusion does (Bavoil & Sainz 2008);
+  ``occlusion=False`` turns it off. The view ray then integrates ``S`` (the sun's part
+  exact at every point, ``J`` trilinear from the grid).
+* ``solver="diffusion"`` (the earlier model, kept): a horizontally unbounded layer whose
+  total downward flux of sun and sky decays with the diffusion eigenvalue,
+  ``F(h) = F₀·e^{−κ C(h)}``, ``κ = √(3(1 − ϖ))`` (Ishimaru 1978, *Wave Propagation and
+  Scattering in Random Media*, §9; the ``σ_tr = √(3σ_a σ_t')`` of Jensen et al. 2001); what is
+  not in the direct beam any more is diffuse light, ``F − μ_s E_sun e^{−C/μ_s}``, arriving
+  from above with radiance ``F_d/π`` and from below with ``ρ_g`` of that. The view ray then
+  scatters the direct beam and this diffuse field once (quadrature with ``steps``
+  segments). ``multiple_scattering=False`` keeps single scattering of the sun and the
+  directly transmitted sky only.
+* **Surfaces**: the clear image ``I`` is divided by its clear-day irradiance and multiplied
+  by the fogged one (normals from the depth map), so each surface keeps its own
+  reflectance. Transfer solver: both irradiances from the order-2 spherical-harmonic
+  projection of the radiance at the grid's nodes (fog; clear: the same geometry with
+  σ = 0), convolved with the clamped cosine (Ramamoorthi & Hanrahan 2001), plus the sun
+  through ``T_sun``. Diffusion solver:
+  ``E_clear = E_sun·max(n·s, 0)·V + π L_sky·(1 + n·up)/2``.
 * **Glow** around light sources (pixels far brighter than the sky, e.g. lamps): their
   light scattered once towards the camera, ``(1 − T)·ϖ`` of it spread with the radial
   kernel of a point source in a homogeneous medium (the small-angle form of Sun et al.
@@ -63,7 +86,7 @@ __all__ = ["physical_fog", "PHYSICAL_DEFAULTS", "SOLVERS", "column_depth", "esti
 
 #: Defaults of :func:`physical_fog`.
 PHYSICAL_DEFAULTS = {"visibility_m": 200.0, "albedo": 0.9, "layer_top_m": 60.0, "height_falloff_per_m": 0.0,
-                     "camera_height_m": 1.6, "steps": 48, "directions": 48, "iterations": 40,
+                     "camera_height_m": 1.6, "steps": 48, "directions": 48, "iterations": 12,
                      "ground_albedo": 0.15}  # used when "auto" finds no ground
 
 #: how the scattered light field is solved (see the module docstring)
@@ -294,6 +317,26 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
         Scatter the light of sources far brighter than the sky (lamps, the sun disc).
     steps : int
         Quadrature steps along each view ray for the in-scattered light.
+    solver : {"transfer", "diffusion"}
+        How the fog's scattered light is found (module docstring): discrete-ordinates source
+        iteration in the fog box (default) or the earlier diffusion approximation of an
+        unbounded layer (``medium_box_m``, ``ground_extent_m``, ``occlusion``,
+        ``directions`` and ``iterations`` are then unused; ``upwelling`` is used by it only).
+    medium_box_m : ((x0, y0, z0), (x1, y1, z1)), optional
+        The box the fog fills, metres: x to the right and y forward (both horizontal, from
+        the camera), z up from the fog base; must contain the camera. Default: unbounded
+        sideways, from below the ground to ``layer_top_m``.
+    ground : bool
+        A Lambertian ground (``ground_albedo``) at the fog base; False: the environment's
+        light also comes from below.
+    ground_extent_m : ((x0, y0), (x1, y1)), optional
+        Horizontal extent of the ground (same frame); default unbounded.
+    occlusion : bool
+        Screen-space occlusion of the fog's light and the sun by the scene in the depth map.
+    directions : int
+        Number of discrete directions (Fibonacci lattice) of the transfer solver.
+    iterations : int
+        Most source iterations (scattering orders) of the transfer solver.
     return_info : bool
         Also return a dict with the transmittance, in-scattered light and lighting used.
 
@@ -607,6 +650,42 @@ def _depth_occluder(img, z, camera, R, cam):
     return occ
 
 
+def _trilinear_matrix(c, wts, gshape):
+    """Sparse matrix summing ``wts``-weighted trilinear samples of a grid field: rows are the
+    (node, direction) pairs of ``wts`` (N, K, m), columns the grid's nodes; ``c`` the samples'
+    fractional grid coordinates per axis (N, K, m) each (clamped at the ends, as "nearest")."""
+    from scipy.sparse import csr_matrix
+
+    n_rows = wts.shape[0] * wts.shape[1]
+    rows = np.repeat(np.arange(n_rows), wts.shape[2])
+    keep = wts.ravel() > 0
+    rows, w0 = rows[keep], wts.ravel()[keep]
+    idx, frac = [], []
+    for a, n in enumerate(gshape):
+        ca = c[a].ravel()[keep]
+        if n == 1:
+            idx.append((np.zeros(ca.shape, np.int64),) * 2)
+            frac.append(np.zeros(ca.shape))
+            continue
+        ca = np.clip(ca, 0.0, n - 1.0)
+        i0 = np.minimum(np.floor(ca).astype(np.int64), n - 2)
+        idx.append((i0, i0 + 1))
+        frac.append(ca - i0)
+    R_, C_, V_ = [], [], []
+    for bx in (0, 1):
+        for by in (0, 1):
+            for bz in (0, 1):
+                wv = w0 * (frac[0] if bx else 1 - frac[0]) * (frac[1] if by else 1 - frac[1]) * \
+                    (frac[2] if bz else 1 - frac[2])
+                col = (idx[0][bx] * gshape[1] + idx[1][by]) * gshape[2] + idx[2][bz]
+                nz = wv > 0
+                R_.append(rows[nz])
+                C_.append(col[nz])
+                V_.append(wv[nz])
+    ng = int(np.prod(gshape))
+    return csr_matrix((np.concatenate(V_), (np.concatenate(R_), np.concatenate(C_))), shape=(n_rows, ng))
+
+
 def _sun_visible(occ, q, s_w, *, steps: int = 12, max_m: float = 60.0) -> np.ndarray:
     """1 where the sun is not blocked from world points ``q`` (N, 3) by the depth map's scene
     (log-spaced steps towards the sun from 0.15 m to ``max_m``), else 0."""
@@ -688,13 +767,13 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
             continue
         # nodes: even over the span, denser within a few mean free paths of the box's walls
         # (where the light from outside changes fastest)
-        nn = 64 if one_d else (14 if a == 2 else 6)
+        nn = 64 if one_d else (10 if a == 2 else 5)
         xs = [np.linspace(bb_lo[a], bb_hi[a], nn)]
         if not one_d and core_hi[a] > core_lo[a]:  # denser over what the camera sees
-            xs.append(np.linspace(core_lo[a], core_hi[a], 8))
+            xs.append(np.linspace(core_lo[a], core_hi[a], 6))
         for wall, sgn in ((lo[a], 1.0), (hi[a], -1.0)):
             if np.isfinite(wall):
-                xs.append(wall + sgn * mfp * np.array([0.0, 0.1, 0.25, 0.5, 1.0, 2.0]))
+                xs.append(wall + sgn * mfp * np.array([0.0, 0.25, 1.0]))
         ax = np.unique(np.clip(np.concatenate(xs), bb_lo[a], bb_hi[a]))
         keep = np.concatenate([[True], np.diff(ax) > 1e-6 * max(1.0, float(bb_hi[a] - bb_lo[a]))])
         axes.append(ax[keep])
@@ -720,7 +799,7 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
         return np.stack([map_coordinates(field[..., ch], c, order=1, mode="nearest").reshape(p.shape[:-1])
                          for ch in range(field.shape[-1])], -1)
 
-    Xc = [ci.ravel() for ci in coords(X)]
+    B = _trilinear_matrix(coords(X), wts, gshape)  # (N+1)·K rows: Σ_m w_m S(X_m) = B @ S_grid
     S_sun = albedo * med.sun_transmittance(nodes)[:, None] * Es[None, :] / (4.0 * math.pi)  # (N+1, 3)
     upw = W[:, 2] > 0
     # clear day: the ground under the sun and the (partly occluded) sky
@@ -732,21 +811,23 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
     n_it = max(int(iterations), 1) if multiple else 1
     for it in range(n_it):
         Sg = S[:-1].reshape(*gshape, 3)
-        if it == 0:
-            marched = np.zeros(wts.shape + (3,))
-        else:
-            marched = np.stack([map_coordinates(Sg[..., ch], Xc, order=1, mode="nearest").reshape(wts.shape)
-                                for ch in range(3)], -1)
-        Lk = np.where(blk[..., None], blk_rad, np.where(hit[..., None], Lg, Ls)) * Tend[..., None] + \
-            np.sum(wts[..., None] * marched, axis=2)
+        marched = np.zeros(Tend.shape + (3,)) if it == 0 else (B @ Sg.reshape(-1, 3)).reshape(Tend.shape + (3,))
+        Lk = np.where(blk[..., None], blk_rad, np.where(hit[..., None], Lg, Ls)) * Tend[..., None] + marched
         if ground:  # the ground reflects what reaches it (Lambertian ρ_g), at the probe
             E_down = Es * mu_s * Ts_probe + dw * np.sum(W[upw, 2, None] * Lk[-1, upw], axis=0)
             Lg = rho_g * E_down / math.pi
         S_new = S_sun + albedo * Lk.mean(1)
-        done = it > 0 and np.max(np.abs(S_new - S)) <= 1e-4 * max(float(np.max(S_new)), 1e-12)
+        step = S_new - S
         S = S_new
-        if done:
+        if it > 0 and np.max(np.abs(step)) <= 1e-4 * max(float(np.max(S)), 1e-12):
             break
+        if it > 1 and it == n_it - 1:
+            # the orders left decay geometrically (ratio ρ of the last two steps): add their
+            # sum ρ/(1 − ρ)·step (Aitken extrapolation of the Neumann series)
+            rho = float(np.sum(np.abs(step)) / max(np.sum(np.abs(prev)), 1e-300))
+            if 0.0 < rho < 0.98:
+                S = S + step * (rho / (1.0 - rho))
+        prev = step
     J = (S - S_sun)[:-1].reshape(*gshape, 3)  # ϖ × the mean diffuse radiance
     # view rays: the sun's single scattering exact at each point, the diffuse field interpolated
     M = shape[0] * shape[1]
@@ -772,10 +853,8 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
     vis = _shadow(pts, np.where(sky, np.inf, z), camera, s) if shadows else np.ones(shape, bool)
     if surf.any():
         Y = _sh9(W)  # (K, 9)
-        Lk_final = np.where(blk[..., None], blk_rad, np.where(hit[..., None], Lg, Ls)) * Tend[..., None] + (
-            np.sum(wts[..., None] * np.stack([map_coordinates(S[:-1].reshape(*gshape, 3)[..., ch], Xc, order=1,
-                                                              mode="nearest").reshape(wts.shape)
-                                              for ch in range(3)], -1), axis=2) if multiple or True else 0.0)
+        Lk_final = np.where(blk[..., None], blk_rad, np.where(hit[..., None], Lg, Ls)) * Tend[..., None] + \
+            (B @ S[:-1]).reshape(Tend.shape + (3,))
         _, hit0 = clear.trace(nodes, W)
         Lk0 = np.where(blk[..., None], blk_rad, np.where((hit0 & ~blk)[..., None], Lg_clear, Ls))
         sh = np.einsum("nkc,ki->nic", Lk_final[:-1], Y) * dw  # (N, 9, 3)
