@@ -611,25 +611,25 @@ def _march(med: "_Medium", G, W, *, m: int, od_max: float = 8.0, occluder=None):
     mids = 0.5 * (edges[..., :-1] + edges[..., 1:])
     X = G[:, None, None, :] + W[None, :, None, :] * mids[..., None]
     blocked = np.zeros(Tend.shape, bool)
-    rad = np.zeros(Tend.shape + (3,))
+    pix = np.zeros(Tend.shape, np.int64)
     if occluder is not None:  # the scene seen in the depth map stops the ray at its first crossing
         seg_len = np.diff(edges, axis=-1)
-        inside, rad_s = occluder(X, seg_len)
+        inside, pix_s = occluder(X, seg_len)
         blocked = inside.any(-1)
         first = np.argmax(inside, axis=-1)
         after = np.arange(m)[None, None, :] >= first[..., None]
         wts = np.where(blocked[..., None] & after, 0.0, wts)
         Tend = np.where(blocked, np.exp(-np.take_along_axis(tau, first[..., None], -1)[..., 0]), Tend)
-        rad = np.take_along_axis(rad_s, first[..., None, None], 2)[:, :, 0]
+        pix = np.take_along_axis(pix_s, first[..., None], 2)[..., 0]
         hit = hit & ~blocked
-    return X, wts, Tend, hit, blocked, rad
+    return X, wts, Tend, hit, blocked, pix
 
 
 def _depth_occluder(img, z, camera, R, cam):
     """Screen-space occlusion of the light field by the scene in the depth map: a point in the
     view frustum more than a thickness (1.5 m + 10 % of the depth, and the march's step) behind
-    the visible surface is inside that object; the ray ends there with the object's clear
-    radiance (the pixel's value), as in screen-space ambient occlusion (Bavoil & Sainz 2008)."""
+    the visible surface is inside that object; the ray ends there, on that pixel's surface
+    (its flat index is returned), as in screen-space ambient occlusion (Bavoil & Sainz 2008)."""
     h, w = z.shape
     zmap = np.where(np.isfinite(z), z, np.inf)
 
@@ -645,7 +645,7 @@ def _depth_occluder(img, z, camera, R, cam):
         zo = zmap[yi, xi]
         gap = pz - zo
         inside = ok & np.isfinite(zo) & (gap > 0.02 * zo + 0.05) & (gap < 1.5 + 0.1 * zo + seg_len)
-        return inside, img[yi, xi]
+        return inside, yi * w + xi
 
     return occ
 
@@ -788,7 +788,9 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
     W = _fibonacci_sphere(K)
     dw = 4.0 * math.pi / K
     occ = _depth_occluder(img, z, camera, R, cam) if occlusion else None
-    X, wts, Tend, hit, blk, blk_rad = _march(med, nodes, W, m=12 if not one_d else 32, occluder=occ)
+    X, wts, Tend, hit, blk, blk_pix = _march(med, nodes, W, m=12 if not one_d else 32, occluder=occ)
+    img_flat = img.reshape(-1, 3)
+    blk_rad = img_flat[blk_pix]  # the occluding surfaces' clear radiance
 
     def coords(p):
         return [np.zeros(p.shape[:-1]) if len(ax) == 1 else np.interp(p[..., a], ax, np.arange(len(ax), dtype=np.float64))
@@ -801,75 +803,82 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
 
     B = _trilinear_matrix(coords(X), wts, gshape)  # (N+1)·K rows: Σ_m w_m S(X_m) = B @ S_grid
     S_sun = albedo * med.sun_transmittance(nodes)[:, None] * Es[None, :] / (4.0 * math.pi)  # (N+1, 3)
-    upw = W[:, 2] > 0
-    # clear day: the ground under the sun and the (partly occluded) sky
-    Lk0_probe = np.where(blk[-1, :, None], blk_rad[-1], Ls)
-    Lg_clear = rho_g * (Es * mu_s + dw * np.sum(W[upw, 2, None] * Lk0_probe[upw], axis=0)) / math.pi
-    Lg = Lg_clear.copy()
-    Ts_probe = float(med.sun_transmittance(probe[None, :])[0])
-    S = S_sun.copy()
-    n_it = max(int(iterations), 1) if multiple else 1
-    for it in range(n_it):
-        Sg = S[:-1].reshape(*gshape, 3)
-        marched = np.zeros(Tend.shape + (3,)) if it == 0 else (B @ Sg.reshape(-1, 3)).reshape(Tend.shape + (3,))
-        Lk = np.where(blk[..., None], blk_rad, np.where(hit[..., None], Lg, Ls)) * Tend[..., None] + marched
-        if ground:  # the ground reflects what reaches it (Lambertian ρ_g), at the probe
-            E_down = Es * mu_s * Ts_probe + dw * np.sum(W[upw, 2, None] * Lk[-1, upw], axis=0)
-            Lg = rho_g * E_down / math.pi
-        S_new = S_sun + albedo * Lk.mean(1)
-        step = S_new - S
-        S = S_new
-        if it > 0 and np.max(np.abs(step)) <= 1e-4 * max(float(np.max(S)), 1e-12):
-            break
-        if it > 1 and it == n_it - 1:
-            # the orders left decay geometrically (ratio ρ of the last two steps): add their
-            # sum ρ/(1 − ρ)·step (Aitken extrapolation of the Neumann series)
-            rho = float(np.sum(np.abs(step)) / max(np.sum(np.abs(prev)), 1e-300))
-            if 0.0 < rho < 0.98:
-                S = S + step * (rho / (1.0 - rho))
-        prev = step
-    J = (S - S_sun)[:-1].reshape(*gshape, 3)  # ϖ × the mean diffuse radiance
-    # view rays: the sun's single scattering exact at each point, the diffuse field interpolated
-    M = shape[0] * shape[1]
-    L_in = np.zeros((M, 3))
-    Kq = int(steps)
-    od_prev = np.zeros(M)
-    for j in range(Kq):
-        t1 = Dcap * (j + 1) / Kq
-        tm = Dcap * (j + 0.5) / Kq
-        od1 = _segment_od(hc, uf, t1, sigma0, top, falloff)
-        seg = np.exp(-od_prev) - np.exp(-od1)  # = ∫ σ e^{−OD} dt over the segment
-        q = cam + rw * tm[:, None]
-        Tq = med.sun_transmittance(q)
-        if occ is not None:  # light shafts: the sun is blocked where the depth map's scene is in the way
-            Tq = Tq * _sun_visible(occ, q, s_w)
-        Sq = albedo * Tq[:, None] * Es / (4.0 * math.pi) + interp(J, q)
-        L_in += seg[:, None] * Sq
-        od_prev = od1
-    T = np.exp(-od_D)
-    # surfaces: irradiance through the fog over the clear-day one (same geometry, σ = 0); the
-    # diffuse part from the order-2 spherical-harmonic projection of the radiance at the nodes
-    ratio = np.ones((M, 3))
-    vis = _shadow(pts, np.where(sky, np.inf, z), camera, s) if shadows else np.ones(shape, bool)
-    if surf.any():
-        Y = _sh9(W)  # (K, 9)
-        Lk_final = np.where(blk[..., None], blk_rad, np.where(hit[..., None], Lg, Ls)) * Tend[..., None] + \
-            (B @ S[:-1]).reshape(Tend.shape + (3,))
-        _, hit0 = clear.trace(nodes, W)
-        Lk0 = np.where(blk[..., None], blk_rad, np.where((hit0 & ~blk)[..., None], Lg_clear, Ls))
-        sh = np.einsum("nkc,ki->nic", Lk_final[:-1], Y) * dw  # (N, 9, 3)
-        sh0 = np.einsum("nkc,ki->nic", Lk0[:-1], Y) * dw
-        ps, ns = pw[surf], nw[surf]
-        Yn = _sh9(ns) * _SH_A  # (Ns, 9)
-        fsh = interp(sh.reshape(*gshape, 27), ps).reshape(-1, 9, 3)
-        fsh0 = interp(sh0.reshape(*gshape, 27), ps).reshape(-1, 9, 3)
-        E_diff = np.maximum(np.einsum("ni,nic->nc", Yn, fsh), 0.0)
-        E_diff0 = np.maximum(np.einsum("ni,nic->nc", Yn, fsh0), 0.0)
-        Ts = med.sun_transmittance(ps)
-        direct = (np.maximum(ns @ s_w, 0.0) * vis.ravel()[surf])[:, None]
-        E_fog = direct * Es * Ts[:, None] + E_diff
-        E_clear = direct * Es + E_diff0
-        ratio[surf] = np.where(E_clear > 1e-9, E_fog / np.maximum(E_clear, 1e-9), 1.0)
+    def solve(blk_fog):
+        upw = W[:, 2] > 0
+        # clear day: the ground under the sun and the (partly occluded) sky
+        Lk0_probe = np.where(blk[-1, :, None], blk_rad[-1], Ls)
+        Lg_clear = rho_g * (Es * mu_s + dw * np.sum(W[upw, 2, None] * Lk0_probe[upw], axis=0)) / math.pi
+        Lg = Lg_clear.copy()
+        Ts_probe = float(med.sun_transmittance(probe[None, :])[0])
+        S = S_sun.copy()
+        n_it = max(int(iterations), 1) if multiple else 1
+        for it in range(n_it):
+            Sg = S[:-1].reshape(*gshape, 3)
+            marched = np.zeros(Tend.shape + (3,)) if it == 0 else (B @ Sg.reshape(-1, 3)).reshape(Tend.shape + (3,))
+            Lk = np.where(blk[..., None], blk_fog, np.where(hit[..., None], Lg, Ls)) * Tend[..., None] + marched
+            if ground:  # the ground reflects what reaches it (Lambertian ρ_g), at the probe
+                E_down = Es * mu_s * Ts_probe + dw * np.sum(W[upw, 2, None] * Lk[-1, upw], axis=0)
+                Lg = rho_g * E_down / math.pi
+            S_new = S_sun + albedo * Lk.mean(1)
+            step = S_new - S
+            S = S_new
+            if it > 0 and np.max(np.abs(step)) <= 1e-4 * max(float(np.max(S)), 1e-12):
+                break
+            if it > 1 and it == n_it - 1:
+                # the orders left decay geometrically (ratio ρ of the last two steps): add their
+                # sum ρ/(1 − ρ)·step (Aitken extrapolation of the Neumann series)
+                rho = float(np.sum(np.abs(step)) / max(np.sum(np.abs(prev)), 1e-300))
+                if 0.0 < rho < 0.98:
+                    S = S + step * (rho / (1.0 - rho))
+            prev = step
+        J = (S - S_sun)[:-1].reshape(*gshape, 3)  # ϖ × the mean diffuse radiance
+        # view rays: the sun's single scattering exact at each point, the diffuse field interpolated
+        M = shape[0] * shape[1]
+        L_in = np.zeros((M, 3))
+        Kq = int(steps)
+        od_prev = np.zeros(M)
+        for j in range(Kq):
+            t1 = Dcap * (j + 1) / Kq
+            tm = Dcap * (j + 0.5) / Kq
+            od1 = _segment_od(hc, uf, t1, sigma0, top, falloff)
+            seg = np.exp(-od_prev) - np.exp(-od1)  # = ∫ σ e^{−OD} dt over the segment
+            q = cam + rw * tm[:, None]
+            Tq = med.sun_transmittance(q)
+            if occ is not None:  # light shafts: the sun is blocked where the depth map's scene is in the way
+                Tq = Tq * _sun_visible(occ, q, s_w)
+            Sq = albedo * Tq[:, None] * Es / (4.0 * math.pi) + interp(J, q)
+            L_in += seg[:, None] * Sq
+            od_prev = od1
+        T = np.exp(-od_D)
+        # surfaces: irradiance through the fog over the clear-day one (same geometry, σ = 0); the
+        # diffuse part from the order-2 spherical-harmonic projection of the radiance at the nodes
+        ratio = np.ones((M, 3))
+        vis = _shadow(pts, np.where(sky, np.inf, z), camera, s) if shadows else np.ones(shape, bool)
+        if surf.any():
+            Y = _sh9(W)  # (K, 9)
+            Lk_final = np.where(blk[..., None], blk_fog, np.where(hit[..., None], Lg, Ls)) * Tend[..., None] + \
+                (B @ S[:-1]).reshape(Tend.shape + (3,))
+            _, hit0 = clear.trace(nodes, W)
+            Lk0 = np.where(blk[..., None], blk_rad, np.where((hit0 & ~blk)[..., None], Lg_clear, Ls))
+            sh = np.einsum("nkc,ki->nic", Lk_final[:-1], Y) * dw  # (N, 9, 3)
+            sh0 = np.einsum("nkc,ki->nic", Lk0[:-1], Y) * dw
+            ps, ns = pw[surf], nw[surf]
+            Yn = _sh9(ns) * _SH_A  # (Ns, 9)
+            fsh = interp(sh.reshape(*gshape, 27), ps).reshape(-1, 9, 3)
+            fsh0 = interp(sh0.reshape(*gshape, 27), ps).reshape(-1, 9, 3)
+            E_diff = np.maximum(np.einsum("ni,nic->nc", Yn, fsh), 0.0)
+            E_diff0 = np.maximum(np.einsum("ni,nic->nc", Yn, fsh0), 0.0)
+            Ts = med.sun_transmittance(ps)
+            direct = (np.maximum(ns @ s_w, 0.0) * vis.ravel()[surf])[:, None]
+            E_fog = direct * Es * Ts[:, None] + E_diff
+            E_clear = direct * Es + E_diff0
+            ratio[surf] = np.where(E_clear > 1e-9, E_fog / np.maximum(E_clear, 1e-9), 1.0)
+        return L_in, ratio, T, vis
+
+    # the occluding surfaces first at their clear radiance, then at their fogged one (I·ratio)
+    L_in, ratio, T, vis = solve(blk_rad)
+    if occ is not None and blk.any():
+        L_in, ratio, T, vis = solve(blk_rad * ratio[blk_pix])
     return L_in.reshape(img.shape), T.reshape(shape), ratio.reshape(img.shape), vis
 
 
