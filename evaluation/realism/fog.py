@@ -15,6 +15,9 @@ ground-truth depth — and are scored by PSNR on the 8-bit sRGB output:
   and the scene's true sun and sky (from the scene description, as a photographer would
   set them), the fog's box (``medium_box_m``) and the ground's extent (``ground_extent_m``)
   — **nothing fitted on these scenes**;
+* ``physical (orders as the reference)`` — the same with the scattering series cut where the
+  reference's path tracer cuts it (``scattering_orders = max_depth − 1``): the like-for-like
+  check of the physics, not the library default (which sums all orders);
 * ``physical (diffusion, before)`` — the earlier solver (``solver="diffusion"``: a
   horizontally infinite layer, diffuse light by the diffusion approximation), for before/after;
 * ``physical (auto light)`` — the same with sun direction, sun irradiance and sky radiance
@@ -100,6 +103,16 @@ def _ground_extent(desc: dict, origin) -> list | None:
     return None
 
 
+def reference_orders() -> int:
+    """Scattering orders the fog references hold: ``max_depth − 1`` of :func:`synth.references.fog_render`
+    (Mitsuba's volpath counts every scattering or surface vertex of a path against ``max_depth``)."""
+    import inspect
+
+    from synth.references import fog_render
+
+    return int(inspect.signature(fog_render).parameters["max_depth"].default) - 1
+
+
 def _thesis_kwargs(params: dict, scene) -> dict:
     from ..effects import translate_params
 
@@ -177,6 +190,11 @@ def fog_study(scene, ctx) -> list:
         pk = physical_params(params, desc, ctx.exposure)
         images["physical"] = (physical_fog(clear, depth, camera=scene.camera, **pk),
                               "recorded fog params, true sun and sky; nothing fitted", default_model == "physical")
+        n_ref = reference_orders()
+        images["physical (orders as the reference)"] = (
+            physical_fog(clear, depth, camera=scene.camera, scattering_orders=n_ref, **pk),
+            f"the same, keeping the first {n_ref} scattering orders, as the volpath reference "
+            f"(max_depth {n_ref + 1}) does", False)
         before = {k: v for k, v in pk.items() if k not in ("medium_box_m", "ground_extent_m")}
         images["physical (diffusion, before)"] = (
             physical_fog(clear, depth, camera=scene.camera, solver="diffusion", **before),

@@ -269,7 +269,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                  shadows: bool = False, glow: bool = True, steps: int = PHYSICAL_DEFAULTS["steps"],
                  solver: str = "transfer", medium_box_m=None, ground: bool = True, ground_extent_m=None,
                  directions: int = PHYSICAL_DEFAULTS["directions"], iterations: int = PHYSICAL_DEFAULTS["iterations"],
-                 occlusion: bool = True,
+                 occlusion: bool = True, scattering_orders: int | None = None,
                  return_info: bool = False):
     """Physically grounded fog on a clear photo from its depth (see the module docstring).
 
@@ -336,7 +336,11 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     directions : int
         Number of discrete directions (Fibonacci lattice) of the transfer solver.
     iterations : int
-        Most source iterations (scattering orders) of the transfer solver.
+        Most source iterations of the transfer solver before the remaining scattering orders
+        are summed as a geometric tail (Aitken).
+    scattering_orders : int, optional
+        Keep exactly the first ``n`` scattering orders (no tail), as a path tracer limited to
+        ``max_depth = n + 1`` path vertices does; default: all orders.
     return_info : bool
         Also return a dict with the transmittance, in-scattered light and lighting used.
 
@@ -403,7 +407,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
         e0 = cs0[..., None] * Es + (math.pi * vf0)[..., None] * Ls
         flat = ~sky & (np.sum(n * up, axis=-1) > 0.8) & (e0.min(axis=-1) > 1e-6) & ~_clipped(img)
         if flat.sum() >= 10:
-            rho_g = np.clip(np.median(math.pi * img[flat] / e0[flat], axis=0) / math.pi, 0.0, 1.0)
+            rho_g = np.clip(np.median(math.pi * img[flat] / e0[flat], axis=0), 0.0, 1.0)  # Lambertian: ρ = πL/E
         else:
             rho_g = np.full(3, PHYSICAL_DEFAULTS["ground_albedo"])
     else:
@@ -420,7 +424,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
             sigma0=sigma0, top=top, falloff=k, hc=hc, mu_s=mu_s, Es=Es, Ls=Ls, rho_g=rho_g, albedo=w_alb,
             multiple=multiple_scattering, shadows=shadows, box=medium_box_m, ground=ground,
             ground_extent=ground_extent_m, directions=directions, steps=steps, iterations=iterations,
-            occlusion=occlusion)
+            occlusion=occlusion, orders=scattering_orders)
     else:  # "diffusion": the layer's diffuse flux decays with the diffusion eigenvalue (see the module doc)
         F0 = Es * mu_s + math.pi * Ls  # horizontal irradiance entering the layer's top (3,)
         kd = math.sqrt(max(3.0 * (1.0 - w_alb), 0.0)) if multiple_scattering else None
@@ -698,7 +702,7 @@ def _sun_visible(occ, q, s_w, *, steps: int = 12, max_m: float = 60.0) -> np.nda
 
 def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0, top, falloff, hc, mu_s, Es, Ls,
                     rho_g, albedo, multiple, shadows, box, ground, ground_extent, directions, steps, iterations,
-                    occlusion):
+                    occlusion, orders=None):
     """In-scattered light, transmittance and surface irradiance ratio by discrete-ordinates source
     iteration in a fog box (world frame of :class:`_Medium`); see the module docstring."""
     from scipy.ndimage import map_coordinates
@@ -811,7 +815,8 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
         Lg = Lg_clear.copy()
         Ts_probe = float(med.sun_transmittance(probe[None, :])[0])
         S = S_sun.copy()
-        n_it = max(int(iterations), 1) if multiple else 1
+        n_it = max(int(iterations), 1) if orders is None else max(int(orders), 1)
+        n_it = n_it if multiple else 1
         for it in range(n_it):
             Sg = S[:-1].reshape(*gshape, 3)
             marched = np.zeros(Tend.shape + (3,)) if it == 0 else (B @ Sg.reshape(-1, 3)).reshape(Tend.shape + (3,))
@@ -824,7 +829,7 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
             S = S_new
             if it > 0 and np.max(np.abs(step)) <= 1e-4 * max(float(np.max(S)), 1e-12):
                 break
-            if it > 1 and it == n_it - 1:
+            if orders is None and it > 1 and it == n_it - 1:
                 # the orders left decay geometrically (ratio ρ of the last two steps): add their
                 # sum ρ/(1 − ρ)·step (Aitken extrapolation of the Neumann series)
                 rho = float(np.sum(np.abs(step)) / max(np.sum(np.abs(prev)), 1e-300))
