@@ -40,6 +40,29 @@ def add_arguments(parser) -> None:
                         help="local cluster worker processes (default 1: each render already uses every core)")
     parser.add_argument("--no-noise-floor", action="store_true",
                         help="render each stochastic reference once (no noise-floor estimate)")
+    parser.add_argument("--scene-option", action="append", default=[], metavar="FAMILY:KEY=VALUE",
+                        help="an option of a family's builder, e.g. night_street:lens=tele (85 mm night bokeh); "
+                             "repeatable")
+
+
+def _scene_options(items) -> dict:
+    """``["night_street:lens=tele", …]`` → ``{"night_street": {"lens": "tele"}}`` (values: number or text)."""
+    from .scenes import FAMILIES
+
+    out: dict = {}
+    for item in items:
+        fam, sep, kv = str(item).partition(":")
+        key, eq, value = kv.partition("=")
+        if not (sep and eq and key):
+            raise StereofxError(f"--scene-option must be FAMILY:KEY=VALUE (e.g. night_street:lens=tele), got {item!r}")
+        if fam not in FAMILIES:
+            raise StereofxError(f"--scene-option {item!r}: unknown family {fam!r}; choose from {', '.join(FAMILIES)}")
+        try:
+            parsed = float(value)
+        except ValueError:
+            parsed = value
+        out.setdefault(fam, {})[key] = parsed
+    return out
 
 
 def run(args) -> int:
@@ -52,11 +75,20 @@ def run(args) -> int:
     if args.workers < 1:
         raise StereofxError(f"--workers must be ≥ 1, got {args.workers}")
     plan(args.families, args.count, args.seed)  # validates families and count before any cluster starts
+    options = _scene_options(args.scene_option)
+    if options:
+        from .scenes import build_scene
+
+        for fam, opts in options.items():  # a wrong option fails here, not in a worker
+            try:
+                build_scene(fam, seed=args.seed, width=w, height=h, **opts)
+            except TypeError as exc:
+                raise StereofxError(f"--scene-option: family {fam!r} does not take {sorted(opts)} ({exc})") from None
     if not args.scheduler:
         print(f"synth: Mitsuba variant {choose_variant()}", file=sys.stderr)
     results = generate(args.out, families=args.families, count=args.count, width=w, height=h, spp=args.spp,
                        seed=args.seed, scheduler=args.scheduler, workers=args.workers,
-                       noise_floor=not args.no_noise_floor)
+                       noise_floor=not args.no_noise_floor, scene_options=options)
     rendered = [r for r in results if r["status"] == "rendered"]
     skipped = len(results) - len(rendered)
     variants = sorted({r.get("variant") for r in rendered if r.get("variant")})

@@ -39,6 +39,10 @@ def test_synth_cli_writes_folders_and_resumes(synth_out):
     (["--families", "castle"], "unknown scene family 'castle'"),
     (["--size", "64by48"], "--size must be WxH"),
     (["--spp", "0"], "--spp must be"),
+    (["--scene-option", "night_street-lens"], "FAMILY:KEY=VALUE"),
+    (["--scene-option", "castle:lens=tele"], "unknown family 'castle'"),
+    (["--scene-option", "night_street:lens=fisheye"], "lens must be 'wide' or 'tele'"),
+    (["--scene-option", "portrait:lens=tele"], "does not take ['lens']"),
 ])
 def test_synth_cli_user_errors_are_one_line(tmp_path, args, message):
     r = _stereofx("synth", "--out", tmp_path / "x", *args)
@@ -100,3 +104,14 @@ def test_folders_feed_depth_and_refine_unchanged(synth_out, tmp_path):
         assert r.returncode == 0, (method, r.stderr)
         ref = read_disparity(out)
         assert ref.shape == est.shape and np.isfinite(ref).mean() > 0.9, method
+
+
+def test_synth_cli_scene_option_reaches_the_builder(tmp_path):
+    import json
+
+    r = _stereofx("synth", "--families", "night_street", "--count", "1", "--seed", "2", "--size", "32x24",
+                  "--spp", "1", "--no-noise-floor", "--scene-option", "night_street:lens=tele", "--out", tmp_path,
+                  "--quiet")
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((tmp_path / "night_street-00002" / "meta.json").read_text())
+    assert meta["scene_options"] == {"lens": "tele"} and meta["camera"]["focal_length_mm"] == 85.0
