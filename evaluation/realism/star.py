@@ -11,12 +11,12 @@ Models, from the clipped 8-bit image with the ground-truth disparity:
 
 * ``thesis`` — :func:`reference.star.star` with the reference's blade count (its physical
   Fraunhofer texture), thesis sizes and luminances, ``tone="none"``;
-* ``physical`` — :func:`physical_star`: the recovered *source* light of
+* ``physical`` — :func:`reference.star_physical.physical_star`: the recovered *source* light of
   :func:`reference.highlights_energy.recover_energy` (``method="layers"`` with the exact
   depth: the pixels classed as source carry it, lit surface is no emitter), convolved with
   the same PSF as the reference (size and energy per lamp as the physics says);
 * ``physical (footprint)`` — the same with the first energy model (``method="footprint"``);
-* ``physical, true HDR`` — :func:`physical_star` with the true emitter energy replaced by
+* ``physical, true HDR`` — :func:`reference.star_physical.physical_star` with the true emitter energy replaced by
   the exposed HDR values on the clipped regions (what a perfect recovery would give).
 
 Rows: PSNR on the 8-bit output (``overall``), and per-lamp flux (``metric`` rows): the
@@ -30,9 +30,9 @@ background, ranked against the reference's (``spearman``, goal
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
+
+from reference.star_physical import default_psf_size, physical_psf, physical_star
 
 from . import Row, corrected_psnr, psnr_8bit, register
 
@@ -40,57 +40,15 @@ FAMILIES = ("night_street",)
 
 
 def star_psf_for(params: dict, meta: dict, width: int) -> np.ndarray:
-    """The reference's PSF (same call as synth's star renderer)."""
-    from reference.diffraction import star_psf
-
+    """The reference's PSF (same call as synth's star renderer): :func:`reference.star_physical.physical_psf`."""
     pitch = float(params.get("pixel_pitch_um") or meta["camera"].get("pixel_pitch_um"))
-    size = int(params.get("psf_size") or max(15, (width // 8) | 1)) | 1
-    f_number = float(params.get("f_number", 22.0))
-    m = int(math.ceil(size / (0.4 * f_number / pitch)))
-    m = max(256, min(512, m + (m % 2)))
-    return star_psf(f"blades:{int(params.get('blades', 6))}", size=size, f_number=f_number, pixel_pitch_um=pitch,
-                    rotation_deg=float(params.get("rotation_deg", 0.0)), pupil_samples=m)
+    size = int(params.get("psf_size") or default_psf_size(width)) | 1
+    return physical_psf(size=size, f_number=float(params.get("f_number", 22.0)), blades=int(params.get("blades", 6)),
+                        rotation_deg=float(params.get("rotation_deg", 0.0)), pixel_pitch_um=pitch)
 
 
-def physical_star(image, psf, *, emitters=None, **energy_options) -> np.ndarray:
-    """``image + emitters ⊛ psf``: the clipped sources' recovered light spread by the PSF.
-
-    Parameters
-    ----------
-    image : (M, N, 3) float
-        Linear RGB with clipped highlights.
-    psf : (S, S, 3) float
-        Point-spread function (sums to ~1 per channel).
-    emitters : (M, N, 3) float, optional
-        Emitter light to spread, used on the clipped regions only (default: the recovered
-        source light of :func:`reference.highlights_energy.recover_energy`,
-        ``return_emitters=True``; the lit-surface part of a region is not an emitter and stays
-        as it is, as in synth's reference: ``(hdr − emitted) + emitted ⊛ PSF``).
-    **energy_options
-        Passed to :func:`reference.highlights_energy.recover_energy` (``method``, ``depth``,
-        ``focal_px`` …).
-    """
-    from scipy.signal import fftconvolve
-
-    from reference.highlights_energy import recover_energy, region_labels
-
-    img = np.asarray(image, np.float32)
-    n, lab = region_labels(img)
-    m = lab > 0
-    if emitters is None:
-        hdr, em = recover_energy(img, return_emitters=True, **energy_options)
-        method = energy_options.get("method", "auto")
-        layers = method == "layers" or (method == "auto" and energy_options.get("depth") is not None)
-        # layers: the source pixels hold emitted light only (it is all in em); footprint: the
-        # region keeps its clipped value under the spread source flux, as before
-        base = np.where((em.max(axis=-1) > 0)[..., None], 0.0, hdr) if layers else img
-    else:
-        em = np.where(m[..., None], np.asarray(emitters, np.float32), 0.0)
-        base = np.where(m[..., None], 0.0, img)
-    out = np.empty_like(img)
-    for c in range(3):
-        out[..., c] = fftconvolve(em[..., c], psf[..., c], mode="same")
-    return (base + np.maximum(out, 0.0)).astype(np.float32)
+def _no_highlights(image, **_):
+    return np.asarray(image, np.float32).copy()
 
 
 def _second_moment_radius(image, base, labels, lab, half) -> float:
@@ -124,6 +82,8 @@ def star_study(scene, ctx) -> list:
     disp = gt_disparity(scene)
     hdr = ctx.clear_hdr()
     w = im8.shape[1]
+    # no clipped lamp: no light to spread (physical_star refuses such an image), the image as it is
+    phys = physical_star if labels.max() > 0 else _no_highlights
     rows = []
     for ref in refs:
         R = ctx.reference(ref["id"])
@@ -133,12 +93,12 @@ def star_study(scene, ctx) -> list:
         models = {
             "thesis": (star(im8, disp, texture=f"blades:{int(params.get('blades', 6))}", tone="none"),
                        "thesis sizes sqrt(V), V = C·C_color·d² (5.32, 6.6)", True),
-            "physical": (physical_star(im8, psf, depth=depth, focal_px=scene.camera.focal_px, method="layers"),
+            "physical": (phys(im8, psf=psf, depth=depth, focal_px=scene.camera.focal_px, method="layers"),
                          "energy recovery (layers) ⊛ the reference's Fraunhofer PSF", False),
-            "physical (footprint)": (physical_star(im8, psf, depth=depth, focal_px=scene.camera.focal_px,
+            "physical (footprint)": (phys(im8, psf=psf, depth=depth, focal_px=scene.camera.focal_px,
                                                    method="footprint"),
                                      "energy recovery (footprint) ⊛ the reference's Fraunhofer PSF", False),
-            "physical, true HDR": (physical_star(im8, psf, emitters=hdr),
+            "physical, true HDR": (phys(im8, psf=psf, emitters=hdr),
                                    "true HDR on the clipped regions ⊛ PSF (perfect recovery)", False),
         }
         regions = sorted(lamp_truth(ctx, labels))  # clipped regions holding a visible lamp
