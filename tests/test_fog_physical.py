@@ -176,3 +176,27 @@ def test_transfer_box_ground_and_occlusion():
         physical_fog(img, depth, **dict(kw, medium_box_m=((-1, 2, 0), (1, 5, 3))))
     with pytest.raises(StereofxError, match="solver"):
         physical_fog(img, depth, solver="montecarlo", **kw)
+
+
+def test_sky_edge_pixels_are_unmixed_and_fogged_part_by_part():
+    """A thin pole against the sky: pixels that are 30 % / 60 % pole get 30 % / 60 % of the
+    fogged pole and the rest of the fogged sky (the depth map gives them one distance only)."""
+    cam = _camera()
+    B, F = np.array([0.5, 0.6, 0.8]), np.array([0.05, 0.04, 0.03])
+    pure = np.broadcast_to(B, (18, 24, 3)).astype(np.float32).copy()
+    depth = np.full((18, 24), np.inf, np.float32)
+    pure[:, 11:13] = F
+    depth[:, 11:13] = 10.0
+    kw = dict(camera=cam, density_per_m=0.03, layer_top_m=60.0, sun=(35, 20), sun_irradiance=(2, 2, 2),
+              sky_radiance=B, ground_albedo=0.1, occlusion=False, glow=False)
+    ref = physical_fog(pure, depth, sky_edges=False, **kw)
+    mixed = pure.copy()
+    mixed[:, 10] = 0.3 * F + 0.7 * B  # labelled sky
+    mixed[:, 13] = 0.6 * F + 0.4 * B
+    depth_m = depth.copy()
+    depth_m[:, 13] = 10.0  # labelled pole
+    out = physical_fog(mixed, depth_m, **kw)
+    np.testing.assert_allclose(out[5:13, 10], 0.3 * ref[5:13, 11] + 0.7 * ref[5:13, 9], rtol=0.02)
+    np.testing.assert_allclose(out[5:13, 13], 0.6 * ref[5:13, 12] + 0.4 * ref[5:13, 14], rtol=0.02)
+    plain = physical_fog(mixed, depth_m, sky_edges=False, **kw)
+    assert np.abs(plain[5:13, 10] - out[5:13, 10]).max() > 0.01  # without unmixing the pole's share is lost

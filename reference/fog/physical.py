@@ -142,12 +142,23 @@ def sun_vector(elevation_deg: float, azimuth_deg: float, up, fwd, right) -> np.n
 def _normals(points: np.ndarray) -> np.ndarray:
     """Unit normals of a point map (M, N, 3), facing the camera; NaN-free (sky → up is set later)."""
     P = np.where(np.isfinite(points), points, 0.0)
-    dx = np.zeros_like(P)
-    dy = np.zeros_like(P)
-    dx[:, 1:-1] = P[:, 2:] - P[:, :-2]
-    dx[:, 0], dx[:, -1] = P[:, 1] - P[:, 0], P[:, -1] - P[:, -2]
-    dy[1:-1] = P[2:] - P[:-2]
-    dy[0], dy[-1] = P[1] - P[0], P[-1] - P[-2]
+    valid = np.linalg.norm(P, axis=-1) > 0  # the sky's points sit at the origin
+
+    def diff(axis):
+        # central differences; one-sided next to the sky (or the border), 0 with no valid neighbour
+        Pm = np.moveaxis(P, axis, 0)
+        vm = np.moveaxis(valid, axis, 0)
+        fwd = np.zeros_like(Pm)
+        bwd = np.zeros_like(Pm)
+        okf = np.zeros(vm.shape, bool)
+        okb = np.zeros(vm.shape, bool)
+        fwd[:-1], okf[:-1] = Pm[1:] - Pm[:-1], vm[1:] & vm[:-1]
+        bwd[1:], okb[1:] = Pm[1:] - Pm[:-1], vm[1:] & vm[:-1]
+        both = (okf & okb)[..., None]
+        d = np.where(both, 0.5 * (fwd + bwd), np.where(okf[..., None], fwd, np.where(okb[..., None], bwd, 0.0)))
+        return np.moveaxis(d, 0, axis)
+
+    dx, dy = diff(1), diff(0)
     n = np.cross(dx, dy)
     norm = np.linalg.norm(n, axis=-1, keepdims=True)
     n = np.where(norm > 0, n / np.maximum(norm, 1e-12), 0.0)
@@ -269,7 +280,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                  shadows: bool = False, glow: bool = True, steps: int = PHYSICAL_DEFAULTS["steps"],
                  solver: str = "transfer", medium_box_m=None, ground: bool = True, ground_extent_m=None,
                  directions: int = PHYSICAL_DEFAULTS["directions"], iterations: int = PHYSICAL_DEFAULTS["iterations"],
-                 occlusion: bool = True, scattering_orders: int | None = None,
+                 occlusion: bool = True, scattering_orders: int | None = None, sky_edges: bool = True,
                  return_info: bool = False):
     """Physically grounded fog on a clear photo from its depth (see the module docstring).
 
@@ -341,6 +352,9 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     scattering_orders : int, optional
         Keep exactly the first ``n`` scattering orders (no tail), as a path tracer limited to
         ``max_depth = n + 1`` path vertices does; default: all orders.
+    sky_edges : bool
+        Unmix the pixels on the sky's edge (thin branches, outlines) into foreground and sky
+        and fog each at its own distance (see :func:`_unmix_sky_edges`).
     return_info : bool
         Also return a dict with the transmittance, in-scattered light and lighting used.
 
@@ -484,6 +498,8 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
         ratio = np.where(E_clear > 1e-9, E_fog / np.maximum(E_clear, 1e-9), 1.0)
         ratio = np.where(sky[..., None], 1.0, ratio)
     out = T[..., None] * img * ratio + L_in
+    if sky_edges:
+        out = _unmix_sky_edges(img, sky, T, ratio, L_in, out)
     if glow:
         out += _glow(img, z, T, Ls, w_alb, camera)
     out = np.maximum(out, 0.0).astype(np.float32)
@@ -492,6 +508,47 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                      "irradiance_ratio": ratio.astype(np.float32), "sun_visible": vis, "sun": light["sun"],
                      "sun_irradiance": Es, "sky_radiance": Ls, "sigma0": sigma0}
     return out
+
+
+def _unmix_sky_edges(img, sky, T, ratio, L_in, out, *, r: int = 3):
+    """Pixels on the sky's edge mix a foreground surface and the sky, ``I = αF + (1 − α)B``,
+    while the depth map gives them one distance. With the sky's clear colour ``B`` known
+    (the nearest pure-sky pixels within ``r`` pixels) and ``F`` the most foreground-like
+    surface pixel there, ``α`` is the projection of ``B − I`` on ``B − F`` (matting against
+    a known backing, Smith & Blinn 1996, "Blue screen matting"); the foreground part is
+    fogged at the surface's distance and the sky part as the sky next to it."""
+    h, w = sky.shape
+    from scipy.ndimage import binary_dilation
+
+    band = binary_dilation(sky) & binary_dilation(~sky)
+    pure_sky = sky & ~band
+    res = out.copy()
+    for y, x in zip(*np.nonzero(band)):
+        y0, y1, x0, x1 = max(0, y - r), min(h, y + r + 1), max(0, x - r), min(w, x + r + 1)
+        ps = pure_sky[y0:y1, x0:x1]
+        su = ~sky[y0:y1, x0:x1]
+        if not ps.any() or not su.any():
+            continue
+        yy, xx = np.nonzero(ps)
+        d2 = (yy + y0 - y) ** 2 + (xx + x0 - x) ** 2
+        near = d2 == d2.min()  # the nearest pure sky (the sky's fog changes fast at the horizon)
+        B = img[y0:y1, x0:x1][yy[near], xx[near]].mean(0)
+        fogB = out[y0:y1, x0:x1][yy[near], xx[near]].mean(0)
+        cand = img[y0:y1, x0:x1][su]
+        k = int(np.argmax(np.sum((cand - B) ** 2, axis=1)))
+        F = cand[k]
+        d = B - F
+        dd = float(d @ d)
+        if dd < 1e-6 * max(float(B @ B), 1e-12):
+            continue
+        a = float(np.clip((B - img[y, x]) @ d / dd, 0.0, 1.0))
+        if sky[y, x]:  # the foreground's share takes the fog of the surface it belongs to
+            qy, qx = np.argwhere(su)[k] + (y0, x0)
+            res[y, x] = a * (T[qy, qx] * ratio[qy, qx] * F + L_in[qy, qx]) + (1 - a) * out[y, x]
+        else:
+            Fp = (img[y, x] - (1 - a) * B) / max(a, 1e-3) if a > 1e-3 else F
+            res[y, x] = a * (T[y, x] * ratio[y, x] * np.maximum(Fp, 0.0) + L_in[y, x]) + (1 - a) * fogB
+    return res
 
 
 def _glow(img, z, T, Ls, albedo, camera, *, factor: float = 4.0):
