@@ -6,17 +6,35 @@ Examples::
     stereofx star im0.png im1.png -o stars.png --disparity disp0GT.pfm --texture filter:4 --variations 2
     stereofx star im0.png im1.png -o base.png --baseline uniform
 
+    stereofx star scene/im0.png scene/im1.png -o stars.exr --model physical --f-number 11 --tone none
+    stereofx star im0.png im1.png -o stars.png --model physical --disparity d.pfm --pixel-pitch-um 4.3
+
 Depth: self-calibrated matching for an uncalibrated pair (two hand-held shots,
 ``--uncalibrated``) or rectified matching, then joint-bilateral refinement (thesis §6.3);
 or ``--disparity PFM``. Prints how many highlights got a star and which ones had no
 valid depth of their own (they use the surrounding depth unless ``--fallback none``).
+
+``--model thesis`` (the default) is the thesis' star (6.6–6.7): a peak-1 texture sized by
+``sqrt(V_S)``. ``--model physical`` (issue 11, :func:`reference.star_physical.physical_star`)
+recovers each clipped lamp's light from the clipped photo and its metric depth and spreads
+it with the aperture's Fraunhofer PSF at the sensor's real pixel pitch: every star has the
+same shape, its energy is the lamp's. It needs a calibration (calib.txt beside LEFT or
+``--calib``) and the pixel pitch (``sensor_width_mm`` in calib.txt, or ``--pixel-pitch-um``).
 """
 
 from __future__ import annotations
 
 from ..errors import StereofxError
+from .common import GivenFlag, GivenStore, given
 
 DEFAULT_REFINE = "joint-bilateral"
+
+#: options of the thesis model (and its baselines), refused with --model physical: dest -> flag
+_THESIS_ONLY = {"texture": "--texture", "curvature": "--curvature", "strength": "--strength",
+                "variations": "--variations", "seed": "--seed", "fallback": "--fallback", "gamma_space": "--gamma-space",
+                "baseline": "--baseline", "star_size": "--star-size", "recipe": "--recipe"}
+#: options of the physical model, refused with --model thesis: dest -> flag
+_PHYSICAL_ONLY = {"f_number": "--f-number", "pixel_pitch_um": "--pixel-pitch-um", "psf_size": "--psf-size"}
 
 
 def add_arguments(parser) -> None:
@@ -24,7 +42,12 @@ def add_arguments(parser) -> None:
 
     add_pair_arguments(parser, default_refine=DEFAULT_REFINE)
     add_output_argument(parser)
-    g = parser.add_argument_group("star")
+    parser.add_argument("--model", choices=("thesis", "physical"), default="thesis",
+                        help="star model: 'thesis' (default) sizes a star texture by the highlight's luminance "
+                             "from its depth, thesis (5.32), (6.6)-(6.7); 'physical' spreads each lamp's recovered "
+                             "light with the aperture's Fraunhofer diffraction pattern, issue 11 (needs a "
+                             "calibration and the pixel pitch)")
+    g = parser.add_argument_group("star (both models; --blades and --rotation set the physical aperture too)")
     t = g.add_mutually_exclusive_group()
     t.add_argument("--texture", default=None, metavar="NAME|PATH",
                    help="star texture: blades:N[:rotation_deg[:curvature]] (physical, the default blades:6), "
@@ -32,23 +55,36 @@ def add_arguments(parser) -> None:
     t.add_argument("--blades", type=int, default=None, metavar="N",
                    help="physical star of an N-blade aperture (N even: N spikes, N odd: 2N)")
     g.add_argument("--rotation", type=float, default=0.0, metavar="DEG", help="blade rotation for --blades")
-    g.add_argument("--curvature", type=float, default=0.0, metavar="C", help="blade curvature in [0, 1] for --blades")
-    g.add_argument("--strength", type=float, default=1.0, metavar="C", help="C_intensity of (5.32); size ∝ sqrt(C)")
-    g.add_argument("--variations", type=int, default=0, metavar="K", help="rotated copies merged per star (6.8)")
-    g.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the variations")
+    g.add_argument("--curvature", action=GivenStore, type=float, default=0.0, metavar="C", help="blade curvature in [0, 1] for --blades")
+    g.add_argument("--strength", action=GivenStore, type=float, default=1.0, metavar="C", help="C_intensity of (5.32); size ∝ sqrt(C)")
+    g.add_argument("--variations", action=GivenStore, type=int, default=0, metavar="K", help="rotated copies merged per star (6.8)")
+    g.add_argument("--seed", action=GivenStore, type=int, default=0, metavar="S", help="seed of the variations")
     g.add_argument("--tone", choices=("clip", "reinhard", "none"), default="clip",
                    help="clip to [0, 1], tone-map (Reinhard), or keep HDR (for EXR output)")
-    g.add_argument("--fallback", choices=("median", "far", "none"), default="median",
+    g.add_argument("--fallback", action=GivenStore, choices=("median", "far", "none"), default="median",
                    help="depth for highlights without valid disparity ('none': no star, the thesis)")
-    g.add_argument("--gamma-space", action="store_true", help="add stars to sRGB-encoded values as the thesis did")
+    g.add_argument("--gamma-space", action=GivenFlag, help="add stars to sRGB-encoded values as the thesis did")
     g.add_argument("--baseline", choices=("uniform", "random"), default=None,
                    help="depth-free baseline of SPEC §7 instead: uniform-sized stars on every clipped region, "
                         "or random-sized ones")
     g.add_argument("--star-size", type=float, default=None, metavar="PX",
                    help="edge length of the uniform baseline's stars (default 8%% of the width)")
-    g.add_argument("--table", metavar="JSON", help="also write the highlight table (position, colour, depth source)")
+    g.add_argument("--table", metavar="JSON", help="also write the highlight table (position, colour, depth source; "
+                   "with --model physical the recovered lamps: radiance, flux, colour, source pixels)")
     g.add_argument("--recipe", metavar="JSON", help="replay an edit exported by 'stereofx edit' (its star section and "
                    "depth settings replace the options above)")
+    p = parser.add_argument_group(
+        "star, physical model (--model physical; issue 11, reference.star_physical.physical_star)",
+        "Each clipped lamp's light, recovered from the photo and its depth, spread by the Fraunhofer diffraction "
+        "pattern of an N-blade aperture at the sensor's real pixel pitch (same shape for every lamp; energy = "
+        "the lamp's). The star's size in pixels is about λ·N/pitch per λ/D.")
+    p.add_argument("--f-number", type=float, default=None, metavar="N",
+                   help="lens f-number: stars grow with N (default 16)")
+    p.add_argument("--pixel-pitch-um", type=float, default=None, metavar="P",
+                   help="sensor pixel pitch in µm (default: sensor_width_mm in calib.txt / image width)")
+    p.add_argument("--psf-size", type=int, default=None, metavar="PX",
+                   help="edge of the diffraction pattern's window in px, made odd; light beyond it is dropped "
+                        "(default max(15, width/8))")
 
 
 def _texture_spec(args) -> str:
@@ -69,6 +105,13 @@ def run(args) -> int:
     from ..validation import check_same_size, positive
     from .common import check_output_path, load_pair, write_result
 
+    if args.model == "physical":
+        return _run_physical(args)
+    bad = [flag for dest, flag in _PHYSICAL_ONLY.items() if getattr(args, dest, None) is not None]
+    if bad:
+        raise StereofxError(f"{', '.join(bad)} {'belongs' if len(bad) == 1 else 'belong'} to the physical model: add "
+                            "--model physical (the default --model thesis takes --texture, --strength, "
+                            "--variations …)")
     if getattr(args, "recipe", None):
         from ..recipe import run_star
 
@@ -123,4 +166,89 @@ def run(args) -> int:
 
         io.write_json(table_path, {"texture": spec, "highlights": highlights_table(hs)})
     write_result(out_path, image, tone="clip")  # already tone-mapped; EXR keeps HDR with --tone none
+    return 0
+
+
+def _thesis_conflicts(args) -> list[str]:
+    """Thesis-model options the user gave (typed ones, or ones without a default)."""
+    out = []
+    for dest, flag in _THESIS_ONLY.items():
+        v = getattr(args, dest, None)
+        typed = given(args, dest) if dest in ("curvature", "strength", "variations", "seed", "fallback",
+                                             "gamma_space") else v not in (None, False)
+        if typed:
+            out.append(flag)
+    return out
+
+
+def _calibration_path(args):
+    from pathlib import Path
+
+    if args.calib:
+        return Path(args.calib)
+    beside = Path(args.left).parent / "calib.txt"
+    return beside if beside.exists() else None
+
+
+def _run_physical(args) -> int:
+    """``--model physical``: :func:`reference.star_physical.physical_star` on the pair's left image."""
+    import math
+
+    import numpy as np
+
+    from .. import io
+    from ..star_physical import DEFAULT_BLADES, DEFAULT_F_NUMBER, default_psf_size, physical_star
+    from .common import check_output_path, load_pair, write_result
+
+    bad = _thesis_conflicts(args)
+    if bad:
+        raise StereofxError(f"{', '.join(bad)} {'belongs' if len(bad) == 1 else 'belong'} to the thesis model (or its "
+                            "depth-free baselines); with --model physical use --blades, --rotation, --f-number, "
+                            "--pixel-pitch-um, --psf-size (see --help)")
+    out_path = check_output_path(args.output)
+    table_path = check_output_path(args.table) if args.table else None
+    blades = DEFAULT_BLADES if args.blades is None else args.blades
+    if blades < 3:
+        raise StereofxError(f"--blades must be ≥ 3, got {blades}")
+    f_number = DEFAULT_F_NUMBER if args.f_number is None else args.f_number
+    if not (math.isfinite(f_number) and f_number > 0):
+        raise StereofxError(f"--f-number must be a number > 0, got {f_number:g}")
+    if args.pixel_pitch_um is not None and not (math.isfinite(args.pixel_pitch_um) and args.pixel_pitch_um > 0):
+        raise StereofxError(f"--pixel-pitch-um must be a pitch > 0 µm, got {args.pixel_pitch_um:g}")
+    if args.psf_size is not None and args.psf_size < 3:
+        raise StereofxError(f"--psf-size must be ≥ 3 px, got {args.psf_size}")
+    if not math.isfinite(args.rotation):
+        raise StereofxError(f"--rotation must be a finite angle, got {args.rotation:g}")
+    calib_path = None if args.uncalibrated else _calibration_path(args)
+    if calib_path is None:
+        raise StereofxError("--model physical needs metric depth: give a calibration (calib.txt beside LEFT or "
+                            "--calib), not --uncalibrated")
+    if args.pixel_pitch_um is None and "sensor_width_mm" not in io.read_calib(calib_path):
+        raise StereofxError(f"--model physical needs the sensor's pixel pitch: {calib_path} has no sensor_width_mm; "
+                            "give --pixel-pitch-um P (µm)")
+    pair = load_pair(args)
+    width = pair.left.shape[1]
+    size = default_psf_size(width) if args.psf_size is None else args.psf_size
+    image, est = physical_star(pair.left, depth=pair.result.depth, camera=pair.result.camera, f_number=f_number,
+                               blades=blades, rotation_deg=args.rotation, pixel_pitch_um=args.pixel_pitch_um,
+                               psf_size=size, return_estimates=True)
+    lamps = [e for e in est if e.method != "layers" or e.source_px > 0]
+    if not lamps:
+        raise StereofxError(f"none of the {len(est)} clipped regions of {args.left} looks like a light source (all lit "
+                            "surface by their depth): no light to spread into stars")
+    pitch = args.pixel_pitch_um or pair.result.camera.sensor_width_mm * 1000.0 / width
+    from ..diffraction import pixels_per_lambda_over_d
+
+    print(f"{len(est)} clipped regions, {len(lamps)} light sources; blades:{blades} at f/{f_number:g}, "
+          f"{pitch:.3g} µm pixels ({pixels_per_lambda_over_d(550.0, f_number, pitch):.3g} px per λ/D at 550 nm), "
+          f"{size | 1} px window")
+    if table_path is not None:
+        io.write_json(table_path, {"model": "physical", "blades": blades, "f_number": f_number,
+                                   "rotation_deg": args.rotation, "pixel_pitch_um": pitch, "psf_size": size | 1,
+                                   "lamps": [e.as_dict() for e in est]})
+    if args.tone == "clip":
+        image = np.clip(image, 0.0, 1.0)
+    elif args.tone == "reinhard":
+        image = image / (1.0 + image)
+    write_result(out_path, image, tone="clip")  # tone applied above; EXR keeps HDR with --tone none
     return 0
