@@ -196,7 +196,8 @@ def test_sky_edge_pixels_are_unmixed_and_fogged_part_by_part():
     depth_m = depth.copy()
     depth_m[:, 13] = 10.0  # labelled pole
     out = physical_fog(mixed, depth_m, **kw)
-    np.testing.assert_allclose(out[5:13, 10], 0.3 * ref[5:13, 11] + 0.7 * ref[5:13, 9], rtol=0.02)
-    np.testing.assert_allclose(out[5:13, 13], 0.6 * ref[5:13, 12] + 0.4 * ref[5:13, 14], rtol=0.02)
+    rows = np.r_[2:7, 12:17]  # away from the horizon (rows 8–9), where the sky's fog jumps within the window
+    np.testing.assert_allclose(out[rows, 10], 0.3 * ref[rows, 11] + 0.7 * ref[rows, 9], rtol=0.02)
+    np.testing.assert_allclose(out[rows, 13], 0.6 * ref[rows, 12] + 0.4 * ref[rows, 14], rtol=0.02)
     plain = physical_fog(mixed, depth_m, sky_edges=False, **kw)
-    assert np.abs(plain[5:13, 10] - out[5:13, 10]).max() > 0.01  # without unmixing the pole's share is lost
+    assert np.abs(plain[rows, 10] - out[rows, 10]).max() > 0.01  # without unmixing the pole's share is lost

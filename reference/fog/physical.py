@@ -531,7 +531,7 @@ def _unmix_sky_edges(img, sky, T, ratio, L_in, out, *, r: int = 3):
             continue
         yy, xx = np.nonzero(ps)
         d2 = (yy + y0 - y) ** 2 + (xx + x0 - x) ** 2
-        near = d2 == d2.min()  # the nearest pure sky (the sky's fog changes fast at the horizon)
+        near = d2 <= (math.sqrt(d2.min()) + 1.5) ** 2  # the nearest pure sky (its fog changes fast at the horizon)
         B = img[y0:y1, x0:x1][yy[near], xx[near]].mean(0)
         fogB = out[y0:y1, x0:x1][yy[near], xx[near]].mean(0)
         cand = img[y0:y1, x0:x1][su]
