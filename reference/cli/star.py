@@ -31,8 +31,9 @@ DEFAULT_REFINE = "joint-bilateral"
 
 #: options of the thesis model (and its baselines), refused with --model physical: dest -> flag
 _THESIS_ONLY = {"texture": "--texture", "curvature": "--curvature", "strength": "--strength",
-                "variations": "--variations", "seed": "--seed", "fallback": "--fallback", "gamma_space": "--gamma-space",
-                "baseline": "--baseline", "star_size": "--star-size", "recipe": "--recipe"}
+                "variations": "--variations", "seed": "--seed", "fallback": "--fallback",
+                "gamma_space": "--gamma-space", "baseline": "--baseline", "star_size": "--star-size",
+                "recipe": "--recipe"}
 #: options of the physical model, refused with --model thesis: dest -> flag
 _PHYSICAL_ONLY = {"f_number": "--f-number", "pixel_pitch_um": "--pixel-pitch-um", "psf_size": "--psf-size"}
 
@@ -55,9 +56,12 @@ def add_arguments(parser) -> None:
     t.add_argument("--blades", type=int, default=None, metavar="N",
                    help="physical star of an N-blade aperture (N even: N spikes, N odd: 2N)")
     g.add_argument("--rotation", type=float, default=0.0, metavar="DEG", help="blade rotation for --blades")
-    g.add_argument("--curvature", action=GivenStore, type=float, default=0.0, metavar="C", help="blade curvature in [0, 1] for --blades")
-    g.add_argument("--strength", action=GivenStore, type=float, default=1.0, metavar="C", help="C_intensity of (5.32); size ∝ sqrt(C)")
-    g.add_argument("--variations", action=GivenStore, type=int, default=0, metavar="K", help="rotated copies merged per star (6.8)")
+    g.add_argument("--curvature", action=GivenStore, type=float, default=0.0, metavar="C",
+                   help="blade curvature in [0, 1] for --blades (thesis model)")
+    g.add_argument("--strength", action=GivenStore, type=float, default=1.0, metavar="C",
+                   help="C_intensity of (5.32); size ∝ sqrt(C)")
+    g.add_argument("--variations", action=GivenStore, type=int, default=0, metavar="K",
+                   help="rotated copies merged per star (6.8)")
     g.add_argument("--seed", action=GivenStore, type=int, default=0, metavar="S", help="seed of the variations")
     g.add_argument("--tone", choices=("clip", "reinhard", "none"), default="clip",
                    help="clip to [0, 1], tone-map (Reinhard), or keep HDR (for EXR output)")
@@ -77,7 +81,7 @@ def add_arguments(parser) -> None:
         "star, physical model (--model physical; issue 11, reference.star_physical.physical_star)",
         "Each clipped lamp's light, recovered from the photo and its depth, spread by the Fraunhofer diffraction "
         "pattern of an N-blade aperture at the sensor's real pixel pitch (same shape for every lamp; energy = "
-        "the lamp's). The star's size in pixels is about λ·N/pitch per λ/D.")
+        "the lamp's). Its scale: one λ/D of diffraction angle spans λ·N/pitch pixels.")
     p.add_argument("--f-number", type=float, default=None, metavar="N",
                    help="lens f-number: stars grow with N (default 16)")
     p.add_argument("--pixel-pitch-um", type=float, default=None, metavar="P",
