@@ -189,7 +189,8 @@ def fog_study(scene, ctx) -> list:
                                        "recorded density and least-squares airlight, ω = 0", False)
         pk = physical_params(params, desc, ctx.exposure)
         images["physical"] = (physical_fog(clear, depth, camera=scene.camera, **pk),
-                              "recorded fog params, true sun and sky; nothing fitted", default_model == "physical")
+                              "recorded fog params, true sun and sky, fog box and ground extent; nothing fitted",
+                              default_model == "physical")
         n_ref = reference_orders()
         images["physical (orders as the reference)"] = (
             physical_fog(clear, depth, camera=scene.camera, scattering_orders=n_ref, **pk),

@@ -82,7 +82,8 @@ from ..camera import StereoCamera
 from ..errors import StereofxError
 from ..validation import as_image, positive
 
-__all__ = ["physical_fog", "PHYSICAL_DEFAULTS", "SOLVERS", "column_depth", "estimate_lighting", "FOG_MODELS", "fog_model"]
+__all__ = ["physical_fog", "PHYSICAL_DEFAULTS", "SOLVERS", "column_depth", "estimate_lighting", "FOG_MODELS",
+           "fog_model"]
 
 #: Defaults of :func:`physical_fog`.
 PHYSICAL_DEFAULTS = {"visibility_m": 200.0, "albedo": 0.9, "layer_top_m": 60.0, "height_falloff_per_m": 0.0,
@@ -572,7 +573,7 @@ def _glow(img, z, T, Ls, albedo, camera, *, factor: float = 4.0):
     return np.maximum(out, 0.0)  # what left the sources (T already removed it) lands around them
 
 
-# ----------------------------------------------------------------------------- escape-probability solver
+# ----------------------------------------------------------------------------- transfer solver (discrete ordinates)
 def _fibonacci_sphere(k: int) -> np.ndarray:
     """``k`` nearly uniform unit directions (Fibonacci lattice; González 2010), world frame (x, y, z = up)."""
     i = np.arange(k) + 0.5
@@ -597,7 +598,7 @@ def _box_exit(p, w, lo, hi) -> np.ndarray:
 
 class _Medium:
     """The fog box in the world frame (x right, y forward — both horizontal, from the camera — and
-    z up from the fog base), its ground and its light: what the escape-probability solver needs."""
+    z up from the fog base), its ground and its light: what the transfer solver needs."""
 
     def __init__(self, *, sigma0, top, falloff, lo, hi, ground, ground_extent, Ls, Es, s_w):
         self.sigma0, self.top, self.k = sigma0, top, falloff
@@ -638,7 +639,8 @@ def _sh9(w) -> np.ndarray:
     """Real spherical harmonics up to l = 2 at unit directions ``w`` (…, 3) → (…, 9)."""
     x, y, zz = w[..., 0], w[..., 1], w[..., 2]
     return np.stack([np.full_like(x, 0.282095), 0.488603 * y, 0.488603 * zz, 0.488603 * x, 1.092548 * x * y,
-                     1.092548 * y * zz, 0.315392 * (3 * zz * zz - 1), 1.092548 * x * zz, 0.546274 * (x * x - y * y)], -1)
+                     1.092548 * y * zz, 0.315392 * (3 * zz * zz - 1), 1.092548 * x * zz,
+                     0.546274 * (x * x - y * y)], -1)
 
 
 #: clamped-cosine convolution of the SH bands: irradiance ``E(n) = Σ Â_l L_lm Y_lm(n)``
@@ -854,8 +856,8 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
     blk_rad = img_flat[blk_pix]  # the occluding surfaces' clear radiance
 
     def coords(p):
-        return [np.zeros(p.shape[:-1]) if len(ax) == 1 else np.interp(p[..., a], ax, np.arange(len(ax), dtype=np.float64))
-                for a, ax in enumerate(axes)]
+        return [np.zeros(p.shape[:-1]) if len(ax) == 1
+                else np.interp(p[..., a], ax, np.arange(len(ax), dtype=np.float64)) for a, ax in enumerate(axes)]
 
     def interp(field, p):  # field (gshape…, C) at points p (…, 3) → (…, C), trilinear
         c = [ci.ravel() for ci in coords(p)]
