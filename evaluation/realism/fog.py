@@ -35,9 +35,11 @@ import numpy as np
 from . import Row, corrected_psnr, psnr_8bit, register
 
 FAMILIES = ("landscape", "portrait", "night_street", "planes")
-#: the recommended default per family (docs/realism.md): the physical model where it wins on
-#: the held-out table — sunlit fog layers (landscape) — and the thesis model elsewhere
-#: (a fog box open to the sky behind the camera, lamp-lit night fog)
+#: the recommended default per family (docs/fog.md): the physical model where it wins on the
+#: dev scenes and the held-out table — sunlit fog layers (landscape: 30.5 / 33.6 dB against the
+#: thesis' 24.5 / 30.2 best fit) — and the thesis model elsewhere: the portrait's fog box (physical
+#: 28.7 dB with all scattering orders vs the thesis' 29.5 best fit / 28.3 recorded, and far more
+#: sensitive to estimated depth: 24.8 vs 29.3 dB total) and lamp-lit night fog (not re-measured)
 DEFAULT_MODEL = {"landscape": "physical"}
 #: also run both models on the depth estimated from the 8-bit pair (the depth/total split)
 ESTIMATED_DEPTH = True
