@@ -866,6 +866,8 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
 
     B = _trilinear_matrix(coords(X), wts, gshape)  # (N+1)·K rows: Σ_m w_m S(X_m) = B @ S_grid
     S_sun = albedo * med.sun_transmittance(nodes)[:, None] * Es[None, :] / (4.0 * math.pi)  # (N+1, 3)
+    shafts = {}  # view-ray step → sun visibility of its points
+
     def solve(blk_fog):
         upw = W[:, 2] > 0
         # clear day: the ground under the sun and the (partly occluded) sky
@@ -909,7 +911,9 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
             q = cam + rw * tm[:, None]
             Tq = med.sun_transmittance(q)
             if occ is not None:  # light shafts: the sun is blocked where the depth map's scene is in the way
-                Tq = Tq * _sun_visible(occ, q, s_w)
+                if j not in shafts:  # the same in both passes: computed once
+                    shafts[j] = _sun_visible(occ, q, s_w).astype(bool)
+                Tq = Tq * shafts[j]
             Sq = albedo * Tq[:, None] * Es / (4.0 * math.pi) + interp(J, q)
             L_in += seg[:, None] * Sq
             od_prev = od1
