@@ -32,6 +32,8 @@ import math
 
 import numpy as np
 
+from reference.errors import StereofxError
+
 from . import Row, corrected_psnr, psnr_8bit, register
 
 FAMILIES = ("landscape", "portrait", "night_street", "planes")
@@ -206,8 +208,8 @@ def fog_study(scene, ctx) -> list:
         try:
             images["physical (auto light)"] = (physical_fog(clear, depth, camera=scene.camera, **auto),
                                                "sun direction, sun and sky light estimated from the image", False)
-        except Exception as exc:  # e.g. no sky pixels to estimate the sky from
-            rows.append(Row("fog", ctx.family, scene.name, ref["id"], "physical (auto light)", status="error",
+        except StereofxError as exc:  # not applicable, e.g. no sky pixels to estimate the sky from
+            rows.append(Row("fog", ctx.family, scene.name, ref["id"], "physical (auto light)", status="skipped",
                             note=str(exc)).as_dict())
         if ESTIMATED_DEPTH and scene.right is not None:
             rows += _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model)
