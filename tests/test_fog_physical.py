@@ -201,3 +201,104 @@ def test_sky_edge_pixels_are_unmixed_and_fogged_part_by_part():
     np.testing.assert_allclose(out[rows, 13], 0.6 * ref[rows, 12] + 0.4 * ref[rows, 14], rtol=0.02)
     plain = physical_fog(mixed, depth_m, sky_edges=False, **kw)
     assert np.abs(plain[rows, 10] - out[rows, 10]).max() > 0.01  # without unmixing the pole's share is lost
+
+
+# ----------------------------------------------------------------------------- point lamps (night fog)
+_UP = np.array([0.0, -1.0, 0.0])  # world "up" in camera coordinates at pitch 0 (HeightFog's convention)
+_R = np.stack([np.cross([0.0, 0.0, 1.0], _UP), [0.0, 0.0, 1.0], _UP])  # camera → model frame (x right, y fwd, z up)
+_DARK = dict(sun=(30, 0), sun_irradiance=(0, 0, 0), sky_radiance=(0, 0, 0), ground_albedo=0.0, glow=False)
+
+
+@pytest.mark.parametrize("falloff", [0.0, 0.06])
+def test_lamp_inscatter_in_front_of_a_black_wall_equals_quadrature(falloff):
+    """Black wall, one lamp, no other light, single scattering: L = ∫ ϖσ(t) T(0,t) I T_lamp(t)/(4π d²) dt."""
+    cam = _camera()
+    depth = np.full((18, 24), 30.0, np.float32)
+    img = np.zeros((18, 24, 3), np.float32)
+    sigma, alb, hc, top = 0.05, 0.9, 1.6, 25.0
+    lamp, I = np.array([1.0, 12.0, 2.5]), np.array([50.0, 30.0, 10.0])
+    out = physical_fog(img, depth, camera=cam, density_per_m=sigma, albedo=alb, camera_height_m=hc, layer_top_m=top,
+                       height_falloff_per_m=falloff, multiple_scattering=False,
+                       lights=[{"position_m": tuple(lamp), "intensity": tuple(I)}], **_DARK)
+    dens = lambda h: sigma * (math.exp(-falloff * h) if falloff else 1.0) if h <= top else 0.0  # noqa: E731
+    rays, D = cam.rays().astype(np.float64), cam.ray_distance(depth)
+    c = np.array([0.0, 0.0, hc])
+
+    def od(a, b):  # optical depth of the segment a → b by quadrature
+        L = float(np.linalg.norm(b - a))
+        return quad(lambda s: dens(a[2] + (b[2] - a[2]) * s / L), 0.0, L, limit=200)[0] if L > 0 else 0.0
+
+    for (y, x) in [(0, 0), (9, 12), (17, 23), (3, 20), (5, 15)]:
+        w = _R @ rays[y, x]
+        tc = float((lamp - c) @ w)
+
+        def g(t):
+            q = c + w * t
+            d = float(np.linalg.norm(q - lamp))
+            return alb * dens(q[2]) * math.exp(-od(c, q) - od(q, lamp)) / (4 * math.pi * d * d)
+
+        want = quad(g, 0.0, float(D[y, x]), points=[tc] if 0 < tc < D[y, x] else None, limit=200)[0] * I
+        np.testing.assert_allclose(out[y, x], want, rtol=0.01)
+
+
+def test_lamps_without_fog_return_the_clear_image():
+    cam = _camera()
+    rng = np.random.default_rng(3)
+    img = rng.uniform(0.01, 0.3, (18, 24, 3)).astype(np.float32)
+    depth = rng.uniform(4, 40, (18, 24)).astype(np.float32)
+    lights = [{"position_m": (1.0, 8.0, 3.0), "intensity": (40, 30, 10)},
+              {"position_m": (-2.0, 20.0, 4.5), "intensity": (5, 5, 8), "radius_m": 0.2}]
+    out = physical_fog(img, depth, camera=cam, density_per_m=0.0, sun=(30, 0), sun_irradiance=(0, 0, 0),
+                       sky_radiance=(0.004, 0.005, 0.01), lights=lights, glow=False)
+    np.testing.assert_allclose(out, img, rtol=1e-5, atol=1e-6)
+
+
+def test_lamp_lit_wall_is_dimmed_by_the_lamp_path_transmittance():
+    """A wall lit only by one lamp at distance r from each point: its irradiance ratio is e^{−σr}
+    (single scattering), e^{−(1−ϖ)σr} with the multiple-scattering approximation, and both agree
+    for ϖ = 0 (no scattering)."""
+    cam = _camera()
+    img = np.full((18, 24, 3), 0.2, np.float32)
+    depth = np.full((18, 24), 15.0, np.float32)
+    lamp = np.array([0.5, 9.0, 2.0])
+    sigma = 0.04
+    kw = dict(camera=cam, density_per_m=sigma, camera_height_m=1.6, occlusion=False,
+              lights=[{"position_m": tuple(lamp), "intensity": (30.0, 30.0, 30.0)}], return_info=True, **_DARK)
+    pts = cam.rays().astype(np.float64) * cam.ray_distance(depth)[..., None].astype(np.float64)
+    r = np.linalg.norm(pts @ _R.T + [0.0, 0.0, 1.6] - lamp, axis=-1)
+    inner = (slice(2, 16), slice(2, 22))  # normals from central differences
+    _, single = physical_fog(img, depth, albedo=0.9, multiple_scattering=False, **kw)
+    np.testing.assert_allclose(single["irradiance_ratio"][inner][..., 0], np.exp(-sigma * r[inner]), rtol=1e-4)
+    _, multi = physical_fog(img, depth, albedo=0.9, **kw)
+    np.testing.assert_allclose(multi["irradiance_ratio"][inner][..., 0], np.exp(-0.1 * sigma * r[inner]), rtol=1e-4)
+    _, a0s = physical_fog(img, depth, albedo=0.0, multiple_scattering=False, **kw)
+    _, a0m = physical_fog(img, depth, albedo=0.0, **kw)
+    np.testing.assert_allclose(a0m["irradiance_ratio"], a0s["irradiance_ratio"], rtol=1e-6)
+    # a wall between the lamp and the surface: the lamp is hidden, its light does not count
+    depth2 = depth.copy()
+    depth2[:, :6] = 5.0
+    lit = physical_fog(img, depth2, lights=[{"position_m": (-3.0, 10.0, 1.6), "intensity": (30, 30, 30)}],
+                       camera=cam, density_per_m=sigma, camera_height_m=1.6, occlusion=False, **_DARK)
+    unseen = physical_fog(img, depth2, lights=[{"position_m": (-3.0, 10.0, 1.6), "intensity": (30, 30, 30)}],
+                          camera=cam, density_per_m=sigma, camera_height_m=1.6, occlusion=False, lamp_shadows=False,
+                          **_DARK)
+    assert np.isfinite(lit).all() and (lit >= 0).all() and (unseen >= lit - 1e-6).all()
+
+
+def test_lamp_pixels_are_emitters_and_lights_errors():
+    cam = _camera()
+    img = np.full((18, 24, 3), 0.1, np.float32)
+    depth = np.full((18, 24), 20.0, np.float32)
+    img[9, 12] = 500.0  # the lamp's disc, 2 m in front of the wall
+    depth[9, 12] = 18.0
+    centre = _R @ (cam.rays().astype(np.float64)[9, 12] * float(cam.ray_distance(depth)[9, 12])) + [0, 0, 1.6]
+    _, info = physical_fog(img, depth, camera=cam, density_per_m=0.03, camera_height_m=1.6, return_info=True,
+                           occlusion=False,
+                           lights=[{"position_m": tuple(centre), "intensity": (90, 90, 90), "radius_m": 0.5}], **_DARK)
+    np.testing.assert_allclose(info["irradiance_ratio"][9, 12], 1.0)  # its own light is not irradiance
+    assert info["irradiance_ratio"][2, 2, 0] < 1.0
+    for bad, word in (([{"position_m": (0, 1)}], "lights\\[0\\]"), ("lamp", "lights must be a list"),
+                      ([{"position_m": (0, 1, 2), "intensity": (-1, 0, 0)}], "intensity"),
+                      ([{"position_m": (0, 1, 2), "intensity": 1.0, "radius_m": -1}], "radius_m")):
+        with pytest.raises(StereofxError, match=word):
+            physical_fog(img, depth, camera=cam, lights=bad, **_DARK)

@@ -94,7 +94,22 @@ def physical_params(params: dict, desc: dict, exposure: float) -> dict:
             "layer_top_m": float(box[1][2]) - base, "height_falloff_per_m": float(params.get("height_falloff_per_m", 0)),
             "camera_height_m": float(params["camera_height_m"]) - base, "pitch_deg": light["pitch_deg"],
             "sun": light["sun"], "sun_irradiance": light["sun_irradiance"], "sky_radiance": light["sky_radiance"],
-            "ground_extent_m": _ground_extent(desc, origin) if _looks_along_y(desc) else None}
+            "ground_extent_m": _ground_extent(desc, origin) if _looks_along_y(desc) else None,
+            "lights": _lights_from_desc(desc, origin, exposure) if _looks_along_y(desc) else None}
+
+
+def _lights_from_desc(desc: dict, origin, exposure: float) -> list | None:
+    """The scene's true lamps (``desc["lights"]``, as lights.json has them) for ``physical_fog(lights=…)``:
+    position in the model's frame (x right, y forward from the camera, z up from the fog base) and the
+    intensity of a uniformly emitting sphere seen from outside, ``I = L·π r²`` (exposed units);
+    None for a scene without lamps (daylight: the sun is passed instead)."""
+    lamps = desc.get("lights") or []
+    if not lamps:
+        return None
+    return [{"position_m": (np.asarray(lamp["center"], np.float64) - origin).tolist(),
+             "intensity": (exposure * np.asarray(lamp["radiance"], np.float64) * math.pi
+                           * float(lamp["radius_m"]) ** 2).tolist(),
+             "radius_m": float(lamp["radius_m"])} for lamp in lamps]
 
 
 def _ground_extent(desc: dict, origin) -> list | None:
@@ -200,7 +215,15 @@ def fog_study(scene, ctx) -> list:
             physical_fog(clear, depth, camera=scene.camera, scattering_orders=n_ref, **pk),
             f"the same, keeping the first {n_ref} scattering orders, as the volpath reference "
             f"(max_depth {n_ref + 1}) does", False)
-        before = {k: v for k, v in pk.items() if k not in ("medium_box_m", "ground_extent_m")}
+        if pk.get("lights"):
+            images["physical (lamps, single scattering)"] = (
+                physical_fog(clear, depth, camera=scene.camera, multiple_scattering=False,
+                             **{k: v for k, v in pk.items()}),
+                "the same, single scattering only (lamp light and the sky's; lamp paths dimmed by e^-tau)", False)
+            images["physical (no lamps, before)"] = (
+                physical_fog(clear, depth, camera=scene.camera, **{k: v for k, v in pk.items() if k != "lights"}),
+                "the same without the scene's lamps (sky light only, image-space glow): the model before", False)
+        before = {k: v for k, v in pk.items() if k not in ("medium_box_m", "ground_extent_m", "lights")}
         images["physical (diffusion, before)"] = (
             physical_fog(clear, depth, camera=scene.camera, solver="diffusion", **before),
             "the earlier solver: horizontally infinite layer, diffusion approximation", False)

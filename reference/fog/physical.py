@@ -282,7 +282,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                  solver: str = "transfer", medium_box_m=None, ground: bool = True, ground_extent_m=None,
                  directions: int = PHYSICAL_DEFAULTS["directions"], iterations: int = PHYSICAL_DEFAULTS["iterations"],
                  occlusion: bool = True, scattering_orders: int | None = None, sky_edges: bool = True,
-                 return_info: bool = False):
+                 lights=None, lamp_shadows: bool = True, return_info: bool = False):
     """Physically grounded fog on a clear photo from its depth (see the module docstring).
 
     Parameters
@@ -356,6 +356,19 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     sky_edges : bool
         Unmix the pixels on the sky's edge (thin branches, outlines) into foreground and sky
         and fog each at its own distance (see :func:`_unmix_sky_edges`).
+    lights : list of dict, optional
+        Point lamps (night fog; see :func:`_lamp_light`): each ``{"position_m": (x, y, z),
+        "intensity": (r, g, b)}`` with the position in the frame of ``medium_box_m`` (x right,
+        y forward from the camera, z up from the fog base, metres) and the radiant intensity
+        in the image's linear units per steradian (a sphere lamp of radiance ``L`` and radius
+        ``r`` seen from outside: ``I = L·π r²``); optional ``"radius_m"`` (surface pixels
+        within 1.5 radii of the centre are the lamp itself: emitters, not lit surfaces).
+        Their light lands on the surfaces (dimmed along lamp → surface) and is scattered
+        into every view ray. The image-space ``glow`` is then left out (the lamps' own
+        in-scattering is their halo). Default: no lamps.
+    lamp_shadows : bool
+        Screen-space visibility of each lamp from each surface point (the depth map's scene
+        in the way), used by both the clear and the fogged lamp irradiance.
     return_info : bool
         Also return a dict with the transmittance, in-scattered light and lighting used.
 
@@ -433,13 +446,20 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
 
     if solver not in SOLVERS:
         raise StereofxError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+    lamps = _parse_lights(lights)
+    lamp = None
+    if lamps:
+        lamp = _lamp_light(lamps, img=img, z=z, camera=camera, rays=rays, dist=dist, pts=pts, n=n, sky=sky,
+                           frame=(up, fwd, right), hc=hc, sigma0=sigma0, top=top, falloff=k, albedo=w_alb,
+                           multiple=multiple_scattering, steps=steps, box=medium_box_m if solver == "transfer" else None,
+                           shadows=lamp_shadows)
     if solver == "transfer":
         L_in, T, ratio, vis = _transfer_solve(
             img, z, camera=camera, sky=sky, rays=rays, dist=dist, pts=pts, n=n, frame=(up, fwd, right), s=s,
             sigma0=sigma0, top=top, falloff=k, hc=hc, mu_s=mu_s, Es=Es, Ls=Ls, rho_g=rho_g, albedo=w_alb,
             multiple=multiple_scattering, shadows=shadows, box=medium_box_m, ground=ground,
             ground_extent=ground_extent_m, directions=directions, steps=steps, iterations=iterations,
-            occlusion=occlusion, orders=scattering_orders)
+            occlusion=occlusion, orders=scattering_orders, lamp=lamp)
     else:  # "diffusion": the layer's diffuse flux decays with the diffusion eigenvalue (see the module doc)
         F0 = Es * mu_s + math.pi * Ls  # horizontal irradiance entering the layer's top (3,)
         kd = math.sqrt(max(3.0 * (1.0 - w_alb), 0.0)) if multiple_scattering else None
@@ -496,12 +516,19 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
         E_clear = direct[..., None] * Es + (math.pi * vf)[..., None] * Ls
         beam, diffuse = light_at(hs)
         E_fog = direct[..., None] * beam + vf[..., None] * diffuse
+        if lamp is not None:  # the lamps' irradiance beside the sun's and the sky's
+            E_clear = E_clear + lamp["E_clear"].reshape(E_clear.shape)
+            E_fog = E_fog + lamp["E_fog"].reshape(E_fog.shape)
         ratio = np.where(E_clear > 1e-9, E_fog / np.maximum(E_clear, 1e-9), 1.0)
         ratio = np.where(sky[..., None], 1.0, ratio)
+        if lamp is not None:
+            ratio = np.where(lamp["emitter"].reshape(z.shape)[..., None], 1.0, ratio)
+    if lamp is not None:
+        L_in = L_in + lamp["inscatter"].reshape(img.shape)
     out = T[..., None] * img * ratio + L_in
     if sky_edges:
         out = _unmix_sky_edges(img, sky, T, ratio, L_in, out)
-    if glow:
+    if glow and lamp is None:
         out += _glow(img, z, T, Ls, w_alb, camera)
     out = np.maximum(out, 0.0).astype(np.float32)
     if return_info:
@@ -571,6 +598,134 @@ def _glow(img, z, T, Ls, albedo, camera, *, factor: float = 4.0):
     energy = src * (albedo * (1.0 - T))[..., None]
     out = np.stack([fftconvolve(energy[..., c], ker, mode="same") for c in range(3)], -1)
     return np.maximum(out, 0.0)  # what left the sources (T already removed it) lands around them
+
+
+# ----------------------------------------------------------------------------- point lamps (night fog)
+def _parse_lights(lights) -> list:
+    """``lights`` (see :func:`physical_fog`) → list of (position (3,), intensity (3,), radius) in float64."""
+    if lights is None:
+        return []
+    if isinstance(lights, (str, bytes)) or not hasattr(lights, "__iter__"):
+        raise StereofxError(f"lights must be a list of {{'position_m': (x, y, z), 'intensity': (r, g, b)}}, "
+                            f"got {lights!r}")
+    out = []
+    for i, lamp in enumerate(lights):
+        if not isinstance(lamp, dict) or "position_m" not in lamp or "intensity" not in lamp:
+            raise StereofxError(f"lights[{i}] must be a dict with 'position_m' (x, y, z) and 'intensity' (r, g, b), "
+                                f"got {lamp!r}")
+        pos = np.asarray(lamp["position_m"], np.float64).reshape(-1)
+        inten = np.broadcast_to(np.asarray(lamp["intensity"], np.float64).reshape(-1), (3,)).copy() \
+            if np.size(lamp["intensity"]) in (1, 3) else None
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+            raise StereofxError(f"lights[{i}]['position_m'] must be 3 finite metres (x, y, z), got {lamp['position_m']!r}")
+        if inten is None or not np.all(np.isfinite(inten)) or np.any(inten < 0):
+            raise StereofxError(f"lights[{i}]['intensity'] must be 3 finite values ≥ 0 (r, g, b), "
+                                f"got {lamp['intensity']!r}")
+        radius = float(lamp.get("radius_m", 0.0))
+        if not radius >= 0:
+            raise StereofxError(f"lights[{i}]['radius_m'] must be ≥ 0, got {lamp.get('radius_m')!r}")
+        out.append((pos, inten, radius))
+    return out
+
+
+def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, sigma0, top, falloff, albedo,
+                multiple, steps, box, shadows):
+    """The lamps' light in the fog: what they scatter into each view ray and what reaches each surface.
+
+    World frame of :class:`_Medium`; lamp ``k`` at ``p_k`` with intensity ``I_k``, every
+    transmittance exact for the layer (:func:`_segment_od`).
+
+    * **In-scattering** (single scattering of a point source, isotropic phase as the
+      reference's medium): ``L = ∫₀^D ϖσ(t) T(0, t) I T_k(t)/(4π d(t)²) dt`` along the view
+      ray, ``d`` the distance to the lamp. With ``b`` the ray's closest approach to the lamp
+      and ``t = t₀ + b tan ξ``, ``dt/d² = dξ/b``: the integrand in ``ξ`` is bounded and smooth
+      even for rays that graze the lamp — the change of variables behind the closed form of
+      Sun, Ramamoorthi, Narasimhan & Nayar 2005 ("A practical analytic single scattering model
+      for real time rendering", their F function), here integrated by Gauss–Legendre with
+      ``steps`` nodes (which also takes height fog).
+    * **Surfaces**: clear irradiance ``Σ I_k cos θ_k / r_k²`` (normals from the depth map,
+      screen-space visibility of the lamp with ``shadows``), fogged: each term times the
+      lamp → surface transmittance ``T_k = e^{−τ_k}``.
+    * **Multiple scattering** (``multiple``): the lamp light scattered out of the beam is
+      taken to stay in it — lamp → point paths are dimmed by absorption only,
+      ``T_k = e^{−(1−ϖ)τ_k}`` — exact for ϖ = 0 (no scattering) and σ → 0, the
+      single-scattering ``e^{−τ_k}`` the other bound's shape; near a lamp (τ ≲ 1) the true
+      fluence of direct + first-scattered light is ``(1 + (π²ϖ/4 − 1)τ)`` times the direct
+      one (first order in τ, from ``∫ d³x'/(|x'|² |x − x'|²) = π³/|x|``), which this
+      undershoots by ``≈ (π²/4 − 1)ϖτ``; far from it (τ ≫ 1, the diffusion regime) it
+      overshoots. Without ``multiple``: single scattering exactly.
+
+    Returns a dict of flat (M, 3) arrays ``inscatter``, ``E_clear``, ``E_fog`` (0 off the
+    surfaces) and the (M,) bool ``emitter`` (surface pixels on a lamp itself).
+    """
+    up, fwd, right = frame
+    R = np.stack([right, fwd, up])
+    cam = np.array([0.0, 0.0, hc])
+    shape = z.shape
+    M = shape[0] * shape[1]
+    rw = rays.reshape(-1, 3) @ R.T
+    if box is None:
+        lo, hi = np.array([-np.inf, -np.inf, -np.inf]), np.array([np.inf, np.inf, top])
+    else:
+        bx = np.asarray(box, np.float64).reshape(2, 3)
+        lo, hi = np.minimum(bx[0], bx[1]), np.maximum(bx[0], bx[1])
+    t_exit = _box_exit(cam[None, :], rw, lo, hi)[0]
+    D = np.where(sky.ravel(), t_exit, np.minimum(dist.ravel(), t_exit))
+    D = np.where(np.isfinite(D), D, 1e6)
+    surf = ~sky.ravel()
+    pw = pts.reshape(-1, 3) @ R.T + cam
+    nw = n.reshape(-1, 3) @ R.T
+    xg, wg = np.polynomial.legendre.leggauss(max(int(steps), 16))
+    f_lamp = (1.0 - albedo) if multiple else 1.0
+    inscatter = np.zeros((M, 3))
+    E_clear = np.zeros((M, 3))
+    E_fog = np.zeros((M, 3))
+    emitter = np.zeros(M, bool)
+    occ = _depth_occluder(img, z, camera, R, cam) if shadows else None
+    ps, ns = pw[surf], nw[surf]
+    for pos, inten, radius in lamps:
+        # --- view rays
+        v = pos - cam
+        t0 = rw @ v
+        b = np.maximum(np.linalg.norm(v[None, :] - t0[:, None] * rw, axis=1), 1e-6)
+        xa, xb = np.arctan2(-t0, b), np.arctan2(D - t0, b)
+        half = 0.5 * (xb - xa)
+        xi = half[:, None] * xg[None, :] + 0.5 * (xa + xb)[:, None]
+        t = np.clip(t0[:, None] + b[:, None] * np.tan(xi), 0.0, D[:, None])
+        d = b[:, None] / np.cos(xi)
+        h = hc + rw[:, 2, None] * t
+        od_view = _segment_od(hc, np.broadcast_to(rw[:, 2, None], t.shape), t, sigma0, top, falloff)
+        od_lamp = _segment_od(pos[2], (h - pos[2]) / d, d, sigma0, top, falloff)
+        f = _density(h, sigma0, top, falloff) * np.exp(-od_view - f_lamp * od_lamp)
+        integ = (f @ wg) * half / b  # ∫ σ T T_k / d² dt
+        inscatter += (albedo / (4.0 * math.pi)) * integ[:, None] * inten[None, :]
+        # --- surfaces
+        if not surf.any():
+            continue
+        vs = pos[None, :] - ps
+        r = np.maximum(np.linalg.norm(vs, axis=1), 1e-6)
+        on_lamp = r < 1.5 * radius
+        emitter[np.flatnonzero(surf)[on_lamp]] = True
+        cos = np.maximum(np.sum(ns * vs, axis=1) / r, 0.0)
+        vis = np.ones(r.shape)
+        if occ is not None:
+            lit = cos > 0
+            if lit.any():
+                # march towards the lamp from 0.15 m off the surface to 1.5 radii short of it
+                fr = (np.arange(12) + 0.5) / 12
+                a0 = 0.15
+                a1 = np.maximum(r[lit] - 1.5 * radius, a0)
+                ts = a0 + (a1 - a0)[:, None] * fr[None, :]
+                wdir = vs[lit] / r[lit, None]
+                X = ps[lit, None, :] + ts[..., None] * wdir[:, None, :]
+                seg = np.broadcast_to(((a1 - a0) / 12)[:, None], ts.shape)
+                inside, _ = occ(X, seg)
+                vis[lit] = (~inside.any(-1)).astype(np.float64)
+        e = (cos * vis / (r * r))[:, None] * inten[None, :]
+        od_s = _segment_od(ps[:, 2], (pos[2] - ps[:, 2]) / r, r, sigma0, top, falloff)
+        E_clear[surf] += e
+        E_fog[surf] += e * np.exp(-f_lamp * od_s)[:, None]
+    return {"inscatter": inscatter, "E_clear": E_clear, "E_fog": E_fog, "emitter": emitter}
 
 
 # ----------------------------------------------------------------------------- transfer solver (discrete ordinates)
@@ -761,7 +916,7 @@ def _sun_visible(occ, q, s_w, *, steps: int = 12, max_m: float = 60.0) -> np.nda
 
 def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0, top, falloff, hc, mu_s, Es, Ls,
                     rho_g, albedo, multiple, shadows, box, ground, ground_extent, directions, steps, iterations,
-                    occlusion, orders=None):
+                    occlusion, orders=None, lamp=None):
     """In-scattered light, transmittance and surface irradiance ratio by discrete-ordinates source
     iteration in a fog box (world frame of :class:`_Medium`); see the module docstring."""
     from scipy.ndimage import map_coordinates
@@ -854,6 +1009,8 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
     X, wts, Tend, hit, blk, blk_pix = _march(med, nodes, W, m=12 if not one_d else 32, occluder=occ)
     img_flat = img.reshape(-1, 3)
     blk_rad = img_flat[blk_pix]  # the occluding surfaces' clear radiance
+    if lamp is not None:  # the lamps' own pixels: their light is the explicit lamps' (no double count)
+        blk_rad = np.where(lamp["emitter"][blk_pix][..., None], 0.0, blk_rad)
 
     def coords(p):
         return [np.zeros(p.shape[:-1]) if len(ax) == 1
@@ -940,7 +1097,12 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
             direct = (np.maximum(ns @ s_w, 0.0) * vis.ravel()[surf])[:, None]
             E_fog = direct * Es * Ts[:, None] + E_diff
             E_clear = direct * Es + E_diff0
+            if lamp is not None:  # the lamps' irradiance beside the sun's and the sky's
+                E_fog = E_fog + lamp["E_fog"][surf]
+                E_clear = E_clear + lamp["E_clear"][surf]
             ratio[surf] = np.where(E_clear > 1e-9, E_fog / np.maximum(E_clear, 1e-9), 1.0)
+            if lamp is not None:
+                ratio[lamp["emitter"]] = 1.0
         return L_in, ratio, T, vis
 
     # the occluding surfaces first at their clear radiance, then at their fogged one (I·ratio)
