@@ -269,11 +269,19 @@ def test_lamp_lit_wall_is_dimmed_by_the_lamp_path_transmittance():
     inner = (slice(2, 16), slice(2, 22))  # normals from central differences
     _, single = physical_fog(img, depth, albedo=0.9, multiple_scattering=False, **kw)
     np.testing.assert_allclose(single["irradiance_ratio"][inner][..., 0], np.exp(-sigma * r[inner]), rtol=1e-4)
-    _, multi = physical_fog(img, depth, albedo=0.9, **kw)
+    _, multi = physical_fog(img, depth, albedo=0.9, lamp_multiple="absorption", **kw)
     np.testing.assert_allclose(multi["irradiance_ratio"][inner][..., 0], np.exp(-0.1 * sigma * r[inner]), rtol=1e-4)
-    _, a0s = physical_fog(img, depth, albedo=0.0, multiple_scattering=False, **kw)
-    _, a0m = physical_fog(img, depth, albedo=0.0, **kw)
-    np.testing.assert_allclose(a0m["irradiance_ratio"], a0s["irradiance_ratio"], rtol=1e-6)
+    # the transfer solver's higher orders: more light than single scattering, on the wall and in the fog
+    solved, solved_info = physical_fog(img, depth, albedo=0.9, **kw)
+    assert (solved_info["irradiance_ratio"][inner] > single["irradiance_ratio"][inner]).all()
+    assert (solved_info["inscatter"] >= single["inscatter"] - 1e-7).all()
+    for mode in ("absorption", "solver"):  # ϖ = 0: nothing scatters, every mode is the single-scattering one
+        _, a0s = physical_fog(img, depth, albedo=0.0, multiple_scattering=False, **kw)
+        _, a0m = physical_fog(img, depth, albedo=0.0, lamp_multiple=mode, **kw)
+        np.testing.assert_allclose(a0m["irradiance_ratio"], a0s["irradiance_ratio"], rtol=1e-6)
+        np.testing.assert_allclose(a0m["inscatter"], a0s["inscatter"], rtol=1e-6, atol=1e-9)
+    with pytest.raises(StereofxError, match="lamp_multiple"):
+        physical_fog(img, depth, lamp_multiple="mc", **kw)
     # a wall between the lamp and the surface: the lamp is hidden, its light does not count
     depth2 = depth.copy()
     depth2[:, :6] = 5.0
@@ -293,7 +301,7 @@ def test_lamp_pixels_are_emitters_and_lights_errors():
     depth[9, 12] = 18.0
     centre = _R @ (cam.rays().astype(np.float64)[9, 12] * float(cam.ray_distance(depth)[9, 12])) + [0, 0, 1.6]
     _, info = physical_fog(img, depth, camera=cam, density_per_m=0.03, camera_height_m=1.6, return_info=True,
-                           occlusion=False,
+                           occlusion=False, multiple_scattering=False,
                            lights=[{"position_m": tuple(centre), "intensity": (90, 90, 90), "radius_m": 0.5}], **_DARK)
     np.testing.assert_allclose(info["irradiance_ratio"][9, 12], 1.0)  # its own light is not irradiance
     assert info["irradiance_ratio"][2, 2, 0] < 1.0

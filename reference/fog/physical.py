@@ -282,7 +282,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                  solver: str = "transfer", medium_box_m=None, ground: bool = True, ground_extent_m=None,
                  directions: int = PHYSICAL_DEFAULTS["directions"], iterations: int = PHYSICAL_DEFAULTS["iterations"],
                  occlusion: bool = True, scattering_orders: int | None = None, sky_edges: bool = True,
-                 lights=None, lamp_shadows: bool = True, return_info: bool = False):
+                 lights=None, lamp_shadows: bool = True, lamp_multiple: str = "auto", return_info: bool = False):
     """Physically grounded fog on a clear photo from its depth (see the module docstring).
 
     Parameters
@@ -369,6 +369,12 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     lamp_shadows : bool
         Screen-space visibility of each lamp from each surface point (the depth map's scene
         in the way), used by both the clear and the fogged lamp irradiance.
+    lamp_multiple : {"auto", "solver", "absorption"}
+        Multiple scattering of the lamps' light (with ``multiple_scattering``): ``"solver"``
+        — their first-scattered light is a source of the transfer solver, which adds the
+        higher orders (to the view rays and, through the fog's radiance, to the surfaces);
+        ``"absorption"`` — lamp → point paths dimmed by absorption only (see
+        :func:`_lamp_light`); ``"auto"``: "solver" with the transfer solver, else "absorption".
     return_info : bool
         Also return a dict with the transmittance, in-scattered light and lighting used.
 
@@ -447,12 +453,20 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     if solver not in SOLVERS:
         raise StereofxError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     lamps = _parse_lights(lights)
+    if lamp_multiple not in ("auto", "solver", "absorption"):
+        raise StereofxError(f"lamp_multiple must be 'auto', 'solver' or 'absorption', got {lamp_multiple!r}")
+    if lamp_multiple == "auto":
+        lamp_multiple = "solver" if solver == "transfer" else "absorption"
+    if lamp_multiple == "solver" and solver != "transfer":
+        raise StereofxError("lamp_multiple='solver' needs solver='transfer'")
     lamp = None
     if lamps:
         lamp = _lamp_light(lamps, img=img, z=z, camera=camera, rays=rays, dist=dist, pts=pts, n=n, sky=sky,
                            frame=(up, fwd, right), hc=hc, sigma0=sigma0, top=top, falloff=k, albedo=w_alb,
-                           multiple=multiple_scattering, steps=steps, box=medium_box_m if solver == "transfer" else None,
+                           multiple=multiple_scattering and lamp_multiple == "absorption", steps=steps,
+                           box=medium_box_m if solver == "transfer" else None,
                            shadows=lamp_shadows)
+        lamp["solver"] = lamp_multiple == "solver"
     if solver == "transfer":
         L_in, T, ratio, vis = _transfer_solve(
             img, z, camera=camera, sky=sky, rays=rays, dist=dist, pts=pts, n=n, frame=(up, fwd, right), s=s,
@@ -725,7 +739,26 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
         od_s = _segment_od(ps[:, 2], (pos[2] - ps[:, 2]) / r, r, sigma0, top, falloff)
         E_clear[surf] += e
         E_fog[surf] += e * np.exp(-f_lamp * od_s)[:, None]
-    return {"inscatter": inscatter, "E_clear": E_clear, "E_fog": E_fog, "emitter": emitter}
+    return {"inscatter": inscatter, "E_clear": E_clear, "E_fog": E_fog, "emitter": emitter, "lamps": lamps}
+
+
+def _lamp_source(lamps, nodes, axes, *, sigma0, top, falloff, albedo) -> np.ndarray:
+    """First-scattered lamp light as a source of the transfer solver at its ``nodes`` (N, 3):
+    ``ϖ Σ_k I_k e^{−τ_k}/(4π (d_k² + a²))``, ``a`` half the grid's local cell size (the node
+    stands for its cell; the 1/d² peak itself is in the exact view-ray integral)."""
+    cell = np.zeros(nodes.shape[0])
+    for a, ax in enumerate(axes):
+        if len(ax) > 1:
+            sp = np.gradient(ax)
+            cell += np.interp(nodes[:, a], ax, sp) ** 2
+    a2 = 0.25 * cell
+    S = np.zeros((nodes.shape[0], 3))
+    for pos, inten, _ in lamps:
+        v = pos[None, :] - nodes
+        d = np.maximum(np.linalg.norm(v, axis=1), 1e-6)
+        od = _segment_od(nodes[:, 2], v[:, 2] / d, d, sigma0, top, falloff)
+        S += (albedo * np.exp(-od) / (4.0 * math.pi * (d * d + a2)))[:, None] * inten[None, :]
+    return S
 
 
 # ----------------------------------------------------------------------------- transfer solver (discrete ordinates)
@@ -1023,6 +1056,11 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
 
     B = _trilinear_matrix(coords(X), wts, gshape)  # (N+1)·K rows: Σ_m w_m S(X_m) = B @ S_grid
     S_sun = albedo * med.sun_transmittance(nodes)[:, None] * Es[None, :] / (4.0 * math.pi)  # (N+1, 3)
+    if lamp is not None and lamp.get("solver") and multiple:
+        # the lamps' first-scattered light joins the direct source: the iteration adds its higher
+        # orders to J (their single scattering itself is exact in the view-ray integral, _lamp_light)
+        S_sun = S_sun + _lamp_source(lamp["lamps"], nodes, axes, sigma0=sigma0, top=top, falloff=falloff,
+                                     albedo=albedo)
     shafts = {}  # view-ray step → sun visibility of its points
 
     def solve(blk_fog):
