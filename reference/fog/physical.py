@@ -697,7 +697,18 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
     emitter = np.zeros(M, bool)
     occ = _depth_occluder(img, z, camera, R, cam) if shadows else None
     ps, ns = pw[surf], nw[surf]
+    yy, xx = np.divmod(np.arange(M), shape[1])
     for pos, inten, radius in lamps:
+        # the lamp's disc in the image (1.5 px beyond its rim: pixels mixing the lamp and what is
+        # behind it): emitters, whose light is this lamp's — kept out of the surfaces' irradiance
+        # ratio and of the transfer solver's occluder radiance (a discrete ordinate hitting such a
+        # pixel would stand for 4π/K sr of lamp light: the "ray effect")
+        pc = R.T @ (pos - cam)
+        if pc[2] > 1e-3:
+            u_px = camera.focal_px * pc[0] / pc[2] + camera.cx
+            v_px = camera.focal_px * pc[1] / pc[2] + camera.cy
+            rad_px = camera.focal_px * radius / pc[2] + 1.5
+            emitter |= surf & ((xx - u_px) ** 2 + (yy - v_px) ** 2 <= rad_px * rad_px)
         # --- view rays
         v = pos - cam
         t0 = rw @ v
@@ -740,6 +751,32 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
         E_clear[surf] += e
         E_fog[surf] += e * np.exp(-f_lamp * od_s)[:, None]
     return {"inscatter": inscatter, "E_clear": E_clear, "E_fog": E_fog, "emitter": emitter, "lamps": lamps}
+
+
+def _cone_radiance(src, z, sky, camera, pw, nodes, pix, dw) -> np.ndarray:
+    """Radiance of the surfaces met by the solver's discrete ordinates, averaged over each cone's
+    footprint: the clear image (sky left out) prefiltered at octave Gaussian widths, the width
+    picked per ray as the cone's radius ``s·√(dω/π)`` at the hit distance ``s``, in pixels at the
+    pixel's depth (normalised convolution over the surface pixels)."""
+    from scipy.ndimage import gaussian_filter
+
+    m = (~sky).astype(np.float64)
+    levels = [src.reshape(-1, 3)]
+    for lv in range(1, 8):
+        sg = 2.0 ** (lv - 1)
+        wsum = gaussian_filter(m, sg, mode="nearest")
+        lev = np.stack([gaussian_filter(src[..., c] * m, sg, mode="nearest") for c in range(3)], -1)
+        levels.append((lev / np.maximum(wsum, 1e-6)[..., None]).reshape(-1, 3))
+    zf = np.where(np.isfinite(z), z, 1e9).ravel()
+    s_hit = np.linalg.norm(pw[pix] - nodes[:, None, :], axis=-1)
+    foot = camera.focal_px * s_hit * math.sqrt(dw / math.pi) / np.maximum(zf[pix], 1e-3)
+    lvl = np.clip(np.rint(np.log2(np.maximum(foot, 1e-3)) + 1.0), 0, 7).astype(np.int64)
+    out = np.zeros(pix.shape + (3,))
+    for lv in range(8):
+        sel = lvl == lv
+        if sel.any():
+            out[sel] = levels[lv][pix[sel]]
+    return out
 
 
 def _lamp_source(lamps, nodes, axes, *, sigma0, top, falloff, albedo) -> np.ndarray:
@@ -1043,7 +1080,11 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
     img_flat = img.reshape(-1, 3)
     blk_rad = img_flat[blk_pix]  # the occluding surfaces' clear radiance
     if lamp is not None:  # the lamps' own pixels: their light is the explicit lamps' (no double count)
-        blk_rad = np.where(lamp["emitter"][blk_pix][..., None], 0.0, blk_rad)
+        src = np.where(lamp["emitter"].reshape(z.shape)[..., None], 0.0, img)
+        # cone tracing: each discrete ordinate stands for a cone of 4π/K sr; the surface it meets is
+        # seen through the cone's footprint, not one pixel (a single hot pixel next to a lamp would
+        # otherwise light 1/K of the sphere: the "ray effect"; Crassin et al. 2011, voxel cone tracing)
+        blk_rad = _cone_radiance(src, z, sky, camera, pw, nodes, blk_pix, dw)
 
     def coords(p):
         return [np.zeros(p.shape[:-1]) if len(ax) == 1
