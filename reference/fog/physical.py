@@ -704,11 +704,12 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
         # ratio and of the transfer solver's occluder radiance (a discrete ordinate hitting such a
         # pixel would stand for 4π/K sr of lamp light: the "ray effect")
         pc = R.T @ (pos - cam)
-        if pc[2] > 1e-3:
+        if pc[2] > 1e-3 and radius > 0:
             u_px = camera.focal_px * pc[0] / pc[2] + camera.cx
             v_px = camera.focal_px * pc[1] / pc[2] + camera.cy
             rad_px = camera.focal_px * radius / pc[2] + 1.5
-            emitter |= surf & ((xx - u_px) ** 2 + (yy - v_px) ** 2 <= rad_px * rad_px)
+            front = z.ravel() >= pc[2] - 2.0 * radius  # not a surface in front of the lamp
+            emitter |= surf & front & ((xx - u_px) ** 2 + (yy - v_px) ** 2 <= rad_px * rad_px)
         # --- view rays
         v = pos - cam
         t0 = rw @ v
