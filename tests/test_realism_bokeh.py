@@ -109,3 +109,10 @@ def test_studies_on_a_real_night_render(night_scene):
     assert by[("star", "physical, true HDR", "lamp flux", "log10_ratio_mae")][0]["value"] < 0.3
     assert {"thesis", "physical", "physical (footprint)"} <= {k[1] for k in by if k[0] == "star"}
     assert ("highlights", "energy (footprint)", "flux", "spearman") in by
+    # the depth/total split: the same models on the default matcher's depth, scored both ways
+    for effect, model in (("star", "physical"), ("star", "thesis"), ("highlights", "thesis bokeh, energy"),
+                          ("highlights", "thesis bokeh, clipped")):
+        splits = {r["split"]: r["psnr_db"] for r in rows if (r["effect"], r["model"], r["part"]) == (effect, model,
+                                                                                                 "overall")}
+        assert {"model", "depth", "total"} <= set(splits), (effect, model, splits)
+        assert 5 < splits["total"] < 80 and splits["depth"] > 5

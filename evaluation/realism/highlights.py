@@ -152,6 +152,7 @@ def highlights_study(scene, ctx) -> list:
     from reference.bokeh.partial_occlusion import layered_bokeh
 
     alpha = scene_matte(scene)
+    exact = {}
     for ref in ctx.references("bokeh"):
         R = ctx.reference(ref["id"])
         floor = ref.get("noise_floor_db")
@@ -167,4 +168,37 @@ def highlights_study(scene, ctx) -> list:
                                 split="model", psnr_db=psnr_8bit(R, out), noise_floor_db=floor,
                                 psnr_vs_clean_db=corrected_psnr(R, out, floor),
                                 note=f"f/{kw['f_number']:g} {kw['aperture']}; input: {src}").as_dict())
+                exact[(ref["id"], model)] = out
+        if ESTIMATED_DEPTH and scene.right is not None:
+            rows += _depth_split(ctx, scene, R, ref["id"], floor, kw, exact)
+    return rows
+
+
+#: also run recovery + thesis bokeh on depth estimated from the pair (depth/total split)
+ESTIMATED_DEPTH = True
+
+
+def _depth_split(ctx, scene, R, rid, floor, kw, exact) -> list:
+    """The thesis bokeh from the clipped, thesis-restored and energy-recovered image, all on the
+    default matcher's depth: ``depth`` (vs the same on exact depth) and ``total`` (vs the reference)."""
+    from reference.bokeh import bokeh
+    from reference.highlights import restore_highlights
+    from reference.highlights_energy import recover_energy
+
+    z = ctx.estimated_depth(dense=True)
+    im8 = np.asarray(scene.left, np.float32)
+    disp = scene.camera.disparity(np.where(np.isfinite(z), z, np.inf)).astype(np.float32)
+    inputs = {"clipped": im8, "thesis (5.32)": restore_highlights(im8, disp, seed=0)[0],
+              "energy": recover_energy(im8, depth=z, focal_px=scene.camera.focal_px, method="layers")}
+    rows = []
+    note = "default matcher on the 8-bit pair, holes filled"
+    for src, img in inputs.items():
+        model = f"thesis bokeh, {src}"
+        out = bokeh(img, z, occlusion="thesis", hidden=False, highlights=False, **kw)
+        rows.append(Row("highlights", ctx.family, scene.name, rid, model, part="overall", split="depth",
+                        psnr_db=psnr_8bit(exact[(rid, model)], out), noise_floor_db=float("nan"),
+                        note=f"E(estimated depth) vs E(exact depth); {note}").as_dict())
+        rows.append(Row("highlights", ctx.family, scene.name, rid, model, part="overall", split="total",
+                        psnr_db=psnr_8bit(R, out), noise_floor_db=floor, psnr_vs_clean_db=corrected_psnr(R, out, floor),
+                        note=f"estimated depth vs the reference; {note}").as_dict())
     return rows

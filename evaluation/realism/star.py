@@ -64,6 +64,30 @@ def _second_moment_radius(image, base, labels, lab, half) -> float:
     return float(np.sqrt((sub * ((yy - cy) ** 2 + (xx - cx) ** 2)).sum() / sub.sum()))
 
 
+#: also score the thesis and physical stars on depth estimated from the pair (depth/total split)
+ESTIMATED_DEPTH = True
+
+
+def _depth_split(ctx, scene, im8, R, rid, psf, params, models, phys) -> list:
+    """``depth`` (E(estimated) vs E(exact depth)) and ``total`` (E(estimated) vs the reference) rows."""
+    z = ctx.estimated_depth(dense=True)
+    disp = scene.camera.disparity(np.where(np.isfinite(z), z, np.inf)).astype(np.float32)
+    from reference.star import star
+
+    est = {"thesis": star(im8, disp, texture=f"blades:{int(params.get('blades', 6))}", tone="none"),
+           "physical": phys(im8, psf=psf, depth=z, focal_px=scene.camera.focal_px, method="layers")}
+    rows = []
+    for model, img in est.items():
+        note = "default matcher on the 8-bit pair, holes filled"
+        rows.append(Row("star", ctx.family, scene.name, rid, model, part="overall", split="depth",
+                        psnr_db=psnr_8bit(models[model][0], img), noise_floor_db=float("nan"),
+                        default=models[model][2], note="E(estimated depth) vs E(exact depth); " + note).as_dict())
+        rows.append(Row("star", ctx.family, scene.name, rid, model, part="overall", split="total",
+                        psnr_db=psnr_8bit(R, img), noise_floor_db=float("nan"), psnr_vs_clean_db=psnr_8bit(R, img),
+                        default=models[model][2], note="estimated depth vs the reference; " + note).as_dict())
+    return rows
+
+
 @register("star", families=FAMILIES, order=40)
 def star_study(scene, ctx) -> list:
     """Thesis star vs physical (energy ⊛ Fraunhofer) star against the HDR ⊗ Fraunhofer reference."""
@@ -104,6 +128,8 @@ def star_study(scene, ctx) -> list:
         regions = sorted(lamp_truth(ctx, labels))  # clipped regions holding a visible lamp
         ref_flux = region_flux(R, labels, regions, grow_px=3)
         ref_flux = {k: v for k, v in ref_flux.items() if v > 0}
+        if ESTIMATED_DEPTH and scene.right is not None:
+            rows += _depth_split(ctx, scene, im8, R, ref["id"], psf, params, models, phys)
         for model, (img, note, default) in models.items():
             rows.append(Row("star", ctx.family, scene.name, ref["id"], model, part="overall", split="model",
                             psnr_db=psnr_8bit(R, img), noise_floor_db=float("nan"),
