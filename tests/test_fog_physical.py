@@ -272,7 +272,7 @@ def test_lamp_lit_wall_is_dimmed_by_the_lamp_path_transmittance():
     _, multi = physical_fog(img, depth, albedo=0.9, lamp_multiple="absorption", **kw)
     np.testing.assert_allclose(multi["irradiance_ratio"][inner][..., 0], np.exp(-0.1 * sigma * r[inner]), rtol=1e-4)
     # the transfer solver's higher orders: more light than single scattering, on the wall and in the fog
-    solved, solved_info = physical_fog(img, depth, albedo=0.9, **kw)
+    solved, solved_info = physical_fog(img, depth, albedo=0.9, lamp_multiple="solver", **kw)
     assert (solved_info["irradiance_ratio"][inner] > single["irradiance_ratio"][inner]).all()
     assert (solved_info["inscatter"] >= single["inscatter"] - 1e-7).all()
     for mode in ("absorption", "solver"):  # ϖ = 0: nothing scatters, every mode is the single-scattering one

@@ -14,7 +14,12 @@ ground-truth depth — and are scored by PSNR on the 8-bit sRGB output:
   physical parameters (visibility from σt, albedo, layer top, falloff, camera height)
   and the scene's true sun and sky (from the scene description, as a photographer would
   set them), the fog's box (``medium_box_m``) and the ground's extent (``ground_extent_m``)
-  — **nothing fitted on these scenes**;
+  — **nothing fitted on these scenes**; on night streets also the scene's true lamps
+  (``lights``: position and intensity ``L·π r²`` from the scene description, as the sun is
+  passed for daylight), lamp light multiply scattered by the absorption-only approximation;
+* ``physical (lamps, single scattering)`` / ``physical (lamps, solver orders)`` — night streets:
+  the same with single scattering only / with the lamps' higher orders from the transfer
+  solver's grid; ``physical (no lamps, before)`` — without the lamps (the model before them);
 * ``physical (orders as the reference)`` — the same with the scattering series cut where the
   reference's path tracer cuts it (``scattering_orders = max_depth − 1``): the like-for-like
   check of the physics, not the library default (which sums all orders);
@@ -208,7 +213,7 @@ def fog_study(scene, ctx) -> list:
                                        "recorded density and least-squares airlight, ω = 0", False)
         pk = physical_params(params, desc, ctx.exposure)
         images["physical"] = (physical_fog(clear, depth, camera=scene.camera, **pk),
-                              "recorded fog params, true sun and sky, fog box and ground extent; nothing fitted",
+                              "recorded fog params, true sun and sky (and lamps), fog box and ground extent; nothing fitted",
                               default_model == "physical")
         n_ref = reference_orders()
         images["physical (orders as the reference)"] = (
@@ -220,6 +225,9 @@ def fog_study(scene, ctx) -> list:
                 physical_fog(clear, depth, camera=scene.camera, multiple_scattering=False,
                              **{k: v for k, v in pk.items()}),
                 "the same, single scattering only (lamp light and the sky's; lamp paths dimmed by e^-tau)", False)
+            images["physical (lamps, solver orders)"] = (
+                physical_fog(clear, depth, camera=scene.camera, lamp_multiple="solver", **pk),
+                "the same, the lamps' higher scattering orders from the transfer solver's grid", False)
             images["physical (no lamps, before)"] = (
                 physical_fog(clear, depth, camera=scene.camera, **{k: v for k, v in pk.items() if k != "lights"}),
                 "the same without the scene's lamps (sky light only, image-space glow): the model before", False)

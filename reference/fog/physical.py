@@ -282,7 +282,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                  solver: str = "transfer", medium_box_m=None, ground: bool = True, ground_extent_m=None,
                  directions: int = PHYSICAL_DEFAULTS["directions"], iterations: int = PHYSICAL_DEFAULTS["iterations"],
                  occlusion: bool = True, scattering_orders: int | None = None, sky_edges: bool = True,
-                 lights=None, lamp_shadows: bool = True, lamp_multiple: str = "auto", return_info: bool = False):
+                 lights=None, lamp_shadows: bool = True, lamp_multiple: str = "absorption", return_info: bool = False):
     """Physically grounded fog on a clear photo from its depth (see the module docstring).
 
     Parameters
@@ -369,12 +369,14 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     lamp_shadows : bool
         Screen-space visibility of each lamp from each surface point (the depth map's scene
         in the way), used by both the clear and the fogged lamp irradiance.
-    lamp_multiple : {"auto", "solver", "absorption"}
-        Multiple scattering of the lamps' light (with ``multiple_scattering``): ``"solver"``
-        — their first-scattered light is a source of the transfer solver, which adds the
-        higher orders (to the view rays and, through the fog's radiance, to the surfaces);
-        ``"absorption"`` — lamp → point paths dimmed by absorption only (see
-        :func:`_lamp_light`); ``"auto"``: "solver" with the transfer solver, else "absorption".
+    lamp_multiple : {"absorption", "solver"}
+        Multiple scattering of the lamps' light (with ``multiple_scattering``):
+        ``"absorption"`` (default) — lamp → point paths dimmed by absorption only (see
+        :func:`_lamp_light`); ``"solver"`` (transfer solver only) — their first-scattered light
+        is a source of the transfer solver on its grid, which adds the higher orders (to the
+        view rays and, through the fog's radiance, to the surfaces). On the dev night streets
+        "solver" over-brightens the surfaces next to the lamps (the grid is coarse against
+        the lamps' 1/d² fields): docs/fog.md.
     return_info : bool
         Also return a dict with the transmittance, in-scattered light and lighting used.
 
@@ -453,10 +455,8 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     if solver not in SOLVERS:
         raise StereofxError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     lamps = _parse_lights(lights)
-    if lamp_multiple not in ("auto", "solver", "absorption"):
-        raise StereofxError(f"lamp_multiple must be 'auto', 'solver' or 'absorption', got {lamp_multiple!r}")
-    if lamp_multiple == "auto":
-        lamp_multiple = "solver" if solver == "transfer" else "absorption"
+    if lamp_multiple not in ("solver", "absorption"):
+        raise StereofxError(f"lamp_multiple must be 'absorption' or 'solver', got {lamp_multiple!r}")
     if lamp_multiple == "solver" and solver != "transfer":
         raise StereofxError("lamp_multiple='solver' needs solver='transfer'")
     lamp = None
