@@ -310,3 +310,24 @@ def test_lamp_pixels_are_emitters_and_lights_errors():
                       ([{"position_m": (0, 1, 2), "intensity": 1.0, "radius_m": -1}], "radius_m")):
         with pytest.raises(StereofxError, match=word):
             physical_fog(img, depth, camera=cam, lights=bad, **_DARK)
+
+
+def test_lamps_from_image_finds_a_clipped_lamp_where_it_is():
+    from reference.fog.physical import lamps_from_image
+
+    cam = _camera(48, 36, 40.0)
+    img = np.full((36, 48, 3), 0.05, np.float32)
+    depth = np.full((36, 48), 30.0, np.float32)
+    yy, xx = np.mgrid[0:36, 0:48]
+    disc = (xx - 30) ** 2 + (yy - 10) ** 2 <= 2.0
+    img[disc] = 1.0  # clipped
+    depth[disc] = 12.0
+    found = lamps_from_image(img, depth, camera=cam, camera_height_m=1.6)
+    assert len(found) == 1
+    lamp = found[0]
+    zc = 12.0 + lamp["radius_m"]  # the sphere's centre, one radius behind its visible front
+    want = _R @ (cam.rays().astype(np.float64)[10, 30] * zc / cam.rays()[10, 30, 2]) + [0.0, 0.0, 1.6]
+    np.testing.assert_allclose(lamp["position_m"], want, atol=0.15)
+    assert min(lamp["intensity"]) > 0 and lamp["radius_m"] > 0
+    out = physical_fog(img, depth, camera=cam, density_per_m=0.03, lights=found, **_DARK)
+    assert np.isfinite(out).all() and out[10, 20].mean() > 0  # its light in the fog around it

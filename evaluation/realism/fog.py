@@ -19,7 +19,9 @@ ground-truth depth — and are scored by PSNR on the 8-bit sRGB output:
   passed for daylight), lamp light multiply scattered by the absorption-only approximation;
 * ``physical (lamps, single scattering)`` / ``physical (lamps, solver orders)`` — night streets:
   the same with single scattering only / with the lamps' higher orders from the transfer
-  solver's grid; ``physical (no lamps, before)`` — without the lamps (the model before them);
+  solver's grid; ``physical (lamps from the image)`` — lamps recovered from the clipped image and
+  the depth (:func:`reference.fog.physical.lamps_from_image`); ``physical (no lamps, before)`` —
+  without the lamps (the model before them);
 * ``physical (orders as the reference)`` — the same with the scattering series cut where the
   reference's path tracer cuts it (``scattering_orders = max_depth − 1``): the like-for-like
   check of the physics, not the library default (which sums all orders);
@@ -228,6 +230,14 @@ def fog_study(scene, ctx) -> list:
             images["physical (lamps, solver orders)"] = (
                 physical_fog(clear, depth, camera=scene.camera, lamp_multiple="solver", **pk),
                 "the same, the lamps' higher scattering orders from the transfer solver's grid", False)
+            from reference.fog.physical import lamps_from_image
+
+            found = lamps_from_image(clear, depth, camera=scene.camera, camera_height_m=pk["camera_height_m"],
+                                     pitch_deg=pk["pitch_deg"])
+            images["physical (lamps from the image)"] = (
+                physical_fog(clear, depth, camera=scene.camera, **{**pk, "lights": found}),
+                f"the same with the {len(found)} lamps recovered from the clipped image and the depth "
+                "(reference.highlights_energy; only lamps in view)", False)
             images["physical (no lamps, before)"] = (
                 physical_fog(clear, depth, camera=scene.camera, **{k: v for k, v in pk.items() if k != "lights"}),
                 "the same without the scene's lamps (sky light only, image-space glow): the model before", False)

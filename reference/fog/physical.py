@@ -83,7 +83,7 @@ from ..errors import StereofxError
 from ..validation import as_image, positive
 
 __all__ = ["physical_fog", "PHYSICAL_DEFAULTS", "SOLVERS", "column_depth", "estimate_lighting", "FOG_MODELS",
-           "fog_model"]
+           "fog_model", "lamps_from_image"]
 
 #: Defaults of :func:`physical_fog`.
 PHYSICAL_DEFAULTS = {"visibility_m": 200.0, "albedo": 0.9, "layer_top_m": 60.0, "height_falloff_per_m": 0.0,
@@ -639,6 +639,48 @@ def _parse_lights(lights) -> list:
         if not radius >= 0:
             raise StereofxError(f"lights[{i}]['radius_m'] must be ≥ 0, got {lamp.get('radius_m')!r}")
         out.append((pos, inten, radius))
+    return out
+
+
+def lamps_from_image(image, depth, *, camera: StereoCamera, camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"],
+                     pitch_deg: float = 0.0, roll_deg: float = 0.0, clip_level: float = 1.0, **energy_options) -> list:
+    """Lamps for :func:`physical_fog` (``lights=``) recovered from a clipped photo and its depth.
+
+    Each clipped region's source (:func:`reference.highlights_energy.estimate_energy`, with the
+    depth: its disc radius ``r_px``, radiance ``L`` and colour) becomes a sphere lamp at the
+    region's centroid pixel, at the region's nearest depth plus its radius (``r = r_px·z/f``),
+    with intensity ``I = L·colour·π r²`` (exposed units). Only lamps the camera sees are found:
+    lamps outside the frame or hidden light nothing here.
+
+    Returns a list of ``{"position_m", "intensity", "radius_m"}`` in the frame of ``medium_box_m``.
+    """
+    from ..highlights_energy import estimate_energy, region_labels
+
+    img = as_image(image, "image").astype(np.float64)
+    z = np.asarray(depth, np.float64)
+    if z.shape != img.shape[:2]:
+        raise StereofxError(f"depth is {z.shape} but image is {img.shape[:2]}")
+    clipped = np.minimum(img, clip_level)
+    _, lab = region_labels(clipped, clip_level=clip_level)
+    found = estimate_energy(clipped.astype(np.float32), depth=z, focal_px=camera.focal_px, clip_level=clip_level,
+                            **energy_options)
+    up, fwd, right = _frame(camera, pitch_deg, roll_deg)
+    R = np.stack([right, fwd, up])
+    out = []
+    for e in found:
+        zr = z[lab == e.label]
+        zr = zr[np.isfinite(zr)]
+        if zr.size == 0:
+            continue  # a clipped region in the sky: no distance
+        z0 = float(zr.min())
+        r_m = float(e.radius_px) * z0 / camera.focal_px
+        zc = z0 + r_m
+        pc = np.array([(e.x - camera.cx) * zc / camera.focal_px, (e.y - camera.cy) * zc / camera.focal_px, zc])
+        inten = float(e.radiance) * np.asarray(e.color, np.float64) * math.pi * r_m * r_m
+        if not np.any(inten > 0):
+            continue  # a lit surface, not a source
+        out.append({"position_m": (R @ pc + [0.0, 0.0, float(camera_height_m)]).tolist(),
+                    "intensity": inten.tolist(), "radius_m": r_m})
     return out
 
 
