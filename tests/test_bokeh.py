@@ -342,8 +342,32 @@ def test_cat_eye_dict_maps_to_swirl():
     a = run(img, z, camera=cam, cat_eye=ce, hidden=False).image
     swirl = 1.2 * math.hypot((w - 1) / 2, (h - 1) / 2) / cam.focal_px
     b = run(img, z, camera=cam, swirl=swirl, secondary_scale=1.0, hidden=False).image
-    assert np.array_equal(a, b)
+    # same cat's-eye kernel; the physical stop also dims the source by the open share of its pupil
+    from reference.bokeh.kernels import disc_overlap
+
+    off = swirl * math.hypot(33 - (w - 1) / 2, 5 - (h - 1) / 2) / math.hypot((w - 1) / 2, (h - 1) / 2)
+    v = float(disc_overlap(off, 1.0))
+    assert 0.2 < v < 0.95
+    assert np.allclose(a, b * v, rtol=1e-4, atol=1e-6)
+    c = run(img, z, camera=cam, cat_eye=dict(ce, vignetting=False), hidden=False).image
+    assert np.array_equal(c, b)
     with pytest.raises(StereofxError, match="not both"):
         run(img, z, camera=cam, cat_eye=ce, swirl=0.3)
     with pytest.raises(StereofxError, match="offset_per_tan_theta"):
         run(img, z, cat_eye={"secondary_scale": 1.0})
+
+
+def test_disc_overlap_closed_form():
+    from reference.bokeh.kernels import disc_overlap
+
+    assert float(disc_overlap(0.0, 1.25)) == 1.0 and float(disc_overlap(0.1, 1.25)) == 1.0  # stop still covers
+    assert float(disc_overlap(1.2, 1.0)) == 0.0
+    # equal discs half a diameter apart: 2·acos(1/2)/π − sin(2·acos(1/2))/π of the disc
+    t = 2 * math.acos(0.5)
+    assert abs(float(disc_overlap(0.5, 1.0)) - (t - math.sin(t)) / math.pi) < 1e-9
+    # Monte Carlo check of a general case
+    rng = np.random.default_rng(0)
+    p = rng.uniform(-0.5, 0.5, (400000, 2))
+    p = p[(p ** 2).sum(1) <= 0.25]
+    inside = ((p[:, 0] - 0.4) ** 2 + p[:, 1] ** 2) <= (0.5 * 1.25) ** 2
+    assert abs(float(disc_overlap(0.4, 1.25)) - inside.mean()) < 0.005

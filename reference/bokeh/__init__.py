@@ -150,11 +150,15 @@ def render_bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None
                 disp = (f_real / w_ss * w * 0.1 / z).astype(np.float32)
             work, table = restore_highlights(img, disp, strength=highlight_strength, rng=rng, seed=seed)
         bar.update(note="highlights")
+        model = ApertureModel(aperture, (h, w), swirl=swirl, secondary_scale=secondary_scale)
+        if cat_eye and cat_eye.get("vignetting", True):
+            # a physical stop also dims what it cuts: every point's light × the open share of its pupil
+            yy, xx = np.mgrid[0:h, 0:w]
+            work = np.asarray(work, np.float64) * model.transmission(xx, yy)[..., None]
         if gamma_space:
             work = color.linear_to_srgb(work)
         work = np.asarray(work, dtype=np.float64)
 
-        model = ApertureModel(aperture, (h, w), swirl=swirl, secondary_scale=secondary_scale)
         ys, xs = np.mgrid[0:h, 0:w]
         ys = ys.ravel()
         xs = xs.ravel()
@@ -267,7 +271,10 @@ def bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None, alpha
         A physical secondary stop as in a synthetic scene's ``meta.json``
         (``offset_per_tan_theta``: shift of the stop's disc in pupil diameters per unit
         ``tan θ``; ``secondary_scale``); turned into ``swirl = offset_per_tan_theta ·
-        tan θ_corner``. Give it or ``swirl``, not both.
+        tan θ_corner``. Give it or ``swirl``, not both. Unlike the thesis' swirl, a physical
+        stop also vignettes: each pixel's light is scaled by the share of the pupil the stop
+        leaves open there (``ApertureModel.transmission``; ``"vignetting": False`` in the
+        dict turns that off).
 
     Returns
     -------

@@ -26,7 +26,22 @@ import numpy as np
 from .. import aperture as ap
 from ..errors import StereofxError
 
-__all__ = ["ApertureModel", "coc_level", "level_coc", "KernelBank", "disc_rows"]
+__all__ = ["ApertureModel", "coc_level", "level_coc", "KernelBank", "disc_rows", "disc_overlap"]
+
+
+def disc_overlap(offset, scale: float) -> np.ndarray:
+    """Area of a unit-diameter disc ∩ a disc of diameter ``scale`` whose centre is ``offset``
+    diameters away, over the unit disc's area (the lens-chord formula for two circles)."""
+    d = np.abs(np.asarray(offset, np.float64))
+    r1, r2 = 0.5, 0.5 * float(scale)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a1 = np.arccos(np.clip((d * d + r1 * r1 - r2 * r2) / (2 * d * r1), -1.0, 1.0))
+        a2 = np.arccos(np.clip((d * d + r2 * r2 - r1 * r1) / (2 * d * r2), -1.0, 1.0))
+        k = np.sqrt(np.maximum((-d + r1 + r2) * (d + r1 - r2) * (d - r1 + r2) * (d + r1 + r2), 0.0))
+        lens = r1 * r1 * a1 + r2 * r2 * a2 - 0.5 * k
+    inside = math.pi * min(r1, r2) ** 2
+    area = np.where(d <= abs(r2 - r1), inside, np.where(d >= r1 + r2, 0.0, lens))
+    return area / (math.pi * r1 * r1)
 
 _BASE = 192      # texture resolution for the main aperture
 _STEP_SMALL = 0.0625  # CoC quantisation below _SMALL_MAX px
@@ -124,6 +139,14 @@ class ApertureModel:
         off = self.swirl * r / corner
         safe = np.where(r > 0, r, 1.0)
         return off, np.where(r > 0, rx / safe, 1.0), np.where(r > 0, ry / safe, 0.0)
+
+    def transmission(self, x, y) -> np.ndarray:
+        """Share of the main aperture the secondary disc leaves open at pixel ``(x, y)``: the
+        optical (cat's-eye) vignetting of the light a point there sends through the lens, in
+        focus or not. Circle–circle overlap area over the main disc's (the main aperture
+        taken as its equal-area disc for shaped apertures)."""
+        off, _, _ = self.swirl_geometry(x, y)
+        return disc_overlap(np.asarray(off, np.float64), self.secondary_scale)
 
     def base_kernel(self, coc_px: float) -> np.ndarray:
         """The main aperture's kernel (no vignetting): :func:`disc_rows` for the circle, else the
