@@ -48,7 +48,9 @@ FAMILIES = ("landscape", "portrait", "night_street", "planes")
 #: dev scenes and the held-out table — sunlit fog layers (landscape: 30.5 / 33.6 dB against the
 #: thesis' 24.5 / 30.2 best fit) — and the thesis model elsewhere: the portrait's fog box (physical
 #: 28.7 dB with all scattering orders vs the thesis' 29.5 best fit / 28.3 recorded, and far more
-#: sensitive to estimated depth: 24.8 vs 29.3 dB total) and lamp-lit night fog (not re-measured)
+#: sensitive to estimated depth: 24.8 vs 29.3 dB total) and lamp-lit night fog (with the true lamps,
+#: physical 23.6 / 26.2 dB dev / held-out vs the thesis' best fit 24.2 / 26.1: wins on neither both,
+#: and behind with estimated depth, 14.1 vs 16.2 held-out total)
 DEFAULT_MODEL = {"landscape": "physical"}
 #: also run both models on the depth estimated from the 8-bit pair (the depth/total split)
 ESTIMATED_DEPTH = True
