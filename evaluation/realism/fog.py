@@ -49,7 +49,7 @@ FAMILIES = ("landscape", "portrait", "night_street", "planes")
 #: thesis' 24.5 / 30.2 best fit) — and the thesis model elsewhere: the portrait's fog box (physical
 #: 28.7 dB with all scattering orders vs the thesis' 29.5 best fit / 28.3 recorded, and far more
 #: sensitive to estimated depth: 24.8 vs 29.3 dB total) and lamp-lit night fog (with the true lamps,
-#: physical 23.6 / 26.2 dB dev / held-out vs the thesis' best fit 24.2 / 26.1: wins on neither both,
+#: physical 23.6 / 26.2 dB dev / held-out vs the thesis' best fit 24.2 / 26.1: not a win on both,
 #: and behind with estimated depth, 14.1 vs 16.2 held-out total)
 DEFAULT_MODEL = {"landscape": "physical"}
 #: also run both models on the depth estimated from the 8-bit pair (the depth/total split)
@@ -217,7 +217,8 @@ def fog_study(scene, ctx) -> list:
                                        "recorded density and least-squares airlight, ω = 0", False)
         pk = physical_params(params, desc, ctx.exposure)
         images["physical"] = (physical_fog(clear, depth, camera=scene.camera, **pk),
-                              "recorded fog params, true sun and sky (and lamps), fog box and ground extent; nothing fitted",
+                              "recorded fog params, true sun and sky (and lamps), fog box and ground extent; "
+                              "nothing fitted",
                               default_model == "physical")
         n_ref = reference_orders()
         images["physical (orders as the reference)"] = (

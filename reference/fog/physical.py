@@ -63,6 +63,13 @@ module models that from the depth map, per pixel ``p`` with viewing ray ``r`` an
   2005, "A practical analytic single scattering model for real time rendering",
   ``∝ 1/(γ² + γ₀²)``), energy-normalised.
 
+* **Point lamps** (``lights=[…]``, night fog): each lamp's single scattering along every view
+  ray (Sun et al. 2005's angle substitution, Gauss–Legendre, exact transmittances), its
+  irradiance on the surfaces dimmed along lamp → surface (absorption only, or single
+  scattering, or the lamps' higher orders from the transfer solver: ``lamp_multiple``), its
+  disc in the image an emitter; :func:`lamps_from_image` recovers the lamps in view from a
+  clipped photo and its depth. See :func:`_lamp_light`.
+
 Photographer's parameters: ``visibility_m`` (meteorological visibility, ``σ₀ = 3.912/V``,
 Koschmieder's 2 % contrast threshold), ``layer_top_m`` (how high the fog reaches),
 ``height_falloff_per_m`` (0 = a flat-topped layer), the sun as ``(elevation°, azimuth°)``
@@ -631,7 +638,8 @@ def _parse_lights(lights) -> list:
         inten = np.broadcast_to(np.asarray(lamp["intensity"], np.float64).reshape(-1), (3,)).copy() \
             if np.size(lamp["intensity"]) in (1, 3) else None
         if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            raise StereofxError(f"lights[{i}]['position_m'] must be 3 finite metres (x, y, z), got {lamp['position_m']!r}")
+            raise StereofxError(f"lights[{i}]['position_m'] must be 3 finite metres (x, y, z), "
+                                f"got {lamp['position_m']!r}")
         if inten is None or not np.all(np.isfinite(inten)) or np.any(inten < 0):
             raise StereofxError(f"lights[{i}]['intensity'] must be 3 finite values ≥ 0 (r, g, b), "
                                 f"got {lamp['intensity']!r}")
@@ -642,8 +650,8 @@ def _parse_lights(lights) -> list:
     return out
 
 
-def lamps_from_image(image, depth, *, camera: StereoCamera, camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"],
-                     pitch_deg: float = 0.0, roll_deg: float = 0.0, clip_level: float = 1.0, **energy_options) -> list:
+def lamps_from_image(image, depth, *, camera: StereoCamera,
+                     camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"], pitch_deg: float = 0.0, roll_deg: float = 0.0, clip_level: float = 1.0, **energy_options) -> list:
     """Lamps for :func:`physical_fog` (``lights=``) recovered from a clipped photo and its depth.
 
     Each clipped region's source (:func:`reference.highlights_energy.estimate_energy`, with the
