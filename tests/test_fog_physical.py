@@ -331,3 +331,19 @@ def test_lamps_from_image_finds_a_clipped_lamp_where_it_is():
     assert min(lamp["intensity"]) > 0 and lamp["radius_m"] > 0
     out = physical_fog(img, depth, camera=cam, density_per_m=0.03, lights=found, **_DARK)
     assert np.isfinite(out).all() and out[10, 20].mean() > 0  # its light in the fog around it
+
+
+def test_realism_passes_the_scenes_true_lamps():
+    """The night-street study gives physical_fog the scene's lamps: centre in the model's frame,
+    intensity of a uniformly emitting sphere seen from outside, L·π r² (exposed units)."""
+    from evaluation.realism.fog import physical_params
+
+    desc = {"rig": {"position": (0.5, 0.0, 1.6)}, "environment": (0.004, 0.005, 0.012), "sun": None,
+            "lights": [{"name": "lamp0", "center": (-4.5, 12.0, 4.7), "radius_m": 0.2, "radiance": (3000, 1500, 450)}]}
+    params = {"density_per_m": 0.03, "albedo": 0.9, "camera_height_m": 1.6,
+              "medium_box_m": [[-30.0, -5.0, -5.0], [30.0, 200.0, 40.0]]}
+    pk = physical_params(params, desc, exposure=2.0)
+    (lamp,) = pk["lights"]
+    np.testing.assert_allclose(lamp["position_m"], (-5.0, 12.0, 4.7))
+    np.testing.assert_allclose(lamp["intensity"], 2.0 * np.array([3000, 1500, 450]) * math.pi * 0.04)
+    assert physical_params(params, {**desc, "lights": []}, exposure=2.0)["lights"] is None
