@@ -495,24 +495,12 @@ def estimate_energy(image, *, method: str = "auto", key_ratio: float | None = No
     surface = np.maximum(counts - footprint, 0.0)
     flux = (radiance * area + surface_level * surface) * glow_scale
     # colour: light in a ring around the region over the local background
-    grown = ndimage.grey_dilation(lab, footprint=np.ones((2 * ring_px + 1,) * 2, bool))
-    ring = (lab == 0) & (grown > 0)
-    outer = ndimage.grey_dilation(grown, footprint=np.ones((2 * ring_px + 3,) * 2, bool))
-    back = np.where((grown == 0) & (outer > 0), outer, 0)
-    ring_lab = np.where(ring, grown, 0)
-    ring_n = np.maximum(np.asarray(ndimage.sum(ones, ring_lab, idx), np.float64), 1.0)
-    back_n = np.asarray(ndimage.sum(ones, back, idx), np.float64)
-    excess = np.zeros((n, 3))
-    for c in range(3):
-        bm = np.asarray(ndimage.sum(img[..., c], back, idx), np.float64) / np.maximum(back_n, 1.0)
-        excess[:, c] = np.maximum(np.asarray(ndimage.sum(img[..., c], ring_lab, idx)) / ring_n - bm, 0.0)
+    cols, glows = _ring_colours(img, lab, n, ring_px)
     out = []
     for i in range(n):
         if counts[i] < min_pixels:
             continue
-        c = excess[i]
-        lc = float(_luma(c))
-        col = c / lc if lc > 1e-6 else np.ones(3)
+        col, lc = cols[i], glows[i]
         out.append(LampEstimate(label=i + 1, x=float(cx[i]), y=float(cy[i]), pixels=int(counts[i]),
                                 radius_px=float(r[i]), area_px=float(area[i]),
                                 radiance=float(radiance * glow_scale[i]),
