@@ -47,6 +47,13 @@ class GivenFlag(argparse.Action):
         _mark(namespace, self.dest)
 
 
+def refuse_other_model(flags, model: str, hint: str) -> None:
+    """One line naming the options that belong to another ``model`` of the command (none: no-op)."""
+    if flags:
+        verb = "belongs" if len(flags) == 1 else "belong"
+        raise StereofxError(f"{', '.join(flags)} {verb} to the {model}; {hint}")
+
+
 def given(args, dest: str) -> bool:
     """Whether the option stored in ``dest`` was typed (options with :class:`GivenStore`/:class:`GivenFlag`)."""
     return dest in (getattr(args, "_given", None) or ())

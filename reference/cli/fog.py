@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import StereofxError
 from .common import (GivenFlag, GivenStore, add_output_argument, add_pair_arguments, check_output_path, given,
-                     load_pair, parse_auto_floats, parse_floats, parse_settings, write_result)
+                     load_pair, parse_auto_floats, parse_floats, parse_settings, refuse_other_model, write_result)
 
 #: Short keys accepted by --height-fog, mapped to :class:`reference.fog.HeightFog` fields.
 _HEIGHT_KEYS = {"falloff": "falloff_per_m", "camera_height": "camera_height_m", "h0": "h0_m", "pitch": "pitch_deg",
@@ -215,12 +215,10 @@ def _run_physical(args) -> int:
     from ..fog.physical import physical_fog
 
     bad = _thesis_conflicts(args)
-    if bad:
-        raise StereofxError(f"{', '.join(bad)} {'belongs' if len(bad) == 1 else 'belong'} to the thesis model (or its "
-                            "depth-free baseline); with --model physical use "
-                            "--visibility-m, --layer-top-m, --height-falloff, --sun … (see --help)"
-                            + (f"; --density {args.density:g} per metre is --visibility-m {3.912 / args.density:.4g}"
-                               if "--density" in bad and args.density > 0 else ""))
+    refuse_other_model(bad, "thesis model (or its depth-free baseline)",
+                       "with --model physical use --visibility-m, --layer-top-m, --height-falloff, --sun … (see --help)"
+                       + (f"; --density {args.density:g} per metre is --visibility-m {3.912 / args.density:.4g}"
+                          if "--density" in bad and args.density > 0 else ""))
     check_output_path(args.output)
     kw = _physical_options(args)
     if not _calibrated(args):
@@ -309,11 +307,9 @@ def run(args) -> int:
 
     if args.model == "physical":
         return _run_physical(args)
-    bad = [flag for dest, flag in _PHYSICAL_ONLY.items() if getattr(args, dest, None) not in (None, False)]
-    if bad:
-        raise StereofxError(f"{', '.join(bad)} {'belongs' if len(bad) == 1 else 'belong'} to the physical model: add "
-                            "--model physical (the default "
-                            "--model thesis takes --density, --air, --omega …)")
+    refuse_other_model([flag for dest, flag in _PHYSICAL_ONLY.items() if getattr(args, dest, None) not in (None, False)],
+                       "physical model", "add --model physical (the default --model thesis takes --density, --air, "
+                       "--omega …)")
     if getattr(args, "recipe", None):
         from ..recipe import run_fog
 

@@ -25,7 +25,7 @@ same shape, its energy is the lamp's. It needs a calibration (calib.txt beside L
 from __future__ import annotations
 
 from ..errors import StereofxError
-from .common import GivenFlag, GivenStore, given
+from .common import GivenFlag, GivenStore, given, refuse_other_model
 
 DEFAULT_REFINE = "joint-bilateral"
 
@@ -111,11 +111,9 @@ def run(args) -> int:
 
     if args.model == "physical":
         return _run_physical(args)
-    bad = [flag for dest, flag in _PHYSICAL_ONLY.items() if getattr(args, dest, None) is not None]
-    if bad:
-        raise StereofxError(f"{', '.join(bad)} {'belongs' if len(bad) == 1 else 'belong'} to the physical model: add "
-                            "--model physical (the default --model thesis takes --texture, --strength, "
-                            "--variations …)")
+    refuse_other_model([flag for dest, flag in _PHYSICAL_ONLY.items() if getattr(args, dest, None) is not None],
+                       "physical model", "add --model physical (the default --model thesis takes --texture, "
+                       "--strength, --variations …)")
     if getattr(args, "recipe", None):
         from ..recipe import run_star
 
@@ -204,11 +202,9 @@ def _run_physical(args) -> int:
     from ..star_physical import DEFAULT_BLADES, DEFAULT_F_NUMBER, default_psf_size, physical_star
     from .common import check_output_path, load_pair, write_result
 
-    bad = _thesis_conflicts(args)
-    if bad:
-        raise StereofxError(f"{', '.join(bad)} {'belongs' if len(bad) == 1 else 'belong'} to the thesis model (or its "
-                            "depth-free baselines); with --model physical use --blades, --rotation, --f-number, "
-                            "--pixel-pitch-um, --psf-size (see --help)")
+    refuse_other_model(_thesis_conflicts(args), "thesis model (or its depth-free baselines)",
+                       "with --model physical use --blades, --rotation, --f-number, --pixel-pitch-um, --psf-size "
+                       "(see --help)")
     out_path = check_output_path(args.output)
     table_path = check_output_path(args.table) if args.table else None
     blades = DEFAULT_BLADES if args.blades is None else args.blades
