@@ -91,7 +91,8 @@ def _write_ref(gt: Path, rid: str, image: np.ndarray, files: list) -> str:
 
 
 def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, height: int = 240, spp: int = 32,
-                   references=None, noise_floor: bool = True, ss: int = 4, scene_options=None) -> dict:
+                   references=None, noise_floor: bool = True, ss: int = 4, scene_options=None,
+                   right_view: bool = False) -> dict:
     """Render one synthetic scene with all ground truth and references into ``folder``.
 
     Parameters
@@ -114,6 +115,13 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
         ``noise_floor_db`` (with ``noise_floor_spp``).
     ss : int
         Supersampling (``ss × ss`` rays per pixel) of the alpha matte and emitter pass.
+    right_view : bool
+        Also render every reference through the right camera (same parameters, same lens
+        and focus, its own seeds) as ``gt/<id>_right.exr`` + ``.png``, recorded in the
+        left reference's ``meta.json`` entry under ``"right"``, plus ``mask1nocc.png``
+        (right pixels visible in the left view) and ``alpha1.png`` (the subject's matte in
+        the right view). Off by default: it doubles the reference renders; the left-view
+        files are the same either way.
 
     Returns
     -------
@@ -168,6 +176,17 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
              "hdr0.exr", "hdr1.exr", "lights.json"]
     if alpha is not None:
         files += ["alpha0.png", "scribbles0.png"]
+    cov1 = None
+    if right_view:
+        from reference.io import write_mask
+
+        cov1 = timed("gt_coverage", coverage_passes, ms, 1, ss=ss, subject_ids=subject_ids)
+        folder.mkdir(parents=True, exist_ok=True)
+        write_mask(folder / "mask1nocc.png", occlusion_mask(ms, g1, view_from=1))
+        files.append("mask1nocc.png")
+        if alpha is not None:
+            write_mask(folder / "alpha1.png", cov1["alpha"], bit_depth=16)
+            files.append("alpha1.png")
     if (folder / "meta.json").exists():  # a stale meta from an unfinished run must not mark it complete
         (folder / "meta.json").unlink()
     timed("write", write_scene, folder, left=exposure * hdr0, right=exposure * hdr1, camera=cam, ndisp=ndisp,
@@ -202,6 +221,12 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
             refs_out.append({"id": rid, "effect": "fog", "file": _write_ref(gt, rid, img, files), "params": fparams,
                              "noise_floor_db": floor, "noise_floor_spp": spp // 2, "spp": spp,
                              "renderer": "mitsuba volpath"})
+            if right_view:
+                img1, floor1 = _two_seeds(lambda n, sd: exposure * timed("fog", fog_render, desc, fogp, spp=n, seed=sd,
+                                                                         view=1), spp, rseed + 500, noise_floor)
+                samples += spp * width * height
+                refs_out[-1]["right"] = {"file": _write_ref(gt, f"{rid}_right", img1, files),
+                                         "noise_floor_db": floor1, "noise_floor_spp": spp // 2}
             twin_id = rid.replace("fog", "fogtwin", 1)
             twin = fog_twin(clear, tau, air)
             refs_out.append({"id": twin_id, "effect": "fog-analytic", "file": _write_ref(gt, twin_id, twin, files),
@@ -224,6 +249,12 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
             refs_out.append({"id": rid, "effect": "bokeh", "file": _write_ref(gt, rid, img, files), "params": bp,
                              "noise_floor_db": floor, "noise_floor_spp": spp // 2, "spp": spp,
                              "renderer": "mitsuba path, thin lens (synth.render)"})
+            if right_view:  # the same lens focused at the same distance on the right camera
+                img1, floor1 = _two_seeds(lambda n, sd: exposure * timed("bokeh", bokeh_render, ms, bp, spp=n, seed=sd,
+                                                                         view=1), spp, rseed + 500, noise_floor)
+                samples += spp * width * height
+                refs_out[-1]["right"] = {"file": _write_ref(gt, f"{rid}_right", img1, files),
+                                         "noise_floor_db": floor1, "noise_floor_spp": spp // 2}
         elif effect == "star":
             sp = {"blades": 6, "f_number": 16.0, "rotation_deg": 0.0, "pixel_pitch_um": rig.pixel_pitch_um}
             sp.update(params)
@@ -235,6 +266,10 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
             refs_out.append({"id": rid, "effect": "star", "file": _write_ref(gt, rid, img, files), "params": sp,
                              "noise_floor_db": None, "spp": spp,
                              "renderer": "hdr0 with its emitter pass convolved with reference.diffraction.star_psf"})
+            if right_view:
+                img1 = timed("star", star_render, exposure * hdr1, exposure * cov1["emitted"], sp,
+                             pixel_pitch_um=float(sp["pixel_pitch_um"]), psf_size=psf_size)
+                refs_out[-1]["right"] = {"file": _write_ref(gt, f"{rid}_right", img1, files), "noise_floor_db": None}
         else:
             raise StereofxError(f"reference {rid!r}: unknown effect {effect!r} (fog, bokeh, star)")
     from .variants import current_variant

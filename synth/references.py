@@ -90,10 +90,11 @@ def optical_depth(fog: dict, origin, dirs, t_hit) -> np.ndarray:
     return sigma * val
 
 
-def fog_render(desc: dict, fog: dict, *, spp: int, seed: int, max_depth: int = 6) -> np.ndarray:
-    """Left view through the fog medium (linear radiance), path traced with ``volpath``."""
+def fog_render(desc: dict, fog: dict, *, spp: int, seed: int, max_depth: int = 6, view: int = 0) -> np.ndarray:
+    """Left (``view=0``) or right (``view=1``) view through the fog medium (linear radiance),
+    path traced with ``volpath``."""
     ms = load_scene(desc, fog=fog, integrator="volpath", max_depth=max_depth)
-    return render_view(ms, 0, spp=spp, seed=seed)
+    return render_view(ms, view, spp=spp, seed=seed)
 
 
 def fit_air(fogged: np.ndarray, clear: np.ndarray, tau: np.ndarray, *, valid=None) -> np.ndarray:
@@ -150,9 +151,10 @@ def bokeh_lens(params: dict, rig, *, seed: int = 0) -> Lens:
     return Lens(radius_m=radius, focus_m=Df, samples=samples, stop=stop)
 
 
-def bokeh_render(ms: MitsubaScene, params: dict, *, spp: int, seed: int) -> np.ndarray:
-    """Left view through the thin lens of ``params`` (linear radiance)."""
-    return render_view(ms, 0, spp=spp, seed=seed, lens=bokeh_lens(params, ms.rig, seed=seed))
+def bokeh_render(ms: MitsubaScene, params: dict, *, spp: int, seed: int, view: int = 0) -> np.ndarray:
+    """Left (``view=0``) or right (``view=1``) view through the thin lens of ``params`` (linear
+    radiance); both cameras of the rig carry the same lens, focused at the same distance."""
+    return render_view(ms, view, spp=spp, seed=seed, lens=bokeh_lens(params, ms.rig, seed=seed))
 
 
 # ----------------------------------------------------------------------------- star
