@@ -16,6 +16,7 @@ import json
 import os
 import re
 import tempfile
+import threading
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +26,7 @@ import numpy as np
 from .camera import StereoCamera
 from .color import linear_to_srgb
 from .errors import StereofxError
+from .validation import DEFAULT_MAX_PIXELS, check_pixels
 
 __all__ = [
     "read_image",
@@ -47,9 +49,153 @@ __all__ = [
     "read_scene",
     "write_scene",
     "atomic_path",
+    "image_size",
+    "raster_size",
+    "set_max_pixels",
 ]
 
 _RASTER = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".ppm", ".pgm", ".bmp"}
+
+# The process-wide pixel limit of every reader (``stereofx --max-pixels`` sets it, like --quiet);
+# a reader's ``max_pixels=`` overrides it for one call.
+_MAX_PIXELS = [DEFAULT_MAX_PIXELS]
+
+
+def set_max_pixels(n: int | None) -> None:
+    """Set the largest image (width × height) the readers accept (``None``: the default)."""
+    if n is not None and (isinstance(n, bool) or int(n) < 1):
+        raise StereofxError(f"--max-pixels must be a pixel count ≥ 1, got {n!r}")
+    _MAX_PIXELS[0] = DEFAULT_MAX_PIXELS if n is None else int(n)
+
+
+def _limit(max_pixels):
+    return _MAX_PIXELS[0] if max_pixels is None else int(max_pixels)
+
+
+def _be16(b, i):
+    return (b[i] << 8) | b[i + 1]
+
+
+def raster_size(data, name: str = "image") -> tuple[int, int]:
+    """``(width, height)`` from the header of an encoded PNG, JPEG, TIFF, BMP or PNM, nothing decoded.
+
+    ``data`` is the file's bytes (or a prefix long enough to hold the header). Raises
+    :class:`StereofxError` for anything else or a header cut short, so a caller can refuse
+    a huge or bogus image before the decoder allocates for it.
+    """
+    b = memoryview(data).cast("B") if not isinstance(data, (bytes, bytearray)) else data
+    n = len(b)
+    try:
+        if bytes(b[:8]) == b"\x89PNG\r\n\x1a\n":
+            if n < 24 or bytes(b[12:16]) != b"IHDR":
+                raise IndexError
+            return int.from_bytes(b[16:20], "big"), int.from_bytes(b[20:24], "big")
+        if bytes(b[:2]) == b"\xff\xd8":
+            i = 2
+            while i + 9 <= n:
+                if b[i] != 0xFF:
+                    raise IndexError
+                m = b[i + 1]
+                if m == 0xFF:  # fill byte
+                    i += 1
+                    continue
+                if m == 0x01 or 0xD0 <= m <= 0xD8:  # markers without a length
+                    i += 2
+                    continue
+                if 0xC0 <= m <= 0xCF and m not in (0xC4, 0xC8, 0xCC):  # a start-of-frame: the size
+                    return _be16(b, i + 7), _be16(b, i + 5)
+                i += 2 + _be16(b, i + 2)
+            raise IndexError
+        if bytes(b[:4]) in (b"II*\x00", b"MM\x00*"):
+            import io as _io
+
+            import tifffile
+
+            with tifffile.TiffFile(_io.BytesIO(bytes(b))) as tf:
+                page = tf.pages[0]
+                return int(page.imagewidth), int(page.imagelength)
+        if bytes(b[:2]) == b"BM":
+            if n < 26:
+                raise IndexError
+            return (abs(int.from_bytes(b[18:22], "little", signed=True)),
+                    abs(int.from_bytes(b[22:26], "little", signed=True)))
+        if n >= 2 and b[0] == ord("P") and chr(b[1]) in "123456":
+            head = bytes(b[2:4096]).decode("latin-1")
+            head = re.sub(r"#[^\n]*", " ", head).split()
+            return int(head[0]), int(head[1])
+    except (IndexError, ValueError, OSError):
+        raise StereofxError(f"{name}: not a readable image (corrupt or truncated header)") from None
+    except Exception as exc:  # tifffile's own errors
+        raise StereofxError(f"{name}: not a readable image ({exc.__class__.__name__} in the header)") from None
+    raise StereofxError(f"{name}: not a readable image (not PNG, JPEG, TIFF, BMP or PNM)")
+
+
+def image_size(path, *, max_pixels: int | None = None) -> tuple[int, int]:
+    """``(width, height)`` of an image file from its header (nothing decoded), within the pixel limit.
+
+    The effect commands call it first, so size checks (``--focus-point``, σ, the pixel
+    limit) happen before any work.
+    """
+    p = _existing(path)
+    ext = p.suffix.lower()
+    if ext == ".exr":
+        w, h = _exr_size(p)
+    elif ext == ".pfm":
+        w, h, _, _ = _pfm_header(p)
+    elif ext in _RASTER:
+        with open(p, "rb") as fh:
+            head = fh.read(1 << 16)
+            if head[:2] == b"\xff\xd8" or head[:4] in (b"II*\x00", b"MM\x00*"):
+                head += fh.read()  # JPEG/TIFF headers may sit after large metadata blocks
+        w, h = raster_size(head, p.name)
+    else:
+        raise StereofxError(f"{p.name}: unsupported image format {ext!r} (use PNG, JPEG, TIFF, EXR or PFM)")
+    check_pixels(w, h, p.name, _limit(max_pixels))
+    return w, h
+
+
+_STDERR_LOCK = threading.Lock()
+
+
+@contextmanager
+def _native_stderr():
+    """Collect what native decoders (libpng, libjpeg, OpenCV's log) print on fd 2 meanwhile.
+
+    They write straight to the process's stderr, which would add lines to a one-line
+    error; the text is yielded (a one-element list, filled on exit) for the message."""
+    out = [""]
+    with _STDERR_LOCK:  # fd 2 is process-wide: one capture at a time
+        try:
+            saved = os.dup(2)
+        except OSError:  # no stderr at all
+            yield out
+            return
+        with tempfile.TemporaryFile() as tmp:
+            os.dup2(tmp.fileno(), 2)
+            try:
+                yield out
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+                tmp.seek(0)
+                out[0] = tmp.read(4000).decode("utf-8", errors="replace")
+
+
+def _decoder_note(text: str) -> str:
+    """The decoder's own complaint (``libpng error: IDAT: CRC error``) as a short clause."""
+    lines = [ln.strip() for ln in text.splitlines() if "error" in ln.lower()]
+    return ("; " + " / ".join(lines)[:160]) if lines else ""
+
+
+def _imdecode(data: np.ndarray, name: str, flags=None):
+    """``cv2.imdecode`` with native stderr chatter captured; ``None`` when it cannot decode."""
+    import cv2
+
+    with _native_stderr() as said:
+        a = cv2.imdecode(data, cv2.IMREAD_UNCHANGED if flags is None else flags) if data.size else None
+    if a is None:
+        raise StereofxError(f"{name}: not a readable image (corrupt or wrong format{_decoder_note(said[0])})")
+    return a
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -105,7 +251,7 @@ def _decode_integer(a: np.ndarray, linear: bool) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- images
-def read_image(path, *, linear: bool = True, gray: bool = False) -> np.ndarray:
+def read_image(path, *, linear: bool = True, gray: bool = False, max_pixels: int | None = None) -> np.ndarray:
     """Read an image file as float32.
 
     Parameters
@@ -119,6 +265,10 @@ def read_image(path, *, linear: bool = True, gray: bool = False) -> np.ndarray:
     gray : bool
         Return ``(M, N)`` instead of ``(M, N, 3)``: the first channel of a grey file, the
         luminance-free mean of RGB otherwise.
+    max_pixels : int, optional
+        Largest width × height accepted, checked from the header before decoding
+        (default: the process limit, :data:`reference.validation.DEFAULT_MAX_PIXELS` unless
+        ``--max-pixels`` / :func:`set_max_pixels` changed it).
 
     Returns
     -------
@@ -127,11 +277,11 @@ def read_image(path, *, linear: bool = True, gray: bool = False) -> np.ndarray:
     p = _existing(path)
     ext = p.suffix.lower()
     if ext == ".exr":
-        a = read_exr(p)
+        a = read_exr(p, max_pixels=max_pixels)
     elif ext == ".pfm":
-        a = read_pfm(p)
+        a = read_pfm(p, max_pixels=max_pixels)
     elif ext in _RASTER:
-        a = _read_raster(p)
+        a = _read_raster(p, max_pixels=max_pixels)
         if a.dtype in (np.uint8, np.uint16):
             a = _decode_integer(a, linear)
         else:
@@ -151,28 +301,28 @@ def read_image(path, *, linear: bool = True, gray: bool = False) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float32)
 
 
-def _read_raster(p: Path) -> np.ndarray:
-    """Raw pixel values (uint8/uint16/float) in RGB order."""
-    import cv2
-
+def _read_raster(p: Path, *, max_pixels: int | None = None) -> np.ndarray:
+    """Raw pixel values (uint8/uint16/float) in RGB order; the size is checked from the header first."""
+    data = np.fromfile(str(p), dtype=np.uint8)
+    if not data.size:
+        raise StereofxError(f"{p.name}: not a readable image (empty file)")
+    w, h = raster_size(data, p.name)
+    check_pixels(w, h, p.name, _limit(max_pixels))
     if p.suffix.lower() in (".tif", ".tiff"):
         import tifffile
 
         try:
             a = tifffile.imread(str(p))
         except Exception as exc:  # corrupt, not a TIFF, or a compression tifffile lacks: try OpenCV
-            data = np.fromfile(str(p), dtype=np.uint8)
-            a = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-            if a is None:
+            try:
+                a = _imdecode(data, p.name)
+            except StereofxError:
                 raise StereofxError(f"{p.name}: not a readable TIFF ({exc.__class__.__name__})") from None
             return np.ascontiguousarray(a[..., ::-1] if a.ndim == 3 else a)
         if a.ndim == 3 and a.shape[0] in (3, 4) and a.shape[2] not in (3, 4):
             a = np.moveaxis(a, 0, -1)
         return a
-    data = np.fromfile(str(p), dtype=np.uint8)
-    a = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if a is None:
-        raise StereofxError(f"{p.name}: not a readable image (corrupt or wrong format)")
+    a = _imdecode(data, p.name)
     if a.ndim == 3:
         a = a[..., [2, 1, 0, 3][: a.shape[2]]] if a.shape[2] == 4 else a[..., ::-1]
     return np.ascontiguousarray(a)
@@ -234,16 +384,11 @@ def _write_raster(p: Path, q: np.ndarray, *, quality: int = 95) -> None:
 
 
 # ----------------------------------------------------------------------------- PFM
-def read_pfm(path) -> np.ndarray:
-    """Read a PFM file as Middlebury writes it.
-
-    Header ``PF`` (3 channels) or ``Pf`` (1), ``width height``, then a scale whose sign
-    gives the byte order (negative = little-endian); rows run bottom to top. ``inf``
-    values (Middlebury's "unknown") are kept; convert with :func:`read_disparity`.
-    """
-    p = _existing(path)
-    with open(p, "rb") as fh:
-        raw = fh.read()
+def _pfm_header(p: Path, raw: bytes | None = None):
+    """``(width, height, channels, data offset)`` of a PFM file, or a one-line error."""
+    if raw is None:
+        with open(p, "rb") as fh:
+            raw = fh.read(256)
     try:
         tokens = []
         pos = 0
@@ -259,10 +404,25 @@ def read_pfm(path) -> np.ndarray:
             raise ValueError
         w, h, scale = int(tokens[1]), int(tokens[2]), float(tokens[3])
         channels = 3 if kind == b"PF" else 1
-        if w <= 0 or h <= 0 or scale == 0:
+        if w <= 0 or h <= 0 or scale == 0 or not np.isfinite(scale):
             raise ValueError
     except (ValueError, IndexError):
         raise StereofxError(f"{p.name}: not a PFM file (bad header)") from None
+    return w, h, channels, (pos, scale)
+
+
+def read_pfm(path, *, max_pixels: int | None = None) -> np.ndarray:
+    """Read a PFM file as Middlebury writes it.
+
+    Header ``PF`` (3 channels) or ``Pf`` (1), ``width height``, then a scale whose sign
+    gives the byte order (negative = little-endian); rows run bottom to top. ``inf``
+    values (Middlebury's "unknown") are kept; convert with :func:`read_disparity`.
+    """
+    p = _existing(path)
+    w, h, channels, (pos, scale) = _pfm_header(p)
+    check_pixels(w, h, p.name, _limit(max_pixels))
+    with open(p, "rb") as fh:
+        raw = fh.read()
     dtype = "<f4" if scale < 0 else ">f4"
     n = w * h * channels
     if len(raw) - pos < 4 * n:
@@ -288,27 +448,31 @@ def write_pfm(path, array) -> Path:
     return p
 
 
-def read_disparity(path) -> np.ndarray:
+def read_disparity(path, *, max_pixels: int | None = None) -> np.ndarray:
     """Read a disparity map (PFM, EXR, or 16-bit PNG scaled by 1/256 as KITTI does).
 
-    Returns float32 ``(M, N)`` with NaN for unknown (Middlebury ``inf``, KITTI 0).
+    Returns float32 ``(M, N)`` with NaN for unknown (Middlebury ``inf``, KITTI 0). A file
+    with several channels (an image saved as PFM/EXR) is refused: a disparity has one.
     """
     p = _existing(path)
     ext = p.suffix.lower()
     if ext == ".pfm":
-        d = read_pfm(p)
+        d = read_pfm(p, max_pixels=max_pixels)
     elif ext == ".exr":
-        d = read_exr(p)
+        d = read_exr(p, max_pixels=max_pixels)
     elif ext == ".png":
-        raw = _read_raster(p)
+        raw = _read_raster(p, max_pixels=max_pixels)
         if raw.dtype != np.uint16:
             raise StereofxError(f"{p.name}: a PNG disparity must be 16-bit (KITTI: value/256, 0 = unknown)")
         d = raw.astype(np.float32) / 256.0
         d[raw == 0] = np.nan
     else:
         raise StereofxError(f"{p.name}: unsupported disparity format {ext!r} (use PFM, EXR or 16-bit PNG)")
-    if d.ndim == 3:
+    if d.ndim == 3 and d.shape[2] == 1:
         d = d[..., 0]
+    if d.ndim != 2:
+        raise StereofxError(f"{p.name}: a disparity has one channel but this file has {d.shape[2]} "
+                            "(an image, not a disparity?)")
     d = np.array(d, dtype=np.float32)
     d[~np.isfinite(d)] = np.nan
     return d
@@ -329,11 +493,23 @@ def write_disparity(path, disparity) -> Path:
 
 
 # ----------------------------------------------------------------------------- EXR
-def read_exr(path) -> np.ndarray:
+def _exr_size(p: Path) -> tuple[int, int]:
+    import OpenEXR
+
+    try:
+        with OpenEXR.File(str(p), header_only=True) as f:
+            lo, hi = f.header()["dataWindow"]
+    except Exception as exc:
+        raise StereofxError(f"{p.name}: not a readable OpenEXR file ({exc.__class__.__name__})") from None
+    return int(hi[0]) - int(lo[0]) + 1, int(hi[1]) - int(lo[1]) + 1
+
+
+def read_exr(path, *, max_pixels: int | None = None) -> np.ndarray:
     """Read an OpenEXR file as float32 ``(M, N, 3)`` (RGB) or ``(M, N)`` (one channel)."""
     import OpenEXR
 
     p = _existing(path)
+    check_pixels(*_exr_size(p), p.name, _limit(max_pixels))
     try:
         with OpenEXR.File(str(p), separate_channels=True) as f:
             ch = f.channels()
@@ -373,10 +549,10 @@ def write_exr(path, array) -> Path:
 
 
 # ----------------------------------------------------------------------------- masks
-def read_mask(path) -> np.ndarray:
+def read_mask(path, *, max_pixels: int | None = None) -> np.ndarray:
     """Read a mask or matte as stored: uint8 or uint16 ``(M, N)`` (first channel)."""
     p = _existing(path)
-    a = _read_raster(p)
+    a = _read_raster(p, max_pixels=max_pixels)
     if a.ndim == 3:
         a = a[..., 0]
     if a.dtype not in (np.uint8, np.uint16):
@@ -434,7 +610,30 @@ def read_calib(path) -> dict:
     for key in ("cam0", "baseline"):
         if key not in out:
             raise StereofxError(f"{p.name}: missing {key}= (Middlebury 2014 calib.txt format)")
+    _check_calib(out, p.name)
     return out
+
+
+def _check_calib(c: dict, name: str) -> None:
+    """Refuse values no camera has, so they fail here and not as a huge search or a NaN depth."""
+    for key, v in c.items():
+        if isinstance(v, np.ndarray) and not np.isfinite(v).all():
+            raise StereofxError(f"{name}: {key} has non-finite entries")
+        if isinstance(v, float) and not np.isfinite(v) and key not in ("vmin", "vmax"):
+            raise StereofxError(f"{name}: {key}={v} must be a finite number")
+    for cam in ("cam0", "cam1"):
+        if cam in c and not (c[cam][0, 0] > 0 and c[cam][1, 1] > 0):
+            raise StereofxError(f"{name}: {cam} focal lengths must be > 0 px, got {c[cam][0, 0]:g}, {c[cam][1, 1]:g}")
+    if not c["baseline"] > 0:
+        raise StereofxError(f"{name}: baseline={c['baseline']:g} must be > 0 (millimetres)")
+    for key in ("width", "height"):
+        if key in c and not 1 <= c[key] <= 1_000_000:
+            raise StereofxError(f"{name}: {key}={c[key]} must be between 1 and 1000000 pixels")
+    if "ndisp" in c:
+        top = c.get("width", 1_000_000)
+        if not 0 <= c["ndisp"] <= top:
+            where = f"the width ({top})" if "width" in c else str(top)
+            raise StereofxError(f"{name}: ndisp={c['ndisp']} must be a disparity count between 0 and {where}")
 
 
 def camera_from_calib(calib: dict, *, width: int | None = None, height: int | None = None) -> StereoCamera:
@@ -639,3 +838,103 @@ def write_scene(folder, *, left, right, camera: StereoCamera, ndisp: int, dispar
     if meta is not None:
         write_json(folder / "meta.json", meta)
     return folder
+
+
+# ----------------------------------------------------------------------------- both views (issue 22)
+#: output forms of a left/right result pair (:func:`write_views`)
+VIEW_FORMATS = ("pair", "sbs", "anaglyph", "mpo")
+
+__all__ += ["VIEW_FORMATS", "side_by_side", "anaglyph", "write_mpo", "views_format", "view_paths", "write_views"]
+
+
+def _two_views(left, right):
+    a = np.asarray(left, dtype=np.float32)
+    b = np.asarray(right, dtype=np.float32)
+    if a.ndim != 3 or a.shape[2] != 3 or a.shape != b.shape:
+        raise StereofxError(f"left and right views must be two (M, N, 3) images of one size, got {a.shape} and "
+                            f"{b.shape}")
+    return a, b
+
+
+def side_by_side(left, right) -> np.ndarray:
+    """Left | right in one image ``(M, 2N, 3)`` (parallel viewing; the half-SBS input of 3D TVs and VR players)."""
+    a, b = _two_views(left, right)
+    return np.concatenate([a, b], axis=1)
+
+
+def anaglyph(left, right) -> np.ndarray:
+    """Red-cyan anaglyph ``(M, N, 3)``: red from the left view, green and blue from the right.
+
+    A channel is taken whole, so it does not matter whether the values are linear or
+    encoded (red filter over the left eye, as red-cyan glasses have it).
+    """
+    a, b = _two_views(left, right)
+    out = b.copy()
+    out[..., 0] = a[..., 0]
+    return out
+
+
+def write_mpo(path, left, right, *, quality: int = 95) -> Path:
+    """The CIPA DC-007 multi-picture format 3D cameras write: two baseline JPEG frames, left first.
+
+    Linear float views are clipped, sRGB-encoded and quantised to 8 bits (as :func:`write_image`).
+    Written by Pillow (``save_all`` with ``format="MPO"``); any MPO reader (Pillow's
+    ``Image.open(...).n_frames == 2``, 3D viewers) opens it.
+    """
+    from PIL import Image
+
+    a, b = _two_views(left, right)
+    frames = []
+    for v in (a, b):
+        v = np.clip(np.nan_to_num(v, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
+        frames.append(Image.fromarray(np.round(linear_to_srgb(v) * 255.0).astype(np.uint8), "RGB"))
+    p = Path(path)
+    with atomic_path(p) as tmp:
+        frames[0].save(str(tmp), format="MPO", save_all=True, append_images=frames[1:], quality=int(quality))
+    return p
+
+
+def views_format(path, form: str | None = None) -> str:
+    """The output form of :func:`write_views`: ``form`` if given, else ``"mpo"`` for a ``.mpo``
+    file and ``"pair"`` for anything else."""
+    if form is None:
+        return "mpo" if Path(path).suffix.lower() == ".mpo" else "pair"
+    if form not in VIEW_FORMATS:
+        raise StereofxError(f"views format must be one of {', '.join(VIEW_FORMATS)}, got {form!r}")
+    if form == "mpo" and Path(path).suffix.lower() not in (".mpo", ".jpg", ".jpeg"):
+        raise StereofxError(f"an MPO file is a JPEG container: name it .mpo (or .jpg), got {Path(path).name}")
+    return form
+
+
+def view_paths(path, form: str | None = None) -> list[Path]:
+    """The files :func:`write_views` writes: ``OUT_left.EXT`` and ``OUT_right.EXT`` for ``"pair"``, else ``OUT``."""
+    p = Path(path)
+    if views_format(p, form) == "pair":
+        return [p.with_name(f"{p.stem}_left{p.suffix}"), p.with_name(f"{p.stem}_right{p.suffix}")]
+    return [p]
+
+
+def write_views(path, left, right, *, form: str | None = None, **write_options) -> list[Path]:
+    """Write a left/right result pair in one of :data:`VIEW_FORMATS` (see :func:`views_format`).
+
+    ``"pair"``: two files ``OUT_left.EXT``, ``OUT_right.EXT`` (any format of
+    :func:`write_image`); ``"sbs"``: one side-by-side image; ``"anaglyph"``: one red-cyan
+    image; ``"mpo"``: one multi-picture file. Nothing is left behind when a write fails.
+    Returns the paths written.
+    """
+    form = views_format(path, form)
+    a, b = _two_views(left, right)
+    paths = view_paths(path, form)
+    if form == "mpo":
+        return [write_mpo(paths[0], a, b, **write_options)]
+    if form == "sbs":
+        return [write_image(paths[0], side_by_side(a, b), **write_options)]
+    if form == "anaglyph":
+        return [write_image(paths[0], anaglyph(a, b), **write_options)]
+    write_image(paths[0], a, **write_options)
+    try:
+        write_image(paths[1], b, **write_options)
+    except BaseException:
+        paths[0].unlink(missing_ok=True)  # no half-written pair
+        raise
+    return paths

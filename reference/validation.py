@@ -18,6 +18,9 @@ __all__ = [
     "size_text",
     "positive",
     "in_range",
+    "check_pixels",
+    "blur_sigma",
+    "DEFAULT_MAX_PIXELS",
 ]
 
 
@@ -121,3 +124,35 @@ def in_range(value, name: str, low: float, high: float) -> float:
     if not (low <= v <= high):
         raise StereofxError(f"{name} must be in [{low}, {high}], got {value!r}")
     return v
+
+
+#: Largest image (width × height) read by default: above a 61 Mpx full-frame sensor, well below
+#: what decoding alone would need gigabytes for. ``--max-pixels`` (``max_pixels=``) raises it.
+DEFAULT_MAX_PIXELS = 64_000_000
+
+
+def check_pixels(width: int, height: int, name: str, max_pixels: int | None = None) -> None:
+    """Refuse a ``width × height`` image over ``max_pixels`` (default :data:`DEFAULT_MAX_PIXELS`).
+
+    Called with the size read from a file's header, before anything is decoded or allocated.
+    """
+    limit = DEFAULT_MAX_PIXELS if max_pixels is None else int(max_pixels)
+    w, h = int(width), int(height)
+    if w <= 0 or h <= 0:
+        raise StereofxError(f"{name}: the header declares an empty {w}×{h} image")
+    if w * h > limit:
+        raise StereofxError(f"{name} is {w}×{h} = {w * h / 1e6:.1f} Mpx, over the limit of {limit / 1e6:g} Mpx "
+                            f"(raise it with --max-pixels N)")
+
+
+def blur_sigma(sigma, shape, name: str = "sigma_px") -> float:
+    """Return a blur σ in pixels if it is finite, > 0 and at most 4× the image's longer side.
+
+    A Gaussian that wide is a flat colour already; a larger one only costs memory (its
+    kernel grows with σ)."""
+    s = positive(sigma, name)
+    top = 4.0 * max(int(shape[0]), int(shape[1]), 1)
+    if s > top:
+        raise StereofxError(f"{name} {s:g} px is more than 4× the image's longer side ({top:g} px); "
+                            "a blur that wide is a flat colour")
+    return s

@@ -28,8 +28,31 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (``stereofx fog: error: …``) plus a ``--help`` hint,
+    not the whole usage: the same shape as every other error of the command line."""
+
+    def error(self, message):
+        message = " ".join(str(message).split())
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+# Commands that read images through reference.io (they get --max-pixels).
+_IMAGE_COMMANDS = {"depth", "refine", "fog", "bokeh", "star", "edit"}
+
+
+def _pixel_count(text: str) -> int:
+    try:
+        v = float(text.replace("_", ""))  # 5e7 and 50_000_000 read as counts too
+    except ValueError:
+        v = float("nan")
+    if not (v.is_integer() and v >= 1):
+        raise argparse.ArgumentTypeError(f"must be a whole pixel count ≥ 1, got {text!r}")
+    return int(v)
+
+
 def _top_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="stereofx",
         description="Depth-aware photo effects from stereo pairs, with ground truth to test them.",
         epilog="Run 'stereofx COMMAND --help' for a command's options.",
@@ -58,14 +81,25 @@ def main(argv: list[str] | None = None) -> int:
             print(f"stereofx {name}: error: this command is not available yet ({module_name} missing)", file=sys.stderr)
             return 2
         raise
-    parser = argparse.ArgumentParser(prog=f"stereofx {name}", description=(module.__doc__ or help_text).strip().split("\n\n")[0])
+    parser = OneLineParser(prog=f"stereofx {name}", description=(module.__doc__ or help_text).strip().split("\n\n")[0])
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    if name in _IMAGE_COMMANDS:
+        from reference.validation import DEFAULT_MAX_PIXELS
+
+        parser.add_argument("--max-pixels", type=_pixel_count, default=None, metavar="N",
+                            help="largest image (width × height) read, checked from the file's header before "
+                                 f"decoding (default {DEFAULT_MAX_PIXELS:,}); raise it for bigger photos if the "
+                                 "machine has the memory")
     module.add_arguments(parser)
     args = parser.parse_args(rest)
     if args.quiet:
         from reference.progress import set_quiet
 
         set_quiet(True)
+    if getattr(args, "max_pixels", None) is not None:
+        from reference.io import set_max_pixels
+
+        set_max_pixels(args.max_pixels)
     try:
         code = module.run(args)
     except StereofxError as exc:

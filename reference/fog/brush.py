@@ -20,6 +20,11 @@ no hidden state, same strokes → same mask):
   tolerance ``t`` it is 1 for ``Δ ≤ t`` and ``exp(−½((Δ − t)/t)²)`` beyond — a feathered
   fade across depth edges (at ``Δ = 4t`` it is 1 %). The sky (``D = inf``) is one
   surface; invalid depth (NaN) is never painted.
+* Work is bounded (hostile or careless input, issue 19): at most :data:`MAX_STROKES` strokes
+  of :data:`MAX_POINTS` points each, every point within one image size of the image, a
+  radius at most the image's diagonal, and at most :data:`MAX_WORK_PASSES` image-sized
+  passes of painting per stroke; points closer than radius/8 to the previous one are
+  skipped (a mouse drag's dense points change the footprint by a sub-step amount).
 * Within a stroke, coverage is the maximum over its segments (a stroke does not build
   up over itself); strokes are applied in order: a brush composites
   ``M ← M + s·c·(1 − M)``, an eraser ``M ← M·(1 − s·c)`` (``s`` strength, ``c``
@@ -35,7 +40,13 @@ import numpy as np
 from ..errors import StereofxError
 from ..validation import as_mask, positive
 
-__all__ = ["Stroke", "paint_mask", "stroke_coverage"]
+__all__ = ["Stroke", "paint_mask", "stroke_coverage", "check_stroke", "MAX_STROKES", "MAX_POINTS", "MAX_WORK_PASSES"]
+
+#: Limits that keep one request's work bounded (refused in one line beyond them).
+MAX_STROKES = 10_000
+MAX_POINTS = 20_000
+MAX_SAMPLES = 200_000
+MAX_WORK_PASSES = 256
 
 
 @dataclass(frozen=True)
@@ -126,6 +137,58 @@ def _sample(depth: np.ndarray, x: float, y: float) -> float:
     return float(np.median(win)) if win.size else np.nan
 
 
+def _thin(points: np.ndarray, min_gap: float) -> np.ndarray:
+    """Drop points closer than ``min_gap`` to the last kept one (the last point is always kept)."""
+    if len(points) < 3 or min_gap <= 0.5:
+        return points
+    keep = [0]
+    last = points[0]
+    for i in range(1, len(points) - 1):
+        if np.hypot(*(points[i] - last)) >= min_gap:
+            keep.append(i)
+            last = points[i]
+    keep.append(len(points) - 1)
+    return points[keep]
+
+
+def check_stroke(stroke: "Stroke", shape) -> None:
+    """Refuse a stroke whose painting on an image of ``shape`` would cost unbounded work.
+
+    Limits: :data:`MAX_POINTS` points, each within one image size of the image; a radius
+    at most 10× the image's diagonal (a larger brush covers it evenly anyway); at most
+    :data:`MAX_SAMPLES` samples along the polyline and :data:`MAX_WORK_PASSES` image-sized
+    passes of painting (the sum of its segments' boxes)."""
+    h, w = int(shape[0]), int(shape[1])
+    pts = np.asarray(stroke.points, dtype=np.float64)
+    if len(pts) > MAX_POINTS:
+        raise StereofxError(f"a stroke may have at most {MAX_POINTS} points, got {len(pts)}")
+    span = float(max(h, w))
+    out = (pts[:, 0] < -span) | (pts[:, 0] > w + span) | (pts[:, 1] < -span) | (pts[:, 1] > h + span)
+    if out.any():
+        x, y = pts[int(np.argmax(out))]
+        raise StereofxError(f"stroke point ({x:g}, {y:g}) lies more than the image size outside the {w}×{h} image; "
+                            "points must be within one image width/height of it")
+    diag = float(np.hypot(h, w))
+    r = stroke.radius_px
+    if r > 10 * diag:
+        raise StereofxError(f"stroke radius_px {r:g} is over 10× the image's diagonal ({10 * diag:.0f} px); "
+                            "a brush that big covers the whole image evenly")
+    step = max(0.5, r / 2)
+    pts = _thin(pts, r / 8)
+    seg = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
+    n = int(np.ceil(seg / step).clip(min=1).sum()) + 1
+    if n > MAX_SAMPLES:
+        raise StereofxError(f"stroke is too long for its radius: {n} samples at {step:g} px spacing, the limit is "
+                            f"{MAX_SAMPLES} (fewer or closer points, or a larger radius)")
+    reach = r + 1.0
+    bw = np.minimum(np.minimum(step, seg.max(initial=0.0)) + 2 * reach, w)  # each resampled segment's box
+    bh = np.minimum(np.minimum(step, seg.max(initial=0.0)) + 2 * reach, h)
+    passes = n * float(bw * bh) / float(w * h)
+    if passes > MAX_WORK_PASSES:
+        raise StereofxError(f"stroke would cost {passes:.0f} image-sized passes of painting, the limit is "
+                            f"{MAX_WORK_PASSES} (a shorter stroke or a smaller radius)")
+
+
 def _resample(points: np.ndarray, step: float) -> np.ndarray:
     out = [points[0]]
     for a, b in zip(points[:-1], points[1:]):
@@ -161,9 +224,10 @@ def _coverage_box(shape, depth, stroke: Stroke, *, depth_aware: bool = True):
     depth = np.asarray(depth)
     if depth.ndim != 2:
         raise StereofxError(f"depth must have shape (M, N), got {depth.shape}")
+    check_stroke(stroke, (h, w))
     r = stroke.radius_px
     soft = max(r * stroke.feather, 1.0)  # width of the soft edge (at least 1 px of anti-aliasing)
-    pts = _resample(np.asarray(stroke.points, dtype=np.float64), max(0.5, r / 2))
+    pts = _resample(_thin(np.asarray(stroke.points, dtype=np.float64), r / 8), max(0.5, r / 2))
     reach = r + 1.0
     bx0 = max(0, int(np.floor(pts[:, 0].min() - reach)))
     bx1 = min(w, int(np.ceil(pts[:, 0].max() + reach)) + 1)
@@ -255,6 +319,8 @@ def paint_mask(mask_or_shape, depth, strokes, *, depth_aware: bool = True) -> np
         raise StereofxError(f"depth has shape {d.shape} but the mask is {mask.shape}")
     if isinstance(strokes, (Stroke, dict)):
         strokes = [strokes]
+    if len(strokes) > MAX_STROKES:
+        raise StereofxError(f"at most {MAX_STROKES} strokes can be painted, got {len(strokes)}")
     out = mask  # a fresh float32 copy
     for s in strokes:
         s = Stroke.from_dict(s) if isinstance(s, dict) else s
