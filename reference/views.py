@@ -1,0 +1,474 @@
+"""Both views: the effects rendered on the left *and* the right image of a pair, consistently (issue 22).
+
+A stereo display or a VR viewer shows both images; the effect must then agree between
+them — the same fog thickness on the same surface, the same lens focused at the same
+distance, the same star on the same lamp. Applied to each view on its own it does not:
+the two depth maps, mattes and detected highlights differ, which shows as shimmer or
+binocular rivalry. Here everything is decided once, in the left (base) view, and carried
+to the right view through the disparity:
+
+* **depth of the right view** (:func:`right_disparity`): the left disparity
+  forward-warped to the right view with a z-buffer (``x_right = x_left − d``, the nearer
+  surface wins); holes are the pixels the left camera cannot see. The left-right check
+  resolves them: a matched right disparity (if given) is kept there when it is consistent
+  with being hidden in the left view (its left correspondent shows something nearer);
+  otherwise the hole takes the farther of its row neighbours (a disocclusion is
+  background).
+* **maps** (fog density/texture masks, brush strokes, the bokeh matte:
+  :func:`carry_to_right`): backward-warped from the left view at ``x_right + d_right``;
+  right pixels hidden in the left view take the value of the row neighbour of the same
+  depth.
+* **highlights** (:func:`match_highlights`): registered on the left with their luminance,
+  matched to the clipped regions of the right image near ``x − d``; a matched lamp keeps
+  the left one's colour, luminance and random draws, so it gets the same star (pattern,
+  size, colour) and the same restored energy under bokeh. Lamps seen only by the right
+  camera get their own.
+* **lens**: one focus distance (from the left view's focus point or matte) and one
+  aperture for both; each view is blurred with its own depth, so occlusion at its
+  silhouettes is its own.
+
+:func:`fog_views`, :func:`bokeh_views` and :func:`star_views` return a :class:`Views`
+pair; ``mode="independent"`` renders each view on its own with the same options instead
+(the comparison of :mod:`evaluation.consistency` and ``benchmarks/views.py``).
+Output forms (side-by-side, red-cyan anaglyph, MPO) are written by
+:func:`reference.io.write_views`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import StereofxError
+from .validation import as_disparity, as_image, as_mask, check_same_size
+
+__all__ = ["Views", "MODES", "match_right", "forward_warp_disparity", "right_disparity", "carry_to_right",
+           "warp_to_left", "match_highlights", "fog_views", "bokeh_views", "star_views"]
+
+#: how the right view is made: ``"both"`` (decided once, carried through the disparity) or
+#: ``"independent"`` (each view on its own, the naive way)
+MODES = ("both", "independent")
+
+
+@dataclass
+class Views:
+    """A left and a right result (linear float32 ``(M, N, 3)``) and what the right view used."""
+
+    left: np.ndarray
+    right: np.ndarray
+    disparity_right: np.ndarray
+    info: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------- geometry
+def match_right(left, right, *, method: str = "default", max_disparity: int) -> np.ndarray:
+    """Disparity of the *right* view by matching the mirrored pair (px, NaN invalid).
+
+    Mirroring both images turns the right view into a base view with the usual sign, so
+    any matcher of :data:`reference.stereo.MATCHERS` works; the right pixel ``x`` sees the
+    point the left pixel ``x + d_right`` sees.
+    """
+    from . import stereo
+
+    left = as_image(left, "left image")
+    right = as_image(right, "right image")
+    check_same_size(left, right)
+    d = stereo.match(np.ascontiguousarray(right[:, ::-1]), np.ascontiguousarray(left[:, ::-1]), method=method,
+                     max_disparity=int(max_disparity))
+    return np.ascontiguousarray(d[:, ::-1]).astype(np.float32)
+
+
+def forward_warp_disparity(disparity) -> np.ndarray:
+    """The left disparity splatted into the right view (``x_right = round(x − d)``), nearer wins.
+
+    Returns ``(M, N)`` float32 with NaN where no left pixel lands (occluded in the left
+    view, or cracks of at most a pixel on surfaces stretched in the right view).
+    """
+    d = np.asarray(disparity, np.float32)
+    if d.ndim != 2:
+        raise StereofxError(f"disparity must have shape (M, N), got {d.shape}")
+    h, w = d.shape
+    ys, xs = np.nonzero(np.isfinite(d))
+    vals = d[ys, xs]
+    xr = np.rint(xs - vals).astype(np.int64)
+    ok = (xr >= 0) & (xr < w)
+    flat = ys[ok] * w + xr[ok]
+    out = np.full(h * w, -np.inf, np.float32)
+    np.maximum.at(out, flat, vals[ok])  # z-buffer: the largest disparity is the nearest surface
+    out[np.isneginf(out)] = np.nan
+    return out.reshape(h, w)
+
+
+def _neighbours(valid: np.ndarray):
+    """Column index of the nearest valid pixel to the left and to the right in each row (−1: none)."""
+    h, w = valid.shape
+    cols = np.broadcast_to(np.arange(w), (h, w))
+    prev = np.maximum.accumulate(np.where(valid, cols, -1), axis=1)
+    nxt = np.minimum.accumulate(np.where(valid, cols, w)[:, ::-1], axis=1)[:, ::-1]
+    nxt = np.where(nxt >= w, -1, nxt)
+    return prev, nxt
+
+
+def _fill_background(d: np.ndarray) -> np.ndarray:
+    """NaN pixels take the smaller (farther) of their nearest valid row neighbours."""
+    valid = np.isfinite(d)
+    if valid.all() or not valid.any():
+        return d
+    prev, nxt = _neighbours(valid)
+    rows = np.arange(d.shape[0])[:, None]
+    a = np.where(prev >= 0, d[rows, np.maximum(prev, 0)], np.nan)
+    b = np.where(nxt >= 0, d[rows, np.maximum(nxt, 0)], np.nan)
+    fill = np.fmin(a, b)  # fmin ignores a missing side
+    return np.where(valid, d, fill).astype(np.float32)
+
+
+def right_disparity(disparity, *, matched_right=None, tol_px: float = 1.0) -> np.ndarray:
+    """Disparity of the right view from the left one (px; ``x_left = x_right + d_right``).
+
+    Parameters
+    ----------
+    disparity : (M, N) float
+        Left disparity, px, NaN invalid (dense after refinement).
+    matched_right : (M, N) float, optional
+        A right disparity matched on its own (:func:`match_right`), used only in the holes
+        of the forward warp, and only where the left-right check says the pixel is hidden
+        in the left view: its left correspondent ``x + d`` carries a left disparity larger
+        by more than ``tol_px`` (something nearer covers it there).
+    tol_px : float
+        Tolerance of that check (px).
+
+    Returns
+    -------
+    (M, N) float32, NaN only where the left disparity had no valid pixel in that row.
+    """
+    dl = as_disparity(disparity, "disparity")
+    warped = forward_warp_disparity(dl)
+    holes = np.isnan(warped)
+    if matched_right is not None and holes.any():
+        dm = as_disparity(matched_right, "matched right disparity", shape=dl.shape)
+        h, w = dl.shape
+        ys, xs = np.nonzero(holes & np.isfinite(dm))
+        xl = np.rint(xs + dm[ys, xs]).astype(np.int64)
+        inside = (xl >= 0) & (xl < w)
+        hidden = np.zeros(ys.shape, bool)
+        dl_at = dl[ys[inside], xl[inside]]
+        hidden[inside] = np.isfinite(dl_at) & (dl_at > dm[ys[inside], xs[inside]] + tol_px)
+        hidden |= xl >= w  # beyond the left image's right edge: no left pixel sees it
+        warped[ys[hidden], xs[hidden]] = dm[ys[hidden], xs[hidden]]
+    return _fill_background(warped)
+
+
+def _remap(values: np.ndarray, map_x: np.ndarray, *, nearest: bool = False) -> np.ndarray:
+    import cv2
+
+    h, w = map_x.shape
+    map_y = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w))
+    v = np.ascontiguousarray(values, np.float32)
+    flags = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
+    out = cv2.remap(v, np.ascontiguousarray(map_x, np.float32), np.ascontiguousarray(map_y), flags,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(v.shape)
+
+
+def carry_to_right(values, disparity, disparity_right, *, tol_px: float = 1.0) -> np.ndarray:
+    """A left-view map (mask, texture, matte; ``(M, N)`` or ``(M, N, C)``) seen from the right camera.
+
+    Each right pixel samples the left map at ``x + d_right`` (bilinear) where the left view
+    sees the same surface there (left and right disparities agree within ``tol_px``);
+    a right pixel hidden in the left view takes the value of its nearest row neighbour
+    whose disparity is closest to its own (the surface it belongs to).
+    """
+    v = np.asarray(values, np.float32)
+    dl = as_disparity(disparity, "disparity")
+    dr = as_disparity(disparity_right, "right disparity", shape=dl.shape)
+    if v.shape[:2] != dl.shape:
+        raise StereofxError(f"map to carry is {v.shape[1]}×{v.shape[0]} but the disparity is "
+                            f"{dl.shape[1]}×{dl.shape[0]}")
+    h, w = dl.shape
+    xs = np.broadcast_to(np.arange(w, dtype=np.float32), (h, w))
+    map_x = xs + np.nan_to_num(dr, nan=0.0)
+    out = _remap(v, map_x)
+    dl_at = _remap(np.nan_to_num(dl, nan=-1e9), map_x, nearest=True)
+    ok = np.isfinite(dr) & (map_x >= -0.5) & (map_x <= w - 0.5) & (np.abs(dl_at - dr) <= tol_px)
+    if ok.all() or not ok.any():
+        return out
+    prev, nxt = _neighbours(ok)
+    rows = np.broadcast_to(np.arange(h)[:, None], (h, w))
+    big = np.float32(1e9)
+    dp = np.where(prev >= 0, np.abs(dr[rows, np.maximum(prev, 0)] - dr), big)
+    dn = np.where(nxt >= 0, np.abs(dr[rows, np.maximum(nxt, 0)] - dr), big)
+    src = np.where(dp <= dn, prev, nxt)
+    bad = ~ok & (src >= 0)
+    out[bad] = out[rows[bad], src[bad]]
+    return out
+
+
+def warp_to_left(image_right, disparity) -> np.ndarray:
+    """The right image resampled in the left view: left pixel ``x`` takes right ``x − d`` (bilinear)."""
+    d = as_disparity(disparity, "disparity")
+    h, w = d.shape
+    xs = np.broadcast_to(np.arange(w, dtype=np.float32), (h, w))
+    return _remap(np.asarray(image_right, np.float32), xs - np.nan_to_num(d, nan=0.0))
+
+
+# ----------------------------------------------------------------------------- highlights
+def _disc(shape, x, y, r):
+    h, w = shape
+    x0, x1 = max(0, int(np.floor(x - r))), min(w, int(np.ceil(x + r)) + 1)
+    y0, y1 = max(0, int(np.floor(y - r))), min(h, int(np.ceil(y + r)) + 1)
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    m = (xx - x) ** 2 + (yy - y) ** 2 <= r * r
+    return yy[m], xx[m]
+
+
+def _visible(d_other, x, y, disparity) -> bool:
+    """A point at ``(x, y)`` of the other view with ``disparity`` is in its frame and nothing nearer covers it."""
+    h, w = d_other.shape
+    xi, yi = int(round(x)), int(round(y))
+    if not (0 <= xi < w and 0 <= yi < h):
+        return False
+    v = d_other[yi, xi]
+    return not (np.isfinite(v) and v > disparity + 1.0)
+
+
+def _moved(hh, x, *, luminance=None):
+    dx = int(round(x - hh.x))
+    x0, y0, x1, y1 = hh.bbox
+    kw = {} if luminance is None else {"luminance": luminance, "depth_source": "none"}
+    return dataclasses.replace(hh, x=float(x), bbox=(x0 + dx, y0, x1 + dx, y1), **kw)
+
+
+def match_highlights(left, right, disparity, disparity_right, *, strength: float = 1.0, fallback: str = "median",
+                     max_offset_px: float = 2.0, **find_options):
+    """Highlights registered once for both views and matched across them.
+
+    Returns ``(left_highlights, right_highlights, info)``: two lists of the same length,
+    entry ``k`` of both the same lamp, so both views draw the same random variations for
+    it. First the left image's highlights (5.26–5.32, luminance from ``disparity``), each
+    placed in the right view at the centroid of the right image's clipped region nearest
+    ``(x − d, y)`` (within ``max(max_offset_px, R_S)``), else at ``(x − d, y)`` itself when
+    it is in the right frame and nothing nearer covers it there, else kept with no
+    luminance (hidden: no star, but its place and draws are kept). Then the right image's
+    clipped regions that matched none (a lamp whose left region failed the shape filter,
+    or one only the right camera sees), luminance from ``disparity_right``, placed in the
+    left view at ``x + d`` likewise. Colour, class and luminance of a lamp are the same in
+    both lists, so it gets one star (texture, size, colour) in both views. ``info``
+    counts ``matched``, ``projected`` (placed by its disparity in the other view),
+    ``hidden`` and ``right_only`` (detected in the right image only).
+    """
+    from .highlights import estimate_luminance, find_highlights
+
+    left = as_image(left, "left image")
+    right = as_image(right, "right image")
+    check_same_size(left, right)
+    dl = as_disparity(disparity, "disparity", shape=left.shape)
+    dr = as_disparity(disparity_right, "right disparity", shape=left.shape)
+    hs_l = estimate_luminance(find_highlights(left, **find_options), dl, strength=strength, fallback=fallback)
+    det_r = find_highlights(right, **find_options)
+    used = set()
+    out_l, out_r = [], []
+    info = {"matched": 0, "projected": 0, "hidden": 0, "right_only": 0}
+    for hl in hs_l:
+        out_l.append(hl)
+        if not np.isfinite(hl.disparity):
+            out_r.append(hl)
+            info["hidden"] += 1
+            continue
+        px, py = hl.x - hl.disparity, hl.y
+        best, best_d = None, max(max_offset_px, hl.radius_px)
+        for k, hr in enumerate(det_r):
+            dist = float(np.hypot(hr.x - px, hr.y - py))
+            if k not in used and dist <= best_d:
+                best, best_d = k, dist
+        if best is not None:
+            used.add(best)
+            r = det_r[best]
+            out_r.append(dataclasses.replace(hl, x=r.x, y=r.y, radius_px=r.radius_px, area_px=r.area_px,
+                                             aspect=r.aspect, bbox=r.bbox))
+            info["matched"] += 1
+        elif _visible(dr, px, py, hl.disparity):
+            out_r.append(_moved(hl, px))
+            info["projected"] += 1
+        else:
+            out_r.append(_moved(hl, px, luminance=float("nan")))
+            info["hidden"] += 1
+    extra = estimate_luminance([hr for k, hr in enumerate(det_r) if k not in used], dr, strength=strength,
+                               fallback=fallback)
+    info["right_only"] = len(extra)
+    for hr in extra:
+        out_r.append(hr)
+        if np.isfinite(hr.disparity) and _visible(dl, hr.x + hr.disparity, hr.y, hr.disparity):
+            out_l.append(_moved(hr, hr.x + hr.disparity))
+            info["projected"] += 1
+        else:
+            out_l.append(_moved(hr, hr.x + (hr.disparity if np.isfinite(hr.disparity) else 0.0),
+                                luminance=float("nan")))
+            info["hidden"] += 1
+    renum = [dataclasses.replace(hh, index=i) for i, hh in enumerate(out_l)]
+    return renum, [dataclasses.replace(hh, index=i) for i, hh in enumerate(out_r)], info
+
+
+def _disparity_for(highlights, disparity):
+    """``disparity`` with each highlight's disc set to its own disparity, so that
+    :func:`reference.highlights.restore_highlights` recomputes exactly its luminance."""
+    d = np.array(disparity, np.float32, copy=True)
+    for hh in highlights:
+        if np.isfinite(hh.disparity):
+            ys, xs = _disc(d.shape, hh.x, hh.y, max(hh.radius_px, 1.0) + 1.0)
+            d[ys, xs] = hh.disparity
+    return d
+
+
+# ----------------------------------------------------------------------------- effects
+def _check_mode(mode):
+    if mode not in MODES:
+        raise StereofxError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+
+
+def _right_geometry(left, right, disparity, disparity_right, mode):
+    """(left image, right image, left disparity, the right view's disparity)."""
+    left = as_image(left, "left image")
+    right = as_image(right, "right image")
+    check_same_size(left, right)
+    dl = as_disparity(disparity, "disparity", shape=left.shape)
+    if mode == "independent":
+        if disparity_right is None:
+            raise StereofxError("mode='independent' needs the right view's own disparity (disparity_right)")
+        dr = as_disparity(disparity_right, "right disparity", shape=left.shape)
+        return left, right, dl, _fill_background(dr)
+    return left, right, dl, right_disparity(dl, matched_right=disparity_right)
+
+
+def _depth(camera, d):
+    if camera is None:
+        from .camera import StereoCamera
+
+        camera = StereoCamera.relative(d.shape[1], d.shape[0])
+    z = camera.depth(np.maximum(d, 0.0) if camera.doffs == 0 else d)
+    return np.where(np.isnan(z), np.inf, z).astype(np.float32)
+
+
+def fog_views(left, right, disparity, *, disparity_right=None, camera=None, mode: str = "both", mask=None,
+              texture=None, strokes=None, **fog_options) -> Views:
+    """Fog (:func:`reference.fog.fog`) on both views.
+
+    Parameters
+    ----------
+    left, right : (M, N, 3) float32 linear RGB
+    disparity : (M, N) float
+        Left disparity (px, dense).
+    disparity_right : (M, N) float, optional
+        ``mode="both"``: a matched right disparity for the left-right check of
+        :func:`right_disparity` (optional). ``mode="independent"``: the right view's own
+        disparity (required).
+    camera : StereoCamera, optional
+        Metric depth and rays; without one depth is relative and the right view's density
+        is rescaled to the left view's median depth (the unit of relative fog), so the same
+        surface gets the same fog.
+    mask, texture : (M, N) arrays, optional
+        Painted in the left view; carried to the right through the disparity (``"both"``)
+        or used at the same pixels (``"independent"``).
+    strokes : list of Stroke or dict, optional
+        Depth-aware brush strokes painted on the left view (:func:`reference.fog.paint_mask`,
+        onto ``mask`` if given); the painted mask is carried. ``"independent"`` paints the
+        same strokes on the right view with its own depth.
+    **fog_options
+        The other keywords of :func:`reference.fog.fog` (``density_per_m``, ``air``, …).
+    """
+    from .fog import fog, paint_mask
+
+    _check_mode(mode)
+    left, right, dl, dr = _right_geometry(left, right, disparity, disparity_right, mode)
+    zl, zr = _depth(camera, dl), _depth(camera, dr)
+    ml, mr = mask, mask
+    if strokes:
+        ml = paint_mask(mask if mask is not None else left.shape[:2], zl, strokes)
+        mr = paint_mask(mask if mask is not None else left.shape[:2], zr, strokes) if mode == "independent" else ml
+    tl, tr = texture, texture
+    if mode == "both":
+        if ml is not None:
+            ml = as_mask(ml, "mask", shape=left.shape)
+            mr = np.clip(carry_to_right(ml, dl, dr), 0.0, 1.0)
+        if texture is not None:
+            t = np.asarray(texture)
+            t = t.astype(np.float32) / float(np.iinfo(t.dtype).max) if t.dtype.kind == "u" else t.astype(np.float32)
+            tr = carry_to_right(t, dl, dr)
+    opts_r = dict(fog_options)
+    if camera is None and "density_per_m" in fog_options and mode == "both":
+        # relative fog measures lengths in median depths of its own view: keep the left's unit
+        fl, fr = zl[np.isfinite(zl)], zr[np.isfinite(zr)]
+        if fl.size and fr.size:
+            opts_r["density_per_m"] = float(fog_options["density_per_m"]) * float(np.median(fr) / np.median(fl))
+    out_l = fog(left, zl, camera=camera, mask=ml, texture=tl, **fog_options)
+    out_r = fog(right, zr, camera=camera, mask=mr, texture=tr, **opts_r)
+    return Views(out_l, out_r, dr, {"mode": mode, "mask_right": mr})
+
+
+def bokeh_views(left, right, disparity, *, disparity_right=None, camera=None, mode: str = "both", f_number,
+                focus_depth_m=None, focus_point=None, alpha=None, highlights: bool = True,
+                highlight_strength: float = 1.0, seed: int = 0, **bokeh_options) -> Views:
+    """Bokeh (:func:`reference.bokeh.render_bokeh`) on both views.
+
+    ``"both"``: one focus distance (``focus_depth_m``, or from ``focus_point``/``alpha``
+    in the left view), the left matte carried to the right, the clipped highlights matched
+    across the views (:func:`match_highlights`) and restored with the same energy and
+    spread; each view is then blurred with its own depth (its own occlusions).
+    ``"independent"``: the same options applied to each view on its own (``focus_point``
+    and ``alpha`` at the same pixels). Other keywords go to ``render_bokeh``.
+    """
+    from .bokeh import render_bokeh
+    from .bokeh.coc import focus_depth
+    from .highlights import restore_highlights
+
+    _check_mode(mode)
+    left, right, dl, dr = _right_geometry(left, right, disparity, disparity_right, mode)
+    zl, zr = _depth(camera, dl), _depth(camera, dr)
+    kw = dict(f_number=f_number, camera=camera, **bokeh_options)
+    if mode == "independent":
+        common = dict(focus_depth_m=focus_depth_m, focus_point=focus_point, alpha=alpha, highlights=highlights,
+                      highlight_strength=highlight_strength, seed=seed, **kw)
+        rl = render_bokeh(left, zl, disparity=dl, **common)
+        rr = render_bokeh(right, zr, disparity=dr, **common)
+        return Views(rl.image, rr.image, dr, {"mode": mode, "focus_depth_m": [rl.focus_depth_m, rr.focus_depth_m]})
+    fin = np.where(np.isfinite(zl), zl, np.nan)
+    d_focus = focus_depth(fin, focus_depth_m=focus_depth_m, focus_point=focus_point, alpha=alpha)
+    alpha_r = None if alpha is None else np.clip(carry_to_right(np.asarray(alpha, np.float32), dl, dr), 0.0, 1.0)
+    work_l, work_r, info = left, right, {}
+    if highlights:
+        hs_l, hs_r, info = match_highlights(left, right, dl, dr, strength=highlight_strength)
+        work_l, _ = restore_highlights(left, _disparity_for(hs_l, dl), strength=highlight_strength,
+                                       highlights=hs_l, seed=seed)
+        work_r, _ = restore_highlights(right, _disparity_for(hs_r, dr), strength=highlight_strength,
+                                       highlights=hs_r, seed=seed)
+    rl = render_bokeh(work_l, zl, focus_depth_m=d_focus, alpha=alpha, highlights=False, **kw)
+    rr = render_bokeh(work_r, zr, focus_depth_m=d_focus, alpha=alpha_r, highlights=False, **kw)
+    return Views(rl.image, rr.image, dr, {"mode": mode, "focus_depth_m": d_focus, "alpha_right": alpha_r,
+                                          "highlights": info})
+
+
+def star_views(left, right, disparity, *, disparity_right=None, mode: str = "both", strength: float = 1.0,
+               fallback: str = "median", seed: int = 0, **star_options) -> Views:
+    """Stars (:func:`reference.star.star`, the thesis model) on both views.
+
+    ``"both"``: highlights registered once and matched (:func:`match_highlights`), so a
+    lamp seen by both cameras gets one star — same texture, size (its left luminance),
+    colour and variation draws — at its own position in each view.
+    ``"independent"``: each view detects its highlights and sizes them from its own
+    disparity. Other keywords (``texture``, ``variations``, ``tone``, …) go to ``star``.
+    ``info["highlights"]`` holds the two highlight lists.
+    """
+    from .star import star
+
+    _check_mode(mode)
+    left, right, dl, dr = _right_geometry(left, right, disparity, disparity_right, mode)
+    opts = dict(strength=strength, seed=seed, **star_options)
+    if mode == "independent":
+        out_l, hs_l = star(left, dl, fallback=fallback, return_highlights=True, **opts)
+        out_r, hs_r = star(right, dr, fallback=fallback, return_highlights=True, **opts)
+        return Views(out_l, out_r, dr, {"mode": mode, "highlights": (hs_l, hs_r)})
+    hs_l, hs_r, info = match_highlights(left, right, dl, dr, strength=strength, fallback=fallback)
+    out_l = star(left, None, highlights=hs_l, **opts)
+    out_r = star(right, None, highlights=hs_r, **opts)
+    return Views(out_l, out_r, dr, {"mode": mode, "highlights": (hs_l, hs_r), "matching": info})
