@@ -79,7 +79,8 @@ from .validation import as_image, positive
 
 __all__ = ["LampEstimate", "DEFAULT_KEY_RATIO", "image_key", "source_area_px", "estimate_energy",
            "recover_energy", "region_labels", "DEFAULT_SOURCE_RADIUS_M", "DEFAULT_SURFACE_LEVEL", "source_layers",
-           "METHODS", "DEFAULT_LAYER_KEY_RATIO", "DEFAULT_LAYER_SURFACE_LEVEL"]
+           "METHODS", "DEFAULT_LAYER_KEY_RATIO", "DEFAULT_LAYER_SURFACE_LEVEL", "DEFAULT_SURFACE_SPAN",
+           "recover_highlights", "explained_by_surfaces"]
 
 #: ``method`` values of :func:`estimate_energy` / :func:`recover_energy` ("auto": layers with depth)
 METHODS = ("auto", "layers", "footprint")
@@ -114,6 +115,9 @@ DEFAULT_RIM_PX = 3
 DEFAULT_EMBED_RADIUS_M = 0.06
 DEFAULT_EMBED_MIN_PX = 50
 DEFAULT_EMBED_MAX_ELONGATION = 2.0
+#: a lit surface is at most this factor brighter than the image key (albedos span ~0.03-0.9 under one
+#: light): an image whose key is above ``clip / DEFAULT_SURFACE_SPAN`` can clip on surfaces alone
+DEFAULT_SURFACE_SPAN = 30.0
 #: per-pixel classes of :func:`source_layers`
 NONE, SOURCE, SURFACE, RIM = 0, 1, 2, 3
 
@@ -584,3 +588,48 @@ def recover_energy(image, *, return_estimates: bool = False, return_emitters: bo
         raise StereofxError("energy recovery produced non-finite values")
     out = (hdr,) + ((est,) if return_estimates else ()) + ((em,) if return_emitters else ())
     return out if len(out) > 1 else hdr
+
+
+def explained_by_surfaces(image, *, clip_level: float = 1.0, surface_span: float = DEFAULT_SURFACE_SPAN) -> bool:
+    """True when the image's clipping needs no light source: its key (log-average luminance of the
+    unclipped pixels) is at least ``clip_level / surface_span``.
+
+    Under one illuminant a surface is at most ``1/albedo_min ≈ 30`` times brighter than the
+    average surface (albedos span about 0.03–0.9), so in an image exposed that brightly (daylight,
+    indoor) a clipped pixel may well be white paper, sky or a sunlit wall whose true radiance is
+    just above the clip level; only when the clip level is more than ``surface_span`` keys above
+    the scene is a clipped pixel certainly an emitter (or its specular image).
+    """
+    return image_key(image, clip_level=clip_level) * positive(surface_span, "surface_span") >= clip_level
+
+
+def recover_highlights(image, *, depth=None, focal_px: float | None = None, method: str = "footprint",
+                       surface_span: float = DEFAULT_SURFACE_SPAN, **options) -> np.ndarray:
+    """The default recovery of clipped highlights ("auto"): energy where clipping means lamps, nothing elsewhere.
+
+    * If :func:`explained_by_surfaces` (a bright key: daylight, indoor), the clipped pixels keep
+      their clipped value — any boost is a guess that can only lose against doing nothing there.
+    * Else (night, a dark key) every clipped region of one pixel and up is a source and gets its
+      energy from :func:`recover_energy` (``method`` default ``"footprint"``: region size and the
+      image key, with ``depth`` and ``focal_px`` also the source-size bound and the light cast
+      around; it needs no depth *at* the lamp, which a matcher fills with the wall's).
+
+    The thesis' rule (5.32) stays available as :func:`reference.highlights.restore_highlights`
+    (``stereofx bokeh --highlights thesis``).
+
+    Returns
+    -------
+    (M, N, 3) float32, linear HDR.
+    """
+    img = as_image(image, "image")
+    clip_level = float(options.get("clip_level", 1.0))
+    if explained_by_surfaces(img, clip_level=clip_level, surface_span=surface_span):
+        return np.array(img, np.float32, copy=True)
+    if depth is not None and focal_px is None:
+        depth = None  # the depth terms need metres and a focal length
+    if method == "layers" and depth is None:
+        method = "footprint"
+    opts = dict(options)
+    if depth is not None:
+        opts.update(depth=depth, focal_px=focal_px)
+    return recover_energy(img, method=method, **opts)

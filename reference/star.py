@@ -40,7 +40,15 @@ import numpy as np
 from .errors import StereofxError
 from .validation import as_disparity, positive
 
-__all__ = ["star", "render_stars", "get_texture", "TEXTURES", "TONES", "tone_map", "star_size_px"]
+__all__ = ["star", "render_stars", "get_texture", "TEXTURES", "TONES", "tone_map", "star_size_px",
+           "energy_highlights", "LUMINANCES", "DEFAULT_STAR_SHARE"]
+
+#: how a star's luminance is found: the thesis' (5.32) or the recovered lamp energy (issue 17)
+LUMINANCES = ("thesis", "energy")
+#: share of a lamp's flux its star's texture carries (``luminance="energy"``): a diffraction
+#: pattern's spikes and halo hold ~1 % of the light outside its core at f/8-f/16 (the rest is
+#: the core the clipped pixels already show); a visual constant, not fitted on scored scenes
+DEFAULT_STAR_SHARE = 0.01
 
 TONES = ("clip", "reinhard", "none")
 
@@ -363,7 +371,7 @@ def tone_map(image, tone: str = "clip") -> np.ndarray:
 def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variations: int = 0, seed: int = 0,
          tone: str = "clip", highlights=None, c_star: float = 1.0, max_rotation_deg: float = 10.0,
          fallback: str = "median", texture_size: int = TEXTURE_SIZE, gamma_space: bool = False,
-         return_highlights: bool = False, **find_options):
+         return_highlights: bool = False, luminance: str = "thesis", **find_options):
     """Depth-aware diffraction stars on the clipped highlights of a photo (thesis ch. 6).
 
     Parameters
@@ -401,6 +409,11 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
     return_highlights : bool
         Also return the list of :class:`~reference.highlights.Highlight` used (with
         ``depth_source`` saying which ones used the fallback).
+    luminance : {"thesis", "energy"}
+        ``"thesis"``: the shape filter (5.27) and ``V_S`` from the disparity (5.32).
+        ``"energy"`` (issue 17): every clipped region from one pixel up is a lamp, its star
+        carries a share of the lamp's recovered flux (:func:`energy_highlights`; no disparity
+        needed, ``disparity`` may be None).
     **find_options
         Passed to :func:`reference.highlights.find_highlights` (``max_aspect``, …).
 
@@ -427,6 +440,15 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
         raise StereofxError(f"tone must be one of {', '.join(TONES)}, got {tone!r}")
     strength = positive(strength, "strength", allow_zero=True)
     tex = get_texture(texture, size=texture_size)
+    if luminance not in LUMINANCES:
+        raise StereofxError(f"luminance must be one of {', '.join(LUMINANCES)}, got {luminance!r}")
+    if luminance == "energy" and highlights is None:
+        unknown = set(find_options) - {"clip_level", "max_aspect", "max_radius_frac"}
+        if unknown:
+            raise StereofxError(f"unknown option(s) {', '.join(sorted(unknown))} for luminance='energy'; valid: "
+                                "clip_level, max_aspect, max_radius_frac and the parameters of star()")
+        highlights = energy_highlights(img, texture=tex, strength=strength, c_star=c_star, **find_options)
+        disparity = None
     if highlights is None:
         if disparity is None:
             raise StereofxError("star needs a disparity map (or highlights with their luminance)")
@@ -466,4 +488,63 @@ def with_luminance(highlights, sizes_px, *, c_star: float = 1.0, color=None) -> 
         if color is not None:
             kw["color"] = tuple(float(v) for v in color)
         out.append(dataclasses.replace(h, **kw))
+    return out
+
+
+def energy_highlights(image, *, texture, strength: float = 1.0, c_star: float = 1.0,
+                      star_share: float = DEFAULT_STAR_SHARE, clip_level: float = 1.0, max_aspect: float = 1.5,
+                      max_radius_frac: float = 0.03, elongated_above_px: int = 9) -> list:
+    """Every clipped lamp as a :class:`~reference.highlights.Highlight` whose star energy follows its flux.
+
+    Regions are the 4-connected clipped regions of (5.26) from **one pixel up** (the thesis'
+    ``R_S > 2`` drops the lamps of a small photo). Regions larger than ``elongated_above_px``
+    pixels must still be round (``aspect < max_aspect``: window strips and lit edges are no
+    lamps); none may exceed ``max_radius_frac`` of the width. Each region's flux ``Φ`` is
+    :func:`reference.highlights_energy.estimate_energy` (footprint model: source area from the
+    region size, radiance from the image key) — or, when the image's clipping can be lit
+    surfaces (:func:`reference.highlights_energy.explained_by_surfaces`), its clipped pixels
+    at the clip level. The star's edge ``N`` is chosen so that the texture carries
+    ``strength · star_share · Φ``: ``N² · mean(texture) = strength · star_share · Φ`` —
+    so star energy is proportional to the recovered flux and size to its square root.
+
+    Returns
+    -------
+    list of Highlight, ``depth_source="energy"``, ``luminance = (N / c_star)²`` (6.6).
+    """
+    from .highlights import _clip_mask, _components, _find_highlights, checked_image
+    from .highlights_energy import estimate_energy, explained_by_surfaces
+
+    img = checked_image(image)
+    strength = positive(strength, "strength", allow_zero=True)
+    star_share = positive(star_share, "star_share")
+    c_star = positive(c_star, "c_star")
+    tex = np.asarray(texture, np.float32)
+    tau = float((tex @ np.array([0.2126, 0.7152, 0.0722], np.float32)).mean())
+    if tau <= 0:
+        raise StereofxError("the star texture is black")
+    # every region, numbered as _components numbers them (same order as find_highlights without a filter)
+    hs = _find_highlights(img, clip_level=clip_level, max_aspect=1.0, min_radius_px=0.0, max_radius_frac=1.0,
+                          neighborhood=1.5, shape_filter=False, gamma_space=False)
+    if not hs:
+        return []
+    n, labels, _, _ = _components(_clip_mask(img, float(clip_level)))
+    est = {e.label: e for e in estimate_energy(img, method="footprint", labels=(n - 1, labels),
+                                                 clip_level=clip_level)}
+    surfaces = explained_by_surfaces(img, clip_level=clip_level)
+    luma = np.array([0.2126, 0.7152, 0.0722])
+    out = []
+    max_r = max_radius_frac * img.shape[1]
+    for k, h in enumerate(hs):
+        e = est.get(k + 1)
+        if e is None or h.radius_px >= max_r or (h.area_px > elongated_above_px and h.aspect >= max_aspect):
+            continue
+        # the light's colour from the ring around the lamp (the single most saturated neighbour
+        # of (5.29) is often a noise pixel in a dark photo), max channel 1
+        col = np.asarray(e.color, np.float64)
+        col = col / col.max() if col.max() > 0 else np.ones(3)
+        flux = float(h.area_px) if surfaces else e.flux
+        # texture energy N²·τ·Y(colour) = strength · share · Φ
+        size = math.sqrt(strength * star_share * flux / (tau * float(luma @ col)))
+        out.append(dataclasses.replace(h, index=len(out), luminance=float((size / c_star) ** 2),
+                                       color=tuple(float(v) for v in col), depth_source="energy"))
     return out

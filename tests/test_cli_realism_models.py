@@ -252,7 +252,8 @@ def test_bokeh_partial_occlusion_differs_only_near_the_matte_edge(bokeh_scene, t
 def test_bokeh_energy_highlights_give_brighter_discs(bokeh_scene, tmp_path):
     d = bokeh_scene["dir"]
     out = {}
-    for name, extra in {"thesis": [], "energy": ["--highlights", "energy"], "none": ["--highlights", "none"],
+    for name, extra in {"thesis": ["--highlights", "thesis"], "energy": ["--highlights", "energy"],
+                        "none": ["--highlights", "none"],
                         "alias": ["--no-highlights"],
                         "layered_energy": ["--highlights", "energy", "--partial-occlusion"]}.items():
         path = tmp_path / f"{name}.exr"

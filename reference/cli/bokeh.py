@@ -9,7 +9,9 @@ Examples::
     stereofx bokeh im0.png im1.png -o out.exr --f-number 1.4 --alpha alpha0.png --partial-occlusion
     stereofx bokeh im0.png im1.png -o out.png --f-number 2 --highlights energy
 
-Clipped highlights are restored first: ``--highlights thesis`` (default) by the thesis' rule
+Clipped highlights are restored first: ``--highlights auto`` (default, issue 17:
+:func:`reference.highlights_energy.recover_highlights` — the energy recovery on dark-keyed
+images, nothing where the clipping can be lit surfaces), ``thesis`` by the thesis' rule
 (5.32), ``energy`` by :func:`reference.highlights_energy.recover_energy` (issue 11: a clipped
 lamp gets the energy a real lamp carries, from its size and the image's key), ``none`` keeps
 them clipped. ``--partial-occlusion`` renders the matte's object and the background as two
@@ -52,9 +54,11 @@ def add_arguments(parser) -> None:
                       help="actual focal length (default: the calibrated field of view)")
     lens.add_argument("--equivalent-focal-length-mm", type=float, default=None, metavar="F",
                       help="full-frame equivalent focal length")
-    g.add_argument("--highlights", choices=("thesis", "energy", "none"), default=None,
-                   help="how clipped highlights get back the light the sensor lost before blurring: 'thesis' "
-                        "(default) the thesis' rule (5.32), brightness grows with the disparity squared; 'energy' "
+    g.add_argument("--highlights", choices=("auto", "thesis", "energy", "none"), default=None,
+                   help="how clipped highlights get back the light the sensor lost before blurring: 'auto' "
+                        "(default, issue 17) 'energy' where the image is too dark for its clipping to be lit "
+                        "surfaces (night), nothing elsewhere; 'thesis' the thesis' rule (5.32), brightness grows "
+                        "with the disparity squared; 'energy' "
                         "a clipped lamp gets the energy of a real lamp (about 10^4 times the scene's average "
                         "brightness over its estimated area; issue 11), so its bokeh disc stays bright; 'none' "
                         "keeps them clipped")
@@ -95,7 +99,7 @@ def _highlight_mode(args) -> str:
         if mode not in (None, "none"):
             raise StereofxError(f"--no-highlights means --highlights none; it contradicts --highlights {mode}")
         mode = "none"
-    mode = mode or "thesis"
+    mode = mode or "auto"
     if mode != "thesis" and given(args, "highlight_strength"):
         raise StereofxError(f"--highlight-strength is C_intensity of the thesis' rule (5.32); it does nothing with "
                             f"--highlights {mode}")
@@ -114,6 +118,12 @@ def _restore(pair, args, mode: str):
     result = pair.result
     if mode == "none":
         return pair.left
+    if mode == "auto":
+        from ..highlights_energy import recover_highlights
+
+        metric = pair.calib is not None and not args.uncalibrated
+        return recover_highlights(pair.left, depth=result.depth if metric else None,
+                                  focal_px=result.camera.focal_px if metric else None)
     if mode == "energy":
         from ..highlights_energy import recover_energy
 

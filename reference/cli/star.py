@@ -68,6 +68,10 @@ def add_arguments(parser) -> None:
     g.add_argument("--fallback", action=GivenStore, choices=("median", "far", "none"), default="median",
                    help="depth for highlights without valid disparity ('none': no star, the thesis)")
     g.add_argument("--gamma-space", action=GivenFlag, help="add stars to sRGB-encoded values as the thesis did")
+    g.add_argument("--luminance", choices=("thesis", "energy"), default="thesis",
+                   help="thesis model: 'thesis' (default) sizes by V = C·C_color·d² (5.32) on highlights of radius "
+                        "> 2 px (5.27); 'energy' (issue 17) puts a star on every clipped lamp from one pixel up, "
+                        "its energy a share of the lamp's recovered flux (needs no depth)")
     g.add_argument("--baseline", choices=("uniform", "random"), default=None,
                    help="depth-free baseline of SPEC §7 instead: uniform-sized stars on every clipped region, "
                         "or random-sized ones")
@@ -142,7 +146,8 @@ def run(args) -> int:
         pair = load_pair(args)
         image, hs = star(pair.left, pair.result.disparity, texture=texture, strength=args.strength,
                          variations=args.variations, seed=args.seed, tone=args.tone, fallback=args.fallback,
-                         gamma_space=args.gamma_space, return_highlights=True)
+                         gamma_space=args.gamma_space, return_highlights=True,
+                         luminance=getattr(args, "luminance", "thesis"))
         if not hs:
             raise StereofxError(f"no clipped highlights in {args.left} (4-connected R=G=B=max regions passing the "
                                 "shape filter, SPEC §4): nothing to put stars on")
