@@ -137,7 +137,7 @@ def test_cli_baselines(pair_files):
 
 
 @pytest.mark.parametrize("extra, match", [
-    (["--density", "-1"], "density_per_m"),
+    (["--density", "-1"], "--density"),  # named by its option, checked before any matching (issue 19)
     (["--air", "1,2"], "--air"),
     (["--arc", "0,0,1,1"], "--arc"),
     (["--arc", "0.3,0,1,0.2,0,0.9,0.7,1"], "not a function of tau"),

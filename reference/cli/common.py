@@ -16,7 +16,8 @@ import numpy as np
 from ..errors import StereofxError
 
 __all__ = ["add_pair_arguments", "add_output_argument", "load_pair", "PairInput", "parse_floats", "parse_settings",
-           "check_output_path", "write_result", "GivenStore", "GivenFlag", "given", "parse_auto_floats"]
+           "check_output_path", "write_result", "GivenStore", "GivenFlag", "given", "parse_auto_floats",
+           "check_image_output", "check_depth_options", "pair_size", "IMAGE_OUTPUTS"]
 
 
 def _mark(namespace, dest: str) -> None:
@@ -145,12 +146,60 @@ def check_output_path(path) -> Path:
     return p
 
 
+#: Extensions an effect's result can be written as (what :func:`reference.io.write_image` takes).
+IMAGE_OUTPUTS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".pfm", ".bmp", ".ppm", ".pgm")
+
+
+def check_image_output(path, name: str = "output") -> Path:
+    """:func:`check_output_path` plus an image extension the writers know — before any work."""
+    p = check_output_path(path)
+    if p.suffix.lower() not in IMAGE_OUTPUTS:
+        raise StereofxError(f"{name} {p.name} must end in one of {', '.join(IMAGE_OUTPUTS)} "
+                            f"(got {p.suffix or 'no extension'!r})")
+    return p
+
+
+def check_depth_options(args) -> None:
+    """The depth options (--matcher, --refine, --max-disparity) checked before anything is read or matched."""
+    from ..refine import REFINERS
+
+    method = getattr(args, "refine", None)
+    if method not in (None, "", "none") and method not in REFINERS:
+        raise StereofxError(f"unknown --refine {method!r}; choose from none, {', '.join(sorted(REFINERS))}")
+    matcher = getattr(args, "matcher", None)
+    if matcher is not None and getattr(args, "disparity", None) is None:
+        from ..stereo import matcher_names
+
+        names = matcher_names()
+        if matcher != "default" and matcher not in names:
+            raise StereofxError(f"unknown --matcher {matcher!r}; choose from default, {', '.join(names)}")
+    max_d = getattr(args, "max_disparity", None)
+    if max_d is not None and max_d < 1:
+        raise StereofxError(f"--max-disparity must be ≥ 1, got {max_d}")
+
+
+def pair_size(args) -> tuple[int, int]:
+    """``(width, height)`` of LEFT from its header, RIGHT checked to match — nothing decoded yet.
+
+    Also applies the pixel limit (``--max-pixels``) to both, so a huge or bogus image is
+    refused before any allocation."""
+    from .. import io
+
+    w, h = io.image_size(args.left)
+    wr, hr = io.image_size(args.right)
+    if (wr, hr) != (w, h):
+        raise StereofxError(f"right image is {wr}×{hr} but left image is {w}×{h}")
+    return w, h
+
+
 def load_pair(args, *, refine_options: dict | None = None) -> PairInput:
     """Read LEFT/RIGHT (and calib, disparity) named in ``args``; compute depth as asked."""
     from .. import io
     from ..pipeline import depth_from_pair
     from ..validation import check_same_size
 
+    check_depth_options(args)
+    pair_size(args)
     left = io.read_image(args.left)
     right = io.read_image(args.right)
     check_same_size(left, right)

@@ -30,7 +30,7 @@ import argparse
 import numpy as np
 
 from ..errors import StereofxError
-from .common import (GivenFlag, GivenStore, add_output_argument, add_pair_arguments, check_output_path, given,
+from .common import (GivenFlag, GivenStore, add_output_argument, add_pair_arguments, given,
                      load_pair, parse_auto_floats, parse_floats, parse_settings, refuse_other_model, write_result)
 
 #: Short keys accepted by --height-fog, mapped to :class:`reference.fog.HeightFog` fields.
@@ -219,8 +219,12 @@ def _run_physical(args) -> int:
                        "with --model physical use --visibility-m, --layer-top-m, --height-falloff, --sun … (see --help)"
                        + (f"; --density {args.density:g} per metre is --visibility-m {3.912 / args.density:.4g}"
                           if "--density" in bad and args.density > 0 else ""))
-    check_output_path(args.output)
+    from .common import check_depth_options, check_image_output, pair_size
+
+    check_image_output(args.output)
     kw = _physical_options(args)
+    pair_size(args)
+    check_depth_options(args)
     if not _calibrated(args):
         raise StereofxError("--model physical needs metric depth: give a calibration (calib.txt beside LEFT or "
                             "--calib), not --uncalibrated")
@@ -289,16 +293,51 @@ def _texture(path, shape):
     return np.clip(t, 0.0, 1.0).astype(np.float32)
 
 
-def _strokes(path):
+def _strokes(path, shape=None):
+    """The strokes of a JSON file, checked against the image size (count, points, radius, work)."""
     from .. import io
     from ..fog import Stroke
+    from ..fog.brush import MAX_STROKES, check_stroke
 
     data = io.read_json(path)
     if isinstance(data, dict):
         data = data.get("strokes")
     if not isinstance(data, list):
         raise StereofxError(f"{path}: expected a list of strokes or {{'strokes': [...]}}")
-    return [Stroke.from_dict(s) for s in data]
+    if len(data) > MAX_STROKES:
+        raise StereofxError(f"--strokes {path}: at most {MAX_STROKES} strokes, got {len(data)}")
+    strokes = [Stroke.from_dict(s) for s in data]
+    if shape is not None:
+        for i, s in enumerate(strokes):
+            try:
+                check_stroke(s, shape)
+            except StereofxError as exc:
+                raise StereofxError(f"--strokes {path}, stroke {i}: {exc}") from None
+    return strokes
+
+
+def _check_thesis_options(args):
+    """Every option of the thesis model checked before any image is decoded or matched."""
+    from .. import io
+    from ..validation import blur_sigma, positive
+    from .common import check_depth_options, check_image_output, pair_size
+
+    check_image_output(args.output)
+    w, h = pair_size(args)
+    check_depth_options(args)
+    positive(args.density, "--density", allow_zero=True)
+    positive(args.omega, "--omega", allow_zero=True)
+    if args.sigma is not None:
+        blur_sigma(args.sigma, (h, w), "--sigma")
+    if not (args.sky_distance > 0):  # inf (the default) is allowed; NaN and ≤ 0 are not
+        raise StereofxError(f"--sky-distance must be > 0 (or inf), got {args.sky_distance:g}")
+    for flag, path in (("--texture", args.texture), ("--mask", args.mask)):
+        if path:
+            try:
+                io.image_size(path)
+            except StereofxError as exc:
+                raise StereofxError(f"{flag}: {exc}") from None
+    return w, h
 
 
 def run(args) -> int:
@@ -312,13 +351,18 @@ def run(args) -> int:
                        "--omega …)")
     if getattr(args, "recipe", None):
         from ..recipe import run_fog
+        from .common import check_image_output, pair_size
 
+        check_image_output(args.output)
+        pair_size(args)
         return run_fog(args)
-    check_output_path(args.output)
     air = parse_floats(args.air, 3, "--air")
     if args.baseline:
         from ..baselines.fog import baseline
+        from .common import check_image_output
 
+        check_image_output(args.output)
+        io.image_size(args.left)
         left = io.read_image(args.left)
         opts = parse_settings(args.set)
         opts.setdefault("air", air)
@@ -330,9 +374,10 @@ def run(args) -> int:
     # Parse everything cheap before the (possibly long) depth computation.
     from ..fog import BezierArc, FogRenderer, paint_mask
 
+    w, h = _check_thesis_options(args)
     arc = BezierArc.from_flat(parse_floats(args.arc, 8, "--arc"), extend=not args.no_extend) if args.arc else None
     height_fog, fit_ground = _height_fog(args.height_fog) if args.height_fog else (None, False)
-    strokes = _strokes(args.strokes) if args.strokes else None
+    strokes = _strokes(args.strokes, (h, w)) if args.strokes else None
     pair = load_pair(args)
     left = pair.left
     calibrated = pair.calib is not None and not args.uncalibrated

@@ -40,7 +40,7 @@ import numpy as np
 
 from ..camera import StereoCamera
 from ..errors import StereofxError
-from ..validation import as_image, as_mask, positive, size_text
+from ..validation import as_image, as_mask, blur_sigma, positive, size_text
 from .arc import BezierArc
 from .height import HeightFog, effective_length
 
@@ -243,7 +243,7 @@ class FogRenderer:
         if camera is not None and not isinstance(camera, StereoCamera):
             raise StereofxError(f"camera must be a StereoCamera or None, got {type(camera).__name__}")
         self.camera = camera
-        self.sigma_px = default_sigma(self.image.shape) if sigma_px is None else positive(sigma_px, "sigma_px")
+        self.sigma_px = default_sigma(self.image.shape) if sigma_px is None else blur_sigma(sigma_px, self.image.shape)
         self.distance = distance
         self.sky_distance_m = sky_distance_m
         self.gamma_space = bool(gamma_space)
@@ -283,7 +283,7 @@ class FogRenderer:
         """``G_σ ⋆ I`` (in the encoded domain with ``gamma_space``), cached per σ."""
         import cv2
 
-        sigma = self.sigma_px if sigma_px is None else positive(sigma_px, "sigma_px")
+        sigma = self.sigma_px if sigma_px is None else blur_sigma(sigma_px, self.image.shape)  # bounded: kernel ∝ σ
         gamma = self.gamma_space if gamma_space is None else bool(gamma_space)
         key = (sigma, gamma)
         if key not in self._blurs:
