@@ -77,7 +77,7 @@ def test_cli_depth_free_baseline(scene):
 @pytest.mark.parametrize("extra, message", [
     (["--f-number", "0"], "f-number"),
     (["--f-number", "2", "--aperture", "hexagon"], "aperture"),
-    (["--f-number", "2", "--focus-point", "999,1"], "focus_point"),
+    (["--f-number", "2", "--focus-point", "999,1"], "--focus-point"),  # refused before matching (issue 19)
     (["--f-number", "2", "--focus-point", "3"], "focus-point"),
     (["--f-number", "2", "--baseline", "depth-free"], "alpha"),
     (["--f-number", "2", "--swirl", "-1"], "swirl"),

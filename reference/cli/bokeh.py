@@ -78,6 +78,9 @@ def add_arguments(parser) -> None:
     g.add_argument("--tone", choices=("clip", "reinhard"), default="clip", help="tone mapping of the HDR result")
     g.add_argument("--baseline", choices=("depth-free",), default=None,
                    help="render the depth-free baseline of SPEC §7 instead (needs --alpha or --scribbles)")
+    from .views import add_views_arguments
+
+    add_views_arguments(parser)
 
 
 def _read_mask_for(path, shape, name):
@@ -138,26 +141,37 @@ def _restore(pair, args, mode: str):
 
 
 def run(args) -> int:
-    from .. import io
     from .. import aperture as ap
     from ..refine import REFINERS
     from ..validation import positive
-    from .common import check_output_path, load_pair, parse_floats, write_result
+    from .common import check_depth_options, check_image_output, load_pair, pair_size, parse_floats, write_result
 
+    if getattr(args, "views", "left") == "both" or getattr(args, "views_format", None):
+        from .views import run_views  # --views both: both images, consistently (issue 22)
+
+        return run_views("bokeh", args)
     if getattr(args, "recipe", None):
         from ..recipe import run_bokeh
 
         if args.partial_occlusion or args.highlights is not None:
             raise StereofxError("--recipe replays an edit with its own settings; drop --partial-occlusion/--highlights")
-
+        check_image_output(args.output)
+        pair_size(args)
         return run_bokeh(args)
     if args.f_number is None:
         raise StereofxError("--f-number is required (or --recipe)")
-    out_path = check_output_path(args.output)
+    out_path = check_image_output(args.output)
+    w, h = pair_size(args)  # from the headers: nothing decoded, the pixel limit applied
+    check_depth_options(args)
     positive(args.f_number, "--f-number")
+    if args.f_number < 0.5:  # no lens in air is faster; a smaller one would only grow the kernels without end
+        raise StereofxError(f"--f-number must be ≥ 0.5 (the fastest a lens in air can be), got {args.f_number:g}")
     if args.focus_depth is not None:
         positive(args.focus_depth, "--focus-depth")
     focus_point = parse_floats(args.focus_point, 2, "--focus-point") if args.focus_point else None
+    if focus_point is not None and not (0 <= focus_point[0] <= w - 1 and 0 <= focus_point[1] <= h - 1):
+        raise StereofxError(f"--focus-point {focus_point[0]:g},{focus_point[1]:g} is outside the {w}×{h} image "
+                            f"(x in 0…{w - 1}, y in 0…{h - 1})")
     ap.get_aperture(args.aperture, 16)  # fail early on a bad spec
     if args.swirl < 0 or not np.isfinite(args.swirl):
         raise StereofxError(f"--swirl must be ≥ 0, got {args.swirl}")
@@ -171,7 +185,7 @@ def run(args) -> int:
             raise StereofxError("--partial-occlusion needs the main object's matte: give --alpha PNG or "
                                 "--scribbles PNG")
 
-    left_shape = io.read_image(args.left).shape
+    left_shape = (h, w, 3)
     scribbles = alpha = None
     refine_options = {}
     if args.scribbles:

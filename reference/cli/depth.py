@@ -69,6 +69,12 @@ def preview_image(disparity, *, max_disparity: float | None = None) -> np.ndarra
     return rgb
 
 
+def stereo_names() -> list[str]:
+    from ..stereo import matcher_names
+
+    return matcher_names()
+
+
 def run(args) -> int:
     from .. import io
     from ..pipeline import default_max_disparity
@@ -78,6 +84,16 @@ def run(args) -> int:
     out = _check_output(args.output, (".pfm", ".exr"), "output")
     prev = _check_output(args.preview, (".png", ".jpg", ".jpeg", ".tif", ".tiff"), "preview") if args.preview else None
     options = parse_settings(args.set)
+    w, h = io.image_size(args.left)  # headers first: the pixel limit before anything is decoded
+    wr, hr = io.image_size(args.right)
+    if (wr, hr) != (w, h):
+        raise StereofxError(f"RIGHT is {wr}×{hr} but LEFT is {w}×{h}")
+    names = stereo_names()
+    if args.matcher != "default" and args.matcher not in names:
+        raise StereofxError(f"unknown matcher {args.matcher!r}; choose from default, {', '.join(names)}")
+    if args.max_disparity is not None and not (1 <= args.max_disparity < w):
+        raise StereofxError(f"--max-disparity must be between 1 and the image width − 1 ({w - 1}), "
+                            f"got {args.max_disparity}")
     left = io.read_image(args.left)
     right = io.read_image(args.right)
     check_same_size(left, right, "LEFT", "RIGHT")

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
 from ..errors import StereofxError
 
 
@@ -53,8 +55,16 @@ def run(args) -> int:
     if out.suffix.lower() not in (".pfm", ".exr"):
         raise StereofxError(f"output {out.name} must end in .pfm or .exr")
     if args.segments_preview:
-        check_output_path(args.segments_preview)
+        from .common import check_image_output
+
+        check_image_output(args.segments_preview, "--segments-preview")
+    dw, dh = io.image_size(args.disparity)
+    iw, ih = io.image_size(args.image)  # headers first: the pixel limit before anything is decoded
+    if (dw, dh) != (iw, ih):
+        raise StereofxError(f"DISP is {dw}×{dh} but IMAGE is {iw}×{ih}")
     d = io.read_disparity(args.disparity)
+    if not np.isfinite(d).any():
+        raise StereofxError(f"{Path(args.disparity).name} has no valid (finite) disparity: nothing to refine from")
     img = io.read_image(args.image)
     options = parse_settings(args.set)
     if args.scribbles:

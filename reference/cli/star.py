@@ -28,6 +28,8 @@ from ..errors import StereofxError
 from .common import GivenFlag, GivenStore, given, refuse_other_model
 
 DEFAULT_REFINE = "joint-bilateral"
+#: Rotated copies merged per star (6.8): beyond a few dozen they add nothing visible, only time.
+MAX_VARIATIONS = 64
 
 #: options of the thesis model (and its baselines), refused with --model physical: dest -> flag
 _THESIS_ONLY = {"texture": "--texture", "curvature": "--curvature", "strength": "--strength",
@@ -93,6 +95,9 @@ def add_arguments(parser) -> None:
     p.add_argument("--psf-size", type=int, default=None, metavar="PX",
                    help="edge of the diffraction pattern's window in px, made odd; light beyond it is dropped "
                         "(default max(15, width/8))")
+    from .views import add_views_arguments
+
+    add_views_arguments(parser)
 
 
 def _texture_spec(args) -> str:
@@ -111,8 +116,12 @@ def run(args) -> int:
     from .. import io
     from ..star import get_texture, star
     from ..validation import check_same_size, positive
-    from .common import check_output_path, load_pair, write_result
+    from .common import check_depth_options, check_image_output, check_output_path, load_pair, pair_size, write_result
 
+    if getattr(args, "views", "left") == "both" or getattr(args, "views_format", None):
+        from .views import run_views  # --views both: both images, consistently (issue 22)
+
+        return run_views("star", args)
     if args.model == "physical":
         return _run_physical(args)
     refuse_other_model([flag for dest, flag in _PHYSICAL_ONLY.items() if getattr(args, dest, None) is not None],
@@ -121,12 +130,19 @@ def run(args) -> int:
     if getattr(args, "recipe", None):
         from ..recipe import run_star
 
+        check_image_output(args.output)
+        pair_size(args)
         return run_star(args)
-    out_path = check_output_path(args.output)
+    out_path = check_image_output(args.output)
     table_path = check_output_path(args.table) if args.table else None
+    w, h = pair_size(args)  # headers only: the pixel limit before anything is decoded
+    check_depth_options(args)
     positive(args.strength, "--strength", allow_zero=True)
-    if args.variations < 0:
-        raise StereofxError(f"--variations must be ≥ 0, got {args.variations}")
+    if not 0 <= args.variations <= MAX_VARIATIONS:
+        raise StereofxError(f"--variations must be in [0, {MAX_VARIATIONS}], got {args.variations}")
+    if args.star_size is not None and not (0 < args.star_size <= 4 * max(w, h)):
+        raise StereofxError(f"--star-size must be in (0, {4 * max(w, h)}] px (4× the image's longer side), "
+                            f"got {args.star_size:g}")
     spec = _texture_spec(args)
     texture = get_texture(spec)  # fail early on a bad texture
     if args.baseline:
@@ -205,13 +221,15 @@ def _run_physical(args) -> int:
 
     from .. import io
     from ..star_physical import DEFAULT_BLADES, DEFAULT_F_NUMBER, default_psf_size, physical_star
-    from .common import check_output_path, load_pair, write_result
+    from .common import check_depth_options, check_image_output, check_output_path, load_pair, pair_size, write_result
 
     refuse_other_model(_thesis_conflicts(args), "thesis model (or its depth-free baselines)",
                        "with --model physical use --blades, --rotation, --f-number, --pixel-pitch-um, --psf-size "
                        "(see --help)")
-    out_path = check_output_path(args.output)
+    out_path = check_image_output(args.output)
     table_path = check_output_path(args.table) if args.table else None
+    w, h = pair_size(args)
+    check_depth_options(args)
     blades = DEFAULT_BLADES if args.blades is None else args.blades
     if blades < 3:
         raise StereofxError(f"--blades must be ≥ 3, got {blades}")
@@ -220,8 +238,9 @@ def _run_physical(args) -> int:
         raise StereofxError(f"--f-number must be a number > 0, got {f_number:g}")
     if args.pixel_pitch_um is not None and not (math.isfinite(args.pixel_pitch_um) and args.pixel_pitch_um > 0):
         raise StereofxError(f"--pixel-pitch-um must be a pitch > 0 µm, got {args.pixel_pitch_um:g}")
-    if args.psf_size is not None and args.psf_size < 3:
-        raise StereofxError(f"--psf-size must be ≥ 3 px, got {args.psf_size}")
+    if args.psf_size is not None and not 3 <= args.psf_size <= 2 * max(w, h) + 1:
+        raise StereofxError(f"--psf-size must be in [3, {2 * max(w, h) + 1}] px (twice the image's longer side), "
+                            f"got {args.psf_size}")
     if not math.isfinite(args.rotation):
         raise StereofxError(f"--rotation must be a finite angle, got {args.rotation:g}")
     calib_path = None if args.uncalibrated else _calibration_path(args)

@@ -53,6 +53,15 @@ def _options_of(func) -> tuple[set[str], bool]:
 
 
 def _call(name: str, disparity, image, options: dict):
+    import numpy as np
+
+    d = np.asarray(disparity)
+    if d.dtype.kind in "fiu" and d.size and not np.isfinite(d).any():
+        # nothing to propagate: a strategy would return zeros or NaN, never a disparity
+        raise StereofxError(f"the disparity has no valid (finite) value; refine method {name!r} needs some to "
+                            "fill the rest from")
+    if d.ndim == 3 and d.shape[2] != 1:
+        raise StereofxError(f"a disparity has one channel, got shape {d.shape} (an image passed as the disparity?)")
     func = _implementation(name)
     accepted, takes_any = _options_of(func)
     kwargs = {}
