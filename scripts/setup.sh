@@ -1,7 +1,32 @@
 #!/usr/bin/env bash
 # Idempotent set-up for a fresh machine: Debian packages, a virtual environment with
 # stereofx installed in editable mode, and the study front end's npm packages.
-# Sourced by scripts/test.sh and scripts/bench.sh; safe to run again (it skips what is done).
+# Safe to run again (it skips what is done), as `bash scripts/setup.sh`, and safe to source
+# (`source scripts/setup.sh`, as scripts/test.sh and scripts/bench.sh do): when sourced, the
+# installation runs in a child bash, so its `set -euo pipefail` and `cd` stay there, and
+# only PATH and DRJIT_LIBLLVM_PATH are set in the sourcing shell.
+
+if [ -n "${BASH_SOURCE[0]:-}" ] && [ "${BASH_SOURCE[0]}" != "$0" ]; then
+  # --- sourced: install in a child process, then set the environment here.
+  _sfx_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+  if bash "$_sfx_root/scripts/setup.sh"; then
+    _sfx_llvm="$(ls /usr/lib/x86_64-linux-gnu/libLLVM-19.so* /usr/lib/*/libLLVM-19.so* /usr/lib/llvm-19/lib/libLLVM*.so* 2>/dev/null | head -n 1)"
+    if [ -n "$_sfx_llvm" ]; then export DRJIT_LIBLLVM_PATH="$_sfx_llvm"; fi
+    case ":$PATH:" in
+      *":$_sfx_root/.venv/bin:"*) ;;
+      *) export PATH="$_sfx_root/.venv/bin:$PATH" ;;
+    esac
+    unset _sfx_root _sfx_llvm
+    return 0
+  else
+    _sfx_rc=$?
+    printf '[setup] failed (exit %s); your shell is unchanged\n' "$_sfx_rc" >&2
+    unset _sfx_root
+    return "$_sfx_rc"
+  fi
+fi
+
+# --- run as a program: the installation itself.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -48,10 +73,12 @@ if [ -f study/web/package.json ]; then
     (cd study/web && npm ci --no-audit --no-fund --loglevel=error >/dev/null)
     touch study/web/node_modules
   fi
-  if [ -f study/web/build.mjs ]; then (cd study/web && node build.mjs >/dev/null); fi
+  # rebuild only when a source is newer than the bundle: a rebuild empties dist/ for a moment,
+  # which a study server running meanwhile (tests, a live study) would see as missing files
+  if [ -f study/web/build.mjs ]; then
+    bundle=study/web/dist/study.js
+    if [ ! -f "$bundle" ] || [ -n "$(find study/web/src study/web/build.mjs study/web/package-lock.json -newer "$bundle" -print -quit 2>/dev/null)" ]; then
+      (cd study/web && node build.mjs >/dev/null)
+    fi
+  fi
 fi
-
-# --- environment for the tools: LLVM for drjit, quiet progress in CI
-llvm="$(ls /usr/lib/x86_64-linux-gnu/libLLVM-19.so* /usr/lib/*/libLLVM-19.so* /usr/lib/llvm-19/lib/libLLVM*.so* 2>/dev/null | head -n 1 || true)"
-[ -n "$llvm" ] && export DRJIT_LIBLLVM_PATH="$llvm"
-export PATH="$root/.venv/bin:$PATH"
