@@ -10,7 +10,7 @@ if [ -n "${BASH_SOURCE[0]:-}" ] && [ "${BASH_SOURCE[0]}" != "$0" ]; then
   # --- sourced: install in a child process, then set the environment here.
   _sfx_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
   if bash "$_sfx_root/scripts/setup.sh"; then
-    _sfx_llvm="$(ls /usr/lib/x86_64-linux-gnu/libLLVM-19.so* /usr/lib/*/libLLVM-19.so* /usr/lib/llvm-19/lib/libLLVM*.so* 2>/dev/null | head -n 1)"
+    _sfx_llvm="$(ls /usr/lib/x86_64-linux-gnu/libLLVM-19.so* /usr/lib/*/libLLVM-19.so* /usr/lib/llvm-19/lib/libLLVM*.so* 2>/dev/null | head -n 1 || true)"
     if [ -n "$_sfx_llvm" ]; then export DRJIT_LIBLLVM_PATH="$_sfx_llvm"; fi
     case ":$PATH:" in
       *":$_sfx_root/.venv/bin:"*) ;;
