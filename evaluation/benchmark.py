@@ -43,17 +43,20 @@ __all__ = [
     "CACHE_VERSION",
     "SceneRef",
     "discover_scenes",
+    "describe_layouts",
     "available_matchers",
     "available_refiners",
     "load_scene",
     "match_task",
     "evaluate_task",
     "run_benchmark",
+    "changed_fraction",
+    "CHANGE_PART",
     "write_table",
     "read_table",
 ]
 
-CACHE_VERSION = "1"
+CACHE_VERSION = "2"  # 2: rows record the effect's changed fraction; star strength per scene
 COLUMNS = ["kind", "dataset", "scene", "matcher", "refiner", "effect", "reference", "region", "part", "metric",
            "value", "noise_floor_db", "status", "note"]
 RAW = "none"  # the refiner name for "raw matcher output, unrefined"
@@ -62,63 +65,75 @@ RAW = "none"  # the refiner name for "raw matcher output, unrefined"
 # ----------------------------------------------------------------------------- scenes
 @dataclass(frozen=True)
 class SceneRef:
-    """Where a scene lives and how to load it (``scale`` resizes on load)."""
+    """Where a scene lives and how to load it (``scale`` resizes on load).
+
+    ``layout`` is one of :data:`evaluation.datasets.LAYOUTS` (``frame``: the KITTI frame);
+    ``effects``, when not empty, limits the effects the scene is scored on (the quick set
+    scores each scene only on effects that change it).
+    """
 
     dataset: str
     name: str
     path: str
     scale: float = 1.0
+    layout: str = "middlebury-2014"
+    frame: str = ""
+    effects: tuple = ()
 
     @property
     def key(self) -> str:
-        p = Path(self.path)
+        from .datasets import layout_files
+
         stamp = []
-        for f in ("im0.png", "im1.png", "disp0GT.pfm", "disp0.pfm", "meta.json"):
-            q = p / f
-            if q.exists():
-                st = q.stat()
-                stamp.append(f"{f}:{st.st_size}:{int(st.st_mtime)}")
-        h = hashlib.sha1(("|".join([str(p.resolve()), str(self.scale), *stamp])).encode()).hexdigest()[:10]
+        for q in layout_files(self.path, self.layout, self.frame):
+            st = q.stat()
+            stamp.append(f"{q.name}:{st.st_size}:{int(st.st_mtime)}")
+        p = Path(self.path)
+        h = hashlib.sha1(("|".join([CACHE_VERSION, str(p.resolve()), self.frame, str(self.scale), *stamp])).encode()
+                         ).hexdigest()[:10]
         return f"{self.dataset}__{self.name}__{h}"
 
 
-def _is_scene(p: Path) -> bool:
-    return p.is_dir() and (p / "calib.txt").exists() and any((p / f"im0.{e}").exists() for e in ("png", "ppm", "jpg"))
-
-
 def discover_scenes(data, *, scale: float = 1.0) -> list[SceneRef]:
-    """Scene folders in each data-set folder of ``data`` (a path or a list of paths).
+    """Scenes in each data-set folder of ``data`` (a path or a list of paths), in any layout
+    of :data:`evaluation.datasets.LAYOUTS`.
 
-    A data-set folder may be a scene itself, hold scene folders, or hold data-set folders
-    (two levels: ``data/middlebury/Motorcycle``). Sorted by data set, then name.
+    A data-set folder may be a scene itself (or a KITTI ``training`` folder), hold scene
+    folders, or hold data-set folders (two levels: ``data/middlebury/Motorcycle``). Sorted
+    by data set, then name.
     """
+    from .datasets import LAYOUTS, find_scenes
+
     roots = [data] if isinstance(data, (str, os.PathLike)) else list(data)
     found: list[SceneRef] = []
     for root in roots:
-        r = Path(root)
-        if not r.is_dir():
-            raise StereofxError(f"data folder not found: {r}")
-        if _is_scene(r):
-            found.append(SceneRef(r.parent.name or "data", r.name, str(r), scale))
-            continue
-        before = len(found)
-        for sub in sorted(r.iterdir()):
-            if _is_scene(sub):
-                found.append(SceneRef(r.name, sub.name, str(sub), scale))
-            elif sub.is_dir():
-                for s2 in sorted(sub.iterdir()):
-                    if _is_scene(s2):
-                        found.append(SceneRef(sub.name, s2.name, str(s2), scale))
-        if len(found) == before:
-            raise StereofxError(f"{r}: no scene folders found (a scene folder holds im0.png, im1.png and calib.txt)")
+        got = find_scenes(root)
+        if not got:
+            raise StereofxError(f"{root}: no scene folders found (recognised layouts: "
+                                f"{'; '.join(LAYOUTS.values())})")
+        found += [SceneRef(f.dataset, f.name, f.path, scale, f.layout, f.frame) for f in got]
     return found
+
+
+def describe_layouts(scenes) -> list[str]:
+    """One line per data set: which layout(s) were recognised, how many scenes."""
+    from .datasets import LAYOUTS
+
+    by: dict = {}
+    for s in scenes:
+        by.setdefault(s.dataset, {}).setdefault(s.layout, []).append(s.name)
+    lines = []
+    for ds, lay in by.items():
+        for name, names in lay.items():
+            lines.append(f"{ds}: {len(names)} scene(s) in layout {name} — {LAYOUTS.get(name, name)}")
+    return lines
 
 
 def load_scene(ref: SceneRef):
     """Read the scene, resized by ``ref.scale`` (area for images, nearest for maps)."""
-    from reference.io import read_scene
+    from .datasets import read_layout_scene
 
-    s = read_scene(ref.path)
+    s = read_layout_scene(ref.path, ref.layout, ref.frame, name=ref.name)
     s.name = ref.name
     if ref.scale == 1.0:
         return s
@@ -340,6 +355,8 @@ def evaluate_task(ref: SceneRef, matcher: str, refiner: str, raw: dict, effects:
     """Refine one raw disparity, score it and every effect; return (and cache) the rows."""
     from reference.io import read_disparity, write_disparity
 
+    if ref.effects:
+        effects = tuple(e for e in effects if e in ref.effects)
     d = _cache_dir(cache, ref)
     tag = f"{_safe(matcher)}__{_safe(refiner)}"
     rows_path = d / f"rows__{tag}__{_safe('+'.join(effects))}.json"
@@ -435,12 +452,30 @@ def _effect_rows(base, scene, disp, effects, cdir, tag, seed) -> list[dict]:
         for part, vals in split.items():
             for k, v in vals.items():
                 rows.append(_row(**eb, part=part, metric=k, value=float(v), noise_floor_db=job.noise_floor_db))
-        if np.array_equal(e_gt, scene.left):
+        # how much of the image the effect changes at all (as displayed): a pair it leaves
+        # unchanged cannot rank refinements and is excluded from the rankings (evaluation.answer)
+        changed = changed_fraction(e_gt, scene.left)
+        rows.append(_row(**eb, part=CHANGE_PART, metric="changed_fraction", value=changed))
+        if changed == 0.0:
             notes.append(f"{job.effect} from ground truth left the image unchanged (nothing to apply it to, e.g. "
                          "no highlight passed the size rule)")
         for note in sorted(set(job.notes + notes_gt + notes)):
             rows.append(_row(**{**eb, "kind": "note"}, metric="note", note=note))
     return rows
+
+
+#: the ``part`` of the row recording how much of the image the effect (from ground truth) changed
+CHANGE_PART = "gt-vs-input"
+
+
+def changed_fraction(effect_image, image) -> float:
+    """Fraction of pixels whose displayed 8-bit sRGB value (any channel) the effect changed."""
+    from reference.color import linear_to_srgb
+
+    def q(a):
+        return np.round(np.clip(linear_to_srgb(np.clip(np.asarray(a, np.float32), 0, 1)), 0, 1) * 255)
+
+    return float((q(effect_image) != q(image)).any(axis=2).mean())
 
 
 # ----------------------------------------------------------------------------- running

@@ -34,8 +34,8 @@ import numpy as np
 
 from reference.errors import StereofxError
 
-__all__ = ["EFFECTS", "available_effects", "EffectJob", "effect_jobs", "run_effect", "gt_depth", "gt_disparity",
-           "error_split", "default_params", "translate_params"]
+__all__ = ["EFFECTS", "available_effects", "EffectJob", "effect_jobs", "scored_effects", "star_strength",
+           "run_effect", "gt_depth", "gt_disparity", "error_split", "default_params", "translate_params"]
 
 #: effect name -> (module, function, which map it takes: "depth" or "disparity")
 EFFECTS: dict[str, tuple[str, str, str]] = {
@@ -97,8 +97,12 @@ def default_params(effect: str, scene) -> dict:
 
     fog: density so that transmittance is ½ at the median depth (``ρ = ln 2 / median``);
     bokeh: f/2 focused at the 25th-percentile depth (near subject, blurred background);
-    star: the implementation's defaults (a 6-blade aperture).
+    star: the implementation's defaults (a 6-blade aperture) with the strength of
+    :func:`star_strength`.
     """
+    if effect == "star":
+        s = star_strength(scene)
+        return {} if s is None else {"strength": s}
     z = _finite_depth(scene)
     if effect == "fog":
         med = float(np.median(z)) if z is not None else 10.0
@@ -112,13 +116,65 @@ def default_params(effect: str, scene) -> dict:
     return {}
 
 
+#: star size of a highlight at the highlights' median ground-truth disparity, as a fraction
+#: of the image width (see :func:`star_strength`)
+STAR_SIZE_FRAC = 0.08
+
+
+def star_strength(scene) -> float | None:
+    """``C_intensity`` for a benchmark star: a highlight at the median ground-truth disparity
+    of the scene's highlights (the scene's median without any) gets a star
+    :data:`STAR_SIZE_FRAC` of the image width across.
+
+    The thesis' (5.32) star size is ``√(C_intensity)·d`` px, so with ``C_intensity = 1`` a
+    160-px-wide scene (lamp disparities of 1–2 px) gets 1-px stars that change nothing; a
+    size relative to the frame keeps the benchmark's stars alike at every resolution while
+    each star still grows with its own (estimated) disparity.
+    """
+    try:
+        d = gt_disparity(scene)
+    except StereofxError:
+        return None
+    at = []
+    try:
+        from reference.highlights import find_highlights
+
+        for h in find_highlights(scene.left):
+            v = d[int(round(h.y)), int(round(h.x))]
+            if np.isfinite(v) and v > 0:
+                at.append(float(v))
+    except (ImportError, StereofxError):
+        pass
+    f = np.asarray(at) if at else d[np.isfinite(d) & (d > 0)]
+    if not f.size:
+        return None
+    return float((STAR_SIZE_FRAC * scene.left.shape[1] / float(np.median(f))) ** 2)
+
+
+def scored_effects(scene, effects) -> list[str]:
+    """The effects a scene is scored on: ``meta.json``'s ``"effects"`` list when it has one;
+    for a synthetic scene (one with physical references) the effects it has references of —
+    its family was built for them (no star without lamps); otherwise every one asked for."""
+    meta = scene.meta or {}
+    if meta.get("effects") is not None:
+        allowed = set(meta["effects"])
+        return [e for e in effects if e in allowed]
+    refs = meta.get("references") or []
+    if refs:
+        have = {r.get("effect") for r in refs}
+        return [e for e in effects if e in have]
+    return list(effects)
+
+
 def effect_jobs(scene, effects) -> list[EffectJob]:
     """The effect evaluations a scene supports: one per reference in ``meta.json``, else defaults.
 
-    A scene without a physical reference gets a job with default parameters (only the
-    depth part can be scored) and a note saying so.
+    Only the effects of :func:`scored_effects` are evaluated. A scene without a physical
+    reference gets a job with default parameters (only the depth part can be scored) and a
+    note saying so.
     """
     refs = list((scene.meta or {}).get("references", []) or [])
+    effects = scored_effects(scene, effects)
 
     def path_of(r):
         if r.get("file") and scene.path is not None:
@@ -134,7 +190,10 @@ def effect_jobs(scene, effects) -> list[EffectJob]:
         if mine:
             for r in mine:
                 path = path_of(r)
-                job = EffectJob(effect, str(r.get("id", f"{effect}_{len(jobs)}")), dict(r.get("params", {})), path,
+                params = dict(r.get("params", {}))
+                if effect == "star" and "strength" not in params and star_strength(scene) is not None:
+                    params["strength"] = star_strength(scene)  # the reference fixes the shape, not C_intensity
+                job = EffectJob(effect, str(r.get("id", f"{effect}_{len(jobs)}")), params, path,
                                 _floor(r.get("noise_floor_db")))
                 if path is None:
                     job.notes.append(f"reference file {r.get('file')!r} missing: model/total not scored")

@@ -29,7 +29,7 @@ import numpy as np
 
 from reference.errors import StereofxError
 
-__all__ = ["write_report", "machine_text", "disparity_png", "image_png"]
+__all__ = ["write_report", "machine_text", "disparity_png", "image_png", "signed_error_png", "effect_error_png"]
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -89,6 +89,44 @@ def image_png(image, *, width: int = 240) -> bytes:
     return _encode(_thumb((rgb * 255 + 0.5).astype(np.uint8), width))
 
 
+#: the signed disparity error map's colour scale (px): ±4 px, Middlebury's coarsest bad-pixel threshold
+ERROR_LIMIT_PX = 4.0
+#: the effect error map's colour scale: 0 to a quarter of the display range (64 of 255 levels)
+EFFECT_ERROR_LIMIT = 64.0
+
+
+def signed_error_png(error, *, limit: float = ERROR_LIMIT_PX, width: int = 240) -> bytes:
+    """Signed disparity error (estimate − ground truth, px) as a diverging-colour PNG, as the
+    Middlebury SDK shows it: blue = too far, red = too near, white = right, black = invalid
+    estimate or unknown ground truth; clipped at ``±limit``."""
+    from matplotlib import colormaps
+
+    e = np.asarray(error, dtype=np.float32)
+    t = np.clip(np.nan_to_num(e) / float(limit), -1, 1) * 0.5 + 0.5
+    rgb = colormaps["RdBu_r"](t)[..., :3]
+    rgb[~np.isfinite(e)] = 0
+    return _encode(_thumb((rgb * 255 + 0.5).astype(np.uint8), width))
+
+
+def effect_error_png(a_rgb8, b_rgb8, *, limit: float = EFFECT_ERROR_LIMIT, width: int = 240) -> bytes:
+    """Absolute difference of two displayed (8-bit) images, max over channels, as a heat map
+    (black = identical, bright = ``limit`` levels or more)."""
+    from matplotlib import colormaps
+
+    d = np.abs(a_rgb8.astype(np.float32) - b_rgb8.astype(np.float32)).max(axis=2)
+    rgb = colormaps["magma"](np.clip(d / float(limit), 0, 1))[..., :3]
+    return _encode(_thumb((rgb * 255 + 0.5).astype(np.uint8), width))
+
+
+def _rgb8_file(path: Path):
+    import cv2
+
+    if not path.exists():
+        return None
+    a = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    return None if a is None else a[..., ::-1]
+
+
 def _png_file(path: Path, width: int) -> bytes | None:
     import cv2
 
@@ -139,7 +177,8 @@ th,td{border:1px solid #ddd;padding:3px 7px;text-align:left;vertical-align:top} 
 td.num{text-align:right;font-variant-numeric:tabular-nums} .muted{color:#777} .box{background:#f7f9fc;
 border:1px solid #dde4ee;padding:10px 14px;border-radius:6px} .grid td,.grid th{text-align:center;font-size:11px;padding:2px}
 .grid img{display:block;margin:auto} tr.tier1 td{background:#eef8ee} code{background:#f3f3f3;padding:0 3px}
-.win{font-weight:600}
+.win{font-weight:600} .warn{background:#fff4e5;border:1px solid #f0b35a;padding:8px 14px;border-radius:6px;
+margin:12px 0} .floor{color:#b35c00} table.answer td{font-size:13px}
 """
 
 
@@ -150,7 +189,10 @@ def _plot_ranking(title, rank_df, metric, method="refiner") -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    r = rank_df.iloc[::-1]
+    from .stats import higher_is_better
+
+    # bars sorted by their length (the mean they show), best at the top; the table keeps the rank order
+    r = rank_df.sort_values("mean", ascending=higher_is_better(metric), kind="stable")
     fig, ax = plt.subplots(figsize=(6.2, 0.32 * len(r) + 1.0))
     y = np.arange(len(r))
     lo = (r["mean"] - r["ci_low"]).clip(lower=0)
@@ -158,7 +200,7 @@ def _plot_ranking(title, rank_df, metric, method="refiner") -> bytes:
     colors = ["#3a7d44" if t == 1 else "#7a8da6" for t in r["tier"]]
     ax.barh(y, r["mean"], xerr=[lo, hi], color=colors, capsize=3)
     ax.set_yticks(y, r[method])
-    ax.set_xlabel(f"mean {metric} (95% bootstrap CI); green = top tier")
+    ax.set_xlabel(f"mean {metric} (95% bootstrap CI), sorted by it; green = top tier")
     ax.set_title(title, fontsize=11)
     ax.grid(axis="x", alpha=0.3)
     return _fig_png(fig)
@@ -191,6 +233,76 @@ def _plot_split(effect, split_df) -> bytes:
 
 
 # ----------------------------------------------------------------------------- sections
+def _fmt_margin(v, lo, hi, unit, below):
+    if not np.isfinite(v):
+        return "–"
+    txt = f"{v:+.2f} {unit} [{lo:+.2f}, {hi:+.2f}]" if unit == "dB" else f"{v:+.4f} [{lo:+.4f}, {hi:+.4f}]"
+    return txt + (" <span class=floor title='below the noise floor'>(below floor)</span>" if below else "")
+
+
+def _answer_html(table) -> str:
+    """The answer table (evaluation.answer), first on the page."""
+    from .answer import answer_table
+
+    a = answer_table(table)
+    out = ["<h2 id=answer>Answer: which refinement for which effect</h2>"]
+    if not len(a):
+        out.append("<p class=muted>(no effect changed any scene: nothing to recommend)</p>")
+        return "".join(out)
+    out.append("<table class=answer><thead><tr><th>effect</th><th>scene family</th><th>scenes</th>"
+               "<th>recommended (tier 1)</th><th>margin of the leader over the thesis' choice</th>"
+               "<th>margin over the runner-up</th><th>noise floor / resolvable</th></tr></thead><tbody>")
+    for _, r in a.iterrows():
+        below = set(str(r["below_floor"]).split(", ")) if r["below_floor"] else set()
+        rec = ("<b>no measurable difference</b> (tier 1 holds all)" if r["verdict"] == "no measurable difference"
+               else "<b>" + html.escape(r["recommended"]) + "</b>")
+        if r["thesis_choice"]:
+            tt = r["thesis_tier"]
+            thesis = (f"<code>{html.escape(r['thesis_choice'])}</code> (tier {int(tt)}): "
+                      if np.isfinite(tt) else f"<code>{html.escape(r['thesis_choice'])}</code> not run")
+        else:
+            thesis = "–"
+        if r["leader"] == r["thesis_choice"]:
+            vs_t = thesis + "the leader itself"
+        else:
+            vs_t = thesis + _fmt_margin(r["vs_thesis"], r["vs_thesis_ci_low"], r["vs_thesis_ci_high"], r["unit"],
+                                        "thesis" in below)
+            if np.isfinite(r["vs_thesis_flip"]):
+                vs_t += f"; FLIP {r['vs_thesis_flip']:+.4f}"
+        vs_r = (f"<code>{html.escape(r['runner_up'])}</code>: "
+                + _fmt_margin(r["vs_runner_up"], r["vs_runner_up_ci_low"], r["vs_runner_up_ci_high"], r["unit"],
+                              "runner-up" in below)) if r["runner_up"] else "–"
+        if r["runner_up"] and np.isfinite(r["vs_runner_up_flip"]):
+            vs_r += f"; FLIP {r['vs_runner_up_flip']:+.4f}"
+        floor = (f"{r['noise_floor_db']:.1f} dB / ≥ {r['resolvable_db']:.2f} dB" if np.isfinite(r["resolvable_db"])
+                 else "no physical reference")
+        out.append(f"<tr><td>{html.escape(r['effect'])}</td><td>{html.escape(r['family'])}</td>"
+                   f"<td class=num>{int(r['scenes'])}</td><td>{rec}<br><span class=muted>leader "
+                   f"<code>{html.escape(r['leader'])}</code>, {r['leader_mean']:.1f} dB</span></td><td>{vs_t}</td>"
+                   f"<td>{vs_r}</td><td>{floor}</td></tr>")
+    out.append("</tbody></table>")
+    out.append("<p class=muted>Computed from this run's results table (<code>evaluation.answer.answer_table</code>): "
+               "strategies ranked on the effect's <i>depth</i> part (effect from the refined depth vs from ground "
+               "truth, PSNR), tier 1 = not significantly worse than the leader (Wilcoxon, Holm, p&lt;0.05). Margins: "
+               "mean paired difference of the leader over the strategy named, positive = the leader is better, "
+               "[95% bootstrap CI over blocks], in dB and in FLIP units. <i>Resolvable</i>: the smallest PSNR "
+               "difference the references' noise floor can resolve at the leader's level; margins below it are "
+               "marked (below floor). Only scene/effect pairs the effect changed are ranked.</p>")
+    return "".join(out)
+
+
+def _excluded_html(excluded) -> str:
+    """The warning about scene/effect pairs the effect left unchanged (shown at the top)."""
+    if not len(excluded):
+        return ""
+    by = excluded.groupby("effect").agg(n=("scene", "size"), scenes=("scene", lambda s: ", ".join(sorted(set(s)))))
+    items = "".join(f"<li><b>{html.escape(e)}</b>: {int(r['n'])} pair(s) — {html.escape(r['scenes'])}</li>"
+                    for e, r in by.iterrows())
+    return (f"<div class=warn><b>Warning: {len(excluded)} scene/effect pair(s) excluded from every ranking</b> — "
+            f"the effect, rendered from ground-truth depth, changed no displayed pixel of the input, so every "
+            f"strategy would tie there:<ul>{items}</ul></div>")
+
+
 def _split_table(df, effect):
     from .stats import PSNR_CAP
 
@@ -253,25 +365,21 @@ def _grid_html(run, out: Path, df, *, width: int) -> str:
     if not chosen:  # no effect ran: still show the disparity grid for the first scene
         s = scenes[0]
         chosen = [(s["dataset"], s["name"], "", "")]
-    from reference.io import read_scene
+    from .benchmark import SceneRef, load_scene
 
+    fields = set(SceneRef.__dataclass_fields__)
     for dataset, scene_name, effect, refid in chosen:
         sref = next((s for s in scenes if s["dataset"] == dataset and s["name"] == scene_name), None)
         if sref is None:
             continue
         cdir = cache / sref["key"]
-        try:
-            scene = read_scene(sref["path"], load_extras=True)
-        except StereofxError:
+        try:  # the scene as the run saw it (its layout, resized by its scale)
+            kw = {k: v for k, v in sref.items() if k in fields}
+            kw["effects"] = tuple(kw.get("effects", ()))
+            scene = load_scene(SceneRef(**kw))
+        except (StereofxError, TypeError):
             continue
         gt = scene.disparity
-        if gt is not None and sref.get("scale", 1.0) != 1.0:
-            import cv2
-
-            h, w = gt.shape
-            f = sref["scale"]
-            gt = cv2.resize(gt, (max(8, round(w * f)), max(8, round(h * f))),
-                            interpolation=cv2.INTER_NEAREST) * (max(8, round(w * f)) / w)
         fin = gt[np.isfinite(gt)] if gt is not None else np.array([0.0, 1.0])
         vmin, vmax = (float(np.percentile(fin, 1)), float(np.percentile(fin, 99))) if fin.size else (0, 1)
         stem = f"effect__{effect}_{refid}"
@@ -289,7 +397,8 @@ def _grid_html(run, out: Path, df, *, width: int) -> str:
         cols.append(("ground truth",
                      disparity_png(gt, vmin=vmin, vmax=vmax, width=width) if gt is not None else None,
                      _png_file(cdir / f"{stem}__gt.png", width) if effect else None,
-                     "effect from GT depth" + (" (below: physical reference)" if ref_png else "")))
+                     "effect from GT depth" + (" (below: physical reference)" if ref_png else ""), None, None))
+        e_gt8 = _rgb8_file(cdir / f"{stem}__gt.png") if effect else None
         for refiner in refiners:
             pfm = cdir / f"disp__{matcher}__{refiner}.pfm"
             if not pfm.exists():
@@ -306,18 +415,28 @@ def _grid_html(run, out: Path, df, *, width: int) -> str:
                     v = es[es["part"] == part]["value"]
                     if len(v):
                         txt += f"<br>{part} {min(float(v.iloc[0]), 100):.1f} dB"
+            derr = signed_error_png(d - gt, width=width) if gt is not None and gt.shape == d.shape else None
+            e8 = _rgb8_file(cdir / f"{stem}__{matcher}__{refiner}.png") if effect else None
+            eerr = effect_error_png(e8, e_gt8, width=width) if e8 is not None and e_gt8 is not None \
+                and e8.shape == e_gt8.shape else None
             cols.append((f"{refiner} (raw)" if refiner == "none" else refiner,
                          disparity_png(d, vmin=vmin, vmax=vmax, width=width),
-                         _png_file(cdir / f"{stem}__{matcher}__{refiner}.png", width) if effect else None, txt))
+                         _png_file(cdir / f"{stem}__{matcher}__{refiner}.png", width) if effect else None, txt,
+                         derr, eerr))
 
         def img(png):
             return f"<img src='{_b64(png)}'>" if png else "<span class=muted>–</span>"
 
         rows = ["<table class=grid><tr><th></th>" + "".join(f"<th>{html.escape(c[0])}</th>" for c in cols) + "</tr>",
                 "<tr><th>disparity</th>" + "".join(f"<td>{img(c[1])}</td>" for c in cols) + "</tr>"]
+        rows.append(f"<tr><th>disparity error<br><span class=muted>signed, ±{ERROR_LIMIT_PX:g} px</span></th>"
+                    + "".join(f"<td>{img(c[4])}</td>" for c in cols) + "</tr>")
         if effect:
             rows.append(f"<tr><th>{html.escape(effect)}</th>" + "".join(f"<td>{img(c[2])}</td>" for c in cols)
                         + "</tr>")
+            rows.append(f"<tr><th>{html.escape(effect)} error<br><span class=muted>vs effect from GT, 0–"
+                        f"{EFFECT_ERROR_LIMIT:g} levels</span></th>"
+                        + "".join(f"<td>{img(c[5])}</td>" for c in cols) + "</tr>")
         rows.append("<tr><th>scores</th>" + "".join(f"<td>{c[3]}</td>" for c in cols) + "</tr>")
         if ref_png:
             rows.append(f"<tr><th>reference</th><td>{img(ref_png)}</td><td colspan={len(cols) - 1} "
@@ -354,6 +473,12 @@ def write_report(out, *, table=None, title: str = "stereofx benchmark", thumb_wi
              f"<br>Machine: {html.escape(machine_text())}. Finished {html.escape(run.get('finished', '?'))}; report "
              f"written {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Full table: <code>results.csv</code> / "
              f"<code>results.parquet</code> beside this page.</p>")
+    from .answer import changed_only
+
+    full = df
+    df, excluded = changed_only(full)
+    h.append(_excluded_html(excluded))
+    h.append(_answer_html(full))
     h.append("""<div class=box><b>How to read this page.</b> Each refinement strategy turns a matcher's raw disparity
 (holes = invalid) into a dense one; each effect is then rendered from it. <b>Rankings</b> order strategies by their
 mean rank within blocks (a block = one scene × matcher × effect reference); the bar is the mean with a 95%

@@ -10,6 +10,7 @@ import pytest
 
 from evaluation import stats
 from evaluation.benchmark import (
+    CHANGE_PART,
     COLUMNS,
     available_matchers,
     available_refiners,
@@ -71,7 +72,7 @@ def test_bench_data_on_middlebury_as_distributed(middlebury_dir, tmp_path, capsy
     # an effect whose implementation is missing is skipped with a note, never an error
     eff = df[df.kind == "effect"]
     assert not (eff.status == "error").any(), eff[eff.status == "error"].note.unique()
-    assert set(eff[eff.status == "ok"].part) <= {"depth"}
+    assert set(eff[eff.status == "ok"].part) <= {"depth", CHANGE_PART}  # and how much the effect changed
     assert (eff.status == "skipped").all() or (eff.status == "ok").any()
     notes = set(df[df.kind == "note"].note)
     if (eff.status == "ok").any():
