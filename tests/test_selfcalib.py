@@ -60,7 +60,8 @@ def test_inliers_satisfy_the_pair_tests(motorcycle_half):
     pl, pr = feature_pairs(s.left, right)
     h, w = s.left.shape[:2]
     assert len(pl) > 100
-    assert (np.abs(pl[:, 0] - pr[:, 0]) < 0.15 * w).all() and (np.abs(pl[:, 1] - pr[:, 1]) < 0.01 * h).all()
+    assert (np.abs(pl[:, 0] - pr[:, 0]) < 0.15 * w).all()
+    assert (np.abs(pl[:, 1] - pr[:, 1]) < max(0.01 * h, 8.0)).all()  # 1 % of the rows, at least 8 px
 
 
 def test_too_few_pairs_fail_clearly(rng):
@@ -81,9 +82,35 @@ def test_bad_options(motorcycle_half):
         self_calibrate(s.left, s.right[:, :221])
 
 
-def test_quasi_euclidean_alternative(motorcycle_half, calibrated):
+def test_hartley_alternative(motorcycle_half, calibrated):
     s = motorcycle_half
     right, _ = _warp(s.right, angle_deg=0.3, ty=1.5, scale=1.003, persp=2e-6)
-    r = self_calibrate(s.left, right, rectification="quasi-euclidean")
-    assert _bad2(r.disparity, s.disparity) <= calibrated + 2.0
+    r = self_calibrate(s.left, right, rectification="hartley")
+    assert _bad2(r.disparity, s.disparity) <= calibrated + 3.0
     assert r.vertical_error_px < 1.0
+
+
+def _bad2_aligned(d, gt):
+    """bad-2.0 after fitting ``gt ≈ a·d + b`` (robust least squares): self-calibrated disparities
+    are in rectified pixels, known up to scale and offset."""
+    ok = np.isfinite(gt) & np.isfinite(d)
+    A = np.c_[d[ok], np.ones(ok.sum())]
+    keep = np.ones(ok.sum(), bool)
+    for _ in range(5):
+        p, *_ = np.linalg.lstsq(A[keep], gt[ok][keep], rcond=None)
+        res = np.abs(A @ p - gt[ok])
+        keep = res < max(2.0, float(np.percentile(res, 80)))
+    return _bad2(p[0] * d + p[1], gt)
+
+
+@pytest.mark.parametrize("warp", [dict(angle_deg=-0.8, ty=3.0, scale=1.01, persp=0.0),
+                                  dict(angle_deg=1.0, ty=-2.0, scale=0.99, persp=0.0)])
+def test_roll_scale_and_shift_within_three_points(motorcycle_half, warp):
+    """Issue 17's goal: a larger hand-held warp (roll, zoom, vertical shift) stays within 3 points of
+    bad-2.0 of the rectified pair once both are aligned to the ground truth by scale and offset
+    (Hartley's maps were 31.5 and 21.5 % here against 8.1 %)."""
+    s = motorcycle_half
+    right, _ = _warp(s.right, **warp)
+    rectified = _bad2_aligned(match(s.left, s.right, max_disparity=31), s.disparity)
+    got = _bad2_aligned(self_calibrate(s.left, right).disparity, s.disparity)
+    assert got <= rectified + 3.0, (got, rectified)

@@ -7,13 +7,16 @@ Two hand-held shots are not rectified; this finds how they relate and matches th
    (a) the distance-ratio test ``δ1/δ2 < T_distance = 0.8`` holds (Lowe 2004), and
    (b) the cross-symmetry test holds — **Open** in the thesis (the formula was lost):
    it is a mutual best match and its displacement satisfies
-   ``|x_b − x_m| < 0.15·Ncols`` and ``|y_b − y_m| < 0.01·Nrows`` (SPEC §1);
+   ``|x_b − x_m| < 0.15·Ncols`` and ``|y_b − y_m| < max(0.01·Nrows, 8 px)`` (SPEC §1; the floor
+   is ours, for small images);
 3. RANSAC fundamental matrix ``F`` (OpenCV's MAGSAC++ variant of RANSAC, inlier
    threshold ``ransac_px``; plain RANSAC's ``F`` wanders for nearly rectified pairs);
-4. rectifying homographies ``Hb, Hm``: Hartley's uncalibrated rectification from ``F``
-   (:func:`hartley_rectification`; OpenCV's ``stereoRectifyUncalibrated`` returns wildly
-   projective maps for pairs that are nearly rectified already), or, with
-   ``rectification="quasi-euclidean"``, rotations only (:func:`quasi_euclidean_rectification`).
+4. rectifying homographies ``Hb, Hm``: by default quasi-Euclidean rectification
+   (:func:`quasi_euclidean_rectification`: rotations and the match image's zoom,
+   regularised; more robust on hand-held pairs, issue 17), or, with
+   ``rectification="hartley"``, Hartley's uncalibrated rectification from ``F``
+   (:func:`hartley_rectification`, the thesis' choice; OpenCV's ``stereoRectifyUncalibrated``
+   returns wildly projective maps for pairs that are nearly rectified already).
    They are composed with one common affine map that keeps the rectified base image in
    the frame at its original scale, and a horizontal shift of the match image: the
    rectification fixes rows but not the disparities' offset, so the shift gives the
@@ -45,6 +48,10 @@ __all__ = ["SelfCalibration", "self_calibrate", "feature_pairs", "hartley_rectif
 T_DISTANCE = 0.8  #: distance-ratio threshold (thesis §6.3)
 T_CROSS_X = 0.15  #: largest horizontal displacement, fraction of Ncols (SPEC §1, Open)
 T_CROSS_Y = 0.01  #: largest vertical displacement, fraction of Nrows (SPEC §1, Open)
+#: ... but never below this many pixels: at small sizes 1 % of the rows (2.5 px at 250 rows) is less
+#: than a hand-held half-degree roll moves the image's edges, and the pairs left are then all from
+#: one band of the image (a biased ``F``); MAGSAC removes the wrong pairs a wider window lets in.
+T_CROSS_Y_MIN_PX = 8.0
 
 
 @dataclass
@@ -97,8 +104,10 @@ def _gray_u8(image) -> np.ndarray:
 
 
 def feature_pairs(left, right, *, n_features: int | None = None, ratio: float = T_DISTANCE,
-                  cross_x: float = T_CROSS_X, cross_y: float = T_CROSS_Y):
+                  cross_x: float = T_CROSS_X, cross_y: float = T_CROSS_Y, min_cross_y_px: float = T_CROSS_Y_MIN_PX):
     """ORB pairs passing the ratio test and the cross-symmetry test.
+
+    The vertical window is ``max(cross_y·Nrows, min_cross_y_px)`` pixels.
 
     Returns
     -------
@@ -116,6 +125,7 @@ def feature_pairs(left, right, *, n_features: int | None = None, ratio: float = 
     kr, dr = orb.detectAndCompute(gr, None)
     if dl is None or dr is None or len(kl) < 2 or len(kr) < 2:
         return np.zeros((0, 2)), np.zeros((0, 2))
+    max_dy = max(cross_y * m, float(min_cross_y_px))
     bf = cv2.BFMatcher(cv2.NORM_HAMMING)
     fwd = bf.knnMatch(dl, dr, k=2)
     bwd = bf.knnMatch(dr, dl, k=2)
@@ -131,7 +141,7 @@ def feature_pairs(left, right, *, n_features: int | None = None, ratio: float = 
             continue
         xb, yb = kl[a.queryIdx].pt
         xm, ym = kr[a.trainIdx].pt
-        if abs(xb - xm) < cross_x * n and abs(yb - ym) < cross_y * m:  # ... with a plausible displacement
+        if abs(xb - xm) < cross_x * n and abs(yb - ym) < max_dy:  # ... with a plausible displacement
             pl.append((xb, yb))
             pr.append((xm, ym))
     return np.array(pl, np.float64).reshape(-1, 2), np.array(pr, np.float64).reshape(-1, 2)
@@ -210,11 +220,16 @@ def _rot(ax, ay, az):
 
 
 def _qe_homographies(params, m, n):
-    ayl, azl, axr, ayr, azr, logf = params
+    ayl, azl, axr, ayr, azr, logf = params[:6]
+    zoom = np.exp(params[6]) if len(params) > 6 else 1.0
     f = (m + n) * np.exp(logf)
     K = np.array([[f, 0, (n - 1) / 2.0], [0, f, (m - 1) / 2.0], [0, 0, 1.0]])
     Ki = np.linalg.inv(K)
-    return K @ _rot(0.0, ayl, azl) @ Ki, K @ _rot(axr, ayr, azr) @ Ki
+    # The match image's own focal length may differ by ``zoom`` (hand-held shots: a step forward,
+    # or a phone refocusing); its map rescales it to the base image's focal length.
+    cx, cy, s = (n - 1) / 2.0, (m - 1) / 2.0, 1.0 / zoom
+    S = np.array([[s, 0, cx * (1 - s)], [0, s, cy * (1 - s)], [0, 0, 1.0]])  # scaling about the centre
+    return K @ _rot(0.0, ayl, azl) @ Ki, K @ _rot(axr, ayr, azr) @ Ki @ S
 
 
 def quasi_euclidean_rectification(pts_left, pts_right, shape, *, regularization: float = 0.03):
@@ -222,8 +237,11 @@ def quasi_euclidean_rectification(pts_left, pts_right, shape, *, regularization:
 
     Each image is turned by a camera rotation ``H = K R K⁻¹`` (left: about y and z; right:
     about x, y and z; the common rotation about the baseline is a free choice and fixed at
-    0), with one unknown focal length in ``K`` (principal point at the image centre). The
-    six parameters minimise the rectified vertical offsets ``y'_b − y'_m`` of the pairs with
+    0), with one unknown focal length in ``K`` (principal point at the image centre), and
+    the match image is first rescaled about its centre by an unknown zoom (extension: two
+    hand-held shots rarely share the magnification exactly; a 1 % zoom misaligns the rows at
+    the top and bottom by 1 % of the half-height, which no rotation undoes). The
+    seven parameters minimise the rectified vertical offsets ``y'_b − y'_m`` of the pairs with
     a robust (soft-L1, 1 px) loss, starting from no rotation, plus a weak pull towards no
     rotation (``regularization``): directions the pairs cannot pin down (for a pair that is
     nearly rectified already, where the epipole is almost at infinity) stay undistorted
@@ -240,9 +258,10 @@ def quasi_euclidean_rectification(pts_left, pts_right, shape, *, regularization:
 
     def residual(p):
         hl, hr = _qe_homographies(p, m, n)
-        return np.r_[_apply(hl, pts_left)[:, 1] - _apply(hr, pts_right)[:, 1], sc * (m + n) * p[:5]]
+        return np.r_[_apply(hl, pts_left)[:, 1] - _apply(hr, pts_right)[:, 1], sc * (m + n) * p[[0, 1, 2, 3, 4, 6]]]
 
-    sol = least_squares(residual, np.zeros(6), loss="soft_l1", f_scale=1.0, x_scale=np.r_[np.full(5, 0.01), 0.3])
+    sol = least_squares(residual, np.zeros(7), loss="soft_l1", f_scale=1.0,
+                        x_scale=np.r_[np.full(5, 0.01), 0.3, 0.01])
     return _qe_homographies(sol.x, m, n)
 
 
@@ -252,7 +271,7 @@ RECTIFICATIONS = ("hartley", "quasi-euclidean")
 
 def self_calibrate(left, right, *, max_disparity: int | None = None, matcher: str = "default", cost=None,
                    min_pairs: int = 20, ransac_px: float = 1.0, n_features: int | None = None,
-                   rectification: str = "hartley", **match_options) -> SelfCalibration:
+                   rectification: str = "quasi-euclidean", **match_options) -> SelfCalibration:
     """Rectify an uncalibrated pair from its own features, match it, and map the disparity back.
 
     Parameters
@@ -272,10 +291,13 @@ def self_calibrate(left, right, *, max_disparity: int | None = None, matcher: st
         RANSAC inlier distance to the epipolar line, pixels.
     n_features : int, optional
         ORB features per image (default ``M·N/10`` within 2000…12000; brute-force matching is quadratic in it).
-    rectification : {"hartley", "quasi-euclidean"}
+    rectification : {"quasi-euclidean", "hartley"}
         How the rectifying homographies are found from the RANSAC inliers:
-        :func:`hartley_rectification` from ``F`` (default, as in the thesis) or
-        :func:`quasi_euclidean_rectification` (rotations only, regularised).
+        :func:`quasi_euclidean_rectification` (default: rotations and a zoom only,
+        regularised) or :func:`hartley_rectification` from ``F`` (the thesis' choice). On
+        half-size Motorcycle with the right view rolled 0.3–1°, shifted 1–3 px and scaled
+        ±1 %, bad-2.0 after a scale-and-offset fit to the ground truth is 8.8–10.7 % with
+        the default and 9.6–31.5 % with Hartley's maps (rectified pair: 8.1 %), issue 17.
     **match_options
         Passed to :func:`reference.stereo.match`.
 
