@@ -15,7 +15,18 @@ import numpy as np
 
 from .errors import StereofxError
 
-__all__ = ["StereoCamera", "disparity_to_depth", "depth_to_disparity"]
+__all__ = ["StereoCamera", "disparity_to_depth", "depth_to_disparity", "camera_without_calibration",
+           "PHONE_EQUIVALENT_FOCAL_MM", "PHONE_SENSOR_WIDTH_MM", "DEFAULT_FOCUS_DISTANCE_M"]
+
+#: The documented camera of a photo without calibration or EXIF (issue 17): a phone's main
+#: camera, 26 mm full-frame equivalent (diagonal field of view 79°) on a sensor 7.0 mm wide
+#: (the 1/1.8″–1/1.7″ class of most phones' main modules; actual focal length ≈ 5.2 mm).
+PHONE_EQUIVALENT_FOCAL_MM = 26.0
+PHONE_SENSOR_WIDTH_MM = 7.0
+#: Distance of the focused subject in a hand-held photo when neither the user
+#: (``--focus-distance-m``) nor the EXIF (``SubjectDistance``) says: 2 m, a person or an
+#: object photographed whole. Relative depth is scaled so that the focused point sits there.
+DEFAULT_FOCUS_DISTANCE_M = 2.0
 
 
 @dataclass(frozen=True)
@@ -68,11 +79,13 @@ class StereoCamera:
                    width=int(width), height=int(height), doffs=doffs, sensor_width_mm=sensor_width_mm)
 
     @classmethod
-    def relative(cls, width: int, height: int, *, focal_px: float | None = None) -> "StereoCamera":
-        """A camera for an uncalibrated pair: baseline 1 (relative depth), focal ≈ image width."""
+    def relative(cls, width: int, height: int, *, focal_px: float | None = None,
+                 sensor_width_mm: float | None = None) -> "StereoCamera":
+        """A camera for an uncalibrated pair: baseline 1 (relative depth), focal ≈ image width
+        unless given (see :func:`camera_without_calibration` for one from EXIF)."""
         f = float(focal_px) if focal_px else float(max(width, height))
         return cls(focal_px=f, baseline_m=1.0, cx=(width - 1) / 2, cy=(height - 1) / 2,
-                   width=int(width), height=int(height))
+                   width=int(width), height=int(height), sensor_width_mm=sensor_width_mm)
 
     def scaled(self, factor: float) -> "StereoCamera":
         """The same camera for an image resized by ``factor`` (disparities scale too)."""
@@ -143,3 +156,38 @@ def depth_to_disparity(depth, *, focal_px: float, baseline_m: float, doffs: floa
     with np.errstate(divide="ignore", invalid="ignore"):
         d = np.where(z > 0, focal_px * baseline_m / np.where(z > 0, z, 1.0) - doffs, np.nan)
     return d.astype(np.float32)
+
+
+def camera_without_calibration(width: int, height: int, *, exif=None) -> tuple[StereoCamera, str]:
+    """The relative-depth camera of a pair without calibration, from its EXIF where it has one.
+
+    Field of view: the 35 mm equivalent focal length ``f35`` gives
+    ``focal_px = f35 / 43.27 mm · √(W² + H²)`` (the equivalent is defined on the diagonal);
+    else an actual focal length with a sensor width gives ``focal_px = f / w_sensor · W``;
+    else the phone default (:data:`PHONE_EQUIVALENT_FOCAL_MM`). Sensor width: EXIF's (see
+    :mod:`reference.exif`), else :data:`PHONE_SENSOR_WIDTH_MM` — it sets how much a given
+    f-number blurs (a phone's small sensor blurs about 5× less than full frame at the same
+    field of view and f-number). The baseline is 1: depth is relative.
+
+    Returns the camera and one line saying where its numbers came from.
+    """
+    from .exif import FULL_FRAME_DIAGONAL_MM
+
+    w, h = int(width), int(height)
+    diag = float(np.hypot(w, h))
+    sensor = getattr(exif, "sensor_width_mm", None) if exif is not None else None
+    f35 = getattr(exif, "focal_length_35mm", None) if exif is not None else None
+    f = getattr(exif, "focal_length_mm", None) if exif is not None else None
+    if f35:
+        focal_px, src = f35 / FULL_FRAME_DIAGONAL_MM * diag, f"EXIF {exif.describe()}"
+    elif f and sensor:
+        focal_px, src = f / sensor * w, f"EXIF {exif.describe()}"
+    else:
+        focal_px = PHONE_EQUIVALENT_FOCAL_MM / FULL_FRAME_DIAGONAL_MM * diag
+        src = (f"no EXIF lens data: the default phone camera ({PHONE_EQUIVALENT_FOCAL_MM:g} mm equivalent, "
+               f"{PHONE_SENSOR_WIDTH_MM:g} mm sensor)")
+    if sensor is None:
+        sensor = PHONE_SENSOR_WIDTH_MM
+        if f35 or f:
+            src += f", sensor width not in the EXIF: {PHONE_SENSOR_WIDTH_MM:g} mm assumed"
+    return StereoCamera.relative(w, h, focal_px=focal_px, sensor_width_mm=float(sensor)), src

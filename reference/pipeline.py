@@ -46,7 +46,7 @@ def default_max_disparity(width: int, camera: StereoCamera | None = None, calib:
 
 def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparity=None, matcher: str = "default",
                     max_disparity: int | None = None, uncalibrated: bool = False, refine: str | None = None,
-                    refine_options: dict | None = None) -> DepthResult:
+                    refine_options: dict | None = None, check_rectified: str | None = None) -> DepthResult:
     """Disparity and depth for the left image of a stereo pair.
 
     Parameters
@@ -68,6 +68,11 @@ def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparit
         A name from :data:`reference.refine.REFINERS`; ``None`` keeps the raw disparity.
     refine_options : dict, optional
         Keyword options for the refinement (``scribbles=``, ``alpha=``, …).
+    check_rectified : {None, "self-calibrate", "refuse"}
+        Before matching a pair taken as rectified, measure its features' vertical disparity
+        (:func:`reference.stereo.rectification_check.check_rectified`); when it is not
+        rectified, self-calibrate as with ``uncalibrated`` (``report["auto_uncalibrated"]``
+        says so) or raise :class:`StereofxError` with a hint. ``None`` (default) matches as given.
     """
     left = as_image(left, "left image")
     right = as_image(right, "right image")
@@ -76,8 +81,22 @@ def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparit
     if w < 2 or h < 2:
         raise StereofxError(f"images must be at least 2×2 pixels, got {w}×{h}")
     report: dict = {}
+    if check_rectified not in (None, "self-calibrate", "refuse"):
+        raise StereofxError(f"check_rectified must be None, 'self-calibrate' or 'refuse', got {check_rectified!r}")
+    if check_rectified and disparity is None and not uncalibrated:
+        from .stereo.rectification_check import check_rectified as measure
+
+        rc = measure(left, right)
+        report["rectification"] = rc
+        if rc.rectified is False:
+            if check_rectified == "refuse":
+                raise StereofxError(f"{rc.message()}; give --uncalibrated to self-calibrate it (relative depth), "
+                                    f"or --assume-rectified to match it as it is")
+            uncalibrated = True
+            report["auto_uncalibrated"] = True
     if camera is None or uncalibrated:
-        camera = StereoCamera.relative(w, h, focal_px=None if camera is None else camera.focal_px)
+        camera = StereoCamera.relative(w, h, focal_px=None if camera is None else camera.focal_px,
+                                       sensor_width_mm=None if camera is None else camera.sensor_width_mm)
     if disparity is not None:
         raw = as_disparity(disparity, "disparity", shape=left.shape)
     else:

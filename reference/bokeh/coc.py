@@ -7,7 +7,8 @@ import numpy as np
 from ..errors import StereofxError
 from ..validation import positive
 
-__all__ = ["coc_diameter_px", "signed_coc_px", "focus_depth", "FULL_FRAME_WIDTH_MM", "resolve_lens"]
+__all__ = ["coc_diameter_px", "signed_coc_px", "focus_depth", "FULL_FRAME_WIDTH_MM", "resolve_lens",
+           "scale_relative_depth", "f_number_for_max_blur", "MAX_BLUR_PERCENTILE"]
 
 #: ``w_FF``: width of a full-frame (35 mm) sensor.
 FULL_FRAME_WIDTH_MM = 36.0
@@ -127,3 +128,46 @@ def focus_depth(depth, *, focus_depth_m=None, focus_point=None, alpha=None) -> f
     if c.size == 0:
         raise StereofxError("no finite depth in the image centre to focus on; give focus_depth_m or focus_point")
     return float(np.median(c))
+
+
+def scale_relative_depth(depth, *, focus_distance_m, focus_point=None, alpha=None) -> tuple[np.ndarray, float]:
+    """Relative depth → metres, so that the focused point sits at ``focus_distance_m`` (issue 17).
+
+    Relative depth (an uncalibrated pair: baseline 1) fixes the depth *ratios* but not the
+    magnification. The thin lens needs metres: the point :func:`focus_depth` picks
+    (``focus_point``, else the matte, else the frame's centre) is put at
+    ``focus_distance_m`` and every depth scaled by the same factor, so the CoC's
+    ``(D_f − D)/D`` keeps its ratios and ``f²/(F·(D_f − f))`` gets the real focus distance.
+
+    Returns ``(depth_m, factor)``.
+    """
+    d_f = positive(focus_distance_m, "focus_distance_m")
+    rel = focus_depth(depth, focus_point=focus_point, alpha=alpha)
+    factor = d_f / rel
+    return (np.asarray(depth, dtype=np.float32) * np.float32(factor)).astype(np.float32), float(factor)
+
+
+#: Percentile of ``|CoC|`` that :func:`f_number_for_max_blur` calls the largest (a few stray
+#: depths from matching should not set the blur of the whole image).
+MAX_BLUR_PERCENTILE = 99.5
+
+
+def f_number_for_max_blur(depth, *, max_blur_px, focus_depth_m, width_px, focal_length_mm, sensor_width_mm,
+                          thesis_form: bool = False) -> float:
+    """The f-number whose largest circle of confusion over ``depth`` is ``max_blur_px`` pixels.
+
+    A blur control in image terms, as BokehMe's blur parameter (Peng et al. 2022): the CoC
+    is ``k/F · (D_f − D)/D`` (5.20), so for one focus and lens it scales as ``1/F`` and
+    ``F = max|CoC(F = 1)| / max_blur_px``. "Largest" is the :data:`MAX_BLUR_PERCENTILE`-th
+    percentile of ``|CoC|`` over the finite depths.
+    """
+    target = positive(max_blur_px, "max_blur_px")
+    c1 = np.abs(signed_coc_px(depth, f_number=1.0, focus_depth_m=focus_depth_m, width_px=width_px,
+                              focal_length_mm=focal_length_mm, sensor_width_mm=sensor_width_mm,
+                              thesis_form=thesis_form))
+    c1 = c1[np.isfinite(c1)]
+    top = float(np.percentile(c1, MAX_BLUR_PERCENTILE)) if c1.size else 0.0
+    if not top > 0:
+        raise StereofxError("the whole image is at the focus distance: no f-number gives it a blur; "
+                            "focus elsewhere (--focus-point)")
+    return top / target
