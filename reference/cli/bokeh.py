@@ -27,6 +27,12 @@ import numpy as np
 from ..errors import StereofxError
 
 DEFAULT_REFINE = "matting-layered"
+#: Blur when neither --f-number nor --max-blur-px is given (issue 17: a default that shows).
+#: With a calibration, physical: f/2, a fast portrait lens. Without one the lens and the
+#: scale are guesses, so the default is in image terms: the largest circle of confusion is
+#: 2 % of the image's longer side (24 px on a 1200 px image).
+DEFAULT_F_NUMBER = 2.0
+DEFAULT_MAX_BLUR_FRACTION = 0.02
 
 
 def add_arguments(parser) -> None:
@@ -35,8 +41,15 @@ def add_arguments(parser) -> None:
     add_pair_arguments(parser, default_refine=None)
     add_output_argument(parser)
     g = parser.add_argument_group("bokeh")
-    g.add_argument("--f-number", type=float, default=None, metavar="F",
-                   help="f-number: the blur strength (5.20); required unless --recipe")
+    blur = g.add_mutually_exclusive_group()
+    blur.add_argument("--f-number", type=float, default=None, metavar="F",
+                      help="f-number: the blur the lens gives (5.20). Without a calibration the lens is the EXIF's "
+                           "(else a phone's) and the relative depth is scaled so the focused point sits at "
+                           "--focus-distance-m. Default: f/2 with a calibration, --max-blur-px without")
+    blur.add_argument("--max-blur-px", type=float, default=None, metavar="PX",
+                      help="blur in image terms (as BokehMe's blur parameter): the largest circle of confusion in "
+                           f"the image, pixels; default without a calibration: {DEFAULT_MAX_BLUR_FRACTION * 100:g}%% of "
+                           "the longer side")
     g.add_argument("--recipe", metavar="JSON", help="replay an edit exported by 'stereofx edit' (its bokeh section, "
                    "scribbles and depth settings replace the options)")
     m = g.add_mutually_exclusive_group()
@@ -45,6 +58,10 @@ def add_arguments(parser) -> None:
     f = g.add_mutually_exclusive_group()
     f.add_argument("--focus-depth", type=float, metavar="M", help="focus distance in metres")
     f.add_argument("--focus-point", metavar="X,Y", help="pixel to focus on")
+    g.add_argument("--focus-distance-m", type=float, default=None, metavar="M",
+                   help="without a calibration: how far the focused point is, metres (default: the EXIF's "
+                        "SubjectDistance, else 2 m); relative depth is scaled to it so --f-number blurs as that lens "
+                        "would")
     g.add_argument("--aperture", default="circle",
                    help="circle | blades:N[:rotation_deg[:curvature]] | heart | star | drip | PATH (grayscale image)")
     g.add_argument("--swirl", type=float, default=0.0, metavar="S", help="cat's-eye strength at the corners (0 off)")
@@ -158,13 +175,19 @@ def run(args) -> int:
         check_image_output(args.output)
         pair_size(args)
         return run_bokeh(args)
-    if args.f_number is None:
-        raise StereofxError("--f-number is required (or --recipe)")
     out_path = check_image_output(args.output)
     w, h = pair_size(args)  # from the headers: nothing decoded, the pixel limit applied
     check_depth_options(args)
-    positive(args.f_number, "--f-number")
-    if args.f_number < 0.5:  # no lens in air is faster; a smaller one would only grow the kernels without end
+    if args.f_number is not None:
+        positive(args.f_number, "--f-number")
+    if args.max_blur_px is not None:
+        positive(args.max_blur_px, "--max-blur-px")
+        if args.max_blur_px > 0.5 * min(w, h):  # render_bokeh's cap: a larger blur would not show
+            raise StereofxError(f"--max-blur-px must be ≤ half the image's shorter side ({0.5 * min(w, h):g} px), "
+                                f"got {args.max_blur_px:g}")
+    if args.focus_distance_m is not None:
+        positive(args.focus_distance_m, "--focus-distance-m")
+    if args.f_number is not None and args.f_number < 0.5:  # no lens in air is faster; a smaller one would only grow the kernels without end
         raise StereofxError(f"--f-number must be ≥ 0.5 (the fastest a lens in air can be), got {args.f_number:g}")
     if args.focus_depth is not None:
         positive(args.focus_depth, "--focus-depth")
@@ -209,19 +232,20 @@ def run(args) -> int:
 
     lens_kw = dict(focal_length_mm=args.focal_length_mm, equivalent_focal_length_mm=args.equivalent_focal_length_mm,
                    sensor_width_mm=args.sensor_width_mm)
+    depth, f_number, focus_m = _blur_settings(args, pair, alpha=alpha, focus_point=focus_point, lens_kw=lens_kw)
     if args.baseline:
         from ..baselines.bokeh import baseline
 
         f_real, _, w_ss = lens_from_camera(result.camera, pair.left.shape[1], **lens_kw)
-        d_focus = focus_depth(result.depth, focus_depth_m=args.focus_depth, focus_point=focus_point, alpha=alpha)
-        coc = np.abs(signed_coc_px(result.depth, f_number=args.f_number, focus_depth_m=d_focus,
+        d_focus = focus_depth(depth, focus_depth_m=focus_m, focus_point=focus_point, alpha=alpha)
+        coc = np.abs(signed_coc_px(depth, f_number=f_number, focus_depth_m=d_focus,
                                    width_px=pair.left.shape[1], focal_length_mm=f_real, sensor_width_mm=w_ss,
                                    thesis_form=args.thesis_coc))
         bg = (alpha < 0.5) & np.isfinite(coc)
         phi = float(np.median(coc[bg])) if bg.any() else 0.0
         image = baseline(pair.left, method=args.baseline, alpha=alpha, coc_px=phi, aperture=args.aperture)
     elif mode == "thesis" and not args.partial_occlusion:
-        image = render_bokeh(pair.left, result.depth, f_number=args.f_number, focus_depth_m=args.focus_depth,
+        image = render_bokeh(pair.left, depth, f_number=f_number, focus_depth_m=focus_m,
                              focus_point=focus_point, alpha=alpha, camera=result.camera, aperture=args.aperture,
                              swirl=args.swirl, highlights=True,
                              highlight_strength=args.highlight_strength, disparity=result.disparity, seed=args.seed,
@@ -230,14 +254,51 @@ def run(args) -> int:
     else:
         # highlights restored here (once), then the effect renders without its own recovery
         work = _restore(pair, args, mode)
-        common = dict(f_number=args.f_number, focus_depth_m=args.focus_depth, focus_point=focus_point,
+        common = dict(f_number=f_number, focus_depth_m=focus_m, focus_point=focus_point,
                       camera=result.camera, aperture=args.aperture, swirl=args.swirl, occlusion=args.occlusion,
                       hidden=not args.no_hidden, gamma_space=args.gamma_space, thesis_form=args.thesis_coc, **lens_kw)
         if args.partial_occlusion:
             from ..bokeh.partial_occlusion import layered_bokeh
 
-            image = layered_bokeh(work, result.depth, alpha=alpha, **common)
+            image = layered_bokeh(work, depth, alpha=alpha, **common)
         else:
-            image = render_bokeh(work, result.depth, alpha=alpha, highlights=False, **common).image
+            image = render_bokeh(work, depth, alpha=alpha, highlights=False, **common).image
     write_result(out_path, image, tone=args.tone)
     return 0
+
+
+def _blur_settings(args, pair, *, alpha, focus_point, lens_kw):
+    """``(depth, f_number, focus_depth_m)`` for the renderer (issue 17).
+
+    Relative depth (no calibration) is scaled so the focused point sits at the focus
+    distance (--focus-distance-m, --focus-depth, the EXIF's SubjectDistance, else 2 m);
+    --max-blur-px (or the uncalibrated default) becomes the f-number that gives it.
+    """
+    from ..bokeh import lens_from_camera
+    from ..bokeh.coc import f_number_for_max_blur, focus_depth, scale_relative_depth
+    from ..camera import DEFAULT_FOCUS_DISTANCE_M
+
+    result = pair.result
+    depth, focus_m = result.depth, args.focus_depth
+    if pair.relative:
+        exif_d = getattr(pair.exif, "subject_distance_m", None)
+        dist = args.focus_distance_m or args.focus_depth or exif_d or DEFAULT_FOCUS_DISTANCE_M
+        depth, _ = scale_relative_depth(depth, focus_distance_m=dist, focus_point=focus_point, alpha=alpha)
+        focus_m = dist
+    elif args.focus_distance_m is not None:
+        if focus_point is not None:
+            raise StereofxError("with a calibration the depth is in metres: --focus-point already sets the focus "
+                                "distance; drop --focus-distance-m (or use it instead of --focus-point)")
+        focus_m = args.focus_distance_m
+    max_blur = args.max_blur_px
+    if args.f_number is not None:
+        return depth, args.f_number, focus_m
+    if max_blur is None and not pair.relative:
+        return depth, DEFAULT_F_NUMBER, focus_m
+    if max_blur is None:
+        max_blur = DEFAULT_MAX_BLUR_FRACTION * max(pair.left.shape[:2])
+    f_real, _, w_ss = lens_from_camera(result.camera, pair.left.shape[1], **lens_kw)
+    d_focus = focus_depth(depth, focus_depth_m=focus_m, focus_point=focus_point, alpha=alpha)
+    f_number = f_number_for_max_blur(depth, max_blur_px=max_blur, focus_depth_m=d_focus, width_px=pair.left.shape[1],
+                                     focal_length_mm=f_real, sensor_width_mm=w_ss, thesis_form=args.thesis_coc)
+    return depth, f_number, focus_m

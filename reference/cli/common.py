@@ -87,6 +87,10 @@ def add_pair_arguments(parser: argparse.ArgumentParser, *, default_refine: str |
     g.add_argument("--disparity", metavar="PFM", help="use this disparity (PFM/EXR/KITTI PNG) instead of matching")
     g.add_argument("--calib", metavar="TXT", help="Middlebury calib.txt (default: calib.txt beside LEFT, if any)")
     g.add_argument("--uncalibrated", action="store_true", help="pair not rectified: self-calibrate (relative depth)")
+    g.add_argument("--assume-rectified", action="store_true",
+                   help="match the pair as given; by default the features' vertical disparity is measured first and "
+                        "an unrectified pair is self-calibrated (without a calibration; said on stderr) or refused "
+                        "(with one)")
     g.add_argument("--matcher", default="default", help="stereo matcher (see 'stereofx depth --help')")
     g.add_argument("--max-disparity", type=int, default=None, metavar="N", help="disparity search range")
     g.add_argument("--refine", default=default_refine, metavar="METHOD",
@@ -99,6 +103,11 @@ class PairInput:
     right: np.ndarray
     calib: dict | None
     result: object  # reference.pipeline.DepthResult
+    #: depth is relative (no calibration, or self-calibrated): effects read it in relative terms
+    relative: bool = False
+    #: where the camera of a pair without calibration came from (EXIF or the phone default)
+    camera_note: str = ""
+    exif: object = None  # reference.exif.ExifCamera of LEFT, when it has one
 
 
 def parse_floats(text: str, n: int | None, name: str) -> tuple[float, ...]:
@@ -219,10 +228,29 @@ def load_pair(args, *, refine_options: dict | None = None) -> PairInput:
     method = getattr(args, "refine", None)
     if method in (None, "", "none"):
         method = None
+    from ..exif import read_exif
+
+    exif = read_exif(args.left)
+    note = ""
+    if camera is None:  # no calibration: the camera the EXIF names, else the documented phone (issue 17)
+        from ..camera import camera_without_calibration
+
+        camera, note = camera_without_calibration(left.shape[1], left.shape[0], exif=exif)
+    uncalibrated = bool(getattr(args, "uncalibrated", False))
+    check = None
+    if not getattr(args, "assume_rectified", False):
+        check = "refuse" if calib else "self-calibrate"
     result = depth_from_pair(left, right, camera=camera, disparity=disparity, matcher=getattr(args, "matcher", "default"),
-                             max_disparity=max_d, uncalibrated=getattr(args, "uncalibrated", False), refine=method,
-                             refine_options=refine_options)
-    return PairInput(left=left, right=right, calib=calib, result=result)
+                             max_disparity=max_d, uncalibrated=uncalibrated, refine=method,
+                             refine_options=refine_options, check_rectified=check)
+    if result.report.get("auto_uncalibrated"):
+        import sys
+
+        print(f"stereofx: {result.report['rectification'].message()}: self-calibrated it as with --uncalibrated "
+              f"(relative depth; --assume-rectified skips the check)", file=sys.stderr)
+    return PairInput(left=left, right=right, calib=calib, result=result,
+                     relative=calib is None or uncalibrated or bool(result.report.get("auto_uncalibrated")),
+                     camera_note=note, exif=exif)
 
 
 def write_result(path, image, *, tone: str = "clip") -> Path:
