@@ -6,7 +6,8 @@ Routes
 ``GET  /static/{file}``                 the built front end (``study/web/dist``)
 ``GET  /img/{id}``                      a stimulus, by opaque id (file names never reveal conditions)
 ``GET  /api/study``                     public configuration, consent and instruction pages
-``POST /api/sessions``                  start (``{"token"|"prolific_pid"}``) or resume (``{"resume": id}``)
+``POST /api/sessions``                  start (``{"token"|"prolific_pid", "attempt"}``) or resume (``{"resume": id}``);
+                                        a retried start with the same ``attempt`` id resumes (200), never 409
 ``GET  /api/sessions/{id}``             the session's trials and where it stands
 ``POST /api/sessions/{id}/responses``   one answer ``{"index", "side", "rt_ms"}``; idempotent
 ``GET  /api/sessions/{id}/results``     accumulated results of finished participants
@@ -23,6 +24,7 @@ in the database) so repeat participation can still be refused.
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import csv
 import hashlib
@@ -118,6 +120,13 @@ def _reject_constant(name):
     raise ValueError(f"{name} is not allowed in JSON")
 
 
+def _bounded_int(text):
+    # a 4000-digit number parses, then overflows every float comparison (a 500): refuse it here
+    if len(text) > 20:
+        raise ValueError(f"an integer of {len(text)} digits is not allowed")
+    return int(text)
+
+
 async def read_json(request: Request, max_bytes: int, allowed: set[str]) -> dict:
     """The request body as a JSON object with only ``allowed`` keys, or an ApiError (400/411/413/415)."""
     ctype = request.headers.get("content-type", "")
@@ -135,9 +144,11 @@ async def read_json(request: Request, max_bytes: int, allowed: set[str]) -> dict
         if len(body) > max_bytes:
             raise ApiError(413, f"request body exceeds the limit of {max_bytes} bytes")
     try:
-        data = json.loads(body.decode("utf-8"), parse_constant=_reject_constant)
+        data = json.loads(body.decode("utf-8"), parse_constant=_reject_constant, parse_int=_bounded_int)
     except (UnicodeDecodeError, ValueError) as exc:
         raise ApiError(400, f"request body is not valid JSON: {str(exc)[:100]}") from None
+    except RecursionError:  # nested thousands deep
+        raise ApiError(400, "request body is nested too deeply") from None
     if not isinstance(data, dict):
         raise ApiError(400, f"request body must be a JSON object, got {type(data).__name__}")
     extra = set(data) - allowed
@@ -260,15 +271,31 @@ class StudyService:
             key = await run_in_threadpool(self.access_key, mode, data.get("token"), data.get("prolific_pid"))
         else:
             key = self.access_key(mode, data.get("token"), data.get("prolific_pid"))
-        sid = secrets.token_urlsafe(24)
+        attempt = data.get("attempt")
+        if attempt is not None and (not isinstance(attempt, str) or not SID_RE.match(attempt)):
+            raise ApiError(400, "attempt must be 22-64 characters from A-Z a-z 0-9 _ -")
+        if attempt is not None and key.startswith("r:"):
+            key = "r:" + self._start_id("open", attempt)  # an open link's retry is the same participation
+        # With the browser's attempt id the session id is derived from it (keyed hash), so a retry
+        # whose first reply was lost finds the session it created instead of a 409.
+        sid = secrets.token_urlsafe(24) if attempt is None else self._start_id(key, attempt)
         seed = secrets.randbits(62)
         p, created = await self.storage.start_async(participant_id=sid, access_key=key, seed=seed,
                                                     n_trials=self.n_trials)
         if not created:
+            if attempt is not None and p["id"] == sid:  # the same browser retrying: resume
+                self._participants[sid] = {"seed": p["seed"], "n_trials": p["n_trials"]}
+                return await run_in_threadpool(self.state, p), 200
             raise ApiError(409, "this participation link or token has already been used; "
                                 "each person may take part once")
         self._participants[sid] = {"seed": p["seed"], "n_trials": p["n_trials"]}
         return self.state(p, answered=0), 201
+
+    def _start_id(self, key: str, attempt: str) -> str:
+        """Session id of the start ``attempt`` (a browser's random id) for access ``key``: a keyed hash,
+        so only the browser that holds the attempt id can get it again."""
+        digest = hmac.new(self.secret, f"start\0{key}\0{attempt}".encode(), hashlib.sha256).digest()
+        return base64.urlsafe_b64encode(digest).decode().rstrip("=")
 
     def _seed_and_size(self, sid: str) -> dict | None:
         """A participant's (immutable) seed and trial count, cached after the first look-up."""
@@ -389,7 +416,7 @@ def create_app(config: ServerConfig) -> Starlette:
 
     @api
     async def sessions(request: Request):
-        data = await read_json(request, max_body, {"token", "prolific_pid", "resume"})
+        data = await read_json(request, max_body, {"token", "prolific_pid", "resume", "attempt"})
         state, status = await service.start(data)
         return _ok(state, status)
 

@@ -151,7 +151,8 @@ class Storage:
         Returns
         -------
         (participant, created) : (dict, bool)
-            The stored participant row, and whether this call created it.
+            The stored participant row, and whether this call inserted it (a retry with the
+            same ``participant_id`` finds the row and gets ``False``).
         """
         with self._tx() as cur:
             return self._start_in(cur, participant_id, access_key, seed, n_trials)
@@ -160,10 +161,11 @@ class Storage:
         cur.execute(self._q("INSERT INTO participants (id, access_key, seed, n_trials, started_at) "
                             "VALUES (?, ?, ?, ?, ?) ON CONFLICT (access_key) DO NOTHING"),
                     (participant_id, access_key, int(seed), int(n_trials), now_utc()))
+        inserted = cur.rowcount == 1  # 0 when the access key was taken (ON CONFLICT DO NOTHING)
         cur.execute(self._q("SELECT id, access_key, seed, n_trials, started_at, finished_at "
                             "FROM participants WHERE access_key = ?"), (access_key,))
         row = self._participant(cur.fetchone())
-        return row, row["id"] == participant_id
+        return row, inserted and row["id"] == participant_id
 
     @staticmethod
     def _participant(row) -> dict:

@@ -40,6 +40,12 @@ const store = {
   del(k) { try { window.localStorage.removeItem(k); } catch (e) { delete memory[k]; } },
 };
 
+function newAttemptId() {
+  const b = new Uint8Array(24);
+  window.crypto.getRandomValues(b);
+  return btoa(String.fromCharCode(...b)).replace(/\+/g, "-").replace(/\//g, "_").replace(/=+$/, "");
+}
+
 async function api(method, url, body) {
   const res = await fetch(url, {
     method,
@@ -189,8 +195,13 @@ async function main() {
     const body = {};
     if (token) body.token = token;
     if (prolificPid) body.prolific_pid = prolificPid;
+    // One attempt id per browser and link, kept before the first try: if the server stores the
+    // start but its reply is lost, the retry (or a reload) resumes that session instead of a 409.
+    const attemptKey = `stereofx:${cfg.key}:${who}:attempt`;
+    body.attempt = store.get(attemptKey) || newAttemptId();
+    store.set(attemptKey, body.attempt);
     r = await retrying(() => api("POST", "/api/sessions", body), () => message("Connecting…"));
-    if (r.status !== 201) {
+    if (r.status !== 201 && r.status !== 200) {
       message(r.status === 409 ? "You have already taken part in this study. Thank you!"
         : `This study cannot start: ${(r.data && r.data.error) || r.status}`);
       window.__stereofx.refused = r.status;
