@@ -44,6 +44,8 @@ __all__ = [
     "SceneRef",
     "discover_scenes",
     "describe_layouts",
+    "estimate_seconds",
+    "plan_names",
     "available_matchers",
     "available_refiners",
     "load_scene",
@@ -364,6 +366,7 @@ def evaluate_task(ref: SceneRef, matcher: str, refiner: str, raw: dict, effects:
         return json.loads(rows_path.read_text())
     base = dict(dataset=ref.dataset, scene=ref.name, matcher=matcher, refiner=refiner)
     rows: list[dict] = []
+    t_task = time.perf_counter()
     if "error" in raw:
         rows.append(_row(**base, kind="disparity", metric="error", status=raw.get("status", "error"),
                          note=f"matcher failed: {raw['error']}"))
@@ -417,6 +420,8 @@ def evaluate_task(ref: SceneRef, matcher: str, refiner: str, raw: dict, effects:
         except Exception as exc:  # a bug in scoring must not stop the run either
             status, note = _fail_note(exc)
             rows.append(_row(**base, kind="effect", metric="error", status="error", note=f"effects failed: {note}"))
+    rows.append(_row(**base, kind="time", metric="seconds_task", value=time.perf_counter() - t_task,
+                     note=f"{scene.left.shape[1]}x{scene.left.shape[0]}"))
     _save_json(rows_path, rows)
     return rows
 
@@ -501,6 +506,86 @@ class quiet_inner:
         return False
 
 
+#: seconds per megapixel of one task on one worker of the shared 2-core machine: ``match``
+#: per matcher, ``eval`` (refine + disparity metrics + every effect job with its scores) per
+#: refinement and effect job. Seeded from ``benchmarks/results/perf.md`` and the quick job's
+#: ``seconds_task`` rows (see ``benchmarks/results/bench_data.md``); a run's own cache refines them.
+RATES_S_PER_MP = {
+    "match": {"sgm": 2.2, "sgm4": 2.2, "isgm": 3.3, "opencv-sgbm": 0.8, "opencv-sgbm-3way": 0.6, "opencv-hh": 0.9,
+              "opencv-hh4": 1.3},
+    "refine": {"none": 0.0, "gaussian": 0.1, "joint-bilateral": 3.5, "segment-median": 2.1, "matting-layered": 49.0,
+               "weighted-median": 4.3, "wls": 10.0, "guided": 0.5, "bilateral-solver": 3.5, "scanline": 0.1},
+    "score": 0.5,  # disparity metrics of one task
+    "effect_job": 3.0,  # one effect job: E(refined), its preview and the scores (FLIP dominates)
+}
+
+
+def _learned_rates(cache: Path) -> dict:
+    """Per-refiner seconds per megapixel of whole evaluate tasks in an earlier run's cache."""
+    import re
+
+    acc: dict = {}
+    if not cache.is_dir():
+        return {}
+    for p in cache.glob("*/rows__*.json"):
+        try:
+            rows = json.loads(p.read_text())
+        except (OSError, ValueError):
+            continue
+        jobs = len({(r.get("effect"), r.get("reference")) for r in rows if r.get("kind") == "effect"
+                    and r.get("status") == "ok" and r.get("metric") == "psnr"})
+        for r in rows:
+            if r.get("metric") == "seconds_task" and re.fullmatch(r"\d+x\d+", str(r.get("note", ""))):
+                w, h = (int(v) for v in r["note"].split("x"))
+                acc.setdefault((r["refiner"], jobs), []).append(float(r["value"]) / (w * h / 1e6))
+    return {k: float(np.median(v)) for k, v in acc.items()}
+
+
+def estimate_seconds(scenes, matchers, refiners, effects, *, workers: int, cache=None) -> dict:
+    """Wall time the run should take: task costs (:data:`RATES_S_PER_MP`, or the same refiner's
+    median from ``cache`` when it holds earlier tasks) × pixels, minus what is cached, spread
+    over the workers. Returns ``{"seconds", "tasks", "cached", "source"}``."""
+    import cv2
+
+    learned = _learned_rates(Path(cache)) if cache else {}
+    total, n, cached = 0.0, 0, 0
+    for ref in scenes:
+        files = [q for q in Path(ref.path).iterdir() if q.suffix.lower() in (".png", ".ppm", ".jpg")] \
+            if ref.layout != "middlebury-2014" or not (Path(ref.path) / "im0.png").exists() else [Path(ref.path) / "im0.png"]
+        im = cv2.imread(str(files[0]), cv2.IMREAD_UNCHANGED) if files else None
+        mp = (im.shape[0] * im.shape[1] / 1e6 if im is not None else 0.2) * ref.scale ** 2
+        eff = [e for e in effects if not ref.effects or e in ref.effects]
+        jobs = len(eff)
+        meta = Path(ref.path) / "meta.json"
+        if meta.exists():
+            try:
+                refs = json.loads(meta.read_text()).get("references") or []
+                jobs = sum(1 for r in refs if r.get("effect") in eff) or jobs
+            except ValueError:
+                pass
+        cdir = Path(cache) / ref.key if cache else None
+        for m in matchers:
+            n += 1
+            if cdir is not None and (cdir / f"raw__{_safe(m)}.json").exists():
+                cached += 1
+            else:
+                total += RATES_S_PER_MP["match"].get(m, 2.0) * mp
+            for r in refiners:
+                n += 1
+                if cdir is not None and list(cdir.glob(f"rows__{_safe(m)}__{_safe(r)}__*.json")):
+                    cached += 1
+                    continue
+                k = (r, jobs if r != RAW else 0)
+                if k in learned:
+                    total += learned[k] * mp
+                else:
+                    total += (RATES_S_PER_MP["refine"].get(r, 5.0) + RATES_S_PER_MP["score"]
+                              + (RATES_S_PER_MP["effect_job"] * jobs if r != RAW else 0.0)) * mp
+    par = max(1, int(workers))
+    return {"seconds": total / par, "tasks": n, "cached": cached,
+            "source": "this folder's cached task times" if learned else "built-in rates (RATES_S_PER_MP)"}
+
+
 def _client(scheduler: str | None, workers: int):
     import logging
 
@@ -553,8 +638,6 @@ def run_benchmark(data, *, out, matchers=None, refiners=None, effects=None, sche
 
     from reference.progress import progress
 
-    from .effects import EFFECTS
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cache = out / "cache"
@@ -563,12 +646,7 @@ def run_benchmark(data, *, out, matchers=None, refiners=None, effects=None, sche
     cache.mkdir(exist_ok=True)
     scenes = list(data) if data and isinstance(data, list) and isinstance(data[0], SceneRef) else \
         discover_scenes(data, scale=scale)
-    all_m = available_matchers()
-    mnames = _select(matchers, list(all_m), "matcher")
-    rnames = _select(refiners, available_refiners(), "refiner")
-    if RAW not in rnames:
-        rnames = [RAW] + rnames
-    enames = tuple(_select(effects, list(EFFECTS), "effect"))
+    mnames, rnames, enames = plan_names(matchers, refiners, effects)
     n_eval = len(scenes) * len(mnames) * len(rnames)
     rows: list[dict] = []
     with progress(len(scenes) * len(mnames) + n_eval, "bench") as bar:
@@ -614,6 +692,17 @@ def run_benchmark(data, *, out, matchers=None, refiners=None, effects=None, sche
                                   "effects": list(enames), "seed": seed, "scale": scale,
                                   "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     return df
+
+
+def plan_names(matchers=None, refiners=None, effects=None) -> tuple[list, list, tuple]:
+    """The matcher, refiner (``none`` first) and effect names a run uses."""
+    from .effects import EFFECTS
+
+    mnames = _select(matchers, list(available_matchers()), "matcher")
+    rnames = _select(refiners, available_refiners(), "refiner")
+    if RAW not in rnames:
+        rnames = [RAW] + rnames
+    return mnames, rnames, tuple(_select(effects, list(EFFECTS), "effect"))
 
 
 def _run_serial(scenes, mnames, rnames, enames, cache, seed, rows, bar):

@@ -17,7 +17,13 @@ from pathlib import Path
 
 from reference.errors import StereofxError
 
-QUICK_SYNTH = {"count": 8, "size": "160x120", "spp": 16}
+QUICK_SYNTH = {"count": 6, "size": "160x120", "spp": 16}
+#: night streets are rendered larger: star's size rule (thesis 5.27: highlight radius > 2 px)
+#: and a star that changes displayed pixels need lamps a few pixels across
+QUICK_NIGHT = {"count": 2, "size": "320x240", "spp": 16}
+#: effects each quick scene family is scored on — only those that change it: a landscape has
+#: no near subject (at 160 px and f/2.8 its bokeh blurs nothing) and Motorcycle no lamps
+QUICK_SCORED = {"landscape": ("fog",), "middlebury (real)": ("fog", "bokeh")}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,9 +63,11 @@ def quick_dataset(out: Path, *, synth: dict | None = None) -> tuple[list[Path], 
 
     * ``middlebury/motorcycle-half``: the real Motorcycle pair at 370×250 (disparities
       halved), written as a Middlebury folder (im0, im1, calib.txt, disp0GT.pfm);
-    * ``synth/``: 8 scenes at 160×120 with 16 spp cycling through every synth family
-      (:func:`synth.dataset.generate`), when the synth package is available; otherwise a
-      note says why they are missing.
+    * ``synth/``: 6 daylight scenes at 160×120 (planes, landscape, portrait) and 2 night
+      streets at 320×240, 16 spp (:func:`synth.dataset.generate`; :data:`QUICK_SYNTH`,
+      :data:`QUICK_NIGHT`), when the synth package is available; otherwise a note says why
+      they are missing. Each scene is scored only on the effects that change it
+      (:data:`QUICK_SCORED`, applied by :func:`quick_scenes`).
     """
     import cv2
     import numpy as np
@@ -89,24 +97,32 @@ def quick_dataset(out: Path, *, synth: dict | None = None) -> tuple[list[Path], 
     if not families:
         notes.append("synthetic scenes skipped: no scene family of synth imports")
         return dirs, notes
-    w, h = (int(v) for v in cfg["size"].lower().split("x"))
-    stamp = f"families={','.join(families)} count={cfg['count']} size={w}x{h} spp={cfg['spp']}"
+    night = {**QUICK_NIGHT, **((synth or {}).get("night") or {})}
+    groups = []  # (families, count, size, spp, first seed)
+    day = [f for f in families if f != "night_street"]
+    if day:
+        groups.append((day, int(cfg["count"]), cfg["size"], int(cfg["spp"]), 0))
+    if "night_street" in families:
+        groups.append((["night_street"], int(night["count"]), night["size"], int(night["spp"]), int(cfg["count"])))
+    stamp = " ; ".join(f"families={','.join(f)} count={c} size={sz} spp={sp} seed={s0}" for f, c, sz, sp, s0 in groups)
     if not done.exists() or done.read_text().splitlines()[:1] != [stamp]:
         import shutil
 
         from synth.dataset import generate, plan, scene_name
 
-        wanted = {scene_name(f, s) for f, s in plan(families, int(cfg["count"]))}
+        wanted = {scene_name(f, s) for fams, c, _, _, s0 in groups for f, s in plan(fams, c, s0)}
         if sdir.exists():  # scenes of an older quick configuration are dropped
             for old in sdir.iterdir():
                 if old.is_dir() and old.name not in wanted:
                     shutil.rmtree(old)
-        print(f"bench: rendering {cfg['count']} quick synthetic scenes ({', '.join(families)}; {w}×{h}, "
-              f"{cfg['spp']} spp) into {sdir}", file=sys.stderr)
         t0 = time.perf_counter()
         try:
-            generate(sdir, families=families, count=int(cfg["count"]), width=w, height=h, spp=int(cfg["spp"]),
-                     workers=int(cfg.get("workers", 1)))
+            for fams, count, size, spp, seed0 in groups:
+                w, h = (int(v) for v in size.lower().split("x"))
+                print(f"bench: rendering {count} quick synthetic scenes ({', '.join(fams)}; {w}×{h}, {spp} spp) "
+                      f"into {sdir}", file=sys.stderr)
+                generate(sdir, families=fams, count=count, width=w, height=h, spp=spp, seed=seed0,
+                         workers=int(cfg.get("workers", 1)))
         except Exception as exc:  # a renderer failure leaves the real scene to benchmark
             notes.append(f"synthetic scenes incomplete: synth failed ({type(exc).__name__}: {exc})")
             if not any(sdir.glob("*/meta.json")):
@@ -117,6 +133,17 @@ def quick_dataset(out: Path, *, synth: dict | None = None) -> tuple[list[Path], 
     return dirs, notes
 
 
+def quick_scenes(dirs, *, scale: float = 1.0) -> list:
+    """The quick set's scenes with the effects each is scored on (:data:`QUICK_SCORED`)."""
+    import dataclasses
+
+    from .answer import family_of
+    from .benchmark import discover_scenes
+
+    return [dataclasses.replace(r, effects=tuple(QUICK_SCORED.get(family_of(r.dataset, r.name), ())))
+            for r in discover_scenes(dirs, scale=scale)]
+
+
 def _synth_families() -> list[str]:
     """The synth scene families whose module is present (families land one by one)."""
     import importlib.util
@@ -124,6 +151,10 @@ def _synth_families() -> list[str]:
     from synth.scenes import FAMILIES
 
     return [f for f, mod in FAMILIES.items() if importlib.util.find_spec(mod) is not None]
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
 
 
 def run(args) -> int:
@@ -161,8 +192,22 @@ def run(args) -> int:
         raise StereofxError(f"--scale must be in (0, 4], got {scale}")
     for n in notes:
         print(f"bench: note: {n}", file=sys.stderr)
-    df = run_benchmark(data, out=out, matchers=args.matchers, refiners=args.methods, effects=args.effects,
+    from .benchmark import describe_layouts, discover_scenes, estimate_seconds, plan_names
+
+    scenes = quick_scenes(data, scale=scale) if args.quick else discover_scenes(data, scale=scale)
+    for line in describe_layouts(scenes):
+        print(f"bench: recognised {line}", file=sys.stderr)
+    mnames, rnames, enames = plan_names(args.matchers, args.methods, args.effects)
+    est = estimate_seconds(scenes, mnames, rnames, enames, workers=args.workers or 1,
+                           cache=None if args.fresh else out / "cache")
+    print(f"bench: estimate: {est['tasks']} tasks ({est['cached']} cached) on {args.workers or 1} worker(s): "
+          f"about {_minutes(est['seconds'])} ({est['source']})", file=sys.stderr)
+    t_run = time.perf_counter()
+    df = run_benchmark(scenes, out=out, matchers=args.matchers, refiners=args.methods, effects=args.effects,
                        scheduler=args.scheduler, workers=args.workers, scale=scale, seed=args.seed, fresh=args.fresh)
+    took = time.perf_counter() - t_run
+    print(f"bench: the benchmark took {_minutes(took)} (estimate {_minutes(est['seconds'])}, ratio "
+          f"{took / max(est['seconds'], 1e-9):.2f})", file=sys.stderr)
     if notes:
         import pandas as pd
 
