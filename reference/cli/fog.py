@@ -33,6 +33,11 @@ from ..errors import StereofxError
 from .common import (GivenFlag, GivenStore, add_output_argument, add_pair_arguments, given,
                      load_pair, parse_auto_floats, parse_floats, parse_settings, refuse_other_model, write_result)
 
+#: --density without a calibration when none is given, per median scene depth (issue 17): half
+#: the light is lost at the median depth (τ = e^-0.7 ≈ 0.5), a fog that shows on any photo.
+#: The library's 0.1 stays the default with a calibration, where it is per metre (visibility 39 m).
+RELATIVE_DENSITY = 0.7
+
 #: Short keys accepted by --height-fog, mapped to :class:`reference.fog.HeightFog` fields.
 _HEIGHT_KEYS = {"falloff": "falloff_per_m", "camera_height": "camera_height_m", "h0": "h0_m", "pitch": "pitch_deg",
                 "roll": "roll_deg", "horizon_row": "horizon_row"}
@@ -49,8 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(visibility, layer height, sun), issue 11; it needs a calibration")
     g = parser.add_argument_group("fog, thesis model (4.6)-(4.11) (--model thesis)")
     g.add_argument("--density", action=GivenStore, type=float, default=DEFAULTS["density_per_m"], metavar="R",
-                   help="optical density rho: per metre with a calibration, per median scene depth without "
-                        f"(default {DEFAULTS['density_per_m']})")
+                   help="optical density rho: per metre with a calibration (default "
+                        f"{DEFAULTS['density_per_m']:g}), per median scene depth without (default {RELATIVE_DENSITY:g}: "
+                        "half the light lost at the median depth)")
     g.add_argument("--air", action=GivenStore, default=",".join(f"{v:g}" for v in DEFAULTS["air"]), metavar="R,G,B",
                    help="air colour C_air, linear RGB (default %(default)s)")
     g.add_argument("--omega", action=GivenStore, type=float, default=DEFAULTS["omega"], metavar="W",
@@ -380,8 +386,9 @@ def run(args) -> int:
     strokes = _strokes(args.strokes, (h, w)) if args.strokes else None
     pair = load_pair(args)
     left = pair.left
-    calibrated = pair.calib is not None and not args.uncalibrated
+    calibrated = not pair.relative  # also False for a pair found unrectified and self-calibrated
     camera = pair.result.camera if calibrated else None
+    density = args.density if (calibrated or given(args, "density")) else RELATIVE_DENSITY
     texture = _texture(args.texture, left.shape) if args.texture else None
     mask = None
     if args.mask:
@@ -396,7 +403,7 @@ def run(args) -> int:
 
         cam = camera or StereoCamera.relative(left.shape[1], left.shape[0])
         height_fog = HeightFog.from_ground(pair.result.depth, cam, scale=renderer.scale, **height_fog)
-    out = renderer.render(density_per_m=args.density, air=air, omega=args.omega, texture=texture, mask=mask, arc=arc,
+    out = renderer.render(density_per_m=density, air=air, omega=args.omega, texture=texture, mask=mask, arc=arc,
                           height_fog=height_fog)
     write_result(args.output, out, tone=args.tone)
     return 0
