@@ -90,6 +90,9 @@ def main(argv: list[str] | None = None) -> int:
                             help="largest image (width × height) read, checked from the file's header before "
                                  f"decoding (default {DEFAULT_MAX_PIXELS:,}); raise it for bigger photos if the "
                                  "machine has the memory")
+        parser.add_argument("--max-memory", default=None, metavar="SIZE",
+                            help="refuse (in one line, before allocating) work whose estimated peak would take "
+                                 "the process above SIZE, e.g. 2G or 800M (default: the machine's available memory)")
     module.add_arguments(parser)
     args = parser.parse_args(rest)
     if args.quiet:
@@ -101,9 +104,16 @@ def main(argv: list[str] | None = None) -> int:
 
         set_max_pixels(args.max_pixels)
     try:
-        code = module.run(args)
+        from reference import memory
+
+        with memory.limit(getattr(args, "max_memory", None)):
+            code = module.run(args)
     except StereofxError as exc:
         print(f"stereofx {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError:  # a step the guard (reference.memory) does not estimate yet
+        print(f"stereofx {name}: error: out of memory; try a smaller input (--scale 0.5 for matching)",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"stereofx {name}: interrupted", file=sys.stderr)

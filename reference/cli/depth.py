@@ -11,6 +11,7 @@ Examples::
     stereofx depth im0.png im1.png -o disp.pfm                  # calib.txt beside im0.png sets ndisp
     stereofx depth left.jpg right.jpg -o d.pfm --uncalibrated --preview d.png
     stereofx depth im0.png im1.png -o d.pfm --matcher opencv-sgbm-3way --max-disparity 128
+    stereofx depth big_l.jpg big_r.jpg -o d.pfm --scale 0.5 --max-memory 2G   # a 12-MP preview
 """
 
 from __future__ import annotations
@@ -42,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--uncalibrated", action="store_true",
                         help="the pair is not rectified: self-calibrate first (relative depth)")
     parser.add_argument("--preview", metavar="PNG", help="also write a colour-coded preview image")
+    parser.add_argument("--scale", type=float, default=1.0, metavar="S",
+                        help="match at S times the size (0 < S ≤ 1; e.g. 0.5 for a quick, small-memory preview of "
+                             "a big pair) and upsample the disparity guided by the full-size image")
     parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
                         help="matcher option, e.g. --set paths=4 --set uniqueness=0.1 (repeatable)")
 
@@ -84,6 +88,10 @@ def run(args) -> int:
     out = _check_output(args.output, (".pfm", ".exr"), "output")
     prev = _check_output(args.preview, (".png", ".jpg", ".jpeg", ".tif", ".tiff"), "preview") if args.preview else None
     options = parse_settings(args.set)
+    if not (0 < args.scale <= 1):
+        raise StereofxError(f"--scale must be in (0, 1] (0.5 matches at half size), got {args.scale:g}")
+    if args.scale < 1 and args.uncalibrated:
+        raise StereofxError("--scale works on rectified pairs; with --uncalibrated leave it out")
     w, h = io.image_size(args.left)  # headers first: the pixel limit before anything is decoded
     wr, hr = io.image_size(args.right)
     if (wr, hr) != (w, h):
@@ -119,7 +127,8 @@ def run(args) -> int:
                 f"{cal.vertical_error_px:.2f} px; disparity is relative (unknown baseline)")
     else:
         used = max_d if max_d is not None else default_max_disparity(w, calib=calib)
-        disp = stereo.match(left, right, method=args.matcher, cost=args.cost, max_disparity=int(used), **options)
+        disp = stereo.match(left, right, method=args.matcher, cost=args.cost, max_disparity=int(used),
+                            scale=args.scale, **options)
         note = ""
     io.write_disparity(out, disp)
     if prev is not None:

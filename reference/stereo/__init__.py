@@ -66,7 +66,7 @@ def matcher_names() -> list[str]:
 
 
 def match(left, right, *, method: str = "default", cost: str | None = None, max_disparity: int = 64,
-          **options) -> np.ndarray:
+          scale: float = 1.0, **options) -> np.ndarray:
     """Disparity of a rectified stereo pair with a named matcher.
 
     Parameters
@@ -80,6 +80,12 @@ def match(left, right, *, method: str = "default", cost: str | None = None, max_
         OpenCV matchers have their own cost and accept only ``None``.
     max_disparity : int
         Largest disparity searched (labels ``0 … max_disparity``), ``1 ≤ max_disparity < N``.
+    scale : float
+        In ``(0, 1]``: match the pair downscaled by ``scale`` (area averaging, range
+        ``ceil(max_disparity·scale)``) and bring the disparity back to full size with a
+        joint bilateral upsampling guided by the full-resolution left image
+        (:func:`reference.stereo.upsample.upsample_disparity`), values × ``1/scale``.
+        A fast, small-memory preview of a big pair.
     **options
         Passed to the matcher (e.g. ``paths=4``, ``p2=…``, ``uniqueness=…``; see
         :func:`reference.stereo.sgm.sgm`, :func:`reference.stereo.isgm.isgm`,
@@ -108,12 +114,48 @@ def match(left, right, *, method: str = "default", cost: str | None = None, max_
         raise StereofxError(f"max_disparity must be an integer between 1 and the image width − 1 ({n - 1}), "
                             f"got {max_disparity!r}")
     try:
+        sc = float(scale)
+    except (TypeError, ValueError):
+        raise StereofxError(f"scale must be a number in (0, 1], got {scale!r}") from None
+    if not (0 < sc <= 1):
+        raise StereofxError(f"scale must be in (0, 1] (0.5 matches at half size), got {scale!r}")
+    try:
+        if sc < 1:
+            return _match_scaled(a, b, method=method, cost=cost, max_disparity=dmax, scale=sc, **options)
         return MATCHERS[method](a, b, cost=cost, max_disparity=dmax, **options)
     except TypeError as exc:
         if "unexpected keyword" in str(exc):
             bad = str(exc).split("argument")[-1].strip()
             raise StereofxError(f"matcher {method!r} has no option {bad}") from None
         raise
+
+
+def _match_scaled(a, b, *, method, cost, max_disparity, scale, **options):
+    """Match at ``scale`` times the size, then guided upsampling to full size (see :func:`match`)."""
+    import cv2
+
+    from .costs import to_gray
+    from .upsample import upsample_disparity
+
+    m, n = a.shape[:2]
+    ns, ms = max(2, int(round(n * scale))), max(2, int(round(m * scale)))
+    dlow = int(np.ceil(max_disparity * ns / n))
+    if not (1 <= dlow < ns):
+        raise StereofxError(f"--scale {scale:g} leaves a {ns}×{ms} pair, too small for {max_disparity} disparities")
+    sa = cv2.resize(a, (ns, ms), interpolation=cv2.INTER_AREA)
+    sb = cv2.resize(b, (ns, ms), interpolation=cv2.INTER_AREA)
+    del b
+    if not method.startswith("opencv") and options.get("radius") is None:
+        # the cost window keeps its footprint in full-resolution pixels (5×5 → 3×3 at half size)
+        from .costs import DEFAULT_RADIUS
+
+        ry, rx = DEFAULT_RADIUS[cost or "census"]
+        options = dict(options, radius=(max(1, round(ry * scale)), max(1, round(rx * scale))))
+    low = MATCHERS[method](sa, sb, cost=cost, max_disparity=dlow, **options)
+    guide = to_gray(a, "left image")
+    d = upsample_disparity(low, guide, guide_low=to_gray(sa, "left image"))
+    d[d > max_disparity] = np.nan  # the low-resolution range, rounded up, may reach past the asked one
+    return d
 
 
 def __getattr__(name):

@@ -21,7 +21,8 @@ downward and both downward-diagonal paths, a bottom-up sweep the other four; eac
 only the previous row's path costs, and the two sweeps run on two threads. A fused pass
 then sums them, picks the winner, applies the uniqueness and left–right checks (the
 right image's winners come from the same aggregated volume, Hirschmüller 2008 §3.4) and
-fits the sub-pixel offset. Memory: the cost volume plus two ``M·N·D`` uint16 volumes.
+fits the sub-pixel offset. Memory: the cost volume plus two ``M·N·D`` uint16 volumes — so
+large pairs go coarse to fine with per-pixel ranges instead (:mod:`reference.stereo.ranged`).
 """
 
 from __future__ import annotations
@@ -362,8 +363,15 @@ def finish(sweeps, *, max_disparity: int, subpixel: str = "parabola", lr_toleran
 def sgm(left, right, *, cost: str = "census", max_disparity: int = 64, radius=None, paths: int = 8,
         c1: float | None = None, p2: float | None = None, edge_threshold: float = 8.0, path_weights=None,
         subpixel: str = "parabola", lr_tolerance: float | None = 1.0, uniqueness: float = 0.05,
-        speckle_size: int | None = None, speckle_diff: float = 1.0, median: bool = True) -> np.ndarray:
+        speckle_size: int | None = None, speckle_diff: float = 1.0, median: bool = True, band: int = 3,
+        full_range_labels: int | None = None) -> np.ndarray:
     """Semi-global matching: data cost → SGM aggregation (3.24) → winner → checks → sub-pixel.
+
+    Pairs whose full volume ``M·N·(D+1)`` exceeds ``full_range_labels`` (default
+    :data:`reference.stereo.ranged.FULL_RANGE_LABELS`) are matched coarse to fine with a
+    per-pixel search range (:func:`reference.stereo.ranged.coarse_to_fine`, census only), so
+    memory grows with the pixel count, not with pixels × range. Either way the expected
+    peak is checked first (:func:`reference.memory.require`).
 
     Parameters
     ----------
@@ -394,6 +402,10 @@ def sgm(left, right, *, cost: str = "census", max_disparity: int = 64, radius=No
         Largest step inside a blob, pixels.
     median : bool
         3×3 median of the valid disparities (Hirschmüller 2008 §3.5), before speckle removal.
+    band : int
+        Coarse-to-fine only: labels added on each side of a pixel's range from the coarser level.
+    full_range_labels : int, optional
+        Largest ``M·N·(D+1)`` matched in one full-range volume.
 
     Returns
     -------
@@ -409,7 +421,28 @@ def sgm(left, right, *, cost: str = "census", max_disparity: int = 64, radius=No
     from ..progress import progress
     from .costs import to_gray
 
+    from .. import memory
+    from .ranged import FULL_RANGE_LABELS, coarse_to_fine, coarsest_level, full_range_bytes
+
     gl, gr = to_gray(left, "left image"), to_gray(right, "right image")
+    m, n = gl.shape
+    limit = FULL_RANGE_LABELS if full_range_labels is None else int(full_range_labels)
+    if cost == "census" and coarsest_level(m, n, int(max_disparity), full_range_labels=limit) > 0:
+        from .costs import window_radius
+
+        dc1, dp2 = default_penalties(cost, window_radius(radius, cost))
+        c1 = dc1 if c1 is None else float(c1)
+        p2 = dp2 if p2 is None else float(p2)
+        k0 = coarsest_level(m, n, int(max_disparity), full_range_labels=limit)
+        with progress(k0 + 1, "sgm (coarse to fine)") as bar:
+            return coarse_to_fine(gl, gr, max_disparity=int(max_disparity), radius=radius, c1=c1, p2=p2,
+                                  edge_threshold=edge_threshold, paths=paths, path_weights=path_weights,
+                                  subpixel=subpixel, lr_tolerance=lr_tolerance, uniqueness=uniqueness,
+                                  speckle_size=speckle_size, speckle_diff=speckle_diff, median=median, band=band,
+                                  full_range_labels=limit, bar=bar)
+    per_label = 5 if cost == "census" else 13  # other costs build a float32 volume first
+    memory.require(full_range_bytes(m, n, int(max_disparity) + 1) + (per_label - 5) * m * n * (int(max_disparity) + 1),
+                   f"matching {n}×{m} with disparities 0…{int(max_disparity)}")
     with progress(3, "sgm") as bar:
         q, scale, dc1, dp2 = quantized_cost(gl, gr, cost=cost, max_disparity=max_disparity, radius=radius)
         bar.update(note="cost")
