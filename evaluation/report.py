@@ -3,15 +3,20 @@
 Everything (plots from matplotlib, image thumbnails) is embedded as base64 PNG, so the
 page is one file that opens anywhere without a network. Sections:
 
+0. a warning counting the scene/effect pairs the effect left unchanged (excluded from every
+   ranking below), then **the answer** (:func:`evaluation.answer.answer_table`): per effect ×
+   scene family the recommended strategies (tier 1), the margins over the thesis' choice and
+   the runner-up with CIs, and the smallest difference the references' noise floor resolves;
 1. what was run (data sets, scenes, methods, machine) and how to read the page;
 2. rankings per effect and for disparity, with bootstrap CIs and significance tiers
-   (:func:`evaluation.stats.ranking`);
+   (:func:`evaluation.stats.ranking`), bars sorted by the mean they show;
 3. the effect error split (depth / model / total) per refinement, with the references'
    noise floor beside every PSNR;
 4. disparity metrics per refinement over all / non-occluded / discontinuity regions;
 5. image grids like the thesis' Figs. 4.13–4.15, 5.13–5.15 and 6.11: for a scene and a
-   matcher, the raw disparity, every refinement, and the effect each produces, next to
-   the ground truth, the effect from ground truth and the physical reference;
+   matcher, the raw disparity, every refinement, its signed disparity error, the effect
+   each produces and its error against the effect from ground truth (as the Middlebury
+   SDK's error maps), next to the ground truth and the physical reference;
 6. timings, and every skipped or failed combination with its note.
 """
 
@@ -491,7 +496,8 @@ effect(refined depth) vs the reference. PSNR in dB (higher = closer, capped at 1
 reference's <i>noise floor</i> (PSNR between two renders with different seeds): numbers near the floor are as good
 as the reference can tell. FLIP is 0 for indistinguishable images. Real scenes without a physical reference get only
 the depth part. <b>Image grids</b> show, for one matcher, the raw disparity, every refinement and the effect it
-produces, next to the ground truth.</div>""")
+produces, next to the ground truth, with two error maps per strategy: the signed disparity error (red = too near,
+blue = too far, black = invalid) and the effect's error against the effect from ground-truth depth.</div>""")
 
     ranks = stats.primary_rankings(df)
     h.append("<h2>Rankings</h2>")
