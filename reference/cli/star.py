@@ -28,6 +28,9 @@ from ..errors import StereofxError
 from .common import GivenFlag, GivenStore, given, refuse_other_model
 
 DEFAULT_REFINE = "joint-bilateral"
+#: Without --strength the largest star's edge is this fraction of the image's longer side (issue 17:
+#: C_intensity = 1 gave 22 px stars on the 741 px Quick-start pair, invisible); --strength 1 is the thesis.
+AUTO_STAR_FRACTION = 0.08  # as the uniform baseline's default star size
 #: Rotated copies merged per star (6.8): beyond a few dozen they add nothing visible, only time.
 MAX_VARIATIONS = 64
 
@@ -61,7 +64,8 @@ def add_arguments(parser) -> None:
     g.add_argument("--curvature", action=GivenStore, type=float, default=0.0, metavar="C",
                    help="blade curvature in [0, 1] for --blades (thesis model)")
     g.add_argument("--strength", action=GivenStore, type=float, default=1.0, metavar="C",
-                   help="C_intensity of (5.32); size ∝ sqrt(C)")
+                   help="C_intensity of (5.32); size ∝ sqrt(C). Default: chosen so that the largest star's edge "
+                        f"is {AUTO_STAR_FRACTION * 100:g}%% of the image's longer side (give 1 for the thesis' value)")
     g.add_argument("--variations", action=GivenStore, type=int, default=0, metavar="K",
                    help="rotated copies merged per star (6.8)")
     g.add_argument("--seed", action=GivenStore, type=int, default=0, metavar="S", help="seed of the variations")
@@ -160,10 +164,17 @@ def run(args) -> int:
         print(f"{args.baseline} baseline: {len(hs)} stars (no depth)")
     else:
         pair = load_pair(args)
-        image, hs = star(pair.left, pair.result.disparity, texture=texture, strength=args.strength,
-                         variations=args.variations, seed=args.seed, tone=args.tone, fallback=args.fallback,
-                         gamma_space=args.gamma_space, return_highlights=True,
-                         luminance=getattr(args, "luminance", "thesis"))
+        opts = dict(texture=texture, variations=args.variations, seed=args.seed, tone=args.tone,
+                    fallback=args.fallback, gamma_space=args.gamma_space, return_highlights=True,
+                    luminance=getattr(args, "luminance", "thesis"))
+        image, hs = star(pair.left, pair.result.disparity, strength=args.strength, **opts)
+        if hs and not given(args, "strength"):
+            # size ∝ sqrt(C_intensity · V_S): rescale C so the largest star has the default size
+            lum = [h.luminance for h in hs if h.luminance == h.luminance and h.luminance > 0]
+            if lum:
+                target = AUTO_STAR_FRACTION * max(pair.left.shape[:2])
+                strength = args.strength * target ** 2 / max(lum)
+                image, hs = star(pair.left, pair.result.disparity, strength=strength, **opts)
         if not hs:
             raise StereofxError(f"no clipped highlights in {args.left} (4-connected R=G=B=max regions passing the "
                                 "shape filter, SPEC §4): nothing to put stars on")
