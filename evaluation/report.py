@@ -269,6 +269,8 @@ def _answer_html(table) -> str:
             thesis = "–"
         if r["leader"] == r["thesis_choice"]:
             vs_t = thesis + "the leader itself"
+        elif not np.isfinite(r["thesis_tier"]):
+            vs_t = thesis
         else:
             vs_t = thesis + _fmt_margin(r["vs_thesis"], r["vs_thesis_ci_low"], r["vs_thesis_ci_high"], r["unit"],
                                         "thesis" in below)
