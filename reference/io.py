@@ -50,6 +50,7 @@ __all__ = [
     "write_scene",
     "atomic_path",
     "image_size",
+    "encoded_size",
     "raster_size",
     "set_max_pixels",
 ]
@@ -128,6 +129,13 @@ def raster_size(data, name: str = "image") -> tuple[int, int]:
     except Exception as exc:  # tifffile's own errors
         raise StereofxError(f"{name}: not a readable image ({exc.__class__.__name__} in the header)") from None
     raise StereofxError(f"{name}: not a readable image (not PNG, JPEG, TIFF, BMP or PNM)")
+
+
+def encoded_size(data, name: str = "image", *, max_pixels: int | None = None) -> tuple[int, int]:
+    """``(width, height)`` of an encoded image in memory (an upload) from its header, within the pixel limit."""
+    w, h = raster_size(data, name)
+    check_pixels(w, h, name, _limit(max_pixels))
+    return w, h
 
 
 def image_size(path, *, max_pixels: int | None = None) -> tuple[int, int]:

@@ -35,10 +35,12 @@ Routes (all ``/api/*`` answer JSON unless noted)
 
 from __future__ import annotations
 
+import functools
 import hmac
 import secrets
 from pathlib import Path
 
+import anyio
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
@@ -89,9 +91,18 @@ def _obj(data: dict, key: str) -> dict:
 
 
 def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=("127.0.0.1", "localhost"),
-               max_body_bytes: int = 2_000_000, max_upload_bytes: int = 50_000_000) -> Starlette:
-    """The editor app for ``session``; ``app.state.token`` is the session token."""
+               max_body_bytes: int = 2_000_000, max_upload_bytes: int = 50_000_000,
+               max_heavy_requests: int = 4) -> Starlette:
+    """The editor app for ``session``; ``app.state.token`` is the session token.
+
+    Work a request does (renders, strokes, uploads) runs off the event loop on at most
+    ``max_heavy_requests`` threads at once; the state and job polls have their own, so a slow
+    request never holds up the page's progress display."""
     token = token or secrets.token_urlsafe(24)
+    heavy = anyio.CapacityLimiter(int(max_heavy_requests))
+
+    async def work(fn, *args, **kwargs):
+        return await anyio.to_thread.run_sync(functools.partial(fn, *args, **kwargs), limiter=heavy)
     index_html = (STATIC / "index.html").read_bytes()
     hosts = None if allowed_hosts is None else {h.lower() for h in allowed_hosts}
 
@@ -155,8 +166,8 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
         data = await json_body(request, {"values", "commit"})
         values = _obj(data, "values")
         commit = _bool(data, "commit")
-        await run_in_threadpool(session.set_section, "fog", values, commit=commit)
-        jpeg, ms = await run_in_threadpool(session.render_fog_preview)
+        await work(session.set_section, "fog", values, commit=commit)
+        jpeg, ms = await work(session.render_fog_preview)
         return Response(jpeg, media_type="image/jpeg", headers={"x-render-ms": f"{ms:.2f}"})
 
     @guard
@@ -169,7 +180,7 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
         if not session.ready:
             raise ApiError(409, "depth is not ready yet")
         if kind == "fog":
-            jpeg, ms = await run_in_threadpool(session.render_fog_preview)
+            jpeg, ms = await work(session.render_fog_preview)
             return Response(jpeg, media_type="image/jpeg", headers={"x-render-ms": f"{ms:.2f}"})
         if kind == "mask":
             import numpy as np
@@ -184,12 +195,12 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
                     rgba[..., 0], rgba[..., 1], rgba[..., 2] = 255, 120, 0
                     rgba[..., 3] = np.round(np.clip(m, 0, 1) * 110).astype(np.uint8)
                 return encode_png(rgba)
-            return Response(await run_in_threadpool(mask_png), media_type="image/png")
+            return Response(await work(mask_png), media_type="image/png")
         if kind == "matte":
-            return Response(await run_in_threadpool(session.matte_png), media_type="image/png")
+            return Response(await work(session.matte_png), media_type="image/png")
         if kind == "depth":
             k = request.query_params.get("kind", "refined")
-            return Response(await run_in_threadpool(session.depth_png, k), media_type="image/png")
+            return Response(await work(session.depth_png, k), media_type="image/png")
         data = session.bokeh_preview if kind == "bokeh" else session.star_preview
         if data is None:
             raise ApiError(404, f"no {kind} preview yet")
@@ -197,15 +208,15 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
 
     @guard
     async def curve(request: Request):
-        return JSONResponse(await run_in_threadpool(session.curve))
+        return JSONResponse(await work(session.curve))
 
     @guard
     async def strokes(request: Request):
         data = await json_body(request, {"stroke", "clear"})
         if _bool(data, "clear"):
-            await run_in_threadpool(session.clear_strokes)
+            await work(session.clear_strokes)
         else:
-            await run_in_threadpool(session.add_stroke, _obj(data, "stroke"))
+            await work(session.add_stroke, _obj(data, "stroke"))
         return JSONResponse({"strokes": len(session.recipe["fog"]["strokes"])})
 
     @guard
@@ -219,13 +230,13 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
             body += chunk
             if len(body) > max_upload_bytes:
                 raise ApiError(413, f"texture exceeds {max_upload_bytes} bytes")
-        await run_in_threadpool(session.set_texture, bytes(body), suffix)
+        await work(session.set_texture, bytes(body), suffix)
         return JSONResponse({"texture": session.recipe["fog"]["texture"]})
 
     @guard
     async def texture_clear(request: Request):
         await json_body(request, set())
-        await run_in_threadpool(session.clear_texture)
+        await work(session.clear_texture)
         return JSONResponse({"texture": None})
 
     def _effect_route(section: str, start):
@@ -233,9 +244,9 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
         async def route(request: Request):
             data = await json_body(request, {"values", "commit", "render"})
             values = _obj(data, "values") if "values" in data else {}
-            await run_in_threadpool(session.set_section, section, values, commit=_bool(data, "commit"))
+            await work(session.set_section, section, values, commit=_bool(data, "commit"))
             if _bool(data, "render", True):
-                await run_in_threadpool(start)
+                await work(start)
             return JSONResponse({"ok": True})
         return route
 
@@ -243,10 +254,10 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
     async def scribbles(request: Request):
         data = await json_body(request, {"scribble", "clear"})
         if _bool(data, "clear"):
-            await run_in_threadpool(session.clear_scribbles)
+            await work(session.clear_scribbles)
         else:
-            await run_in_threadpool(session.add_scribble, _obj(data, "scribble"))
-        await run_in_threadpool(session.start_matte)
+            await work(session.add_scribble, _obj(data, "scribble"))
+        await work(session.start_matte)
         return JSONResponse({"scribbles": len(session.recipe["bokeh"]["scribbles"])})
 
     @guard
@@ -255,14 +266,14 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
         method = data.get("method")
         if method is not None and not isinstance(method, str):
             raise ApiError(400, f"method must be a string or null, got {method!r}")
-        await run_in_threadpool(session.start_refine, None if method in (None, "none") else method)
+        await work(session.start_refine, None if method in (None, "none") else method)
         return JSONResponse({"ok": True})
 
     def _history(step):
         @guard
         async def route(request: Request):
             await json_body(request, set())
-            moved = await run_in_threadpool(step)
+            moved = await work(step)
             return JSONResponse({"moved": moved})
         return route
 
@@ -272,7 +283,7 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
         effect = data.get("effect", "fog")
         if not isinstance(effect, str):
             raise ApiError(400, f"effect must be a string, got {effect!r}")
-        await run_in_threadpool(session.start_export, effect)
+        await work(session.start_export, effect)
         return JSONResponse({"ok": True})
 
     @guard

@@ -7,7 +7,12 @@ full resolution through the very functions ``stereofx fog --recipe`` uses, so a 
 recipe gives the same pixels.
 
 Long work (depth, refinement, matting, bokeh, stars, export) runs in :class:`Job` threads
-that report a stage and a fraction; the page polls them and stays interactive. Fog
+that report a stage and a fraction; the page polls them and stays interactive. At most
+:data:`MAX_CONCURRENT_JOBS` of them compute at once (the others report that they wait), and
+every request's work is bounded before it starts (texture size from its header, σ, stroke
+count, length and radius), so a hostile or careless request never stalls the others. The
+matte is cached per scribble set (preview and full resolution), so bokeh, the
+``matting-layered`` refinement and the export reuse it. Fog
 re-renders synchronously on the preview (one fused pass of
 :meth:`reference.fog.FogRenderer.render_srgb8`).
 """
@@ -15,6 +20,8 @@ re-renders synchronously on the preview (one fused pass of
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
 import math
 import threading
 import time
@@ -30,6 +37,11 @@ from reference.recipe import (EFFECTS, default_recipe, density_curve, fog_camera
 __all__ = ["EditSession", "Job", "preview_scale", "encode_jpeg", "encode_png"]
 
 MAX_HISTORY = 200
+#: Background computations running at once (matching, matting, bokeh, export); more wait their turn.
+MAX_CONCURRENT_JOBS = 2
+_JOB_SLOTS = threading.BoundedSemaphore(MAX_CONCURRENT_JOBS)
+#: Mattes kept (per scribble set and resolution).
+MATTE_CACHE = 6
 
 
 def preview_scale(width: int, height: int, max_pixels: int) -> float:
@@ -103,7 +115,15 @@ class Job:
 
         def target():
             try:
-                result = fn(self)
+                if not _JOB_SLOTS.acquire(blocking=False):
+                    self.message = f"waiting: {MAX_CONCURRENT_JOBS} other computations are running"
+                    _JOB_SLOTS.acquire()
+                try:
+                    if gen != self.generation:  # superseded while it waited: nothing to do
+                        return
+                    result = fn(self)
+                finally:
+                    _JOB_SLOTS.release()
             except StereofxError as exc:
                 with self._lock:
                     if gen == self.generation:
@@ -182,6 +202,7 @@ class EditSession:
         self._texture_p = None
         self._texture_key = None
         self._frame = None
+        self._mattes: dict = {}
         self.version = 0
         import cv2
 
@@ -254,9 +275,8 @@ class EditSession:
         if method is not None and method not in REFINERS:
             raise StereofxError(f"refinement must be 'none' or one of {', '.join(sorted(REFINERS))}, got {method!r}")
         self._need_ready()
-        if commit:
-            with self.lock:
-                self._commit(lambda r: r["depth"].__setitem__("refine", method))
+        with self.lock:
+            scr = self.recipe["bokeh"]["scribbles"]
 
         def work(job):
             job.report(0.1, f"refining the disparity ({method or 'none'})")
@@ -266,7 +286,16 @@ class EditSession:
             else:
                 from reference.refine import refine
 
-                disp = refine(pair.result.raw, pair.left, method=method)
+                extras = {}
+                if scr:  # the editor's scribbles (and their cached matte) for the strategies that use them
+                    h, w = pair.left.shape[:2]
+                    extras["scribbles"] = scribble_image((h, w), scr)
+                    if method == "matting-layered":
+                        job.report(0.15, "matting the scribbled subject (full resolution)")
+                        matte = self.matte(scr, full=True)
+                        if matte is not None:
+                            extras["alpha"] = matte
+                disp = refine(pair.result.raw, pair.left, method=method, **extras)
             job.report(0.8, "preparing the preview")
             # a fresh PairInput view with this refinement, as load_pair would have made it
             from reference.pipeline import DepthResult
@@ -276,6 +305,9 @@ class EditSession:
             new = copy.copy(pair)
             new.result = res
             self._set_depth(new, disp)
+            if commit:  # recorded only once it worked: a failed choice leaves the recipe (and menu) as it was
+                with self.lock:
+                    self._commit(lambda r: r["depth"].__setitem__("refine", method))
             return {"refine": method}
 
         self.jobs["refine"].start(work)
@@ -320,6 +352,10 @@ class EditSession:
         bad = set(values) & protected
         if bad:
             raise StereofxError(f"{sorted(bad)} cannot be set here; use their own requests")
+        if section == "fog" and values.get("sigma_px") is not None:
+            from reference.validation import blur_sigma
+
+            blur_sigma(values["sigma_px"], self.left.shape, "sigma_px")  # before it is stored (kernel ∝ σ)
         with self.lock:
             checked = self._validated(section, values)
             if commit:
@@ -354,10 +390,16 @@ class EditSession:
         from reference.fog import Stroke
 
         self._need_ready()
-        s = Stroke.from_dict(stroke).to_dict()
+        from reference.fog.brush import MAX_STROKES, check_stroke
+
+        if isinstance(stroke, dict) and isinstance(stroke.get("points"), list) and len(stroke["points"]) > 20000:
+            raise StereofxError("a stroke may have at most 20000 points")  # before converting them
+        obj = Stroke.from_dict(stroke)
         h, w = self.left.shape[:2]
-        if len(s["points"]) > 20000:
-            raise StereofxError("a stroke may have at most 20000 points")
+        check_stroke(obj, (h, w))  # points near the image, radius, samples, painting work
+        if len(self.recipe["fog"]["strokes"]) >= MAX_STROKES:
+            raise StereofxError(f"at most {MAX_STROKES} strokes; clear some first")
+        s = obj.to_dict()
         if not any(-s["radius_px"] <= x < w + s["radius_px"] and -s["radius_px"] <= y < h + s["radius_px"]
                    for x, y in s["points"]):
             raise StereofxError(f"the stroke lies outside the {w}×{h} image")
@@ -378,24 +420,32 @@ class EditSession:
                 return None
             if self._mask_p is None or self._mask_n > len(strokes):
                 self._mask_p, self._mask_n = np.zeros(self.depth_p.shape, np.float32), 0
-            new = strokes[self._mask_n:]
-            if new:
-                scaled = [{**s, "points": self.to_preview(s["points"]).tolist(),
-                           "radius_px": max(0.5, s["radius_px"] * self.scale)} for s in new]
-                self._mask_p = paint_mask(self._mask_p, self.depth_p, scaled)
-                self._mask_n = len(strokes)
-            return self._mask_p
+            base, done, depth_p = self._mask_p, self._mask_n, self.depth_p
+            new = strokes[done:]
+            if not new:
+                return base
+        # painted without the lock (it can take a while): other requests go on meanwhile
+        scaled = [{**s, "points": self.to_preview(s["points"]).tolist(),
+                   "radius_px": max(0.5, s["radius_px"] * self.scale)} for s in new]
+        painted = paint_mask(base, depth_p, scaled)
+        with self.lock:
+            if self._mask_p is base and self._mask_n == done and self.depth_p is depth_p:
+                self._mask_p, self._mask_n = painted, done + len(new)
+            return painted
 
     def set_texture(self, data: bytes, suffix: str) -> None:
         import cv2
 
+        from reference.io import encoded_size
+
         if len(data) == 0:
             raise StereofxError("the texture upload is empty")
+        if data[:8] != b"\x89PNG\r\n\x1a\n" and data[:2] != b"\xff\xd8":
+            raise StereofxError("the texture is not a PNG or JPEG image")
+        encoded_size(data, "the texture")  # size from the header, refused before any decoding
         img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
         if img is None:
             raise StereofxError("the texture is not a PNG or JPEG image OpenCV can read")
-        if img.shape[0] * img.shape[1] > 64_000_000:
-            raise StereofxError(f"the texture is too large ({img.shape[1]}×{img.shape[0]})")
         name = f"texture{suffix}"
         path = self.out_dir / name
         from reference.io import atomic_path
@@ -427,13 +477,14 @@ class EditSession:
         from reference.recipe import fog_params
 
         self._need_ready()
+        mask, texture = self.mask_preview(), self.texture_preview()  # the slow parts, before taking the lock
         with self.lock:
             f = self.recipe["fog"]
             p = fog_params(f)
             sigma = p.pop("sigma_px")
             if sigma is not None:
                 sigma *= self.scale
-            mask, texture = self.mask_preview(), self.texture_preview()
+            mask, texture = self.mask_preview(), self.texture_preview()  # up to date (cheap now)
             if self._frame is None or self._frame.shape != self.left_p.shape:
                 self._frame = np.empty(self.left_p.shape, np.uint8)
             # The renderer caches one blurred image per σ and one length map per height fog (each a
@@ -472,6 +523,16 @@ class EditSession:
         if isinstance(scribble, dict) and isinstance(scribble.get("points"), list) and len(scribble["points"]) > 20000:
             raise StereofxError("a scribble may have at most 20000 points")
         checked = validate_recipe({"stereofx_recipe": 1, "bokeh": {"scribbles": [scribble]}})["bokeh"]["scribbles"][0]
+        h, w = self.left.shape[:2]
+        span, diag = float(max(h, w)), math.hypot(h, w)
+        pts = np.asarray(checked["points"], dtype=np.float64).reshape(-1, 2)
+        if ((pts[:, 0] < -span) | (pts[:, 0] > w + span) | (pts[:, 1] < -span) | (pts[:, 1] > h + span)).any():
+            raise StereofxError(f"a scribble's points must be within one image size of the {w}×{h} image")
+        if checked["radius_px"] > diag:
+            raise StereofxError(f"a scribble's radius_px must be at most the image's diagonal ({diag:.0f} px), "
+                                f"got {checked['radius_px']:g}")
+        if len(self.recipe["bokeh"]["scribbles"]) >= 10_000:
+            raise StereofxError("at most 10000 scribbles; clear some first")
         with self.lock:
             self._commit(lambda r: r["bokeh"].__setitem__("scribbles", r["bokeh"]["scribbles"] + [checked]))
 
@@ -483,6 +544,21 @@ class EditSession:
         return [{**s, "points": self.to_preview(s["points"]).tolist(), "radius_px": max(0.5, s["radius_px"] * self.scale)}
                 for s in scribbles]
 
+    def matte(self, scribbles, *, full: bool = False):
+        """The closed-form matte of ``scribbles`` (full-resolution coordinates) at preview size or full size,
+        cached per scribble set: the matte job, bokeh, the matting-layered refinement and the export share it."""
+        key = (full, hashlib.sha256(json.dumps(scribbles, sort_keys=True).encode()).hexdigest())
+        with self.lock:
+            if key in self._mattes:
+                return self._mattes[key]
+        m = (matte_from_scribbles(self.left, scribbles) if full else
+             matte_from_scribbles(self.left_p, self._preview_scribbles(scribbles)))
+        with self.lock:
+            self._mattes[key] = m
+            while len(self._mattes) > MATTE_CACHE:
+                self._mattes.pop(next(iter(self._mattes)))
+        return m
+
     def start_matte(self) -> None:
         """Matte at preview size from the scribbles (background job)."""
         self._need_ready()
@@ -491,7 +567,7 @@ class EditSession:
 
         def work(job):
             job.report(0.1, "matting (closed form)")
-            m = matte_from_scribbles(self.left_p, self._preview_scribbles(scr))
+            m = self.matte(scr)
             with self.lock:
                 self.matte_preview = m
                 self.version += 1
@@ -508,7 +584,7 @@ class EditSession:
         def work(job):
             b = rec["bokeh"]
             job.report(0.1, "matting the subject")
-            matte = matte_from_scribbles(self.left_p, self._preview_scribbles(b["scribbles"]))
+            matte = self.matte(b["scribbles"])  # cached: usually the matte job's
             with self.lock:
                 self.matte_preview = matte
             job.report(0.4, "rendering bokeh")
@@ -625,7 +701,7 @@ class EditSession:
                 img = render_fog(self.left, self.depth, rec, camera=self.camera, base=out, mask=mask)
             elif effect == "bokeh":
                 job.report(0.1, "matting at full resolution")
-                matte = matte_from_scribbles(self.left, rec["bokeh"]["scribbles"])
+                matte = self.matte(rec["bokeh"]["scribbles"], full=True)
                 if matte is not None:
                     io.write_mask(out / "matte.png", matte, bit_depth=16)
                     files["matte"] = "matte.png"

@@ -420,7 +420,11 @@
       try {
         await api("/api/refine", { method: $("depth-refine").value });
         await watch("refine", "refinement"); await refreshState(); fillControls(); await refreshView();
-      } catch (e) { status(e.message, true); }
+      } catch (e) {
+        // the server keeps the previous strategy when one fails: show it again, with the reason
+        try { await refreshState(); fillControls(); } catch (e2) { /* keep the message below */ }
+        status(`refinement failed: ${e.message}`, true);
+      }
     });
     // history, split, export
     const step = async (which) => {
