@@ -93,7 +93,7 @@ def render_bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None
                  highlight_strength: float = 1.0, disparity=None, rng=None, seed: int | None = None,
                  exact: bool = False, occlusion: str = "saturate", hidden: bool = True, gamma_space: bool = False,
                  bin_width_px: float = 1.0, max_coc_px: float | None = None, thesis_form: bool = False,
-                 cat_eye: dict | None = None) -> BokehResult:
+                 cat_eye: dict | None = None, soft_edges: bool = True) -> BokehResult:
     """Depth-aware bokeh; see :func:`bokeh` for the parameters. Returns a :class:`BokehResult`."""
     from .. import color
     from ..progress import progress
@@ -132,6 +132,10 @@ def render_bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None
                            sensor_width_mm=w_ss, thesis_form=thesis_form).astype(np.float64)
     cap = 0.5 * min(h, w) if max_coc_px is None else positive(max_coc_px, "max_coc_px")
     signed = np.clip(signed, -cap, cap)
+    if soft_edges:  # pixels at depth edges take the CoC their colour says (no sharp shards, issue 17)
+        from .edges import soft_edge_coc
+
+        signed = soft_edge_coc(signed, img)
 
     with progress(4, "bokeh") as bar:
         table = []
@@ -219,7 +223,7 @@ def bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None, alpha
           swirl: float = 0.0, secondary_scale: float = 1.25, highlights: bool = True, highlight_strength: float = 1.0,
           disparity=None, rng=None, seed: int | None = None, exact: bool = False, occlusion: str = "saturate",
           hidden: bool = True, gamma_space: bool = False, bin_width_px: float = 1.0, max_coc_px: float | None = None,
-          thesis_form: bool = False, cat_eye: dict | None = None) -> np.ndarray:
+          thesis_form: bool = False, cat_eye: dict | None = None, soft_edges: bool = True) -> np.ndarray:
     """Render a shallow depth of field (thesis §5.4).
 
     Parameters
@@ -275,6 +279,10 @@ def bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None, alpha
         stop also vignettes: each pixel's light is scaled by the share of the pupil the stop
         leaves open there (``ApertureModel.transmission``; ``"vignetting": False`` in the
         dict turns that off).
+    soft_edges : bool
+        Within a few pixels of a depth discontinuity, pixels whose colour belongs to the
+        other side take that side's CoC (:func:`reference.bokeh.edges.soft_edge_coc`, issue
+        17: no sharp background shards along silhouettes); ``False`` uses the depth as given.
 
     Returns
     -------
@@ -293,4 +301,5 @@ def bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None, alpha
                         aperture=aperture, swirl=swirl, secondary_scale=secondary_scale, highlights=highlights,
                         highlight_strength=highlight_strength, disparity=disparity, rng=rng, seed=seed, exact=exact,
                         occlusion=occlusion, hidden=hidden, gamma_space=gamma_space, bin_width_px=bin_width_px,
-                        max_coc_px=max_coc_px, thesis_form=thesis_form, cat_eye=cat_eye).image
+                        max_coc_px=max_coc_px, thesis_form=thesis_form, cat_eye=cat_eye,
+                        soft_edges=soft_edges).image

@@ -44,7 +44,8 @@ from ..validation import as_image, as_mask, blur_sigma, positive, size_text
 from .arc import BezierArc
 from .height import HeightFog, effective_length
 
-__all__ = ["fog", "FogRenderer", "DEFAULTS", "path_length", "default_sigma", "gaussian_blur"]
+__all__ = ["fog", "FogRenderer", "DEFAULTS", "path_length", "default_sigma", "gaussian_blur", "occlusion_aware_blur",
+           "soft_edge_depth"]
 
 #: Defaults of the fog parameters (the CLI uses them too).
 DEFAULTS = {"density_per_m": 0.1, "air": (0.8, 0.8, 0.8), "omega": 0.3, "lut_size": 4096}
@@ -81,6 +82,86 @@ def gaussian_blur(image, sigma_px: float) -> np.ndarray:
     s = float(np.sqrt(s2))
     small = cv2.GaussianBlur(small, (0, 0), sigmaX=s, sigmaY=s, borderType=cv2.BORDER_REFLECT_101)
     return np.ascontiguousarray(cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR), dtype=np.float32)
+
+
+#: depth anchors of :func:`occlusion_aware_blur` (log-spaced over the scene's finite depths)
+OCCLUSION_ANCHORS = 8
+
+
+def occlusion_aware_blur(image, depth, sigma_px: float, *, anchors: int = OCCLUSION_ANCHORS) -> np.ndarray:
+    """``G_σ ⋆ I`` for the fog colour (4.8) over the pixels **at least as far** as each pixel (issue 17).
+
+    The fog in front of a surface is lit by the scene around and behind it, not by a thin
+    object standing in front of it: with a plain blur a dark antler or handle darkens the
+    fog colour of the far background next to it, a dark rim ``σ`` wide. Here pixel ``p`` at
+    depth ``z`` gets ``G⋆(I·w_z) / G⋆w_z`` with ``w_z(q) = clip(1 + (log z_q − log z)/s, 0, 1)``
+    (1 for pixels farther than ``z``, fading out over one anchor spacing ``s`` in front of it),
+    evaluated at ``anchors`` log-spaced depths and interpolated linearly in ``log z`` between
+    them (continuous along a receding ground). Sky (``+inf``) is the farthest; a constant depth
+    gives :func:`gaussian_blur` exactly.
+    """
+    img = np.ascontiguousarray(image, dtype=np.float32)
+    z = np.asarray(depth, np.float64)
+    fin = np.isfinite(z) & (z > 0)
+    if not fin.any():
+        return gaussian_blur(img, sigma_px)
+    lz_f = np.log(z[fin])
+    lo, hi = float(lz_f.min()), float(lz_f.max())
+    if hi - lo < 1e-6 and fin.all():
+        return gaussian_blur(img, sigma_px)
+    sky = np.isposinf(z)
+    top = hi + max(hi - lo, 1.0) / max(anchors - 1, 1) if sky.any() else hi
+    lz = np.where(fin, np.log(np.where(fin, z, 1.0)), top)  # NaN/sky → the farthest
+    k = max(2, int(anchors))
+    grid = np.linspace(lo, top, k)
+    step = float(grid[1] - grid[0])
+    h, w = img.shape[:2]
+    out = np.zeros((h, w, 3), np.float64)
+    plain = None
+    pos = np.clip((lz - lo) / step, 0.0, k - 1.0)
+    i0 = np.minimum(np.floor(pos).astype(np.int64), k - 2)
+    frac = pos - i0
+    for a in range(k):
+        sel0, sel1 = i0 == a, i0 == a - 1  # pixels that use anchor a as their lower / upper bracket
+        if not (sel0.any() or sel1.any()):
+            continue
+        wgt = np.clip(1.0 + (lz - grid[a]) / step, 0.0, 1.0).astype(np.float32)
+        stack = np.concatenate([img * wgt[..., None], wgt[..., None]], axis=2)
+        b = gaussian_blur(stack, sigma_px)
+        blur = b[..., :3] / np.maximum(b[..., 3:], 1e-6)
+        thin = b[..., 3] < 1e-3  # nothing that far nearby (only at a tiny interpolation weight)
+        if thin.any():
+            plain = gaussian_blur(img, sigma_px) if plain is None else plain
+            blur[thin] = plain[thin]
+        wa = np.where(sel0, 1.0 - frac, 0.0) + np.where(sel1, frac, 0.0)
+        out += blur * wa[..., None]
+    return out.astype(np.float32)
+
+
+def soft_edge_depth(depth, image) -> np.ndarray:
+    """Depth with the pixels at depth discontinuities set by their colour (issue 17).
+
+    A matcher fattens near objects by a pixel or two and an anti-aliased edge pixel mixes
+    both surfaces: with one surface's depth the fog makes a rim (a background pixel with the
+    foreground's depth stays clear — a dark seam around a thin object in heavy fog). The
+    same colour test as :func:`reference.bokeh.edges.soft_edge_coc`, on ``−log z`` (a jump of
+    more than 10 % in depth is a discontinuity; sky counts as ten times the farthest surface):
+    a pixel whose colour belongs to the other side gets that side's depth, a mixed pixel a
+    depth between both (geometric, by its matte).
+    """
+    from ..bokeh.edges import soft_edge_coc
+
+    z = np.asarray(depth, np.float64)
+    fin = np.isfinite(z)
+    if not fin.any():
+        return np.asarray(depth, np.float32)
+    far = 10.0 * float(z[fin].max())
+    s = -np.log(np.where(fin, z, far))
+    s2 = soft_edge_coc(s, image, min_jump_px=float(np.log(1.1)), rel_jump=0.0)
+    moved = s2 != s
+    out = np.array(depth, np.float32, copy=True)
+    out[moved] = np.exp(-s2[moved]).astype(np.float32)
+    return out
 
 
 def _as_depth(depth, shape) -> np.ndarray:
@@ -237,9 +318,13 @@ class FogRenderer:
     """
 
     def __init__(self, image, depth, *, camera: StereoCamera | None = None, sigma_px: float | None = None,
-                 distance: str = "ray", sky_distance_m: float = np.inf, gamma_space: bool = False):
+                 distance: str = "ray", sky_distance_m: float = np.inf, gamma_space: bool = False,
+                 occlusion_blur: bool = True, soft_edges: bool = True):
+        self.occlusion_blur = bool(occlusion_blur)
         self.image = as_image(image, "image")
         self.depth = _as_depth(depth, self.image.shape)
+        if soft_edges:  # edge pixels take the depth their colour says (no rims from fattened depth)
+            self.depth = soft_edge_depth(self.depth, self.image)
         if camera is not None and not isinstance(camera, StereoCamera):
             raise StereofxError(f"camera must be a StereoCamera or None, got {type(camera).__name__}")
         self.camera = camera
@@ -287,7 +372,10 @@ class FogRenderer:
         gamma = self.gamma_space if gamma_space is None else bool(gamma_space)
         key = (sigma, gamma)
         if key not in self._blurs:
-            self._blurs[key] = gaussian_blur(self._source(gamma), sigma)
+            if self.occlusion_blur:  # the fog colour from what lies at or behind each pixel (no dark rims)
+                self._blurs[key] = occlusion_aware_blur(self._source(gamma), self.depth, sigma)
+            else:
+                self._blurs[key] = gaussian_blur(self._source(gamma), sigma)
         return self._blurs[key]
 
     def _source(self, gamma: bool) -> np.ndarray:
@@ -439,7 +527,7 @@ def _encode_table(gamma: bool) -> np.ndarray:
 def fog(image, depth, *, camera: StereoCamera | None = None, density_per_m: float = DEFAULTS["density_per_m"],
         air=DEFAULTS["air"], omega: float = DEFAULTS["omega"], sigma_px: float | None = None, texture=None, mask=None,
         arc=None, height_fog=None, distance: str = "ray", sky_distance_m: float = np.inf,
-        gamma_space: bool = False) -> np.ndarray:
+        gamma_space: bool = False, occlusion_blur: bool = True, soft_edges: bool = True) -> np.ndarray:
     """Depth-aware fog on a photo (thesis (4.6)–(4.11), SPEC §3).
 
     Parameters
@@ -476,6 +564,13 @@ def fog(image, depth, *, camera: StereoCamera | None = None, density_per_m: floa
         Distance given to the sky (``depth = inf``); ``inf`` = pure fog colour.
     gamma_space : bool
         Reproduce the thesis' maths on sRGB-encoded values.
+    occlusion_blur : bool
+        ``G_σ ⋆ I`` over the pixels at least as far as each pixel
+        (:func:`occlusion_aware_blur`, issue 17: no dark rims around thin foreground
+        objects); ``False`` is the thesis' plain blur (4.8).
+    soft_edges : bool
+        Pixels at depth discontinuities take the depth their colour says
+        (:func:`soft_edge_depth`, issue 17); ``False`` uses the depth as given.
 
     Returns
     -------
@@ -490,6 +585,6 @@ def fog(image, depth, *, camera: StereoCamera | None = None, density_per_m: floa
     1.0
     """
     r = FogRenderer(image, depth, camera=camera, sigma_px=sigma_px, distance=distance, sky_distance_m=sky_distance_m,
-                    gamma_space=gamma_space)
+                    gamma_space=gamma_space, occlusion_blur=occlusion_blur, soft_edges=soft_edges)
     return r.render(density_per_m=density_per_m, air=air, omega=omega, texture=texture, mask=mask, arc=arc,
                     height_fog=height_fog)
