@@ -80,8 +80,9 @@ def match_right(left, right, *, method: str = "default", max_disparity: int) -> 
     return np.ascontiguousarray(d[:, ::-1]).astype(np.float32)
 
 
-def forward_warp_disparity(disparity) -> np.ndarray:
-    """The left disparity splatted into the right view (``x_right = round(x − d)``), nearer wins.
+def forward_warp_disparity(disparity, *, tol_px: float = 1.0) -> np.ndarray:
+    """The left disparity splatted into the right view (``x_right = round(x − d)``), nearer wins
+    (the values landing on a pixel within ``tol_px`` of the largest are averaged).
 
     Returns ``(M, N)`` float32 with NaN where no left pixel lands (occluded in the left
     view, or cracks of at most a pixel on surfaces stretched in the right view).
@@ -94,10 +95,19 @@ def forward_warp_disparity(disparity) -> np.ndarray:
     vals = d[ys, xs]
     xr = np.rint(xs - vals).astype(np.int64)
     ok = (xr >= 0) & (xr < w)
-    flat = ys[ok] * w + xr[ok]
-    out = np.full(h * w, -np.inf, np.float32)
-    np.maximum.at(out, flat, vals[ok])  # z-buffer: the largest disparity is the nearest surface
-    out[np.isneginf(out)] = np.nan
+    flat, vals = ys[ok] * w + xr[ok], vals[ok]
+    top = np.full(h * w, -np.inf, np.float32)
+    np.maximum.at(top, flat, vals)  # z-buffer: the largest disparity is the nearest surface
+    # pixels of that surface (within tol_px of the nearest) are averaged rather than the largest
+    # kept: on a noisy estimate the maximum of colliding values is biased towards the camera
+    same = vals >= top[flat] - np.float32(tol_px)
+    acc = np.zeros(h * w, np.float64)
+    cnt = np.zeros(h * w, np.float64)
+    np.add.at(acc, flat[same], vals[same])
+    np.add.at(cnt, flat[same], 1.0)
+    out = np.full(h * w, np.nan, np.float32)
+    hit = cnt > 0
+    out[hit] = (acc[hit] / cnt[hit]).astype(np.float32)
     return out.reshape(h, w)
 
 
@@ -135,7 +145,8 @@ def right_disparity(disparity, *, matched_right=None, tol_px: float = 1.0) -> np
         A right disparity matched on its own (:func:`match_right`), used only in the holes
         of the forward warp, and only where the left-right check says the pixel is hidden
         in the left view: its left correspondent ``x + d`` carries a left disparity larger
-        by more than ``tol_px`` (something nearer covers it there).
+        by more than ``tol_px`` (something nearer covers it there), or lies beyond the left
+        image's edge with a disparity within the left map's range.
     tol_px : float
         Tolerance of that check (px).
 
@@ -155,7 +166,8 @@ def right_disparity(disparity, *, matched_right=None, tol_px: float = 1.0) -> np
         hidden = np.zeros(ys.shape, bool)
         dl_at = dl[ys[inside], xl[inside]]
         hidden[inside] = np.isfinite(dl_at) & (dl_at > dm[ys[inside], xs[inside]] + tol_px)
-        hidden |= xl >= w  # beyond the left image's right edge: no left pixel sees it
+        # beyond the left image's right edge no left pixel sees it: keep a value in the left map's range
+        hidden |= (xl >= w) & (dm[ys, xs] <= np.nanmax(dl) + tol_px)
         warped[ys[hidden], xs[hidden]] = dm[ys[hidden], xs[hidden]]
     return _fill_background(warped)
 

@@ -1,0 +1,196 @@
+"""Both views (issue 22): per-view error against each camera's own physical reference, and stereo consistency.
+
+Renders small synthetic scenes with right-view references (``synth.dataset.generate_scene(...,
+right_view=True)``): landscapes for fog (participating medium), portraits for bokeh (thin lens),
+night streets for stars (HDR ⊛ Fraunhofer PSF). Depth is estimated from the pair (census SGM +
+the effect command's default refinement), as ``stereofx fog|bokeh|star --views both`` does. Each
+effect is rendered on both views two ways:
+
+* ``both`` — :mod:`reference.views`: the right view's depth from the left one (forward warp +
+  left-right check with a right disparity matched on its own), highlights matched, focus shared;
+* ``independent`` — each view on its own: the right view matched by itself (mirrored pair),
+  refined, its own highlights, the same options.
+
+Scored: PSNR of each view against its own reference (display space, as the benchmark does), and
+the consistency of :mod:`evaluation.consistency` (right warped into the left view with the
+ground-truth disparity, non-occluded pixels): ``effect`` RMSE (what the effect changed,
+compared across views) and the raw RMSE of the results, in 8-bit levels.
+
+Usage::
+
+    .venv/bin/python benchmarks/views.py                       # 2 seeds × 3 families, 200×150
+    .venv/bin/python benchmarks/views.py --seeds 2 --size 160x120 --spp 32 --out out/views
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+#: family -> (effect, reference spec) rendered for it
+PLAN = {
+    "landscape": ("fog", {"id": "fog_0", "effect": "fog", "params": {}}),
+    "portrait": ("bokeh", {"id": "bokeh_0", "effect": "bokeh", "params": {"f_number": 2.0, "aperture": "circle"}}),
+    "night_street": ("star", {"id": "star_0", "effect": "star",
+                              "params": {"blades": 6, "f_number": 22.0, "rotation_deg": 0.0}}),
+}
+#: the refinement each effect command uses by default without a matte
+REFINE = {"fog": "segment-median", "bokeh": "joint-bilateral", "star": "joint-bilateral"}
+#: --strength of the stars (C_intensity of 5.32): 16 draws them 4× the thesis' size
+STAR_STRENGTH = 16.0
+
+
+def _scene(out: Path, family: str, seed: int, width: int, height: int, spp: int):
+    from synth.dataset import generate_scene, is_complete, scene_name
+
+    folder = out / scene_name(family, seed)
+    if not is_complete(folder):
+        generate_scene(folder, family=family, seed=seed, width=width, height=height, spp=spp,
+                       references=[PLAN[family][1]], right_view=True)
+    return folder
+
+
+def _params(effect: str, ref: dict, camera) -> dict:
+    p = ref["params"]
+    if effect == "fog":
+        return {"density_per_m": p["density_per_m"], "air": tuple(p["air"]), "omega": p["omega"],
+                "distance": p["distance"], "camera": camera}
+    if effect == "bokeh":
+        return {"f_number": p["f_number"], "focus_depth_m": p["focus_depth_m"], "aperture": p["aperture"],
+                "focal_length_mm": p["focal_length_mm"], "sensor_width_mm": p["sensor_width_mm"], "camera": camera}
+    rot = float(p.get("rotation_deg", 0.0))
+    # the thesis sizes a star by sqrt(C·d²): at a few hundred pixels wide lamps have d of 2-5 px, so
+    # stars of 2-5 px; STAR_STRENGTH (the CLI's --strength) makes them visible, the same for every scene
+    return {"texture": f"blades:{int(p['blades'])}:{rot:g}" if rot else f"blades:{int(p['blades'])}",
+            "strength": STAR_STRENGTH, "tone": "none"}
+
+
+def evaluate(folder: Path) -> list[dict]:
+    from evaluation.consistency import consistency
+    from evaluation.effects import gt_disparity
+    from evaluation.image_metrics import psnr
+    from reference import io, views
+    from reference.pipeline import depth_from_pair
+    from reference.refine import refine
+
+    sc = io.read_scene(folder)
+    effect, spec = PLAN[sc.meta["family"]]
+    ref = next(r for r in sc.meta["references"] if r["id"] == spec["id"])
+    ref_l = io.read_exr(folder / ref["file"])
+    ref_r = io.read_exr(folder / ref["right"]["file"])
+    method = REFINE[effect]
+    t0 = time.perf_counter()
+    res = depth_from_pair(sc.left, sc.right, camera=sc.camera, max_disparity=sc.max_disparity(), refine=method)
+    raw_r = views.match_right(sc.left, sc.right, max_disparity=sc.max_disparity())
+    dense_r = refine(raw_r, sc.right, method=method)
+    t_depth = time.perf_counter() - t0
+    gt = gt_disparity(sc)
+    fn = {"fog": views.fog_views, "bokeh": views.bokeh_views, "star": views.star_views}[effect]
+    kw = _params(effect, ref, sc.camera)
+    variants = [(effect, kw)]
+    if effect == "fog":
+        # the thesis' density brush (4.11): full fog, one depth-aware eraser stroke across the middle of the
+        # frame clears it from the surface under the stroke's start (placed by a fixed rule, not per scene)
+        h, w = sc.left.shape[:2]
+        stroke = {"points": [[0.3 * w, 0.6 * h], [0.7 * w, 0.6 * h]], "radius_px": 0.08 * min(h, w),
+                  "erase": True, "depth_tolerance": 0.1}
+        variants.append(("fog + eraser stroke", {**kw, "mask": np.ones((h, w), np.float32), "strokes": [stroke]}))
+    rows = []
+    for name, opts in variants:
+        for mode, d_right in (("both", raw_r), ("independent", dense_r)):
+            t0 = time.perf_counter()
+            v = fn(sc.left, sc.right, res.disparity, disparity_right=d_right, mode=mode, **opts)
+            secs = time.perf_counter() - t0
+            c = consistency(v.left, v.right, gt, mask_nocc=sc.mask_nocc, left_input=sc.left, right_input=sc.right)
+            pl, pr = psnr(ref_l, v.left), psnr(ref_r, v.right)
+            rows.append({"scene": sc.name, "effect": name, "mode": mode, "psnr_left": pl, "psnr_right": pr,
+                         "gap_db": abs(pl - pr), "effect_rmse": c["effect_rmse"], "rmse": c["rmse"],
+                         "input_rmse": c["input_rmse"], "render_s": secs, "depth_s": t_depth,
+                         "floor_left": ref.get("noise_floor_db"), "floor_right": ref["right"].get("noise_floor_db")})
+    return rows
+
+
+def _table(rows: list[dict]) -> list[str]:
+    lines = ["| scene | effect | mode | PSNR left (dB) | PSNR right (dB) | gap (dB) | consistency: effect RMSE | "
+             "results RMSE | inputs RMSE |", "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in rows:
+        lines.append(f"| {r['scene']} | {r['effect']} | {r['mode']} | {r['psnr_left']:.2f} | {r['psnr_right']:.2f} | "
+                     f"{r['gap_db']:.2f} | {r['effect_rmse']:.2f} | {r['rmse']:.2f} | {r['input_rmse']:.2f} |")
+    return lines
+
+
+def _summary(rows: list[dict]) -> list[str]:
+    lines = ["| effect | scenes | max per-view gap, both (dB) | mean PSNR left / right, both (dB) | "
+             "effect RMSE both / independent (mean) | ratio | per-view gap ≤ 1 dB | ratio ≤ 0.5 |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
+    for effect in ("fog", "fog + eraser stroke", "bokeh", "star"):
+        b = [r for r in rows if r["effect"] == effect and r["mode"] == "both"]
+        i = [r for r in rows if r["effect"] == effect and r["mode"] == "independent"]
+        if not b:
+            continue
+        gap = max(r["gap_db"] for r in b)
+        eb, ei = np.mean([r["effect_rmse"] for r in b]), np.mean([r["effect_rmse"] for r in i])
+        ratio = eb / ei if ei > 0 else float("nan")
+        lines.append(f"| {effect} | {len(b)} | {gap:.2f} | {np.mean([r['psnr_left'] for r in b]):.2f} / "
+                     f"{np.mean([r['psnr_right'] for r in b]):.2f} | {eb:.2f} / {ei:.2f} | {ratio:.2f} | "
+                     f"{'yes' if gap <= 1.0 else 'no'} | {'yes' if ratio <= 0.5 else 'no'} |")
+    return lines
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=2, help="scenes per family (seeds 0, 1, …)")
+    ap.add_argument("--size", default="200x150", help="WxH")
+    ap.add_argument("--spp", type=int, default=128)
+    ap.add_argument("--out", default="out/views", help="scene folder (reused when complete)")
+    ap.add_argument("--results", default=str(ROOT / "benchmarks" / "results" / "views.md"))
+    args = ap.parse_args(argv)
+    os.environ.setdefault("STEREOFX_QUIET", "1")
+    w, h = (int(v) for v in args.size.lower().split("x"))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_all = time.perf_counter()
+    rows = []
+    t_synth = 0.0
+    for family in PLAN:
+        for seed in range(args.seeds):
+            t0 = time.perf_counter()
+            folder = _scene(out, family, seed, w, h, args.spp)
+            t_synth += time.perf_counter() - t0
+            rows += evaluate(folder)
+            print(f"{folder.name}: done", flush=True)
+    total = time.perf_counter() - t_all
+    load = os.getloadavg()
+    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    cmd = "python benchmarks/views.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    text = ["# Both views: per-view error and stereo consistency (issue 22)", "",
+            f"Command: `{cmd.strip()}` — {now}, {platform.node()} ({os.cpu_count()} cores, {platform.machine()}), "
+            f"load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1/5/15 min). "
+            f"{args.seeds} scene(s) per family at {w}×{h}, {args.spp} spp (references as the mean of two "
+            f"half-spp renders per view); total {total:.0f} s, of which rendering {t_synth:.0f} s.", "",
+            "Depth estimated from the pair (census SGM + the command's default refinement: fog segment-median, "
+            "bokeh and star joint-bilateral). **both** = `reference.views` (`--views both`): right depth from the "
+            "left one, highlights matched, focus shared; **independent** = each view on its own (right view "
+            "matched from the mirrored pair and refined, its own highlights). PSNR: each view against its own "
+            "camera's physical reference (display space). Consistency (`evaluation.consistency`): right result "
+            "warped into the left view with the ground-truth disparity, non-occluded pixels, RMSE in 8-bit "
+            "levels; *effect RMSE* compares what the effect changed in each view (result − input), *results "
+            "RMSE* the results, *inputs RMSE* the two input images (the floor of the results RMSE).", "",
+            "## Summary", ""] + _summary(rows) + ["", "## Per scene", ""] + _table(rows) + [""]
+    Path(args.results).write_text("\n".join(text))
+    print("\n".join(_summary(rows)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,95 @@
+"""Stereo consistency of an effect rendered on both views (issue 22).
+
+The right result is warped into the left view with the (ground-truth or matched) left
+disparity — left pixel ``x`` takes the right result at ``x − d`` — and compared with the
+left result on the pixels both cameras see (``mask0nocc == 255``). Both are compared as
+displayed (clipped, sRGB-encoded, like :mod:`evaluation.image_metrics`); errors are RMSE in
+8-bit display levels (0–255).
+
+Two numbers, because the two input images already differ a little (render noise,
+view-dependent shading, the warp's resampling):
+
+* ``rmse`` — the results themselves;
+* ``effect_rmse`` — what the *effect* changed, ``(E − I)``, compared across the views:
+  ``(warp(E_R) − warp(I_R)) − (E_L − I_L)``. This is zero when the two views got the same
+  edit on the same surfaces, whatever the inputs' own differences; the issue's criterion
+  (``--views both`` at most half the error of rendering each view on its own) is judged on it.
+* ``input_rmse`` — the inputs' own difference ``warp(I_R) − I_L``, the floor of ``rmse``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reference.errors import StereofxError
+
+__all__ = ["consistency", "valid_pixels"]
+
+
+def _display(a):
+    from reference.color import linear_to_srgb
+
+    return np.clip(linear_to_srgb(np.clip(np.asarray(a, np.float32), 0.0, 1.0)), 0.0, 1.0) * 255.0
+
+
+def valid_pixels(disparity, mask_nocc=None, *, edge_px: int = 1) -> np.ndarray:
+    """Left pixels with a correspondence in the right view: finite disparity, inside the right
+    frame, (with a Middlebury ``mask_nocc``) marked 255 (non-occluded), and more than
+    ``edge_px`` from a disparity jump of more than 1 px — a pixel on a silhouette mixes two
+    surfaces whose mix differs between the views, so no warp can match it."""
+    import cv2
+
+    d = np.asarray(disparity, np.float32)
+    h, w = d.shape
+    xr = np.arange(w)[None, :] - d
+    ok = np.isfinite(d) & (xr >= 0) & (xr <= w - 1)
+    if edge_px > 0:
+        f = np.nan_to_num(d, nan=0.0)
+        k = np.ones((3, 3), np.uint8)
+        jump = (cv2.dilate(f, k) - cv2.erode(f, k)) > 1.0
+        ok &= ~(cv2.dilate(jump.astype(np.uint8), np.ones((2 * edge_px + 1,) * 2, np.uint8)) > 0)
+    if mask_nocc is not None:
+        m = np.asarray(mask_nocc)
+        if m.shape != d.shape:
+            raise StereofxError(f"mask_nocc is {m.shape[1]}×{m.shape[0]} but the disparity is {w}×{h}")
+        ok &= m == 255
+    return ok
+
+
+def consistency(left_result, right_result, disparity, *, mask_nocc=None, left_input=None, right_input=None) -> dict:
+    """Consistency errors of a left/right result pair (see the module docstring).
+
+    Parameters
+    ----------
+    left_result, right_result : (M, N, 3) linear float
+    disparity : (M, N) float
+        Left disparity (px), ground truth where known.
+    mask_nocc : (M, N) uint8, optional
+        Middlebury non-occlusion mask of the left view (255 = seen by both cameras).
+    left_input, right_input : (M, N, 3) linear float, optional
+        The images the effect was applied to; give both for ``effect_rmse`` and ``input_rmse``.
+
+    Returns
+    -------
+    dict
+        ``rmse``, ``effect_rmse``, ``input_rmse`` (8-bit display levels; the last two only
+        with the inputs) and ``pixels`` (how many were compared).
+    """
+    from reference.views import warp_to_left
+
+    a = np.asarray(left_result, np.float32)
+    b = np.asarray(right_result, np.float32)
+    if a.shape != b.shape or a.ndim != 3:
+        raise StereofxError(f"left and right results must be (M, N, 3) of one size, got {a.shape} and {b.shape}")
+    ok = valid_pixels(disparity, mask_nocc)
+    if not ok.any():
+        raise StereofxError("no pixel is seen by both views (check the disparity and mask_nocc)")
+    el = _display(a)
+    er = _display(warp_to_left(b, disparity))
+    out = {"rmse": float(np.sqrt(np.mean((er - el)[ok] ** 2))), "pixels": int(ok.sum())}
+    if left_input is not None and right_input is not None:
+        il = _display(left_input)
+        ir = _display(warp_to_left(np.asarray(right_input, np.float32), disparity))
+        out["effect_rmse"] = float(np.sqrt(np.mean(((er - ir) - (el - il))[ok] ** 2)))
+        out["input_rmse"] = float(np.sqrt(np.mean((ir - il)[ok] ** 2)))
+    return out

@@ -1,0 +1,286 @@
+"""Both views (issue 22): right-view depth, maps carried through the disparity, one star per
+lamp in both views, the output forms (side-by-side, anaglyph, MPO), synth's right-view
+references and ``--views both`` on the command line."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from reference import io, views
+from reference.errors import StereofxError
+
+
+# ----------------------------------------------------------------------------- fixtures
+@pytest.fixture(scope="module")
+def planes_scene(tmp_path_factory):
+    """A tiny synth scene (real renderer): planes at several depths, both disparities exact."""
+    from synth.dataset import generate_scene
+
+    folder = tmp_path_factory.mktemp("views") / "planes"
+    generate_scene(folder, family="planes", seed=5, width=96, height=72, spp=4, ss=2, references=[],
+                   noise_floor=False)
+    return io.read_scene(folder)
+
+
+def _lamp_pair(motorcycle_half, x=120, y=60, r=4.0):
+    """The real Motorcycle pair (half size) with one clipped lamp, placed in both views by the
+    ground-truth disparity of the surface it sits on."""
+    sc = motorcycle_half
+    d = float(np.round(sc.disparity[y, x]))
+    left, right = sc.left.copy(), sc.right.copy()
+    yy, xx = np.mgrid[: left.shape[0], : left.shape[1]]
+    for img, cx in ((left, x), (right, x - d)):
+        disc = (xx - cx) ** 2 + (yy - y) ** 2 <= r * r
+        ring = ((xx - cx) ** 2 + (yy - y) ** 2 <= (r + 1.5) ** 2) & ~disc
+        img[ring] = (1.0, 0.55, 0.15)  # an orange fringe: the lamp's colour
+        img[disc] = 1.0
+    return left, right, sc.disparity, d
+
+
+def _added(out, image, x, y, half):
+    return (out - image)[y - half:y + half + 1, x - half:x + half + 1]
+
+
+# ----------------------------------------------------------------------------- geometry
+def test_right_disparity_from_the_left_matches_the_right_ground_truth(planes_scene):
+    sc = planes_scene
+    dr = views.right_disparity(sc.disparity)
+    gt = sc.disparity_right
+    assert np.isfinite(dr).all()
+    err = np.abs(dr - gt)
+    assert float(np.mean(err <= 1.0)) > 0.97
+    assert float(np.median(err)) < 0.05
+    # holes of the forward warp are exactly what the left camera cannot see (plus 1-px cracks)
+    holes = np.isnan(views.forward_warp_disparity(sc.disparity))
+    assert holes.any()
+
+
+def test_right_disparity_keeps_a_matched_value_only_where_the_left_view_is_blocked(planes_scene):
+    sc = planes_scene
+    wrong = np.full_like(sc.disparity, 50.0)  # nonsense everywhere: it fails the left-right check
+    dr = views.right_disparity(sc.disparity, matched_right=wrong)
+    assert not np.any(dr == 50.0)
+    good = views.right_disparity(sc.disparity, matched_right=sc.disparity_right)
+    assert float(np.mean(np.abs(good - sc.disparity_right) <= 1.0)) >= float(
+        np.mean(np.abs(views.right_disparity(sc.disparity) - sc.disparity_right) <= 1.0))
+
+
+def test_brush_stroke_painted_on_the_left_covers_the_same_surface_in_the_right(planes_scene):
+    sc = planes_scene
+    h, w = sc.disparity.shape
+    ys, xs = np.nonzero(sc.disparity >= np.nanpercentile(sc.disparity, 90))  # the nearest plane
+    cy, cx = int(np.median(ys)), int(np.median(xs))
+    stroke = {"points": [[cx - 10, cy], [cx + 10, cy]], "radius_px": 9, "depth_tolerance": 0.05}
+    kw = dict(camera=sc.camera, density_per_m=0.2, air=(0.8, 0.8, 0.85), omega=0.0, strokes=[stroke])
+    both = views.fog_views(sc.left, sc.right, sc.disparity, mode="both", **kw)
+    indep = views.fog_views(sc.left, sc.right, sc.disparity, disparity_right=sc.disparity_right,
+                            mode="independent", **kw)
+    from reference.fog import paint_mask
+
+    m_left = paint_mask((h, w), sc.camera.depth(sc.disparity), [stroke])
+    assert (m_left > 0.5).sum() > 100
+
+    def agreement(m_right):
+        # every right pixel the stroke covers sees (ground truth) a left pixel the stroke covers, and back
+        yr, xr = np.nonzero(m_right > 0.5)
+        xl = np.rint(xr + sc.disparity_right[yr, xr]).astype(int)
+        ok = (xl >= 0) & (xl < w)
+        fwd = float(np.mean(m_left[yr[ok], xl[ok]] > 0.5))
+        yl, xl2 = np.nonzero((m_left > 0.5) & (sc.mask_nocc == 255))
+        xr2 = np.rint(xl2 - sc.disparity[yl, xl2]).astype(int)
+        back = float(np.mean(m_right[yl, xr2] > 0.5))
+        return fwd, back
+
+    fwd, back = agreement(both.info["mask_right"])
+    assert fwd > 0.97 and back > 0.97
+    # the same stroke painted at the same pixels of the right view covers a shifted patch
+    fwd_i, back_i = agreement(indep.info["mask_right"])
+    assert min(fwd_i, back_i) < min(fwd, back) - 0.05
+    # and the fog itself agrees: the right result warped to the left matches it on the stroke
+    from evaluation.consistency import consistency
+
+    c_both = consistency(both.left, both.right, sc.disparity, mask_nocc=sc.mask_nocc, left_input=sc.left,
+                         right_input=sc.right)
+    c_ind = consistency(indep.left, indep.right, sc.disparity, mask_nocc=sc.mask_nocc, left_input=sc.left,
+                        right_input=sc.right)
+    assert c_both["effect_rmse"] < c_ind["effect_rmse"]
+
+
+def test_carry_to_right_fills_hidden_pixels_from_their_own_surface():
+    # a near square (d = 8) over a far plane (d = 2): a map that is 1 on the far plane only
+    h, w = 20, 60
+    d = np.full((h, w), 2.0, np.float32)
+    d[5:15, 20:35] = 8.0
+    m = (d == 2.0).astype(np.float32)
+    dr = views.right_disparity(d)
+    mr = views.carry_to_right(m, d, dr)
+    far_right = dr < 5
+    assert np.allclose(mr[far_right], 1.0)  # the background the right camera sees beside the square
+    assert np.allclose(mr[~far_right], 0.0)
+
+
+# ----------------------------------------------------------------------------- stars
+def test_a_lamp_seen_by_both_views_gets_one_star_pattern_in_both(motorcycle_half):
+    x, y = 120, 60
+    left, right, disp, d = _lamp_pair(motorcycle_half, x, y)
+    # a right disparity matched from the pair, for the left-right check: the real path of --views both
+    matched = views.match_right(left, right, max_disparity=40)
+    v = views.star_views(left, right, disp, disparity_right=matched, texture="blades:6", strength=4.0,
+                         variations=2, seed=3, tone="none")
+    hs_l, hs_r = v.info["highlights"]
+    k = min(range(len(hs_l)), key=lambda i: np.hypot(hs_l[i].x - x, hs_l[i].y - y))
+    hl, hr = hs_l[k], hs_r[k]
+    assert abs(hl.x - x) < 0.5 and abs(hr.x - (x - d)) < 0.5 and abs(hr.y - y) < 0.5
+    assert hr.luminance == hl.luminance and hr.luminance > 0  # same size
+    assert hr.color == hl.color and hl.color_class == "yellow"  # same colour
+    half = int(np.sqrt(hl.luminance) * 2.0) // 2 + 2
+    a = _added(v.left, left, x, y, half)
+    b = _added(v.right, right, int(x - d), y, half)
+    assert a.max() > 0.5  # a star was drawn
+    # same pattern, size and colour: the light added around the lamp is the same in both views
+    assert np.abs(a - b).max() < 0.02 * a.max()
+    # each view on its own sizes the star from its own (matched) disparity: they differ
+    ind = views.star_views(left, right, disp, disparity_right=matched, mode="independent", texture="blades:6",
+                           strength=4.0, variations=2, seed=3, tone="none")
+    ai = _added(ind.left, left, x, y, half)
+    bi = _added(ind.right, right, int(x - d), y, half)
+    assert np.abs(ai - bi).max() > np.abs(a - b).max()
+
+
+def test_a_lamp_hidden_in_the_right_view_gets_no_star_there():
+    left = np.full((40, 120, 3), 0.05, np.float32)
+    right = left.copy()
+    yy, xx = np.mgrid[:40, :120]
+    left[(xx - 60) ** 2 + (yy - 20) ** 2 <= 9] = 1.0  # a far lamp (d = 2) at x = 60
+    d = np.full((40, 120), 2.0, np.float32)
+    d[:, 50:75] = 2.0
+    # in the right view a near wall (d = 20) covers x_right 50..65: the lamp (x_right 58) is behind it
+    d[:, 70:86] = 20.0
+    v = views.star_views(left, right, d, texture="filter:4", strength=20.0, tone="none")
+    hs_l, hs_r = v.info["highlights"]
+    assert len(hs_l) == len(hs_r) == 1
+    assert hs_l[0].luminance > 0 and not np.isfinite(hs_r[0].luminance)
+    assert v.info["matching"]["hidden"] == 1
+    assert np.array_equal(v.right, right)
+
+
+# ----------------------------------------------------------------------------- bokeh
+def test_bokeh_both_views_share_the_focus_and_carry_the_matte(planes_scene):
+    sc = planes_scene
+    near = (sc.disparity >= np.nanpercentile(sc.disparity, 90)).astype(np.float32)
+    v = views.bokeh_views(sc.left, sc.right, sc.disparity, camera=sc.camera, f_number=1.4, alpha=near)
+    assert np.isfinite(v.info["focus_depth_m"])
+    ar = v.info["alpha_right"]
+    # the matte in the right view covers the same surface (ground-truth right disparity)
+    yr, xr = np.nonzero(ar > 0.5)
+    xl = np.rint(xr + sc.disparity_right[yr, xr]).astype(int)
+    ok = (xl >= 0) & (xl < near.shape[1])
+    assert float(np.mean(near[yr[ok], xl[ok]] > 0.5)) > 0.97
+    ind = views.bokeh_views(sc.left, sc.right, sc.disparity, disparity_right=sc.disparity_right,
+                            camera=sc.camera, f_number=1.4, alpha=near, mode="independent")
+    # the matte at the same pixels of the right view straddles the subject: another focus distance
+    fl, fr = ind.info["focus_depth_m"]
+    assert fl == pytest.approx(v.info["focus_depth_m"]) and fr != pytest.approx(fl, rel=1e-3)
+
+
+# ----------------------------------------------------------------------------- output forms
+def test_mpo_opens_with_pillow_as_two_frames(tmp_path):
+    from PIL import Image
+
+    yy, xx = np.mgrid[:24, :32].astype(np.float32)
+    left = np.stack([xx / 31, yy / 23, np.full_like(xx, 0.2)], -1)  # smooth: JPEG keeps it well
+    right = np.stack([np.full_like(xx, 0.7), xx / 62, yy / 23], -1)
+    paths = io.write_views(tmp_path / "pair.mpo", left, right)
+    assert paths == [tmp_path / "pair.mpo"]
+    with Image.open(paths[0]) as im:
+        assert im.format == "MPO"
+        assert im.n_frames == 2
+        frames = []
+        for k in range(2):
+            im.seek(k)
+            frames.append(np.asarray(im.convert("RGB"), np.float32) / 255.0)
+    from reference.color import linear_to_srgb
+
+    for got, want in zip(frames, (left, right)):
+        assert got.shape == want.shape
+        assert np.abs(got - linear_to_srgb(want)).mean() < 0.03  # JPEG frames of the two views, in order
+
+
+def test_side_by_side_anaglyph_and_pair(tmp_path, rng):
+    left = rng.random((10, 14, 3)).astype(np.float32)
+    right = rng.random((10, 14, 3)).astype(np.float32)
+    sbs = io.side_by_side(left, right)
+    assert sbs.shape == (10, 28, 3) and np.array_equal(sbs[:, :14], left) and np.array_equal(sbs[:, 14:], right)
+    an = io.anaglyph(left, right)
+    assert np.array_equal(an[..., 0], left[..., 0]) and np.array_equal(an[..., 1:], right[..., 1:])
+    paths = io.write_views(tmp_path / "out.png", left, right)
+    assert [p.name for p in paths] == ["out_left.png", "out_right.png"]
+    assert np.abs(io.read_image(paths[1]) - right).max() < 0.01
+    assert io.read_image(io.write_views(tmp_path / "a.png", left, right, form="anaglyph")[0]).shape == (10, 14, 3)
+    assert io.read_image(io.write_views(tmp_path / "s.png", left, right, form="sbs")[0]).shape == (10, 28, 3)
+    with pytest.raises(StereofxError, match="MPO"):
+        io.write_views(tmp_path / "x.png", left, right, form="mpo")
+    with pytest.raises(StereofxError, match="one size"):
+        io.write_views(tmp_path / "y.png", left, right[:5])
+    assert not (tmp_path / "y_left.png").exists()
+
+
+# ----------------------------------------------------------------------------- synth
+def test_synth_renders_right_view_references_without_changing_the_left(tmp_path):
+    from synth.dataset import generate_scene
+
+    refs = [{"id": "star_0", "effect": "star", "params": {"blades": 6, "f_number": 22.0}},
+            {"id": "bokeh_0", "effect": "bokeh", "params": {"f_number": 2.0}}]
+    a = generate_scene(tmp_path / "a", family="planes", seed=3, width=40, height=30, spp=4, ss=2, references=refs,
+                       noise_floor=False, scene_options={"emissive": True})
+    b = generate_scene(tmp_path / "b", family="planes", seed=3, width=40, height=30, spp=4, ss=2, references=refs,
+                       noise_floor=False, scene_options={"emissive": True}, right_view=True)
+    for ra, rb in zip(a["references"], b["references"]):
+        assert "right" not in ra and rb["right"]["file"] == f"gt/{rb['id']}_right.exr"
+        assert np.array_equal(io.read_exr(tmp_path / "a" / ra["file"]), io.read_exr(tmp_path / "b" / rb["file"]))
+        right = io.read_exr(tmp_path / "b" / rb["right"]["file"])
+        assert right.shape == (30, 40, 3) and not np.array_equal(right, io.read_exr(tmp_path / "b" / rb["file"]))
+    assert (tmp_path / "b" / "mask1nocc.png").exists()
+    meta = io.read_json(tmp_path / "b" / "meta.json")
+    assert "gt/bokeh_0_right.exr" in meta["files"] and "mask1nocc.png" in meta["files"]
+
+
+# ----------------------------------------------------------------------------- command line
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "stereofx", *map(str, args)], capture_output=True, text=True,
+                          env={**__import__("os").environ, "STEREOFX_QUIET": "1"})
+
+
+def test_cli_views_both_writes_mpo_sbs_and_refuses_bad_options(tmp_path, motorcycle_half):
+    left, right, disp, _ = _lamp_pair(motorcycle_half)
+    # a 160×100 crop around the lamp keeps the five runs quick
+    left, right, disp = left[20:120, 40:200], right[20:120, 40:200], disp[20:120, 40:200]
+    io.write_image(tmp_path / "im0.png", left)
+    io.write_image(tmp_path / "im1.png", right)
+    io.write_disparity(tmp_path / "d.pfm", disp)
+    r = _cli("star", tmp_path / "im0.png", tmp_path / "im1.png", "-o", tmp_path / "s.mpo", "--views", "both",
+             "--disparity", tmp_path / "d.pfm", "--refine", "none", "--strength", "4")
+    assert r.returncode == 0, r.stderr
+    from PIL import Image
+
+    with Image.open(tmp_path / "s.mpo") as im:
+        assert im.n_frames == 2
+    r = _cli("fog", tmp_path / "im0.png", tmp_path / "im1.png", "-o", tmp_path / "f.png", "--views", "both",
+             "--views-format", "sbs", "--disparity", tmp_path / "d.pfm", "--refine", "none", "--density", "0.5")
+    assert r.returncode == 0, r.stderr
+    assert io.read_image(tmp_path / "f.png").shape == (left.shape[0], 2 * left.shape[1], 3)
+    r = _cli("bokeh", tmp_path / "im0.png", tmp_path / "im1.png", "-o", tmp_path / "b.png", "--views", "both",
+             "--disparity", tmp_path / "d.pfm", "--refine", "none", "--f-number", "2", "--focus-point", "80,40")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "b_left.png").exists() and (tmp_path / "b_right.png").exists()
+    r = _cli("star", tmp_path / "im0.png", tmp_path / "im1.png", "-o", tmp_path / "p.png", "--views", "both",
+             "--model", "physical", "--disparity", tmp_path / "d.pfm")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "--model physical" in r.stderr
+    assert not (tmp_path / "p_left.png").exists()
+    r = _cli("fog", tmp_path / "im0.png", tmp_path / "im1.png", "-o", tmp_path / "q.png", "--views-format", "mpo",
+             "--disparity", tmp_path / "d.pfm")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
