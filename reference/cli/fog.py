@@ -85,6 +85,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--recipe", metavar="JSON", help="replay an edit exported by 'stereofx edit' (its parameters, "
                    "strokes and depth settings replace the options above)")
     _add_physical_arguments(parser)
+    from .views import add_views_arguments
+
+    add_views_arguments(parser)
     b = parser.add_argument_group("depth-free baseline (SPEC §7)")
     b.add_argument("--baseline", choices=("uniform", "gradient"),
                    help="render a depth-free haze instead (uses --air, --gamma-space and --set)")
@@ -350,6 +353,10 @@ def run(args) -> int:
     from .. import io
     from ..validation import as_mask
 
+    if getattr(args, "views", "left") == "both" or getattr(args, "views_format", None):
+        from .views import run_views  # --views both: both images, consistently (issue 22)
+
+        return run_views("fog", args)
     if args.model == "physical":
         return _run_physical(args)
     refuse_other_model([flag for dest, flag in _PHYSICAL_ONLY.items() if getattr(args, dest, None) not in (None, False)],
