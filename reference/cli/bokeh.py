@@ -98,9 +98,6 @@ def add_arguments(parser) -> None:
     from .views import add_views_arguments
 
     add_views_arguments(parser)
-    from .views import add_views_arguments
-
-    add_views_arguments(parser)
 
 
 def _read_mask_for(path, shape, name):
@@ -166,10 +163,6 @@ def run(args) -> int:
     from ..validation import positive
     from .common import check_depth_options, check_image_output, load_pair, pair_size, parse_floats, write_result
 
-    if getattr(args, "views", "left") == "both" or getattr(args, "views_format", None):
-        from .views import run_views  # --views both: both images, consistently (issue 22)
-
-        return run_views("bokeh", args)
     if getattr(args, "views", "left") == "both" or getattr(args, "views_format", None):
         from .views import run_views  # --views both: both images, consistently (issue 22)
 

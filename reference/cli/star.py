@@ -102,9 +102,6 @@ def add_arguments(parser) -> None:
     from .views import add_views_arguments
 
     add_views_arguments(parser)
-    from .views import add_views_arguments
-
-    add_views_arguments(parser)
 
 
 def _texture_spec(args) -> str:
@@ -125,10 +122,6 @@ def run(args) -> int:
     from ..validation import check_same_size, positive
     from .common import check_depth_options, check_image_output, check_output_path, load_pair, pair_size, write_result
 
-    if getattr(args, "views", "left") == "both" or getattr(args, "views_format", None):
-        from .views import run_views  # --views both: both images, consistently (issue 22)
-
-        return run_views("star", args)
     if getattr(args, "views", "left") == "both" or getattr(args, "views_format", None):
         from .views import run_views  # --views both: both images, consistently (issue 22)
 
