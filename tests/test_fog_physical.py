@@ -347,3 +347,52 @@ def test_realism_passes_the_scenes_true_lamps():
     np.testing.assert_allclose(lamp["position_m"], (-5.0, 12.0, 4.7))
     np.testing.assert_allclose(lamp["intensity"], 2.0 * np.array([3000, 1500, 450]) * math.pi * 0.04)
     assert physical_params(params, {**desc, "lights": []}, exposure=2.0)["lights"] is None
+
+
+# ----------------------------------------------------------------------------- prepared scene, coarse view rays (issue 23)
+def _motorcycle_with_sky(w=96, h=72):
+    """The Motorcycle pair's left view and ground-truth depth (holes filled), the top rows made sky."""
+    import cv2
+
+    from reference.data import motorcycle
+    from reference.refine import refine
+
+    s = motorcycle()
+    depth = s.camera.depth(refine(s.disparity, s.left, method="scanline"))
+    sx, sy = w / s.left.shape[1], h / s.left.shape[0]
+    img = cv2.resize(s.left, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32)
+    z = cv2.resize(depth, (w, h), interpolation=cv2.INTER_NEAREST).astype(np.float32)
+    z[: h // 5] = np.inf
+    cam = StereoCamera(focal_px=s.camera.focal_px * sx, baseline_m=s.camera.baseline_m, cx=(s.camera.cx + 0.5) * sx - 0.5,
+                       cy=(s.camera.cy + 0.5) * sy - 0.5, width=w, height=h)
+    return img, z, cam
+
+
+def test_prepared_scene_re_renders_as_a_fresh_call():
+    from reference.fog.physical import prepare_physical_fog
+
+    img, z, cam = _motorcycle_with_sky()
+    prep = prepare_physical_fog(img, z, camera=cam)
+    kw = dict(sun=(35, 30), sky_radiance=(0.5, 0.6, 0.8))
+    first = prep.render(visibility_m=60.0, **kw)
+    again = prep.render(visibility_m=150.0, **kw)  # the shaft cache is reused, the fog is not
+    np.testing.assert_allclose(again, physical_fog(img, z, camera=cam, visibility_m=150.0, **kw), rtol=1e-5, atol=1e-6)
+    assert np.abs(first - again).mean() > 1e-3
+    moved = prep.render(visibility_m=150.0, **dict(kw, sun=(60, -40)))
+    np.testing.assert_allclose(moved, physical_fog(img, z, camera=cam, visibility_m=150.0,
+                                                   **dict(kw, sun=(60, -40))), rtol=1e-5, atol=1e-6)
+
+
+def test_coarse_view_rays_match_every_pixel_rays():
+    """The quadrature on every 4th pixel, read at each pixel's own distance, against every pixel's
+    own quadrature: the same image within 8-bit display noise, depth edges included."""
+    from reference.color import linear_to_srgb
+
+    img, z, cam = _motorcycle_with_sky()
+    kw = dict(camera=cam, visibility_m=40.0, sun=(35, 30), sky_radiance=(0.5, 0.6, 0.8), glow=False)
+    full = linear_to_srgb(np.clip(physical_fog(img, z, ray_stride_px=1, **kw), 0, 1))
+    coarse = linear_to_srgb(np.clip(physical_fog(img, z, ray_stride_px=4, **kw), 0, 1))
+    psnr = 10 * np.log10(1.0 / np.mean((full - coarse) ** 2))
+    assert psnr > 40.0, psnr
+    with pytest.raises(StereofxError, match="ray_stride_px"):
+        physical_fog(img, z, ray_stride_px=0, **kw)

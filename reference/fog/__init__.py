@@ -15,8 +15,8 @@ from .arc import BezierArc
 from .brush import Stroke, paint_mask, stroke_coverage
 from .height import HeightFog, effective_length
 from .model import DEFAULTS, FogRenderer, default_sigma, fog, gaussian_blur, path_length
-from .physical import FOG_MODELS, fog_model, physical_fog  # issue 11: physically grounded fog (docs/realism.md)
+from .physical import FOG_MODELS, PhysicalFogScene, fog_model, physical_fog, prepare_physical_fog  # issues 11, 23
 
 __all__ = ["fog", "FogRenderer", "BezierArc", "Stroke", "paint_mask", "stroke_coverage", "HeightFog",
            "effective_length", "path_length", "default_sigma", "gaussian_blur", "DEFAULTS", "physical_fog", "FOG_MODELS",
-           "fog_model"]
+           "fog_model", "prepare_physical_fog", "PhysicalFogScene"]

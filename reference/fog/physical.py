@@ -70,6 +70,15 @@ module models that from the depth map, per pixel ``p`` with viewing ray ``r`` an
   disc in the image an emitter; :func:`lamps_from_image` recovers the lamps in view from a
   clipped photo and its depth. See :func:`_lamp_light`.
 
+**Speed** (issue 23): :func:`prepare_physical_fog` keeps what no fog or light parameter changes
+(rays, distances, normals, the sky's edge, the lighting fits' samples) and ``render`` caches the
+light shafts per sun; the grid's problem (nodes × directions, numpy) does not grow with the
+image, the per-pixel and per-ray work runs in numba kernels (:mod:`._physical_kernels`). The
+view-ray quadrature runs on every ``ray_stride_px``-th pixel only: each pixel reads the
+cumulative in-scattered light of the four coarse rays around it *at its own distance*, inside
+the segment through that ray's exact transmittance, leaving out rays that a nearer surface stops
+short of it (depth guidance); its own transmittance stays exact.
+
 Photographer's parameters: ``visibility_m`` (meteorological visibility, ``σ₀ = 3.912/V``,
 Koschmieder's 2 % contrast threshold), ``layer_top_m`` (how high the fog reaches),
 ``height_falloff_per_m`` (0 = a flat-topped layer), the sun as ``(elevation°, azimuth°)``
@@ -89,7 +98,7 @@ from ..camera import StereoCamera
 from ..errors import StereofxError
 from ..validation import as_image, positive
 
-__all__ = ["physical_fog", "PHYSICAL_DEFAULTS", "SOLVERS", "column_depth", "estimate_lighting", "FOG_MODELS",
+__all__ = ["physical_fog", "prepare_physical_fog", "PhysicalFogScene", "PHYSICAL_DEFAULTS", "SOLVERS", "column_depth", "estimate_lighting", "FOG_MODELS",
            "fog_model", "lamps_from_image"]
 
 #: Defaults of :func:`physical_fog`.
@@ -147,33 +156,6 @@ def sun_vector(elevation_deg: float, azimuth_deg: float, up, fwd, right) -> np.n
     return math.cos(el) * (math.sin(az) * right + math.cos(az) * fwd) + math.sin(el) * up
 
 
-def _normals(points: np.ndarray) -> np.ndarray:
-    """Unit normals of a point map (M, N, 3), facing the camera; NaN-free (sky → up is set later)."""
-    P = np.where(np.isfinite(points), points, 0.0)
-    valid = np.linalg.norm(P, axis=-1) > 0  # the sky's points sit at the origin
-
-    def diff(axis):
-        # central differences; one-sided next to the sky (or the border), 0 with no valid neighbour
-        Pm = np.moveaxis(P, axis, 0)
-        vm = np.moveaxis(valid, axis, 0)
-        fwd = np.zeros_like(Pm)
-        bwd = np.zeros_like(Pm)
-        okf = np.zeros(vm.shape, bool)
-        okb = np.zeros(vm.shape, bool)
-        fwd[:-1], okf[:-1] = Pm[1:] - Pm[:-1], vm[1:] & vm[:-1]
-        bwd[1:], okb[1:] = Pm[1:] - Pm[:-1], vm[1:] & vm[:-1]
-        both = (okf & okb)[..., None]
-        d = np.where(both, 0.5 * (fwd + bwd), np.where(okf[..., None], fwd, np.where(okb[..., None], bwd, 0.0)))
-        return np.moveaxis(d, 0, axis)
-
-    dx, dy = diff(1), diff(0)
-    n = np.cross(dx, dy)
-    norm = np.linalg.norm(n, axis=-1, keepdims=True)
-    n = np.where(norm > 0, n / np.maximum(norm, 1e-12), 0.0)
-    flip = np.sum(n * P, axis=-1, keepdims=True) > 0
-    return np.where(flip, -n, n)
-
-
 def _shadow(points, depth, camera, s, *, steps: int = 20, max_m: float = 60.0):
     """Screen-space sun visibility (1 lit, 0 shadowed): march from each point towards the sun
     and test the depth map (an occluder is in front of the marched point by at most a
@@ -214,52 +196,78 @@ def estimate_lighting(image, depth, *, camera: StereoCamera, pitch_deg: float = 
 
     Returns ``{"sun": (el, az), "sky_radiance": rgb, "sun_irradiance": rgb}``.
     """
-    from ..color import luminance
-
     img = as_image(image, "image")
     z = np.asarray(depth, np.float64)
-    up, fwd, right = _frame(camera, pitch_deg, roll_deg)
     sky = ~np.isfinite(z)
+    rays = camera.rays(z.shape)
+    dist = np.where(sky, 0, camera.ray_distance(np.where(sky, 0, z))).astype(np.float32)
+    from ._physical_kernels import normals
+
+    n = normals(rays, dist, sky)
+    return _lighting(img, sky, n, _frame(camera, pitch_deg, roll_deg), sun=sun, sky_radiance=sky_radiance,
+                     sun_irradiance=sun_irradiance, cache={})
+
+
+#: most surface pixels the lighting fits use (an even subsample beyond: statistics, not per-pixel work)
+_FIT_PIXELS = 1_000_000
+
+
+def _lighting(img, sky, n, frame, *, sun, sky_radiance, sun_irradiance, cache) -> dict:
+    """:func:`estimate_lighting` on prepared normals ``n`` (M, N, 3); ``cache`` keeps the per-image parts
+    (sky colour, the surface samples, the "auto" sun search) between renders of one prepared scene."""
+    from ..color import luminance
+
+    up, fwd, right = frame
     out = {}
     if isinstance(sky_radiance, str):
-        cand = sky & ~_clipped(img)
-        if cand.sum() < 10:
+        if "sky" not in cache:
+            cand = sky & ~_clipped(img)
+            cache["sky"] = np.median(img[cand], axis=0).astype(np.float64) if cand.sum() >= 10 else None
+        if cache["sky"] is None:
             raise StereofxError("sky_radiance='auto' needs unclipped sky pixels (depth = inf); give sky_radiance=(r, g, b)")
-        out["sky_radiance"] = np.median(img[cand], axis=0).astype(np.float64)
+        out["sky_radiance"] = cache["sky"].copy()
     else:
         out["sky_radiance"] = np.asarray(sky_radiance, np.float64).reshape(3)
-    rays = camera.rays(z.shape).astype(np.float64)
-    pts = rays * camera.ray_distance(np.where(sky, 0, z)).astype(np.float64)[..., None]
-    n = _normals(pts)
-    surf = ~sky & ~_clipped(img) & (np.linalg.norm(n, axis=-1) > 0.5)
-    lum = luminance(img)[surf].astype(np.float64)
-    ns = n[surf]
-    vf = 0.5 * (1 + ns @ up)
+    if "surf" not in cache:
+        surf = ~sky & ~_clipped(img) & (np.einsum("ijc,ijc->ij", n, n) > 0.25)
+        idx = np.flatnonzero(surf)
+        if idx.size > _FIT_PIXELS:
+            idx = idx[:: int(math.ceil(idx.size / _FIT_PIXELS))]
+        lum = luminance(img.reshape(-1, 3)[idx].reshape(-1, 1, 3)).reshape(-1).astype(np.float64)
+        ns = n.reshape(-1, 3)[idx].astype(np.float64)
+        cache["surf"] = (lum, ns, float((0.5 * (1 + ns @ up)).mean()) if ns.size else float("nan"))
+    lum, ns, vf_mean = cache["surf"]
     if isinstance(sun, str):
-        best = (-1.0, 45.0, 0.0, 0.0, 1.0)
-        sub = slice(None, None, max(1, lum.size // 20000))
-        lv, nv = lum[sub], ns[sub]
-        for el in range(5, 86, 5):
-            for az in range(-180, 180, 5):
-                c = np.maximum(nv @ sun_vector(el, az, up, fwd, right), 0.0)
-                A = np.stack([np.ones_like(c), c], 1)
-                coef, *_ = np.linalg.lstsq(A, lv, rcond=None)
-                pred = A @ coef
-                r2 = 1 - np.sum((lv - pred) ** 2) / max(np.sum((lv - lv.mean()) ** 2), 1e-12)
-                if coef[1] > 0 and r2 > best[0]:
-                    best = (r2, float(el), float(az), coef[1], coef[0])
+        if "sun_auto" not in cache:
+            best = (-1.0, 45.0, 0.0, 0.0, 1.0)
+            sub = slice(None, None, max(1, lum.size // 20000))
+            lv, nv = lum[sub], ns[sub]
+            for el in range(5, 86, 5):
+                for az in range(-180, 180, 5):
+                    c = np.maximum(nv @ sun_vector(el, az, up, fwd, right), 0.0)
+                    A = np.stack([np.ones_like(c), c], 1)
+                    coef, *_ = np.linalg.lstsq(A, lv, rcond=None)
+                    pred = A @ coef
+                    r2 = 1 - np.sum((lv - pred) ** 2) / max(np.sum((lv - lv.mean()) ** 2), 1e-12)
+                    if coef[1] > 0 and r2 > best[0]:
+                        best = (r2, float(el), float(az), coef[1], coef[0])
+            cache["sun_auto"] = best
+        best = cache["sun_auto"]
         out["sun"] = (best[1], best[2])
         ratio = best[3] / max(best[4], 1e-9)
     else:
         out["sun"] = (float(sun[0]), float(sun[1]))
-        s = sun_vector(out["sun"][0], out["sun"][1], up, fwd, right)
-        c = np.maximum(ns @ s, 0.0)
-        A = np.stack([np.ones_like(c), c], 1)
-        coef, *_ = np.linalg.lstsq(A, lum, rcond=None)
-        ratio = max(coef[1], 0.0) / max(coef[0], 1e-9)
+        key = ("ratio", out["sun"])
+        if key not in cache:
+            s = sun_vector(out["sun"][0], out["sun"][1], up, fwd, right)
+            c = np.maximum(ns @ s, 0.0)
+            A = np.stack([np.ones_like(c), c], 1)
+            coef, *_ = np.linalg.lstsq(A, lum, rcond=None)
+            cache[key] = max(coef[1], 0.0) / max(coef[0], 1e-9)
+        ratio = cache[key]
     if isinstance(sun_irradiance, str):
         sky_l = float(luminance(out["sky_radiance"].reshape(1, 1, 3).astype(np.float32))[0, 0])
-        out["sun_irradiance"] = np.full(3, ratio * math.pi * sky_l * float(vf.mean()))
+        out["sun_irradiance"] = np.full(3, ratio * math.pi * sky_l * vf_mean)
     else:
         out["sun_irradiance"] = np.asarray(sun_irradiance, np.float64).reshape(3)
     return out
@@ -278,6 +286,266 @@ def _expn(n, x):
     return np.where(x > 0, expn(n, np.maximum(x, 1e-300)), 1.0 / (n - 1))
 
 
+def prepare_physical_fog(image, depth, *, camera: StereoCamera,
+                         camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"], pitch_deg: float = 0.0,
+                         roll_deg: float = 0.0, ray_stride_px: int | None = None) -> "PhysicalFogScene":
+    """Prepare :func:`physical_fog` on one photo and depth map: what no fog, light or sun parameter
+    changes (rays, distances, normals, the sky's edge, the lighting fits' samples) is computed once, and
+    :meth:`PhysicalFogScene.render` takes the rest of :func:`physical_fog`'s keywords, caching between
+    calls what a change leaves alone (the light shafts per sun and fog extent, the "auto" sun search).
+
+    ``ray_stride_px``: the view-ray quadrature runs on every ``ray_stride_px``-th pixel in each
+    direction and each pixel reads those around it at its own distance (see :func:`physical_fog`);
+    default ``max(1, round(√(M·N / 20000)))`` (every pixel up to ~45 000 pixels)."""
+    return PhysicalFogScene(image, depth, camera=camera, camera_height_m=camera_height_m, pitch_deg=pitch_deg,
+                            roll_deg=roll_deg, ray_stride_px=ray_stride_px)
+
+
+#: coarse view rays aimed at (the default ``ray_stride_px`` keeps about this many)
+_COARSE_RAYS = 20_000
+
+
+class PhysicalFogScene:
+    """A photo and its depth prepared for :func:`physical_fog` (:func:`prepare_physical_fog`)."""
+
+    def __init__(self, image, depth, *, camera, camera_height_m, pitch_deg, roll_deg, ray_stride_px):
+        from scipy.ndimage import binary_dilation
+
+        from ._physical_kernels import normals
+
+        img = as_image(image, "image")
+        z = np.asarray(depth, np.float32)
+        if z.shape != img.shape[:2]:
+            raise StereofxError(f"depth is {z.shape} but image is {img.shape[:2]}")
+        if not isinstance(camera, StereoCamera):
+            raise StereofxError("physical fog needs a metric camera (camera=StereoCamera)")
+        self.img = np.ascontiguousarray(img, np.float32)
+        self.z, self.camera = z, camera
+        self.hc = float(camera_height_m)
+        self.pitch_deg, self.roll_deg = float(pitch_deg), float(roll_deg)
+        h, w = z.shape
+        if ray_stride_px is None:
+            ray_stride_px = max(1, int(round(math.sqrt(h * w / _COARSE_RAYS))))
+        if int(ray_stride_px) != ray_stride_px or ray_stride_px < 1:
+            raise StereofxError(f"ray_stride_px must be an integer ≥ 1, got {ray_stride_px!r}")
+        self.stride = int(ray_stride_px)
+        self.frame = _frame(camera, pitch_deg, roll_deg)
+        up, fwd, right = self.frame
+        self.R = np.stack([right, fwd, up])  # camera → world rotation (rows)
+        self.sky = ~np.isfinite(z)
+        rays = camera.rays(z.shape)
+        self.dist = np.ascontiguousarray(np.where(self.sky, 0.0, camera.ray_distance(np.where(self.sky, 0, z))),
+                                         np.float32)
+        n = normals(rays, self.dist, self.sky)
+        n[self.sky] = up  # the sky faces down at the camera; only its "up" is used
+        self.n = n
+        self.rw = np.ascontiguousarray((rays.reshape(-1, 3) @ self.R.T.astype(np.float32)), np.float32)
+        self.nw = np.ascontiguousarray((n.reshape(-1, 3) @ self.R.T.astype(np.float32)), np.float32)
+        del rays
+        band = binary_dilation(self.sky) & binary_dilation(~self.sky)
+        self.band = np.nonzero(band)
+        self.pure_sky = self.sky & ~band
+        self.cache = {}
+
+    # arrays the numpy parts (diffusion solver, lamps, shadows) take, in float64 (made on demand)
+    def _geometry64(self):
+        if "geo64" not in self.cache:
+            rays = self.camera.rays(self.z.shape).astype(np.float64)
+            dist = self.dist.astype(np.float64)
+            self.cache["geo64"] = (rays, dist, rays * dist[..., None], self.n.astype(np.float64))
+        return self.cache["geo64"]
+
+    def render(self, *, visibility_m: float | None = None, density_per_m: float | None = None,
+               albedo: float = PHYSICAL_DEFAULTS["albedo"], layer_top_m: float = PHYSICAL_DEFAULTS["layer_top_m"],
+               height_falloff_per_m: float = PHYSICAL_DEFAULTS["height_falloff_per_m"], sun="auto",
+               sun_irradiance="auto", sky_radiance="auto", ground_albedo="auto", multiple_scattering: bool = True,
+               upwelling: str = "ground", shadows: bool = False, glow: bool = True,
+               steps: int = PHYSICAL_DEFAULTS["steps"], solver: str = "transfer", medium_box_m=None,
+               ground: bool = True, ground_extent_m=None, directions: int = PHYSICAL_DEFAULTS["directions"],
+               iterations: int = PHYSICAL_DEFAULTS["iterations"], occlusion: bool = True,
+               scattering_orders: int | None = None, sky_edges: bool = True, lights=None, lamp_shadows: bool = True,
+               lamp_multiple: str = "absorption", return_info: bool = False):
+        """The fogged image for these parameters (:func:`physical_fog`'s keywords, less the prepared ones)."""
+        from . import _physical_kernels as K
+
+        img, z, camera, sky = self.img, self.z, self.camera, self.sky
+        if density_per_m is None:
+            v = PHYSICAL_DEFAULTS["visibility_m"] if visibility_m is None else positive(visibility_m, "visibility_m")
+            sigma0 = KOSCHMIEDER / float(v)
+        else:
+            sigma0 = float(density_per_m)
+            if not sigma0 >= 0:
+                raise StereofxError(f"density_per_m must be ≥ 0, got {density_per_m!r}")
+        if not 0 <= float(albedo) <= 1:
+            raise StereofxError(f"albedo must be in [0, 1], got {albedo!r}")
+        top = positive(layer_top_m, "layer_top_m")
+        k = float(height_falloff_per_m)
+        if k < 0:
+            raise StereofxError(f"height_falloff_per_m must be ≥ 0, got {height_falloff_per_m!r}")
+        if upwelling not in ("ground", "fog"):
+            raise StereofxError(f"upwelling must be 'ground' or 'fog', got {upwelling!r}")
+        if solver not in SOLVERS:
+            raise StereofxError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+        if lamp_multiple not in ("solver", "absorption"):
+            raise StereofxError(f"lamp_multiple must be 'absorption' or 'solver', got {lamp_multiple!r}")
+        if lamp_multiple == "solver" and solver != "transfer":
+            raise StereofxError("lamp_multiple='solver' needs solver='transfer'")
+        lamps = _parse_lights(lights)
+        light = _lighting(img, sky, self.n, self.frame, sun=sun, sky_radiance=sky_radiance,
+                          sun_irradiance=sun_irradiance, cache=self.cache)
+        Es, Ls = light["sun_irradiance"], light["sky_radiance"]
+        up, fwd, right = self.frame
+        s = sun_vector(light["sun"][0], light["sun"][1], up, fwd, right)
+        mu_s = max(float(s @ up), 0.02)
+        hc = self.hc
+        rho_g = self._ground_albedo(ground_albedo, s, Es, Ls)
+        w_alb = float(albedo)
+        lamp = None
+        if lamps:
+            rays, dist, pts, n = self._geometry64()
+            lamp = _lamp_light(lamps, img=img.astype(np.float64), z=z.astype(np.float64), camera=camera, rays=rays,
+                               dist=dist, pts=pts, n=n, sky=sky, frame=self.frame, hc=hc, sigma0=sigma0, top=top,
+                               falloff=k, albedo=w_alb,
+                               multiple=multiple_scattering and lamp_multiple == "absorption", steps=steps,
+                               box=medium_box_m if solver == "transfer" else None, shadows=lamp_shadows)
+            lamp["solver"] = lamp_multiple == "solver"
+        if solver == "transfer":
+            L_in, T, ratio, vis = _transfer_solve(
+                self, s=s, sigma0=sigma0, top=top, falloff=k, mu_s=mu_s, Es=Es, Ls=Ls, rho_g=rho_g, albedo=w_alb,
+                multiple=multiple_scattering, shadows=shadows, box=medium_box_m, ground=ground,
+                ground_extent=ground_extent_m, directions=directions, steps=steps, iterations=iterations,
+                occlusion=occlusion, orders=scattering_orders, lamp=lamp)
+        else:
+            L_in, T, ratio, vis = self._diffusion(s=s, sigma0=sigma0, top=top, k=k, mu_s=mu_s, Es=Es, Ls=Ls,
+                                                  rho_g=rho_g, w_alb=w_alb, multiple=multiple_scattering,
+                                                  upwelling=upwelling, shadows=shadows, steps=steps, lamp=lamp)
+        if lamp is not None:
+            L_in = L_in + lamp["inscatter"].reshape(img.shape)
+        out = np.empty(img.shape, np.float64)
+        K.composite(img, T, ratio, L_in, out)
+        if sky_edges and self.band[0].size:
+            out = _unmix_sky_edges(img, sky, self.band, self.pure_sky, T, ratio, L_in, out)
+        if glow and lamp is None:
+            out += _glow(img, z, T, Ls, w_alb, camera)
+        out = np.maximum(out, 0.0).astype(np.float32)
+        if return_info:
+            return out, {"transmittance": T.astype(np.float32), "inscatter": L_in.astype(np.float32),
+                         "irradiance_ratio": ratio.astype(np.float32), "sun_visible": vis, "sun": light["sun"],
+                         "sun_irradiance": Es, "sky_radiance": Ls, "sigma0": sigma0}
+        return out
+
+    def _ground_albedo(self, ground_albedo, s, Es, Ls):
+        if not isinstance(ground_albedo, str):
+            return np.broadcast_to(np.asarray(ground_albedo, np.float64), (3,)).copy()
+        key = ("rho_g", tuple(np.round(s, 12)), tuple(Es), tuple(Ls))
+        if key not in self.cache:
+            # "auto": the clear image over its clear-day irradiance on surfaces facing up
+            up = self.frame[0]
+            n = self.n.reshape(-1, 3)
+            nu = n @ up.astype(np.float32)
+            cand = np.flatnonzero(~self.sky.ravel() & (nu > 0.8))
+            if cand.size > _FIT_PIXELS:
+                cand = cand[:: int(math.ceil(cand.size / _FIT_PIXELS))]
+            nc = n[cand].astype(np.float64)
+            cs0 = np.maximum(nc @ s, 0.0)
+            e0 = cs0[:, None] * Es + (math.pi * 0.5 * (1 + nu[cand].astype(np.float64)))[:, None] * Ls
+            ic = self.img.reshape(-1, 3)[cand].astype(np.float64)
+            ok = (e0.min(axis=-1) > 1e-6) & ~_clipped(ic)
+            if ok.sum() >= 10:
+                val = np.clip(np.median(math.pi * ic[ok] / e0[ok], axis=0), 0.0, 1.0)  # Lambertian: ρ = πL/E
+            else:
+                val = np.full(3, PHYSICAL_DEFAULTS["ground_albedo"])
+            self.cache[key] = val
+        return self.cache[key].copy()
+
+    def _diffusion(self, *, s, sigma0, top, k, mu_s, Es, Ls, rho_g, w_alb, multiple, upwelling, shadows, steps, lamp):
+        """The earlier solver (the module docstring): numpy, per pixel."""
+        rays, dist, pts, n = self._geometry64()
+        up = self.frame[0]
+        z, sky, img, hc = self.z, self.sky, self.img, self.hc
+        u = rays @ up
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_top = np.where(u > 1e-6, (top - hc) / np.where(u > 1e-6, u, 1.0), np.inf)
+        D = np.where(sky, np.maximum(t_top, 0.0), dist)
+        od_D = _segment_od(hc, u, D, sigma0, top, k)
+        # cap the quadrature where the view ray's optical depth reaches _OD_MAX (bisection)
+        Dcap = np.where(np.isfinite(D), D, 1e6)
+        need = od_D > _OD_MAX
+        if need.any():
+            lo = np.zeros(int(need.sum()))
+            hi = Dcap[need].copy()
+            uu = u[need]
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                big = _segment_od(hc, uu, mid, sigma0, top, k) > _OD_MAX
+                hi = np.where(big, mid, hi)
+                lo = np.where(big, lo, mid)
+            Dcap[need] = hi
+        F0 = Es * mu_s + math.pi * Ls  # horizontal irradiance entering the layer's top (3,)
+        kd = math.sqrt(max(3.0 * (1.0 - w_alb), 0.0)) if multiple else None
+
+        def light_at(h):
+            """Direct sun beam (normal irradiance) and diffuse downward irradiance at heights h (…, 3)."""
+            C = column_depth(h, sigma0=sigma0, top=top, falloff=k)
+            beam = np.exp(-C / mu_s)[..., None] * Es
+            if kd is None:  # single scattering: the sky only through its direct transmittance
+                diffuse = (math.pi * 2.0 * _expn(3, C))[..., None] * Ls
+            else:  # diffusion: total flux decays as e^{−k C}, what leaves the beam becomes diffuse
+                diffuse = np.maximum(np.exp(-kd * C)[..., None] * F0 - beam * mu_s, 0.0)
+            return beam, diffuse
+
+        # diffuse reflectance of the fog below a point: a semi-infinite isotropic medium reflects
+        # A = (1 − s)/(1 + s), s = √(1 − ϖ) (two-stream, e.g. Bohren & Clothiaux 2006 §6); a
+        # slab of optical depth τ_b over the ground blends towards ρ_g as e^{−2κτ_b}
+        s2 = math.sqrt(max(1.0 - w_alb, 0.0))
+        A_fog = (1.0 - s2) / (1.0 + s2)
+        C_ground = float(column_depth(0.0, sigma0=sigma0, top=top, falloff=k))
+
+        def mean_radiance(h):
+            beam, diffuse = light_at(h)
+            if upwelling == "fog" and kd is not None:
+                tb = np.maximum(C_ground - column_depth(np.maximum(h, 0.0), sigma0=sigma0, top=top, falloff=k), 0.0)
+                w = np.exp(-2.0 * kd * tb)[..., None]
+                beta = w * rho_g[None, :] + (1.0 - w) * A_fog
+            else:
+                beta = rho_g[None, :]
+            # sun beam through the isotropic phase function; diffuse light from above (radiance
+            # diffuse/π over the upper hemisphere) and from below (β of it)
+            return beam / (4.0 * math.pi) + diffuse / math.pi * (0.5 * (1.0 + beta))
+
+        M = img.shape[0] * img.shape[1]
+        uf, Df = u.ravel(), Dcap.ravel()
+        L_in = np.zeros((M, 3))
+        Kq = int(steps)
+        od_prev = np.zeros(M)
+        for j in range(Kq):
+            t1 = Df * (j + 1) / Kq
+            tm = Df * (j + 0.5) / Kq
+            od1 = _segment_od(hc, uf, t1, sigma0, top, k)
+            seg = np.exp(-od_prev) - np.exp(-od1)  # = ∫ σ e^{−OD} dt over the segment
+            L_in += w_alb * seg[:, None] * mean_radiance(hc + uf * tm)
+            od_prev = od1
+        L_in = L_in.reshape(img.shape)
+        T = np.exp(-od_D)
+        # surfaces: clear-day irradiance → fogged irradiance, same reflectance
+        hs = hc + u * D
+        cos_s = np.maximum(np.sum(n * s, axis=-1), 0.0)
+        vis = _shadow(pts, np.where(sky, np.inf, z), self.camera, s) if shadows else np.ones(z.shape, bool)
+        vf = 0.5 * (1 + np.sum(n * up, axis=-1))
+        direct = cos_s * vis
+        E_clear = direct[..., None] * Es + (math.pi * vf)[..., None] * Ls
+        beam, diffuse = light_at(hs)
+        E_fog = direct[..., None] * beam + vf[..., None] * diffuse
+        if lamp is not None:  # the lamps' irradiance beside the sun's and the sky's
+            E_clear = E_clear + lamp["E_clear"].reshape(E_clear.shape)
+            E_fog = E_fog + lamp["E_fog"].reshape(E_fog.shape)
+        ratio = np.where(E_clear > 1e-9, E_fog / np.maximum(E_clear, 1e-9), 1.0)
+        ratio = np.where(sky[..., None], 1.0, ratio)
+        if lamp is not None:
+            ratio = np.where(lamp["emitter"].reshape(z.shape)[..., None], 1.0, ratio)
+        return L_in, T, ratio, vis
+
+
 def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | None = None,
                  density_per_m: float | None = None, albedo: float = PHYSICAL_DEFAULTS["albedo"],
                  layer_top_m: float = PHYSICAL_DEFAULTS["layer_top_m"],
@@ -289,7 +557,8 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                  solver: str = "transfer", medium_box_m=None, ground: bool = True, ground_extent_m=None,
                  directions: int = PHYSICAL_DEFAULTS["directions"], iterations: int = PHYSICAL_DEFAULTS["iterations"],
                  occlusion: bool = True, scattering_orders: int | None = None, sky_edges: bool = True,
-                 lights=None, lamp_shadows: bool = True, lamp_multiple: str = "absorption", return_info: bool = False):
+                 lights=None, lamp_shadows: bool = True, lamp_multiple: str = "absorption",
+                 ray_stride_px: int | None = None, return_info: bool = False):
     """Physically grounded fog on a clear photo from its depth (see the module docstring).
 
     Parameters
@@ -384,6 +653,11 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
         view rays and, through the fog's radiance, to the surfaces). On the dev night streets
         "solver" over-brightens the surfaces next to the lamps (the grid is coarse against
         the lamps' 1/d² fields): docs/fog.md.
+    ray_stride_px : int, optional
+        Run the view-ray quadrature on every ``ray_stride_px``-th pixel (each direction); every
+        pixel then reads the cumulative in-scattered light of the four rays around it at its own
+        distance, through its own exact transmittance, leaving out rays stopped by a nearer
+        surface (:func:`prepare_physical_fog`; default: every pixel up to ~45 000 pixels).
     return_info : bool
         Also return a dict with the transmittance, in-scattered light and lighting used.
 
@@ -391,212 +665,29 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     -------
     (M, N, 3) float32 linear RGB (and the info dict with ``return_info``).
     """
-    img = as_image(image, "image").astype(np.float64)
-    z = np.asarray(depth, np.float64)
-    if z.shape != img.shape[:2]:
-        raise StereofxError(f"depth is {z.shape} but image is {img.shape[:2]}")
-    if not isinstance(camera, StereoCamera):
-        raise StereofxError("physical fog needs a metric camera (camera=StereoCamera)")
-    if density_per_m is None:
-        v = PHYSICAL_DEFAULTS["visibility_m"] if visibility_m is None else positive(visibility_m, "visibility_m")
-        sigma0 = KOSCHMIEDER / float(v)
-    else:
-        sigma0 = float(density_per_m)
-        if not sigma0 >= 0:
-            raise StereofxError(f"density_per_m must be ≥ 0, got {density_per_m!r}")
-    if not 0 <= float(albedo) <= 1:
-        raise StereofxError(f"albedo must be in [0, 1], got {albedo!r}")
-    top = positive(layer_top_m, "layer_top_m")
-    k = float(height_falloff_per_m)
-    if k < 0:
-        raise StereofxError(f"height_falloff_per_m must be ≥ 0, got {height_falloff_per_m!r}")
-    light = estimate_lighting(img.astype(np.float32), z, camera=camera, pitch_deg=pitch_deg, roll_deg=roll_deg,
-                              sun=sun, sky_radiance=sky_radiance, sun_irradiance=sun_irradiance)
-    Es, Ls = light["sun_irradiance"], light["sky_radiance"]
-    up, fwd, right = _frame(camera, pitch_deg, roll_deg)
-    s = sun_vector(light["sun"][0], light["sun"][1], up, fwd, right)
-    mu_s = max(float(s @ up), 0.02)
-    hc = float(camera_height_m)
-    sky = ~np.isfinite(z)
-    rays = camera.rays(z.shape).astype(np.float64)
-    u = rays @ up
-    dist = np.where(sky, 0.0, camera.ray_distance(np.where(sky, 0, z)).astype(np.float64))
-    pts = rays * dist[..., None]
-    # the sky: up to the layer's top (rays that never leave the layer: infinitely far)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_top = np.where(u > 1e-6, (top - hc) / np.where(u > 1e-6, u, 1.0), np.inf)
-    D = np.where(sky, np.maximum(t_top, 0.0), dist)
-    od_D = _segment_od(hc, u, D, sigma0, top, k)
-    # cap the quadrature where the view ray's optical depth reaches _OD_MAX (bisection)
-    Dcap = np.where(np.isfinite(D), D, 1e6)
-    need = od_D > _OD_MAX
-    if need.any():
-        lo = np.zeros(int(need.sum()))
-        hi = Dcap[need].copy()
-        uu = u[need]
-        for _ in range(40):
-            mid = 0.5 * (lo + hi)
-            big = _segment_od(hc, uu, mid, sigma0, top, k) > _OD_MAX
-            hi = np.where(big, mid, hi)
-            lo = np.where(big, lo, mid)
-        Dcap[need] = hi
-    # ground bounce
-    n = _normals(pts)
-    n = np.where(sky[..., None], up, n)
-    vf0 = 0.5 * (1 + np.sum(n * up, axis=-1))
-    if isinstance(ground_albedo, str):
-        # "auto": the clear image over its clear-day irradiance on surfaces facing up
-        cs0 = np.maximum(np.sum(n * s, axis=-1), 0.0)
-        e0 = cs0[..., None] * Es + (math.pi * vf0)[..., None] * Ls
-        flat = ~sky & (np.sum(n * up, axis=-1) > 0.8) & (e0.min(axis=-1) > 1e-6) & ~_clipped(img)
-        if flat.sum() >= 10:
-            rho_g = np.clip(np.median(math.pi * img[flat] / e0[flat], axis=0), 0.0, 1.0)  # Lambertian: ρ = πL/E
-        else:
-            rho_g = np.full(3, PHYSICAL_DEFAULTS["ground_albedo"])
-    else:
-        rho_g = np.broadcast_to(np.asarray(ground_albedo, np.float64), (3,)).copy()
-    w_alb = float(albedo)
-    if upwelling not in ("ground", "fog"):
-        raise StereofxError(f"upwelling must be 'ground' or 'fog', got {upwelling!r}")
-
-    if solver not in SOLVERS:
-        raise StereofxError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
-    lamps = _parse_lights(lights)
-    if lamp_multiple not in ("solver", "absorption"):
-        raise StereofxError(f"lamp_multiple must be 'absorption' or 'solver', got {lamp_multiple!r}")
-    if lamp_multiple == "solver" and solver != "transfer":
-        raise StereofxError("lamp_multiple='solver' needs solver='transfer'")
-    lamp = None
-    if lamps:
-        lamp = _lamp_light(lamps, img=img, z=z, camera=camera, rays=rays, dist=dist, pts=pts, n=n, sky=sky,
-                           frame=(up, fwd, right), hc=hc, sigma0=sigma0, top=top, falloff=k, albedo=w_alb,
-                           multiple=multiple_scattering and lamp_multiple == "absorption", steps=steps,
-                           box=medium_box_m if solver == "transfer" else None,
-                           shadows=lamp_shadows)
-        lamp["solver"] = lamp_multiple == "solver"
-    if solver == "transfer":
-        L_in, T, ratio, vis = _transfer_solve(
-            img, z, camera=camera, sky=sky, rays=rays, dist=dist, pts=pts, n=n, frame=(up, fwd, right), s=s,
-            sigma0=sigma0, top=top, falloff=k, hc=hc, mu_s=mu_s, Es=Es, Ls=Ls, rho_g=rho_g, albedo=w_alb,
-            multiple=multiple_scattering, shadows=shadows, box=medium_box_m, ground=ground,
-            ground_extent=ground_extent_m, directions=directions, steps=steps, iterations=iterations,
-            occlusion=occlusion, orders=scattering_orders, lamp=lamp)
-    else:  # "diffusion": the layer's diffuse flux decays with the diffusion eigenvalue (see the module doc)
-        F0 = Es * mu_s + math.pi * Ls  # horizontal irradiance entering the layer's top (3,)
-        kd = math.sqrt(max(3.0 * (1.0 - w_alb), 0.0)) if multiple_scattering else None
-
-        def light_at(h):
-            """Direct sun beam (normal irradiance) and diffuse downward irradiance at heights h (…, 3)."""
-            C = column_depth(h, sigma0=sigma0, top=top, falloff=k)
-            beam = np.exp(-C / mu_s)[..., None] * Es
-            if kd is None:  # single scattering: the sky only through its direct transmittance
-                diffuse = (math.pi * 2.0 * _expn(3, C))[..., None] * Ls
-            else:  # diffusion: total flux decays as e^{−k C}, what leaves the beam becomes diffuse
-                diffuse = np.maximum(np.exp(-kd * C)[..., None] * F0 - beam * mu_s, 0.0)
-            return beam, diffuse
-
-        # diffuse reflectance of the fog below a point: a semi-infinite isotropic medium reflects
-        # A = (1 − s)/(1 + s), s = √(1 − ϖ) (two-stream, e.g. Bohren & Clothiaux 2006 §6); a
-        # slab of optical depth τ_b over the ground blends towards ρ_g as e^{−2κτ_b}
-        s2 = math.sqrt(max(1.0 - w_alb, 0.0))
-        A_fog = (1.0 - s2) / (1.0 + s2)
-        C_ground = float(column_depth(0.0, sigma0=sigma0, top=top, falloff=k))
-
-        def mean_radiance(h):
-            beam, diffuse = light_at(h)
-            if upwelling == "fog" and kd is not None:
-                tb = np.maximum(C_ground - column_depth(np.maximum(h, 0.0), sigma0=sigma0, top=top, falloff=k), 0.0)
-                w = np.exp(-2.0 * kd * tb)[..., None]
-                beta = w * rho_g[None, :] + (1.0 - w) * A_fog
-            else:
-                beta = rho_g[None, :]
-            # sun beam through the isotropic phase function; diffuse light from above (radiance
-            # diffuse/π over the upper hemisphere) and from below (β of it)
-            return beam / (4.0 * math.pi) + diffuse / math.pi * (0.5 * (1.0 + beta))
-
-        M = img.shape[0] * img.shape[1]
-        uf, Df = u.ravel(), Dcap.ravel()
-        L_in = np.zeros((M, 3))
-        K = int(steps)
-        od_prev = np.zeros(M)
-        for j in range(K):
-            t1 = Df * (j + 1) / K
-            tm = Df * (j + 0.5) / K
-            od1 = _segment_od(hc, uf, t1, sigma0, top, k)
-            seg = np.exp(-od_prev) - np.exp(-od1)  # = ∫ σ e^{−OD} dt over the segment
-            L_in += w_alb * seg[:, None] * mean_radiance(hc + uf * tm)
-            od_prev = od1
-        L_in = L_in.reshape(img.shape)
-        T = np.exp(-od_D)
-        # surfaces: clear-day irradiance → fogged irradiance, same reflectance
-        hs = hc + u * D
-        cos_s = np.maximum(np.sum(n * s, axis=-1), 0.0)
-        vis = _shadow(pts, np.where(sky, np.inf, z), camera, s) if shadows else np.ones(z.shape, bool)
-        vf = 0.5 * (1 + np.sum(n * up, axis=-1))
-        direct = cos_s * vis
-        E_clear = direct[..., None] * Es + (math.pi * vf)[..., None] * Ls
-        beam, diffuse = light_at(hs)
-        E_fog = direct[..., None] * beam + vf[..., None] * diffuse
-        if lamp is not None:  # the lamps' irradiance beside the sun's and the sky's
-            E_clear = E_clear + lamp["E_clear"].reshape(E_clear.shape)
-            E_fog = E_fog + lamp["E_fog"].reshape(E_fog.shape)
-        ratio = np.where(E_clear > 1e-9, E_fog / np.maximum(E_clear, 1e-9), 1.0)
-        ratio = np.where(sky[..., None], 1.0, ratio)
-        if lamp is not None:
-            ratio = np.where(lamp["emitter"].reshape(z.shape)[..., None], 1.0, ratio)
-    if lamp is not None:
-        L_in = L_in + lamp["inscatter"].reshape(img.shape)
-    out = T[..., None] * img * ratio + L_in
-    if sky_edges:
-        out = _unmix_sky_edges(img, sky, T, ratio, L_in, out)
-    if glow and lamp is None:
-        out += _glow(img, z, T, Ls, w_alb, camera)
-    out = np.maximum(out, 0.0).astype(np.float32)
-    if return_info:
-        return out, {"transmittance": T.astype(np.float32), "inscatter": L_in.astype(np.float32),
-                     "irradiance_ratio": ratio.astype(np.float32), "sun_visible": vis, "sun": light["sun"],
-                     "sun_irradiance": Es, "sky_radiance": Ls, "sigma0": sigma0}
-    return out
+    prep = prepare_physical_fog(image, depth, camera=camera, camera_height_m=camera_height_m, pitch_deg=pitch_deg,
+                                roll_deg=roll_deg, ray_stride_px=ray_stride_px)
+    return prep.render(visibility_m=visibility_m, density_per_m=density_per_m, albedo=albedo, layer_top_m=layer_top_m,
+                       height_falloff_per_m=height_falloff_per_m, sun=sun, sun_irradiance=sun_irradiance,
+                       sky_radiance=sky_radiance, ground_albedo=ground_albedo, multiple_scattering=multiple_scattering,
+                       upwelling=upwelling, shadows=shadows, glow=glow, steps=steps, solver=solver,
+                       medium_box_m=medium_box_m, ground=ground, ground_extent_m=ground_extent_m, directions=directions,
+                       iterations=iterations, occlusion=occlusion, scattering_orders=scattering_orders,
+                       sky_edges=sky_edges, lights=lights, lamp_shadows=lamp_shadows, lamp_multiple=lamp_multiple,
+                       return_info=return_info)
 
 
-def _unmix_sky_edges(img, sky, T, ratio, L_in, out, *, r: int = 3):
+def _unmix_sky_edges(img, sky, band, pure_sky, T, ratio, L_in, out, *, r: int = 3):
     """Pixels on the sky's edge mix a foreground surface and the sky, ``I = αF + (1 − α)B``,
     while the depth map gives them one distance. With the sky's clear colour ``B`` known
     (the nearest pure-sky pixels within ``r`` pixels) and ``F`` the most foreground-like
     surface pixel there, ``α`` is the projection of ``B − I`` on ``B − F`` (matting against
     a known backing, Smith & Blinn 1996, "Blue screen matting"); the foreground part is
     fogged at the surface's distance and the sky part as the sky next to it."""
-    h, w = sky.shape
-    from scipy.ndimage import binary_dilation
+    from ._physical_kernels import unmix_sky_edges
 
-    band = binary_dilation(sky) & binary_dilation(~sky)
-    pure_sky = sky & ~band
     res = out.copy()
-    for y, x in zip(*np.nonzero(band)):
-        y0, y1, x0, x1 = max(0, y - r), min(h, y + r + 1), max(0, x - r), min(w, x + r + 1)
-        ps = pure_sky[y0:y1, x0:x1]
-        su = ~sky[y0:y1, x0:x1]
-        if not ps.any() or not su.any():
-            continue
-        yy, xx = np.nonzero(ps)
-        d2 = (yy + y0 - y) ** 2 + (xx + x0 - x) ** 2
-        near = d2 <= (math.sqrt(d2.min()) + 1.5) ** 2  # the nearest pure sky (its fog changes fast at the horizon)
-        B = img[y0:y1, x0:x1][yy[near], xx[near]].mean(0)
-        fogB = out[y0:y1, x0:x1][yy[near], xx[near]].mean(0)
-        cand = img[y0:y1, x0:x1][su]
-        k = int(np.argmax(np.sum((cand - B) ** 2, axis=1)))
-        F = cand[k]
-        d = B - F
-        dd = float(d @ d)
-        if dd < 1e-6 * max(float(B @ B), 1e-12):
-            continue
-        a = float(np.clip((B - img[y, x]) @ d / dd, 0.0, 1.0))
-        if sky[y, x]:  # the foreground's share takes the fog of the surface it belongs to
-            qy, qx = np.argwhere(su)[k] + (y0, x0)
-            res[y, x] = a * (T[qy, qx] * ratio[qy, qx] * F + L_in[qy, qx]) + (1 - a) * out[y, x]
-        else:
-            Fp = (img[y, x] - (1 - a) * B) / max(a, 1e-3) if a > 1e-3 else F
-            res[y, x] = a * (T[y, x] * ratio[y, x] * np.maximum(Fp, 0.0) + L_in[y, x]) + (1 - a) * fogB
+    unmix_sky_edges(img, sky, band[0].astype(np.int64), band[1].astype(np.int64), pure_sky, T, ratio, L_in, out, res, r)
     return res
 
 
@@ -804,7 +895,7 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
     return {"inscatter": inscatter, "E_clear": E_clear, "E_fog": E_fog, "emitter": emitter, "lamps": lamps}
 
 
-def _cone_radiance(src, z, sky, camera, pw, nodes, pix, dw) -> np.ndarray:
+def _cone_radiance(src, z, sky, camera, pw_hit, nodes, pix, dw) -> np.ndarray:
     """Radiance of the surfaces met by the solver's discrete ordinates, averaged over each cone's
     footprint: the clear image (sky left out) prefiltered at octave Gaussian widths, the width
     picked per ray as the cone's radius ``s·√(dω/π)`` at the hit distance ``s``, in pixels at the
@@ -819,7 +910,7 @@ def _cone_radiance(src, z, sky, camera, pw, nodes, pix, dw) -> np.ndarray:
         lev = np.stack([gaussian_filter(src[..., c] * m, sg, mode="nearest") for c in range(3)], -1)
         levels.append((lev / np.maximum(wsum, 1e-6)[..., None]).reshape(-1, 3))
     zf = np.where(np.isfinite(z), z, 1e9).ravel()
-    s_hit = np.linalg.norm(pw[pix] - nodes[:, None, :], axis=-1)
+    s_hit = np.linalg.norm(pw_hit - nodes[:, None, :], axis=-1)  # pw_hit: the hit pixels' points (N, K, 3)
     foot = camera.focal_px * s_hit * math.sqrt(dw / math.pi) / np.maximum(zf[pix], 1e-3)
     lvl = np.clip(np.rint(np.log2(np.maximum(foot, 1e-3)) + 1.0), 0, 7).astype(np.int64)
     out = np.zeros(pix.shape + (3,))
@@ -1025,25 +1116,21 @@ def _trilinear_matrix(c, wts, gshape):
     return csr_matrix((np.concatenate(V_), (np.concatenate(R_), np.concatenate(C_))), shape=(n_rows, ng))
 
 
-def _sun_visible(occ, q, s_w, *, steps: int = 12, max_m: float = 60.0) -> np.ndarray:
-    """1 where the sun is not blocked from world points ``q`` (N, 3) by the depth map's scene
-    (log-spaced steps towards the sun from 0.15 m to ``max_m``), else 0."""
-    d = 0.15 * (max_m / 0.15) ** (np.arange(steps) / (steps - 1))
-    X = q[:, None, :] + d[None, :, None] * s_w[None, None, :]
-    seg = np.broadcast_to(np.diff(np.concatenate([[0.0], d]))[None, :], X.shape[:2])
-    inside, _ = occ(X, seg)
-    return (~inside.any(-1)).astype(np.float64)
-
-
-def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0, top, falloff, hc, mu_s, Es, Ls,
-                    rho_g, albedo, multiple, shadows, box, ground, ground_extent, directions, steps, iterations,
-                    occlusion, orders=None, lamp=None):
+def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, Es, Ls, rho_g, albedo, multiple,
+                    shadows, box, ground, ground_extent, directions, steps, iterations, occlusion, orders=None,
+                    lamp=None):
     """In-scattered light, transmittance and surface irradiance ratio by discrete-ordinates source
-    iteration in a fog box (world frame of :class:`_Medium`); see the module docstring."""
-    from scipy.ndimage import map_coordinates
+    iteration in a fog box (world frame of :class:`_Medium`); see the module docstring.
 
-    up, fwd, right = frame
-    R = np.stack([right, fwd, up])  # camera → world rotation (rows)
+    The grid's problem (nodes × directions) is numpy and does not grow with the image; the per-pixel
+    and per-ray work (view-ray extent, the view rays' quadrature on every ``prep.stride``-th pixel, its
+    gather at each pixel's distance, the surfaces' irradiance ratio) is in numba kernels."""
+    from scipy.ndimage import maximum_filter1d
+
+    from . import _physical_kernels as Kn
+
+    img, z, camera, sky, hc = prep.img, prep.z, prep.camera, prep.sky, prep.hc
+    R = prep.R
     cam = np.array([0.0, 0.0, hc])
     if box is None:
         lo, hi = np.array([-np.inf, -np.inf, -np.inf]), np.array([np.inf, np.inf, top])
@@ -1063,30 +1150,25 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
     clear = _Medium(sigma0=0.0, top=top, falloff=0.0, lo=lo, hi=hi, ground=bool(ground), ground_extent=extent,
                     Ls=Ls, Es=Es, s_w=s_w)
     shape = z.shape
-    rw = rays.reshape(-1, 3) @ R.T
-    uf = rw[:, 2]
-    # the view ray inside the fog: to the surface or out of the box (the sky)
-    t_exit = _box_exit(cam[None, :], rw, lo, hi)[0]
-    D = np.where(sky.ravel(), t_exit, np.minimum(dist.ravel(), t_exit))
-    od_D = _segment_od(hc, uf, D, sigma0, top, falloff)
-    Dcap = np.where(np.isfinite(D), D, 1e6)
-    need = od_D > _OD_MAX
-    if need.any():  # the quadrature stops where the view ray's optical depth reaches _OD_MAX
-        lo_t, hi_t = np.zeros(int(need.sum())), Dcap[need].copy()
-        for _ in range(40):
-            mid = 0.5 * (lo_t + hi_t)
-            big = _segment_od(hc, uf[need], mid, sigma0, top, falloff) > _OD_MAX
-            hi_t, lo_t = np.where(big, mid, hi_t), np.where(big, lo_t, mid)
-        Dcap[need] = hi_t
+    M = shape[0] * shape[1]
+    rw = prep.rw
+    # the view ray inside the fog: to the surface or out of the box (the sky); capped where opaque
+    D, od_D, Dcap = Kn.view_extent(rw, prep.dist, sky, cam, lo, hi, sigma0, top, falloff, _OD_MAX)
     surf = ~sky.ravel()
-    pw = pts.reshape(-1, 3) @ R.T + cam
-    nw = n.reshape(-1, 3) @ R.T
+    dist_f = prep.dist.ravel()
     # grid over the fog the view rays and surfaces see, a few mean free paths beyond (clipped to
     # the box); one node along a horizontal axis the problem does not depend on
-    ends = cam + rw * Dcap[:, None]
-    bb_lo, bb_hi = np.minimum(np.min(ends, 0), cam), np.maximum(np.max(ends, 0), cam)
+    dc = Dcap.ravel()
+    bb_lo = np.array([min(float(np.min(rw[:, a] * dc)), 0.0) for a in range(3)]) + cam
+    bb_hi = np.array([max(float(np.max(rw[:, a] * dc)), 0.0) for a in range(3)]) + cam
+    pw_axis = [None, None, None]
     if surf.any():
-        bb_lo, bb_hi = np.minimum(bb_lo, pw[surf].min(0)), np.maximum(bb_hi, pw[surf].max(0))
+        for a in range(3):
+            pa = cam[a] + rw[surf, a].astype(np.float64) * dist_f[surf]
+            bb_lo[a], bb_hi[a] = min(bb_lo[a], float(pa.min())), max(bb_hi[a], float(pa.max()))
+            if a < 2:
+                pw_axis[a] = float(np.median(pa))
+            del pa
     pad = 3.0 / max(sigma0, 1e-9)
     ceiling = np.minimum(hi, [np.inf, np.inf, top])
     core_lo, core_hi = np.maximum(bb_lo, lo), np.minimum(bb_hi, ceiling)
@@ -1119,32 +1201,28 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
     G = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     gshape = tuple(len(x) for x in axes)
     # ground probe: where the ground's reflected light is evaluated (below the surfaces seen)
-    probe = np.array([float(np.median(pw[surf, 0])) if surf.any() else 0.0,
-                      float(np.median(pw[surf, 1])) if surf.any() else 0.0, 0.0])
+    probe = np.array([pw_axis[0] if surf.any() else 0.0, pw_axis[1] if surf.any() else 0.0, 0.0])
     probe[:2] = np.clip(probe[:2], lo[:2] + 1e-6, hi[:2] - 1e-6)
     nodes = np.concatenate([G, probe[None, :]], 0)
     K = max(int(directions), 8)
     W = _fibonacci_sphere(K)
     dw = 4.0 * math.pi / K
+    zmap = np.where(np.isfinite(z), z, np.inf).astype(np.float64)
     occ = _depth_occluder(img, z, camera, R, cam) if occlusion else None
     X, wts, Tend, hit, blk, blk_pix = _march(med, nodes, W, m=12 if not one_d else 32, occluder=occ)
     img_flat = img.reshape(-1, 3)
-    blk_rad = img_flat[blk_pix]  # the occluding surfaces' clear radiance
+    blk_rad = img_flat[blk_pix].astype(np.float64)  # the occluding surfaces' clear radiance
     if lamp is not None:  # the lamps' own pixels: their light is the explicit lamps' (no double count)
-        src = np.where(lamp["emitter"].reshape(z.shape)[..., None], 0.0, img)
+        src = np.where(lamp["emitter"].reshape(z.shape)[..., None], 0.0, img.astype(np.float64))
         # cone tracing: each discrete ordinate stands for a cone of 4π/K sr; the surface it meets is
         # seen through the cone's footprint, not one pixel (a single hot pixel next to a lamp would
         # otherwise light 1/K of the sphere: the "ray effect"; Crassin et al. 2011, voxel cone tracing)
-        blk_rad = _cone_radiance(src, z, sky, camera, pw, nodes, blk_pix, dw)
+        pw_blk = cam + rw[blk_pix.ravel()].astype(np.float64) * dist_f[blk_pix.ravel(), None]
+        blk_rad = _cone_radiance(src, z, sky, camera, pw_blk.reshape(blk_pix.shape + (3,)), nodes, blk_pix, dw)
 
     def coords(p):
         return [np.zeros(p.shape[:-1]) if len(ax) == 1
                 else np.interp(p[..., a], ax, np.arange(len(ax), dtype=np.float64)) for a, ax in enumerate(axes)]
-
-    def interp(field, p):  # field (gshape…, C) at points p (…, 3) → (…, C), trilinear
-        c = [ci.ravel() for ci in coords(p)]
-        return np.stack([map_coordinates(field[..., ch], c, order=1, mode="nearest").reshape(p.shape[:-1])
-                         for ch in range(field.shape[-1])], -1)
 
     B = _trilinear_matrix(coords(X), wts, gshape)  # (N+1)·K rows: Σ_m w_m S(X_m) = B @ S_grid
     S_sun = albedo * med.sun_transmittance(nodes)[:, None] * Es[None, :] / (4.0 * math.pi)  # (N+1, 3)
@@ -1153,18 +1231,23 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
         # orders to J (their single scattering itself is exact in the view-ray integral, _lamp_light)
         S_sun = S_sun + _lamp_source(lamp["lamps"], nodes, axes, sigma0=sigma0, top=top, falloff=falloff,
                                      albedo=albedo)
-    shafts = {}  # view-ray step → sun visibility of its points
+    upw = W[:, 2] > 0
+    Y = _sh9(W)  # (K, 9)
+    # clear day: the ground under the sun and the (partly occluded) sky; its SH at the nodes
+    Lk0_probe = np.where(blk[-1, :, None], blk_rad[-1], Ls)
+    Lg_clear = rho_g * (Es * mu_s + dw * np.sum(W[upw, 2, None] * Lk0_probe[upw], axis=0)) / math.pi
+    _, hit0 = clear.trace(nodes, W)
+    Lk0 = np.where(blk[..., None], blk_rad, np.where((hit0 & ~blk)[..., None], Lg_clear, Ls))
+    sh0 = np.ascontiguousarray(np.einsum("nkc,ki->nic", Lk0[:-1], Y).reshape(*gshape, 27) * dw)
+    Ts_probe = float(med.sun_transmittance(probe[None, :])[0])
 
-    def solve(blk_fog):
-        upw = W[:, 2] > 0
-        # clear day: the ground under the sun and the (partly occluded) sky
-        Lk0_probe = np.where(blk[-1, :, None], blk_rad[-1], Ls)
-        Lg_clear = rho_g * (Es * mu_s + dw * np.sum(W[upw, 2, None] * Lk0_probe[upw], axis=0)) / math.pi
+    def field(blk_fog):
+        """Source iteration: ϖ × the mean diffuse radiance J on the grid and the radiance's SH there."""
         Lg = Lg_clear.copy()
-        Ts_probe = float(med.sun_transmittance(probe[None, :])[0])
         S = S_sun.copy()
         n_it = max(int(iterations), 1) if orders is None else max(int(orders), 1)
         n_it = n_it if multiple else 1
+        prev = None
         for it in range(n_it):
             Sg = S[:-1].reshape(*gshape, 3)
             marched = np.zeros(Tend.shape + (3,)) if it == 0 else (B @ Sg.reshape(-1, 3)).reshape(Tend.shape + (3,))
@@ -1184,62 +1267,71 @@ def _transfer_solve(img, z, *, camera, sky, rays, dist, pts, n, frame, s, sigma0
                 if 0.0 < rho < 0.98:
                     S = S + step * (rho / (1.0 - rho))
             prev = step
-        J = (S - S_sun)[:-1].reshape(*gshape, 3)  # ϖ × the mean diffuse radiance
-        # view rays: the sun's single scattering exact at each point, the diffuse field interpolated
-        M = shape[0] * shape[1]
-        L_in = np.zeros((M, 3))
-        Kq = int(steps)
-        od_prev = np.zeros(M)
-        for j in range(Kq):
-            t1 = Dcap * (j + 1) / Kq
-            tm = Dcap * (j + 0.5) / Kq
-            od1 = _segment_od(hc, uf, t1, sigma0, top, falloff)
-            seg = np.exp(-od_prev) - np.exp(-od1)  # = ∫ σ e^{−OD} dt over the segment
-            q = cam + rw * tm[:, None]
-            Tq = med.sun_transmittance(q)
-            if occ is not None:  # light shafts: the sun is blocked where the depth map's scene is in the way
-                if j not in shafts:  # the same in both passes: computed once
-                    shafts[j] = _sun_visible(occ, q, s_w).astype(bool)
-                Tq = Tq * shafts[j]
-            Sq = albedo * Tq[:, None] * Es / (4.0 * math.pi) + interp(J, q)
-            L_in += seg[:, None] * Sq
-            od_prev = od1
-        T = np.exp(-od_D)
-        # surfaces: irradiance through the fog over the clear-day one (same geometry, σ = 0); the
-        # diffuse part from the order-2 spherical-harmonic projection of the radiance at the nodes
-        ratio = np.ones((M, 3))
-        vis = _shadow(pts, np.where(sky, np.inf, z), camera, s) if shadows else np.ones(shape, bool)
-        if surf.any():
-            Y = _sh9(W)  # (K, 9)
-            Lk_final = np.where(blk[..., None], blk_fog, np.where(hit[..., None], Lg, Ls)) * Tend[..., None] + \
-                (B @ S[:-1]).reshape(Tend.shape + (3,))
-            _, hit0 = clear.trace(nodes, W)
-            Lk0 = np.where(blk[..., None], blk_rad, np.where((hit0 & ~blk)[..., None], Lg_clear, Ls))
-            sh = np.einsum("nkc,ki->nic", Lk_final[:-1], Y) * dw  # (N, 9, 3)
-            sh0 = np.einsum("nkc,ki->nic", Lk0[:-1], Y) * dw
-            ps, ns = pw[surf], nw[surf]
-            Yn = _sh9(ns) * _SH_A  # (Ns, 9)
-            fsh = interp(sh.reshape(*gshape, 27), ps).reshape(-1, 9, 3)
-            fsh0 = interp(sh0.reshape(*gshape, 27), ps).reshape(-1, 9, 3)
-            E_diff = np.maximum(np.einsum("ni,nic->nc", Yn, fsh), 0.0)
-            E_diff0 = np.maximum(np.einsum("ni,nic->nc", Yn, fsh0), 0.0)
-            Ts = med.sun_transmittance(ps)
-            direct = (np.maximum(ns @ s_w, 0.0) * vis.ravel()[surf])[:, None]
-            E_fog = direct * Es * Ts[:, None] + E_diff
-            E_clear = direct * Es + E_diff0
-            if lamp is not None:  # the lamps' irradiance beside the sun's and the sky's
-                E_fog = E_fog + lamp["E_fog"][surf]
-                E_clear = E_clear + lamp["E_clear"][surf]
-            ratio[surf] = np.where(E_clear > 1e-9, E_fog / np.maximum(E_clear, 1e-9), 1.0)
-            if lamp is not None:
-                ratio[lamp["emitter"]] = 1.0
-        return L_in, ratio, T, vis
+        J = np.ascontiguousarray((S - S_sun)[:-1].reshape(*gshape, 3))
+        Lk_final = np.where(blk[..., None], blk_fog, np.where(hit[..., None], Lg, Ls)) * Tend[..., None] + \
+            (B @ S[:-1]).reshape(Tend.shape + (3,))
+        sh = np.ascontiguousarray(np.einsum("nkc,ki->nic", Lk_final[:-1], Y).reshape(*gshape, 27) * dw)
+        return J, sh
 
-    # the occluding surfaces first at their clear radiance, then at their fogged one (I·ratio)
-    L_in, ratio, T, vis = solve(blk_rad)
+    vis = _shadow(prep._geometry64()[2], np.where(sky, np.inf, z), camera, s) if shadows else np.ones(shape, bool)
+    vis_f = vis.ravel().astype(np.float64)
+    ax0, ax1, ax2 = (np.ascontiguousarray(a, np.float64) for a in axes)
+    lampE = lamp is not None
+    lamp_fog = lamp["E_fog"] if lampE else np.zeros((1, 3))
+    lamp_clear = lamp["E_clear"] if lampE else np.zeros((1, 3))
+
+    def ratio_at(pix, sh):
+        ratio = np.ones((M, 3))
+        if pix.size:
+            Kn.surface_ratio(pix, rw, dist_f, prep.nw, vis_f, cam, s_w, lo, hi, sigma0, top, falloff,
+                             np.asarray(Es, np.float64), sh, sh0, ax0, ax1, ax2, _SH_A, lampE, lamp_fog, lamp_clear,
+                             ratio)
+            if lampE:
+                ratio[lamp["emitter"]] = 1.0
+        return ratio
+
+    surf_pix = np.flatnonzero(surf).astype(np.int64)
+    # the occluding surfaces first at their clear radiance, then at their fogged one (I·ratio): the
+    # first pass needs the ratio only where the grid's rays end on a surface
+    J, sh = field(blk_rad)
     if occ is not None and blk.any():
-        L_in, ratio, T, vis = solve(blk_rad * ratio[blk_pix])
-    return L_in.reshape(img.shape), T.reshape(shape), ratio.reshape(img.shape), vis
+        hit_pix = np.unique(blk_pix[blk]).astype(np.int64)
+        hit_pix = hit_pix[surf[hit_pix]]
+        r1 = ratio_at(hit_pix, sh)
+        J, sh = field(blk_rad * r1[blk_pix])
+    ratio = ratio_at(surf_pix, sh)
+    # view rays: the quadrature on the coarse rays (every stride-th pixel; all with stride 1), each
+    # pixel reading the rays around it at its own distance
+    st = prep.stride
+    h, w = shape
+    ys = np.unique(np.append(np.arange(0, h, st), h - 1)).astype(np.int64)
+    xs = np.unique(np.append(np.arange(0, w, st), w - 1)).astype(np.int64)
+    Dmax = Dcap if st == 1 else maximum_filter1d(maximum_filter1d(Dcap, 2 * st + 1, axis=0), 2 * st + 1, axis=1)
+    Dmax = np.ascontiguousarray(Dmax[np.ix_(ys, xs)].ravel())
+    Dc_own = np.ascontiguousarray(Dcap[np.ix_(ys, xs)].ravel())
+    cidx = (ys[:, None] * w + xs[None, :]).ravel()
+    dirs_c = np.ascontiguousarray(rw[cidx], np.float64)
+    texit_c = _box_exit(cam[None, :], dirs_c, lo, hi)[0]
+    n_geo = max(8, int(steps) // 2)
+    n_uni = max(8, int(steps) - n_geo)
+    tnodes = Kn.ray_node_table(dirs_c, Dmax, n_geo, n_uni)
+    if occ is not None:
+        # light shafts: the sun blocked where the depth map's scene is in the way (per sun and node set)
+        key = ("shafts", tuple(np.round(s_w, 12)), hc, st, n_geo, n_uni, hash(Dmax.tobytes()))
+        if key not in prep.cache:
+            for old in [kk for kk in prep.cache if isinstance(kk, tuple) and kk[0] == "shafts"]:
+                del prep.cache[old]  # one light-shaft table kept (the latest sun)
+            prep.cache[key] = Kn.shaft_table(dirs_c, tnodes, cam, s_w, R, camera.focal_px, camera.cx,
+                                                      camera.cy, zmap, Kn.SUN_STEPS)
+        shafts = prep.cache[key]
+    else:
+        shafts = np.ones((1, 1))
+    C, E = Kn.inscatter_table(dirs_c, texit_c, tnodes, shafts, occ is not None, cam, s_w, lo, hi, sigma0, top,
+                              falloff, albedo, np.asarray(Es, np.float64), J, ax0, ax1, ax2)
+    L_in = np.empty(shape + (3,))
+    Kn.gather_inscatter(Dcap, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigma0, top, falloff, L_in)
+    T = np.exp(-od_D)
+    return L_in, T, ratio.reshape(img.shape), vis
 
 
 # ----------------------------------------------------------------------------- named models

@@ -1,0 +1,503 @@
+"""numba kernels of the physical fog (reference.fog.physical): the per-pixel and per-ray work.
+
+Everything here is the scalar form of a closed form in :mod:`reference.fog.physical`
+(column depth, exact segment optical depth, box exit, screen-space occlusion), so one
+pixel's or one ray's work is a loop without temporaries; ``parallel=True`` spreads the
+rows (or rays) over the cores. Float64 inside, whatever the arrays are.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+_INV4PI = 1.0 / (4.0 * math.pi)
+
+
+@njit(cache=True, inline="always")
+def column_depth(h, sigma0, top, k):
+    hc = min(h, top)
+    if k <= 0.0:
+        return sigma0 * (top - hc)
+    hc = max(hc, -50.0 / k)
+    return sigma0 / k * (math.exp(-k * hc) - math.exp(-k * top))
+
+
+@njit(cache=True, inline="always")
+def density(h, sigma0, top, k):
+    if h > top:
+        return 0.0
+    if k > 0.0:
+        return sigma0 * math.exp(-k * max(h, -50.0 / k))
+    return sigma0
+
+
+@njit(cache=True, inline="always")
+def segment_od(h0, u, t, sigma0, top, k):
+    """Optical depth from height ``h0`` along direction cosine ``u`` over length ``t`` (exact)."""
+    if abs(u) < 1e-6:
+        tt = t if math.isfinite(t) else 1e9
+        return density(h0, sigma0, top, k) * tt
+    h1 = h0 + u * t
+    od = abs(column_depth(h0, sigma0, top, k) - column_depth(h1, sigma0, top, k)) / abs(u)
+    if math.isnan(od):
+        return 0.0
+    if not math.isfinite(od):
+        return 1e9
+    return od
+
+
+@njit(cache=True, inline="always")
+def box_exit(px, py, pz, wx, wy, wz, lo, hi):
+    t = np.inf
+    for a in range(3):
+        p = px if a == 0 else (py if a == 1 else pz)
+        w = wx if a == 0 else (wy if a == 1 else wz)
+        if w > 1e-12:
+            ta = (hi[a] - p) / w
+        elif w < -1e-12:
+            ta = (lo[a] - p) / w
+        else:
+            ta = np.inf
+        if math.isnan(ta):
+            ta = np.inf
+        t = min(t, ta)
+    return max(t, 0.0)
+
+
+@njit(cache=True, inline="always")
+def sun_transmittance(px, py, pz, s, lo, hi, sigma0, top, k):
+    t = box_exit(px, py, pz, s[0], s[1], s[2], lo, hi)
+    return math.exp(-segment_od(pz, s[2], t, sigma0, top, k))
+
+
+@njit(cache=True, inline="always")
+def occluded(X0, X1, X2, seg_len, R, cam, f, cx, cy, zmap):
+    """Screen-space occlusion of a world point (reference.fog.physical._depth_occluder)."""
+    d0, d1, d2 = X0 - cam[0], X1 - cam[1], X2 - cam[2]
+    P0 = d0 * R[0, 0] + d1 * R[1, 0] + d2 * R[2, 0]
+    P1 = d0 * R[0, 1] + d1 * R[1, 1] + d2 * R[2, 1]
+    pz = d0 * R[0, 2] + d1 * R[1, 2] + d2 * R[2, 2]
+    if not pz > 0.05:
+        return False
+    x = np.rint(f * P0 / pz + cx)
+    y = np.rint(f * P1 / pz + cy)
+    h, w = zmap.shape
+    if not (x >= 0 and x < w and y >= 0 and y < h):
+        return False
+    zo = zmap[int(y), int(x)]
+    if not math.isfinite(zo):
+        return False
+    gap = pz - zo
+    return gap > 0.02 * zo + 0.05 and gap < 1.5 + 0.1 * zo + seg_len
+
+
+#: the screen-space sun test's steps towards the sun: 12 log-spaced from 0.15 m to 60 m
+SUN_STEPS = 0.15 * (60.0 / 0.15) ** (np.arange(12) / 11.0)
+
+
+@njit(cache=True, inline="always")
+def sun_visible(q0, q1, q2, s, R, cam, f, cx, cy, zmap, steps):
+    """1 where the sun is not blocked from a world point (``steps``: distances towards the sun)."""
+    prev = 0.0
+    for i in range(steps.shape[0]):
+        d = steps[i]
+        if occluded(q0 + d * s[0], q1 + d * s[1], q2 + d * s[2], d - prev, R, cam, f, cx, cy, zmap):
+            return 0.0
+        prev = d
+    return 1.0
+
+
+@njit(cache=True, inline="always")
+def _axis(x, ax):
+    """Lower index and fraction of ``x`` on the sorted node axis ``ax`` (clamped: "nearest")."""
+    n = ax.shape[0]
+    if n == 1 or x <= ax[0]:
+        return 0, 0.0
+    if x >= ax[n - 1]:
+        return n - 2, 1.0
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if ax[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    return lo, (x - ax[lo]) / (ax[lo + 1] - ax[lo])
+
+
+@njit(cache=True, inline="always")
+def trilinear(field, ax0, ax1, ax2, p0, p1, p2, out):
+    """``out[:] = field`` (nx, ny, nz, C) trilinear at a point (as map_coordinates order 1, "nearest")."""
+    i0, f0 = _axis(p0, ax0)
+    i1, f1 = _axis(p1, ax1)
+    i2, f2 = _axis(p2, ax2)
+    n0, n1, n2 = ax0.shape[0], ax1.shape[0], ax2.shape[0]
+    C = field.shape[3]
+    for c in range(C):
+        out[c] = 0.0
+    for b0 in range(2):
+        w0 = f0 if b0 else 1.0 - f0
+        if w0 == 0.0 or (b0 and n0 == 1):
+            continue
+        for b1 in range(2):
+            w1 = f1 if b1 else 1.0 - f1
+            if w1 == 0.0 or (b1 and n1 == 1):
+                continue
+            for b2 in range(2):
+                w2 = f2 if b2 else 1.0 - f2
+                if w2 == 0.0 or (b2 and n2 == 1):
+                    continue
+                wt = w0 * w1 * w2
+                for c in range(C):
+                    out[c] += wt * field[i0 + b0, i1 + b1, i2 + b2, c]
+
+
+@njit(cache=True)
+def ray_nodes(Dmax, n_geo, n_uni, out):
+    """Quadrature nodes along a ray of length ``Dmax``: 0, ``n_geo`` log-spaced from 0.25 m (dense
+    near the camera, where the nearest surfaces are) and ``n_uni`` even ones, merged in order
+    (len = 1 + n_geo + n_uni)."""
+    out[0] = 0.0
+    t0 = min(0.25, Dmax / max(n_geo, 1))
+    ratio = (Dmax / t0) ** (1.0 / max(n_geo - 1, 1)) if Dmax > 0 else 1.0
+    ig, iu = 0, 0
+    g = t0 if Dmax > 0 else 0.0
+    for o in range(1, 1 + n_geo + n_uni):
+        uval = Dmax * (iu + 1) / n_uni
+        if iu >= n_uni or (ig < n_geo and g <= uval):
+            out[o] = g if ig < n_geo - 1 else Dmax
+            ig += 1
+            g *= ratio
+        else:
+            out[o] = uval
+            iu += 1
+
+
+@njit(parallel=True, cache=True)
+def ray_node_table(dirs, Dmax, n_geo, n_uni):
+    """(Nr, K + 1) nodes of every coarse ray."""
+    nr = dirs.shape[0]
+    t = np.empty((nr, 1 + n_geo + n_uni))
+    for r in prange(nr):
+        ray_nodes(Dmax[r], n_geo, n_uni, t[r])
+    return t
+
+
+@njit(parallel=True, cache=True)
+def shaft_table(dirs, tnodes, cam, s, R, f, cx, cy, zmap, steps):
+    """Sun visibility (light shafts) at the midpoints of every coarse ray's segments (Nr, K)."""
+    nr, kk = tnodes.shape[0], tnodes.shape[1] - 1
+    out = np.empty((nr, kk))
+    for r in prange(nr):
+        for j in range(kk):
+            tm = 0.5 * (tnodes[r, j] + tnodes[r, j + 1])
+            out[r, j] = sun_visible(cam[0] + dirs[r, 0] * tm, cam[1] + dirs[r, 1] * tm, cam[2] + dirs[r, 2] * tm,
+                                    s, R, cam, f, cx, cy, zmap, steps)
+    return out
+
+
+@njit(parallel=True, cache=True)
+def inscatter_table(dirs, texit, tnodes, shafts, use_shafts, cam, s, lo, hi, sigma0, top, k, albedo, Es,
+                    J, ax0, ax1, ax2):
+    """Cumulative in-scattered light ``C_j = ∫_0^{t_j} σ T(0,t) S(t) dt`` along every coarse ray and its
+    transmittance ``E_j = T(0, t_j)``: exact segment weights ``E_j − E_{j+1}`` times the source at the
+    midpoint, ``S = ϖ E_sun T_sun V/4π + J`` (J trilinear from the solver's grid)."""
+    nr, kk = tnodes.shape[0], tnodes.shape[1] - 1
+    C = np.zeros((nr, kk + 1, 3))
+    E = np.ones((nr, kk + 1))
+    for r in prange(nr):
+        jv = np.zeros(3)
+        u = dirs[r, 2]
+        for j in range(kk):
+            t1 = tnodes[r, j + 1]
+            E[r, j + 1] = math.exp(-segment_od(cam[2], u, min(t1, texit[r]), sigma0, top, k))
+            wseg = E[r, j] - E[r, j + 1]
+            if wseg <= 0.0:
+                for c in range(3):
+                    C[r, j + 1, c] = C[r, j, c]
+                continue
+            tm = 0.5 * (tnodes[r, j] + t1)
+            q0, q1, q2 = cam[0] + dirs[r, 0] * tm, cam[1] + dirs[r, 1] * tm, cam[2] + u * tm
+            Tq = sun_transmittance(q0, q1, q2, s, lo, hi, sigma0, top, k)
+            if use_shafts:
+                Tq *= shafts[r, j]
+            trilinear(J, ax0, ax1, ax2, q0, q1, q2, jv)
+            for c in range(3):
+                C[r, j + 1, c] = C[r, j, c] + wseg * (albedo * Tq * Es[c] * _INV4PI + jv[c])
+    return C, E
+
+
+@njit(parallel=True, cache=True)
+def gather_inscatter(D, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigma0, top, k, out):
+    """Each pixel's in-scattered light from the coarse rays around it: bilinear in the image, each
+    coarse ray's cumulative integral read at the pixel's own distance ``D`` (exact transmittance of
+    that ray inside the segment), coarse rays that stop short of ``D`` (they hit a nearer surface)
+    left out where another one reaches it (depth guidance)."""
+    h, w = D.shape
+    ny, nx = ys.shape[0], xs.shape[0]
+    kk = tnodes.shape[1] - 1
+    for y in prange(h):
+        iy = 0
+        while iy < ny - 2 and ys[iy + 1] <= y:
+            iy += 1
+        if ny == 1:
+            fy = 0.0
+        else:
+            fy = (y - ys[iy]) / max(ys[iy + 1] - ys[iy], 1)
+        acc = np.zeros(3)
+        accf = np.zeros(3)
+        ix = 0
+        for x in range(w):
+            while ix < nx - 2 and xs[ix + 1] <= x:
+                ix += 1
+            fx = 0.0 if nx == 1 else (x - xs[ix]) / max(xs[ix + 1] - xs[ix], 1)
+            d = D[y, x]
+            wsum, wsumf = 0.0, 0.0
+            for c in range(3):
+                acc[c] = 0.0
+                accf[c] = 0.0
+            for by in range(2):
+                wy = fy if by else 1.0 - fy
+                if wy <= 0.0 or (by and ny == 1):
+                    continue
+                for bx in range(2):
+                    wx = fx if bx else 1.0 - fx
+                    if wx <= 0.0 or (bx and nx == 1):
+                        continue
+                    r = (iy + by) * nx + (ix + bx)
+                    wt = wy * wx
+                    # the cumulative integral of ray r at distance d
+                    tn = tnodes[r]
+                    if d >= tn[kk]:
+                        j, fr = kk - 1, 1.0
+                    else:
+                        lo_, hi_ = 0, kk
+                        while hi_ - lo_ > 1:
+                            mid = (lo_ + hi_) // 2
+                            if tn[mid] <= d:
+                                lo_ = mid
+                            else:
+                                hi_ = mid
+                        j = lo_
+                        dE = E[r, j] - E[r, j + 1]
+                        if dE > 1e-12:
+                            Ed = math.exp(-segment_od(cam[2], dirs_c[r, 2], min(d, texit_c[r]), sigma0, top, k))
+                            fr = min(max((E[r, j] - Ed) / dE, 0.0), 1.0)
+                        else:
+                            span = tn[j + 1] - tn[j]
+                            fr = (d - tn[j]) / span if span > 0 else 1.0
+                    good = Dc_own[r] >= 0.9 * d - 0.05
+                    for c in range(3):
+                        v = C[r, j, c] + fr * (C[r, j + 1, c] - C[r, j, c])
+                        accf[c] += wt * v
+                        if good:
+                            acc[c] += wt * v
+                    wsumf += wt
+                    if good:
+                        wsum += wt
+            if wsum > 1e-6:
+                for c in range(3):
+                    out[y, x, c] = acc[c] / wsum
+            else:
+                for c in range(3):
+                    out[y, x, c] = accf[c] / max(wsumf, 1e-12)
+
+
+@njit(parallel=True, cache=True)
+def view_extent(rw, dist, sky, cam, lo, hi, sigma0, top, k, od_max):
+    """Per pixel: the view ray's length inside the fog ``D`` (to the surface or out of the box), its
+    optical depth, and ``Dcap`` — where the optical depth reaches ``od_max`` (bisection), else ``D``
+    (1e6 for rays that never leave the fog)."""
+    h, w = dist.shape
+    D = np.empty((h, w))
+    od = np.empty((h, w))
+    Dcap = np.empty((h, w))
+    for y in prange(h):
+        for x in range(w):
+            i = y * w + x
+            te = box_exit(cam[0], cam[1], cam[2], rw[i, 0], rw[i, 1], rw[i, 2], lo, hi)
+            d = te if sky[y, x] else min(dist[y, x], te)
+            D[y, x] = d
+            u = rw[i, 2]
+            o = segment_od(cam[2], u, d, sigma0, top, k)
+            od[y, x] = o
+            dc = d if math.isfinite(d) else 1e6
+            if o > od_max:
+                a, b = 0.0, dc
+                for _ in range(40):
+                    m = 0.5 * (a + b)
+                    if segment_od(cam[2], u, m, sigma0, top, k) > od_max:
+                        b = m
+                    else:
+                        a = m
+                dc = b
+            Dcap[y, x] = dc
+    return D, od, Dcap
+
+
+_SH_C = (0.282095, 0.488603, 1.092548, 0.315392, 0.546274)
+
+
+@njit(cache=True, inline="always")
+def sh9_irradiance(sh, nx, ny, nz, A, out):
+    """``out[c] = Σ_i A_i Y_i(n) sh[i, c]`` (order-2 real SH, the clamped-cosine convolution A)."""
+    Y = (0.282095, 0.488603 * ny, 0.488603 * nz, 0.488603 * nx, 1.092548 * nx * ny, 1.092548 * ny * nz,
+         0.315392 * (3 * nz * nz - 1), 1.092548 * nx * nz, 0.546274 * (nx * nx - ny * ny))
+    for c in range(3):
+        v = 0.0
+        for i in range(9):
+            v += A[i] * Y[i] * sh[i * 3 + c]
+        out[c] = max(v, 0.0)
+
+
+@njit(parallel=True, cache=True)
+def surface_ratio(pix, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0, ax1, ax2, A,
+                  lampE, lamp_fog, lamp_clear, ratio):
+    """``ratio[i] = E_fog/E_clear`` at the surface pixels ``pix`` (flat indices): the diffuse part of
+    both from the order-2 SH of the grid's radiance (trilinear), the sun's through ``T_sun``."""
+    for ii in prange(pix.shape[0]):
+        i = pix[ii]
+        d = dist[i]
+        p0, p1, p2 = cam[0] + rw[i, 0] * d, cam[1] + rw[i, 1] * d, cam[2] + rw[i, 2] * d
+        f = np.empty(27)
+        f0 = np.empty(27)
+        e = np.empty(3)
+        e0 = np.empty(3)
+        trilinear(sh, ax0, ax1, ax2, p0, p1, p2, f)
+        trilinear(sh0, ax0, ax1, ax2, p0, p1, p2, f0)
+        sh9_irradiance(f, nw[i, 0], nw[i, 1], nw[i, 2], A, e)
+        sh9_irradiance(f0, nw[i, 0], nw[i, 1], nw[i, 2], A, e0)
+        Ts = sun_transmittance(p0, p1, p2, s, lo, hi, sigma0, top, k)
+        cs = nw[i, 0] * s[0] + nw[i, 1] * s[1] + nw[i, 2] * s[2]
+        direct = max(cs, 0.0) * vis[i]
+        for c in range(3):
+            Ef = direct * Es[c] * Ts + e[c]
+            Ec = direct * Es[c] + e0[c]
+            if lampE:
+                Ef += lamp_fog[i, c]
+                Ec += lamp_clear[i, c]
+            ratio[i, c] = Ef / max(Ec, 1e-9) if Ec > 1e-9 else 1.0
+
+
+@njit(parallel=True, cache=True)
+def normals(rays, dist, sky):
+    """Unit normals of the point map ``rays·dist`` facing the camera (reference.fog.physical._normals:
+    central differences, one-sided next to the sky or the border, 0 without a valid neighbour)."""
+    h, w = dist.shape
+    n = np.zeros((h, w, 3), np.float32)
+    for y in prange(h):
+        dx = np.zeros(3)
+        dy = np.zeros(3)
+        for x in range(w):
+            if sky[y, x]:
+                continue
+            for axis in range(2):
+                d = dx if axis == 0 else dy
+                if axis == 0:
+                    okf = x + 1 < w and not sky[y, x + 1]
+                    okb = x > 0 and not sky[y, x - 1]
+                else:
+                    okf = y + 1 < h and not sky[y + 1, x]
+                    okb = y > 0 and not sky[y - 1, x]
+                for c in range(3):
+                    p = rays[y, x, c] * dist[y, x]
+                    if axis == 0:
+                        pf = rays[y, x + 1, c] * dist[y, x + 1] if okf else 0.0
+                        pb = rays[y, x - 1, c] * dist[y, x - 1] if okb else 0.0
+                    else:
+                        pf = rays[y + 1, x, c] * dist[y + 1, x] if okf else 0.0
+                        pb = rays[y - 1, x, c] * dist[y - 1, x] if okb else 0.0
+                    if okf and okb:
+                        d[c] = 0.5 * (pf - pb)
+                    elif okf:
+                        d[c] = pf - p
+                    elif okb:
+                        d[c] = p - pb
+                    else:
+                        d[c] = 0.0
+            cx = dx[1] * dy[2] - dx[2] * dy[1]
+            cy = dx[2] * dy[0] - dx[0] * dy[2]
+            cz = dx[0] * dy[1] - dx[1] * dy[0]
+            nn = math.sqrt(cx * cx + cy * cy + cz * cz)
+            if nn > 0:
+                cx, cy, cz = cx / nn, cy / nn, cz / nn
+                pd = (rays[y, x, 0] * cx + rays[y, x, 1] * cy + rays[y, x, 2] * cz) * dist[y, x]
+                if pd > 0:
+                    cx, cy, cz = -cx, -cy, -cz
+                n[y, x, 0], n[y, x, 1], n[y, x, 2] = cx, cy, cz
+    return n
+
+
+@njit(parallel=True, cache=True)
+def composite(img, T, ratio, L_in, out):
+    """``out = T·I·ratio + L_in``."""
+    h, w = T.shape
+    for y in prange(h):
+        for x in range(w):
+            t = T[y, x]
+            for c in range(3):
+                out[y, x, c] = t * img[y, x, c] * ratio[y, x, c] + L_in[y, x, c]
+
+
+@njit(parallel=True, cache=True)
+def unmix_sky_edges(img, sky, band_y, band_x, pure_sky, T, ratio, L_in, out, res, r):
+    """Port of reference.fog.physical._unmix_sky_edges' per-pixel loop (``res`` starts as ``out``)."""
+    h, w = sky.shape
+    for bi in prange(band_y.shape[0]):
+        y, x = band_y[bi], band_x[bi]
+        y0, y1, x0, x1 = max(0, y - r), min(h, y + r + 1), max(0, x - r), min(w, x + r + 1)
+        dmin = 1e18
+        anysu = False
+        for yy in range(y0, y1):
+            for xx in range(x0, x1):
+                if pure_sky[yy, xx]:
+                    d2 = (yy - y) ** 2 + (xx - x) ** 2
+                    dmin = min(dmin, d2)
+                if not sky[yy, xx]:
+                    anysu = True
+        if dmin > 1e17 or not anysu:
+            continue
+        lim = (math.sqrt(dmin) + 1.5) ** 2
+        B = np.zeros(3)
+        fogB = np.zeros(3)
+        cnt = 0
+        for yy in range(y0, y1):
+            for xx in range(x0, x1):
+                if pure_sky[yy, xx] and (yy - y) ** 2 + (xx - x) ** 2 <= lim:
+                    for c in range(3):
+                        B[c] += img[yy, xx, c]
+                        fogB[c] += out[yy, xx, c]
+                    cnt += 1
+        B /= cnt
+        fogB /= cnt
+        best, qy, qx = -1.0, 0, 0
+        for yy in range(y0, y1):  # row-major, first maximum: as np.argmax over the window's surfaces
+            for xx in range(x0, x1):
+                if not sky[yy, xx]:
+                    dd = 0.0
+                    for c in range(3):
+                        dd += (img[yy, xx, c] - B[c]) ** 2
+                    if dd > best:
+                        best, qy, qx = dd, yy, xx
+        F = np.empty(3)
+        dv = np.empty(3)
+        for c in range(3):
+            F[c] = img[qy, qx, c]
+            dv[c] = B[c] - F[c]
+        dd = dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]
+        if dd < 1e-6 * max(B[0] * B[0] + B[1] * B[1] + B[2] * B[2], 1e-12):
+            continue
+        a = 0.0
+        for c in range(3):
+            a += (B[c] - img[y, x, c]) * dv[c]
+        a = min(max(a / dd, 0.0), 1.0)
+        if sky[y, x]:
+            for c in range(3):
+                res[y, x, c] = a * (T[qy, qx] * ratio[qy, qx, c] * F[c] + L_in[qy, qx, c]) + (1 - a) * out[y, x, c]
+        else:
+            for c in range(3):
+                Fp = (img[y, x, c] - (1 - a) * B[c]) / max(a, 1e-3) if a > 1e-3 else F[c]
+                res[y, x, c] = a * (T[y, x] * ratio[y, x, c] * max(Fp, 0.0) + L_in[y, x, c]) + (1 - a) * fogB[c]
