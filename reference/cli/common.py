@@ -181,7 +181,7 @@ def check_depth_options(args) -> None:
 
         names = matcher_names()
         if matcher != "default" and matcher not in names:
-            raise StereofxError(f"unknown --matcher {matcher!r}; choose from default, {', '.join(names)}")
+            raise StereofxError(f"unknown matcher {matcher!r} (--matcher); choose from default, {', '.join(names)}")
     max_d = getattr(args, "max_disparity", None)
     if max_d is not None and max_d < 1:
         raise StereofxError(f"--max-disparity must be ≥ 1, got {max_d}")
@@ -209,14 +209,14 @@ def load_pair(args, *, refine_options: dict | None = None) -> PairInput:
 
     check_depth_options(args)
     pair_size(args)
-    left = io.read_image(args.left)
-    right = io.read_image(args.right)
-    check_same_size(left, right)
     calib_path = getattr(args, "calib", None)
     if calib_path is None:
         beside = Path(args.left).parent / "calib.txt"
         calib_path = beside if beside.exists() else None
-    calib = io.read_calib(calib_path) if calib_path else None
+    calib = io.read_calib(calib_path) if calib_path else None  # checked before the images are decoded
+    left = io.read_image(args.left)
+    right = io.read_image(args.right)
+    check_same_size(left, right)
     camera = io.camera_from_calib(calib, width=left.shape[1], height=left.shape[0]) if calib else None
     if camera is not None and (camera.width, camera.height) != (left.shape[1], left.shape[0]):
         raise StereofxError(f"calib.txt is for {camera.width}×{camera.height} images but LEFT is "

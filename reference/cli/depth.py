@@ -102,17 +102,17 @@ def run(args) -> int:
     if args.max_disparity is not None and not (1 <= args.max_disparity < w):
         raise StereofxError(f"--max-disparity must be between 1 and the image width − 1 ({w - 1}), "
                             f"got {args.max_disparity}")
+    calib_path = args.calib
+    if calib_path is None and not args.uncalibrated:
+        beside = Path(args.left).parent / "calib.txt"
+        calib_path = beside if beside.exists() else None
+    calib = io.read_calib(calib_path) if calib_path else None  # checked before the images are decoded
     left = io.read_image(args.left)
     right = io.read_image(args.right)
     check_same_size(left, right, "LEFT", "RIGHT")
     h, w = left.shape[:2]
     if w < 2 or h < 2:
         raise StereofxError(f"images must be at least 2×2 pixels, got {size_text(left.shape)}")
-    calib_path = args.calib
-    if calib_path is None and not args.uncalibrated:
-        beside = Path(args.left).parent / "calib.txt"
-        calib_path = beside if beside.exists() else None
-    calib = io.read_calib(calib_path) if calib_path else None
     if calib is not None and "width" in calib and (int(calib["width"]), int(calib.get("height", h))) != (w, h):
         raise StereofxError(f"calib.txt is for {calib['width']}×{calib.get('height', '?')} images but LEFT is {w}×{h}")
     max_d = args.max_disparity
