@@ -32,7 +32,8 @@ _TAGS = {"make": 0x010F, "model": 0x0110}
 _EXIF_TAGS = {"focal_length_mm": 0x920A, "focal_length_35mm": 0xA405, "subject_distance_m": 0x9206,
               "f_number": 0x829D, "focal_plane_x_resolution": 0xA20E, "focal_plane_unit": 0xA210,
               "pixel_x_dimension": 0xA002, "pixel_y_dimension": 0xA003}
-#: FocalPlaneResolutionUnit → millimetres per unit (2 inch, 3 cm, 4 mm, 5 µm; 1 "none" read as inch, as exiftool does).
+#: FocalPlaneResolutionUnit → millimetres per unit (2 inch, 3 cm, 4 mm, 5 µm; 1 "none" read as
+#: inch, as exiftool does).
 _UNIT_MM = {1: 25.4, 2: 25.4, 3: 10.0, 4: 1.0, 5: 0.001}
 
 

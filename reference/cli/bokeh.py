@@ -187,7 +187,8 @@ def run(args) -> int:
                                 f"got {args.max_blur_px:g}")
     if args.focus_distance_m is not None:
         positive(args.focus_distance_m, "--focus-distance-m")
-    if args.f_number is not None and args.f_number < 0.5:  # no lens in air is faster; a smaller one would only grow the kernels without end
+    # no lens in air is faster than f/0.5; a smaller one would only grow the kernels without end
+    if args.f_number is not None and args.f_number < 0.5:
         raise StereofxError(f"--f-number must be ≥ 0.5 (the fastest a lens in air can be), got {args.f_number:g}")
     if args.focus_depth is not None:
         positive(args.focus_depth, "--focus-depth")

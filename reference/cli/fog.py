@@ -55,8 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("fog, thesis model (4.6)-(4.11) (--model thesis)")
     g.add_argument("--density", action=GivenStore, type=float, default=DEFAULTS["density_per_m"], metavar="R",
                    help="optical density rho: per metre with a calibration (default "
-                        f"{DEFAULTS['density_per_m']:g}), per median scene depth without (default {RELATIVE_DENSITY:g}: "
-                        "half the light lost at the median depth)")
+                        f"{DEFAULTS['density_per_m']:g}), per median scene depth without (default "
+                        f"{RELATIVE_DENSITY:g}: half the light lost at the median depth)")
     g.add_argument("--air", action=GivenStore, default=",".join(f"{v:g}" for v in DEFAULTS["air"]), metavar="R,G,B",
                    help="air colour C_air, linear RGB (default %(default)s)")
     g.add_argument("--omega", action=GivenStore, type=float, default=DEFAULTS["omega"], metavar="W",
