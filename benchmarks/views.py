@@ -44,35 +44,38 @@ PLAN = {
     "night_street": ("star", {"id": "star_0", "effect": "star",
                               "params": {"blades": 6, "f_number": 22.0, "rotation_deg": 0.0}}),
 }
+#: night streets at a larger size: their lamps must span a few pixels to pass the highlight shape filter
+FAMILY_SCALE = {"night_street": 1.6}
 #: the refinement each effect command uses by default without a matte
 REFINE = {"fog": "segment-median", "bokeh": "joint-bilateral", "star": "joint-bilateral"}
-#: --strength of the stars (C_intensity of 5.32): 16 draws them 4× the thesis' size
-STAR_STRENGTH = 16.0
+#: the largest star's edge as a share of the longer side (`stereofx star`'s default without --strength)
+STAR_FRACTION = 0.08
 
 
 def _scene(out: Path, family: str, seed: int, width: int, height: int, spp: int):
     from synth.dataset import generate_scene, is_complete, scene_name
 
-    folder = out / scene_name(family, seed)
+    folder = out / f"{width}x{height}" / scene_name(family, seed)
     if not is_complete(folder):
         generate_scene(folder, family=family, seed=seed, width=width, height=height, spp=spp,
                        references=[PLAN[family][1]], right_view=True)
     return folder
 
 
-def _params(effect: str, ref: dict, camera) -> dict:
+def _params(effect: str, ref: dict, camera, shape, alpha) -> dict:
     p = ref["params"]
     if effect == "fog":
         return {"density_per_m": p["density_per_m"], "air": tuple(p["air"]), "omega": p["omega"],
                 "distance": p["distance"], "camera": camera}
     if effect == "bokeh":
-        return {"f_number": p["f_number"], "focus_depth_m": p["focus_depth_m"], "aperture": p["aperture"],
+        # focused as the thesis does, on the main object's matte (the scene's alpha0, made for the left image)
+        return {"f_number": p["f_number"], "alpha": alpha, "aperture": p["aperture"],
                 "focal_length_mm": p["focal_length_mm"], "sensor_width_mm": p["sensor_width_mm"], "camera": camera}
     rot = float(p.get("rotation_deg", 0.0))
-    # the thesis sizes a star by sqrt(C·d²): at a few hundred pixels wide lamps have d of 2-5 px, so
-    # stars of 2-5 px; STAR_STRENGTH (the CLI's --strength) makes them visible, the same for every scene
+    # `stereofx star`'s default: C_intensity chosen so that the largest star is 8 % of the longer side
+    # (per view when each view is rendered on its own, as running the command on it would)
     return {"texture": f"blades:{int(p['blades'])}:{rot:g}" if rot else f"blades:{int(p['blades'])}",
-            "strength": STAR_STRENGTH, "tone": "none"}
+            "tone": "none", "largest_star_px": STAR_FRACTION * max(shape[:2])}
 
 
 def evaluate(folder: Path) -> list[dict]:
@@ -96,15 +99,20 @@ def evaluate(folder: Path) -> list[dict]:
     t_depth = time.perf_counter() - t0
     gt = gt_disparity(sc)
     fn = {"fog": views.fog_views, "bokeh": views.bokeh_views, "star": views.star_views}[effect]
-    kw = _params(effect, ref, sc.camera)
+    alpha = None if sc.alpha is None else sc.alpha.astype(np.float32) / float(np.iinfo(sc.alpha.dtype).max)
+    kw = _params(effect, ref, sc.camera, sc.left.shape, alpha)
     variants = [(effect, kw)]
     if effect == "fog":
         # the thesis' density brush (4.11): full fog, one depth-aware eraser stroke across the middle of the
-        # frame clears it from the surface under the stroke's start (placed by a fixed rule, not per scene)
+        # frame clears it from the surface under the stroke's start (placed by a fixed rule, not per scene),
+        # painted on the left view; the mask goes to both views as a mask file would (--mask)
+        from reference.fog import paint_mask
+
         h, w = sc.left.shape[:2]
         stroke = {"points": [[0.3 * w, 0.6 * h], [0.7 * w, 0.6 * h]], "radius_px": 0.08 * min(h, w),
                   "erase": True, "depth_tolerance": 0.1}
-        variants.append(("fog + eraser stroke", {**kw, "mask": np.ones((h, w), np.float32), "strokes": [stroke]}))
+        mask = paint_mask(np.ones((h, w), np.float32), sc.camera.depth(np.maximum(res.disparity, 0)), [stroke])
+        variants.append(("fog + painted mask", {**kw, "mask": mask}))
     rows = []
     for name, opts in variants:
         for mode, d_right in (("both", raw_r), ("independent", dense_r)):
@@ -133,7 +141,7 @@ def _summary(rows: list[dict]) -> list[str]:
     lines = ["| effect | scenes | max per-view gap, both (dB) | mean PSNR left / right, both (dB) | "
              "effect RMSE both / independent (mean) | ratio | per-view gap ≤ 1 dB | ratio ≤ 0.5 |",
              "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
-    for effect in ("fog", "fog + eraser stroke", "bokeh", "star"):
+    for effect in ("fog", "fog + painted mask", "bokeh", "star"):
         b = [r for r in rows if r["effect"] == effect and r["mode"] == "both"]
         i = [r for r in rows if r["effect"] == effect and r["mode"] == "independent"]
         if not b:
@@ -165,7 +173,8 @@ def main(argv=None) -> int:
     for family in PLAN:
         for seed in range(args.seeds):
             t0 = time.perf_counter()
-            folder = _scene(out, family, seed, w, h, args.spp)
+            scale = FAMILY_SCALE.get(family, 1.0)
+            folder = _scene(out, family, seed, int(round(w * scale)), int(round(h * scale)), args.spp)
             t_synth += time.perf_counter() - t0
             rows += evaluate(folder)
             print(f"{folder.name}: done", flush=True)
@@ -176,7 +185,8 @@ def main(argv=None) -> int:
     text = ["# Both views: per-view error and stereo consistency (issue 22)", "",
             f"Command: `{cmd.strip()}` — {now}, {platform.node()} ({os.cpu_count()} cores, {platform.machine()}), "
             f"load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1/5/15 min). "
-            f"{args.seeds} scene(s) per family at {w}×{h}, {args.spp} spp (references as the mean of two "
+            f"{args.seeds} scene(s) per family at {w}×{h} (night streets ×{FAMILY_SCALE['night_street']:g}), "
+            f"{args.spp} spp (references as the mean of two "
             f"half-spp renders per view); total {total:.0f} s, of which rendering {t_synth:.0f} s.", "",
             "Depth estimated from the pair (census SGM + the command's default refinement: fog segment-median, "
             "bokeh and star joint-bilateral). **both** = `reference.views` (`--views both`): right depth from the "

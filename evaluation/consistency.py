@@ -15,6 +15,9 @@ view-dependent shading, the warp's resampling):
   edit on the same surfaces, whatever the inputs' own differences; the issue's criterion
   (``--views both`` at most half the error of rendering each view on its own) is judged on it.
 * ``input_rmse`` — the inputs' own difference ``warp(I_R) − I_L``, the floor of ``rmse``.
+
+All three after a Gaussian of ``sigma_px`` (1.5 px) over the compared pixels (see
+:func:`consistency`): the per-pixel noise of two independent renders is not the effect's.
 """
 
 from __future__ import annotations
@@ -56,7 +59,21 @@ def valid_pixels(disparity, mask_nocc=None, *, edge_px: int = 1) -> np.ndarray:
     return ok
 
 
-def consistency(left_result, right_result, disparity, *, mask_nocc=None, left_input=None, right_input=None) -> dict:
+def _lowpass(img, ok, sigma_px):
+    """Gaussian of ``sigma_px`` over the compared pixels only (normalised convolution): pixels
+    outside them (occluded, out of frame) do not leak in."""
+    import cv2
+
+    if not sigma_px:
+        return img
+    m = ok.astype(np.float32)
+    num = cv2.GaussianBlur(np.ascontiguousarray(img * m[..., None], np.float32), (0, 0), float(sigma_px))
+    den = cv2.GaussianBlur(m, (0, 0), float(sigma_px))
+    return num / np.maximum(den, 1e-6)[..., None]
+
+
+def consistency(left_result, right_result, disparity, *, mask_nocc=None, left_input=None, right_input=None,
+                sigma_px: float = 1.5) -> dict:
     """Consistency errors of a left/right result pair (see the module docstring).
 
     Parameters
@@ -68,6 +85,12 @@ def consistency(left_result, right_result, disparity, *, mask_nocc=None, left_in
         Middlebury non-occlusion mask of the left view (255 = seen by both cameras).
     left_input, right_input : (M, N, 3) linear float, optional
         The images the effect was applied to; give both for ``effect_rmse`` and ``input_rmse``.
+    sigma_px : float
+        Both views are compared after a Gaussian of this σ (px) over the compared pixels: it
+        removes what differs pixel by pixel between two renders or photos for reasons no
+        effect controls (Monte Carlo or sensor noise, independent in the two views; the
+        warp's resampling), and keeps what an effect decides (a fog band, a blur, a star of
+        several pixels). 0 compares raw pixels.
 
     Returns
     -------
@@ -84,12 +107,15 @@ def consistency(left_result, right_result, disparity, *, mask_nocc=None, left_in
     ok = valid_pixels(disparity, mask_nocc)
     if not ok.any():
         raise StereofxError("no pixel is seen by both views (check the disparity and mask_nocc)")
-    el = _display(a)
-    er = _display(warp_to_left(b, disparity))
-    out = {"rmse": float(np.sqrt(np.mean((er - el)[ok] ** 2))), "pixels": int(ok.sum())}
+    def prep(img):
+        return _lowpass(_display(img), ok, sigma_px)
+
+    el = prep(a)
+    er = prep(warp_to_left(b, disparity))
+    out = {"rmse": float(np.sqrt(np.mean((er - el)[ok] ** 2))), "pixels": int(ok.sum()), "sigma_px": float(sigma_px)}
     if left_input is not None and right_input is not None:
-        il = _display(left_input)
-        ir = _display(warp_to_left(np.asarray(right_input, np.float32), disparity))
+        il = prep(left_input)
+        ir = prep(warp_to_left(np.asarray(right_input, np.float32), disparity))
         out["effect_rmse"] = float(np.sqrt(np.mean(((er - ir) - (el - il))[ok] ** 2)))
         out["input_rmse"] = float(np.sqrt(np.mean((ir - il)[ok] ** 2)))
     return out

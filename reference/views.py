@@ -460,8 +460,18 @@ def bokeh_views(left, right, disparity, *, disparity_right=None, camera=None, mo
                                           "highlights": info})
 
 
+def _scaled(highlights, strength, largest_star_px):
+    """``strength`` rescaled so the largest star among ``highlights`` has edge ``largest_star_px``
+    (size ∝ sqrt(C·V), 6.6); unchanged without stars or a target."""
+    lum = [hh.luminance for hh in highlights if np.isfinite(hh.luminance) and hh.luminance > 0]
+    if largest_star_px is None or not lum:
+        return strength
+    return float(strength) * float(largest_star_px) ** 2 / max(lum)
+
+
 def star_views(left, right, disparity, *, disparity_right=None, mode: str = "both", strength: float = 1.0,
-               fallback: str = "median", seed: int = 0, **star_options) -> Views:
+               fallback: str = "median", seed: int = 0, largest_star_px: float | None = None,
+               **star_options) -> Views:
     """Stars (:func:`reference.star.star`, the thesis model) on both views.
 
     ``"both"``: highlights registered once and matched (:func:`match_highlights`), so a
@@ -469,7 +479,9 @@ def star_views(left, right, disparity, *, disparity_right=None, mode: str = "bot
     colour and variation draws — at its own position in each view.
     ``"independent"``: each view detects its highlights and sizes them from its own
     disparity. Other keywords (``texture``, ``variations``, ``tone``, …) go to ``star``.
-    ``info["highlights"]`` holds the two highlight lists.
+    ``info["highlights"]`` holds the two highlight lists. ``largest_star_px`` rescales
+    ``strength`` so that the largest star is that many pixels wide (``stereofx star``'s
+    default): one scale for both views (``"both"``), each view its own (``"independent"``).
     """
     from .star import star
 
@@ -477,10 +489,20 @@ def star_views(left, right, disparity, *, disparity_right=None, mode: str = "bot
     left, right, dl, dr = _right_geometry(left, right, disparity, disparity_right, mode)
     opts = dict(strength=strength, seed=seed, **star_options)
     if mode == "independent":
-        out_l, hs_l = star(left, dl, fallback=fallback, return_highlights=True, **opts)
-        out_r, hs_r = star(right, dr, fallback=fallback, return_highlights=True, **opts)
-        return Views(out_l, out_r, dr, {"mode": mode, "highlights": (hs_l, hs_r)})
+        outs, lists = [], []
+        for img, d in ((left, dl), (right, dr)):
+            _, hs = star(img, d, fallback=fallback, return_highlights=True, **opts)
+            opts_v = dict(opts, strength=_scaled(hs, strength, largest_star_px))
+            out, hs = star(img, d, fallback=fallback, return_highlights=True, **opts_v)
+            outs.append(out)
+            lists.append(hs)
+        return Views(outs[0], outs[1], dr, {"mode": mode, "highlights": tuple(lists)})
     hs_l, hs_r, info = match_highlights(left, right, dl, dr, strength=strength, fallback=fallback)
+    c = _scaled(hs_l + hs_r, strength, largest_star_px)
+    if c != strength:  # V ∝ C (5.32): rescale the matched luminances, keep everything else
+        k = c / strength
+        hs_l = [dataclasses.replace(hh, luminance=hh.luminance * k) for hh in hs_l]
+        hs_r = [dataclasses.replace(hh, luminance=hh.luminance * k) for hh in hs_r]
     out_l = star(left, None, highlights=hs_l, **opts)
     out_r = star(right, None, highlights=hs_r, **opts)
-    return Views(out_l, out_r, dr, {"mode": mode, "highlights": (hs_l, hs_r), "matching": info})
+    return Views(out_l, out_r, dr, {"mode": mode, "highlights": (hs_l, hs_r), "matching": info, "strength": c})

@@ -284,3 +284,16 @@ def test_cli_views_both_writes_mpo_sbs_and_refuses_bad_options(tmp_path, motorcy
     r = _cli("fog", tmp_path / "im0.png", tmp_path / "im1.png", "-o", tmp_path / "q.png", "--views-format", "mpo",
              "--disparity", tmp_path / "d.pfm")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_largest_star_size_sets_one_strength_for_both_views(motorcycle_half):
+    left, right, disp, _ = _lamp_pair(motorcycle_half)
+    v = views.star_views(left, right, disp, texture="filter:4", largest_star_px=30.0, tone="none")
+    hs_l, hs_r = v.info["highlights"]
+    lum = [h.luminance for h in hs_l + hs_r if np.isfinite(h.luminance) and h.luminance > 0]
+    assert np.sqrt(max(lum)) == pytest.approx(30.0, rel=1e-4)
+    assert [h.luminance for h in hs_l[:3]] == [h.luminance for h in hs_r[:3]]
+    ind = views.star_views(left, right, disp, mode="independent", disparity_right=views.right_disparity(disp),
+                           texture="filter:4", largest_star_px=30.0, tone="none")
+    for hs in ind.info["highlights"]:  # each view scaled on its own
+        assert np.sqrt(max(h.luminance for h in hs if np.isfinite(h.luminance))) == pytest.approx(30.0, rel=1e-4)

@@ -167,15 +167,26 @@ def _star(args, load_pair):
 
     _refuse(args, [("f_number", "--f-number", None), ("pixel_pitch_um", "--pixel-pitch-um", None),
                    ("psf_size", "--psf-size", None)])
+    from . import star as star_cli
+    from .common import given
+
+    if getattr(args, "luminance", "thesis") != "thesis":
+        raise StereofxError("--views both sizes the stars by the thesis' luminance (5.32), matched across the "
+                            "views; drop --luminance")
     positive(args.strength, "--strength", allow_zero=True)
-    if args.variations < 0:
-        raise StereofxError(f"--variations must be ≥ 0, got {args.variations}")
+    limit = getattr(star_cli, "MAX_VARIATIONS", 64)
+    if not 0 <= args.variations <= limit:
+        raise StereofxError(f"--variations must be in [0, {limit}], got {args.variations}")
     spec = _texture_spec(args)
     get_texture(spec)
     pair = load_pair(args)
-    v = star_views(pair.left, pair.right, pair.result.disparity, disparity_right=_matched_right(pair, args),
-                   texture=spec, strength=args.strength, variations=args.variations, seed=args.seed,
-                   tone=args.tone, fallback=args.fallback, gamma_space=args.gamma_space)
+    kw = dict(disparity_right=_matched_right(pair, args), texture=spec, variations=args.variations, seed=args.seed,
+              tone=args.tone, fallback=args.fallback, gamma_space=args.gamma_space)
+    fraction = getattr(star_cli, "AUTO_STAR_FRACTION", None)
+    if fraction and not given(args, "strength"):
+        # as `stereofx star`: one C_intensity (for both views) so that the largest star has the default size
+        kw["largest_star_px"] = fraction * max(pair.left.shape[:2])
+    v = star_views(pair.left, pair.right, pair.result.disparity, strength=args.strength, **kw)
     hs_l, hs_r = v.info["highlights"]
     lit = sum(1 for h in hs_l if h.luminance == h.luminance and h.luminance > 0)
     if not hs_l:
