@@ -46,7 +46,8 @@ def default_max_disparity(width: int, camera: StereoCamera | None = None, calib:
 
 def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparity=None, matcher: str = "default",
                     max_disparity: int | None = None, uncalibrated: bool = False, refine: str | None = None,
-                    refine_options: dict | None = None, check_rectified: str | None = None) -> DepthResult:
+                    refine_options: dict | None = None, check_rectified: str | None = None,
+                    scale: float = 1.0) -> DepthResult:
     """Disparity and depth for the left image of a stereo pair.
 
     Parameters
@@ -73,6 +74,9 @@ def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparit
         (:func:`reference.stereo.rectification_check.check_rectified`); when it is not
         rectified, self-calibrate as with ``uncalibrated`` (``report["auto_uncalibrated"]``
         says so) or raise :class:`StereofxError` with a hint. ``None`` (default) matches as given.
+    scale : float
+        Match at ``scale`` times the size and upsample guided by ``left`` (see
+        :func:`reference.stereo.match`); rectified pairs only (ignored when self-calibrating).
     """
     left = as_image(left, "left image")
     right = as_image(right, "right image")
@@ -111,7 +115,7 @@ def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparit
             raw = cal.disparity
             report.update(inliers=int(cal.inliers), vertical_error_px=float(cal.vertical_error_px))
         else:
-            raw = stereo.match(left, right, method=matcher, max_disparity=int(max_disparity))
+            raw = stereo.match(left, right, method=matcher, max_disparity=int(max_disparity), scale=scale)
     if not np.isfinite(raw).any():
         raise StereofxError("the disparity has no valid (finite) value: there is no depth to use"
                             + ("" if disparity is not None else "; check the pair and --max-disparity"))

@@ -201,3 +201,21 @@ def test_scale_option_refuses_bad_values(motorcycle_dir, tmp_path):
     assert p.returncode == 2 and "--scale must be in (0, 1]" in p.stderr and not out.exists(), p.stderr
     p = _depth(motorcycle_dir, out, "--max-memory", "lots")
     assert p.returncode == 2 and "memory size" in p.stderr and not out.exists(), p.stderr
+
+
+def test_effect_command_matches_at_scale(motorcycle_dir, tmp_path):
+    """The effect commands that match take --scale too: full-size output from a half-size match."""
+    out = tmp_path / "fog.png"
+    env = dict(os.environ, STEREOFX_QUIET="1")
+    p = subprocess.run([sys.executable, "-m", "stereofx", "fog", str(motorcycle_dir / "im0.png"),
+                        str(motorcycle_dir / "im1.png"), "-o", str(out), "--scale", "0.5", "--refine", "scanline"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr
+    from reference import io
+
+    img = io.read_image(out)
+    assert img.shape == (500, 741, 3) and np.isfinite(img).all()
+    p = subprocess.run([sys.executable, "-m", "stereofx", "fog", str(motorcycle_dir / "im0.png"),
+                        str(motorcycle_dir / "im1.png"), "-o", str(tmp_path / "bad.png"), "--scale", "0"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 2 and "scale must be in (0, 1]" in p.stderr and not (tmp_path / "bad.png").exists()

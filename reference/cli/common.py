@@ -93,6 +93,9 @@ def add_pair_arguments(parser: argparse.ArgumentParser, *, default_refine: str |
                         "(with one)")
     g.add_argument("--matcher", default="default", help="stereo matcher (see 'stereofx depth --help')")
     g.add_argument("--max-disparity", type=int, default=None, metavar="N", help="disparity search range")
+    g.add_argument("--scale", type=float, default=1.0, metavar="S",
+                   help="match at S times the size (0 < S ≤ 1, e.g. 0.5 for big photos) and upsample the disparity "
+                        "guided by the full-size image")
     g.add_argument("--refine", default=default_refine, metavar="METHOD",
                    help=f"refinement strategy (default: {default_refine}; 'none' keeps raw disparity)")
 
@@ -242,7 +245,7 @@ def load_pair(args, *, refine_options: dict | None = None) -> PairInput:
         check = "refuse" if calib else "self-calibrate"
     result = depth_from_pair(left, right, camera=camera, disparity=disparity, matcher=getattr(args, "matcher", "default"),
                              max_disparity=max_d, uncalibrated=uncalibrated, refine=method,
-                             refine_options=refine_options, check_rectified=check)
+                             refine_options=refine_options, check_rectified=check, scale=getattr(args, "scale", 1.0))
     if result.report.get("auto_uncalibrated"):
         import sys
 
