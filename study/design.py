@@ -24,7 +24,8 @@ Options (all optional): ``consent`` (HTML file), ``instructions`` (list of HTML 
 ``catch_trials`` (per part: a shown image against an obviously degraded copy),
 ``repeats`` (per part: pairs shown again at the end of the part with sides swapped),
 ``shuffle_parts``, ``randomize_order``, ``randomize_sides``, ``show_results``,
-``access`` (``open`` | ``tokens`` | ``prolific``), ``completion_url``, ``preload_batch``.
+``access`` (``open`` | ``tokens`` | ``prolific``), ``completion_url``, ``preload_batch``,
+``viewing`` (exclusion rules on the reported screen, viewport and input: :mod:`study.conditions`).
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ DEFAULTS: dict = {
     "access": "open",
     "completion_url": None,
     "preload_batch": 4,
+    "viewing": {},
 }
 ACCESS_MODES = ("open", "tokens", "prolific")
 _KNOWN = set(DEFAULTS) | {"parts"}
@@ -87,7 +89,7 @@ class Study:
         return {"title": m["title"], "question": m["question"], "parts": [p["name"] for p in m["parts"]],
                 "show_results": m["show_results"], "access": m["access"], "completion_url": m["completion_url"],
                 "preload_batch": m["preload_batch"], "has_consent": bool(m["consent"]),
-                "n_instructions": len(m["instructions"]), "key": self.key[:16]}
+                "n_instructions": len(m["instructions"]), "key": self.key[:16], "viewing": m["viewing"]}
 
 
 def _safe_rel(path: str, what: str) -> str:
@@ -132,6 +134,9 @@ def normalise_manifest(raw: dict) -> dict:
     if m["completion_url"] is not None and not (isinstance(m["completion_url"], str)
                                                 and m["completion_url"].startswith(("https://", "http://"))):
         raise StereofxError(f"manifest 'completion_url' must be an http(s) URL, got {m['completion_url']!r}")
+    from study.conditions import normalise_rules
+
+    m["viewing"] = normalise_rules(m["viewing"])
     parts = raw.get("parts")
     if not isinstance(parts, list) or not parts:
         raise StereofxError("manifest 'parts' must be a non-empty list of {name, items}")
@@ -187,7 +192,9 @@ def normalise_manifest(raw: dict) -> dict:
 
 def design_key(manifest: dict) -> str:
     """SHA-256 of the canonical manifest: a database is bound to one design."""
-    return hashlib.sha256(json.dumps(manifest, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    # a design without viewing rules keeps the key it had before the option existed
+    m = {k: v for k, v in manifest.items() if not (k == "viewing" and not v)}
+    return hashlib.sha256(json.dumps(m, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
 def load_study(path: str | Path, *, check_images: bool = True) -> Study:

@@ -39,3 +39,37 @@ CREATE TABLE IF NOT EXISTS responses (
 );
 
 CREATE INDEX IF NOT EXISTS responses_item ON responses (part, item);
+
+-- Viewing conditions a participant's browser reported at the start (no user-agent string:
+-- the browser's family and major version only).
+CREATE TABLE IF NOT EXISTS viewing (
+    participant_id     TEXT PRIMARY KEY REFERENCES participants (id),
+    screen_width_px    INTEGER NOT NULL,
+    screen_height_px   INTEGER NOT NULL,
+    device_pixel_ratio DOUBLE PRECISION NOT NULL,
+    viewport_width_px  INTEGER NOT NULL,
+    viewport_height_px INTEGER NOT NULL,
+    input              TEXT NOT NULL,
+    browser            TEXT NOT NULL
+);
+
+-- Starts refused by the study's viewing rules: no identifier, so a token stays unused.
+CREATE TABLE IF NOT EXISTS exclusions (
+    id                 TEXT PRIMARY KEY,
+    reason             TEXT NOT NULL,
+    screen_width_px    INTEGER,
+    screen_height_px   INTEGER,
+    device_pixel_ratio DOUBLE PRECISION,
+    viewport_width_px  INTEGER,
+    viewport_height_px INTEGER,
+    input              TEXT,
+    browser            TEXT,
+    recorded_at        TEXT NOT NULL
+);
+
+-- Participants who left on purpose (declined the consent page, withdrew): "returned".
+CREATE TABLE IF NOT EXISTS returns (
+    participant_id TEXT PRIMARY KEY REFERENCES participants (id),
+    reason         TEXT NOT NULL,
+    returned_at    TEXT NOT NULL
+);

@@ -11,6 +11,7 @@ Routes
 ``GET  /api/sessions/{id}``             the session's trials and where it stands
 ``POST /api/sessions/{id}/responses``   one answer ``{"index", "side", "rt_ms"}``; idempotent
 ``GET  /api/sessions/{id}/results``     accumulated results of finished participants
+``POST /api/sessions/{id}/return``      the participant leaves on purpose ``{"reason"}`` (declined consent, withdrew)
 ``GET  /admin/summary``, ``/admin/export.csv``, ``/admin/export.json``   behind ``Authorization: Bearer``
 ``GET  /healthz``
 
@@ -266,6 +267,10 @@ class StudyService:
             if p is None:
                 raise ApiError(404, "no such session to resume")
             return await run_in_threadpool(self.state, p), 200
+        viewing, reason = self.check_viewing(data.get("viewing"))
+        if reason is not None:  # recorded without any identifier, so a token stays unused
+            await run_in_threadpool(self.storage.record_exclusion, reason, viewing)
+            raise ApiError(403, f"sorry, you cannot take part on this device: {reason}")
         mode = self.study.manifest["access"]
         if mode == "tokens":  # needs a database read
             key = await run_in_threadpool(self.access_key, mode, data.get("token"), data.get("prolific_pid"))
@@ -289,7 +294,19 @@ class StudyService:
             raise ApiError(409, "this participation link or token has already been used; "
                                 "each person may take part once")
         self._participants[sid] = {"seed": p["seed"], "n_trials": p["n_trials"]}
+        if viewing is not None:
+            await run_in_threadpool(self.storage.record_viewing, sid, viewing)
         return self.state(p, answered=0), 201
+
+    def check_viewing(self, raw) -> tuple[dict | None, str | None]:
+        """(the reported viewing conditions, validated; why the study's rules exclude them or None)."""
+        from study.conditions import exclusion_reason, validate_viewing
+
+        try:
+            viewing = None if raw is None else validate_viewing(raw)
+        except StereofxError as exc:
+            raise ApiError(400, str(exc)) from None
+        return viewing, exclusion_reason(self.study.manifest["viewing"], viewing)
 
     def _start_id(self, key: str, attempt: str) -> str:
         """Session id of the start ``attempt`` (a browser's random id) for access ``key``: a keyed hash,
@@ -416,7 +433,7 @@ def create_app(config: ServerConfig) -> Starlette:
 
     @api
     async def sessions(request: Request):
-        data = await read_json(request, max_body, {"token", "prolific_pid", "resume", "attempt"})
+        data = await read_json(request, max_body, {"token", "prolific_pid", "resume", "viewing", "attempt"})
         state, status = await service.start(data)
         return _ok(state, status)
 
@@ -439,6 +456,21 @@ def create_app(config: ServerConfig) -> Starlette:
         sid = _sid(request)
         data = await read_json(request, max_body, {"index", "side", "rt_ms"})
         return _ok(await service.submit(sid, data))
+
+    @api
+    async def return_session(request: Request):
+        sid = _sid(request)
+        data = await read_json(request, max_body, {"reason"})
+        reason = data.get("reason")
+        if reason not in ("declined-consent", "withdrew"):
+            raise ApiError(400, f"reason must be 'declined-consent' or 'withdrew', got {str(reason)[:30]!r}")
+        try:
+            status = await run_in_threadpool(storage.record_return, sid, reason)
+        except NotFound:
+            raise ApiError(404, "no such session") from None
+        except StorageConflict as exc:
+            raise ApiError(409, str(exc)) from None
+        return _ok({"status": status})
 
     @api
     async def results(request: Request):
@@ -501,6 +533,7 @@ def create_app(config: ServerConfig) -> Starlette:
         Route("/api/sessions/{sid}", session_state, methods=["GET"]),
         Route("/api/sessions/{sid}/responses", responses, methods=["POST"]),
         Route("/api/sessions/{sid}/results", results, methods=["GET"]),
+        Route("/api/sessions/{sid}/return", return_session, methods=["POST"]),
         Route("/admin/summary", admin_summary, methods=["GET"]),
         Route("/admin/export.json", admin_json, methods=["GET"]),
         Route("/admin/export.csv", admin_csv, methods=["GET"]),

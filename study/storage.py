@@ -314,6 +314,70 @@ class Storage:
             out.append(d)
         return out
 
+    # --- viewing conditions, exclusions, returns (issue 21) -----------------------------
+    def record_viewing(self, participant_id: str, viewing: dict) -> None:
+        """Store the viewing conditions reported at a participant's start (once; a resume keeps the first)."""
+        from study.conditions import VIEWING_KEYS
+
+        cols = ", ".join(VIEWING_KEYS)
+        with self._tx() as cur:
+            cur.execute(self._q(f"INSERT INTO viewing (participant_id, {cols}) VALUES (?, {', '.join('?' * len(VIEWING_KEYS))}) "
+                                "ON CONFLICT (participant_id) DO NOTHING"),
+                        (participant_id, *(viewing[k] for k in VIEWING_KEYS)))
+
+    def record_exclusion(self, reason: str, viewing: dict | None) -> None:
+        """Store one start refused by the viewing rules (no participant, no token, no identifier)."""
+        import secrets
+
+        from study.conditions import VIEWING_KEYS
+
+        v = viewing or {}
+        with self._tx() as cur:
+            cur.execute(self._q(f"INSERT INTO exclusions (id, reason, {', '.join(VIEWING_KEYS)}, recorded_at) "
+                                f"VALUES (?, ?, {', '.join('?' * len(VIEWING_KEYS))}, ?)"),
+                        (secrets.token_hex(12), reason, *(v.get(k) for k in VIEWING_KEYS), now_utc()))
+
+    def record_return(self, participant_id: str, reason: str) -> str:
+        """Mark a participant as returned (left on purpose); ``"stored"`` or ``"duplicate"``."""
+        with self._tx(lock_participant=participant_id) as cur:
+            cur.execute(self._q("SELECT finished_at FROM participants WHERE id = ?"), (participant_id,))
+            row = cur.fetchone()
+            if row is None:
+                raise NotFound(f"no participant session {participant_id[:8]}…")
+            if row[0] is not None:
+                raise StorageConflict("this participation is complete; it cannot be returned")
+            cur.execute(self._q("INSERT INTO returns (participant_id, reason, returned_at) VALUES (?, ?, ?) "
+                                "ON CONFLICT (participant_id) DO NOTHING"), (participant_id, reason, now_utc()))
+            return "stored" if cur.rowcount == 1 else "duplicate"
+
+    def participation(self) -> dict:
+        """Every participation (pseudonymised) with its answers, return and viewing conditions, and the exclusions.
+
+        Returns ``{"participants": [...], "exclusions": [...]}``; a participant's ``status`` is
+        ``complete``, ``returned`` or ``incomplete``.
+        """
+        from study.conditions import VIEWING_KEYS
+
+        vcols = ", ".join(f"v.{k}" for k in VIEWING_KEYS)
+        with self._read() as cur:
+            cur.execute(f"SELECT p.id, p.n_trials, p.started_at, p.finished_at, "
+                        f"(SELECT COUNT(*) FROM responses r WHERE r.participant_id = p.id), "
+                        f"t.reason, {vcols} FROM participants p "
+                        f"LEFT JOIN returns t ON t.participant_id = p.id "
+                        f"LEFT JOIN viewing v ON v.participant_id = p.id ORDER BY p.started_at, p.id")
+            rows = cur.fetchall()
+            cur.execute(f"SELECT reason, {', '.join(VIEWING_KEYS)}, recorded_at FROM exclusions ORDER BY recorded_at, id")
+            exc = cur.fetchall()
+        parts = []
+        for r in rows:
+            d = {"participant": pseudonym(r[0]), "n_trials": int(r[1]), "started_at": r[2], "finished_at": r[3],
+                 "answered": int(r[4]), "return_reason": r[5],
+                 **{k: v for k, v in zip(VIEWING_KEYS, r[6:])}}
+            d["status"] = "complete" if r[3] is not None else ("returned" if r[5] is not None else "incomplete")
+            parts.append(d)
+        exclusions = [dict(zip(("reason", *VIEWING_KEYS, "recorded_at"), e)) for e in exc]
+        return {"participants": parts, "exclusions": exclusions}
+
 
 class _Job:
     """One submission waiting for the group commit; completion via an Event or an asyncio future."""

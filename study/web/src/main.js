@@ -32,6 +32,44 @@ function message(text) {
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
+// --- viewing conditions, sent with the session start (the study may exclude small screens or
+// touch devices). Only the browser's family and major version, never the user-agent string.
+function browserName() {
+  const clean = (s) => s.replace(/[^A-Za-z0-9 ._-]/g, "").slice(0, 40) || "unknown";
+  const d = navigator.userAgentData;
+  if (d && Array.isArray(d.brands) && d.brands.length) {
+    const real = d.brands.filter((b) => !/not.?a.?brand/i.test(b.brand));
+    const b = real.find((x) => x.brand !== "Chromium") || real[0];
+    if (b) return clean(`${b.brand} ${b.version}`);
+  }
+  const ua = navigator.userAgent || "";
+  for (const [re, name] of [[/Edg\/(\d+)/, "Edge"], [/Firefox\/(\d+)/, "Firefox"], [/Chrome\/(\d+)/, "Chrome"],
+    [/Version\/(\d+).*Safari/, "Safari"]]) {
+    const m = ua.match(re);
+    if (m) return `${name} ${m[1]}`;
+  }
+  return "unknown";
+}
+
+function viewingConditions() {
+  const mq = (q) => window.matchMedia && window.matchMedia(q).matches;
+  let input = "unknown";
+  if (mq("(pointer: coarse)")) input = "touch";
+  else if (mq("(pointer: fine)")) input = "mouse";
+  else if ((navigator.maxTouchPoints || 0) > 0) input = "touch";
+  const px = (v) => Math.max(0, Math.min(100000, Math.round(Number(v) || 0)));
+  const dpr = Number(window.devicePixelRatio) || 1;
+  return {
+    screen_width_px: px(window.screen && window.screen.width),
+    screen_height_px: px(window.screen && window.screen.height),
+    device_pixel_ratio: Math.min(16, Math.max(0.01, Math.round(dpr * 1000) / 1000)),
+    viewport_width_px: px(window.innerWidth),
+    viewport_height_px: px(window.innerHeight),
+    input,
+    browser: browserName(),
+  };
+}
+
 // --- persistent storage (falls back to memory when localStorage is unavailable) ---------
 const memory = {};
 const store = {
@@ -192,7 +230,8 @@ async function main() {
     if (r.status === 404) { store.del(sessionKey); session = null; }
   }
   if (!session) {
-    const body = {};
+    const body = { viewing: viewingConditions() };
+    window.__stereofx.viewing = body.viewing;
     if (token) body.token = token;
     if (prolificPid) body.prolific_pid = prolificPid;
     // One attempt id per browser and link, kept before the first try: if the server stores the
@@ -203,7 +242,8 @@ async function main() {
     r = await retrying(() => api("POST", "/api/sessions", body), () => message("Connecting…"));
     if (r.status !== 201 && r.status !== 200) {
       message(r.status === 409 ? "You have already taken part in this study. Thank you!"
-        : `This study cannot start: ${(r.data && r.data.error) || r.status}`);
+        : r.status === 403 && r.data && r.data.error ? r.data.error.charAt(0).toUpperCase() + r.data.error.slice(1)
+          : `This study cannot start: ${(r.data && r.data.error) || r.status}`);
       window.__stereofx.refused = r.status;
       return;
     }
@@ -239,7 +279,15 @@ async function main() {
       type: htmlButtonResponse,
       stimulus: cfg.consent,
       choices: ["I agree", "I do not agree"],
-      on_finish: (d) => { if (d.response !== 0) { declined = true; window.__stereofx.declined = true; } if (declined) jsPsych.abortExperiment("You did not agree, so the study ends here. Thank you."); },
+      on_finish: (d) => {
+        if (d.response !== 0) { declined = true; window.__stereofx.declined = true; }
+        if (declined) {
+          // the server counts this participation as returned, not as incomplete
+          retrying(() => api("POST", `/api/sessions/${session}/return`, { reason: "declined-consent" }))
+            .then((res) => { window.__stereofx.returned = res.status; });
+          jsPsych.abortExperiment("You did not agree, so the study ends here. Thank you.");
+        }
+      },
     });
   }
   if (start === 0 && cfg.instructions && cfg.instructions.length) {
