@@ -179,6 +179,14 @@ def decisions_t(x: int, y: int) -> tuple[float, float]:
 
 
 @dataclass
+class _Const:
+    """A t-test result for data without variance."""
+
+    statistic: float
+    pvalue: float
+
+
+@dataclass
 class PartTest:
     """The thesis' test on the Δ of one part, with sign and Wilcoxon tests beside it."""
 
@@ -213,13 +221,18 @@ def part_tests(items: pd.DataFrame, *, alpha: float = 0.005) -> list[PartTest]:
             if n < 2:
                 continue
             mean, sd = float(d.mean()), float(d.std(ddof=1))
-            res = stats.ttest_1samp(d, 0.0, alternative="greater")
+            if np.ptp(d) == 0:  # identical deltas (several conditions, few items): no variance to test against
+                t_c = math.copysign(math.inf, mean) if mean else math.nan
+                res = _Const(t_c, 0.0 if mean > 0 else (1.0 if mean < 0 else math.nan))
+            else:
+                res = stats.ttest_1samp(d, 0.0, alternative="greater")
             sd0 = float(d.std(ddof=0))
             t0 = mean / (sd0 / math.sqrt(n)) if sd0 > 0 else math.inf
             nz = d[d != 0]
             sign_p = float(stats.binomtest(int((nz > 0).sum()), int(nz.size), 0.5, alternative="greater").pvalue) \
                 if nz.size else 1.0
-            wil_p = float(stats.wilcoxon(d, alternative="greater", zero_method="wilcox").pvalue) if nz.size else 1.0
+            wil_p = float(stats.wilcoxon(d, alternative="greater", zero_method="wilcox").pvalue) \
+                if nz.size and np.ptp(d) > 0 else sign_p
             name = part if g[["cond_a", "cond_b"]].drop_duplicates().shape[0] == 1 else f"{part} ({a} vs {b})"
             out.append(PartTest(part=name, n_items=n, mean_delta=mean, sd_delta=sd, t=float(res.statistic), df=n - 1,
                                 p_one_sided=float(res.pvalue), t_critical=float(stats.t.ppf(1 - alpha, n - 1)),
@@ -240,7 +253,11 @@ def participant_view(responses: pd.DataFrame, *, method: str, alpha: float = 0.0
         if n < 2:
             rows.append({"part": part, "participants": n, "mean_share": float(share.mean()), "t": np.nan, "p_one_sided": np.nan})
             continue
-        res = stats.ttest_1samp(share.to_numpy(), 0.5, alternative="greater")
+        if np.ptp(share.to_numpy()) == 0:
+            m0 = float(share.iloc[0]) - 0.5
+            res = _Const(math.copysign(math.inf, m0) if m0 else math.nan, 0.0 if m0 > 0 else (1.0 if m0 < 0 else math.nan))
+        else:
+            res = stats.ttest_1samp(share.to_numpy(), 0.5, alternative="greater")
         rows.append({"part": part, "participants": n, "mean_share": float(share.mean()),
                      "sd_share": float(share.std(ddof=1)), "t": float(res.statistic), "df": n - 1,
                      "p_one_sided": float(res.pvalue), "reject": bool(res.pvalue < alpha)})
@@ -468,6 +485,109 @@ def power_items(effect_size: float, *, alpha: float = 0.005, power: float = 0.8)
     return int(math.ceil(n))
 
 
+def _per_observer(g: pd.DataFrame, conds: list[str], observers: list[str]) -> np.ndarray:
+    """(P, K, K) counts: ``[p, i, j]`` = times observer p chose condition i over j in ``g``."""
+    ix = {c: i for i, c in enumerate(conds)}
+    ox = {o: i for i, o in enumerate(observers)}
+    per = np.zeros((len(observers), len(conds), len(conds)))
+    loser = np.where(g["chosen_cond"] == g["left_cond"], g["right_cond"], g["left_cond"])
+    np.add.at(per, (g["participant"].map(ox).to_numpy(), g["chosen_cond"].map(ix).to_numpy(),
+                    pd.Series(loser).map(ix).to_numpy()), 1)
+    return per
+
+
+def jod_analysis(df: pd.DataFrame, *, bootstrap: int = 1000, seed: int = 0, confidence: float = 0.95,
+                 screen: bool = True) -> tuple[pd.DataFrame, pd.DataFrame | None]:
+    """JOD scale per part (conditions pooled over items) with observer screening and bootstrap intervals.
+
+    From responses: pwcmp's outlier analysis (:func:`study.scaling.screen_observers`, the
+    part's items as scenes) flags observers; the scale is fitted on the others, with percentile
+    intervals over resampled observers. From a vote table: no screening; each pair's votes
+    are resampled binomially. Returns ``(jod, observers)``: columns part, condition, jod, jod_lo,
+    jod_hi, observers, outliers_removed; and per participant and part their mean log-likelihood,
+    distance and outlier flag (None for a vote table).
+    """
+    from study.scaling import jod_bootstrap, jod_scale, screen_observers
+
+    rng = np.random.default_rng(seed)
+    rows, obs_rows = [], []
+    q = [(1 - confidence) / 2 * 100, (1 + confidence) / 2 * 100]
+    resp = is_responses(df)
+    d = (df[df["kind"] == "main"] if "kind" in df.columns else df) if resp else df
+    for part, g in d.groupby("part", sort=False):
+        if resp:
+            conds = sorted(set(g["left_cond"]) | set(g["right_cond"]))
+            observers = sorted(g["participant"].unique())
+            per = _per_observer(g, conds, observers)
+            keep = np.ones(len(observers), bool)
+            if screen and len(observers) >= 3:
+                scenes = [_per_observer(gi, conds, observers) for _, gi in g.groupby("item", sort=False)]
+                scr = screen_observers(scenes)
+                keep = ~scr["outlier"]
+                obs_rows += [{"part": part, "participant": o, "loglik_per_comparison": scr["loglik"][i],
+                              "dist_iqr": scr["dist"][i], "outlier": bool(scr["outlier"][i])}
+                             for i, o in enumerate(observers)]
+            try:
+                res = jod_bootstrap(per[keep], bootstrap=bootstrap, seed=rng, confidence=confidence)
+            except StereofxError:
+                continue
+            lo, hi = res.get("lo"), res.get("hi")
+            n_obs, removed = int(keep.sum()), int((~keep).sum())
+        else:
+            conds = sorted(set(g["cond_a"]) | set(g["cond_b"]))
+            ix = {c: i for i, c in enumerate(conds)}
+            pairs = [(ix[a], ix[b], int(va), int(vb)) for a, b, va, vb in
+                     zip(g["cond_a"], g["cond_b"], g["votes_a"], g["votes_b"])]
+            wins = np.zeros((len(conds), len(conds)))
+            for i, j, va, vb in pairs:
+                wins[i, j] += va
+                wins[j, i] += vb
+            res = {"jod": jod_scale(wins)}
+            lo = hi = None
+            if bootstrap:
+                samples = []
+                for _ in range(bootstrap):
+                    w = np.zeros_like(wins)
+                    for i, j, va, vb in pairs:
+                        k = rng.binomial(va + vb, va / (va + vb)) if va + vb else 0
+                        w[i, j] += k
+                        w[j, i] += va + vb - k
+                    samples.append(jod_scale(w))
+                lo, hi = np.percentile(samples, q[0], axis=0), np.percentile(samples, q[1], axis=0)
+            n_obs, removed = None, 0
+        for c, i in zip(conds, range(len(conds))):
+            rows.append({"part": part, "condition": c, "jod": float(res["jod"][i]),
+                         "jod_lo": float(lo[i]) if lo is not None else np.nan,
+                         "jod_hi": float(hi[i]) if hi is not None else np.nan,
+                         "observers": n_obs, "outliers_removed": removed})
+    return pd.DataFrame(rows), (pd.DataFrame(obs_rows) if resp and obs_rows else None)
+
+
+def participation_summary(participation: dict) -> dict:
+    """Counts of complete, incomplete and returned participants and of exclusions (by rule), and
+    the viewing conditions of those who took part (from :meth:`study.storage.Storage.participation`)."""
+    from study.conditions import rule_name
+
+    p = pd.DataFrame(participation.get("participants") or [])
+    e = pd.DataFrame(participation.get("exclusions") or [])
+    out = {"started": int(len(p)),
+           "complete": int((p["status"] == "complete").sum()) if len(p) else 0,
+           "incomplete": int((p["status"] == "incomplete").sum()) if len(p) else 0,
+           "returned": int((p["status"] == "returned").sum()) if len(p) else 0,
+           "excluded": int(len(e)),
+           "excluded_by_rule": (e["reason"].map(rule_name).value_counts().to_dict() if len(e) else {}),
+           "return_reasons": (p["return_reason"].dropna().value_counts().to_dict() if len(p) else {})}
+    if len(p) and p["viewport_width_px"].notna().any():
+        v = p[p["viewport_width_px"].notna()]
+        out["viewing"] = {"reported": int(len(v)), "input": v["input"].value_counts().to_dict(),
+                          "browser": v["browser"].value_counts().to_dict(),
+                          "viewport_width_px": [int(v["viewport_width_px"].min()), int(v["viewport_width_px"].max())],
+                          "screen_width_px": [int(v["screen_width_px"].min()), int(v["screen_width_px"].max())],
+                          "device_pixel_ratio": [float(v["device_pixel_ratio"].min()),
+                                                 float(v["device_pixel_ratio"].max())]}
+    return out
+
+
 # --------------------------------------------------------------------------- one call
 @dataclass
 class Analysis:
@@ -481,10 +601,15 @@ class Analysis:
     quality: dict | None = None
     method: str | None = None
     notes: list[str] = field(default_factory=list)
+    jod: pd.DataFrame | None = None
+    observers: pd.DataFrame | None = None
+    metrics: dict | None = None
+    participation: dict | None = None
 
 
 def analyze(data: pd.DataFrame, *, method: str | None = None, alpha: float = 0.005, bootstrap: int = 1000,
-            seed: int = 0, fast_ms: float = 500.0, mixed: bool = True) -> Analysis:
+            seed: int = 0, fast_ms: float = 500.0, mixed: bool = True, scores: pd.DataFrame | None = None,
+            participation: dict | None = None, screen: bool = True) -> Analysis:
     """Run every analysis that the data allows.
 
     Parameters
@@ -496,6 +621,12 @@ def analyze(data: pd.DataFrame, *, method: str | None = None, alpha: float = 0.0
         study's ``method``, else ``cond_a`` of a vote table, else the most frequent condition.
     alpha : float
         Level of the thesis' one-sided t-test (0.005 in the thesis).
+    scores : DataFrame, optional
+        :func:`study.metrics.read_scores` of the study: adds the metric-vs-vote analysis.
+    participation : dict, optional
+        :meth:`study.storage.Storage.participation`: complete, incomplete, returned, excluded.
+    screen : bool
+        Screen observers (pwcmp's outlier analysis) before the JOD scale.
     """
     notes = []
     if is_responses(data):
@@ -523,6 +654,17 @@ def analyze(data: pd.DataFrame, *, method: str | None = None, alpha: float = 0.0
     res = Analysis(votes=votes, items=items, parts=part_tests(items, alpha=alpha),
                    scaling=scaling(responses if responses is not None else votes, bootstrap=bootstrap, seed=seed),
                    responses=responses, method=method, notes=notes)
+    res.jod, res.observers = jod_analysis(responses if responses is not None else votes, bootstrap=bootstrap,
+                                          seed=seed, screen=screen)
+    if scores is not None:
+        if responses is None:
+            notes.append("metric-vs-vote analysis needs per-response data")
+        else:
+            from study.metrics import metric_vs_votes
+
+            res.metrics = metric_vs_votes(responses, scores, bootstrap=min(bootstrap, 500), seed=seed)
+    if participation is not None:
+        res.participation = participation_summary(participation)
     if responses is not None:
         res.participants = participant_view(responses, method=method, alpha=alpha)
         if mixed:
@@ -571,6 +713,31 @@ def format_text(a: Analysis) -> str:
     if len(a.scaling):
         w("\nScaling (Bradley-Terry log-strength with bootstrap 95 % interval; Thurstone Case V):\n")
         w(a.scaling.to_string(index=False, float_format=lambda v: f"{v:.3f}") + "\n")
+    if a.jod is not None and len(a.jod):
+        w("\nJOD scale (Thurstone Case V, 1 JOD = 75 % prefer; pwcmp's units; first condition of each part = 0;"
+          " observers screened by pwcmp's outlier analysis; bootstrap 95 % interval):\n")
+        w(a.jod.to_string(index=False, float_format=lambda v: f"{v:.3f}") + "\n")
+        if a.observers is not None and a.observers["outlier"].any():
+            o = a.observers[a.observers["outlier"]]
+            w("Outlier observers (removed before the JOD scale): " +
+              ", ".join(f"{r.participant} ({r.part}, {r.dist_iqr:.1f} IQR)" for r in o.itertuples()) + "\n")
+    if a.metrics is not None:
+        w("\nMetrics against votes (every pair shown: quality difference of the metric vs share of votes and JOD "
+          "difference; Spearman rho, bootstrap 95 % interval over participants and pairs):\n")
+        w(a.metrics["metrics"].to_string(index=False, float_format=lambda v: f"{v:.3f}") + "\n")
+        w(f"Best predictor of the votes: {a.metrics['best']} ({len(a.metrics['pairs'])} pairs)\n")
+    if a.participation is not None:
+        p = a.participation
+        w(f"\nParticipation: {p['started']} started, {p['complete']} complete, {p['incomplete']} incomplete, "
+          f"{p['returned']} returned; {p['excluded']} excluded by viewing rules"
+          + (f" ({', '.join(f'{k}: {v}' for k, v in p['excluded_by_rule'].items())})" if p["excluded_by_rule"] else "")
+          + "\n")
+        if "viewing" in p:
+            v = p["viewing"]
+            w(f"Viewing conditions ({v['reported']} reported): input {v['input']}, browsers {v['browser']}, viewport "
+              f"width {v['viewport_width_px'][0]}-{v['viewport_width_px'][1]} px, screen width "
+              f"{v['screen_width_px'][0]}-{v['screen_width_px'][1]} px, device pixel ratio "
+              f"{v['device_pixel_ratio'][0]:g}-{v['device_pixel_ratio'][1]:g}\n")
     if a.quality is not None:
         q = a.quality
         s = q["side"]
@@ -607,5 +774,11 @@ def to_json(a: Analysis) -> dict:
         q = {k: (_records(v) if isinstance(v, pd.DataFrame) else v) for k, v in a.quality.items()}
     parts = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(t).items()}
              for t in a.parts]
+    metrics = None
+    if a.metrics is not None:
+        metrics = {"best": a.metrics["best"], "metrics": _records(a.metrics["metrics"]),
+                   "pairs": _records(a.metrics["pairs"])}
     return {"method": a.method, "items": _records(a.items), "parts": parts, "scaling": _records(a.scaling),
-            "participants": _records(a.participants), "mixed": _records(a.mixed), "quality": q, "notes": a.notes}
+            "participants": _records(a.participants), "mixed": _records(a.mixed), "quality": q, "notes": a.notes,
+            "jod": _records(a.jod), "observers": _records(a.observers), "metrics_vs_votes": metrics,
+            "participation": a.participation}

@@ -118,6 +118,33 @@ def render_report(a: Analysis, *, title: str = "2AFC study report") -> str:
     sections += [_table(items), "<h2>Scaling</h2>"]
     if len(a.scaling):
         sections += [f'<img alt="scaling" src="{_scaling_plot(a.scaling)}">', _table(a.scaling)]
+    if a.jod is not None and len(a.jod):
+        sections += ["<h2>JOD scale</h2>",
+                     "<p>Thurstone Case V by maximum likelihood in pwcmp's units (1 JOD = 75 % of observers prefer), "
+                     "first condition of each part at 0, after pwcmp's observer screening (leave-one-out "
+                     "log-likelihood more than 1.5 IQR below the first quartile); bootstrap 95 % interval over "
+                     "observers.</p>", _table(a.jod)]
+        if a.observers is not None and len(a.observers):
+            sections += ["<h3>Outlier observers</h3>", _table(a.observers[a.observers["outlier"]])]
+    if a.metrics is not None:
+        from study.metrics import plot_metric_vs_votes
+
+        fig = plot_metric_vs_votes(a.metrics)
+        sections += ["<h2>Metrics against votes</h2>",
+                     f"<p>For every pair shown: each metric's quality difference (first − second, against the item's "
+                     f"reference) against the share of votes for the first and its JOD difference; Spearman rank "
+                     f"correlations with bootstrap 95 % intervals (participants and pairs resampled). Best predictor: "
+                     f"<b>{html.escape(a.metrics['best'])}</b>.</p>",
+                     f'<img alt="metric vs votes" src="{_png(fig)}">', _table(a.metrics["metrics"]),
+                     "<h3>Pairs</h3>", _table(a.metrics["pairs"])]
+    if a.participation is not None:
+        p = a.participation
+        rows = pd.DataFrame([{"started": p["started"], "complete": p["complete"], "incomplete": p["incomplete"],
+                              "returned": p["returned"], "excluded": p["excluded"],
+                              "excluded by rule": ", ".join(f"{k}: {v}" for k, v in p["excluded_by_rule"].items())}])
+        sections += ["<h2>Participation and viewing conditions</h2>", _table(rows)]
+        if "viewing" in p:
+            sections.append(f"<p>{html.escape(str(p['viewing']))}</p>")
     if a.participants is not None:
         sections += ["<h2>Participant as a sample</h2>", _table(a.participants)]
     if a.mixed is not None:
