@@ -39,9 +39,10 @@ def _steps(m, n):
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_all_nan_gives_zero(method):
-    out = _run(method, np.full((12, 16), nan, np.float32), _image(12, 16))
-    assert (out == 0).all()
+def test_all_nan_is_refused(method):
+    # nothing to fill from: zeros would be a made-up disparity (issue 19), so every strategy refuses
+    with pytest.raises(StereofxError, match="no valid"):
+        refine(np.full((12, 16), nan, np.float32), _image(12, 16), method=method, **_extras(12, 16))
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -69,8 +70,12 @@ def test_nan_at_borders(method):
 def test_tiny_images(method, shape):
     d = np.full(shape, 3.0, np.float32)
     d.flat[-1] = nan
+    if d.size == 1:  # its one pixel is invalid: nothing to fill from, refused (issue 19)
+        with pytest.raises(StereofxError, match="no valid"):
+            refine(d, _image(*shape), method=method, **_extras(*shape))
+        return
     out = _run(method, d, _image(*shape))
-    np.testing.assert_allclose(out, 0.0 if d.size == 1 else 3.0, atol=1e-3)
+    np.testing.assert_allclose(out, 3.0, atol=1e-3)
 
 
 @pytest.mark.parametrize("method", METHODS)
