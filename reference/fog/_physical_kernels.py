@@ -312,9 +312,9 @@ def view_extent(rw, dist, sky, cam, lo, hi, sigma0, top, k, od_max):
     optical depth, and ``Dcap`` — where the optical depth reaches ``od_max`` (bisection), else ``D``
     (1e6 for rays that never leave the fog)."""
     h, w = dist.shape
-    D = np.empty((h, w))
-    od = np.empty((h, w))
-    Dcap = np.empty((h, w))
+    D = np.empty((h, w), np.float32)
+    od = np.empty((h, w), np.float32)
+    Dcap = np.empty((h, w), np.float32)
     for y in prange(h):
         for x in range(w):
             i = y * w + x
@@ -353,63 +353,61 @@ def sh9_irradiance(sh, nx, ny, nz, A, out):
         out[c] = max(v, 0.0)
 
 
-@njit(parallel=True, cache=True)
-def surface_ratio(pix, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0, ax1, ax2, A,
-                  lampE, lamp_fog, lamp_clear, ratio):
-    """``ratio[i] = E_fog/E_clear`` at the surface pixels ``pix`` (flat indices): the diffuse part of
-    both from the order-2 SH of the grid's radiance (trilinear), the sun's through ``T_sun``."""
-    for ii in prange(pix.shape[0]):
-        i = pix[ii]
-        d = dist[i]
-        p0, p1, p2 = cam[0] + rw[i, 0] * d, cam[1] + rw[i, 1] * d, cam[2] + rw[i, 2] * d
-        f = np.empty(27)
-        f0 = np.empty(27)
-        e = np.empty(3)
-        e0 = np.empty(3)
-        trilinear(sh, ax0, ax1, ax2, p0, p1, p2, f)
-        trilinear(sh0, ax0, ax1, ax2, p0, p1, p2, f0)
-        sh9_irradiance(f, nw[i, 0], nw[i, 1], nw[i, 2], A, e)
-        sh9_irradiance(f0, nw[i, 0], nw[i, 1], nw[i, 2], A, e0)
-        Ts = sun_transmittance(p0, p1, p2, s, lo, hi, sigma0, top, k)
-        cs = nw[i, 0] * s[0] + nw[i, 1] * s[1] + nw[i, 2] * s[2]
-        direct = max(cs, 0.0) * vis[i]
-        for c in range(3):
-            Ef = direct * Es[c] * Ts + e[c]
-            Ec = direct * Es[c] + e0[c]
-            if lampE:
-                Ef += lamp_fog[i, c]
-                Ec += lamp_clear[i, c]
-            ratio[i, c] = Ef / max(Ec, 1e-9) if Ec > 1e-9 else 1.0
+@njit(cache=True, inline="always")
+def _surface_ratio_one(i, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0, ax1, ax2, A, lampE,
+                       lamp_fog, lamp_clear, ratio):
+    """``ratio[i] = E_fog/E_clear`` at surface pixel ``i`` (flat): the diffuse part of both from the
+    order-2 SH of the grid's radiance (trilinear), the sun's through ``T_sun``."""
+    d = dist.flat[i]
+    p0, p1, p2 = cam[0] + rw[i, 0] * d, cam[1] + rw[i, 1] * d, cam[2] + rw[i, 2] * d
+    f = np.empty(27)
+    f0 = np.empty(27)
+    e = np.empty(3)
+    e0 = np.empty(3)
+    trilinear(sh, ax0, ax1, ax2, p0, p1, p2, f)
+    trilinear(sh0, ax0, ax1, ax2, p0, p1, p2, f0)
+    sh9_irradiance(f, nw[i, 0], nw[i, 1], nw[i, 2], A, e)
+    sh9_irradiance(f0, nw[i, 0], nw[i, 1], nw[i, 2], A, e0)
+    Ts = sun_transmittance(p0, p1, p2, s, lo, hi, sigma0, top, k)
+    cs = nw[i, 0] * s[0] + nw[i, 1] * s[1] + nw[i, 2] * s[2]
+    direct = max(cs, 0.0) * vis.flat[i]
+    for c in range(3):
+        Ef = direct * Es[c] * Ts + e[c]
+        Ec = direct * Es[c] + e0[c]
+        if lampE:
+            Ef += lamp_fog[i, c]
+            Ec += lamp_clear[i, c]
+        ratio[i, c] = Ef / max(Ec, 1e-9) if Ec > 1e-9 else 1.0
 
 
 @njit(parallel=True, cache=True)
-def normals(rays, dist, sky):
-    """Unit normals of the point map ``rays·dist`` facing the camera (reference.fog.physical._normals:
-    central differences, one-sided next to the sky or the border, 0 without a valid neighbour)."""
+def normals(rw, dist, sky):
+    """Unit normals (float32 (M, 3), the rays' frame) of the point map ``rw·dist`` facing the camera
+    (central differences, one-sided next to the sky or the border, 0 without a valid neighbour;
+    the sky's stay 0)."""
     h, w = dist.shape
-    n = np.zeros((h, w, 3), np.float32)
+    n = np.zeros((h * w, 3), np.float32)
     for y in prange(h):
         dx = np.zeros(3)
         dy = np.zeros(3)
         for x in range(w):
             if sky[y, x]:
                 continue
+            i = y * w + x
             for axis in range(2):
                 d = dx if axis == 0 else dy
                 if axis == 0:
                     okf = x + 1 < w and not sky[y, x + 1]
                     okb = x > 0 and not sky[y, x - 1]
+                    jf, jb = i + 1, i - 1
                 else:
                     okf = y + 1 < h and not sky[y + 1, x]
                     okb = y > 0 and not sky[y - 1, x]
+                    jf, jb = i + w, i - w
                 for c in range(3):
-                    p = rays[y, x, c] * dist[y, x]
-                    if axis == 0:
-                        pf = rays[y, x + 1, c] * dist[y, x + 1] if okf else 0.0
-                        pb = rays[y, x - 1, c] * dist[y, x - 1] if okb else 0.0
-                    else:
-                        pf = rays[y + 1, x, c] * dist[y + 1, x] if okf else 0.0
-                        pb = rays[y - 1, x, c] * dist[y - 1, x] if okb else 0.0
+                    p = rw[i, c] * dist.flat[i]
+                    pf = rw[jf, c] * dist.flat[jf] if okf else 0.0
+                    pb = rw[jb, c] * dist.flat[jb] if okb else 0.0
                     if okf and okb:
                         d[c] = 0.5 * (pf - pb)
                     elif okf:
@@ -424,10 +422,9 @@ def normals(rays, dist, sky):
             nn = math.sqrt(cx * cx + cy * cy + cz * cz)
             if nn > 0:
                 cx, cy, cz = cx / nn, cy / nn, cz / nn
-                pd = (rays[y, x, 0] * cx + rays[y, x, 1] * cy + rays[y, x, 2] * cz) * dist[y, x]
-                if pd > 0:
+                if (rw[i, 0] * cx + rw[i, 1] * cy + rw[i, 2] * cz) * dist.flat[i] > 0:
                     cx, cy, cz = -cx, -cy, -cz
-                n[y, x, 0], n[y, x, 1], n[y, x, 2] = cx, cy, cz
+                n[i, 0], n[i, 1], n[i, 2] = cx, cy, cz
     return n
 
 
@@ -501,3 +498,37 @@ def unmix_sky_edges(img, sky, band_y, band_x, pure_sky, T, ratio, L_in, out, res
             for c in range(3):
                 Fp = (img[y, x, c] - (1 - a) * B[c]) / max(a, 1e-3) if a > 1e-3 else F[c]
                 res[y, x, c] = a * (T[y, x] * ratio[y, x, c] * max(Fp, 0.0) + L_in[y, x, c]) + (1 - a) * fogB[c]
+
+
+@njit(parallel=True, cache=True)
+def world_rays(z, f, cx, cy, R):
+    """Per pixel: the unit view ray in the world frame (``R`` camera → world, rows) as float32 (M, 3),
+    and the distance along it to the z-depth ``z`` (0 for the sky, ``z`` not finite), float32 (h, w)."""
+    h, w = z.shape
+    rw = np.empty((h * w, 3), np.float32)
+    dist = np.empty((h, w), np.float32)
+    for y in prange(h):
+        for x in range(w):
+            a, b = (x - cx) / f, (y - cy) / f
+            nn = math.sqrt(a * a + b * b + 1.0)
+            c0, c1, c2 = np.float32(a / nn), np.float32(b / nn), np.float32(1.0 / nn)  # camera.rays() (float32)
+            i = y * w + x
+            for k in range(3):
+                rw[i, k] = R[k, 0] * c0 + R[k, 1] * c1 + R[k, 2] * c2
+            zz = z[y, x]
+            dist[y, x] = np.float32(zz * nn) if math.isfinite(zz) else np.float32(0.0)
+    return rw, dist
+
+
+@njit(parallel=True, cache=True)
+def surface_ratio_mask(mask, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0, ax1, ax2, A,
+                       lampE, lamp_fog, lamp_clear, ratio):
+    """:func:`surface_ratio` at the pixels where ``mask`` is set (no index list: memory at 12 Mpx)."""
+    h, w = mask.shape
+    for y in prange(h):
+        pix = np.empty(1, np.int64)
+        for x in range(w):
+            if mask[y, x]:
+                pix[0] = y * w + x
+                _surface_ratio_one(pix[0], rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0, ax1,
+                                   ax2, A, lampE, lamp_fog, lamp_clear, ratio)

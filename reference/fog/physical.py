@@ -196,15 +196,15 @@ def estimate_lighting(image, depth, *, camera: StereoCamera, pitch_deg: float = 
 
     Returns ``{"sun": (el, az), "sky_radiance": rgb, "sun_irradiance": rgb}``.
     """
-    img = as_image(image, "image")
-    z = np.asarray(depth, np.float64)
-    sky = ~np.isfinite(z)
-    rays = camera.rays(z.shape)
-    dist = np.where(sky, 0, camera.ray_distance(np.where(sky, 0, z))).astype(np.float32)
-    from ._physical_kernels import normals
+    from ._physical_kernels import normals, world_rays
 
-    n = normals(rays, dist, sky)
-    return _lighting(img, sky, n, _frame(camera, pitch_deg, roll_deg), sun=sun, sky_radiance=sky_radiance,
+    img = as_image(image, "image")
+    z = np.asarray(depth, np.float32)
+    sky = ~np.isfinite(z)
+    frame = _frame(camera, pitch_deg, roll_deg)
+    R = np.stack([frame[2], frame[1], frame[0]])
+    rw, dist = world_rays(z, float(camera.focal_px), float(camera.cx), float(camera.cy), R)
+    return _lighting(img, sky, normals(rw, dist, sky), R, frame, sun=sun, sky_radiance=sky_radiance,
                      sun_irradiance=sun_irradiance, cache={})
 
 
@@ -212,8 +212,8 @@ def estimate_lighting(image, depth, *, camera: StereoCamera, pitch_deg: float = 
 _FIT_PIXELS = 1_000_000
 
 
-def _lighting(img, sky, n, frame, *, sun, sky_radiance, sun_irradiance, cache) -> dict:
-    """:func:`estimate_lighting` on prepared normals ``n`` (M, N, 3); ``cache`` keeps the per-image parts
+def _lighting(img, sky, nw, R, frame, *, sun, sky_radiance, sun_irradiance, cache) -> dict:
+    """:func:`estimate_lighting` on prepared world-frame normals ``nw`` (M·N, 3; ``R`` camera → world); ``cache`` keeps the per-image parts
     (sky colour, the surface samples, the "auto" sun search) between renders of one prepared scene."""
     from ..color import luminance
 
@@ -229,12 +229,12 @@ def _lighting(img, sky, n, frame, *, sun, sky_radiance, sun_irradiance, cache) -
     else:
         out["sky_radiance"] = np.asarray(sky_radiance, np.float64).reshape(3)
     if "surf" not in cache:
-        surf = ~sky & ~_clipped(img) & (np.einsum("ijc,ijc->ij", n, n) > 0.25)
+        surf = ~sky.ravel() & ~_clipped(img).ravel() & (np.einsum("ic,ic->i", nw, nw) > 0.25)
         idx = np.flatnonzero(surf)
         if idx.size > _FIT_PIXELS:
             idx = idx[:: int(math.ceil(idx.size / _FIT_PIXELS))]
         lum = luminance(img.reshape(-1, 3)[idx].reshape(-1, 1, 3)).reshape(-1).astype(np.float64)
-        ns = n.reshape(-1, 3)[idx].astype(np.float64)
+        ns = nw[idx].astype(np.float64) @ R  # world → camera frame
         cache["surf"] = (lum, ns, float((0.5 * (1 + ns @ up)).mean()) if ns.size else float("nan"))
     lum, ns, vf_mean = cache["surf"]
     if isinstance(sun, str):
@@ -311,7 +311,7 @@ class PhysicalFogScene:
     def __init__(self, image, depth, *, camera, camera_height_m, pitch_deg, roll_deg, ray_stride_px):
         from scipy.ndimage import binary_dilation
 
-        from ._physical_kernels import normals
+        from ._physical_kernels import normals, world_rays
 
         img = as_image(image, "image")
         z = np.asarray(depth, np.float32)
@@ -333,15 +333,10 @@ class PhysicalFogScene:
         up, fwd, right = self.frame
         self.R = np.stack([right, fwd, up])  # camera → world rotation (rows)
         self.sky = ~np.isfinite(z)
-        rays = camera.rays(z.shape)
-        self.dist = np.ascontiguousarray(np.where(self.sky, 0.0, camera.ray_distance(np.where(self.sky, 0, z))),
-                                         np.float32)
-        n = normals(rays, self.dist, self.sky)
-        n[self.sky] = up  # the sky faces down at the camera; only its "up" is used
-        self.n = n
-        self.rw = np.ascontiguousarray((rays.reshape(-1, 3) @ self.R.T.astype(np.float32)), np.float32)
-        self.nw = np.ascontiguousarray((n.reshape(-1, 3) @ self.R.T.astype(np.float32)), np.float32)
-        del rays
+        # world-frame rays (x right, y forward, z up), distances and normals: float32, one pass each
+        self.rw, self.dist = world_rays(z, float(camera.focal_px), float(camera.cx), float(camera.cy), self.R)
+        self.nw = normals(self.rw, self.dist, self.sky)
+        self.nw[self.sky.ravel()] = (0.0, 0.0, 1.0)  # the sky: only its "up" is used
         band = binary_dilation(self.sky) & binary_dilation(~self.sky)
         self.band = np.nonzero(band)
         self.pure_sky = self.sky & ~band
@@ -350,9 +345,11 @@ class PhysicalFogScene:
     # arrays the numpy parts (diffusion solver, lamps, shadows) take, in float64 (made on demand)
     def _geometry64(self):
         if "geo64" not in self.cache:
-            rays = self.camera.rays(self.z.shape).astype(np.float64)
+            shape = self.z.shape + (3,)
+            rays = (self.rw.astype(np.float64) @ self.R).reshape(shape)  # world → camera frame
+            n = (self.nw.astype(np.float64) @ self.R).reshape(shape)
             dist = self.dist.astype(np.float64)
-            self.cache["geo64"] = (rays, dist, rays * dist[..., None], self.n.astype(np.float64))
+            self.cache["geo64"] = (rays, dist, rays * dist[..., None], n)
         return self.cache["geo64"]
 
     def render(self, *, visibility_m: float | None = None, density_per_m: float | None = None,
@@ -391,7 +388,7 @@ class PhysicalFogScene:
         if lamp_multiple == "solver" and solver != "transfer":
             raise StereofxError("lamp_multiple='solver' needs solver='transfer'")
         lamps = _parse_lights(lights)
-        light = _lighting(img, sky, self.n, self.frame, sun=sun, sky_radiance=sky_radiance,
+        light = _lighting(img, sky, self.nw, self.R, self.frame, sun=sun, sky_radiance=sky_radiance,
                           sun_irradiance=sun_irradiance, cache=self.cache)
         Es, Ls = light["sun_irradiance"], light["sky_radiance"]
         up, fwd, right = self.frame
@@ -421,7 +418,7 @@ class PhysicalFogScene:
                                                   upwelling=upwelling, shadows=shadows, steps=steps, lamp=lamp)
         if lamp is not None:
             L_in = L_in + lamp["inscatter"].reshape(img.shape)
-        out = np.empty(img.shape, np.float64)
+        out = np.empty(img.shape, np.float32)
         K.composite(img, T, ratio, L_in, out)
         if sky_edges and self.band[0].size:
             out = _unmix_sky_edges(img, sky, self.band, self.pure_sky, T, ratio, L_in, out)
@@ -440,14 +437,12 @@ class PhysicalFogScene:
         key = ("rho_g", tuple(np.round(s, 12)), tuple(Es), tuple(Ls))
         if key not in self.cache:
             # "auto": the clear image over its clear-day irradiance on surfaces facing up
-            up = self.frame[0]
-            n = self.n.reshape(-1, 3)
-            nu = n @ up.astype(np.float32)
+            nu = self.nw[:, 2]  # n · up (world frame)
             cand = np.flatnonzero(~self.sky.ravel() & (nu > 0.8))
             if cand.size > _FIT_PIXELS:
                 cand = cand[:: int(math.ceil(cand.size / _FIT_PIXELS))]
-            nc = n[cand].astype(np.float64)
-            cs0 = np.maximum(nc @ s, 0.0)
+            nc = self.nw[cand].astype(np.float64)
+            cs0 = np.maximum(nc @ (self.R @ s), 0.0)
             e0 = cs0[:, None] * Es + (math.pi * 0.5 * (1 + nu[cand].astype(np.float64)))[:, None] * Ls
             ic = self.img.reshape(-1, 3)[cand].astype(np.float64)
             ok = (e0.min(axis=-1) > 1e-6) & ~_clipped(ic)
@@ -1207,7 +1202,7 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
     K = max(int(directions), 8)
     W = _fibonacci_sphere(K)
     dw = 4.0 * math.pi / K
-    zmap = np.where(np.isfinite(z), z, np.inf).astype(np.float64)
+    zmap = np.where(np.isfinite(z), z, np.float32(np.inf)).astype(np.float32)
     occ = _depth_occluder(img, z, camera, R, cam) if occlusion else None
     X, wts, Tend, hit, blk, blk_pix = _march(med, nodes, W, m=12 if not one_d else 32, occluder=occ)
     img_flat = img.reshape(-1, 3)
@@ -1274,32 +1269,31 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
         return J, sh
 
     vis = _shadow(prep._geometry64()[2], np.where(sky, np.inf, z), camera, s) if shadows else np.ones(shape, bool)
-    vis_f = vis.ravel().astype(np.float64)
+    vis_f = vis.ravel().astype(np.float32)
     ax0, ax1, ax2 = (np.ascontiguousarray(a, np.float64) for a in axes)
     lampE = lamp is not None
     lamp_fog = lamp["E_fog"] if lampE else np.zeros((1, 3))
     lamp_clear = lamp["E_clear"] if lampE else np.zeros((1, 3))
 
-    def ratio_at(pix, sh):
-        ratio = np.ones((M, 3))
-        if pix.size:
-            Kn.surface_ratio(pix, rw, dist_f, prep.nw, vis_f, cam, s_w, lo, hi, sigma0, top, falloff,
-                             np.asarray(Es, np.float64), sh, sh0, ax0, ax1, ax2, _SH_A, lampE, lamp_fog, lamp_clear,
-                             ratio)
+    def ratio_at(mask, sh):
+        ratio = np.ones((M, 3), np.float32)
+        if mask.any():
+            Kn.surface_ratio_mask(mask.reshape(shape), rw, prep.dist, prep.nw, vis_f, cam, s_w, lo, hi, sigma0, top,
+                                  falloff, np.asarray(Es, np.float64), sh, sh0, ax0, ax1, ax2, _SH_A, lampE, lamp_fog,
+                                  lamp_clear, ratio)
             if lampE:
                 ratio[lamp["emitter"]] = 1.0
         return ratio
 
-    surf_pix = np.flatnonzero(surf).astype(np.int64)
     # the occluding surfaces first at their clear radiance, then at their fogged one (I·ratio): the
     # first pass needs the ratio only where the grid's rays end on a surface
     J, sh = field(blk_rad)
     if occ is not None and blk.any():
-        hit_pix = np.unique(blk_pix[blk]).astype(np.int64)
-        hit_pix = hit_pix[surf[hit_pix]]
-        r1 = ratio_at(hit_pix, sh)
+        seen = np.zeros(M, bool)  # surfaces the grid's rays end on
+        seen[blk_pix[blk]] = True
+        r1 = ratio_at(seen & surf, sh)
         J, sh = field(blk_rad * r1[blk_pix])
-    ratio = ratio_at(surf_pix, sh)
+    ratio = ratio_at(surf, sh)
     # view rays: the quadrature on the coarse rays (every stride-th pixel; all with stride 1), each
     # pixel reading the rays around it at its own distance
     st = prep.stride
@@ -1328,7 +1322,7 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
         shafts = np.ones((1, 1))
     C, E = Kn.inscatter_table(dirs_c, texit_c, tnodes, shafts, occ is not None, cam, s_w, lo, hi, sigma0, top,
                               falloff, albedo, np.asarray(Es, np.float64), J, ax0, ax1, ax2)
-    L_in = np.empty(shape + (3,))
+    L_in = np.empty(shape + (3,), np.float32)
     Kn.gather_inscatter(Dcap, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigma0, top, falloff, L_in)
     T = np.exp(-od_D)
     return L_in, T, ratio.reshape(img.shape), vis
