@@ -241,6 +241,10 @@ def test_corrupt_png_gives_one_line_with_the_decoders_reason(scene, tmp_path):
     line = assert_refused(run_cli("fog", bad, scene / "im1.png", "-o", out, "--disparity", scene / "disp.pfm"),
                           "bad.png: not a readable image", out_path=out)
     assert "libpng" in line  # captured into the line, not printed on a line of its own
+    # a corrupt texture or mask is found before matching too (no progress lines before the error)
+    for flag in ("--texture", "--mask"):
+        assert_refused(run_cli("fog", scene / "im0.png", scene / "im1.png", "-o", out, flag, bad), flag, "libpng",
+                       out_path=out)
     trunc = tmp_path / "trunc.png"
     trunc.write_bytes(bytes(data[:20]))
     assert_refused(run_cli("depth", trunc, trunc, "-o", tmp_path / "d.pfm"), "trunc.png", "header")

@@ -342,8 +342,9 @@ def _check_thesis_options(args):
         raise StereofxError(f"--sky-distance must be > 0 (or inf), got {args.sky_distance:g}")
     for flag, path in (("--texture", args.texture), ("--mask", args.mask)):
         if path:
-            try:
+            try:  # decoded here too (small, within the pixel limit): a corrupt file fails before matching
                 io.image_size(path)
+                io.read_mask(path) if flag == "--mask" else io.read_image(path, linear=False, gray=True)
             except StereofxError as exc:
                 raise StereofxError(f"{flag}: {exc}") from None
     return w, h
