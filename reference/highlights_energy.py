@@ -80,7 +80,7 @@ from .validation import as_image, positive
 __all__ = ["LampEstimate", "DEFAULT_KEY_RATIO", "image_key", "source_area_px", "estimate_energy",
            "recover_energy", "region_labels", "DEFAULT_SOURCE_RADIUS_M", "DEFAULT_SURFACE_LEVEL", "source_layers",
            "METHODS", "DEFAULT_LAYER_KEY_RATIO", "DEFAULT_LAYER_SURFACE_LEVEL", "DEFAULT_SURFACE_SPAN",
-           "recover_highlights", "explained_by_surfaces"]
+           "recover_highlights", "explained_by_surfaces", "lamp_shaped"]
 
 #: ``method`` values of :func:`estimate_energy` / :func:`recover_energy` ("auto": layers with depth)
 METHODS = ("auto", "layers", "footprint")
@@ -115,9 +115,11 @@ DEFAULT_RIM_PX = 3
 DEFAULT_EMBED_RADIUS_M = 0.06
 DEFAULT_EMBED_MIN_PX = 50
 DEFAULT_EMBED_MAX_ELONGATION = 2.0
-#: a lit surface is at most this factor brighter than the image key (albedos span ~0.03-0.9 under one
-#: light): an image whose key is above ``clip / DEFAULT_SURFACE_SPAN`` can clip on surfaces alone
-DEFAULT_SURFACE_SPAN = 30.0
+#: under one light the brightest diffuse surface (albedo ~0.9) is ~5-10 times the scene's log-average
+#: (mean albedos ~0.1-0.2): an image whose key is above ``clip / DEFAULT_SURFACE_SPAN`` (an exposure
+#: for a lit scene: daylight, indoor) can clip on surfaces alone; a darker key means an exposure set
+#: for a dark scene, whose clipped pixels see sources (or the surfaces right next to them)
+DEFAULT_SURFACE_SPAN = 10.0
 #: per-pixel classes of :func:`source_layers`
 NONE, SOURCE, SURFACE, RIM = 0, 1, 2, 3
 
@@ -594,25 +596,26 @@ def explained_by_surfaces(image, *, clip_level: float = 1.0, surface_span: float
     """True when the image's clipping needs no light source: its key (log-average luminance of the
     unclipped pixels) is at least ``clip_level / surface_span``.
 
-    Under one illuminant a surface is at most ``1/albedo_min ≈ 30`` times brighter than the
-    average surface (albedos span about 0.03–0.9), so in an image exposed that brightly (daylight,
-    indoor) a clipped pixel may well be white paper, sky or a sunlit wall whose true radiance is
-    just above the clip level; only when the clip level is more than ``surface_span`` keys above
-    the scene is a clipped pixel certainly an emitter (or its specular image).
+    Under one illuminant the brightest diffuse surface (albedo ~0.9) is about 5–10 times the
+    log-average of a scene (mean albedos ~0.1–0.2), so in an image exposed that brightly (daylight,
+    indoor: keys 0.1–0.5 of the clip level) a clipped pixel may well be white paper, sky or a
+    sunlit wall whose true radiance is just above the clip level; when the clip level is more
+    than ``surface_span`` keys above the scene (night: the synthetic night streets have keys
+    ≈ 0.05) the exposure was set for a dark scene and its clipped pixels see light sources or
+    the surfaces right next to them.
     """
     return image_key(image, clip_level=clip_level) * positive(surface_span, "surface_span") >= clip_level
 
 
-def recover_highlights(image, *, depth=None, focal_px: float | None = None, method: str = "footprint",
+def recover_highlights(image, *, depth=None, focal_px: float | None = None, method: str | None = None,
                        surface_span: float = DEFAULT_SURFACE_SPAN, **options) -> np.ndarray:
     """The default recovery of clipped highlights ("auto"): energy where clipping means lamps, nothing elsewhere.
 
     * If :func:`explained_by_surfaces` (a bright key: daylight, indoor), the clipped pixels keep
       their clipped value — any boost is a guess that can only lose against doing nothing there.
-    * Else (night, a dark key) every clipped region of one pixel and up is a source and gets its
-      energy from :func:`recover_energy` (``method`` default ``"footprint"``: region size and the
-      image key, with ``depth`` and ``focal_px`` also the source-size bound and the light cast
-      around; it needs no depth *at* the lamp, which a matcher fills with the wall's).
+    * Else (night, a dark key) the clipped regions get their energy from :func:`recover_energy`:
+      with metric ``depth`` and ``focal_px`` by ``method="layers"`` (per-pixel source / lit surface),
+      without them by ``"footprint"`` (region size and the image key). ``method`` overrides.
 
     The thesis' rule (5.32) stays available as :func:`reference.highlights.restore_highlights`
     (``stereofx bokeh --highlights thesis``).
@@ -627,9 +630,37 @@ def recover_highlights(image, *, depth=None, focal_px: float | None = None, meth
         return np.array(img, np.float32, copy=True)
     if depth is not None and focal_px is None:
         depth = None  # the depth terms need metres and a focal length
+    if method is None:
+        method = "layers" if depth is not None else "footprint"
     if method == "layers" and depth is None:
         method = "footprint"
     opts = dict(options)
     if depth is not None:
         opts.update(depth=depth, focal_px=focal_px)
-    return recover_energy(img, method=method, **opts)
+    out = recover_energy(img, method=method, **opts)
+    if method == "footprint":
+        # without per-pixel classes only lamp-shaped regions are sources: large or elongated clipped
+        # regions (lit walls, windows, signs) keep their clipped value instead of a lamp's radiance
+        n, lab = region_labels(img, clip_level=clip_level)
+        keep = lamp_shaped(lab, n, width=img.shape[1])
+        revert = (lab > 0) & ~keep[lab]
+        out[revert] = img[revert]
+    return out
+
+
+def lamp_shaped(labels, n: int, *, width: int, max_radius_frac: float = 0.03, max_aspect: float = 1.5,
+                elongated_above_px: int = DEFAULT_BOUND_ABOVE_PX) -> np.ndarray:
+    """Boolean per label (index 0 = background, False): regions that can be one lamp's image — the
+    thesis' shape filter (5.27) without its lower size bound: bounding box ``< max_radius_frac``
+    of the width across, and, above ``elongated_above_px`` pixels, an aspect ratio below ``max_aspect``."""
+    from scipy import ndimage
+
+    ok = np.zeros(n + 1, bool)
+    for k, sl in enumerate(ndimage.find_objects(labels, max_label=n), start=1):
+        if sl is None:
+            continue
+        hh, ww = sl[0].stop - sl[0].start, sl[1].stop - sl[1].start
+        area = int((labels[sl] == k).sum())
+        aspect = max(hh, ww) / max(1, min(hh, ww))
+        ok[k] = max(hh, ww) / 2.0 < max_radius_frac * width and (area <= elongated_above_px or aspect < max_aspect)
+    return ok

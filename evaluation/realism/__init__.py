@@ -68,7 +68,7 @@ __all__ = ["Row", "Study", "STUDIES", "STUDY_MODULES", "register", "RealismConte
 
 #: modules that register studies when imported (missing ones are skipped with a note)
 STUDY_MODULES = ("evaluation.realism.fog", "evaluation.realism.bokeh", "evaluation.realism.highlights",
-                 "evaluation.realism.star")
+                 "evaluation.realism.star", "evaluation.realism.photo")
 #: families rendered by ``stereofx bench --realism`` unless told otherwise
 DEFAULT_FAMILIES = ("landscape", "portrait", "night_street")
 #: held-out seeds start here: no seed ≥ this was used to fit or tune anything
