@@ -21,7 +21,7 @@ Two hand-held shots are not rectified; this finds how they relate and matches th
    the frame at its original scale, and a horizontal shift of the match image: the
    rectification fixes rows but not the disparities' offset, so the shift gives the
    inliers the median horizontal displacement they have in the photos (and keeps them
-   ≥ 2 px);
+   ≥ 0 px);
 5. SGM (any matcher of :data:`reference.stereo.MATCHERS`) on the rectified pair;
 6. the disparity warped back into the *unrectified* base image with ``Hb⁻¹`` (nearest
    neighbour, so invalid NaN never mixes with valid values), leaving the photo's
@@ -80,7 +80,7 @@ class SelfCalibration:
     shift_px : float
         Horizontal shift of the match image after Hartley's maps (included in ``H_right``):
         it gives the inliers' disparities the median of their horizontal displacement in
-        the photos, and keeps them ≥ 2 px.
+        the photos, and keeps them ≥ 0 px.
     """
 
     disparity: np.ndarray
@@ -360,13 +360,15 @@ def self_calibrate(left, right, *, max_disparity: int | None = None, matcher: st
     # Rectification fixes rows, not the disparities' offset; move the match image horizontally
     # so the inliers' median disparity equals their median horizontal displacement in the
     # photos (exact for a pair that was nearly rectified), and further if needed so that
-    # their disparities stay ≥ 2 px.
+    # their disparities stay ≥ 0 (the matchers search 0 … D). Not more: a margin moves
+    # far, textureless regions (sky) off the disparity a matcher gives them (issue 17: a
+    # 2 px margin cost held-out landscapes 17 points of aligned bad-2.0).
     disp_in = ql[:, 0] - qr[:, 0]
     shift = float(np.median(pl[inl, 0] - pr[inl, 0]) - np.median(disp_in))
     lo, hi = np.percentile(disp_in + shift, [1, 99])
-    if lo < 2.0:
-        shift += 2.0 - lo
-        hi += 2.0 - lo
+    if lo < 0.0:
+        shift -= lo
+        hi -= lo
     h2 = np.array([[1, 0, -shift], [0, 1, 0], [0, 0, 1.0]]) @ h2
     if max_disparity is None:
         max_disparity = int(np.ceil(max(16.0, 1.1 * hi + 4)))
