@@ -142,3 +142,57 @@ def test_oversized_and_wrong_type_bodies(server):
     # after all of that the server still answers, within a modest memory bound
     assert httpx.get(server.base + "/healthz", timeout=10).status_code == 200
     assert _peak_rss_mb(_server_pid(server)) < 1024
+
+
+@pytest.mark.browser
+@pytest.mark.slow
+def test_participant_whose_start_reply_was_lost_resumes_in_chromium(study_dir, tmp_path):
+    """The real front end in headless Chromium: the start reaches the server and is stored, then the
+    server is SIGKILLed and the reply never reaches the page; the page's retry goes to the restarted
+    server with the same attempt id and the participant goes on instead of "already taken part"."""
+    import shutil
+
+    from playwright.sync_api import sync_playwright
+
+    chromium = shutil.which("chromium")
+    assert chromium, "Debian's chromium must be installed (scripts/setup.sh)"
+    args = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+            "--disable-sync", "--no-first-run", "--disable-quic"]
+    url = f"sqlite:///{tmp_path / 'responses.sqlite'}"
+    link = "hostile-browser-lost-01"
+    servers = [ServerProcess(study_dir, db_url=url)]
+    seen = {"starts": 0}
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=chromium, args=args, headless=True)
+            try:
+                page = browser.new_page()
+
+                def lose_first_reply(route):
+                    seen["starts"] += 1
+                    if seen["starts"] == 1:
+                        seen["first"] = route.fetch().status  # the server stores the start (201) ...
+                        servers[0].kill()  # ... and dies before the page hears back
+                        servers.append(ServerProcess(study_dir, db_url=url, port=servers[0].port))
+                        route.abort("connectionreset")
+                    else:
+                        route.continue_()
+
+                page.route("**/api/sessions", lose_first_reply)
+                page.goto(f"{servers[0].base}/?token={link}")
+                page.wait_for_function("() => window.__stereofx && (window.__stereofx.state || window.__stereofx.refused)",
+                                       timeout=60_000)
+                refused = page.evaluate("() => window.__stereofx.refused || null")
+                state = page.evaluate("() => window.__stereofx.state")
+                assert refused is None, page.inner_text("body")
+                assert seen["first"] == 201 and seen["starts"] >= 2
+                assert "already taken part" not in page.inner_text("body")
+                assert state["next_index"] == 0 and state["n_trials"] > 0
+                summary = httpx.get(servers[-1].base + "/admin/summary", headers=servers[-1].admin_headers,
+                                    timeout=10).json()
+                assert summary["participants_started"] == 1
+            finally:
+                browser.close()
+    finally:
+        for s in servers:
+            s.stop()
