@@ -220,3 +220,34 @@ def test_matte_is_cached_per_scribble_set_and_jobs_are_bounded(tmp_path):
     for j in jobs:
         j.wait(30)
     assert all(j.state == "done" for j in jobs) and peak[0] == S.MAX_CONCURRENT_JOBS
+
+
+@pytest.mark.browser
+@pytest.mark.slow
+def test_refinement_menu_goes_back_after_a_failed_choice_in_chromium(editor):
+    import shutil
+
+    from playwright.sync_api import sync_playwright
+
+    assert editor.post("/api/scribbles", json={"clear": True}).status_code == 200
+    _wait(editor, "matte")
+    chromium = shutil.which("chromium")
+    assert chromium, "Debian's chromium must be installed (scripts/setup.sh)"
+    args = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+            "--disable-sync", "--no-first-run", "--disable-quic"]
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=chromium, args=args, headless=True)
+        try:
+            page = browser.new_page()
+            page.goto(f"{editor.base_url}/?token={TOKEN}".replace("//?", "/?"))
+            page.wait_for_function("() => window.__editor && window.__editor.ready === true", timeout=60000)
+            page.click("#tabs button[data-panel='depth']")
+            assert page.input_value("#depth-refine") == "none"
+            page.select_option("#depth-refine", "matting-layered")  # no scribbles: this strategy cannot work
+            page.wait_for_function("() => document.querySelector('#status').textContent.includes('refinement failed')",
+                                   timeout=120000)
+            page.wait_for_function("() => document.querySelector('#depth-refine').value === 'none'", timeout=30000)
+            assert "scribble" in page.inner_text("#status")
+        finally:
+            browser.close()
+    assert editor.get("/api/state").json()["recipe"]["depth"]["refine"] is None
