@@ -8,6 +8,15 @@ Examples::
     stereofx bokeh im0.png im1.png -o base.png --f-number 2 --alpha alpha0.png --baseline depth-free
     stereofx bokeh im0.png im1.png -o out.exr --f-number 1.4 --alpha alpha0.png --partial-occlusion
     stereofx bokeh im0.png im1.png -o out.png --f-number 2 --highlights energy
+    stereofx bokeh L.jpg R.jpg -o out.png --focus-point 1200,900                 # hand-held: 2 % of the side
+    stereofx bokeh L.jpg R.jpg -o out.png --focus-point 1200,900 --f-number 2 --focus-distance-m 1.5
+
+Without a calibration (issue 17) the camera is the EXIF's (else a phone's, see
+:func:`reference.camera.camera_without_calibration`) and the relative depth is scaled so
+the focused point sits at ``--focus-distance-m`` (EXIF ``SubjectDistance``, else 2 m):
+``--f-number`` then blurs as that lens would. ``--max-blur-px`` sets the largest circle of
+confusion in pixels instead; it is the default without a calibration (2 % of the longer
+side), f/2 the default with one.
 
 Clipped highlights are restored first: ``--highlights auto`` (default, issue 17:
 :func:`reference.highlights_energy.recover_highlights` — the energy recovery on dark-keyed
