@@ -78,8 +78,40 @@ def _params(effect: str, ref: dict, camera, shape, alpha) -> dict:
             "tone": "none", "largest_star_px": STAR_FRACTION * max(shape[:2])}
 
 
+def _centroids(image):
+    import cv2
+
+    clipped = (image >= 1.0).all(axis=-1).astype(np.uint8)
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(clipped, connectivity=4)
+    return cents[1:], stats[1:, 4]
+
+
+def _lamps(sc) -> list:
+    """Visible lamps of ``lights.json`` in both views: the centroid of the clipped region each image
+    shows within 2 px of the lamp's projected centre (left from ``lights.json``, right by its
+    disparity) — where each camera recorded it, the same for every mode; lamps without one skipped."""
+    out = []
+    found = [_centroids(sc.left), _centroids(sc.right)]
+    for lamp in sc.lights or []:
+        if not (lamp.get("visible") and lamp.get("depth_m", 0) > 0):
+            continue
+        x, y = lamp["centroid_px"]
+        d = float(sc.camera.disparity(np.float32(lamp["depth_m"])))
+        pos = []
+        for (cents, _), px in zip(found, (x, x - d)):
+            if not len(cents):
+                break
+            k = int(np.argmin(np.hypot(cents[:, 0] - px, cents[:, 1] - y)))
+            if np.hypot(cents[k, 0] - px, cents[k, 1] - y) > 2.0:
+                break
+            pos.append((float(cents[k, 0]), float(cents[k, 1])))
+        if len(pos) == 2:
+            out.append(tuple(pos))
+    return out
+
+
 def evaluate(folder: Path) -> list[dict]:
-    from evaluation.consistency import consistency
+    from evaluation.consistency import consistency, star_consistency
     from evaluation.effects import gt_disparity
     from evaluation.image_metrics import psnr
     from reference import io, views
@@ -113,6 +145,11 @@ def evaluate(folder: Path) -> list[dict]:
                   "erase": True, "depth_tolerance": 0.1}
         mask = paint_mask(np.ones((h, w), np.float32), sc.camera.depth(np.maximum(res.disparity, 0)), [stroke])
         variants.append(("fog + painted mask", {**kw, "mask": mask}))
+        # a rectified pair without calib.txt: relative depth, density per median depth of the view; the
+        # recorded density in those units (the left view's median depth), the same option for both views
+        z = sc.camera.depth(np.maximum(res.disparity, 0))
+        rel = float(kw["density_per_m"]) * float(np.median(z[np.isfinite(z)]))
+        variants.append(("fog, no calibration", {**kw, "camera": None, "density_per_m": rel, "distance": "z"}))
     rows = []
     for name, opts in variants:
         for mode, d_right in (("both", raw_r), ("independent", dense_r)):
@@ -120,20 +157,27 @@ def evaluate(folder: Path) -> list[dict]:
             v = fn(sc.left, sc.right, res.disparity, disparity_right=d_right, mode=mode, **opts)
             secs = time.perf_counter() - t0
             c = consistency(v.left, v.right, gt, mask_nocc=sc.mask_nocc, left_input=sc.left, right_input=sc.right)
+            if effect == "star":  # stars are compared around each lamp (evaluation.consistency.star_consistency)
+                sc_ = star_consistency(v.left, v.right, sc.left, sc.right, _lamps(sc),
+                                       half_px=int(opts["largest_star_px"] // 2))
+                c["effect_rmse"] = sc_["rmse"]
             pl, pr = psnr(ref_l, v.left), psnr(ref_r, v.right)
+            gap_in = abs(psnr(ref_l, sc.left) - psnr(ref_r, sc.right))
             rows.append({"scene": sc.name, "effect": name, "mode": mode, "psnr_left": pl, "psnr_right": pr,
-                         "gap_db": abs(pl - pr), "effect_rmse": c["effect_rmse"], "rmse": c["rmse"],
+                         "gap_db": abs(pl - pr), "gap_inputs_db": gap_in, "effect_rmse": c["effect_rmse"], "rmse": c["rmse"],
                          "input_rmse": c["input_rmse"], "render_s": secs, "depth_s": t_depth,
                          "floor_left": ref.get("noise_floor_db"), "floor_right": ref["right"].get("noise_floor_db")})
     return rows
 
 
 def _table(rows: list[dict]) -> list[str]:
-    lines = ["| scene | effect | mode | PSNR left (dB) | PSNR right (dB) | gap (dB) | consistency: effect RMSE | "
-             "results RMSE | inputs RMSE |", "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = ["| scene | effect | mode | PSNR left (dB) | PSNR right (dB) | gap (dB) | gap of the inputs (dB) | "
+             "consistency: effect RMSE | results RMSE | inputs RMSE |",
+             "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         lines.append(f"| {r['scene']} | {r['effect']} | {r['mode']} | {r['psnr_left']:.2f} | {r['psnr_right']:.2f} | "
-                     f"{r['gap_db']:.2f} | {r['effect_rmse']:.2f} | {r['rmse']:.2f} | {r['input_rmse']:.2f} |")
+                     f"{r['gap_db']:.2f} | {r['gap_inputs_db']:.2f} | {r['effect_rmse']:.2f} | {r['rmse']:.2f} | "
+                     f"{r['input_rmse']:.2f} |")
     return lines
 
 
@@ -141,7 +185,8 @@ def _summary(rows: list[dict]) -> list[str]:
     lines = ["| effect | scenes | max per-view gap, both (dB) | mean PSNR left / right, both (dB) | "
              "effect RMSE both / independent (mean) | ratio | per-view gap ≤ 1 dB | ratio ≤ 0.5 |",
              "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
-    for effect in ("fog", "fog + painted mask", "bokeh", "star"):
+    # per-view gap: max over scenes; ratio: of the mean effect RMSEs over the scenes
+    for effect in ("fog", "fog + painted mask", "fog, no calibration", "bokeh", "star"):
         b = [r for r in rows if r["effect"] == effect and r["mode"] == "both"]
         i = [r for r in rows if r["effect"] == effect and r["mode"] == "independent"]
         if not b:
@@ -190,12 +235,23 @@ def main(argv=None) -> int:
             f"half-spp renders per view); total {total:.0f} s, of which rendering {t_synth:.0f} s.", "",
             "Depth estimated from the pair (census SGM + the command's default refinement: fog segment-median, "
             "bokeh and star joint-bilateral). **both** = `reference.views` (`--views both`): right depth from the "
-            "left one, highlights matched, focus shared; **independent** = each view on its own (right view "
-            "matched from the mirrored pair and refined, its own highlights). PSNR: each view against its own "
-            "camera's physical reference (display space). Consistency (`evaluation.consistency`): right result "
-            "warped into the left view with the ground-truth disparity, non-occluded pixels, RMSE in 8-bit "
-            "levels; *effect RMSE* compares what the effect changed in each view (result − input), *results "
-            "RMSE* the results, *inputs RMSE* the two input images (the floor of the results RMSE).", "",
+            "left one (forward warp, left-right check, left decisions at colour-consistent matched "
+            "correspondences), masks and matte carried, highlights matched, one focus and one star scale; "
+            "**independent** = the same options on each view on its own (right view matched from the mirrored "
+            "pair and refined, the left-made mask/matte at the same pixels, its own highlights and star scale). "
+            "Effects: fog with the reference's density and airlight; the same with a mask painted on the left "
+            "view (full fog, one depth-aware eraser stroke across the frame at 60 % height) and without a "
+            "calibration (relative depth); bokeh with the reference's f-number and aperture, focused on the "
+            "scene's matte of the left image (the thesis' default); thesis stars with the reference's blade count, "
+            "`stereofx star`'s default scale (largest star 8 % of the longer side). PSNR: each view against its "
+            "own camera's physical reference (display space); *gap of the inputs*: the same for the unprocessed "
+            "images (the scenes' own left/right difference). Consistency (`evaluation.consistency`): right result "
+            "warped into the left view with the ground-truth disparity, non-occluded pixels away from depth "
+            "edges, after a 1.5 px Gaussian (the renders' independent noise is not the effect's), RMSE in 8-bit "
+            "levels; *effect RMSE* compares what the effect changed in each view (result − input); for stars it "
+            "is `star_consistency`, the added light in a window around each visible lamp of `lights.json` "
+            "(linear × 255, 1 px Gaussian), since a star's rays cross surfaces of other depths; *results RMSE* "
+            "compares the results, *inputs RMSE* the two input images.", "",
             "## Summary", ""] + _summary(rows) + ["", "## Per scene", ""] + _table(rows) + [""]
     Path(args.results).write_text("\n".join(text))
     print("\n".join(_summary(rows)))

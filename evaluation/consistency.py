@@ -26,7 +26,7 @@ import numpy as np
 
 from reference.errors import StereofxError
 
-__all__ = ["consistency", "valid_pixels"]
+__all__ = ["consistency", "valid_pixels", "star_consistency"]
 
 
 def _display(a):
@@ -119,3 +119,52 @@ def consistency(left_result, right_result, disparity, *, mask_nocc=None, left_in
         out["effect_rmse"] = float(np.sqrt(np.mean(((er - ir) - (el - il))[ok] ** 2)))
         out["input_rmse"] = float(np.sqrt(np.mean((ir - il)[ok] ** 2)))
     return out
+
+
+def star_consistency(left_result, right_result, left_input, right_input, lamps, *, half_px: int,
+                     sigma_px: float = 1.0) -> dict:
+    """Per-lamp consistency of stars: the light a star adds, compared between the views *around the lamp*.
+
+    A star is drawn in image space, centred on its lamp; its rays cross surfaces at other
+    depths, so the per-pixel warp of :func:`consistency` (each pixel by its own surface's
+    disparity) cannot line them up. Here each lamp's ``(2·half_px + 1)²`` window of added light
+    ``E − I`` (linear light × 255, so 1 = one 8-bit level at white; give unclipped results,
+    ``tone="none"``) is taken around its position in each view and the two windows are compared.
+
+    Parameters
+    ----------
+    lamps : list of ((x_left, y_left), (x_right, y_right))
+        Lamp centres in both views (px), e.g. from ``lights.json`` and the lamp's disparity.
+    half_px : int
+        Half the window edge (px): half the largest star.
+    sigma_px : float
+        Gaussian applied to the added light first (0: none).
+
+    Returns
+    -------
+    dict
+        ``rmse`` over the windows of all lamps inside both frames, ``lamps`` (how many).
+    """
+    import cv2
+
+    diffs = []
+    # the added light in linear units (× 255): what the star adds, independent of the surface it
+    # falls on (display encoding would make the same star look different over a different wall)
+    el = (np.asarray(left_result, np.float32) - np.asarray(left_input, np.float32)) * 255.0
+    er = (np.asarray(right_result, np.float32) - np.asarray(right_input, np.float32)) * 255.0
+    if sigma_px:  # a thin ray drawn at two sub-pixel phases differs pixel by pixel, not in pattern
+        el = cv2.GaussianBlur(el, (0, 0), float(sigma_px))
+        er = cv2.GaussianBlur(er, (0, 0), float(sigma_px))
+    n = 2 * int(half_px) + 1
+    for (xl, yl), (xr, yr) in lamps:
+        wins = []
+        for img, x, y in ((el, xl, yl), (er, xr, yr)):
+            if not (half_px <= x < img.shape[1] - half_px - 1 and half_px <= y < img.shape[0] - half_px - 1):
+                break
+            wins.append(cv2.getRectSubPix(np.ascontiguousarray(img, np.float32), (n, n), (float(x), float(y))))
+        if len(wins) == 2:
+            diffs.append(wins[0] - wins[1])
+    if not diffs:
+        return {"rmse": float("nan"), "lamps": 0}
+    d = np.stack(diffs)
+    return {"rmse": float(np.sqrt(np.mean(d ** 2))), "lamps": len(diffs)}

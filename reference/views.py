@@ -134,7 +134,8 @@ def _fill_background(d: np.ndarray) -> np.ndarray:
     return np.where(valid, d, fill).astype(np.float32)
 
 
-def right_disparity(disparity, *, matched_right=None, tol_px: float = 1.0) -> np.ndarray:
+def right_disparity(disparity, *, matched_right=None, tol_px: float = 1.0, images=None,
+                    color_tol: float = 0.06) -> np.ndarray:
     """Disparity of the right view from the left one (px; ``x_left = x_right + d_right``).
 
     Parameters
@@ -149,6 +150,15 @@ def right_disparity(disparity, *, matched_right=None, tol_px: float = 1.0) -> np
         image's edge with a disparity within the left map's range.
     tol_px : float
         Tolerance of that check (px).
+    images : (left, right) pair of (M, N, 3) linear images, optional
+        With ``matched_right``: where the matched correspondence ``x + d_matched`` shows the
+        same colour in both images (sRGB difference ≤ ``color_tol`` in every channel) and
+        falls inside the left image, the right pixel takes the *left disparity at that
+        correspondent* — the left view's decision about that surface point, right or wrong —
+        instead of the forward warp. A left estimate that is wrong somewhere (a foreground
+        halo over the background, a lamp given the wall's depth) is then wrong in the same
+        way on the same point of the right view, which is what consistency needs; the
+        forward warp would move the error by the wrong disparity.
 
     Returns
     -------
@@ -169,7 +179,23 @@ def right_disparity(disparity, *, matched_right=None, tol_px: float = 1.0) -> np
         # beyond the left image's right edge no left pixel sees it: keep a value in the left map's range
         hidden |= (xl >= w) & (dm[ys, xs] <= np.nanmax(dl) + tol_px)
         warped[ys[hidden], xs[hidden]] = dm[ys[hidden], xs[hidden]]
-    return _fill_background(warped)
+    out = _fill_background(warped)
+    if matched_right is not None and images is not None:
+        from .color import linear_to_srgb
+
+        dm = as_disparity(matched_right, "matched right disparity", shape=dl.shape)
+        il, ir = (linear_to_srgb(np.clip(as_image(im, name), 0.0, 1.0)) for im, name in
+                  zip(images, ("left image", "right image")))
+        h, w = dl.shape
+        xs = np.broadcast_to(np.arange(w, dtype=np.float32), (h, w))
+        xl = xs + np.nan_to_num(dm, nan=-1e6)
+        inside = np.isfinite(dm) & (xl >= 0) & (xl <= w - 1)
+        seen = _remap(il, np.where(inside, xl, 0.0))
+        same = inside & (np.abs(seen - ir).max(axis=-1) <= color_tol)
+        d_at = _remap(np.nan_to_num(dl, nan=np.nan), np.where(inside, xl, 0.0), nearest=True)
+        same &= np.isfinite(d_at)
+        out = np.where(same, d_at, out).astype(np.float32)
+    return out
 
 
 def _remap(values: np.ndarray, map_x: np.ndarray, *, nearest: bool = False) -> np.ndarray:
@@ -350,7 +376,7 @@ def _right_geometry(left, right, disparity, disparity_right, mode):
             raise StereofxError("mode='independent' needs the right view's own disparity (disparity_right)")
         dr = as_disparity(disparity_right, "right disparity", shape=left.shape)
         return left, right, dl, _fill_background(dr)
-    return left, right, dl, right_disparity(dl, matched_right=disparity_right)
+    return left, right, dl, right_disparity(dl, matched_right=disparity_right, images=(left, right))
 
 
 def _depth(camera, d):
