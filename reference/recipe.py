@@ -49,7 +49,9 @@ RECIPE_VERSION = 1
 _DEPTH = {"disparity": None, "calib": None, "uncalibrated": False, "matcher": "default", "max_disparity": None,
           "refine": "segment-median"}
 _FOG = {"density_per_m": 0.1, "air": [0.8, 0.8, 0.8], "omega": 0.3, "sigma_px": None, "distance": "ray",
-        "sky_distance_m": None, "gamma_space": False, "arc": None, "height_fog": None, "texture": None, "strokes": []}
+        "sky_distance_m": None, "gamma_space": False, "arc": None, "height_fog": None, "texture": None, "strokes": [],
+        # issue 23: the physical model (reference.fog.physical_fog) and its photographer's parameters
+        "model": "thesis", "visibility_m": 200.0, "layer_top_m": 60.0, "sun": None}
 _BOKEH = {"f_number": 2.0, "aperture": "circle", "swirl": 0.0, "focus_point": None, "scribbles": []}
 _STAR = {"texture": "blades:6", "strength": 1.0, "variations": 0, "seed": 0, "disabled": []}
 _SECTIONS = {"depth": _DEPTH, "fog": _FOG, "bokeh": _BOKEH, "star": _STAR}
@@ -157,6 +159,13 @@ def validate_recipe(recipe) -> dict:
             raise StereofxError(f"recipe fog.height_fog must be an object or null, got {f['height_fog']!r}")
         HeightFog.from_dict(f["height_fog"])
     f["texture"] = _str("fog", "texture", f["texture"], allow_none=True)
+    f["model"] = _str("fog", "model", f["model"], choices=("thesis", "physical"))
+    f["visibility_m"] = _num("fog", "visibility_m", f["visibility_m"], low=1e-3)
+    f["layer_top_m"] = _num("fog", "layer_top_m", f["layer_top_m"], low=1e-3)
+    if f["sun"] is not None:  # None: estimated from the photo ("auto"); else [elevation°, azimuth°]
+        if not (isinstance(f["sun"], list) and len(f["sun"]) == 2):
+            raise StereofxError(f"recipe fog.sun must be null or [elevation_deg, azimuth_deg], got {f['sun']!r}")
+        f["sun"] = [_num("fog", "sun", f["sun"][0], low=0, high=90), _num("fog", "sun", f["sun"][1], low=-180, high=180)]
     if not isinstance(f["strokes"], list):
         raise StereofxError("recipe fog.strokes must be a list")
     f["strokes"] = [Stroke.from_dict(s).to_dict() for s in f["strokes"]]
@@ -282,6 +291,8 @@ def render_fog(image, depth, recipe: dict, *, camera=None, base: Path | None = N
     from .fog import FogRenderer
 
     f = recipe["fog"]
+    if f.get("model", "thesis") == "physical":
+        return physical_fog_of(f, camera=camera).render(image, depth)
     shape = np.shape(image)
     if mask is None:
         mask = fog_mask(shape, depth, f["strokes"])
@@ -293,6 +304,32 @@ def render_fog(image, depth, recipe: dict, *, camera=None, base: Path | None = N
     p = fog_params(f)
     p.pop("sigma_px")
     return r.render(texture=texture, mask=mask, **p)
+
+
+class physical_fog_of:  # noqa: N801 (a small callable holder, named for its use)
+    """The physical fog of a recipe's fog section (``model: "physical"``): ``visibility_m``,
+    ``layer_top_m``, ``sun`` (None = estimated from the photo) and the sky's colour — estimated from
+    the sky pixels, or the section's ``air`` colour where the depth has no sky. The mask, texture,
+    arc and the thesis' ρ/ω/σ do not apply to it. ``render(image, depth)`` renders; ``params(depth)``
+    gives the keywords of :meth:`reference.fog.PhysicalFogScene.render`."""
+
+    def __init__(self, fog_section: dict, *, camera=None):
+        from .camera import StereoCamera
+
+        if not isinstance(camera, StereoCamera):
+            raise StereofxError("the physical fog model needs a calibrated pair (metric depth)")
+        self.f, self.camera = fog_section, camera
+
+    def params(self, depth) -> dict:
+        f = self.f
+        sky = "auto" if np.isinf(np.asarray(depth)).sum() >= 10 else tuple(f["air"])
+        return {"visibility_m": f["visibility_m"], "layer_top_m": f["layer_top_m"],
+                "sun": "auto" if f["sun"] is None else tuple(f["sun"]), "sky_radiance": sky}
+
+    def render(self, image, depth) -> np.ndarray:
+        from .fog import physical_fog
+
+        return physical_fog(image, depth, camera=self.camera, **self.params(depth))
 
 
 def density_curve(fog_section: dict, lengths, *, scale: float = 1.0) -> dict:

@@ -53,7 +53,7 @@ def _scene(d: Path) -> None:
 
 
 class Editor:
-    def __init__(self, folder: Path):
+    def __init__(self, folder: Path, extra=()):
         self.folder = folder
         self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}"
@@ -61,7 +61,7 @@ class Editor:
         env = {**os.environ, "STEREOFX_QUIET": "1"}
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "stereofx.cli", "edit", "L.png", "R.png", "--disparity", "d.pfm", "--refine", "none",
-             "--port", str(self.port), "--out", str(self.out), "--token", TOKEN],
+             "--port", str(self.port), "--out", str(self.out), "--token", TOKEN, *extra],
             cwd=folder, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         line = self.proc.stdout.readline()
         assert f"http://127.0.0.1:{self.port}/?token={TOKEN}" in line, line
@@ -427,6 +427,81 @@ def test_every_control_works_without_page_errors(editor):
             idle()
             with editor.client() as c:
                 assert c.get("/api/state").json()["recipe"]["bokeh"]["aperture"] == "heart"
+            assert problems == [], problems
+        finally:
+            browser.close()
+
+
+# ----------------------------------------------------------------------------- the physical fog model (issue 23)
+@pytest.fixture(scope="module")
+def editor_calibrated(tmp_path_factory):
+    """The same two planes with a metric calibration (f = 150 px, 0.3 m baseline: the square at
+    2.8 m, the background at 11 m), which the physical model needs."""
+    d = tmp_path_factory.mktemp("editor_calibrated")
+    _scene(d)
+    K = np.array([[150.0, 0.0, (W - 1) / 2], [0.0, 150.0, (H - 1) / 2], [0.0, 0.0, 1.0]])
+    io.write_calib(d / "calib.txt", {"cam0": K, "cam1": K, "doffs": 0.0, "baseline": 300.0, "width": W, "height": H,
+                                     "ndisp": 32})
+    e = Editor(d, extra=("--calib", "calib.txt"))
+    try:
+        e.wait_ready()
+        yield e
+    finally:
+        e.close()
+
+
+def test_physical_fog_model_in_chromium(editor_calibrated):
+    """Switch the fog panel to the physical model, move the visibility slider: a new preview comes back
+    (a thicker fog: the far background greyer, further from its clear colour), the recipe records the
+    model and its parameters, and no page error."""
+    from playwright.sync_api import sync_playwright
+
+    e = editor_calibrated
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=shutil.which("chromium"), args=CHROMIUM_ARGS, headless=True)
+        try:
+            page = browser.new_context(viewport={"width": 1200, "height": 1300}).new_page()
+            page.set_default_timeout(180000)
+            problems, previews = [], []
+            page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda err: problems.append(str(err)))
+            page.on("response", lambda r: previews.append(r) if r.url.endswith("/api/fog") and r.ok else None)
+            page.goto(e.url)
+            page.wait_for_function("() => window.__editor.ready === true")
+
+            def idle():
+                page.wait_for_function("() => window.__editor.busy === 0")
+
+            def preview():  # the fog preview of the recipe as it stands now (the one the page shows) → RGB uint8
+                import cv2
+
+                with e.client() as c:
+                    r = c.get("/api/preview/fog")
+                assert r.status_code == 200, r.text
+                return cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+
+            page.select_option("#fog-model", "physical")
+            idle()
+            assert previews, "no preview after choosing the physical model"
+            n0, first = len(previews), preview()
+            page.fill("#fog-visibility", "30")
+            page.dispatch_event("#fog-visibility", "input")
+            page.dispatch_event("#fog-visibility", "change")
+            idle()
+            assert len(previews) > n0, "moving the visibility slider gave no new preview"
+            thick = preview()
+            with e.client() as c:
+                f = c.get("/api/state").json()["recipe"]["fog"]
+            assert f["model"] == "physical" and f["visibility_m"] == 30 and f["sun"] is None
+            # the background (11 m) at 30 m visibility: e^(−3.912·11/30) ≈ 24 % of its light left, the
+            # rest fog light; at the default 200 m it kept ≈ 81 %: the thick fog moves it further
+            bg = (slice(100, 118), slice(110, 178))
+            blue = np.array([0.12, 0.22, 0.55]) + 0.03
+            from reference.color import srgb_to_linear
+
+            d_first = np.abs(srgb_to_linear(first[bg].astype(np.float32) / 255).mean((0, 1)) - blue).sum()
+            d_thick = np.abs(srgb_to_linear(thick[bg].astype(np.float32) / 255).mean((0, 1)) - blue).sum()
+            assert d_thick > d_first + 0.05, (d_first, d_thick)
             assert problems == [], problems
         finally:
             browser.close()

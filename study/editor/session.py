@@ -266,6 +266,7 @@ class EditSession:
                                        gamma_space=f["gamma_space"])
             self.renderer = FogRenderer(self.left_p, self.depth_p, **self._renderer_args)
             self._variants = set()
+            self._phys = None  # the physical model's prepared preview (made when first chosen)
             self._mask_p, self._mask_n = None, 0
             self.version += 1
 
@@ -477,6 +478,8 @@ class EditSession:
         from reference.recipe import fog_params
 
         self._need_ready()
+        if self.recipe["fog"].get("model") == "physical":
+            return self._render_physical_preview()
         mask, texture = self.mask_preview(), self.texture_preview()  # the slow parts, before taking the lock
         with self.lock:
             f = self.recipe["fog"]
@@ -503,6 +506,26 @@ class EditSession:
                                        gamma_space=f["gamma_space"], out=self._frame, **p)
             ms = (time.perf_counter() - t0) * 1000
             return encode_jpeg(self._frame), ms
+
+    def _render_physical_preview(self) -> tuple[bytes, float]:
+        """The physical model's preview (issue 23): prepared once per depth on the preview
+        (:func:`reference.fog.prepare_physical_fog`), re-rendered for each visibility / layer top / sun."""
+        from reference.fog import prepare_physical_fog
+        from reference.recipe import physical_fog_of
+
+        with self.lock:
+            f = dict(self.recipe["fog"])
+            cam_p = self._renderer_args["camera"]
+            if getattr(self, "_phys", None) is None:
+                holder = physical_fog_of(f, camera=cam_p)  # refuses relative depth
+                self._phys = (holder, prepare_physical_fog(self.left_p, self.depth_p, camera=cam_p))
+            phys = self._phys
+        holder, scene = phys
+        holder.f = f
+        t0 = time.perf_counter()
+        out = scene.render(**holder.params(self.depth_p))
+        ms = (time.perf_counter() - t0) * 1000
+        return encode_jpeg(_to_srgb8(out)), ms
 
     def curve(self, n: int = 96) -> dict:
         """Fog amount vs distance for the plot beside the arc (0 … the 98th percentile of the distances)."""

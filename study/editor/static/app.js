@@ -156,6 +156,11 @@
     $("fog-air").value = linToHex(f.air);
     $("fog-distance").value = f.distance;
     $("fog-gamma").checked = f.gamma_space;
+    $("fog-model").value = f.model || "thesis";
+    $("fog-visibility").value = f.visibility_m ?? 200;
+    $("fog-layer-top").value = f.layer_top_m ?? 60;
+    $("sun-auto").checked = !f.sun;
+    if (f.sun) { $("sun-el").value = f.sun[0]; $("sun-az").value = f.sun[1]; }
     $("hf-enable").checked = !!f.height_fog;
     if (f.height_fog) {
       $("hf-falloff").value = f.height_fog.falloff_per_m ?? 0.5;
@@ -361,6 +366,19 @@
       $(id).addEventListener("change", () => { if ($("hf-enable").checked) fog({ height_fog: heightFogValue() }, true); });
     }
     $("hf-enable").addEventListener("change", () => fog({ height_fog: heightFogValue() }, true));
+    // the physical model (issue 23): its own parameters, re-rendered on the server's prepared preview
+    $("fog-model").addEventListener("change", () => fog({ model: $("fog-model").value }, true));
+    for (const [id, key] of [["fog-visibility", "visibility_m"], ["fog-layer-top", "layer_top_m"]]) {
+      const el = $(id);
+      el.addEventListener("input", () => { showOutput(el); fog({ [key]: +el.value }, false); });
+      el.addEventListener("change", () => fog({ [key]: +el.value }, true));
+    }
+    const sunValue = () => ($("sun-auto").checked ? null : [+$("sun-el").value, +$("sun-az").value]);
+    for (const id of ["sun-el", "sun-az"]) {
+      $(id).addEventListener("input", () => { showOutput($(id)); if (!$("sun-auto").checked) fog({ sun: sunValue() }, false); });
+      $(id).addEventListener("change", () => { if (!$("sun-auto").checked) fog({ sun: sunValue() }, true); });
+    }
+    $("sun-auto").addEventListener("change", () => fog({ sun: sunValue() }, true));
     for (const id of ["brush-radius", "brush-strength", "brush-feather", "brush-tol", "scribble-radius"])
       $(id).addEventListener("input", () => showOutput($(id)));
     $("show-mask").addEventListener("change", showOverlay);
