@@ -136,3 +136,21 @@ def test_calibrated_but_unrectified_pair_is_refused_with_a_hint(handheld, tmp_pa
     code, err = _run(capsys, left, right, out, "fog", "--calib", str(tmp_path / "calib.txt"))
     assert code == 2 and not out.exists()
     assert len(err.strip().splitlines()) == 1 and "--uncalibrated" in err and "--assume-rectified" in err
+
+
+def test_blur_options_refused_in_one_line(handheld, tmp_path, capsys):
+    from reference.data import motorcycle_camera
+
+    folder, paths, gt = handheld
+    left, right = paths["plain"]
+    calib = tmp_path / "calib.txt"
+    io.write_calib(calib, io.calib_from_camera(motorcycle_camera().scaled(0.5), ndisp=32))
+    out = tmp_path / "o.png"
+    cases = [(("--max-blur-px", "400"), "half the image's shorter side"),
+             (("--max-blur-px", "0"), "--max-blur-px"),
+             (("--focus-distance-m", "-1"), "--focus-distance-m"),
+             (("--calib", str(calib), "--focus-distance-m", "3", "--focus-point", "10,10"), "in metres")]
+    for extra, words in cases:
+        code, err = _run(capsys, left, right, out, "bokeh", *extra)
+        assert code == 2 and not out.exists(), extra
+        assert len(err.strip().splitlines()) == 1 and words in err, (extra, err)

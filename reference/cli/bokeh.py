@@ -196,6 +196,12 @@ def run(args) -> int:
                                 f"got {args.max_blur_px:g}")
     if args.focus_distance_m is not None:
         positive(args.focus_distance_m, "--focus-distance-m")
+        from pathlib import Path
+
+        calibrated = (args.calib or (Path(args.left).parent / "calib.txt").exists()) and not args.uncalibrated
+        if calibrated and args.focus_point:  # refused before matching; _blur_settings says why
+            raise StereofxError("with a calibration the depth is in metres: --focus-point already sets the focus "
+                                "distance; drop --focus-distance-m (or use it instead of --focus-point)")
     # no lens in air is faster than f/0.5; a smaller one would only grow the kernels without end
     if args.f_number is not None and args.f_number < 0.5:
         raise StereofxError(f"--f-number must be ≥ 0.5 (the fastest a lens in air can be), got {args.f_number:g}")
