@@ -297,3 +297,21 @@ def test_largest_star_size_sets_one_strength_for_both_views(motorcycle_half):
                            texture="filter:4", largest_star_px=30.0, tone="none")
     for hs in ind.info["highlights"]:  # each view scaled on its own
         assert np.sqrt(max(h.luminance for h in hs if np.isfinite(h.luminance))) == pytest.approx(30.0, rel=1e-4)
+
+
+def test_star_consistency_compares_the_light_around_each_lamp():
+    from evaluation.consistency import star_consistency
+    from reference.star import star
+
+    base = np.full((60, 120, 3), 0.02, np.float32)
+    yy, xx = np.mgrid[:60, :120]
+    lamp_l, lamp_r = base.copy(), base.copy()
+    lamp_l[(xx - 60) ** 2 + (yy - 30) ** 2 <= 9] = 1.0
+    lamp_r[(xx - 52) ** 2 + (yy - 30) ** 2 <= 9] = 1.0
+    lamps = [((60.0, 30.0), (52.0, 30.0))]
+    a = star(lamp_l, np.full((60, 120), 8.0, np.float32), texture="filter:4", strength=4.0, tone="none")
+    b = star(lamp_r, np.full((60, 120), 8.0, np.float32), texture="filter:4", strength=4.0, tone="none")
+    same = star_consistency(a, b, lamp_l, lamp_r, lamps, half_px=12)
+    assert same["lamps"] == 1 and same["rmse"] < 1e-3  # one star, drawn at the lamp in each view
+    c = star(lamp_r, np.full((60, 120), 8.0, np.float32), texture="filter:4", strength=9.0, tone="none")
+    assert star_consistency(a, c, lamp_l, lamp_r, lamps, half_px=12)["rmse"] > 1.0  # a bigger star in one view
