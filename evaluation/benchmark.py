@@ -260,17 +260,17 @@ def match_task(ref: SceneRef, matcher: str, cache: str) -> dict:
     try:
         s = load_scene(ref)
         fn = available_matchers()[matcher]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         raw = fn(s.left, s.right, max_disparity=min(s.max_disparity(), s.left.shape[1] - 1))
         if isinstance(raw, tuple):
             raw = raw[0]
-        sec = time.perf_counter() - t0
+        sec, cpu = time.perf_counter() - t0, time.process_time() - c0
         raw = np.asarray(raw, dtype=np.float32)
         if raw.shape != s.left.shape[:2]:
             raise RuntimeError(f"matcher returned shape {raw.shape}, expected {s.left.shape[:2]}")
         write_disparity(pfm, raw)
         read_disparity(pfm)
-        meta = {"path": str(pfm), "seconds": sec}
+        meta = {"path": str(pfm), "seconds": sec, "cpu_seconds": cpu}
     except Exception as exc:  # a failing matcher is recorded, not fatal
         status, note = _fail_note(exc)
         meta = {"error": note, "status": status}
@@ -366,7 +366,7 @@ def evaluate_task(ref: SceneRef, matcher: str, refiner: str, raw: dict, effects:
         return json.loads(rows_path.read_text())
     base = dict(dataset=ref.dataset, scene=ref.name, matcher=matcher, refiner=refiner)
     rows: list[dict] = []
-    t_task = time.perf_counter()
+    t_task, c_task = time.perf_counter(), time.process_time()
     if "error" in raw:
         rows.append(_row(**base, kind="disparity", metric="error", status=raw.get("status", "error"),
                          note=f"matcher failed: {raw['error']}"))
@@ -378,6 +378,7 @@ def evaluate_task(ref: SceneRef, matcher: str, refiner: str, raw: dict, effects:
         if refiner == RAW:
             disp, sec = disp_raw, float(raw.get("seconds", np.nan))
             rows.append(_row(**base, kind="time", metric="seconds_match", value=sec))
+            rows.append(_row(**base, kind="time", metric="cpu_seconds_match", value=float(raw.get("cpu_seconds", np.nan))))
         else:
             from reference.refine import refine
 
@@ -421,6 +422,9 @@ def evaluate_task(ref: SceneRef, matcher: str, refiner: str, raw: dict, effects:
             status, note = _fail_note(exc)
             rows.append(_row(**base, kind="effect", metric="error", status="error", note=f"effects failed: {note}"))
     rows.append(_row(**base, kind="time", metric="seconds_task", value=time.perf_counter() - t_task,
+                     note=f"{scene.left.shape[1]}x{scene.left.shape[0]}"))
+    # the worker's CPU time (all its threads): what the task costs on a quiet machine, where wall ≈ CPU / threads
+    rows.append(_row(**base, kind="time", metric="cpu_seconds_task", value=time.process_time() - c_task,
                      note=f"{scene.left.shape[1]}x{scene.left.shape[0]}"))
     _save_json(rows_path, rows)
     return rows
