@@ -279,8 +279,8 @@ def mixed_logit(responses: pd.DataFrame, *, method: str, seed: int = 0) -> pd.Da
     rows = []
     for part, g in d.groupby("part", sort=False):
         g = g.reset_index(drop=True)
-        if g["participant"].nunique() < 2 or g["item"].nunique() < 2:
-            continue
+        if g["participant"].nunique() < 2 or g["item"].nunique() < 2 or g["y"].nunique() < 2:
+            continue  # a unanimous part (e.g. a reference everybody prefers) has no logit to fit
         np.random.seed(seed)  # fit_vb starts from fixed values; keep any internal draws reproducible
         model = BinomialBayesMixedGLM.from_formula(
             "y ~ 1", {"participant": "0 + C(participant)", "item": "0 + C(item)"}, g)
@@ -497,7 +497,7 @@ def _per_observer(g: pd.DataFrame, conds: list[str], observers: list[str]) -> np
 
 
 def jod_analysis(df: pd.DataFrame, *, bootstrap: int = 1000, seed: int = 0, confidence: float = 0.95,
-                 screen: bool = True) -> tuple[pd.DataFrame, pd.DataFrame | None]:
+                 screen: bool = True, outlier_iqr: float | None = None) -> tuple[pd.DataFrame, pd.DataFrame | None]:
     """JOD scale per part (conditions pooled over items) with observer screening and bootstrap intervals.
 
     From responses: pwcmp's outlier analysis (:func:`study.scaling.screen_observers`, the
@@ -522,7 +522,8 @@ def jod_analysis(df: pd.DataFrame, *, bootstrap: int = 1000, seed: int = 0, conf
             keep = np.ones(len(observers), bool)
             if screen and len(observers) >= 3:
                 scenes = [_per_observer(gi, conds, observers) for _, gi in g.groupby("item", sort=False)]
-                scr = screen_observers(scenes)
+                scr = screen_observers(scenes) if outlier_iqr is None else screen_observers(scenes,
+                                                                                             threshold=outlier_iqr)
                 keep = ~scr["outlier"]
                 obs_rows += [{"part": part, "participant": o, "loglik_per_comparison": scr["loglik"][i],
                               "dist_iqr": scr["dist"][i], "outlier": bool(scr["outlier"][i])}
@@ -609,7 +610,7 @@ class Analysis:
 
 def analyze(data: pd.DataFrame, *, method: str | None = None, alpha: float = 0.005, bootstrap: int = 1000,
             seed: int = 0, fast_ms: float = 500.0, mixed: bool = True, scores: pd.DataFrame | None = None,
-            participation: dict | None = None, screen: bool = True) -> Analysis:
+            participation: dict | None = None, screen: bool = True, outlier_iqr: float | None = None) -> Analysis:
     """Run every analysis that the data allows.
 
     Parameters
@@ -627,6 +628,8 @@ def analyze(data: pd.DataFrame, *, method: str | None = None, alpha: float = 0.0
         :meth:`study.storage.Storage.participation`: complete, incomplete, returned, excluded.
     screen : bool
         Screen observers (pwcmp's outlier analysis) before the JOD scale.
+    outlier_iqr : float, optional
+        The screening's threshold (default :data:`study.scaling.OUTLIER_IQR`).
     """
     notes = []
     if is_responses(data):
@@ -655,7 +658,7 @@ def analyze(data: pd.DataFrame, *, method: str | None = None, alpha: float = 0.0
                    scaling=scaling(responses if responses is not None else votes, bootstrap=bootstrap, seed=seed),
                    responses=responses, method=method, notes=notes)
     res.jod, res.observers = jod_analysis(responses if responses is not None else votes, bootstrap=bootstrap,
-                                          seed=seed, screen=screen)
+                                          seed=seed, screen=screen, outlier_iqr=outlier_iqr)
     if scores is not None:
         if responses is None:
             notes.append("metric-vs-vote analysis needs per-response data")
@@ -723,7 +726,8 @@ def format_text(a: Analysis) -> str:
               ", ".join(f"{r.participant} ({r.part}, {r.dist_iqr:.1f} IQR)" for r in o.itertuples()) + "\n")
     if a.metrics is not None:
         w("\nMetrics against votes (every pair shown: quality difference of the metric vs share of votes and JOD "
-          "difference; Spearman rho, bootstrap 95 % interval over participants and pairs):\n")
+          "difference; Spearman rho within items (rho, rho_jod) and over all pairs (rho_pooled); bootstrap 95 % "
+          "interval over participants and items):\n")
         w(a.metrics["metrics"].to_string(index=False, float_format=lambda v: f"{v:.3f}") + "\n")
         w(f"Best predictor of the votes: {a.metrics['best']} ({len(a.metrics['pairs'])} pairs)\n")
     if a.participation is not None:

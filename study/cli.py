@@ -104,6 +104,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--scores", type=Path, default=None,
                    help="scores.json for the metric-vs-vote analysis (default: the study folder's, if any)")
     p.add_argument("--no-screen", action="store_true", help="keep every observer in the JOD scale")
+    p.add_argument("--outlier-iqr", type=float, default=None,
+                   help="observer screening: flag log-likelihoods this many IQRs below the first quartile (default 3)")
     p.add_argument("--plot", type=Path, default=None, help="write the metric-vs-vote plot (PNG) here")
 
     p = sub.add_parser("power", help="plan sample sizes: votes per item, items per part")
@@ -322,7 +324,8 @@ def _analyze(args) -> int:
 
         scores = read_scores(scores_path)
     a = analysis.analyze(data, method=method, alpha=args.alpha, bootstrap=args.bootstrap, seed=args.seed,
-                         fast_ms=args.fast_ms, scores=scores, participation=participation, screen=not args.no_screen)
+                         fast_ms=args.fast_ms, scores=scores, participation=participation, screen=not args.no_screen,
+                         outlier_iqr=args.outlier_iqr)
     if args.plot is not None:
         if a.metrics is None:
             raise StereofxError("--plot needs scores (a study folder with scores.json, or --scores) and responses")

@@ -179,10 +179,14 @@ def _jod_diffs(t: pd.DataFrame, va: np.ndarray, vb: np.ndarray) -> np.ndarray:
 
 
 def _spearman(x, y) -> float:
+    """Spearman's rho (Pearson correlation of average ranks; NaN pairs dropped; NaN if < 3 or constant)."""
     ok = np.isfinite(x) & np.isfinite(y)
-    if ok.sum() < 3 or np.ptp(x[ok]) == 0 or np.ptp(y[ok]) == 0:
+    if ok.sum() < 3:
         return float("nan")
-    return float(stats.spearmanr(x[ok], y[ok]).statistic)
+    rx, ry = stats.rankdata(x[ok]), stats.rankdata(y[ok])
+    rx, ry = rx - rx.mean(), ry - ry.mean()
+    den = math.sqrt(float((rx * rx).sum() * (ry * ry).sum()))
+    return float((rx * ry).sum() / den) if den > 0 else float("nan")
 
 
 def _within(x, y, groups) -> float:
@@ -277,6 +281,7 @@ def plot_metric_vs_votes(result: dict, path=None):
         for part, g in pairs.groupby("part", sort=False):
             ax.scatter(x[g.index], g["share_a"], s=14, label=part, alpha=0.8)
         ax.set_xscale("symlog", linthresh=1.0)
+        ax.tick_params(axis="x", labelsize=6)
         ax.axhline(0.5, color="black", lw=0.6, ls="--")
         ax.axvline(0.0, color="black", lw=0.6, ls=":")
         r = t.loc[m]

@@ -122,7 +122,7 @@ def render_report(a: Analysis, *, title: str = "2AFC study report") -> str:
         sections += ["<h2>JOD scale</h2>",
                      "<p>Thurstone Case V by maximum likelihood in pwcmp's units (1 JOD = 75 % of observers prefer), "
                      "first condition of each part at 0, after pwcmp's observer screening (leave-one-out "
-                     "log-likelihood more than 1.5 IQR below the first quartile); bootstrap 95 % interval over "
+                     "log-likelihood more than 3 IQR below the first quartile by default); bootstrap 95 % interval over "
                      "observers.</p>", _table(a.jod)]
         if a.observers is not None and len(a.observers):
             sections += ["<h3>Outlier observers</h3>", _table(a.observers[a.observers["outlier"]])]

@@ -12,7 +12,7 @@ as pwcmp does (only differences are meaningful).
   ``q_1 − q_0 = σ Φ⁻¹(C[1, 0] / n)``);
 * :func:`screen_observers` — pwcmp's leave-one-out outlier analysis: each observer's
   log-likelihood under the scale of all the others, and the distance below the first
-  quartile in inter-quartile ranges (flagged above 1.5);
+  quartile in inter-quartile ranges (flagged above :data:`OUTLIER_IQR`);
 * :func:`jod_bootstrap` — percentile intervals with observers resampled;
 * :func:`to_pwcmp` / :func:`to_choix` — the input formats of pwcmp (a count matrix per
   scene, conditions as rows and columns) and of the Python package choix (a list of
@@ -36,8 +36,10 @@ from reference.errors import StereofxError
 
 #: σ of the observer's noise in JOD units: Φ(1 / σ) = 0.75
 JOD_SIGMA = float(1.0 / special.ndtri(0.75))
-#: an observer is flagged when its log-likelihood is this many inter-quartile ranges below the first quartile
-OUTLIER_IQR = 1.5
+#: an observer is flagged when its log-likelihood is this many inter-quartile ranges below the first quartile.
+#: Tukey's far-out fence (3), not the 1.5 of pwcmp's examples: with 1.5, 11 of 80 (observer, part)
+#: entries of 40 identical simulated observers were flagged in the README's pilot; with 3, 4.
+OUTLIER_IQR = 3.0
 
 
 def _counts(counts) -> np.ndarray:
@@ -172,7 +174,8 @@ def screen_observers(per_observer, *, threshold: float = OUTLIER_IQR, sigma: flo
         Each observer's comparison counts. With several scenes the log-likelihoods add up.
     threshold : float
         Flag observers whose mean log-likelihood per comparison is more than ``threshold``
-        inter-quartile ranges below the first quartile (pwcmp: 1.5).
+        inter-quartile ranges below the first quartile (default :data:`OUTLIER_IQR` = 3; pwcmp's
+        examples use 1.5).
 
     Returns
     -------
@@ -181,6 +184,8 @@ def screen_observers(per_observer, *, threshold: float = OUTLIER_IQR, sigma: flo
         the mean per comparison keeps observers with fewer answers comparable),
         ``dist`` (P,) distance below the first quartile in IQRs (0 above it), ``outlier`` (P,) bool.
     """
+    if not (np.isfinite(threshold) and threshold > 0):
+        raise StereofxError(f"outlier threshold must be a number of IQRs > 0, got {threshold}")
     scenes = per_observer if isinstance(per_observer, (list, tuple)) else [per_observer]
     scenes = [np.asarray(s, dtype=float) for s in scenes]
     p = scenes[0].shape[0]

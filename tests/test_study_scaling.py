@@ -139,8 +139,8 @@ def test_screening_in_the_analysis_removes_the_outlier():
     from study.testing import simulate_responses
 
     m = normalise_manifest({"parts": [{"name": "fog", "items": [
-        {"id": str(i), "conditions": {"a": f"{i}a.png", "b": f"{i}b.png", "c": f"{i}c.png"}} for i in range(4)]}]})
-    rows = simulate_responses(m, 16, preference={"a": 1.5, "b": 0.5, "c": 0.0}, seed=4)
+        {"id": str(i), "conditions": {"a": f"{i}a.png", "b": f"{i}b.png", "c": f"{i}c.png"}} for i in range(8)]}]})
+    rows = simulate_responses(m, 16, preference={"a": 2.0, "b": 1.0, "c": 0.0}, seed=4)
     # participant p0003 answers the opposite of what they would have (an outlier)
     for r in rows:
         if r["participant"] == "p0003":
@@ -150,7 +150,7 @@ def test_screening_in_the_analysis_removes_the_outlier():
 
     jod, obs = jod_analysis(pd.DataFrame(rows), bootstrap=50)
     assert obs.set_index("participant").loc["p0003", "outlier"]
-    assert jod["outliers_removed"].iloc[0] >= 1 and jod["observers"].iloc[0] <= 15
+    assert jod["outliers_removed"].iloc[0] == 1 and jod["observers"].iloc[0] == 15
     q = jod.set_index("condition")["jod"]
     assert q["a"] > q["b"] > q["c"]
 
