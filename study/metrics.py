@@ -104,6 +104,10 @@ def read_scores(path: str | Path) -> pd.DataFrame:
         df = pd.DataFrame(data["images"])
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise StereofxError(f"{p} is not a scores file: {exc}") from None
+    need = {"part", "item", "condition", "sha256"}
+    if df.empty or not need <= set(df.columns) or not set(METRICS) & set(df.columns):
+        raise StereofxError(f"{p} scores no images (needs {sorted(need)} and a metric per image); "
+                            "rescore with 'stereofx study scores STUDY_DIR'")
     df["item"] = df["item"].astype(str)
     return df
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from reference.data import write_motorcycle
@@ -49,3 +51,27 @@ def test_stimuli_errors_are_one_line(tmp_path, capsys):
                  "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "no scene folders" in err and "Traceback" not in err
+
+
+def test_bench_study_and_simulate_errors_are_one_line(tmp_path, capsys):
+    (tmp_path / "notarun").mkdir()
+    assert main(["study", "stimuli", "--from-bench", str(tmp_path / "notarun"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "not a benchmark run folder" in err and "Traceback" not in err and not (tmp_path / "o").exists()
+    assert main(["study", "stimuli", "--from-bench", str(tmp_path / "notarun"), "--inputs", str(tmp_path),
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "exactly one of --inputs" in capsys.readouterr().err
+    (tmp_path / "scores.json").write_text('{"metrics": ["psnr"], "images": []}')
+    assert main(["study", "simulate", "http://127.0.0.1:9", "--observer", "psnr", "--participants", "1",
+                 "--scores", str(tmp_path)]) == 2
+    assert "scores no images" in capsys.readouterr().err
+    (tmp_path / "scores.json").write_text(json.dumps({"metrics": ["psnr"], "images": [
+        {"part": "fog", "item": "0", "condition": c, "image": f"{c}.png", "sha256": c * 8, "psnr": v}
+        for c, v in (("a", 20.0), ("b", 30.0))]}))
+    for url in ("http://example.org:8000", "https://127.0.0.1:8000", "http://10.0.0.1/"):
+        assert main(["study", "simulate", url, "--observer", "psnr", "--participants", "1",
+                     "--scores", str(tmp_path)]) == 2
+        assert "loopback" in capsys.readouterr().err
+    assert main(["study", "simulate", "http://127.0.0.1:9", "--observer", "vmaf", "--participants", "1",
+                 "--scores", str(tmp_path)]) == 2
+    assert "--observer must be a scored metric" in capsys.readouterr().err
