@@ -613,9 +613,12 @@ def recover_highlights(image, *, depth=None, focal_px: float | None = None, meth
 
     * If :func:`explained_by_surfaces` (a bright key: daylight, indoor), the clipped pixels keep
       their clipped value — any boost is a guess that can only lose against doing nothing there.
-    * Else (night, a dark key) the clipped regions get their energy from :func:`recover_energy`:
-      with metric ``depth`` and ``focal_px`` by ``method="layers"`` (per-pixel source / lit surface),
-      without them by ``"footprint"`` (region size and the image key). ``method`` overrides.
+    * Else (night, a dark key) with metric ``depth`` and ``focal_px`` the clipped regions get
+      their energy from :func:`recover_energy` ``method="layers"`` (per-pixel source / lit
+      surface). Without them nothing is recovered: the footprint model (one radiance per image,
+      no way to tell a lamp from the wall it lights) lost to no recovery on every held-out night
+      street measured (``benchmarks/results/realism_photo.md``: 1.8–2.4 dB; issue 11's table:
+      0.2 dB). ``method="footprint"`` asks for it anyway (lamp-shaped regions only).
 
     The thesis' rule (5.32) stays available as :func:`reference.highlights.restore_highlights`
     (``stereofx bokeh --highlights thesis``).
@@ -631,7 +634,9 @@ def recover_highlights(image, *, depth=None, focal_px: float | None = None, meth
     if depth is not None and focal_px is None:
         depth = None  # the depth terms need metres and a focal length
     if method is None:
-        method = "layers" if depth is not None else "footprint"
+        if depth is None:
+            return np.array(img, np.float32, copy=True)
+        method = "layers"
     if method == "layers" and depth is None:
         method = "footprint"
     opts = dict(options)

@@ -76,8 +76,14 @@ def test_daylight_clipping_is_explained_by_surfaces_and_left_alone():
     night = _night(3)
     night[10:13, 10:13] = 1.0
     assert not explained_by_surfaces(night)
-    rec = recover_highlights(night)
+    # without metric depth nothing is recovered by default (the footprint model loses to none at night)
+    np.testing.assert_array_equal(recover_highlights(night), night)
+    rec = recover_highlights(night, method="footprint")
     np.testing.assert_array_equal(rec, recover_energy(night, method="footprint"))
+    z = np.full((H, W), 20.0)
+    z[10:13, 10:13] = 8.0  # a lamp before a wall: layers with depth
+    np.testing.assert_array_equal(recover_highlights(night, depth=z, focal_px=200.0),
+                                  recover_energy(night, depth=z, focal_px=200.0, method="layers"))
     assert float((rec[10:13, 10:13] @ np.array([0.2126, 0.7152, 0.0722], np.float32)).min()) > 10.0  # a lamp: far above its clip
     # in daylight an energy star only carries the clipped pixels' own light
     day[40:43, 40:43] = 1.0  # and a small one, of the night lamp's size

@@ -9,8 +9,10 @@ often JPEG-compressed, and depth matched from the pair. Here, per scene and refe
   at quality 90, decoded);
 * ``recovery`` of the clipped highlights before the effect — ``none``, ``thesis`` (5.32,
   :func:`reference.highlights.restore_highlights` on the disparity of the depth used), ``energy``
-  (:func:`reference.highlights_energy.recover_energy`, layers with depth), ``energy (footprint)``
-  and ``auto`` (:func:`reference.highlights_energy.recover_highlights`, the bokeh CLI default);
+  (:func:`reference.highlights_energy.recover_energy`, layers with depth), ``energy (footprint)``,
+  ``energy (footprint, lamp-shaped)`` (what ``recover_highlights`` does with
+  ``method="footprint"``) and ``auto`` (:func:`reference.highlights_energy.recover_highlights`
+  with the depth: the bokeh CLI default with a calibration; without one it recovers nothing);
 * ``depth`` — ``exact`` (ground truth) or ``matched`` (the library's default matcher on the 8-bit
   pair with its calibration, holes filled: :meth:`RealismContext.estimated_depth`; the
   self-calibrated path of ``--uncalibrated`` is not scored here);
@@ -64,8 +66,8 @@ def recoveries(im8, z, camera) -> dict:
     return {"none": im8, "thesis": restore_highlights(im8, disp, seed=0)[0],
             "energy": recover_energy(im8, depth=zz, focal_px=f, method="layers"),
             "energy (footprint)": recover_energy(im8, depth=zz, focal_px=f, method="footprint"),
-            "auto": recover_highlights(im8, depth=zz, focal_px=f),
-            "auto, no calibration": recover_highlights(im8)}
+            "energy (footprint, lamp-shaped)": recover_highlights(im8, method="footprint"),
+            "auto": recover_highlights(im8, depth=zz, focal_px=f)}
 
 
 def _row(ctx, scene, effect, ref, model, *, psnr, floor, gap, default=False, note="") -> list:
