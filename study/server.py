@@ -290,6 +290,8 @@ class StudyService:
         if not created:
             if attempt is not None and p["id"] == sid:  # the same browser retrying: resume
                 self._participants[sid] = {"seed": p["seed"], "n_trials": p["n_trials"]}
+                if viewing is not None:  # the first try may have stopped before storing it (idempotent)
+                    await run_in_threadpool(self.storage.record_viewing, sid, viewing)
                 return await run_in_threadpool(self.state, p), 200
             raise ApiError(409, "this participation link or token has already been used; "
                                 "each person may take part once")
