@@ -191,31 +191,30 @@ def bench_size(mp: float, work: Path, args, gt) -> dict:
     sfx = [PY, "-m", "stereofx"]
     rows = []
 
-    def run(label, cmd, group):
-        res = run_process(cmd, timeout=args.timeout, rss_cap=int(args.rss_cap * 2**30))
+    def run(label, cmd, group, timeout=None):
+        res = run_process(cmd, timeout=timeout or args.timeout, rss_cap=int(args.rss_cap * 2**30))
         res.update(label=label, group=group)
         print(f"{w}×{h}: {label}: {res['time']:.1f} s, {res['rss'] / 2**30:.2f} GB, rc {res['rc']} {res['note']} "
               f"{res['err'] if res['rc'] else ''} (load {load_text()})", file=sys.stderr, flush=True)
         rows.append(res)
         return res
 
-    run("OpenCV SGBM_3WAY (process)", [PY, "-c", SGBM_SCRIPT, l, r, str(folder / "sgbm.pfm"), str(D)], "depth")
+    run("OpenCV SGBM_3WAY (process)", [PY, "-c", SGBM_SCRIPT, l, r, str(folder / "sgbm.pfm"), str(D)], "depth",
+        timeout=args.depth_timeout or args.timeout)
     raw = folder / "raw.pfm"
-    res = run("depth (default matcher)", [*sfx, "depth", l, r, "-o", str(raw), "--max-disparity", str(D)], "depth")
+    dt = args.depth_timeout or args.timeout
+    res = run("depth (default matcher)", [*sfx, "depth", l, r, "-o", str(raw), "--max-disparity", str(D)], "depth",
+              timeout=dt)
     res["bad2"] = bad2_back(raw, factor, gt) if res["rc"] == 0 else None
     half = folder / "half.pfm"
     res = run("depth --scale 0.5", [*sfx, "depth", l, r, "-o", str(half), "--max-disparity", str(D), "--scale", "0.5"],
-              "depth")
+              "depth", timeout=dt)
     res["bad2"] = bad2_back(half, factor, gt) if res["rc"] == 0 else None
     rows[0]["bad2"] = bad2_back(folder / "sgbm.pfm", factor, gt) if rows[0]["rc"] == 0 else None
     if not raw.exists():
         return {"size": (w, h), "D": D, "rows": rows, "kernel": {}}
     dense = folder / "dense.pfm"
     io.write_disparity(dense, scanline_fill(io.read_disparity(raw)))
-    for method in sorted(REFINERS):
-        extra = ["--scribbles", str(folder / "scribbles0.png")] if method.startswith("matting") else []
-        run(f"refine {method}", [*sfx, "refine", str(raw), l, "-o", str(folder / f"ref_{method}.pfm"), "--method",
-                                 method, *extra], "refine")
     given = ["--disparity", str(dense), "--refine", "none"]
     run("fog", [*sfx, "fog", l, r, "-o", str(folder / "fog.png"), *given], "effect")
     fx, fy = int(370 * factor), int(250 * factor)  # the engine
@@ -223,6 +222,10 @@ def bench_size(mp: float, work: Path, args, gt) -> dict:
         [*sfx, "bokeh", l, r, "-o", str(folder / "bokeh.png"), *given, "--aperture", "circle",
          "--max-blur-px", f"{0.01 * w:.1f}", "--focus-point", f"{fx},{fy}"], "effect")
     run("star", [*sfx, "star", l, r, "-o", str(folder / "star.png"), *given], "effect")
+    for method in sorted(REFINERS):
+        extra = ["--scribbles", str(folder / "scribbles0.png")] if method.startswith("matting") else []
+        run(f"refine {method}", [*sfx, "refine", str(raw), l, "-o", str(folder / f"ref_{method}.pfm"), "--method",
+                                 method, *extra], "refine", timeout=args.refine_timeout or args.timeout)
     kernel = kernel_times(folder, D) if args.kernel else {}
     return {"size": (w, h), "D": D, "rows": rows, "kernel": kernel}
 
@@ -240,7 +243,9 @@ def report(results, args, argv, started) -> str:
              "- bad-2.0: after scaling the disparity back to 741×500, over all pixels with ground truth after the "
              "same scanline fill (benchmarks/stereo.py). Refinements get the default matcher's disparity; fog, "
              "bokeh and star get it scanline-filled (`--disparity … --refine none`).",
-             f"- a process past {args.timeout:.0f} s or {args.rss_cap:g} GB is stopped (shared machine).", ""]
+             f"- a process past {args.timeout:.0f} s ({args.depth_timeout or args.timeout:.0f} s for matching, "
+             f"{args.refine_timeout or args.timeout:.0f} s for a refinement) or "
+             f"{args.rss_cap:g} GB is stopped (shared machine); its peak RSS is the peak until then.", ""]
     for res in results:
         w, h = res["size"]
         base = next((r for r in res["rows"] if r["label"].startswith("OpenCV")), None)
@@ -266,6 +271,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=float, nargs="+", default=[1, 4, 12], help="megapixels")
     ap.add_argument("--timeout", type=float, default=300.0, help="seconds before a process is stopped")
+    ap.add_argument("--depth-timeout", type=float, default=None, help="the same for matching (default --timeout)")
+    ap.add_argument("--refine-timeout", type=float, default=None, help="the same for the refinements (default --timeout)")
     ap.add_argument("--rss-cap", type=float, default=8.0, help="GB of RSS before a process is stopped")
     ap.add_argument("--no-kernel", dest="kernel", action="store_false", help="skip the in-process kernel timing")
     ap.add_argument("--work", default=None, help="folder for the pairs and outputs (default: a temporary one)")
@@ -279,13 +286,15 @@ def main(argv=None) -> int:
     gt = motorcycle().disparity
     with tempfile.TemporaryDirectory(prefix="stereofx-scale-") as tmp:
         work = Path(args.work) if args.work else Path(tmp)
-        results = [bench_size(mp, work, args, gt) for mp in args.sizes]
-    text = report(results, args, argv, started)
-    out = Path(args.output)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_out = out.with_suffix(".md.tmp")
-    tmp_out.write_text(text)
-    os.replace(tmp_out, out)
+        results = []
+        for mp in args.sizes:  # the report is rewritten after each size: a long run keeps what it measured
+            results.append(bench_size(mp, work, args, gt))
+            text = report(results, args, argv, started)
+            out = Path(args.output)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            tmp_out = out.with_suffix(".md.tmp")
+            tmp_out.write_text(text)
+            os.replace(tmp_out, out)
     print(text)
     return 0
 

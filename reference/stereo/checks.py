@@ -140,18 +140,9 @@ def _nan_median3(d, todo):
 def median3(disparity) -> np.ndarray:
     """3×3 median of the valid values around each valid pixel (Hirschmüller 2008 §3.5); NaN stays NaN.
 
-    Windows with 9 valid values go through a vectorised exchange network; the others (next
-    to holes and borders) through a compiled insertion sort of their valid values.
+    One compiled pass (an insertion sort of each window's valid values): at 12 MP about twice
+    as fast as the vectorised exchange network (:data:`_MED9`) it replaced, with no nine
+    full-size copies, and the same result.
     """
     d = np.ascontiguousarray(disparity, dtype=np.float32)
-    m, n = d.shape
-    pad = np.pad(d, 1, constant_values=np.nan)
-    p = [pad[i:i + m, j:j + n].copy() for i in range(3) for j in range(3)]
-    full = np.logical_and.reduce([np.isfinite(v) for v in p])
-    for i, j in _MED9:
-        lo = np.minimum(p[i], p[j])
-        p[j] = np.maximum(p[i], p[j])
-        p[i] = lo
-    out = _nan_median3(d, np.isfinite(d) & ~full)
-    out[full] = p[4][full]
-    return out
+    return _nan_median3(d, np.isfinite(d))
