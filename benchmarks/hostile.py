@@ -148,7 +148,9 @@ def run_cli(args, *, timeout=600):
         _, status, usage = os.wait4(p.pid, 0)
         wall = time.perf_counter() - t0
         err.seek(0)
-        return os.waitstatus_to_exitcode(status), err.read().decode(errors="replace"), usage.ru_maxrss / 1024.0, wall
+        cpu = usage.ru_utime + usage.ru_stime  # the child's own CPU time: what it costs, whatever the load
+        return (os.waitstatus_to_exitcode(status), err.read().decode(errors="replace"), usage.ru_maxrss / 1024.0,
+                wall, cpu)
 
 
 def cli_cases(f: dict, out: Path, quick: bool) -> list[tuple[str, list, Path | None]]:
@@ -230,21 +232,23 @@ def probe_cli(f, tmp: Path, quick: bool) -> dict:
     out.mkdir()
     rows = []
     for name, argv, target in cli_cases(f, out, quick):
-        code, err, peak, wall = run_cli(argv)
+        code, err, peak, wall, cpu = run_cli(argv)
         lines = err.strip().splitlines()
         left = target is not None and (Path(target).exists() or bool(list(Path(target).parent.glob(
             f".{Path(target).stem}.*")) if Path(target).parent.exists() else False))
         clean = code == 2 and len(lines) == 1 and "Traceback" not in err and not left
         rows.append({"case": name, "clean": clean, "exit": code, "lines": len(lines), "file_left": left,
-                     "peak_mb": peak, "wall_s": wall, "message": lines[0][:160] if lines else ""})
+                     "peak_mb": peak, "wall_s": wall, "cpu_s": cpu, "message": lines[0][:160] if lines else ""})
         for p in out.iterdir():  # a leftover must not hide the next case's
             if p.is_file():
                 p.unlink()
     # the peer: the same crop through a normal, accepted fog run
-    code, err, peak, wall = run_cli(["fog", f["im0"], f["im1"], "-o", out / "peer.png", "--quiet"])
+    code, err, peak, wall, cpu = run_cli(["fog", f["im0"], f["im1"], "-o", out / "peer.png", "--quiet"])
     peer = {"case": "fog on the 120×80 crop (matching + segment-median), accepted", "exit": code, "peak_mb": peak,
-            "wall_s": wall}
-    return {"rows": rows, "peer": peer}
+            "wall_s": wall, "cpu_s": cpu}
+    code, err, peak, wall, cpu = run_cli(["--version"])
+    start = {"case": "stereofx --version (Python start-up)", "exit": code, "peak_mb": peak, "wall_s": wall, "cpu_s": cpu}
+    return {"rows": rows, "peer": peer, "start": start}
 
 
 # ----------------------------------------------------------------------------- study server
@@ -523,18 +527,23 @@ def report(cli, study, editor, *, started, load, command) -> str:
            f"| lost start reply (real SIGKILL after the row is stored, retry from the same browser) | {len(kills)} | "
            f"{sum(k['resumed'] for k in kills)} resumed | another browser with the same link: "
            f"{sorted({k['other_browser'] for k in kills})} |", ""]
-    slow = max(refused, key=lambda r: r["wall_s"]) if refused else None
-    out += [f"Command line: the peer (an accepted `fog` run on the same 120×80 crop, matching and refinement) took "
-            f"{peer['wall_s']:.1f} s and {peer['peak_mb']:.0f} MB; the slowest refused case took "
-            f"{slow['wall_s']:.1f} s ({slow['wall_s'] / peer['wall_s']:.2f}× the peer; it is mostly Python start-up) "
-            f"and the worst refused case's peak is {worst['peak_mb'] / peer['peak_mb']:.2f}× the peer's. Before the "
-            "fixes a 20000×20000 PNG bomb took ~7 GB and 36–90 s (issue 19).", ""]
+    slow = max(refused, key=lambda r: r["cpu_s"]) if refused else None
+    st = cli["start"]
+    out += [f"Command line, CPU time of each child (user + system; the machine was shared, so wall times are "
+            f"mostly waiting for a core and are listed only for reference): the peer, an accepted `fog` run on the "
+            f"same 120×80 crop (matching and refinement), took {peer['cpu_s']:.1f} s CPU "
+            f"({peer['wall_s']:.1f} s wall) and {peer['peak_mb']:.0f} MB; `stereofx --version` alone "
+            f"{st['cpu_s']:.1f} s CPU. The costliest refused case took {slow['cpu_s']:.1f} s CPU "
+            f"({slow['cpu_s'] / peer['cpu_s']:.2f}× the peer; {slow['case']}) and the worst refused case's peak "
+            f"memory is {worst['peak_mb'] / peer['peak_mb']:.2f}× the peer's. Before the fixes a 20000×20000 PNG "
+            "bomb took ~7 GB and 36–90 s (issue 19).", ""]
     if editor.get("state_ms_during_refine") is not None:
         out += [f"Editor: `/api/state` answered in {editor['state_ms_idle']:.1f} ms (median) when idle and "
                 f"{editor['state_ms_during_refine']:.1f} ms while the matting-layered refinement ran "
                 f"({editor['polls_during']} polls; ratio {editor['state_ms_during_refine'] / editor['state_ms_idle']:.1f}×).",
                 ""]
-    for title, rows, cols in (("Command line", cli["rows"], ("exit", "lines", "file_left", "peak_mb", "wall_s", "message")),
+    for title, rows, cols in (("Command line", cli["rows"], ("exit", "lines", "file_left", "peak_mb", "cpu_s", "wall_s",
+                                                             "message")),
                               ("Study server", study["rows"], ("status", "want")),
                               ("Editor", editor["rows"], ("status", "want", "wall_s"))):
         out += [f"## {title}", "", "| case | clean | " + " | ".join(cols) + " |",
@@ -546,11 +555,32 @@ def report(cli, study, editor, *, started, load, command) -> str:
                 vals.append(f"{v:.2f}" if isinstance(v, float) else str(v).replace("|", "\\|"))
             out.append(f"| {r['case']} | {'yes' if r['clean'] else '**no**'} | " + " | ".join(vals) + " |")
         out.append("")
-    out += ["## Lost start replies", "", "| stored | reply had reached the socket before the kill | retry | resumed | "
-            "another browser |", "| --- | --- | --- | --- | --- |"]
+    out += ["## Lost start replies", "",
+            "The probe sends the start on a raw socket, polls the SQLite file until the participant row is "
+            "there, then SIGSTOPs and SIGKILLs the server and closes the socket unread: the browser never sees the "
+            "reply. (Whether the server had already written the reply into the socket is shown; the window "
+            "between the commit and the write is too short to hit from outside, so the browser's side of the loss "
+            "is what is reproduced. `tests/test_hostile_study.py` does the same, and once more in Chromium with "
+            "the real front end, where the reply is dropped by the page's network layer after the server stored "
+            "the start and the server is SIGKILLed and restarted.) The retry carries the same attempt id and must "
+            "resume the stored session (200); another browser with the same one-use link is still refused (409).",
+            "", "| stored | reply had reached the socket before the kill | retry | resumed | another browser |",
+            "| --- | --- | --- | --- | --- |"]
     for k in kills:
         out.append(f"| {k['stored']} | {k['reply_reached_socket_before_kill']} | {k['retry_status']} | {k['resumed']} "
                    f"| {k['other_browser']} |")
+    out += ["", "## Limits (each refusal names the limit and, where one exists, the option that raises it)", "",
+            "- images: width × height ≤ 64 Mpx by default, read from the file's header (PNG, JPEG, TIFF, BMP, PNM, "
+            "PFM, EXR) before decoding; `--max-pixels N` on depth, refine, fog, bokeh, star and edit; the editor's "
+            "texture upload the same, from its header;",
+            "- fog σ ≤ 4× the image's longer side (CLI, library and editor); bokeh f-number ≥ 0.5; star "
+            "`--variations` ≤ 64, `--star-size` ≤ 4× and `--psf-size` ≤ 2× the longer side;",
+            "- strokes: ≤ 10000 strokes of ≤ 20000 points, every point within one image size of the image, radius ≤ "
+            "10× the diagonal, ≤ 200000 samples and ≤ 256 image-sized passes of painting per stroke (points closer "
+            "than radius/8 are thinned first, so a big brush's dense drag stays cheap);",
+            "- calib.txt: focal lengths and baseline > 0, finite values, 1 ≤ width, height ≤ 10⁶, 0 ≤ ndisp ≤ width;",
+            "- HTTP bodies: the size limit (413), JSON only (415), nesting and integers of more than 20 digits "
+            "refused (400); the editor runs request work on ≤ 4 threads and ≤ 2 background jobs at once."]
     return "\n".join(out) + "\n"
 
 
