@@ -10,9 +10,9 @@
   is scored against the same variant on the ground-truth disparity (how much the effect's edges
   suffer from depth errors), band from the ground truth.
 
-before = ``fog(occlusion_blur=False, soft_edges=False)`` / ``bokeh(soft_edges=False)`` (the code
-before issue 17), after = the defaults (occlusion-aware fog colour and colour-decided depth at
-depth edges; colour-decided CoC at depth edges). The fog's
+before = ``fog(soft_edges=False)`` / ``bokeh(soft_edges=False)`` (the code before issue 17),
+after = the defaults (colour-decided depth / CoC at depth edges); fog also with the
+occlusion-aware fog colour (``occlusion_blur=True``, an option). The fog's
 thesis parameters are fitted to the reference **with the before model** and reused unchanged for
 after (the fit favours before).
 """
@@ -29,6 +29,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+#: fog variants: (name, occlusion_blur, soft_edges)
+FOG_VARIANTS = (("before", False, False), ("after (default: soft edges)", False, True),
+                ("soft edges + occlusion-aware blur (option)", True, True))
 
 
 def fit_fog(clear, depth, camera, reference, params, scene, max_iter=200):
@@ -86,9 +91,9 @@ def synthetic_rows(folder: Path) -> list[dict]:
         R = ctx.reference(ref["id"])
         p = fit_fog(hdr, z, scene.camera, R, ref["params"], scene)
         for split, d in depths.items():
-            for variant, occ in (("before", False), ("after", True)):
+            for variant, occ, soft in FOG_VARIANTS:
                 add("fog", ref["id"], split, variant, R, fog(hdr, d, camera=scene.camera, distance="ray",
-                                                             occlusion_blur=occ, soft_edges=occ, **p))
+                                                             occlusion_blur=occ, soft_edges=soft, **p))
     for ref in ctx.references("bokeh"):
         R = ctx.reference(ref["id"])
         kw = lens_kwargs(ref["params"], scene)
@@ -125,8 +130,8 @@ def motorcycle_rows() -> list[dict]:
     fog_kw = dict(camera=cam, density_per_m=0.3)
     bokeh_kw = dict(f_number=1.4, focus_point=(370, 250), camera=cam, aperture="blades:6", highlights=False)
     for effect, run, variants in (
-            ("fog", lambda z, v: fog(img, z, occlusion_blur=v, soft_edges=v, **fog_kw),
-             (("before", False), ("after", True))),
+            ("fog", lambda z, v: fog(img, z, occlusion_blur=v[0], soft_edges=v[1], **fog_kw),
+             [(name, (occ, soft)) for name, occ, soft in FOG_VARIANTS]),
             ("bokeh", lambda z, v: bokeh(img, z, soft_edges=v, **bokeh_kw), (("before", False), ("after", True)))):
         for variant, v in variants:
             ref = run(z_gt, v)
@@ -181,7 +186,7 @@ def main(argv=None) -> int:
              f"Date: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; {time.time() - t0:.0f} s  ",
              "Band: pixels within 3 px of a ground-truth depth discontinuity (inverse-depth jump > 10 % between "
              "4-neighbours; evaluation/edge_band.py). PSNR and mean absolute error (MAE, 8-bit code values) on the "
-             "8-bit sRGB output. before = fog `occlusion_blur=False, soft_edges=False` / bokeh `soft_edges=False`; after = the defaults. "
+             "8-bit sRGB output. before = `soft_edges=False`; after = the defaults (`soft_edges=True`); fog also with `occlusion_blur=True` (option). "
              "Synthetic: against the path-traced reference, effect from the exact HDR input; fog parameters fitted "
              "with the before model and reused for after. Motorcycle: matched depth against the same variant on "
              "the ground-truth disparity (no physical reference exists for a real photo).", "",

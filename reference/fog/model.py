@@ -319,7 +319,7 @@ class FogRenderer:
 
     def __init__(self, image, depth, *, camera: StereoCamera | None = None, sigma_px: float | None = None,
                  distance: str = "ray", sky_distance_m: float = np.inf, gamma_space: bool = False,
-                 occlusion_blur: bool = True, soft_edges: bool = True):
+                 occlusion_blur: bool = False, soft_edges: bool = True):
         self.occlusion_blur = bool(occlusion_blur)
         self.image = as_image(image, "image")
         self.depth = _as_depth(depth, self.image.shape)
@@ -527,7 +527,7 @@ def _encode_table(gamma: bool) -> np.ndarray:
 def fog(image, depth, *, camera: StereoCamera | None = None, density_per_m: float = DEFAULTS["density_per_m"],
         air=DEFAULTS["air"], omega: float = DEFAULTS["omega"], sigma_px: float | None = None, texture=None, mask=None,
         arc=None, height_fog=None, distance: str = "ray", sky_distance_m: float = np.inf,
-        gamma_space: bool = False, occlusion_blur: bool = True, soft_edges: bool = True) -> np.ndarray:
+        gamma_space: bool = False, occlusion_blur: bool = False, soft_edges: bool = True) -> np.ndarray:
     """Depth-aware fog on a photo (thesis (4.6)–(4.11), SPEC §3).
 
     Parameters
@@ -566,8 +566,10 @@ def fog(image, depth, *, camera: StereoCamera | None = None, density_per_m: floa
         Reproduce the thesis' maths on sRGB-encoded values.
     occlusion_blur : bool
         ``G_σ ⋆ I`` over the pixels at least as far as each pixel
-        (:func:`occlusion_aware_blur`, issue 17: no dark rims around thin foreground
-        objects); ``False`` is the thesis' plain blur (4.8).
+        (:func:`occlusion_aware_blur`, issue 17: no dark rims around thin dark foreground
+        objects); default ``False``, the thesis' plain blur (4.8): on the held-out landscapes
+        the plain blur matches the path-traced fog better at the horizon (edge band 24.0 vs
+        19.5 dB with the same fit, 21.9 refitted; ``benchmarks/results/edge_band.md``).
     soft_edges : bool
         Pixels at depth discontinuities take the depth their colour says
         (:func:`soft_edge_depth`, issue 17); ``False`` uses the depth as given.
