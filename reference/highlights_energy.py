@@ -617,7 +617,7 @@ def recover_highlights(image, *, depth=None, focal_px: float | None = None, meth
       their energy from :func:`recover_energy` ``method="layers"`` (per-pixel source / lit
       surface). Without them nothing is recovered: the footprint model (one radiance per image,
       no way to tell a lamp from the wall it lights) lost to no recovery on every held-out night
-      street measured (``benchmarks/results/realism_photo.md``: 1.8–2.4 dB; issue 11's table:
+      street measured (``benchmarks/results/realism_photo.md``: 0.9–2.6 dB; issue 11's table:
       0.2 dB). ``method="footprint"`` asks for it anyway (lamp-shaped regions only).
 
     The thesis' rule (5.32) stays available as :func:`reference.highlights.restore_highlights`
