@@ -196,3 +196,19 @@ def test_participant_whose_start_reply_was_lost_resumes_in_chromium(study_dir, t
     finally:
         for s in servers:
             s.stop()
+
+
+@pytest.mark.postgres
+def test_retried_start_resumes_on_postgresql_too(study_dir):
+    from study.testing import PostgresServer
+
+    with PostgresServer() as pg, ServerProcess(study_dir, db_url=pg.create_database("hostile_attempt")) as s:
+        body = {"token": "hostile-pg-link-01", "attempt": "pg-attempt-0123456789abcdef"}
+        first = httpx.post(s.base + "/api/sessions", json=body, timeout=10)
+        retry = httpx.post(s.base + "/api/sessions", json=body, timeout=10)
+        other = httpx.post(s.base + "/api/sessions", json={**body, "attempt": "Y" * 24}, timeout=10)
+        assert (first.status_code, retry.status_code, other.status_code) == (201, 200, 409)
+        assert first.json()["session"] == retry.json()["session"]
+        r = httpx.post(s.base + "/api/sessions", content=b"[" * 2000 + b"]" * 2000,
+                       headers={"content-type": "application/json"}, timeout=10)
+        assert r.status_code == 400
