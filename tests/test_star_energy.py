@@ -116,3 +116,42 @@ def test_cli_star_luminance_energy_puts_a_star_on_a_one_pixel_lamp(tmp_path):
     base = io.read_image(left)
     ring = _ring(img.shape, 80, 48, 1.5, 6.0)
     assert float((res - base)[ring].sum()) > 0.2
+
+
+def _bokeh_pair(tmp_path, img, z):
+    from reference.camera import StereoCamera
+
+    h, w = img.shape[:2]
+    cam = StereoCamera(focal_px=150.0, baseline_m=0.1, cx=w / 2 - 0.5, cy=h / 2 - 0.5, width=w, height=h)
+    io.write_image(tmp_path / "im0.png", img)
+    io.write_image(tmp_path / "im1.png", img)
+    io.write_disparity(tmp_path / "d.pfm", cam.disparity(z))
+    io.write_calib(tmp_path / "calib.txt", io.calib_from_camera(cam, ndisp=16))
+
+
+def _cli_bokeh(tmp_path, name, *extra):
+    out = tmp_path / f"{name}.exr"
+    assert main(["bokeh", str(tmp_path / "im0.png"), str(tmp_path / "im1.png"), "-o", str(out), "--disparity",
+                 str(tmp_path / "d.pfm"), "--refine", "none", "--quiet", "--f-number", "1.4",
+                 "--equivalent-focal-length-mm", "100", "--focus-depth", "2", *extra]) == 0
+    return io.read_image(out)
+
+
+def test_cli_bokeh_default_highlights_auto(tmp_path):
+    """Night + calibration: the default recovers the lamp (brighter disc than none); daylight: = none."""
+    night = _night(5)
+    night[20:24, 60:64] = 1.0
+    z = np.full((H, W), 6.0, np.float32)
+    z[20:24, 60:64] = 4.0  # the lamp's globe before the background
+    _bokeh_pair(tmp_path, night, z)
+    auto, none = _cli_bokeh(tmp_path, "auto"), _cli_bokeh(tmp_path, "none", "--highlights", "none")
+    win = (slice(5, 40), slice(45, 80))
+    lum = np.array([0.2126, 0.7152, 0.0722], np.float32)
+    assert float((auto[win] @ lum).sum()) > 5 * float((none[win] @ lum).sum())
+    day_dir = tmp_path / "day"
+    day_dir.mkdir()
+    rng = np.random.default_rng(6)
+    day = (0.1 + 0.3 * rng.random((H, W, 3))).astype(np.float32)
+    day[20:24, 60:64] = 1.0
+    _bokeh_pair(day_dir, day, z)
+    np.testing.assert_array_equal(_cli_bokeh(day_dir, "auto"), _cli_bokeh(day_dir, "none", "--highlights", "none"))
