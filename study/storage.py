@@ -16,8 +16,8 @@ different answer to an answered trial ("going back") is refused.
 
 Examples
 --------
->>> s = open_storage("sqlite:///:memory:")          # doctest: +SKIP
->>> s.init(study_key="abc")                          # doctest: +SKIP
+>>> s = open_storage("sqlite:///:memory:")
+>>> s.init(study_key="abc")
 """
 
 from __future__ import annotations
