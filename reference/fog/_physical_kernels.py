@@ -355,15 +355,11 @@ def sh9_irradiance(sh, nx, ny, nz, A, out):
 
 @njit(cache=True, inline="always")
 def _surface_ratio_one(i, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0, ax1, ax2, A, lampE,
-                       lamp_fog, lamp_clear, ratio):
+                       lamp_fog, lamp_clear, ratio, f, f0, e, e0):
     """``ratio[i] = E_fog/E_clear`` at surface pixel ``i`` (flat): the diffuse part of both from the
-    order-2 SH of the grid's radiance (trilinear), the sun's through ``T_sun``."""
+    order-2 SH of the grid's radiance (trilinear), the sun's through ``T_sun`` (f, f0, e, e0: scratch)."""
     d = dist.flat[i]
     p0, p1, p2 = cam[0] + rw[i, 0] * d, cam[1] + rw[i, 1] * d, cam[2] + rw[i, 2] * d
-    f = np.empty(27)
-    f0 = np.empty(27)
-    e = np.empty(3)
-    e0 = np.empty(3)
     trilinear(sh, ax0, ax1, ax2, p0, p1, p2, f)
     trilinear(sh0, ax0, ax1, ax2, p0, p1, p2, f0)
     sh9_irradiance(f, nw[i, 0], nw[i, 1], nw[i, 2], A, e)
@@ -526,9 +522,11 @@ def surface_ratio_mask(mask, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, 
     """:func:`surface_ratio` at the pixels where ``mask`` is set (no index list: memory at 12 Mpx)."""
     h, w = mask.shape
     for y in prange(h):
-        pix = np.empty(1, np.int64)
+        f = np.empty(27)  # scratch per row, not per pixel
+        f0 = np.empty(27)
+        e = np.empty(3)
+        e0 = np.empty(3)
         for x in range(w):
             if mask[y, x]:
-                pix[0] = y * w + x
-                _surface_ratio_one(pix[0], rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0, ax1,
-                                   ax2, A, lampE, lamp_fog, lamp_clear, ratio)
+                _surface_ratio_one(y * w + x, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0,
+                                   ax1, ax2, A, lampE, lamp_fog, lamp_clear, ratio, f, f0, e, e0)

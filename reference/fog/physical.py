@@ -1156,14 +1156,19 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
     dc = Dcap.ravel()
     bb_lo = np.array([min(float(np.min(rw[:, a] * dc)), 0.0) for a in range(3)]) + cam
     bb_hi = np.array([max(float(np.max(rw[:, a] * dc)), 0.0) for a in range(3)]) + cam
-    pw_axis = [None, None, None]
     if surf.any():
-        for a in range(3):
-            pa = cam[a] + rw[surf, a].astype(np.float64) * dist_f[surf]
-            bb_lo[a], bb_hi[a] = min(bb_lo[a], float(pa.min())), max(bb_hi[a], float(pa.max()))
-            if a < 2:
-                pw_axis[a] = float(np.median(pa))
-            del pa
+        key = ("surface_bounds", hc)  # the surfaces' extent and median position: geometry only
+        if key not in prep.cache:
+            lo_s, hi_s, med_s = [], [], []
+            for a in range(3):
+                pa = cam[a] + rw[surf, a].astype(np.float64) * dist_f[surf]
+                lo_s.append(float(pa.min()))
+                hi_s.append(float(pa.max()))
+                med_s.append(float(np.median(pa)) if a < 2 else 0.0)
+                del pa
+            prep.cache[key] = (np.array(lo_s), np.array(hi_s), med_s)
+        lo_s, hi_s, pw_axis = prep.cache[key]
+        bb_lo, bb_hi = np.minimum(bb_lo, lo_s), np.maximum(bb_hi, hi_s)
     pad = 3.0 / max(sigma0, 1e-9)
     ceiling = np.minimum(hi, [np.inf, np.inf, top])
     core_lo, core_hi = np.maximum(bb_lo, lo), np.minimum(bb_hi, ceiling)
