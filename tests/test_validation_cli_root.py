@@ -44,9 +44,34 @@ def test_root_help_and_unknown_command():
     assert r.returncode == 2 and "nonsense" in r.stderr
 
 
-def test_subcommands_load_lazily():
+HEAVY = ("mitsuba", "drjit", "starlette", "uvicorn", "fastapi", "dask", "pandas", "matplotlib")
+
+
+def test_subcommands_load_lazily(tmp_path):
+    from conftest import make_planes_pair
+    from reference import io
+
+    left, right, _, _ = make_planes_pair(width=64, height=48)
+    io.write_image(tmp_path / "left.png", left)
+    io.write_image(tmp_path / "right.png", right)
+    out, loaded = tmp_path / "d.pfm", tmp_path / "modules.txt"
+    # The real entry point (python -m stereofx) in a fresh interpreter; the modules it
+    # loaded are written at exit, after the command has run to completion.
+    driver = ("import atexit, runpy, sys\n"
+              f"atexit.register(lambda: open({str(loaded)!r}, 'w').write('\\n'.join(sorted(sys.modules))))\n"
+              f"sys.argv = ['stereofx', 'depth', {str(tmp_path / 'left.png')!r}, {str(tmp_path / 'right.png')!r},"
+              f" '-o', {str(out)!r}, '--max-disparity', '8', '--quiet']\n"
+              "runpy.run_module('stereofx', run_name='__main__', alter_sys=True)\n")
+    r = subprocess.run([sys.executable, "-c", driver], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert io.read_disparity(out).shape == (48, 64)
+    modules = set(loaded.read_text().split())
+    assert "reference.stereo" in modules  # the dump really comes from a process that matched
+    heavy = sorted(m for m in modules if m.split(".")[0] in HEAVY)
+    assert heavy == []
+    # The root command alone (help, dispatch table) loads none of them either.
     code = ("import sys; from stereofx import cli; cli.SUBCOMMANDS;"
-            "heavy=[m for m in ('mitsuba','drjit','starlette','uvicorn','dask','pandas','matplotlib') if m in sys.modules];"
+            f"heavy=[m for m in {HEAVY!r} if m in sys.modules];"
             "print(heavy)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.strip() == "[]"
