@@ -15,7 +15,8 @@ from .camera import StereoCamera
 from .errors import StereofxError
 from .validation import as_disparity, as_image, check_same_size
 
-__all__ = ["DepthResult", "depth_from_pair", "default_max_disparity"]
+__all__ = ["DepthResult", "depth_from_pair", "default_max_disparity", "PairInput", "load_pair", "pair_size",
+           "check_depth_options"]
 
 
 @dataclass
@@ -126,3 +127,104 @@ def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparit
     else:
         dense = raw
     return DepthResult(camera=camera, raw=raw, disparity=dense, depth=camera.depth(dense), report=report)
+
+
+@dataclass
+class PairInput:
+    """A stereo pair read from files with its depth (:func:`load_pair`)."""
+
+    left: np.ndarray
+    right: np.ndarray
+    calib: dict | None
+    result: DepthResult
+    #: depth is relative (no calibration, or self-calibrated): effects read it in relative terms
+    relative: bool = False
+    #: where the camera of a pair without calibration came from (EXIF or the phone default)
+    camera_note: str = ""
+    exif: object = None  # reference.exif.ExifCamera of LEFT, when it has one
+
+
+def check_depth_options(*, refine: str | None = None, matcher: str | None = None, max_disparity: int | None = None,
+                        disparity=None) -> None:
+    """The depth options checked before anything is read or matched (messages name the CLI's options)."""
+    from .refine import REFINERS
+
+    if refine not in (None, "", "none") and refine not in REFINERS:
+        raise StereofxError(f"unknown --refine {refine!r}; choose from none, {', '.join(sorted(REFINERS))}")
+    if matcher is not None and disparity is None:
+        from .stereo import matcher_names
+
+        names = matcher_names()
+        if matcher != "default" and matcher not in names:
+            raise StereofxError(f"unknown matcher {matcher!r} (--matcher); choose from default, {', '.join(names)}")
+    if max_disparity is not None and max_disparity < 1:
+        raise StereofxError(f"--max-disparity must be ≥ 1, got {max_disparity}")
+
+
+def pair_size(left, right) -> tuple[int, int]:
+    """``(width, height)`` of the image file ``left`` from its header, ``right`` checked to match.
+
+    Nothing is decoded; :func:`reference.io.image_size` applies the pixel limit, so a huge
+    or bogus image is refused before any allocation."""
+    from . import io
+
+    w, h = io.image_size(left)
+    wr, hr = io.image_size(right)
+    if (wr, hr) != (w, h):
+        raise StereofxError(f"right image is {wr}×{hr} but left image is {w}×{h}")
+    return w, h
+
+
+def load_pair(left, right, *, calib=None, disparity=None, uncalibrated: bool = False, assume_rectified: bool = False,
+              matcher: str = "default", max_disparity: int | None = None, scale: float = 1.0,
+              refine: str | None = None, refine_options: dict | None = None) -> PairInput:
+    """Read the image files ``left``/``right`` (and ``calib``, ``disparity`` paths) and compute depth.
+
+    ``calib`` defaults to ``calib.txt`` beside ``left`` when that exists, so a scene folder
+    (``im0.png``, ``im1.png``, ``calib.txt``) works unchanged. Without a calibration the
+    camera comes from the EXIF of ``left`` (else the documented phone default). Unless
+    ``assume_rectified``, the pair is checked for rectification first: self-calibrated
+    without a calibration (one line on stderr), refused with one.
+    """
+    from pathlib import Path
+
+    from . import io
+
+    check_depth_options(refine=refine, matcher=matcher, max_disparity=max_disparity, disparity=disparity)
+    pair_size(left, right)
+    calib_path = calib
+    if calib_path is None:
+        beside = Path(left).parent / "calib.txt"
+        calib_path = beside if beside.exists() else None
+    cal = io.read_calib(calib_path) if calib_path else None  # checked before the images are decoded
+    left_img = io.read_image(left)
+    right_img = io.read_image(right)
+    check_same_size(left_img, right_img)
+    h, w = left_img.shape[:2]
+    camera = io.camera_from_calib(cal, width=w, height=h) if cal else None
+    if camera is not None and (camera.width, camera.height) != (w, h):
+        raise StereofxError(f"calib.txt is for {camera.width}×{camera.height} images but LEFT is {w}×{h}")
+    known = io.read_disparity(disparity) if disparity else None
+    if max_disparity is None and cal and int(cal.get("ndisp", 0)) > 0:
+        max_disparity = min(int(cal["ndisp"]), w - 1)
+    method = None if refine in (None, "", "none") else refine
+    from .exif import read_exif
+
+    exif = read_exif(left)
+    note = ""
+    if camera is None:  # no calibration: the camera the EXIF names, else the documented phone (issue 17)
+        from .camera import camera_without_calibration
+
+        camera, note = camera_without_calibration(w, h, exif=exif)
+    check = None if assume_rectified else ("refuse" if cal else "self-calibrate")
+    result = depth_from_pair(left_img, right_img, camera=camera, disparity=known, matcher=matcher,
+                             max_disparity=max_disparity, uncalibrated=bool(uncalibrated), refine=method,
+                             refine_options=refine_options, check_rectified=check, scale=scale)
+    if result.report.get("auto_uncalibrated"):
+        import sys
+
+        print(f"stereofx: {result.report['rectification'].message()}: self-calibrated it as with --uncalibrated "
+              f"(relative depth; --assume-rectified skips the check)", file=sys.stderr)
+    return PairInput(left=left_img, right=right_img, calib=cal, result=result,
+                     relative=cal is None or bool(uncalibrated) or bool(result.report.get("auto_uncalibrated")),
+                     camera_note=note, exif=exif)

@@ -1,7 +1,8 @@
 """Edit recipes: every parameter, mask and stroke of an edit, as JSON, replayable to the same pixels.
 
 The interactive editor (``stereofx edit``, :mod:`study.editor`) exports a recipe next to
-its result; ``stereofx fog LEFT RIGHT --recipe edit.json -o out.png`` replays it. Both go
+its result; ``stereofx fog LEFT RIGHT --recipe edit.json -o out.png`` replays it
+(:mod:`reference.cli.recipe`). Both go
 through the same functions here (:func:`load_depth`, :func:`render_fog`, …), so the same
 recipe on the same pair gives the same pixels. This module never imports a web framework.
 
@@ -31,7 +32,6 @@ brush (:func:`reference.fog.paint_mask`); bokeh scribbles are rasterised
 
 from __future__ import annotations
 
-import argparse
 import copy
 import math
 from pathlib import Path
@@ -40,9 +40,9 @@ import numpy as np
 
 from .errors import StereofxError
 
-__all__ = ["RECIPE_VERSION", "default_recipe", "validate_recipe", "read_recipe", "write_recipe", "depth_args",
+__all__ = ["RECIPE_VERSION", "default_recipe", "validate_recipe", "read_recipe", "write_recipe", "depth_options",
            "load_depth", "fog_mask", "load_texture", "render_fog", "fog_camera", "scribble_image", "matte_from_scribbles",
-           "render_bokeh_recipe", "render_star_recipe", "density_curve", "run_fog", "run_bokeh", "run_star"]
+           "render_bokeh_recipe", "render_star_recipe", "density_curve"]
 
 RECIPE_VERSION = 1
 
@@ -223,12 +223,12 @@ def _resolve(path, base: Path | None):
     return p if p.is_absolute() or base is None else base / p
 
 
-def depth_args(recipe: dict, left, right, *, base: Path | None = None) -> argparse.Namespace:
-    """The argparse namespace :func:`reference.cli.common.load_pair` takes, from a recipe's depth section."""
+def depth_options(recipe: dict, *, base: Path | None = None) -> dict:
+    """Keyword options of :func:`reference.pipeline.load_pair` from a recipe's depth section."""
     d = recipe["depth"]
-    return argparse.Namespace(left=str(left), right=str(right), disparity=_str_or_none(_resolve(d["disparity"], base)),
-                              calib=_str_or_none(_resolve(d["calib"], base)), uncalibrated=d["uncalibrated"],
-                              matcher=d["matcher"], max_disparity=d["max_disparity"], refine=d["refine"] or "none")
+    return {"disparity": _str_or_none(_resolve(d["disparity"], base)), "calib": _str_or_none(_resolve(d["calib"], base)),
+            "uncalibrated": d["uncalibrated"], "matcher": d["matcher"], "max_disparity": d["max_disparity"],
+            "refine": d["refine"] or "none"}
 
 
 def _str_or_none(p):
@@ -237,10 +237,10 @@ def _str_or_none(p):
 
 def load_depth(recipe: dict, left, right, *, base: Path | None = None):
     """Read the pair and compute depth exactly as the effect commands do; returns a
-    :class:`reference.cli.common.PairInput`."""
-    from .cli.common import load_pair
+    :class:`reference.pipeline.PairInput`."""
+    from .pipeline import load_pair
 
-    return load_pair(depth_args(recipe, left, right, base=base))
+    return load_pair(str(left), str(right), **depth_options(recipe, base=base))
 
 
 def fog_camera(pair):
@@ -402,49 +402,3 @@ def render_star_recipe(image, disparity, recipe: dict, *, highlights=None):
     out = star(image, disparity, texture=s["texture"], strength=s["strength"], variations=s["variations"],
                seed=s["seed"], highlights=use)
     return out, found
-
-
-def _replay_pair(args):
-    from .cli.common import check_output_path
-
-    check_output_path(args.output)
-    recipe, base = read_recipe(args.recipe)
-    pair = load_depth(recipe, args.left, args.right, base=base)
-    pair.uncalibrated = recipe["depth"]["uncalibrated"]
-    h, w = pair.left.shape[:2]
-    if recipe["size"] is not None and recipe["size"] != [w, h]:
-        raise StereofxError(f"recipe is for a {recipe['size'][0]}×{recipe['size'][1]} image but LEFT is {w}×{h}")
-    return recipe, base, pair
-
-
-def run_bokeh(args) -> int:
-    """``stereofx bokeh LEFT RIGHT --recipe edit.json -o OUT``: replay the recipe's bokeh section
-    (its scribbles are matted as in the editor's export)."""
-    from .cli.common import write_result
-
-    recipe, _, pair = _replay_pair(args)
-    out, _ = render_bokeh_recipe(pair.left, pair.result.depth, recipe, camera=pair.result.camera,
-                                 disparity=pair.result.disparity)
-    write_result(args.output, out, tone=getattr(args, "tone", "clip"))
-    return 0
-
-
-def run_star(args) -> int:
-    """``stereofx star LEFT RIGHT --recipe edit.json -o OUT``: replay the recipe's star section."""
-    from .cli.common import write_result
-
-    recipe, _, pair = _replay_pair(args)
-    out, _ = render_star_recipe(pair.left, pair.result.disparity, recipe)
-    write_result(args.output, out)
-    return 0
-
-
-def run_fog(args) -> int:
-    """``stereofx fog LEFT RIGHT --recipe edit.json -o OUT``: replay an exported edit (the recipe's
-    depth settings replace the command line's)."""
-    from .cli.common import write_result
-
-    recipe, base, pair = _replay_pair(args)
-    out = render_fog(pair.left, pair.result.depth, recipe, camera=fog_camera(pair), base=base)
-    write_result(args.output, out, tone=getattr(args, "tone", "clip"))
-    return 0

@@ -177,7 +177,7 @@ def run(args) -> int:
 
         return run_views("bokeh", args)
     if getattr(args, "recipe", None):
-        from ..recipe import run_bokeh
+        from .recipe import run_bokeh
 
         if args.partial_occlusion or args.highlights is not None:
             raise StereofxError("--recipe replays an edit with its own settings; drop --partial-occlusion/--highlights")

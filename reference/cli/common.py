@@ -8,12 +8,16 @@ works unchanged.
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import StereofxError
+# The library-level pieces live outside the CLI (recipes and the editor use them too); re-exported here.
+from ..output import IMAGE_OUTPUTS, check_image_output, check_output_path, write_result  # noqa: F401
+from ..pipeline import PairInput  # noqa: F401
+from ..pipeline import check_depth_options as _check_depth_options
+from ..pipeline import load_pair as _load_pair
+from ..pipeline import pair_size as _pair_size
 
 __all__ = ["add_pair_arguments", "add_output_argument", "load_pair", "PairInput", "parse_floats", "parse_settings",
            "check_output_path", "write_result", "GivenStore", "GivenFlag", "given", "parse_auto_floats",
@@ -100,19 +104,6 @@ def add_pair_arguments(parser: argparse.ArgumentParser, *, default_refine: str |
                    help=f"refinement strategy (default: {default_refine}; 'none' keeps raw disparity)")
 
 
-@dataclass
-class PairInput:
-    left: np.ndarray
-    right: np.ndarray
-    calib: dict | None
-    result: object  # reference.pipeline.DepthResult
-    #: depth is relative (no calibration, or self-calibrated): effects read it in relative terms
-    relative: bool = False
-    #: where the camera of a pair without calibration came from (EXIF or the phone default)
-    camera_note: str = ""
-    exif: object = None  # reference.exif.ExifCamera of LEFT, when it has one
-
-
 def parse_floats(text: str, n: int | None, name: str) -> tuple[float, ...]:
     """``"0.1,0.2,0.3"`` → floats; exactly ``n`` of them when ``n`` is given."""
     try:
@@ -148,121 +139,25 @@ def parse_settings(items) -> dict:
     return out
 
 
-def check_output_path(path) -> Path:
-    """Fail early (before long work) if the output cannot be written."""
-    p = Path(path)
-    if p.exists() and p.is_dir():
-        raise StereofxError(f"output {p} is a folder; give a file name")
-    if not p.parent.exists():
-        raise StereofxError(f"output folder {p.parent} does not exist")
-    return p
-
-
-#: Extensions an effect's result can be written as (what :func:`reference.io.write_image` takes).
-IMAGE_OUTPUTS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".pfm", ".bmp", ".ppm", ".pgm")
-
-
-def check_image_output(path, name: str = "output") -> Path:
-    """:func:`check_output_path` plus an image extension the writers know — before any work."""
-    p = check_output_path(path)
-    if p.suffix.lower() not in IMAGE_OUTPUTS:
-        raise StereofxError(f"{name} {p.name} must end in one of {', '.join(IMAGE_OUTPUTS)} "
-                            f"(got {p.suffix or 'no extension'!r})")
-    return p
-
-
 def check_depth_options(args) -> None:
     """The depth options (--matcher, --refine, --max-disparity) checked before anything is read or matched."""
-    from ..refine import REFINERS
-
-    method = getattr(args, "refine", None)
-    if method not in (None, "", "none") and method not in REFINERS:
-        raise StereofxError(f"unknown --refine {method!r}; choose from none, {', '.join(sorted(REFINERS))}")
-    matcher = getattr(args, "matcher", None)
-    if matcher is not None and getattr(args, "disparity", None) is None:
-        from ..stereo import matcher_names
-
-        names = matcher_names()
-        if matcher != "default" and matcher not in names:
-            raise StereofxError(f"unknown matcher {matcher!r} (--matcher); choose from default, {', '.join(names)}")
-    max_d = getattr(args, "max_disparity", None)
-    if max_d is not None and max_d < 1:
-        raise StereofxError(f"--max-disparity must be ≥ 1, got {max_d}")
+    _check_depth_options(refine=getattr(args, "refine", None), matcher=getattr(args, "matcher", None),
+                         max_disparity=getattr(args, "max_disparity", None), disparity=getattr(args, "disparity", None))
 
 
 def pair_size(args) -> tuple[int, int]:
-    """``(width, height)`` of LEFT from its header, RIGHT checked to match — nothing decoded yet.
-
-    Also applies the pixel limit (``--max-pixels``) to both, so a huge or bogus image is
-    refused before any allocation."""
-    from .. import io
-
-    w, h = io.image_size(args.left)
-    wr, hr = io.image_size(args.right)
-    if (wr, hr) != (w, h):
-        raise StereofxError(f"right image is {wr}×{hr} but left image is {w}×{h}")
-    return w, h
+    """``(width, height)`` of LEFT from its header, RIGHT checked to match — nothing decoded yet
+    (:func:`reference.pipeline.pair_size`, which applies the pixel limit, ``--max-pixels``)."""
+    return _pair_size(args.left, args.right)
 
 
 def load_pair(args, *, refine_options: dict | None = None) -> PairInput:
-    """Read LEFT/RIGHT (and calib, disparity) named in ``args``; compute depth as asked."""
-    from .. import io
-    from ..pipeline import depth_from_pair
-    from ..validation import check_same_size
-
-    check_depth_options(args)
-    pair_size(args)
-    calib_path = getattr(args, "calib", None)
-    if calib_path is None:
-        beside = Path(args.left).parent / "calib.txt"
-        calib_path = beside if beside.exists() else None
-    calib = io.read_calib(calib_path) if calib_path else None  # checked before the images are decoded
-    left = io.read_image(args.left)
-    right = io.read_image(args.right)
-    check_same_size(left, right)
-    camera = io.camera_from_calib(calib, width=left.shape[1], height=left.shape[0]) if calib else None
-    if camera is not None and (camera.width, camera.height) != (left.shape[1], left.shape[0]):
-        raise StereofxError(f"calib.txt is for {camera.width}×{camera.height} images but LEFT is "
-                            f"{left.shape[1]}×{left.shape[0]}")
-    disparity = io.read_disparity(args.disparity) if getattr(args, "disparity", None) else None
-    max_d = getattr(args, "max_disparity", None)
-    if max_d is None and calib and int(calib.get("ndisp", 0)) > 0:
-        max_d = min(int(calib["ndisp"]), left.shape[1] - 1)
-    method = getattr(args, "refine", None)
-    if method in (None, "", "none"):
-        method = None
-    from ..exif import read_exif
-
-    exif = read_exif(args.left)
-    note = ""
-    if camera is None:  # no calibration: the camera the EXIF names, else the documented phone (issue 17)
-        from ..camera import camera_without_calibration
-
-        camera, note = camera_without_calibration(left.shape[1], left.shape[0], exif=exif)
-    uncalibrated = bool(getattr(args, "uncalibrated", False))
-    check = None
-    if not getattr(args, "assume_rectified", False):
-        check = "refuse" if calib else "self-calibrate"
-    result = depth_from_pair(left, right, camera=camera, disparity=disparity, matcher=getattr(args, "matcher", "default"),
-                             max_disparity=max_d, uncalibrated=uncalibrated, refine=method,
-                             refine_options=refine_options, check_rectified=check, scale=getattr(args, "scale", 1.0))
-    if result.report.get("auto_uncalibrated"):
-        import sys
-
-        print(f"stereofx: {result.report['rectification'].message()}: self-calibrated it as with --uncalibrated "
-              f"(relative depth; --assume-rectified skips the check)", file=sys.stderr)
-    return PairInput(left=left, right=right, calib=calib, result=result,
-                     relative=calib is None or uncalibrated or bool(result.report.get("auto_uncalibrated")),
-                     camera_note=note, exif=exif)
-
-
-def write_result(path, image, *, tone: str = "clip") -> Path:
-    """Write an effect's linear result: ``tone`` "clip" (default) or "reinhard" for HDR output."""
-    from .. import io
-
-    img = np.asarray(image, dtype=np.float32)
-    if tone == "reinhard" and Path(path).suffix.lower() not in (".exr", ".pfm"):
-        img = img / (1.0 + img)
-    elif tone not in ("clip", "reinhard"):
-        raise StereofxError(f"tone must be 'clip' or 'reinhard', got {tone!r}")
-    return io.write_image(path, img)
+    """Read LEFT/RIGHT (and calib, disparity) named in ``args``; compute depth as asked
+    (:func:`reference.pipeline.load_pair` with the options the namespace carries)."""
+    return _load_pair(args.left, args.right, calib=getattr(args, "calib", None),
+                      disparity=getattr(args, "disparity", None) or None,
+                      uncalibrated=bool(getattr(args, "uncalibrated", False)),
+                      assume_rectified=bool(getattr(args, "assume_rectified", False)),
+                      matcher=getattr(args, "matcher", "default"), max_disparity=getattr(args, "max_disparity", None),
+                      scale=getattr(args, "scale", 1.0), refine=getattr(args, "refine", None),
+                      refine_options=refine_options)

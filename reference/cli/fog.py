@@ -364,7 +364,7 @@ def run(args) -> int:
                        "physical model", "add --model physical (the default --model thesis takes --density, --air, "
                        "--omega …)")
     if getattr(args, "recipe", None):
-        from ..recipe import run_fog
+        from .recipe import run_fog
         from .common import check_image_output, pair_size
 
         check_image_output(args.output)

@@ -132,7 +132,7 @@ def run(args) -> int:
                        "physical model", "add --model physical (the default --model thesis takes --texture, "
                        "--strength, --variations …)")
     if getattr(args, "recipe", None):
-        from ..recipe import run_star
+        from .recipe import run_star
 
         check_image_output(args.output)
         pair_size(args)

@@ -2,7 +2,7 @@
 
 * :class:`~study.editor.session.EditSession` — the state (pair, depth, preview, recipe, history, jobs);
 * :func:`~study.editor.server.create_app` — the Starlette app (session token, validation);
-* :mod:`study.editor.recipe` — re-exports :mod:`reference.recipe` (the format the CLI replays).
+* the recipe format (what the editor exports and the CLI replays) is :mod:`reference.recipe`.
 """
 
 __all__ = ["EditSession", "create_app"]

@@ -697,7 +697,7 @@ class EditSession:
     def start_export(self, effect: str) -> None:
         """Full-resolution result + recipe (+ mask, matte) into :attr:`out_dir` (background job)."""
         from reference import io
-        from reference.cli.common import write_result
+        from reference.output import write_result
         from reference.recipe import write_recipe
 
         if effect not in EFFECTS:

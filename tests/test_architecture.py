@@ -1,0 +1,104 @@
+"""Import rules between the layers (docs/architecture.md), checked on the source with ``ast``.
+
+* ``reference`` (the library) imports no higher layer: not synth, evaluation, study,
+  benchmarks or the ``stereofx`` front end.
+* ``argparse`` and ``reference.cli`` belong to the command-line front ends only:
+  ``reference/cli/``, the ``stereofx`` package, the ``cli.py`` entry modules of the
+  higher packages (evaluation, study, study.editor) and the scripts in benchmarks/ and
+  scripts/. Library modules (recipes, the editor's session, evaluation, synth) never
+  build or read an argparse namespace.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("reference", "synth", "evaluation", "study", "stereofx", "benchmarks", "scripts")
+HIGHER = ("synth", "evaluation", "study", "benchmarks", "stereofx")
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imported_modules(path: Path):
+    """``(module, line)`` for every import in ``path``, lazy ones inside functions included;
+    relative imports resolved, ``from a import b`` also reported as ``a.b``."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    package = _module_name(path).split(".")
+    if path.name != "__init__.py":
+        package = package[:-1]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name, node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[:len(package) - (node.level - 1)]
+                module = ".".join(base + ([node.module] if node.module else []))
+            else:
+                module = node.module
+            yield module, node.lineno
+            for alias in node.names:
+                yield f"{module}.{alias.name}", node.lineno
+
+
+def _sources():
+    for package in PACKAGES:
+        yield from sorted((ROOT / package).rglob("*.py"))
+
+
+def _is_front_end(path: Path) -> bool:
+    rel = path.relative_to(ROOT).parts
+    return (rel[:2] == ("reference", "cli") or rel[0] in ("stereofx", "benchmarks", "scripts")
+            or rel[-1] == "cli.py")
+
+
+def _violations(rule):
+    found = []
+    for path in _sources():
+        for module, line in imported_modules(path):
+            if rule(path, module):
+                found.append(f"{path.relative_to(ROOT)}:{line} imports {module}")
+    return sorted(set(found))
+
+
+def _cli_rule(path, module):
+    return not _is_front_end(path) and (module == "argparse" or module == "reference.cli"
+                                        or module.startswith("reference.cli."))
+
+
+def _layer_rule(path, module):
+    return path.relative_to(ROOT).parts[0] == "reference" and module.split(".")[0] in HIGHER
+
+
+def test_only_front_ends_import_argparse_or_the_cli():
+    assert _violations(_cli_rule) == []
+
+
+def test_reference_imports_no_higher_layer():
+    assert _violations(_layer_rule) == []
+
+
+def test_the_checker_sees_lazy_and_relative_imports(tmp_path, monkeypatch):
+    # The rules above are only as good as the import scan: a lazy relative import of the
+    # CLI inside a function, and a lazy import of a higher layer, must both be reported.
+    pkg = tmp_path / "reference"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    bad = pkg / "bad.py"
+    bad.write_text("def f():\n    from .cli.common import load_pair\n    import synth.scene\n"
+                   "    from argparse import Namespace\n")
+    monkeypatch.setattr(__import__(__name__), "ROOT", tmp_path)
+    found = dict(((m, line) for m, line in imported_modules(bad)))
+    assert found["reference.cli.common"] == 2 and found["synth.scene"] == 3 and found["argparse"] == 4
+    assert _cli_rule(bad, "reference.cli.common") and _cli_rule(bad, "argparse")
+    assert _layer_rule(bad, "synth.scene") and not _layer_rule(bad, "reference.io")
+
+
+def test_the_editor_recipe_shim_is_gone():
+    # One home for the recipe format: reference.recipe (the editor imports it directly).
+    assert not (ROOT / "study" / "editor" / "recipe.py").exists()
