@@ -42,7 +42,11 @@ def guided_filter(guide, p, *, radius: int, eps: float) -> np.ndarray:
             s[..., i, j] = v
             s[..., j, i] = v
     s += eps * np.eye(3, dtype=np.float32)
-    a = np.linalg.solve(s.astype(np.float64), cov_ip[..., None].astype(np.float64))[..., 0].astype(np.float32)
+    a = np.empty_like(cov_ip)
+    for y0 in range(0, a.shape[0], 256):  # float64 solve in row blocks: no (M, N, 3, 3) float64 copy at 12 MP
+        y1 = y0 + 256
+        a[y0:y1] = np.linalg.solve(s[y0:y1].astype(np.float64),
+                                   cov_ip[y0:y1, ..., None].astype(np.float64))[..., 0].astype(np.float32)
     b = mp - (a * mu).sum(axis=2)
     return ((box(a) * I).sum(axis=2) + box(b)).astype(np.float32)
 
