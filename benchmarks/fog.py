@@ -1,5 +1,9 @@
 """Fog speed at 2400×1600: prepare once, re-render on every parameter change (goal ≤ 50 ms on 2 cores).
 
+``--models`` (issue 23): the physical model beside the thesis model at 0.3, 2 and 12 Mpx, each
+in its own process (whole-process time, first render, re-render after a density / colour / sun
+change, peak memory); written as its own section of ``benchmarks/results/fog.md``.
+
 Run as ``.venv/bin/python benchmarks/fog.py`` (options: ``--repeats``, ``--threads``,
 ``--size WxH``, ``--no-write``). Prints a Markdown table and writes it to
 ``benchmarks/results/fog.md``.
@@ -107,13 +111,162 @@ def timeit(fn, repeats: int) -> tuple[float, float]:
     return float(np.median(ts)) * 1000, float(np.min(ts)) * 1000
 
 
+# ----------------------------------------------------------------------------- physical vs thesis model (issue 23)
+MODELS_BEGIN, MODELS_END = "<!-- models: benchmarks/fog.py --models -->", "<!-- /models -->"
+#: the physical model's benchmark settings: a 100 m visibility layer, the sun given, the sky colour given
+#: (the Motorcycle scene is indoors: no sky pixels for "auto")
+PHYS = dict(visibility_m=100.0, sun=(35.0, 30.0), sky_radiance=(0.5, 0.6, 0.8))
+
+
+def _case(model: str, npz: str, repeats: int) -> dict:
+    """One model at one size in this (fresh) process: first render and re-renders, ms; peak RSS, MB."""
+    import resource
+
+    from reference.camera import StereoCamera
+
+    t_start = time.perf_counter()
+    d = np.load(npz)
+    img, depth = d["img"], d["depth"]
+    cam = StereoCamera(**{k: float(d[k]) for k in ("focal_px", "baseline_m", "cx", "cy", "doffs")},
+                       width=img.shape[1], height=img.shape[0])
+    res = {}
+    if model == "thesis":
+        from reference.fog import FogRenderer, fog
+
+        t0 = time.perf_counter()
+        fog(img, depth, camera=cam, density_per_m=0.1)
+        res["first_ms"] = (time.perf_counter() - t0) * 1000
+        r = FogRenderer(img, depth, camera=cam)
+        out = np.empty_like(img)
+        r.render(density_per_m=0.1, out=out)
+        changes = {"density": lambda i: r.render(density_per_m=0.11 + 0.01 * i, out=out),
+                   "colour": lambda i: r.render(air=(0.7, 0.8, 0.9 - 0.01 * i), out=out)}
+    else:
+        from reference.fog import physical_fog, prepare_physical_fog
+
+        # load the numba kernels' on-disk cache (the first call of a process) on a tiny crop
+        t0 = time.perf_counter()
+        physical_fog(img[:16, :16], depth[:16, :16], camera=cam, **PHYS)
+        res["kernel_load_ms"] = (time.perf_counter() - t0) * 1000
+        t0 = time.perf_counter()
+        p = prepare_physical_fog(img, depth, camera=cam)
+        p.render(**PHYS)
+        res["first_ms"] = (time.perf_counter() - t0) * 1000
+        res["stride_px"] = p.stride
+        changes = {"density": lambda i: p.render(**dict(PHYS, visibility_m=110.0 + 10 * i)),
+                   "colour": lambda i: p.render(**dict(PHYS, sky_radiance=(0.5, 0.6, 0.8 - 0.02 * (i + 1)))),
+                   "sun": lambda i: p.render(**dict(PHYS, sun=(35.0 + 5 * (i + 1), 30.0 - 10 * (i + 1))))}
+    for name, fn in changes.items():
+        ts = []
+        for i in range(repeats):
+            t0 = time.perf_counter()
+            fn(i)
+            ts.append((time.perf_counter() - t0) * 1000)
+        res[name + "_ms"] = float(np.median(ts))
+        res[name + "_best_ms"] = float(np.min(ts))
+    res["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    res["in_process_s"] = time.perf_counter() - t_start
+    return res
+
+
+def models_main(args) -> int:
+    """``--models``: each model at each size in its own process (whole-process wall time, peak RSS)."""
+    import json
+    import tempfile
+
+    info = machine()
+    sizes = [tuple(int(v) for v in s.lower().split("x")) for s in args.sizes.split(",")]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for w, h in sizes:
+            img, depth, cam = prepare_input(w, h)
+            npz = str(Path(tmp) / f"in_{w}x{h}.npz")
+            np.savez(npz, img=img, depth=depth, focal_px=cam.focal_px, baseline_m=cam.baseline_m, cx=cam.cx,
+                     cy=cam.cy, doffs=cam.doffs)
+            del img, depth
+            for model in ("thesis", "physical"):
+                load0 = os.getloadavg()[0]
+                t0 = time.perf_counter()
+                env = dict(os.environ, NUMBA_NUM_THREADS=str(args.threads), STEREOFX_QUIET="1")
+                pr = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--_case", model, npz,
+                                     "--repeats", str(args.repeats if w * h < 6e6 else max(2, args.repeats // 2))],
+                                    capture_output=True, text=True, env=env)
+                wall = time.perf_counter() - t0
+                if pr.returncode != 0:
+                    raise SystemExit(f"{model} {w}x{h} failed:\n{pr.stderr[-3000:]}")
+                res = json.loads(pr.stdout.strip().splitlines()[-1])
+                res.update(model=model, w=w, h=h, process_s=wall, load=load0)
+                rows.append(res)
+                print(f"{model} {w}x{h}: {res}", file=sys.stderr)
+    date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                                text=True).stdout.strip()
+    except OSError:
+        commit = "?"
+    lines = [MODELS_BEGIN, "", "## Physical model beside the thesis model (issue 23)", "",
+             f"- machine: {info['nproc']} CPUs, {info['cpu']}; load average at start {info['load']:.2f}, before each "
+             "case in the table (other engineers' jobs share these cores: wall times scale with it)",
+             f"- date: {date}; commit {commit}; command: `python benchmarks/fog.py --models --sizes {args.sizes} "
+             f"--repeats {args.repeats}`; {args.threads} numba threads",
+             "- input: Motorcycle resized (ground-truth depth, holes scanline-filled); thesis: `fog()` one-shot, then "
+             "`FogRenderer.render`; physical: `prepare_physical_fog(...).render(visibility_m=100, sun=(35, 30), "
+             "sky_radiance=(0.5, 0.6, 0.8))` (transfer solver, all defaults: occlusion, light shafts, "
+             "multiple scattering), then `render` again with one parameter changed",
+             "- each model and size in a fresh process: **process** = its whole wall time (Python start, imports, "
+             "the numba kernels' disk cache, reading the input, first render, the re-renders, exit); "
+             "**first render** = the call itself in that process; re-render = median (best) of the repeats; "
+             "**peak** = the process's peak RSS",
+             "",
+             "| Mpx | model | load | process s | first render s | re-render: density ms | colour ms | sun ms | "
+             "peak MB | view-ray stride px |",
+             "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in rows:
+        def cell(k):
+            return f"{r[k + '_ms']:.0f} ({r[k + '_best_ms']:.0f})" if k + "_ms" in r else "–"
+        lines.append(f"| {r['w'] * r['h'] / 1e6:.2f} ({r['w']}×{r['h']}) | {r['model']} | {r['load']:.1f} | "
+                     f"{r['process_s']:.1f} | {r['first_ms'] / 1000:.2f} | {cell('density')} | {cell('colour')} | "
+                     f"{cell('sun')} | {r['peak_mb']:.0f} | {r.get('stride_px', '–')} |")
+    lines += ["", "Goals (issue 23, a quiet 2-core machine): physical at 2 Mpx ≤ 2 s first render and ≤ 100 ms "
+              "re-render; 12 Mpx ≤ 20 s and ≤ 2 GB. Ratio physical / thesis per row pair (same run, same load) is "
+              "the steadier comparison on a shared machine.", "", MODELS_END, ""]
+    text = "\n".join(lines)
+    print(text)
+    if not args.no_write:
+        path = ROOT / "benchmarks" / "results" / "fog.md"
+        _write_section(path, text)
+    return 0
+
+
+def _write_section(path: Path, section: str) -> None:
+    """Put ``section`` (between the models markers) into ``path``, keeping the rest of the file."""
+    old = path.read_text() if path.exists() else ""
+    if MODELS_BEGIN in old and MODELS_END in old:
+        a, b = old.index(MODELS_BEGIN), old.index(MODELS_END) + len(MODELS_END)
+        new = old[:a] + section.rstrip("\n") + old[b:]
+    else:
+        new = old.rstrip("\n") + "\n\n" + section
+    path.write_text(new)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--threads", type=int, default=2, help="numba/OpenCV threads (default 2, the target)")
     ap.add_argument("--size", default="2400x1600", help="WxH (default 2400x1600, the thesis' size)")
     ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--models", action="store_true",
+                    help="physical vs thesis model at --sizes, each in its own process (issue 23)")
+    ap.add_argument("--sizes", default="672x448,1732x1155,4243x2828", help="WxH list for --models")
+    ap.add_argument("--_case", nargs=2, metavar=("MODEL", "NPZ"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args._case:
+        import json
+
+        print(json.dumps(_case(args._case[0], args._case[1], args.repeats)))
+        return 0
+    if args.models:
+        return models_main(args)
     os.environ.setdefault("STEREOFX_QUIET", "1")
     import cv2
     import numba
@@ -232,6 +385,9 @@ def main(argv=None) -> int:
     if not args.no_write:
         res = ROOT / "benchmarks" / "results"
         res.mkdir(parents=True, exist_ok=True)
+        old = (res / "fog.md").read_text() if (res / "fog.md").exists() else ""
+        if MODELS_BEGIN in old and MODELS_END in old:  # keep the --models section
+            text = text.rstrip("\n") + "\n\n" + old[old.index(MODELS_BEGIN):old.index(MODELS_END) + len(MODELS_END)] + "\n"
         (res / "fog.md").write_text(text)
     return 0
 
