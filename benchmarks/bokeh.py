@@ -206,12 +206,10 @@ def tolerance_study(n_scenes: int):
 
 
 def psnr_srgb(a, b) -> float:
-    """PSNR (dB) of two linear images after clipping to [0, 1] and sRGB encoding."""
-    from reference.color import linear_to_srgb
+    """PSNR (dB) of two linear images after clipping to [0, 1] and sRGB encoding (unquantised)."""
+    from evaluation.image_metrics import psnr
 
-    x = linear_to_srgb(np.clip(a, 0, 1)).astype(np.float64)
-    y = linear_to_srgb(np.clip(b, 0, 1)).astype(np.float64)
-    return float(10 * np.log10(1.0 / max(np.mean((x - y) ** 2), 1e-12)))
+    return psnr(b, a, space="display")
 
 
 def synth_study(folder: Path):

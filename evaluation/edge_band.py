@@ -70,10 +70,7 @@ def edge_band(depth=None, *, disparity=None, width_px: int = DEFAULT_WIDTH_PX,
     return ndimage.binary_dilation(edge, structure=np.ones((3, 3), bool), iterations=w)
 
 
-def _q8(a):
-    from reference.color import linear_to_srgb
-
-    return np.round(linear_to_srgb(np.clip(np.asarray(a, np.float64), 0, 1)) * 255.0)
+from reference.quality import quantise_8bit as _q8  # noqa: E402  (the 8-bit outputs, as psnr_8bit compares them)
 
 
 def band_scores(reference, image, band) -> dict:

@@ -20,7 +20,12 @@ __all__ = [
     "rgb_to_hsv",
     "hsv_to_rgb",
     "luminance",
+    "LUMINANCE_WEIGHTS",
 ]
+
+#: Rec. 709 / sRGB weights of relative luminance Y from linear R, G, B (Python floats, so that
+#: ``w * float32_array`` stays float32).
+LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
 
 # Linear sRGB (Rec. 709 primaries, D65) to CIE XYZ.
 _RGB_TO_XYZ = np.array(
@@ -37,7 +42,9 @@ def srgb_to_linear(encoded) -> np.ndarray:
     >>> float(srgb_to_linear(np.float32(0.5)))  # doctest: +ELLIPSIS
     0.214...
     """
-    v = np.asarray(encoded, dtype=np.float32)
+    v = np.asarray(encoded)
+    # float64 input (e.g. a decoding table) is decoded in float64; anything else in float32
+    v = v.astype(np.float64 if v.dtype == np.float64 else np.float32, copy=False)
     return np.where(v <= 0.04045, v / 12.92, ((np.maximum(v, 0.04045) + 0.055) / 1.055) ** 2.4).astype(np.float32)
 
 
@@ -128,4 +135,5 @@ def hsv_to_rgb(hsv) -> np.ndarray:
 def luminance(rgb) -> np.ndarray:
     """Relative luminance Y of linear RGB (Rec. 709 weights), shape ``rgb.shape[:-1]``."""
     rgb = np.asarray(rgb, dtype=np.float32)
-    return (0.2126 * rgb[..., 0] + 0.7152 * rgb[..., 1] + 0.0722 * rgb[..., 2]).astype(np.float32)
+    wr, wg, wb = LUMINANCE_WEIGHTS
+    return (wr * rgb[..., 0] + wg * rgb[..., 1] + wb * rgb[..., 2]).astype(np.float32)

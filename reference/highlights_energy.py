@@ -156,7 +156,10 @@ class LampEstimate:
 
 
 def _luma(a):
-    return 0.2126 * a[..., 0] + 0.7152 * a[..., 1] + 0.0722 * a[..., 2]
+    from .color import LUMINANCE_WEIGHTS
+
+    wr, wg, wb = LUMINANCE_WEIGHTS
+    return wr * a[..., 0] + wg * a[..., 1] + wb * a[..., 2]
 
 
 def _method(method, depth) -> str:

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .camera import StereoCamera
-from .color import linear_to_srgb
+from .color import linear_to_srgb, srgb_to_linear
 from .errors import StereofxError
 from .validation import DEFAULT_MAX_PIXELS, check_pixels
 
@@ -241,7 +241,7 @@ def _existing(path) -> Path:
 def _srgb_lut(bits: int) -> np.ndarray:
     n = 2**bits
     v = np.arange(n, dtype=np.float64) / (n - 1)
-    lut = np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4).astype(np.float32)
+    lut = srgb_to_linear(v)  # decoded in float64, stored as float32
     lut[-1] = 1.0  # a clipped pixel decodes to exactly 1.0: highlight detection relies on it
     return lut
 

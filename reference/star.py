@@ -512,6 +512,7 @@ def energy_highlights(image, *, texture, strength: float = 1.0, c_star: float = 
     list of Highlight, ``depth_source="energy"``, ``luminance = (N / c_star)²`` (6.6).
     """
     from .highlights import _clip_mask, _components, _find_highlights, checked_image
+    from .color import LUMINANCE_WEIGHTS
     from .highlights_energy import estimate_energy, explained_by_surfaces
 
     img = checked_image(image)
@@ -519,7 +520,7 @@ def energy_highlights(image, *, texture, strength: float = 1.0, c_star: float = 
     star_share = positive(star_share, "star_share")
     c_star = positive(c_star, "c_star")
     tex = np.asarray(texture, np.float32)
-    tau = float((tex @ np.array([0.2126, 0.7152, 0.0722], np.float32)).mean())
+    tau = float((tex @ np.array(LUMINANCE_WEIGHTS, np.float32)).mean())
     if tau <= 0:
         raise StereofxError("the star texture is black")
     # every region, numbered as _components numbers them (same order as find_highlights without a filter)
@@ -531,7 +532,7 @@ def energy_highlights(image, *, texture, strength: float = 1.0, c_star: float = 
     est = {e.label: e for e in estimate_energy(img, method="footprint", labels=(n - 1, labels),
                                                  clip_level=clip_level)}
     surfaces = explained_by_surfaces(img, clip_level=clip_level)
-    luma = np.array([0.2126, 0.7152, 0.0722])
+    luma = np.array(LUMINANCE_WEIGHTS)
     out = []
     max_r = max_radius_frac * img.shape[1]
     for k, h in enumerate(hs):

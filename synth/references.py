@@ -194,11 +194,4 @@ def star_render(hdr: np.ndarray, emitted: np.ndarray, params: dict, *, pixel_pit
 
 
 # ----------------------------------------------------------------------------- noise floor
-def psnr_8bit(a: np.ndarray, b: np.ndarray) -> float:
-    """PSNR (dB) between two linear images after clipping and 8-bit sRGB encoding (the PNGs)."""
-    from reference.color import linear_to_srgb
-
-    qa = np.round(linear_to_srgb(np.clip(a, 0, 1)) * 255.0)
-    qb = np.round(linear_to_srgb(np.clip(b, 0, 1)) * 255.0)
-    mse = float(np.mean((qa - qb) ** 2))
-    return float("inf") if mse == 0 else 10.0 * math.log10(255.0**2 / mse)
+from reference.quality import psnr_8bit  # noqa: E402,F401  (one definition; re-exported for synth's callers)

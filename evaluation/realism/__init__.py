@@ -142,31 +142,15 @@ def load_studies() -> list[str]:
 
 
 # ----------------------------------------------------------------------------- metrics
-def _q8(a):
-    from reference.color import linear_to_srgb
-
-    return np.round(linear_to_srgb(np.clip(np.asarray(a, np.float64), 0, 1)) * 255.0)
-
-
-def _mse8(a, b, mask=None) -> float:
-    d = (_q8(a) - _q8(b)) ** 2
-    if mask is not None:
-        m = np.asarray(mask, bool)
-        if not m.any():
-            return float("nan")
-        d = d[m]
-    return float(np.mean(d)) / 255.0 ** 2
+# One definition of the 8-bit comparison (reference.quality); the realism rows and synth's noise floor share it.
+from reference.quality import mse_8bit as _mse8  # noqa: E402
+from reference.quality import psnr_8bit  # noqa: E402,F401  (re-exported: the studies import it from here)
 
 
 def _db(mse: float) -> float:
     if not np.isfinite(mse):
         return float("nan")
     return float("inf") if mse <= 0 else -10.0 * math.log10(mse)
-
-
-def psnr_8bit(reference, image, mask=None) -> float:
-    """PSNR (dB) on the 8-bit sRGB outputs (clip to [0, 1], encode, round), over ``mask`` if given."""
-    return _db(_mse8(reference, image, mask))
 
 
 def corrected_psnr(reference, image, noise_floor_db, mask=None) -> float:

@@ -38,10 +38,12 @@ import json
 
 import numpy as np
 
+from reference.color import LUMINANCE_WEIGHTS
+
 from . import Row, corrected_psnr, psnr_8bit, register
 
 FAMILIES = ("night_street",)
-_W = np.array([0.2126, 0.7152, 0.0722])
+_W = np.array(LUMINANCE_WEIGHTS)
 
 
 def lamp_truth(ctx, labels) -> dict:

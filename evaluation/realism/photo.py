@@ -31,12 +31,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from reference.color import LUMINANCE_WEIGHTS
+
 from . import Row, corrected_psnr, psnr_8bit, register
 
 FAMILIES = ("portrait", "night_street", "landscape")
 #: JPEG quality of the compressed input
 JPEG_QUALITY = 90
-_W = np.array([0.2126, 0.7152, 0.0722])
+_W = np.array(LUMINANCE_WEIGHTS)
 
 
 def jpeg_roundtrip(image, quality: int = JPEG_QUALITY) -> np.ndarray:

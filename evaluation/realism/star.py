@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from reference.color import LUMINANCE_WEIGHTS
 from reference.star_physical import default_psf_size, physical_psf, physical_star
 
 from . import Row, corrected_psnr, psnr_8bit, register
@@ -52,7 +53,7 @@ def _no_highlights(image, **_):
 
 
 def _second_moment_radius(image, base, labels, lab, half) -> float:
-    y = np.maximum((np.asarray(image, np.float64) - base) @ np.array([0.2126, 0.7152, 0.0722]), 0.0)
+    y = np.maximum((np.asarray(image, np.float64) - base) @ np.array(LUMINANCE_WEIGHTS), 0.0)
     ys, xs = np.nonzero(labels == lab)
     cy, cx = ys.mean(), xs.mean()
     y0, y1 = max(0, int(cy) - half), min(y.shape[0], int(cy) + half + 1)

@@ -207,15 +207,10 @@ def render_bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None
         out = np.where(ok[..., None], acc[..., :3] / np.where(ok, wsum, 1.0)[..., None], work)
         out = np.maximum(out, 0.0).astype(np.float32)
         if gamma_space:
-            out = color.srgb_to_linear(out) if out.max() <= 1 else _srgb_decode_hdr(out)
+            out = color.srgb_to_linear(out)  # not clipped: HDR values above 1 decode on the same curve
         bar.update(note="composited")
     return BokehResult(image=out, coc_px=np.abs(signed).astype(np.float32), signed_coc_px=signed.astype(np.float32),
                        focus_depth_m=float(d_focus), lens=lens, highlights=list(table), hidden_pixels=n_hidden)
-
-
-def _srgb_decode_hdr(v):
-    v = np.asarray(v, dtype=np.float32)
-    return np.where(v <= 0.04045, v / 12.92, ((np.maximum(v, 0.04045) + 0.055) / 1.055) ** 2.4).astype(np.float32)
 
 
 def bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None, alpha=None, camera=None,
