@@ -25,7 +25,6 @@ import argparse
 import datetime
 import math
 import os
-import platform
 import shlex
 import sys
 import time
@@ -39,16 +38,10 @@ sys.path.insert(0, str(ROOT))
 
 
 def machine() -> dict:
-    model = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"nproc": os.cpu_count(), "cpu": model, "python": platform.python_version(),
-            "load": os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")}
+    """The machine, described as every benchmark describes it (:mod:`evaluation.machine`)."""
+    from evaluation.machine import machine_info
+
+    return machine_info()
 
 
 def prepare_input(width: int, height: int):

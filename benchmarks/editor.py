@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
 import shlex
 import sys
 import tempfile
@@ -58,13 +57,10 @@ def _args():
 
 
 def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+    """The machine, described as every benchmark describes it (:mod:`evaluation.machine`)."""
+    from evaluation.machine import cpu_model
+
+    return cpu_model()
 
 
 def _time(fn, repeats):

@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import subprocess
 import sys
 import time
 from datetime import datetime, timezone
@@ -35,17 +33,10 @@ os.environ.setdefault("STEREOFX_QUIET", "1")
 
 
 def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    nproc = subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip()
-    load = open("/proc/loadavg").read().split()[:3] if os.path.exists("/proc/loadavg") else ["?"] * 3
-    return f"{nproc} cores (nproc {nproc}), {cpu}, {platform.system()} {platform.release()}; load average at start {' '.join(load)}"
+    """The machine, described as every benchmark describes it (:mod:`evaluation.machine`)."""
+    from evaluation.machine import machine_text
+
+    return machine_text() + " (at the start)"
 
 
 LAST_CPU = [0.0]

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -62,22 +61,10 @@ with open(out, "wb") as f:
 
 
 def machine_text() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    mem = ""
-    try:
-        import psutil
+    """The machine, described as every benchmark describes it (:mod:`evaluation.machine`)."""
+    from evaluation.machine import machine_text
 
-        mem = f", {psutil.virtual_memory().total / 2**30:.0f} GB RAM"
-    except ImportError:
-        pass
-    return f"{os.cpu_count()} CPUs (nproc), {cpu}{mem}, {platform.system()} {platform.release()}"
+    return machine_text(load=False)  # the load is reported beside it
 
 
 def load_text() -> str:

@@ -20,9 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
-import subprocess
 import sys
 import time
 from datetime import datetime, timezone
@@ -130,18 +128,10 @@ def peer_texture_fft(spec, size, wavelengths, px_per_ld_550):
 
 
 def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    nproc = subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip() or str(os.cpu_count())
-    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
-    return (f"{cpu}, nproc {nproc}, Python {platform.python_version()}, NumPy {np.__version__}; "
-            f"load average at the end {load} (the machine is shared: other jobs inflate the times)")
+    """The machine, described as every benchmark describes it (:mod:`evaluation.machine`)."""
+    from evaluation.machine import machine_text
+
+    return machine_text() + " at the end (the machine is shared: other jobs inflate the times)"
 
 
 def main(argv=None) -> int:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import shutil
 import sys
 import tempfile
@@ -174,16 +173,10 @@ def bad2(d, gt) -> float:
 
 
 def machine_text() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return f"{os.cpu_count()} CPUs (nproc), {cpu}, {platform.system()} {platform.release()}, load average {load:.1f}"
+    """The machine, described as every benchmark describes it (:mod:`evaluation.machine`)."""
+    from evaluation.machine import machine_text
+
+    return machine_text()
 
 
 def main(argv=None) -> int:

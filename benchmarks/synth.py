@@ -11,7 +11,6 @@ import argparse
 import datetime
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -23,15 +22,10 @@ sys.path.insert(0, str(ROOT))
 
 
 def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{os.cpu_count()} cores (nproc {os.sched_getaffinity(0).__len__() if hasattr(os, 'sched_getaffinity') else '?'}), {cpu}, {platform.system()} {platform.release()}"
+    """The machine, described as every benchmark describes it (:mod:`evaluation.machine`)."""
+    from evaluation.machine import machine_text
+
+    return machine_text()
 
 
 def plain_vs_ours(folder_desc, spp: int) -> dict:
