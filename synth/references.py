@@ -15,8 +15,10 @@
   the stop blocks carry nothing). The effective pupil is ``(f/N)·D_f/(D_f − f)`` so the
   blur circle equals SPEC (5.20) exactly: ``φ = f_px·f·|D_f − D| / (N·D·(D_f − f))``.
 * **star** — the HDR image with the directly seen emitter radiance replaced by that
-  radiance convolved with :func:`reference.diffraction.star_psf` of the same aperture
-  definition (``blades:N`` rotated by ``rotation_deg``), at the camera's pixel pitch.
+  radiance convolved with the Fraunhofer PSF of the ``blades``-gon aperture (rotated by
+  ``rotation_deg``) at the camera's pixel pitch, computed in closed form by
+  :mod:`synth.fraunhofer` — not by :func:`reference.diffraction.star_psf`, which the
+  physical star model uses (the two agree to ~0.1 % L1, ``tests/test_fraunhofer.py``).
 
 All reference images are stored in *exposed* linear units (the camera exposure applied,
 unclipped: 1.0 = white clip), so they compare directly with effects applied to ``im0``.
@@ -165,23 +167,20 @@ def star_pixel_pitch_um(rig) -> float:
 
 @functools.lru_cache(maxsize=16)
 def _psf(blades: int, size: int, f_number: float, pitch_um: float, rotation_deg: float) -> np.ndarray:
-    from reference.diffraction import star_psf
+    # The closed-form polygon transform of synth.fraunhofer, not reference.diffraction's
+    # sampled-pupil transform that the physical star model uses: the reference's optics are
+    # computed by other code than the model it scores (issue 20).
+    from .fraunhofer import polygon_psf
 
-    # pupil grid: the sampled pupil's spectrum repeats every m·λN/p px; keep that period
-    # (at the bluest 400 nm) at least the PSF window, capped at 512 samples for speed (at
-    # tiny image sizes the period is then shorter than the window: the faint far tails wrap)
-    m = int(math.ceil(size / (0.4 * f_number / pitch_um)))
-    m = max(256, min(512, m + (m % 2)))
-    psf = star_psf(f"blades:{blades}", size=size, f_number=f_number, pixel_pitch_um=pitch_um,
-                   rotation_deg=rotation_deg, pupil_samples=m)
+    psf = polygon_psf(blades, size=size, f_number=f_number, pixel_pitch_um=pitch_um, rotation_deg=rotation_deg)
     psf.setflags(write=False)
     return psf
 
 
 def star_render(hdr: np.ndarray, emitted: np.ndarray, params: dict, *, pixel_pitch_um: float,
                 psf_size: int) -> np.ndarray:
-    """``(hdr − emitted) + emitted ⊛ PSF``, the PSF of :func:`reference.diffraction.star_psf`
-    for ``blades:N`` at ``f_number``, rotated by ``rotation_deg`` (linear, same units as input)."""
+    """``(hdr − emitted) + emitted ⊛ PSF``, the PSF of :func:`synth.fraunhofer.polygon_psf`
+    for ``blades`` at ``f_number``, rotated by ``rotation_deg`` (linear, same units as input)."""
     from scipy.signal import fftconvolve
 
     psf = _psf(int(params["blades"]), int(psf_size) | 1, float(params["f_number"]), float(pixel_pitch_um),
