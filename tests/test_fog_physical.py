@@ -396,3 +396,25 @@ def test_coarse_view_rays_match_every_pixel_rays():
     assert psnr > 40.0, psnr
     with pytest.raises(StereofxError, match="ray_stride_px"):
         physical_fog(img, z, ray_stride_px=0, **kw)
+
+
+def test_recipe_with_the_physical_model_renders_physical_fog():
+    """A recipe's fog.model = "physical" (the editor's choice) replays through physical_fog with its
+    visibility, layer top and sun; the sky colour is the recipe's air where the depth has no sky."""
+    from reference.recipe import default_recipe, render_fog, validate_recipe
+
+    img, z, cam = _motorcycle_with_sky(48, 36)
+    z_nosky = np.where(np.isfinite(z), z, 30.0).astype(np.float32)
+    rec = default_recipe()
+    rec["fog"].update(model="physical", visibility_m=80.0, layer_top_m=25.0, sun=[40.0, -20.0])
+    rec = validate_recipe(rec)
+    got = render_fog(img, z_nosky, rec, camera=cam)
+    want = physical_fog(img, z_nosky, camera=cam, visibility_m=80.0, layer_top_m=25.0, sun=(40.0, -20.0),
+                        sky_radiance=tuple(rec["fog"]["air"]))
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
+    with pytest.raises(StereofxError, match="calibrated"):
+        render_fog(img, z_nosky, rec, camera=None)
+    bad = default_recipe()
+    bad["fog"]["sun"] = [40.0]
+    with pytest.raises(StereofxError, match="fog.sun"):
+        validate_recipe(bad)
