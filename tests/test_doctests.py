@@ -47,3 +47,17 @@ def test_module_doctests(name):
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert result.failed == 0
     assert result.attempted > 0, f"{name} has '>>> ' in its source but no example ran"
+
+
+def test_running_the_examples_loads_no_renderer_or_web_stack():
+    # Importing every documented module (what the tests above do) must not pull in Mitsuba,
+    # Dr.Jit or the web framework: those stay behind the modules that need them.
+    import subprocess
+    import sys
+
+    code = ("import importlib, sys\n"
+            f"for m in {MODULES!r}: importlib.import_module(m)\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'mitsuba', 'drjit', 'starlette', 'uvicorn'}))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
