@@ -1,7 +1,8 @@
 """Import rules between the layers (docs/architecture.md), checked on the source with ``ast``.
 
 * ``reference`` (the library) imports no higher layer: not synth, evaluation, study,
-  benchmarks or the ``stereofx`` front end.
+  benchmarks or the ``stereofx`` front end; more generally each of reference → synth →
+  evaluation → study imports only the layers before it.
 * ``argparse`` and ``reference.cli`` belong to the command-line front ends only:
   ``reference/cli/``, the ``stereofx`` package, the ``cli.py`` entry modules of the
   higher packages (evaluation, study, study.editor) and the scripts in benchmarks/ and
@@ -83,6 +84,24 @@ def test_reference_imports_no_higher_layer():
     assert _violations(_layer_rule) == []
 
 
+#: The library layers, lowest first; each may import only the ones before it. The front
+#: ends (``stereofx``, benchmarks/, scripts/) sit above all of them and nothing imports them.
+LAYERS = ("reference", "synth", "evaluation", "study")
+
+
+def _upward_rule(path, module):
+    top, target = path.relative_to(ROOT).parts[0], module.split(".")[0]
+    if top not in LAYERS:
+        return False
+    if target in ("stereofx", "benchmarks", "scripts"):
+        return True
+    return target in LAYERS and LAYERS.index(target) > LAYERS.index(top)
+
+
+def test_layers_import_only_downwards():
+    assert _violations(_upward_rule) == []
+
+
 def test_the_checker_sees_lazy_and_relative_imports(tmp_path, monkeypatch):
     # The rules above are only as good as the import scan: a lazy relative import of the
     # CLI inside a function, and a lazy import of a higher layer, must both be reported.
@@ -97,6 +116,9 @@ def test_the_checker_sees_lazy_and_relative_imports(tmp_path, monkeypatch):
     assert found["reference.cli.common"] == 2 and found["synth.scene"] == 3 and found["argparse"] == 4
     assert _cli_rule(bad, "reference.cli.common") and _cli_rule(bad, "argparse")
     assert _layer_rule(bad, "synth.scene") and not _layer_rule(bad, "reference.io")
+    assert _upward_rule(bad, "synth.scene") and not _upward_rule(bad, "reference.io")
+    assert _upward_rule(ROOT / "synth" / "x.py", "evaluation.metrics")
+    assert not _upward_rule(ROOT / "study" / "x.py", "evaluation.metrics")
 
 
 def test_the_editor_recipe_shim_is_gone():
