@@ -282,7 +282,7 @@ def _answer_html(table) -> str:
         if r["runner_up"] and np.isfinite(r["vs_runner_up_flip"]):
             vs_r += f"; FLIP {r['vs_runner_up_flip']:+.4f}"
         floor = (f"{r['noise_floor_db']:.1f} dB / ≥ {r['resolvable_db']:.2f} dB" if np.isfinite(r["resolvable_db"])
-                 else "no physical reference")
+                 else "no noise floor recorded (real scene or deterministic reference)")
         out.append(f"<tr><td>{html.escape(r['effect'])}</td><td>{html.escape(r['family'])}</td>"
                    f"<td class=num>{int(r['scenes'])}</td><td>{rec}<br><span class=muted>leader "
                    f"<code>{html.escape(r['leader'])}</code>, {r['leader_mean']:.1f} dB</span></td><td>{vs_t}</td>"
@@ -298,10 +298,15 @@ def _answer_html(table) -> str:
     return "".join(out)
 
 
-def _excluded_html(excluded) -> str:
+def _excluded_html(excluded, table=None) -> str:
     """The warning about scene/effect pairs the effect left unchanged (shown at the top)."""
     if not len(excluded):
-        return ""
+        if table is None:
+            return ""
+        ch = table[(table["kind"] == "effect") & (table["metric"] == "changed_fraction")]
+        n = len(ch[["dataset", "scene", "effect", "reference"]].drop_duplicates())
+        return (f"<p class=muted>Every scored scene/effect pair ({n}) is changed by its effect: none is excluded "
+                "from the rankings.</p>") if n else ""
     by = excluded.groupby("effect").agg(n=("scene", "size"), scenes=("scene", lambda s: ", ".join(sorted(set(s)))))
     items = "".join(f"<li><b>{html.escape(e)}</b>: {int(r['n'])} pair(s) — {html.escape(r['scenes'])}</li>"
                     for e, r in by.iterrows())
@@ -484,7 +489,7 @@ def write_report(out, *, table=None, title: str = "stereofx benchmark", thumb_wi
 
     full = df
     df, excluded = changed_only(full)
-    h.append(_excluded_html(excluded))
+    h.append(_excluded_html(excluded, full))
     h.append(_answer_html(full))
     h.append("""<div class=box><b>How to read this page.</b> Each refinement strategy turns a matcher's raw disparity
 (holes = invalid) into a dense one; each effect is then rendered from it. <b>Rankings</b> order strategies by their
