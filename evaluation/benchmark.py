@@ -510,17 +510,19 @@ class quiet_inner:
         return False
 
 
-#: seconds per megapixel of one task on one worker of the shared 2-core machine: ``match``
-#: per matcher, ``eval`` (refine + disparity metrics + every effect job with its scores) per
-#: refinement and effect job. Seeded from ``benchmarks/results/perf.md`` and the quick job's
-#: ``seconds_task`` rows (see ``benchmarks/results/bench_data.md``); a run's own cache refines them.
+#: CPU seconds per megapixel of one task on one worker: ``match`` per matcher, ``eval``
+#: (refine + disparity metrics + every effect job with its scores) per refinement and effect
+#: job. From the worker CPU times (``cpu_seconds_*`` rows) of the two-scene 450×375 run in
+#: ``benchmarks/results/bench_data.md`` (2026-12-20); the OpenCV HH/3-way modes and matting
+#: (no scribbles there) scaled from ``perf.md``. On a quiet 2-core machine wall ≈ CPU / 2;
+#: under load it is longer (the run prints the ratio). A run's own cache refines them.
 RATES_S_PER_MP = {
-    "match": {"sgm": 2.2, "sgm4": 2.2, "isgm": 3.3, "opencv-sgbm": 0.8, "opencv-sgbm-3way": 0.6, "opencv-hh": 0.9,
-              "opencv-hh4": 1.3},
-    "refine": {"none": 0.0, "gaussian": 0.1, "joint-bilateral": 3.5, "segment-median": 2.1, "matting-layered": 49.0,
-               "weighted-median": 4.3, "wls": 10.0, "guided": 0.5, "bilateral-solver": 3.5, "scanline": 0.1},
-    "score": 0.5,  # disparity metrics of one task
-    "effect_job": 3.0,  # one effect job: E(refined), its preview and the scores (FLIP dominates)
+    "match": {"sgm": 8.3, "sgm4": 7.7, "isgm": 4.1, "opencv-sgbm": 1.2, "opencv-sgbm-3way": 0.8, "opencv-hh": 1.4,
+              "opencv-hh4": 2.0},
+    "refine": {"none": 0.0, "gaussian": 0.5, "joint-bilateral": 6.0, "segment-median": 13.0, "matting-layered": 49.0,
+               "weighted-median": 9.5, "wls": 26.0, "guided": 3.6, "bilateral-solver": 11.0, "scanline": 7.7},
+    "score": 1.8,  # loading the scene and the disparity metrics of one task
+    "effect_job": 10.0,  # one effect job: E(refined), its preview and the scores (fog and FLIP dominate)
 }
 
 
