@@ -2,8 +2,9 @@
 
 Shared by the bokeh and the star effects. Three steps:
 
-1. :func:`find_highlights` — 4-connected regions of clipped pixels (``R = G = B = Gmax``,
-   5.26), the shape filter (5.27), the centroid (5.28, with the erratum fixed: the
+1. :func:`find_highlights` — regions of clipped pixels (:func:`clipped_regions`: the thesis'
+   4-connected ``R = G = B = Gmax``, 5.26, with ``clip_rule="exact"``; by default also 8-bit/JPEG
+   clipping a few codes below 255, 8-connected), the shape filter (5.27), the centroid (5.28, with the erratum fixed: the
    thesis prints ``µ01/µ10`` for y, the centroid is ``µ01/µ00``), the colour from the most
    saturated neighbour (5.29) and the colour class (5.31) with its weight (5.30).
 2. :func:`estimate_luminance` — ``V_S = C_intensity · C_color(S) · d(p_S)²`` (5.32) from the
@@ -56,6 +57,8 @@ __all__ = [
     "restore_highlights",
     "highlights_table",
     "clipped_mask",
+    "clipped_regions",
+    "CLIP_RULES",
 ]
 
 #: Colour-class weights ``C_color`` (5.30).
@@ -63,6 +66,13 @@ CLASS_WEIGHTS: dict[str, float] = {"red": 0.3, "yellow": 1.0, "green": 0.4, "oth
 
 #: What to do with a highlight whose own disparity is invalid (see :func:`estimate_luminance`).
 FALLBACKS = ("median", "far", "none")
+
+#: Rules for a clipped pixel (:func:`clipped_regions`): "auto" reads 8-bit/JPEG clipping, "exact" is 5.26.
+CLIP_RULES = ("auto", "exact")
+#: 8-bit tolerance (sRGB codes below the brightest): JPEG q90 rings a clipped core down to 247–254
+JPEG_CLIP_CODES = 10
+#: a tolerant region's surroundings must fall this many codes further (a core, not a bright surface)
+PLATEAU_DROP_CODES = 20
 
 #: Below this (encoded) saturation a highlight has no hue to speak of: class "other".
 GREY_SATURATION = 0.05
@@ -159,10 +169,11 @@ def color_class(hue_deg: float, saturation: float = 1.0) -> str:
     return "other"
 
 
-def clipped_mask(image, *, clip_level: float = 1.0) -> np.ndarray:
-    """Boolean ``(M, N)``: pixels with ``R = G = B ≥ clip_level`` (5.26)."""
+def clipped_mask(image, *, clip_level: float = 1.0, clip_rule: str = "auto") -> np.ndarray:
+    """Boolean ``(M, N)``: the clipped pixels (:func:`clipped_regions`; ``clip_rule="exact"``:
+    ``R = G = B ≥ clip_level``, 5.26)."""
     img = as_image(image)
-    return (img[..., 0] >= clip_level) & (img[..., 1] >= clip_level) & (img[..., 2] >= clip_level)
+    return _clip_mask(img, float(positive(clip_level, "clip_level")), clip_rule) > 0
 
 
 def checked_image(image) -> np.ndarray:
@@ -179,25 +190,91 @@ def checked_image(image) -> np.ndarray:
     return as_image(image)
 
 
-def _clip_mask(img: np.ndarray, clip_level: float) -> np.ndarray:
+def _on_8bit_grid(v: np.ndarray, clip_level: float, encoded: bool) -> bool:
+    """True when the values are 8-bit codes (decoded or not): an 8-bit/JPEG photo, not float HDR."""
+    flat = v.reshape(-1)
+    sample = flat[:: max(1, flat.size // 4096)][:4096] / clip_level
+    codes = 255.0 * (sample if encoded else linear_to_srgb(np.clip(sample, 0.0, 1.0)))
+    return bool(np.all(np.abs(codes - np.round(codes)) < 0.02))
+
+
+def _clip_mask(img: np.ndarray, clip_level: float, clip_rule: str = "auto", encoded: bool = False) -> np.ndarray:
+    """The one rule for a clipped pixel (uint8 mask, 0/1); see :func:`clipped_regions`."""
     import cv2
 
+    if clip_rule not in CLIP_RULES:
+        raise StereofxError(f"clip_rule must be one of {', '.join(CLIP_RULES)}, got {clip_rule!r}")
     big = float(np.finfo(np.float32).max)
-    return cv2.inRange(img, (clip_level,) * 3, (big,) * 3) > 0
+    exact = (cv2.inRange(img, (clip_level,) * 3, (big,) * 3) > 0).view(np.uint8)
+    if clip_rule == "exact" or img.size == 0:
+        return exact
+    v = img.min(axis=2)
+    vmax = float(v.max())
+    if vmax > clip_level * (1.0 + 1e-6) or not _on_8bit_grid(v, clip_level, encoded):
+        return exact  # float HDR input: its clipping (if any) is exact
+    top = 255.0 * (vmax / clip_level if encoded else float(linear_to_srgb(np.float32(vmax / clip_level))))
+    if top < 255.0 - JPEG_CLIP_CODES - 0.5:
+        return exact  # the brightest pixel is far from the top code: nothing clipped near 255
+    level = top - JPEG_CLIP_CODES - 0.5
+    to_lin = (lambda c: c / 255.0) if encoded else (lambda c: float(srgb_to_linear(np.float32(c / 255.0))))
+    near = (v >= to_lin(level) * clip_level).view(np.uint8)
+    n, lab = cv2.connectedComponents(near, connectivity=8, ltype=cv2.CV_32S)
+    if n <= 1:
+        return exact
+    # plateau condition: a clipped core ends in a fall-off; a bright surface thresholded near its
+    # top continues just below the level (its outer ring's median within PLATEAU_DROP_CODES of it)
+    ring_lab = cv2.dilate(lab.astype(np.float32), np.ones((3, 3), np.uint8)).astype(np.int32)
+    ring = (near == 0) & (ring_lab > 0)
+    from scipy import ndimage
+
+    idx = np.arange(1, n)
+    ring_med = np.asarray(ndimage.median(v[ring], ring_lab[ring], idx), np.float64) if ring.any() \
+        else np.full(n - 1, np.nan)
+    falls = np.nan_to_num(ring_med, nan=big) <= to_lin(level - PLATEAU_DROP_CODES) * clip_level
+    has_exact = np.zeros(n, bool)
+    has_exact[np.unique(lab[exact > 0])] = True
+    keep = np.r_[False, falls | has_exact[1:]]
+    return (keep[lab] | (exact > 0)).view(np.uint8)
 
 
-def _components(mask: np.ndarray):
-    """4-connected components: labels, stats (x, y, w, h, area), centroids (µ10/µ00, µ01/µ00)."""
+def _components(mask: np.ndarray, connectivity: int = 8):
+    """Connected components: labels, stats (x, y, w, h, area), centroids (µ10/µ00, µ01/µ00)."""
     import cv2
 
-    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=4,
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=connectivity,
                                                                     ltype=cv2.CV_32S)
     return n, labels, stats, centroids
 
 
+def _clipped_components(img, clip_level: float, clip_rule: str = "auto", encoded: bool = False):
+    """:func:`_components` of the clipped pixels under ``clip_rule`` (8-connected; the thesis' 4)."""
+    mask = _clip_mask(img, float(clip_level), clip_rule, encoded)
+    return _components(mask, 4 if clip_rule == "exact" else 8)
+
+
+def clipped_regions(image, *, clip_level: float = 1.0, clip_rule: str = "auto"):
+    """``(n, labels)``: the clipped regions of an image — the one definition that highlight
+    registration, lamp-energy recovery and the stars share (label 0 = not clipped).
+
+    ``clip_rule="exact"`` is the thesis' (5.26): pixels with ``R = G = B ≥ clip_level``,
+    4-connected. ``"auto"`` (the default) also reads 8-bit/JPEG clipping: JPEG's ringing keeps
+    a clipped lamp's core a few codes below 255 (a one-pixel lamp at quality 90 comes out at
+    247–254), so when the image is 8-bit (its values on the 256 codes) and its brightest pixel
+    (smallest channel) is within ``JPEG_CLIP_CODES`` of 255, the pixels within
+    ``JPEG_CLIP_CODES`` of that brightest code also clip — 8-connected, and only in regions
+    that are a plateau with a fall-off: the median of the ring just outside the region is at
+    least ``PLATEAU_DROP_CODES`` further below (a bright wall thresholded near its top goes on
+    just below the level and does not pass), or the region holds an exactly clipped pixel.
+    Float HDR input (values off the 8-bit grid, or above ``clip_level``) keeps the exact rule.
+    """
+    img = checked_image(image)
+    n, labels, _, _ = _clipped_components(img, float(positive(clip_level, "clip_level")), clip_rule)
+    return int(n - 1), labels
+
+
 def find_highlights(image, *, clip_level: float = 1.0, max_aspect: float = 1.5, min_radius_px: float = 2.0,
                     max_radius_frac: float = 0.03, neighborhood: float = 1.5, shape_filter: bool = True,
-                    gamma_space: bool = False) -> list[Highlight]:
+                    gamma_space: bool = False, clip_rule: str = "auto") -> list[Highlight]:
     """Register the clipped highlights of an image (5.26–5.31).
 
     Parameters
@@ -219,6 +296,9 @@ def find_highlights(image, *, clip_level: float = 1.0, max_aspect: float = 1.5, 
     gamma_space : bool
         ``image`` holds sRGB-encoded values already (the thesis' maths); hue and
         saturation are then read off directly and ``color`` is encoded too.
+    clip_rule : {"auto", "exact"}
+        Which pixels clip (:func:`clipped_regions`): ``"auto"`` also reads 8-bit/JPEG clipping
+        (8-connected); ``"exact"`` is the thesis' ``R = G = B ≥ clip_level``, 4-connected.
 
     Returns
     -------
@@ -227,19 +307,19 @@ def find_highlights(image, *, clip_level: float = 1.0, max_aspect: float = 1.5, 
     """
     return _find_highlights(checked_image(image), clip_level=clip_level, max_aspect=max_aspect,
                             min_radius_px=min_radius_px, max_radius_frac=max_radius_frac, neighborhood=neighborhood,
-                            shape_filter=shape_filter, gamma_space=gamma_space)
+                            shape_filter=shape_filter, gamma_space=gamma_space, clip_rule=clip_rule)
 
 
 def _find_highlights(img, *, clip_level, max_aspect, min_radius_px, max_radius_frac, neighborhood, shape_filter,
-                     gamma_space) -> list[Highlight]:
+                     gamma_space, clip_rule="auto") -> list[Highlight]:
     """:func:`find_highlights` on an already checked float32 image."""
     positive(clip_level, "clip_level")
     if max_aspect < 1:
         raise StereofxError(f"max_aspect must be ≥ 1, got {max_aspect!r}")
     positive(neighborhood, "neighborhood")
     h_img, w_img = img.shape[:2]
-    mask = _clip_mask(img, float(clip_level))
-    n, labels, stats, centroids = _components(mask)
+    mask = _clip_mask(img, float(clip_level), clip_rule, gamma_space)
+    n, labels, stats, centroids = _components(mask, 4 if clip_rule == "exact" else 8)
     if n <= 1:
         return []
     bw = stats[1:, 2].astype(np.float64)
@@ -508,6 +588,8 @@ def restore_highlights(image, disparity, *, strength: float = 1.0, rng=None, see
     hdr = img.copy()
     rows, cols = img.shape[:2]
     clip_level = float(find_options.get("clip_level", 1.0))
+    clip_all = _clip_mask(checked_image(img), clip_level, find_options.get("clip_rule", "auto"),
+                          bool(find_options.get("gamma_space", False))) > 0
     out = []
     for h in hs:
         window = float(rng.uniform(lo, hi))
@@ -516,7 +598,7 @@ def restore_highlights(image, disparity, *, strength: float = 1.0, rng=None, see
         if paint_color:
             x0, y0, x1, y1 = h.bbox
             sub = hdr[y0:y1, x0:x1]
-            clipped = (img[y0:y1, x0:x1] >= clip_level).all(axis=2)
+            clipped = clip_all[y0:y1, x0:x1].copy()
             yy, xx = np.mgrid[y0:y1, x0:x1]
             clipped &= (xx - h.x) ** 2 + (yy - h.y) ** 2 <= h.radius_px ** 2
             sub[clipped] = col

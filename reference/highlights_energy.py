@@ -6,7 +6,7 @@ level at typical disparities — while a street lamp exposed for the street carr
 times the clip level per pixel it covers. That energy is what a blurred lamp spreads into its
 bokeh disc (and what a star's size follows), so a clipped photo renders dim, grey discs.
 
-Footprint model (per clipped region, 8-connected pixels with every channel ``≥ clip_level``):
+Footprint model (per clipped region, :func:`region_labels`: 8-connected, 8-bit/JPEG clipping read too):
 
 * **Area of the source.** A pixel clips when a source of exposed radiance ``L ≫ 1`` covers
   more than ``1/L`` of it, i.e. essentially whenever the source touches it; the clipped
@@ -192,14 +192,12 @@ def source_area_px(pixels, *, pixel_dilation: bool = True, min_area_px: float = 
     return np.maximum(math.pi * r * r, min_area_px)
 
 
-def region_labels(image, *, clip_level: float = 1.0):
-    """``(n, labels)``: 8-connected regions of pixels with every channel ``≥ clip_level`` (label 0 = none)."""
-    from scipy import ndimage
+def region_labels(image, *, clip_level: float = 1.0, clip_rule: str = "auto"):
+    """``(n, labels)``: the clipped regions, :func:`reference.highlights.clipped_regions` (one
+    definition for highlights, lamp energy and stars; 8-bit/JPEG clipping read too)."""
+    from .highlights import clipped_regions
 
-    img = np.asarray(image)
-    mask = img.min(axis=-1) >= clip_level
-    labels, n = ndimage.label(mask, structure=np.ones((3, 3), bool))
-    return int(n), labels
+    return clipped_regions(np.asarray(image, np.float32), clip_level=clip_level, clip_rule=clip_rule)
 
 
 def source_layers(image, depth, *, clip_level: float = 1.0, focal_px: float | None = None,
