@@ -26,6 +26,10 @@ Deviations from the thesis (switches that reproduce it)
 - A highlight without valid disparity falls back to the disparity around it and is
   reported (``depth_source == "fallback"``); ``fallback="none"`` gives it no star
   (thesis Fig. 6.14).
+- Every detected lamp gets a star (issue 17): the default ``luminance="depth"`` keeps regions
+  from one clipped pixel up (the thesis' ``R_S > 2`` px drops the lamps of a small photo) and
+  reads 8-bit/JPEG clipping a few codes below 255 (:func:`reference.highlights.clipped_regions`);
+  ``luminance="thesis"`` is the thesis' detection (5.26–5.27) exactly.
 """
 
 from __future__ import annotations
@@ -41,10 +45,15 @@ from .errors import StereofxError
 from .validation import as_disparity, positive
 
 __all__ = ["star", "render_stars", "get_texture", "TEXTURES", "TONES", "tone_map", "star_size_px",
-           "energy_highlights", "LUMINANCES", "DEFAULT_STAR_SHARE"]
+           "energy_highlights", "LUMINANCES", "DEFAULT_STAR_SHARE", "SMALL_LAMP_PX"]
 
-#: how a star's luminance is found: the thesis' (5.32) or the recovered lamp energy (issue 17)
-LUMINANCES = ("thesis", "energy")
+#: how a star's luminance is found (issue 17): "depth" (the default) is the thesis' V_S (5.32) on every
+#: detected lamp from one clipped pixel up (8-bit/JPEG clipping read); "thesis" adds its shape filter
+#: R_S > 2 px (5.27) and its exact R = G = B = Gmax, 4-connected rule (5.26); "energy" sizes by recovered flux
+LUMINANCES = ("depth", "thesis", "energy")
+#: ``luminance="depth"``: regions of at most this many pixels (a 3×3 block) skip the aspect test — a one-
+#: or two-pixel lamp has no shape to speak of (a 2×1 region's aspect is 2); larger ones must be round
+SMALL_LAMP_PX = 9
 #: share of a lamp's flux its star's texture carries (``luminance="energy"``): a diffraction
 #: pattern's spikes and halo hold ~1 % of the light outside its core at f/8-f/16 (the rest is
 #: the core the clipped pixels already show); a visual constant, not fitted on scored scenes
@@ -371,7 +380,7 @@ def tone_map(image, tone: str = "clip") -> np.ndarray:
 def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variations: int = 0, seed: int = 0,
          tone: str = "clip", highlights=None, c_star: float = 1.0, max_rotation_deg: float = 10.0,
          fallback: str = "median", texture_size: int = TEXTURE_SIZE, gamma_space: bool = False,
-         return_highlights: bool = False, luminance: str = "thesis", **find_options):
+         return_highlights: bool = False, luminance: str = "depth", **find_options):
     """Depth-aware diffraction stars on the clipped highlights of a photo (thesis ch. 6).
 
     Parameters
@@ -409,8 +418,12 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
     return_highlights : bool
         Also return the list of :class:`~reference.highlights.Highlight` used (with
         ``depth_source`` saying which ones used the fallback).
-    luminance : {"thesis", "energy"}
-        ``"thesis"``: the shape filter (5.27) and ``V_S`` from the disparity (5.32).
+    luminance : {"depth", "thesis", "energy"}
+        ``"depth"`` (default): ``V_S`` from the disparity (5.32) on every detected lamp from one
+        clipped pixel up (:func:`reference.highlights.clipped_regions`' default rule, which reads
+        8-bit/JPEG clipping; regions above ``SMALL_LAMP_PX`` pixels must pass the aspect and size
+        tests of 5.27). ``"thesis"``: the thesis exactly — ``R = G = B = Gmax``, 4-connected
+        (5.26), the shape filter with ``R_S > 2`` px (5.27) and ``V_S`` (5.32).
         ``"energy"`` (issue 17): every clipped region from one pixel up is a lamp, its star
         carries a share of the lamp's recovered flux (:func:`energy_highlights`; no disparity
         needed, ``disparity`` may be None).
@@ -452,14 +465,18 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
     if highlights is None:
         if disparity is None:
             raise StereofxError("star needs a disparity map (or highlights with their luminance)")
-        opts = dict(clip_level=1.0, max_aspect=1.5, min_radius_px=2.0, max_radius_frac=0.03, neighborhood=1.5,
-                    shape_filter=True, gamma_space=False)
+        thesis = luminance == "thesis"
+        opts = dict(clip_level=1.0, max_aspect=1.5, min_radius_px=2.0 if thesis else 0.0, max_radius_frac=0.03,
+                    neighborhood=1.5, shape_filter=True, gamma_space=False, clip_rule="exact" if thesis else "auto")
         unknown = set(find_options) - set(opts)
         if unknown:
             raise StereofxError(f"unknown option(s) {', '.join(sorted(unknown))}; valid: {', '.join(opts)} "
                                 "and the parameters of star()")
         opts.update(find_options)
-        hs = _find_highlights(img, **opts)
+        if thesis or not opts["shape_filter"]:
+            hs = _find_highlights(img, **opts)
+        else:
+            hs = _small_or_shaped(img, opts)
     else:
         hs = list(highlights)
     if disparity is not None:
@@ -477,6 +494,17 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
     else:
         out = tone_map(out, tone)
     return (out, hs) if return_highlights else out
+
+
+def _small_or_shaped(img, opts) -> list:
+    """Highlights for ``luminance="depth"``: every clipped region of at most ``SMALL_LAMP_PX`` pixels
+    (no shape to test), the larger ones through the shape filter (5.27) with ``opts``."""
+    from .highlights import _find_highlights
+
+    every = _find_highlights(img, **{**opts, "shape_filter": False})
+    shaped = {(h.bbox, h.area_px) for h in _find_highlights(img, **opts)}
+    keep = [h for h in every if h.area_px <= SMALL_LAMP_PX or (h.bbox, h.area_px) in shaped]
+    return [dataclasses.replace(h, index=i) for i, h in enumerate(keep)]
 
 
 def with_luminance(highlights, sizes_px, *, c_star: float = 1.0, color=None) -> list:

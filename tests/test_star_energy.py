@@ -30,18 +30,49 @@ def _ring(shape, x, y, r0, r1):
 def test_a_one_pixel_clipped_lamp_gets_a_star():
     img = _night()
     img[40, 70] = 1.0  # a lamp whose clipped core is one pixel
-    out, hs = star(img, None, luminance="energy", texture="blades:6", tone="none", return_highlights=True)
-    assert len(hs) == 1 and hs[0].area_px == 1 and hs[0].depth_source == "energy"
-    added = out - img
-    # light lands around the pixel, not only on it: a star, not a brighter dot
+    disp = np.full((H, W), 30.0, np.float32)
     ring = _ring(img.shape, 70, 40, 1.5, 6.0)
-    assert float(added[ring].sum()) > 0.2
-    assert float(added[ring].max()) > 0.01
-    assert np.all(added >= -1e-6)
+    # the default (luminance="depth": V_S from the disparity on every lamp) and the energy star alike
+    for kw, source in ((dict(disparity=disp), "region"), (dict(disparity=None, luminance="energy"), "energy")):
+        disparity = kw.pop("disparity")
+        out, hs = star(img, disparity, texture="blades:6", tone="none", return_highlights=True, **kw)
+        assert len(hs) == 1 and hs[0].area_px == 1 and hs[0].depth_source == source
+        added = out - img
+        # light lands around the pixel, not only on it: a star, not a brighter dot
+        assert float(added[ring].sum()) > 0.2, kw
+        assert float(added[ring].max()) > 0.01, kw
+        assert np.all(added >= -1e-6)
     # the thesis' shape filter (R_S > 2 px, 5.27) drops it: the switch keeps the thesis' behaviour
-    thesis, hs_t = star(img, np.full((H, W), 30.0, np.float32), texture="blades:6", tone="none",
-                        return_highlights=True)
+    thesis, hs_t = star(img, disp, texture="blades:6", tone="none", return_highlights=True, luminance="thesis")
     assert hs_t == [] and np.array_equal(thesis, img)
+
+
+def test_a_jpeg_lamp_below_255_is_clipped_and_gets_a_star():
+    """JPEG q90 rings a clipped one-pixel lamp down to a few codes below 255 (the exact rule sees
+    nothing); a bright wall just below the top code is no lamp (it goes on past the level)."""
+    import io as pyio
+
+    from PIL import Image
+
+    from reference.color import srgb_to_linear
+    from reference.highlights import clipped_regions
+
+    rng = np.random.default_rng(7)
+    u8 = (10 + 30 * rng.random((H, W, 3))).astype(np.uint8)
+    u8[:, 120:] = np.linspace(200, 251, W - 120).astype(np.uint8)[None, :, None]  # a bright, smooth wall
+    lamps = [(40, 30), (60, 80)]
+    for y, x in lamps:
+        u8[y, x] = 255
+    buf = pyio.BytesIO()
+    Image.fromarray(u8).save(buf, format="JPEG", quality=90)
+    img = srgb_to_linear(np.asarray(Image.open(buf), np.float32) / 255.0)
+    assert clipped_regions(img, clip_rule="exact")[0] < len(lamps)  # the thesis' rule misses some
+    n, labels = clipped_regions(img)
+    assert n == len(lamps) and all(labels[y, x] > 0 for y, x in lamps)
+    out, hs = star(img, np.full((H, W), 20.0, np.float32), texture="blades:6", tone="none", return_highlights=True)
+    assert len(hs) == len(lamps)
+    for y, x in lamps:
+        assert float((out - img)[_ring(img.shape, x, y, 1.5, 6.0)].sum()) > 0.2
 
 
 def test_star_energy_follows_the_recovered_flux():

@@ -190,7 +190,8 @@ def _star_rows(scene, ctx, hdr, inputs, depths) -> list:
             for dname, z in depths.items():
                 zz = np.where(np.isfinite(z), z, np.inf).astype(np.float32)
                 disp = cam.disparity(zz).astype(np.float32)
-                models = {"thesis": star(im, disp, texture=tex, tone="none"),
+                models = {"thesis": star(im, disp, texture=tex, tone="none", luminance="thesis"),
+                          "default (luminance=depth)": star(im, disp, texture=tex, tone="none"),
                           "thesis, luminance=energy": star(im, None, texture=tex, tone="none", luminance="energy")}
                 if n > 0:
                     models["physical"] = physical_star(im, psf=psf, depth=zz, focal_px=cam.focal_px, method="layers")

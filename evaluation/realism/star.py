@@ -75,7 +75,8 @@ def _depth_split(ctx, scene, im8, R, rid, psf, params, models, phys) -> list:
     disp = scene.camera.disparity(np.where(np.isfinite(z), z, np.inf)).astype(np.float32)
     from reference.star import star
 
-    est = {"thesis": star(im8, disp, texture=f"blades:{int(params.get('blades', 6))}", tone="none"),
+    est = {"thesis": star(im8, disp, texture=f"blades:{int(params.get('blades', 6))}", tone="none",
+                          luminance="thesis"),
            "physical": phys(im8, psf=psf, depth=z, focal_px=scene.camera.focal_px, method="layers")}
     rows = []
     for model, img in est.items():
@@ -116,7 +117,8 @@ def star_study(scene, ctx) -> list:
         psf = star_psf_for(params, ctx.meta, w)
         half = psf.shape[0] // 2
         models = {
-            "thesis": (star(im8, disp, texture=f"blades:{int(params.get('blades', 6))}", tone="none"),
+            "thesis": (star(im8, disp, texture=f"blades:{int(params.get('blades', 6))}", tone="none",
+                          luminance="thesis"),
                        "thesis sizes sqrt(V), V = C·C_color·d² (5.32, 6.6)", True),
             "physical": (phys(im8, psf=psf, depth=depth, focal_px=scene.camera.focal_px, method="layers"),
                          "energy recovery (layers) ⊛ the reference's Fraunhofer PSF", False),

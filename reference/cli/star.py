@@ -74,10 +74,11 @@ def add_arguments(parser) -> None:
     g.add_argument("--fallback", action=GivenStore, choices=("median", "far", "none"), default="median",
                    help="depth for highlights without valid disparity ('none': no star, the thesis)")
     g.add_argument("--gamma-space", action=GivenFlag, help="add stars to sRGB-encoded values as the thesis did")
-    g.add_argument("--luminance", choices=("thesis", "energy"), default="thesis",
-                   help="thesis model: 'thesis' (default) sizes by V = C·C_color·d² (5.32) on highlights of radius "
-                        "> 2 px (5.27); 'energy' (issue 17) puts a star on every clipped lamp from one pixel up, "
-                        "its energy a share of the lamp's recovered flux (needs no depth)")
+    g.add_argument("--luminance", choices=("depth", "thesis", "energy"), default="depth",
+                   help="thesis model: 'depth' (default) sizes by V = C·C_color·d² (5.32) on every clipped lamp "
+                        "from one pixel up (8-bit/JPEG clipping a few codes below 255 read too); 'thesis' is the "
+                        "thesis' detection exactly (R=G=B=255, 4-connected, radius > 2 px, 5.26-5.27); 'energy' "
+                        "(issue 17) sizes each lamp's star by a share of its recovered flux (needs no depth)")
     g.add_argument("--baseline", choices=("uniform", "random"), default=None,
                    help="depth-free baseline of SPEC §7 instead: uniform-sized stars on every clipped region, "
                         "or random-sized ones")
@@ -166,7 +167,7 @@ def run(args) -> int:
         pair = load_pair(args)
         opts = dict(texture=texture, variations=args.variations, seed=args.seed, tone=args.tone,
                     fallback=args.fallback, gamma_space=args.gamma_space, return_highlights=True,
-                    luminance=getattr(args, "luminance", "thesis"))
+                    luminance=getattr(args, "luminance", "depth"))
         image, hs = star(pair.left, pair.result.disparity, strength=args.strength, **opts)
         if hs and not given(args, "strength"):
             # size ∝ sqrt(C_intensity · V_S): rescale C so the largest star has the default size
@@ -176,8 +177,10 @@ def run(args) -> int:
                 strength = args.strength * target ** 2 / max(lum)
                 image, hs = star(pair.left, pair.result.disparity, strength=strength, **opts)
         if not hs:
-            raise StereofxError(f"no clipped highlights in {args.left} (4-connected R=G=B=max regions passing the "
-                                "shape filter, SPEC §4): nothing to put stars on")
+            rule = ("4-connected R=G=B=255 regions of radius > 2 px passing the shape filter, SPEC §4"
+                    if opts["luminance"] == "thesis" else "clipped cores at or a few codes below 255; any size up to a 3x3 block, "
+                    "larger ones round and under 3 % of the width")
+            raise StereofxError(f"no clipped highlights in {args.left} ({rule}): nothing to put stars on")
         fell = [h for h in hs if h.depth_source == "fallback"]
         none = [h for h in hs if h.depth_source == "none"]
         lit = sum(1 for h in hs if h.luminance == h.luminance and h.luminance > 0)
