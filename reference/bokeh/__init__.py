@@ -181,6 +181,7 @@ def render_bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None
                 xs = np.concatenate([xs, hx])
                 near = np.concatenate([near, hs[m]])
                 rgb = np.concatenate([rgb, hrgb[m]])
+            del hs, hrgb, m  # full-size float64 layers, copied into the source list above
         bar.update(note="sources")
         coc = np.abs(near)
         if exact:
@@ -200,12 +201,22 @@ def render_bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None
             bins = bins[order]
             starts = np.searchsorted(bins, np.arange(int(bins[-1]) + 2))
             bar.update(note=f"{bank.keys.size} kernels")
-            acc = scatter_binned(ys[order], xs[order], rgb[order], kidx[order], starts, bank, shape=(h, w),
-                                 rule=occlusion)
-        wsum = acc[..., 3]
-        ok = wsum > 1e-9
-        out = np.where(ok[..., None], acc[..., :3] / np.where(ok, wsum, 1.0)[..., None], work)
-        out = np.maximum(out, 0.0).astype(np.float32)
+            # sorted one at a time, each replacing its source: one extra copy alive, not four
+            ys = ys[order]
+            xs = xs[order]
+            rgb = rgb[order]
+            kidx = kidx[order]
+            acc = scatter_binned(ys, xs, rgb, kidx, starts, bank, shape=(h, w), rule=occlusion)
+            del keys, kidx, bins, order
+        del ys, xs, near, rgb, coc  # the sources (~50 bytes a pixel) are done with before compositing
+        out = np.empty((h, w, 3), np.float32)
+        for y0 in range(0, h, 256):  # composite in row blocks: no full-size float64 temporaries at 12 MP
+            a = acc[y0:y0 + 256]
+            wsum = a[..., 3]
+            ok = wsum > 1e-9
+            out[y0:y0 + 256] = np.maximum(np.where(ok[..., None], a[..., :3] / np.where(ok, wsum, 1.0)[..., None],
+                                                   work[y0:y0 + 256]), 0.0)
+        del acc
         if gamma_space:
             out = color.srgb_to_linear(out)  # not clipped: HDR values above 1 decode on the same curve
         bar.update(note="composited")
