@@ -61,10 +61,9 @@ with open(out, "wb") as f:
 
 
 def machine_text() -> str:
-    """The machine, described as every benchmark describes it (:mod:`evaluation.machine`)."""
-    from evaluation.machine import machine_text
+    from evaluation.machine import machine_text as describe
 
-    return machine_text(load=False)  # the load is reported beside it
+    return describe(load=False)
 
 
 def load_text() -> str:
