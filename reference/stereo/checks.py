@@ -108,10 +108,6 @@ def remove_speckles(disparity, *, max_size: int, max_diff: float = 1.0) -> np.nd
     return d
 
 
-_MED9 = ((1, 2), (4, 5), (7, 8), (0, 1), (3, 4), (6, 7), (1, 2), (4, 5), (7, 8), (0, 3), (5, 8), (4, 7), (3, 6),
-         (1, 4), (2, 5), (4, 7), (4, 2), (6, 4), (4, 2))  # Paeth's median-of-9 exchange network (Graphics Gems, 1990)
-
-
 @njit(cache=True, parallel=True)
 def _nan_median3(d, todo):
     """Median of the valid values in each 3×3 window, at the pixels marked in ``todo``."""
@@ -141,7 +137,7 @@ def median3(disparity) -> np.ndarray:
     """3×3 median of the valid values around each valid pixel (Hirschmüller 2008 §3.5); NaN stays NaN.
 
     One compiled pass (an insertion sort of each window's valid values): at 12 MP about twice
-    as fast as the vectorised exchange network (:data:`_MED9`) it replaced, with no nine
+    as fast as the vectorised median-of-9 exchange network it replaced, with no nine
     full-size copies, and the same result.
     """
     d = np.ascontiguousarray(disparity, dtype=np.float32)
