@@ -16,8 +16,6 @@ methods that move edges are scored on the same pixels:
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from reference.errors import StereofxError
@@ -70,6 +68,7 @@ def edge_band(depth=None, *, disparity=None, width_px: int = DEFAULT_WIDTH_PX,
     return ndimage.binary_dilation(edge, structure=np.ones((3, 3), bool), iterations=w)
 
 
+from reference.quality import psnr_of_mse  # noqa: E402
 from reference.quality import quantise_8bit as _q8  # noqa: E402  (the 8-bit outputs, as psnr_8bit compares them)
 
 
@@ -88,6 +87,6 @@ def band_scores(reference, image, band) -> dict:
             continue
         d = r[sel] - e[sel]
         mse = float(np.mean(d ** 2)) / 255.0 ** 2
-        out[f"{name}_psnr_db"] = float("inf") if mse == 0 else -10.0 * math.log10(mse)
+        out[f"{name}_psnr_db"] = psnr_of_mse(mse)
         out[f"{name}_mae8"] = float(np.mean(np.abs(d)))
     return out

@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-__all__ = ["quantise_8bit", "mse_8bit", "psnr_8bit"]
+__all__ = ["quantise_8bit", "mse_8bit", "psnr_8bit", "psnr_of_mse"]
 
 
 def quantise_8bit(image) -> np.ndarray:
@@ -43,7 +43,12 @@ def mse_8bit(a, b, mask=None) -> float:
 def psnr_8bit(a, b, mask=None) -> float:
     """PSNR (dB) between two linear images on their 8-bit sRGB outputs, over ``mask`` if given
     (``inf`` when the outputs are equal, NaN for an empty mask)."""
-    mse = mse_8bit(a, b, mask)
+    return psnr_of_mse(mse_8bit(a, b, mask))
+
+
+def psnr_of_mse(mse: float) -> float:
+    """PSNR (dB) of a mean squared error given as a fraction of the peak²: ``−10·log10(mse)``,
+    ``inf`` at 0, NaN for NaN."""
     if not math.isfinite(mse):
         return float("nan")
     return float("inf") if mse <= 0 else -10.0 * math.log10(mse)

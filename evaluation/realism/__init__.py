@@ -145,12 +145,7 @@ def load_studies() -> list[str]:
 # One definition of the 8-bit comparison (reference.quality); the realism rows and synth's noise floor share it.
 from reference.quality import mse_8bit as _mse8  # noqa: E402
 from reference.quality import psnr_8bit  # noqa: E402,F401  (re-exported: the studies import it from here)
-
-
-def _db(mse: float) -> float:
-    if not np.isfinite(mse):
-        return float("nan")
-    return float("inf") if mse <= 0 else -10.0 * math.log10(mse)
+from reference.quality import psnr_of_mse as _db  # noqa: E402
 
 
 def corrected_psnr(reference, image, noise_floor_db, mask=None) -> float:
