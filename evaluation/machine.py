@@ -56,10 +56,10 @@ def machine_info() -> dict:
 
 
 def machine_text(*, load: bool = True) -> str:
-    """One line: ``"<nproc> CPUs (of <n>), <model>, <GB> GB RAM, <OS>, Python <v>, NumPy <v>; load average a / b / c"``."""
+    """One line: ``"<n> × <model> (<nproc> usable), <GB> GB RAM, <OS>, Python <v>, NumPy <v>; load average a / b / c"``."""
     m = machine_info()
     mem = "" if m["memory_gb"] != m["memory_gb"] else f", {m['memory_gb']:.0f} GB RAM"
-    text = (f"{m['nproc']} CPUs (of {m['cpus']}), {m['cpu']}{mem}, {m['os']}, Python {m['python']}, "
+    text = (f"{m['cpus']} × {m['cpu']} ({m['nproc']} usable){mem}, {m['os']}, Python {m['python']}, "
             f"NumPy {m['numpy']}")
     if load:
         text += "; load average " + " / ".join(f"{v:.1f}" for v in load_average())

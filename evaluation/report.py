@@ -26,7 +26,6 @@ import base64
 import html
 import io as _io
 import json
-import platform
 import time
 from pathlib import Path
 
@@ -39,18 +38,10 @@ __all__ = ["write_report", "machine_text", "disparity_png", "image_png", "signed
 
 # ----------------------------------------------------------------------------- helpers
 def machine_text() -> str:
-    """``"<nproc> × <CPU model>, <OS>"`` from /proc/cpuinfo when available."""
-    import os
+    """The machine in one line, without the load (callers add it): :func:`evaluation.machine.machine_text`."""
+    from .machine import machine_text as describe
 
-    model = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{os.cpu_count()} × {model}, {platform.system()} {platform.release()}"
+    return describe(load=False)
 
 
 def _b64(png: bytes) -> str:

@@ -129,10 +129,9 @@ def test_the_editor_recipe_shim_is_gone():
 def test_benchmarks_describe_the_machine_one_way():
     # One reader of /proc/cpuinfo (evaluation.machine): a recorded timing names its machine
     # the same way whichever benchmark wrote it.
-    readers = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "benchmarks").rglob("*.py")
-                     if "/proc/cpuinfo" in p.read_text(encoding="utf-8"))
-    assert readers == []
+    readers = sorted(str(p.relative_to(ROOT)) for p in _sources() if "/proc/cpuinfo" in p.read_text(encoding="utf-8"))
+    assert readers == ["evaluation/machine.py"]
     from evaluation.machine import machine_info, machine_text
 
     info = machine_info()
-    assert info["nproc"] >= 1 and info["cpu"] and f"{info['nproc']} CPUs" in machine_text()
+    assert info["nproc"] >= 1 and info["cpu"] and f"({info['nproc']} usable)" in machine_text()
