@@ -154,3 +154,28 @@ def test_blur_options_refused_in_one_line(handheld, tmp_path, capsys):
         code, err = _run(capsys, left, right, out, "bokeh", *extra)
         assert code == 2 and not out.exists(), extra
         assert len(err.strip().splitlines()) == 1 and words in err, (extra, err)
+
+
+def test_star_default_visible_on_the_jpeg(handheld, tmp_path, capsys):
+    """The JPEG keeps Motorcycle's seat-handle glints a few codes below 255 (the thesis' exact-255 rule
+    finds nothing there, so `stereofx star` used to exit 2); the default reads them as clipped and
+    draws a visible star, its rays spanning ≥ 4 % of the width."""
+    from reference.highlights import clipped_regions
+
+    folder, paths, gt = handheld
+    left, right = paths["plain"]
+    img = io.read_image(left)
+    assert clipped_regions(img)[0] >= 1
+    out = tmp_path / "star.png"
+    code, err = _run(capsys, left, right, out, "star", "--blades", "6")
+    assert code == 0, err
+    before, after = io.read_image(left, linear=False), io.read_image(out, linear=False)
+    change = np.abs(after - before).max(axis=2) * 255
+    seen = change > 10
+    lab, n = ndimage.label(ndimage.binary_dilation(seen, iterations=2))
+    assert n >= 1
+    spans = [max(s[0].stop - s[0].start, s[1].stop - s[1].start) for s in ndimage.find_objects(lab)]
+    assert max(spans) >= 0.04 * SIZE[0], spans
+    # the thesis' switch keeps its rule: nothing at exactly 255 passes its filter on this JPEG
+    code, err = _run(capsys, left, right, tmp_path / "thesis.png", "star", "--luminance", "thesis")
+    assert code == 2 and "no clipped highlights" in err and not (tmp_path / "thesis.png").exists()
