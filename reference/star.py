@@ -45,7 +45,8 @@ from .errors import StereofxError
 from .validation import as_disparity, positive
 
 __all__ = ["star", "render_stars", "get_texture", "TEXTURES", "TONES", "tone_map", "star_size_px",
-           "energy_highlights", "LUMINANCES", "DEFAULT_STAR_SHARE", "SMALL_LAMP_PX"]
+           "energy_highlights", "LUMINANCES", "DEFAULT_STAR_SHARE", "SMALL_LAMP_PX", "AUTO_STAR_FRACTION",
+           "auto_strength"]
 
 #: how a star's luminance is found (issue 17): "depth" (the default) is the thesis' V_S (5.32) on every
 #: detected lamp from one clipped pixel up (8-bit/JPEG clipping read); "thesis" adds its shape filter
@@ -505,6 +506,21 @@ def _small_or_shaped(img, opts) -> list:
     shaped = {(h.bbox, h.area_px) for h in _find_highlights(img, **opts)}
     keep = [h for h in every if h.area_px <= SMALL_LAMP_PX or (h.bbox, h.area_px) in shaped]
     return [dataclasses.replace(h, index=i) for i, h in enumerate(keep)]
+
+
+#: ``stereofx star`` without ``--strength``: the largest star's edge is this fraction of the image's longer
+#: side (issue 17: C_intensity = 1 gave 22 px stars on the 741 px Quick-start pair, invisible)
+AUTO_STAR_FRACTION = 0.08  # as the uniform baseline's default star size
+
+
+def auto_strength(highlights, shape, *, strength: float = 1.0, fraction: float = AUTO_STAR_FRACTION) -> float | None:
+    """The strength that makes the largest star of ``highlights`` (luminances at ``strength``)
+    ``fraction`` of the image's longer side (size ∝ sqrt(strength)); None when none has a luminance."""
+    lum = [h.luminance for h in highlights if h.luminance == h.luminance and h.luminance > 0]
+    if not lum:
+        return None
+    target = positive(fraction, "fraction") * max(shape[:2])
+    return float(strength) * target ** 2 / max(lum)
 
 
 def with_luminance(highlights, sizes_px, *, c_star: float = 1.0, color=None) -> list:

@@ -162,6 +162,16 @@ def lamps_with_star(base, out, lights, *, inner_px: float = 1.5, outer_px: float
     return hit, n
 
 
+def _default_star(im, disp, tex):
+    """What ``stereofx star`` does without options: the default star, its strength set so the
+    largest star is ``AUTO_STAR_FRACTION`` of the longer side."""
+    from reference.star import auto_strength, star
+
+    out, hs = star(im, disp, texture=tex, tone="none", return_highlights=True)
+    c = auto_strength(hs, im.shape)
+    return out if c is None else star(im, disp, texture=tex, tone="none", strength=c)
+
+
 def _star_rows(scene, ctx, hdr, inputs, depths) -> list:
     import json
 
@@ -191,7 +201,7 @@ def _star_rows(scene, ctx, hdr, inputs, depths) -> list:
                 zz = np.where(np.isfinite(z), z, np.inf).astype(np.float32)
                 disp = cam.disparity(zz).astype(np.float32)
                 models = {"thesis": star(im, disp, texture=tex, tone="none", luminance="thesis"),
-                          "default (luminance=depth)": star(im, disp, texture=tex, tone="none"),
+                          "default (luminance=depth, auto strength)": _default_star(im, disp, tex),
                           "thesis, luminance=energy": star(im, None, texture=tex, tone="none", luminance="energy")}
                 if n > 0:
                     models["physical"] = physical_star(im, psf=psf, depth=zz, focal_px=cam.focal_px, method="layers")

@@ -25,12 +25,11 @@ same shape, its energy is the lamp's. It needs a calibration (calib.txt beside L
 from __future__ import annotations
 
 from ..errors import StereofxError
+# without --strength the largest star's edge is this fraction of the longer side (--strength 1: the thesis)
+from ..star import AUTO_STAR_FRACTION  # noqa: F401  (also read by cli/views)
 from .common import GivenFlag, GivenStore, given, refuse_other_model
 
 DEFAULT_REFINE = "joint-bilateral"
-#: Without --strength the largest star's edge is this fraction of the image's longer side (issue 17:
-#: C_intensity = 1 gave 22 px stars on the 741 px Quick-start pair, invisible); --strength 1 is the thesis.
-AUTO_STAR_FRACTION = 0.08  # as the uniform baseline's default star size
 #: Rotated copies merged per star (6.8): beyond a few dozen they add nothing visible, only time.
 MAX_VARIATIONS = 64
 
@@ -171,10 +170,10 @@ def run(args) -> int:
         image, hs = star(pair.left, pair.result.disparity, strength=args.strength, **opts)
         if hs and not given(args, "strength"):
             # size ∝ sqrt(C_intensity · V_S): rescale C so the largest star has the default size
-            lum = [h.luminance for h in hs if h.luminance == h.luminance and h.luminance > 0]
-            if lum:
-                target = AUTO_STAR_FRACTION * max(pair.left.shape[:2])
-                strength = args.strength * target ** 2 / max(lum)
+            from ..star import auto_strength
+
+            strength = auto_strength(hs, pair.left.shape, strength=args.strength)
+            if strength is not None:
                 image, hs = star(pair.left, pair.result.disparity, strength=strength, **opts)
         if not hs:
             rule = ("4-connected R=G=B=255 regions of radius > 2 px passing the shape filter, SPEC §4"
