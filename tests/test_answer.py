@@ -94,14 +94,16 @@ def test_family_of():
 
 @pytest.fixture(scope="module")
 def unchanged_run(tmp_path_factory):
-    """A real run on the planes pair (no clipped highlights) with fog and star."""
+    """A real run on the (dimmed) planes pair, which has no clipped highlights, with fog and star."""
     from conftest import make_planes_pair
     from reference.camera import StereoCamera
     from reference.io import write_scene
 
     root = tmp_path_factory.mktemp("ans")
     left, right, disp, occ = make_planes_pair(width=80, height=56)
-    assert left.max() < 1.0  # nothing clipped: star has nothing to draw on
+    # dimmed far below white: no clipped (near-255) pixel, so star has no highlight to draw on
+    left, right = left * 0.4, right * 0.4
+    assert left.max() < 0.5
     cam = StereoCamera(focal_px=100.0, baseline_m=0.1, cx=39.5, cy=27.5, width=80, height=56)
     write_scene(root / "data" / "planes", left=left, right=right, camera=cam, ndisp=16, disparity=disp,
                 mask_nocc=np.where(occ, 128, 255).astype(np.uint8))
