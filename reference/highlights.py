@@ -233,7 +233,13 @@ def _clip_mask(img: np.ndarray, clip_level: float, clip_rule: str = "auto", enco
     falls = np.nan_to_num(ring_med, nan=big) <= to_lin(level - PLATEAU_DROP_CODES) * clip_level
     has_exact = np.zeros(n, bool)
     has_exact[np.unique(lab[exact > 0])] = True
-    keep = np.r_[False, falls | has_exact[1:]]
+    # a region with exactly clipped pixels grows to its near-max pixels only where the codec broke its
+    # plateau: a pixel below 255 with all four neighbours near-max (JPEG ringing). A lossless 8-bit
+    # image's near-max pixels around a 255 core are its anti-aliased rim: that core stays as it is
+    inner = cv2.erode(near, np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8), borderType=cv2.BORDER_REPLICATE)
+    broken = np.zeros(n, bool)
+    broken[np.unique(lab[(inner > 0) & (exact == 0)])] = True
+    keep = np.r_[False, np.where(has_exact[1:], broken[1:], falls)]
     return (keep[lab] | (exact > 0)).view(np.uint8)
 
 
@@ -264,7 +270,10 @@ def clipped_regions(image, *, clip_level: float = 1.0, clip_rule: str = "auto"):
     ``JPEG_CLIP_CODES`` of that brightest code also clip — 8-connected, and only in regions
     that are a plateau with a fall-off: the median of the ring just outside the region is at
     least ``PLATEAU_DROP_CODES`` further below (a bright wall thresholded near its top goes on
-    just below the level and does not pass), or the region holds an exactly clipped pixel.
+    just below the level and does not pass). A region that holds exactly clipped pixels keeps
+    just those unless its plateau is broken — a pixel below 255 whose four neighbours are all
+    near-max (JPEG ringing inside a core); in a lossless image the near-max pixels around a
+    255 core are its anti-aliased rim, so PNG lamps are registered as by the exact rule.
     Float HDR input (values off the 8-bit grid, or above ``clip_level``) keeps the exact rule.
     """
     img = checked_image(image)
