@@ -54,9 +54,10 @@ def test_bokeh_default_visible(quickstart, tmp_path):
 
 
 def test_star_default_visible(quickstart, tmp_path):
-    """Motorcycle clips only on two glints of the seat handle; the default star size (8 % of the longer
-    side) still draws a star there, not a dot: its rays change the image over a span of ≥ 4 % of the
-    width (C_intensity = 1, the thesis' value: 0.03 % of the pixels over 23 px; the default: 0.31 % over 57 px)."""
+    """Motorcycle clips only on specular glints (two of them pass the thesis' R_S > 2 px rule; the default
+    stars every clipped spot from one pixel up, 59 here); the default star size (8 % of the longer side)
+    draws a star, not a dot: its rays change the image over a span of ≥ 4 % of the width (C_intensity = 1,
+    the thesis' value: 0.03 % of the pixels over 23 px; the default: 1.6 % of the pixels)."""
     folder, before = quickstart
     change = _change(before, _run(folder, tmp_path / "star.png", "star", "--blades", "6"))
     seen = change > 10
