@@ -208,7 +208,7 @@ def _clip_mask(img: np.ndarray, clip_level: float, clip_rule: str = "auto", enco
     exact = (cv2.inRange(img, (clip_level,) * 3, (big,) * 3) > 0).view(np.uint8)
     if clip_rule == "exact" or img.size == 0:
         return exact
-    v = img.min(axis=2)
+    v = np.minimum(np.minimum(img[..., 0], img[..., 1]), img[..., 2])  # many times img.min(axis=2)
     vmax = float(v.max())
     if vmax > clip_level * (1.0 + 1e-6) or not _on_8bit_grid(v, clip_level, encoded):
         return exact  # float HDR input: its clipping (if any) is exact
