@@ -170,9 +170,9 @@ def _star(args, load_pair):
     from . import star as star_cli
     from .common import given
 
-    if getattr(args, "luminance", "thesis") != "thesis":
+    if getattr(args, "luminance", "depth") == "energy":  # depth/thesis: both size by V_S (5.32)
         raise StereofxError("--views both sizes the stars by the thesis' luminance (5.32), matched across the "
-                            "views; drop --luminance")
+                            "views; drop --luminance energy")
     positive(args.strength, "--strength", allow_zero=True)
     limit = getattr(star_cli, "MAX_VARIATIONS", 64)
     if not 0 <= args.variations <= limit:
