@@ -164,3 +164,31 @@ def test_bad_input():
     with pytest.raises(StereofxError, match="NaN"):
         find_highlights(np.full((5, 5, 3), np.nan))
     assert find_highlights(img) == []
+
+
+def test_one_clipped_region_rule_for_8bit_and_jpeg_and_hdr():
+    """clipped_regions: a lossless 8-bit lamp (255 core, anti-aliased 250 rim) registers as by the
+    thesis' exact rule; a JPEG-broken plateau (sub-255 pixels inside a near-255 core) clips whole;
+    float HDR input keeps the exact rule; highlights and lamp energy share the labels."""
+    from reference.color import srgb_to_linear
+    from reference.highlights import clipped_regions
+    from reference.highlights_energy import region_labels
+
+    codes = np.full((40, 60), 20.0, np.float32)
+    codes[10:13, 10:13] = 255.0
+    codes[9, 10:13] = codes[13, 10:13] = 250.0  # the rim of a lossless lamp
+    codes[20:25, 30:35] = 255.0
+    codes[21:24, 31:34] = 252.0  # ringing inside a clipped core
+    img = srgb_to_linear(np.repeat(codes[..., None], 3, axis=2) / 255.0)
+    n, lab = clipped_regions(img)
+    assert n == 2
+    assert (lab[9:14, 10:13] > 0).sum() == 9  # the rim is not clipped
+    assert (lab[20:25, 30:35] > 0).all()  # the broken plateau is
+    n_x, lab_x = clipped_regions(img, clip_rule="exact")
+    assert n_x == 2 and (lab_x[20:25, 30:35] > 0).sum() == 16
+    n_e, lab_e = region_labels(img)
+    assert n_e == n and np.array_equal(lab_e, lab)
+    hdr = img * 1.5  # float HDR: exact rule at the clip level
+    assert np.array_equal(clipped_regions(hdr)[1] > 0, hdr.min(axis=2) >= 1.0)
+    with pytest.raises(StereofxError, match="clip_rule"):
+        clipped_regions(img, clip_rule="loose")
