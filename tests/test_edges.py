@@ -123,3 +123,19 @@ def test_fog_soft_edges_undo_a_fattened_depth(motorcycle_half):
     # bokeh on this synthetic fattening of a busy real image: colour decides few pixels and some
     # wrongly (−0.2 dB in the band); on the matcher's own depth it gains (benchmarks/results/edge_band.md)
     assert ab > bb - 0.5, (ab, bb)
+
+
+def test_compiled_soft_edges_equal_the_numpy_rule(motorcycle_half):
+    """The compiled kernel decides exactly as the vectorised numpy reference, on real edges."""
+    from reference.bokeh.edges import _soft_edge_coc_numpy
+
+    img = motorcycle_half.left.astype(np.float32)
+    d = motorcycle_half.disparity.copy()
+    d[~np.isfinite(d)] = np.nanmedian(d)
+    coc = (d - np.nanmedian(d)) / 2.0
+    fast = soft_edge_coc(coc, img)
+    ref = _soft_edge_coc_numpy(coc, img)
+    assert (ref != coc).sum() > 50  # real edges were decided by colour
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-9)
+    # the float32 photo is read as it is (no float64 copy) and gives the same answer
+    np.testing.assert_allclose(soft_edge_coc(coc, img.astype(np.float64)), fast, rtol=0, atol=1e-9)

@@ -27,6 +27,7 @@ nothing and the CoC is kept.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit, prange
 
 from ..errors import StereofxError
 
@@ -41,7 +42,7 @@ REL_JUMP = 0.25
 MIN_CONTRAST = 0.1
 #: ... and it must exceed this many times the larger side's RMS colour spread
 SEPARATION = 1.5
-#: band pixels decided per pass (memory: CHUNK · (2·band+1)² · 4 doubles)
+#: band pixels decided per pass by the numpy reference :func:`_decide` (memory: CHUNK · (4·band+1)² · 4 doubles)
 CHUNK = 20000
 
 
@@ -77,7 +78,11 @@ def soft_edge_coc(signed_coc, image, *, band_px: int = DEFAULT_BAND_PX, min_jump
     (M, N) float64, a new array (equal to the input away from discontinuities).
     """
     s = np.asarray(signed_coc, np.float64)
-    img = np.asarray(image, np.float64)
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise StereofxError(f"image must have shape (M, N, 3), got {img.shape}")
+    if img.dtype not in (np.float32, np.float64):
+        img = img.astype(np.float32)  # the kernel reads either float type; no float64 copy of a photo
     if img.shape[:2] != s.shape:
         raise StereofxError(f"signed_coc has shape {s.shape}, the image {img.shape[:2]}")
     b = int(band_px)
@@ -92,9 +97,128 @@ def soft_edge_coc(signed_coc, image, *, band_px: int = DEFAULT_BAND_PX, min_jump
     band = ndimage.binary_dilation(edge, structure=np.ones((3, 3), bool), iterations=b)
     ys_all, xs_all = np.nonzero(band)
     core = ~band
+    # compiled, one band pixel per iteration (the numpy :func:`_decide` below is the same rule,
+    # kept as the readable reference the tests compare against; it was ~100× slower at 1 Mpx)
+    _decide_kernel(s, np.ascontiguousarray(img), core, out, ys_all.astype(np.int64), xs_all.astype(np.int64), b,
+                   float(min_jump_px), float(min_contrast), float(SEPARATION))
+    return out
+
+
+def _soft_edge_coc_numpy(signed_coc, image, *, band_px: int = DEFAULT_BAND_PX, min_jump_px: float = MIN_JUMP_PX,
+                         rel_jump: float = REL_JUMP, min_contrast: float = MIN_CONTRAST) -> np.ndarray:
+    """:func:`soft_edge_coc` through the vectorised numpy :func:`_decide` (test reference)."""
+    s = np.asarray(signed_coc, np.float64)
+    img = np.asarray(image, np.float64)
+    b = int(band_px)
+    out = s.copy()
+    edge = coc_discontinuities(s, min_jump_px=min_jump_px, rel_jump=rel_jump)
+    if not edge.any():
+        return out
+    from scipy import ndimage
+
+    band = ndimage.binary_dilation(edge, structure=np.ones((3, 3), bool), iterations=b)
+    ys_all, xs_all = np.nonzero(band)
+    core = ~band
     for c0 in range(0, ys_all.size, CHUNK):  # bounded memory: (chunk, window, 3) at a time
         _decide(s, img, core, out, ys_all[c0:c0 + CHUNK], xs_all[c0:c0 + CHUNK], b, min_jump_px, min_contrast)
     return out
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def _decide_kernel(s, img, core, out, ys, xs, b, min_jump_px, min_contrast, separation):
+    """:func:`_decide` for every band pixel: the same window (clamped borders, so a border
+    pixel counts once per offset that lands on it), sides, tests and matte."""
+    h, w = s.shape
+    r = 2 * b
+    for i in prange(ys.size):
+        y = ys[i]
+        x = xs[i]
+        lo = np.inf
+        hi = -np.inf
+        for dy in range(-b, b + 1):
+            yy = min(max(y + dy, 0), h - 1)
+            for dx in range(-b, b + 1):
+                xx = min(max(x + dx, 0), w - 1)
+                v = s[yy, xx]
+                lo = min(lo, v)
+                hi = max(hi, v)
+        mid = 0.5 * (lo + hi)
+        n_n = 0
+        n_f = 0
+        cn0 = cn1 = cn2 = 0.0
+        cf0 = cf1 = cf2 = 0.0
+        sn = sf = 0.0
+        for dy in range(-r, r + 1):
+            yy = min(max(y + dy, 0), h - 1)
+            for dx in range(-r, r + 1):
+                xx = min(max(x + dx, 0), w - 1)
+                if not core[yy, xx]:
+                    continue
+                v = s[yy, xx]
+                if v > mid:
+                    n_n += 1
+                    cn0 += img[yy, xx, 0]
+                    cn1 += img[yy, xx, 1]
+                    cn2 += img[yy, xx, 2]
+                    sn += v
+                else:
+                    n_f += 1
+                    cf0 += img[yy, xx, 0]
+                    cf1 += img[yy, xx, 1]
+                    cf2 += img[yy, xx, 2]
+                    sf += v
+        if n_n == 0 or n_f == 0 or not (hi - lo > min_jump_px):
+            continue
+        cn0 /= n_n
+        cn1 /= n_n
+        cn2 /= n_n
+        cf0 /= n_f
+        cf1 /= n_f
+        cf2 /= n_f
+        sn /= n_n
+        sf /= n_f
+        d0 = cn0 - cf0
+        d1 = cn1 - cf1
+        d2_ = cn2 - cf2
+        d2 = d0 * d0 + d1 * d1 + d2_ * d2_
+        dist = np.sqrt(d2)
+        scale = 0.5 * ((cn0 + cf0) + (cn1 + cf1) + (cn2 + cf2)) / 3.0
+        if not (dist > min_contrast * max(scale, 1e-6)):
+            continue
+        vn = 0.0
+        vf = 0.0
+        for dy in range(-r, r + 1):
+            yy = min(max(y + dy, 0), h - 1)
+            for dx in range(-r, r + 1):
+                xx = min(max(x + dx, 0), w - 1)
+                if not core[yy, xx]:
+                    continue
+                if s[yy, xx] > mid:
+                    e0 = img[yy, xx, 0] - cn0
+                    e1 = img[yy, xx, 1] - cn1
+                    e2 = img[yy, xx, 2] - cn2
+                    vn += e0 * e0 + e1 * e1 + e2 * e2
+                else:
+                    e0 = img[yy, xx, 0] - cf0
+                    e1 = img[yy, xx, 1] - cf1
+                    e2 = img[yy, xx, 2] - cf2
+                    vf += e0 * e0 + e1 * e1 + e2 * e2
+        spread = max(np.sqrt(vn / n_n), np.sqrt(vf / n_f))
+        if not (dist > separation * spread):
+            continue
+        p0 = img[y, x, 0] - cf0
+        p1 = img[y, x, 1] - cf1
+        p2 = img[y, x, 2] - cf2
+        alpha = (p0 * d0 + p1 * d1 + p2 * d2_) / max(d2, 1e-12)
+        alpha = min(max(alpha, 0.0), 1.0)
+        q0 = p0 - alpha * d0
+        q1 = p1 - alpha * d1
+        q2 = p2 - alpha * d2_
+        if not (np.sqrt(q0 * q0 + q1 * q1 + q2 * q2) < 0.5 * dist):
+            continue
+        own = s[y, x]
+        if (own > mid and alpha < 0.5) or (own <= mid and alpha > 0.5):
+            out[y, x] = sf + alpha * (sn - sf)
 
 
 def _decide(s, img, core, out, ys, xs, b, min_jump_px, min_contrast):
