@@ -1,6 +1,6 @@
 """Hostile and careless input on the command line (issue 19): each case is refused with exit
 status 2, one line on stderr, no output file, and a bounded peak memory (measured per child
-process with ``os.wait4``; generous bounds, time is not asserted).
+process with ``os.wait4`` in a small launcher process; generous bounds, time is not asserted).
 
 The inputs are real: a crop of the Middlebury Motorcycle pair (scikit-image), a PNG "bomb"
 built here (a 60 kB file declaring 20000×20000 pixels), a corrupt PNG, calib.txt files with
@@ -39,21 +39,38 @@ def png_bomb(path, width: int = 20000, height: int = 20000) -> Path:
     return Path(path)
 
 
+# Linux starts a forked child's peak RSS at its parent's RSS (the copied address space), so the
+# child's ``ru_maxrss`` seen from a grown pytest process is pytest's own size. A small launcher
+# process forks the command instead and reports the child's own peak.
+_LAUNCHER = """
+import os, sys
+pid = os.fork()
+if pid == 0:
+    os.execv(sys.executable, [sys.executable, "-m", "stereofx", *sys.argv[2:]])
+_, status, usage = os.wait4(pid, 0)
+with open(sys.argv[1], "w") as fh:
+    fh.write(str(usage.ru_maxrss))
+sys.exit(os.waitstatus_to_exitcode(status))
+"""
+
+
 def run_cli(*args, cwd=None, timeout=300):
     """``python -m stereofx ARGS``: (exit status, stdout, stderr, peak RSS of that child in MB)."""
-    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err, \
+            tempfile.NamedTemporaryFile("r", suffix=".rss") as rss:
         env = {**os.environ, "STEREOFX_QUIET": ""}  # progress on: a case refused early prints none
-        p = subprocess.Popen([sys.executable, "-m", "stereofx", *map(str, args)], stdout=out, stderr=err,
+        p = subprocess.Popen([sys.executable, "-c", _LAUNCHER, rss.name, *map(str, args)], stdout=out, stderr=err,
                              cwd=cwd or ROOT, env=env)
         try:
-            _, status, usage = os.wait4(p.pid, 0)
+            p.wait(timeout=timeout)
         except BaseException:
             p.kill()
             raise
-        p.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0)
         err.seek(0)
-        return p.returncode, out.read().decode(), err.read().decode(), usage.ru_maxrss / 1024.0
+        peak_kb = int(rss.read())  # the launcher always writes it; an empty file fails here, never passes
+        assert peak_kb > 10_000, peak_kb  # a Python child is tens of MB: the reading is real
+        return p.returncode, out.read().decode(), err.read().decode(), peak_kb / 1024.0
 
 
 def assert_refused(result, *needles, out_path=None, peak_mb=PEAK_MB):
