@@ -71,11 +71,17 @@ def test_folders_feed_fog_bokeh_and_star_unchanged(synth_out, tmp_path):
         assert r.returncode == 0, (name, r.stderr)
         img = read_image(tmp_path / name)
         assert img.shape == (48, 64, 3)
-    # the depth-aware star reads the folder and says clearly that it has nothing to work on
+    # with the thesis' detection rule the depth-aware star reads the folder and says clearly that
+    # it has nothing to work on ...
     r = _stereofx("star", night / "im0.png", night / "im1.png", "--disparity", night / "disp0GT.pfm",
-                  "-o", tmp_path / "star_gt.png", "--quiet")
+                  "--luminance", "thesis", "-o", tmp_path / "star_gt.png", "--quiet")
     assert r.returncode == 2 and "nothing to put stars on" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "star_gt.png").exists()
+    # ... while the default registers every clipped spot from one pixel up and stars them
+    r = _stereofx("star", night / "im0.png", night / "im1.png", "--disparity", night / "disp0GT.pfm",
+                  "-o", tmp_path / "star_gt.png", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert read_image(tmp_path / "star_gt.png").shape == (48, 64, 3)
 
 
 def test_folders_feed_depth_and_refine_unchanged(synth_out, tmp_path):
