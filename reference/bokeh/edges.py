@@ -89,12 +89,9 @@ def soft_edge_coc(signed_coc, image, *, band_px: int = DEFAULT_BAND_PX, min_jump
     if b < 1:
         raise StereofxError(f"band_px must be an integer ≥ 1, got {band_px!r}")
     out = s.copy()
-    edge = coc_discontinuities(s, min_jump_px=min_jump_px, rel_jump=rel_jump)
-    if not edge.any():
+    band = _band(s, b, min_jump_px, rel_jump)
+    if band is None:
         return out
-    from scipy import ndimage
-
-    band = ndimage.binary_dilation(edge, structure=np.ones((3, 3), bool), iterations=b)
     ys_all, xs_all = np.nonzero(band)
     core = ~band
     # compiled, one band pixel per iteration (the numpy :func:`_decide` below is the same rule,
@@ -104,6 +101,16 @@ def soft_edge_coc(signed_coc, image, *, band_px: int = DEFAULT_BAND_PX, min_jump
     return out
 
 
+def _band(s, b, min_jump_px, rel_jump):
+    """Pixels within ``b`` of a CoC jump (boolean ``(M, N)``), or None where there is no jump."""
+    edge = coc_discontinuities(s, min_jump_px=min_jump_px, rel_jump=rel_jump)
+    if not edge.any():
+        return None
+    from scipy import ndimage
+
+    return ndimage.binary_dilation(edge, structure=np.ones((3, 3), bool), iterations=b)
+
+
 def _soft_edge_coc_numpy(signed_coc, image, *, band_px: int = DEFAULT_BAND_PX, min_jump_px: float = MIN_JUMP_PX,
                          rel_jump: float = REL_JUMP, min_contrast: float = MIN_CONTRAST) -> np.ndarray:
     """:func:`soft_edge_coc` through the vectorised numpy :func:`_decide` (test reference)."""
@@ -111,12 +118,9 @@ def _soft_edge_coc_numpy(signed_coc, image, *, band_px: int = DEFAULT_BAND_PX, m
     img = np.asarray(image, np.float64)
     b = int(band_px)
     out = s.copy()
-    edge = coc_discontinuities(s, min_jump_px=min_jump_px, rel_jump=rel_jump)
-    if not edge.any():
+    band = _band(s, b, min_jump_px, rel_jump)
+    if band is None:
         return out
-    from scipy import ndimage
-
-    band = ndimage.binary_dilation(edge, structure=np.ones((3, 3), bool), iterations=b)
     ys_all, xs_all = np.nonzero(band)
     core = ~band
     for c0 in range(0, ys_all.size, CHUNK):  # bounded memory: (chunk, window, 3) at a time
