@@ -1,0 +1,258 @@
+"""One contract for every effect: a registry keyed by (effect, model).
+
+Every entry takes the same inputs — the linear image, its z-depth (metres, ``+inf`` sky;
+relative without a camera), the keyword-only ``camera``, ``params`` (the model's frozen
+dataclass from :mod:`reference.params`), ``rng`` and the optional per-pixel maps ``alpha``
+(matte of the main object), ``disparity`` (px, for the models that size by disparity; derived
+from the depth through the camera when omitted) and ``mask`` (the fog mask ``M``) — and
+returns one :class:`EffectResult`: a linear float32 ``(M, N, 3)`` image plus an ``info``
+mapping (what the model measured on the way: highlights, circles of confusion, lamps). An
+input a model has no use for is ignored, so a caller can pass the same inputs to every
+entry. Front ends (CLI, recipes, editor, evaluation, study stimuli) build params and call
+:func:`render`; they do not call the effect modules.
+
+>>> import numpy as np
+>>> img = np.full((8, 8, 3), 0.5, np.float32)
+>>> out = render("fog", img, np.full((8, 8), np.inf, np.float32), params=FogParams(omega=0.0))
+>>> out.image.dtype, float(out.image.max())  # the sky is pure fog colour
+(dtype('float32'), 0.8)
+>>> sorted(MODELS)[:3]
+[('bokeh', 'layered'), ('bokeh', 'thesis'), ('fog', 'physical')]
+"""
+
+from __future__ import annotations
+
+import types
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from .errors import StereofxError
+from .params import BokehParams, FogParams, PhysicalFogParams, PhysicalStarParams, StarParams
+
+__all__ = ["EffectResult", "Model", "MODELS", "EFFECTS", "render", "model_of", "params_class", "FogParams",
+           "PhysicalFogParams", "BokehParams", "StarParams", "PhysicalStarParams"]
+
+
+@dataclass(frozen=True)
+class EffectResult:
+    """What every registered model returns: ``image`` linear float32 ``(M, N, 3)`` (HDR
+    unless the params' ``tone`` clips it) and ``info``, a read-only mapping."""
+
+    image: np.ndarray
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        img = np.asarray(self.image, dtype=np.float32)
+        object.__setattr__(self, "image", img)
+        object.__setattr__(self, "info", types.MappingProxyType(dict(self.info)))
+
+
+@dataclass(frozen=True)
+class Model:
+    """A registered (effect, model): its params class, one line of doc and the function."""
+
+    effect: str
+    name: str
+    params: type
+    doc: str
+    run: Callable
+
+
+def _seed(rng) -> int | None:
+    # the effects take an integer seed; a Generator gives one so the same Generator state repeats
+    if rng is None or isinstance(rng, (int, np.integer)):
+        return None if rng is None else int(rng)
+    if isinstance(rng, np.random.Generator):
+        return int(rng.integers(0, 2**31 - 1))
+    raise StereofxError(f"rng must be an integer seed or a numpy Generator, got {type(rng).__name__}")
+
+
+def _disparity(depth, camera, disparity):
+    if disparity is not None:
+        return np.asarray(disparity, dtype=np.float32)
+    if camera is None:
+        raise StereofxError("this model sizes by disparity: give disparity= or a camera to derive it from the depth")
+    return camera.disparity(depth)
+
+
+# ----------------------------------------------------------------------------- fog
+def _fog_thesis(image, depth, *, camera, params: FogParams, rng, alpha, disparity, mask):
+    from .fog import FogRenderer
+
+    p = params
+    r = FogRenderer(image, depth, camera=camera, sigma_px=p.sigma_px, distance=p.distance,
+                    sky_distance_m=p.sky_distance_m, gamma_space=p.gamma_space, occlusion_blur=p.occlusion_blur,
+                    soft_edges=p.soft_edges)
+    out = r.render(density_per_m=p.density_per_m, air=p.air, omega=p.omega, mask=mask, arc=p.arc,
+                   height_fog=p.height_fog)
+    return out, {"scale": getattr(r, "scale", None)}
+
+
+def _fog_physical(image, depth, *, camera, params: PhysicalFogParams, rng, alpha, disparity, mask):
+    from .fog import prepare_physical_fog
+
+    if camera is None:
+        raise StereofxError("the physical fog needs metric depth: give a camera (a calibration)")
+    p = params
+    scene = prepare_physical_fog(image, depth, camera=camera, camera_height_m=p.camera_height_m,
+                                 pitch_deg=p.pitch_deg, roll_deg=p.roll_deg)
+    out = scene.render(visibility_m=p.visibility_m, albedo=p.albedo, layer_top_m=p.layer_top_m,
+                       height_falloff_per_m=p.height_falloff_per_m, sun=p.sun, sun_irradiance=p.sun_irradiance,
+                       sky_radiance=p.sky_radiance, glow=p.glow, multiple_scattering=p.multiple_scattering)
+    return out, {}
+
+
+# ----------------------------------------------------------------------------- bokeh
+def _lens(p: BokehParams) -> dict:
+    return dict(focal_length_mm=p.focal_length_mm, equivalent_focal_length_mm=p.equivalent_focal_length_mm,
+                sensor_width_mm=p.sensor_width_mm)
+
+
+def _restored(image, depth, *, camera, params: BokehParams, disparity, seed):
+    """The image with its clipped highlights restored as ``params.highlights`` says (not "thesis"
+    inside the thesis scatter, which restores them itself)."""
+    mode = params.highlights
+    if mode == "none":
+        return image, []
+    if mode in ("auto", "energy"):
+        from .highlights_energy import recover_energy, recover_highlights
+
+        kw = {} if camera is None else {"depth": depth, "focal_px": camera.focal_px}
+        return (recover_highlights(image, **kw) if mode == "auto" else recover_energy(image, **kw)), []
+    from .highlights import restore_highlights
+
+    disp = disparity if disparity is not None else (camera.disparity(depth) if camera is not None else None)
+    if disp is None:
+        raise StereofxError("highlights='thesis' outside the thesis scatter needs disparity= or a camera")
+    return restore_highlights(image, disp, strength=params.highlight_strength, seed=seed)
+
+
+def _common_bokeh(p: BokehParams) -> dict:
+    return dict(f_number=p.f_number, focus_depth_m=p.focus_depth_m, focus_point=p.focus_point,
+                aperture=p.aperture, swirl=p.swirl, occlusion=p.occlusion, hidden=p.hidden,
+                gamma_space=p.gamma_space, thesis_form=p.thesis_form, soft_edges=p.soft_edges, **_lens(p))
+
+
+def _bokeh_thesis(image, depth, *, camera, params: BokehParams, rng, alpha, disparity, mask):
+    from .bokeh import render_bokeh
+
+    p = params
+    seed = _seed(rng)
+    if p.highlights == "thesis":
+        res = render_bokeh(image, depth, alpha=alpha, camera=camera, cat_eye=p.cat_eye, highlights=True,
+                           highlight_strength=p.highlight_strength, disparity=disparity, seed=seed,
+                           **_common_bokeh(p))
+    else:
+        work, _ = _restored(image, depth, camera=camera, params=p, disparity=disparity, seed=seed)
+        res = render_bokeh(work, depth, alpha=alpha, camera=camera, cat_eye=p.cat_eye, highlights=False,
+                           seed=seed, **_common_bokeh(p))
+    return res.image, {"coc_px": res.coc_px, "signed_coc_px": res.signed_coc_px, "focus_depth_m": res.focus_depth_m,
+                       "lens": res.lens, "highlights": res.highlights, "hidden_pixels": res.hidden_pixels}
+
+
+def _bokeh_layered(image, depth, *, camera, params: BokehParams, rng, alpha, disparity, mask):
+    from .bokeh.partial_occlusion import layered_bokeh
+
+    if alpha is None:
+        raise StereofxError("the layered bokeh (partial occlusion) needs the main object's matte: give alpha=")
+    p = params
+    if p.cat_eye:
+        raise StereofxError("the layered bokeh takes swirl, not cat_eye")
+    seed = _seed(rng)
+    work, table = _restored(image, depth, camera=camera, params=p, disparity=disparity, seed=seed)
+    out, info = layered_bokeh(work, depth, alpha=alpha, camera=camera, return_info=True, **_common_bokeh(p))
+    return out, {**info, "highlights": list(table)}
+
+
+# ----------------------------------------------------------------------------- star
+def _star_thesis(image, depth, *, camera, params: StarParams, rng, alpha, disparity, mask, luminance=None):
+    from .star import star
+
+    p = params
+    lum = luminance or p.luminance
+    disp = None if lum == "energy" and disparity is None and camera is None else _disparity(depth, camera, disparity)
+    seed = _seed(rng)
+    out, hs = star(image, disp, texture=p.texture, strength=p.strength, variations=p.variations,
+                   seed=0 if seed is None else seed, tone=p.tone, fallback=p.fallback, gamma_space=p.gamma_space,
+                   luminance=lum, c_star=p.c_star, max_rotation_deg=p.max_rotation_deg, return_highlights=True)
+    return out, {"highlights": hs}
+
+
+def _star_energy(image, depth, **kw):
+    return _star_thesis(image, depth, luminance="energy", **kw)
+
+
+def _star_physical(image, depth, *, camera, params: PhysicalStarParams, rng, alpha, disparity, mask):
+    from .star import tone_map
+    from .star_physical import default_psf_size, physical_star
+
+    p = params
+    size = default_psf_size(image.shape[1]) if p.psf_size is None else p.psf_size
+    out, est = physical_star(image, depth=depth, camera=camera, f_number=p.f_number, blades=p.blades,
+                             rotation_deg=p.rotation_deg, pixel_pitch_um=p.pixel_pitch_um, psf_size=size,
+                             return_estimates=True)
+    return tone_map(out, p.tone), {"lamps": est, "psf_size": size | 1}
+
+
+#: (effect, model) → :class:`Model`. A new model goes here (and its params in reference.params).
+MODELS: dict[tuple[str, str], Model] = {(m.effect, m.name): m for m in (
+    Model("fog", "thesis", FogParams, "Koschmieder mix with one fog colour, thesis (4.6)-(4.11)", _fog_thesis),
+    Model("fog", "physical", PhysicalFogParams, "a fog layer lit by the sun and the sky (issue 11)", _fog_physical),
+    Model("bokeh", "thesis", BokehParams, "the thesis' single-layer scatter (5.21)-(5.25)", _bokeh_thesis),
+    Model("bokeh", "layered", BokehParams, "matte and background as two layers: partial occlusion (issue 11)",
+          _bokeh_layered),
+    Model("star", "thesis", StarParams, "a star texture sized by the highlight's depth, (5.32), (6.6)-(6.7)",
+          _star_thesis),
+    Model("star", "energy", StarParams, "stars sized by each lamp's recovered flux (issue 17)", _star_energy),
+    Model("star", "physical", PhysicalStarParams, "each lamp's light spread by the aperture's Fraunhofer PSF "
+          "(issue 11)", _star_physical),
+)}
+
+#: the effects, in the registry's order
+EFFECTS = tuple(dict.fromkeys(e for e, _ in MODELS))
+
+
+def model_of(effect: str, model: str = "thesis") -> Model:
+    """The registered :class:`Model`; an unknown name lists the valid ones."""
+    if effect not in EFFECTS:
+        raise StereofxError(f"unknown effect {effect!r}; choose from {', '.join(EFFECTS)}")
+    if (effect, model) not in MODELS:
+        names = ", ".join(m for e, m in MODELS if e == effect)
+        raise StereofxError(f"unknown {effect} model {model!r}; choose from {names}")
+    return MODELS[effect, model]
+
+
+def params_class(effect: str, model: str = "thesis") -> type:
+    """The params dataclass of (effect, model)."""
+    return model_of(effect, model).params
+
+
+def render(effect: str, image, depth, *, model: str | None = None, camera=None, params=None, rng=None,
+           alpha=None, disparity=None, mask=None) -> EffectResult:
+    """Apply (effect, model) to ``image`` with ``depth``: see the module docstring.
+
+    ``model`` defaults to the one whose params class ``params`` is (``"thesis"`` when both are
+    left out, or when several models share the class); ``params`` to that class' defaults.
+    """
+    if model is None:
+        model = "thesis"
+        if params is not None and not isinstance(params, model_of(effect, "thesis").params):
+            model = next((m for (e, m), entry in MODELS.items() if e == effect and isinstance(params, entry.params)),
+                         model)
+    entry = model_of(effect, model)
+    if params is None:
+        params = entry.params()
+    elif not isinstance(params, entry.params):
+        raise StereofxError(f"{effect} model {model!r} takes {entry.params.__name__}, got {type(params).__name__}")
+    from .validation import as_image, as_mask, size_text
+
+    img = as_image(image, "image")
+    z = np.asarray(depth, dtype=np.float32)
+    if z.shape != img.shape[:2]:
+        raise StereofxError(f"depth is {size_text(z.shape)} but the image is {size_text(img.shape)}")
+    if alpha is not None:
+        alpha = as_mask(alpha, "alpha", shape=img.shape)
+    out, info = entry.run(img, z, camera=camera, params=params, rng=rng, alpha=alpha, disparity=disparity, mask=mask)
+    return EffectResult(out, {"effect": effect, "model": model, **info})

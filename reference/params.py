@@ -1,0 +1,296 @@
+"""Effect parameters: one frozen dataclass per (effect, model), owning units, defaults and bounds.
+
+Every front end (the CLI, recipes, the editor, evaluation, the study's stimuli, synth's
+reference defaults) builds one of these and hands it to :func:`reference.effects.render`.
+Each default and each bound is written here once; the command line reads its argparse
+defaults from :func:`default_of` and the effect functions' own defaults are checked against
+these in ``tests/test_effect_contract.py``.
+
+Validation runs in ``__post_init__``: a bad value raises :class:`StereofxError` naming the
+field (``BokehParams.f_number must be ≥ 0.5 …``), so no caller checks a value a second time.
+
+>>> BokehParams().f_number
+2.0
+>>> BokehParams(f_number=0.3)
+Traceback (most recent call last):
+...
+reference.errors.StereofxError: BokehParams.f_number must be ≥ 0.5 (the fastest a lens in air can be), got 0.3
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from .errors import StereofxError
+# the effect modules' own constants stay their defaults' one home; the params read them
+from .fog.model import DEFAULTS as _FOG
+from .fog.physical import PHYSICAL_DEFAULTS as _PHYS
+from .star_physical import DEFAULT_BLADES as _BLADES
+from .star_physical import DEFAULT_F_NUMBER as _STAR_F
+
+__all__ = ["FogParams", "PhysicalFogParams", "BokehParams", "StarParams", "PhysicalStarParams", "default_of",
+           "params_from_dict", "F_NUMBER_MIN", "MAX_VARIATIONS", "BOKEH_HIGHLIGHTS", "DEFAULT_REFINE"]
+
+#: no lens in air is faster than f/0.5; a smaller f-number would only grow the kernels without end
+F_NUMBER_MIN = 0.5
+#: rotated copies merged per star (6.8): beyond a few dozen they add nothing visible, only time
+MAX_VARIATIONS = 64
+#: how the bokeh restores clipped highlights before blurring (see :class:`BokehParams`)
+BOKEH_HIGHLIGHTS = ("thesis", "energy", "auto", "none")
+#: the refinement each effect command uses by default ("none" keeps the raw disparity); bokeh's
+#: default depends on a matte being given (reference.cli.bokeh)
+DEFAULT_REFINE = {"fog": "segment-median", "star": "joint-bilateral", "bokeh": "matting-layered",
+                  "bokeh-without-matte": "joint-bilateral"}
+
+
+def _fail(cls, name: str, expected: str, value) -> None:
+    raise StereofxError(f"{cls.__name__}.{name} must be {expected}, got {value!r}")
+
+
+def _number(p, name: str, *, low=None, high=None, low_open=False, allow_inf=False, allow_none=False):
+    v = getattr(p, name)
+    if v is None and allow_none:
+        return
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        _fail(type(p), name, "a number", v)
+    if math.isnan(v) or (math.isinf(v) and not allow_inf):
+        _fail(type(p), name, "a finite number" if not allow_inf else "a number", v)
+    if low is not None and (v < low or (low_open and v == low)):
+        _fail(type(p), name, f"{'>' if low_open else '≥'} {low:g}", v)
+    if high is not None and v > high:
+        _fail(type(p), name, f"≤ {high:g}", v)
+    object.__setattr__(p, name, float(v))
+
+
+def _choice(p, name: str, choices) -> None:
+    v = getattr(p, name)
+    if v not in choices:
+        _fail(type(p), name, f"one of {', '.join(map(str, choices))}", v)
+
+
+def _auto_or_floats(p, name: str, n: int, *, nonnegative: bool) -> None:
+    v = getattr(p, name)
+    if v == "auto":
+        return
+    try:
+        vals = tuple(float(x) for x in v)
+    except (TypeError, ValueError):
+        _fail(type(p), name, f"'auto' or {n} numbers", v)
+    if len(vals) != n or not all(math.isfinite(x) and (x >= 0 or not nonnegative) for x in vals):
+        _fail(type(p), name, f"'auto' or {n} finite numbers" + (" ≥ 0" if nonnegative else ""), v)
+    object.__setattr__(p, name, vals)
+
+
+@dataclass(frozen=True)
+class FogParams:
+    """The thesis' fog (4.6)–(4.11), :func:`reference.fog.fog`.
+
+    ``density_per_m`` is the extinction ρ per metre with a calibration; without one the
+    depth is relative and ρ is per median scene depth (the CLI's default there is
+    :data:`reference.cli.fog.RELATIVE_DENSITY`). ``air`` is linear RGB; ``sigma_px`` the fog
+    colour's blur (``None``: 2 % of the longer side); ``sky_distance_m`` the distance given
+    to ``depth = inf``; ``arc`` / ``height_fog`` as :func:`reference.fog.fog` takes them.
+    """
+
+    density_per_m: float = _FOG["density_per_m"]
+    air: tuple = tuple(_FOG["air"])
+    omega: float = _FOG["omega"]
+    sigma_px: float | None = None
+    distance: str = "ray"
+    sky_distance_m: float = math.inf
+    gamma_space: bool = False
+    arc: Any = None
+    height_fog: Any = None
+    occlusion_blur: bool = False
+    soft_edges: bool = True
+
+    def __post_init__(self):
+        _number(self, "density_per_m", low=0.0)
+        _number(self, "omega", low=0.0)
+        _number(self, "sigma_px", low=0.0, low_open=True, allow_none=True)
+        _number(self, "sky_distance_m", low=0.0, low_open=True, allow_inf=True)
+        _choice(self, "distance", ("ray", "z"))
+        try:
+            air = tuple(float(v) for v in self.air)
+        except (TypeError, ValueError):
+            air = ()
+        if len(air) != 3 or not all(math.isfinite(v) and v >= 0 for v in air):
+            _fail(type(self), "air", "3 finite numbers ≥ 0 (linear RGB)", self.air)
+        object.__setattr__(self, "air", air)
+
+
+@dataclass(frozen=True)
+class PhysicalFogParams:
+    """The fog layer lit by the sun and the sky, :func:`reference.fog.physical.physical_fog` (issue 11).
+
+    The layer's density is given as ``visibility_m`` (meteorological visibility at the
+    ground: extinction ``3.912 / V`` per metre) — the one density name of this model. Heights
+    in metres above the fog base, angles in degrees; ``sun`` is ``"auto"`` or ``(elevation,
+    azimuth)``; ``sun_irradiance`` / ``sky_radiance`` ``"auto"`` or linear RGB. Needs metric
+    depth (a camera).
+    """
+
+    visibility_m: float = _PHYS["visibility_m"]
+    layer_top_m: float = _PHYS["layer_top_m"]
+    height_falloff_per_m: float = _PHYS["height_falloff_per_m"]
+    camera_height_m: float = _PHYS["camera_height_m"]
+    pitch_deg: float = 0.0
+    roll_deg: float = 0.0
+    albedo: float = _PHYS["albedo"]
+    sun: Any = "auto"
+    sun_irradiance: Any = "auto"
+    sky_radiance: Any = "auto"
+    glow: bool = True
+    multiple_scattering: bool = True
+
+    def __post_init__(self):
+        _number(self, "visibility_m", low=0.0, low_open=True)
+        _number(self, "layer_top_m", low=0.0, low_open=True)
+        _number(self, "height_falloff_per_m", low=0.0)
+        _number(self, "camera_height_m", low=0.0)
+        _number(self, "pitch_deg", low=-90.0, high=90.0)
+        _number(self, "roll_deg", low=-180.0, high=180.0)
+        _number(self, "albedo", low=0.0, high=1.0)
+        if self.sun != "auto":
+            _auto_or_floats(self, "sun", 2, nonnegative=False)
+            el, az = self.sun
+            if not 0 < el <= 90:
+                _fail(type(self), "sun", "an elevation in (0, 90] degrees above the horizon", el)
+            if not -360 <= az <= 360:
+                _fail(type(self), "sun", "an azimuth in [-360, 360] degrees", az)
+        _auto_or_floats(self, "sun_irradiance", 3, nonnegative=True)
+        _auto_or_floats(self, "sky_radiance", 3, nonnegative=True)
+
+
+@dataclass(frozen=True)
+class BokehParams:
+    """Depth-aware bokeh, thesis §5.4 (:func:`reference.bokeh.render_bokeh`; layered: partial occlusion).
+
+    ``f_number`` is the only blur-strength control (5.20), ≥ :data:`F_NUMBER_MIN`. Focus:
+    ``focus_depth_m`` (metres), ``focus_point`` (pixel ``(x, y)``) or, with neither, the
+    matte's mean depth. ``highlights``: how clipped highlights get their light back first —
+    ``"thesis"`` (5.32, ``highlight_strength`` is ``C_intensity``), ``"energy"`` / ``"auto"``
+    (:mod:`reference.highlights_energy`), ``"none"``. Lens in millimetres (``None``: from
+    the camera, see :func:`reference.bokeh.lens_from_camera`).
+    """
+
+    f_number: float = 2.0
+    focus_depth_m: float | None = None
+    focus_point: tuple | None = None
+    aperture: Any = "circle"
+    swirl: float = 0.0
+    cat_eye: Mapping | None = None
+    highlights: str = "thesis"
+    highlight_strength: float = 1.0
+    occlusion: str = "saturate"
+    hidden: bool = True
+    gamma_space: bool = False
+    thesis_form: bool = False
+    soft_edges: bool = True
+    focal_length_mm: float | None = None
+    equivalent_focal_length_mm: float | None = None
+    sensor_width_mm: float | None = None
+
+    def __post_init__(self):
+        f = self.f_number
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not math.isfinite(f) or f < F_NUMBER_MIN:
+            _fail(type(self), "f_number", f"≥ {F_NUMBER_MIN:g} (the fastest a lens in air can be)", f)
+        object.__setattr__(self, "f_number", float(f))
+        _number(self, "focus_depth_m", low=0.0, low_open=True, allow_none=True)
+        _number(self, "swirl", low=0.0)
+        _number(self, "highlight_strength", low=0.0)
+        for name in ("focal_length_mm", "equivalent_focal_length_mm", "sensor_width_mm"):
+            _number(self, name, low=0.0, low_open=True, allow_none=True)
+        _choice(self, "highlights", BOKEH_HIGHLIGHTS)
+        _choice(self, "occlusion", ("saturate", "thesis"))
+        if self.focus_point is not None:
+            try:
+                fp = tuple(float(v) for v in self.focus_point)
+            except (TypeError, ValueError):
+                fp = ()
+            if len(fp) != 2 or not all(math.isfinite(v) for v in fp):
+                _fail(type(self), "focus_point", "a pixel (x, y)", self.focus_point)
+            object.__setattr__(self, "focus_point", fp)
+        if self.cat_eye and self.swirl:
+            raise StereofxError("BokehParams: give swirl or cat_eye, not both")
+
+
+@dataclass(frozen=True)
+class StarParams:
+    """The thesis' diffraction stars (6.6)–(6.8), :func:`reference.star.star`.
+
+    ``texture`` as :func:`reference.star.get_texture` reads it; ``strength`` is
+    ``C_intensity`` of (5.32) (size ∝ √strength); ``variations`` rotated copies per star
+    (seeded by the render's ``rng``); ``tone`` the output mapping (``"none"`` keeps HDR);
+    ``fallback`` the depth of highlights without disparity; ``luminance`` the sizing rule.
+    """
+
+    texture: Any = "blades:6"
+    strength: float = 1.0
+    variations: int = 0
+    tone: str = "clip"
+    fallback: str = "median"
+    gamma_space: bool = False
+    luminance: str = "depth"
+    c_star: float = 1.0
+    max_rotation_deg: float = 10.0
+
+    def __post_init__(self):
+        _number(self, "strength", low=0.0)
+        _number(self, "c_star", low=0.0, low_open=True)
+        _number(self, "max_rotation_deg", low=0.0, high=180.0)
+        v = self.variations
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_VARIATIONS:
+            _fail(type(self), "variations", f"an integer in [0, {MAX_VARIATIONS}]", v)
+        _choice(self, "tone", ("clip", "reinhard", "none"))
+        _choice(self, "fallback", ("median", "far", "none"))
+        _choice(self, "luminance", ("depth", "thesis", "energy"))
+
+
+@dataclass(frozen=True)
+class PhysicalStarParams:
+    """Physical diffraction stars, :func:`reference.star_physical.physical_star` (issue 11).
+
+    An ``blades``-blade aperture at ``f_number``, rotated ``rotation_deg``; the sensor's
+    ``pixel_pitch_um`` (``None``: the camera's sensor width / image width); ``psf_size`` the
+    pattern's window edge in px (``None``: ``max(15, width/8)``). The result is linear HDR
+    (``tone="none"``) unless ``tone`` says otherwise.
+    """
+
+    f_number: float = _STAR_F
+    blades: int = _BLADES
+    rotation_deg: float = 0.0
+    pixel_pitch_um: float | None = None
+    psf_size: int | None = None
+    tone: str = "none"
+
+    def __post_init__(self):
+        _number(self, "f_number", low=0.0, low_open=True)
+        _number(self, "rotation_deg")
+        _number(self, "pixel_pitch_um", low=0.0, low_open=True, allow_none=True)
+        b = self.blades
+        if isinstance(b, bool) or not isinstance(b, int) or b < 3:
+            _fail(type(self), "blades", "an integer ≥ 3", b)
+        s = self.psf_size
+        if s is not None and (isinstance(s, bool) or not isinstance(s, int) or s < 3):
+            _fail(type(self), "psf_size", "an integer ≥ 3 px", s)
+        _choice(self, "tone", ("clip", "reinhard", "none"))
+
+
+def default_of(cls, name: str):
+    """The default of field ``name`` of params class ``cls`` (what a CLI option defaults to)."""
+    f = cls.__dataclass_fields__[name]
+    if f.default is dataclasses.MISSING:
+        raise StereofxError(f"{cls.__name__}.{name} has no default")
+    return f.default
+
+
+def params_from_dict(cls, values: Mapping) -> tuple[Any, list[str]]:
+    """``(cls(**known), unknown_keys)``: a params object from a plain mapping (a recipe section,
+    a synthetic scene's ``meta.json`` reference), and the keys ``cls`` has no field for."""
+    fields = {f.name for f in dataclasses.fields(cls)}
+    known = {k: v for k, v in values.items() if k in fields}
+    return cls(**known), sorted(k for k in values if k not in fields)
