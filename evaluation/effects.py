@@ -17,15 +17,14 @@ Each reference's ``noise_floor_db`` (the PSNR between two renders of the referen
 different seeds, from ``meta.json``) is reported beside every number: a model or total
 PSNR near the floor is as good as the reference can tell.
 
-The effect functions are called by name (:data:`EFFECTS`) with only the keyword options
-their signature accepts, so a reference parameter the implementation does not know is
-dropped with a note rather than failing.
+The effects are called through the registry (:func:`reference.effects.render`, the thesis
+model of each effect): a reference's parameters become the model's params dataclass
+(:func:`reference.params.params_from_dict`), and a parameter the dataclass has no field for
+is dropped with a note rather than failing.
 """
 
 from __future__ import annotations
 
-import importlib
-import inspect
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,29 +36,26 @@ from reference.errors import StereofxError
 __all__ = ["EFFECTS", "available_effects", "EffectJob", "effect_jobs", "scored_effects", "star_strength",
            "run_effect", "gt_depth", "gt_disparity", "error_split", "default_params", "translate_params"]
 
-#: effect name -> (module, function, which map it takes: "depth" or "disparity")
-EFFECTS: dict[str, tuple[str, str, str]] = {
-    "fog": ("reference.fog", "fog", "depth"),
-    "bokeh": ("reference.bokeh", "bokeh", "depth"),
-    "star": ("reference.star", "star", "disparity"),
-}
+#: the effects scored (the thesis model of each, :data:`reference.effects.MODELS`) -> which map
+#: the registry gets besides the depth: the star sizes by disparity, so it is passed as given
+EFFECTS: dict[str, str] = {"fog": "depth", "bokeh": "depth", "star": "disparity"}
 
 
-def _function(effect: str):
+def _check(effect: str) -> None:
     if effect not in EFFECTS:
         raise StereofxError(f"unknown effect {effect!r}; choose from {', '.join(EFFECTS)}")
-    module, func, _ = EFFECTS[effect]
-    return getattr(importlib.import_module(module), func)
 
 
 def available_effects() -> dict[str, str]:
     """Effects whose implementation imports: ``{name: ""}``; missing ones map to the reason."""
+    from reference.effects import model_of
+
     out = {}
     for name in EFFECTS:
         try:
-            _function(name)
+            model_of(name, "thesis")
             out[name] = ""
-        except (ImportError, AttributeError) as exc:
+        except (ImportError, StereofxError) as exc:
             out[name] = f"not available: {exc}"
     return out
 
@@ -109,7 +105,9 @@ def default_params(effect: str, scene) -> dict:
         return {"density_per_m": float(np.log(2.0) / max(med, 1e-6))}
     if effect == "bokeh":
         focus = float(np.percentile(z, 25)) if z is not None else None
-        p = {"f_number": 2.0}
+        from reference.params import BokehParams, default_of
+
+        p = {"f_number": default_of(BokehParams, "f_number")}
         if focus is not None:
             p["focus_depth_m"] = focus
         return p
@@ -272,51 +270,35 @@ def translate_params(effect: str, params: dict, scene) -> tuple[dict, list]:
     return p, notes
 
 
-def _kwargs_for(func, params: dict, extras: dict):
-    # only *named* keywords: a ``**options`` catch-all (star's highlight-finder options)
-    # is not a licence to pass everything
-    sig = {k: p for k, p in inspect.signature(func).parameters.items()
-           if p.kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)}
-    kw, dropped = {}, []
-    for k, v in {**extras, **params}.items():
-        if k in sig:
-            kw[k] = v
-        elif k in params:
-            dropped.append(k)
-    return kw, dropped
-
-
 def run_effect(effect: str, scene, disparity, params: dict, *, seed: int = 0):
     """Apply ``effect`` to the scene's left image from ``disparity`` (px, dense) with ``params``.
 
     Returns ``(image, notes)``: linear float32 ``(M, N, 3)`` and a list of notes (dropped
-    parameters). The scene's camera, matte (``alpha``, as ``[0, 1]``) and a ``seed`` are
-    passed when the function accepts them.
+    parameters). The scene's camera, matte (``alpha``, as ``[0, 1]``) and ``seed`` go to
+    :func:`reference.effects.render` as the contract's inputs; the models that have no use
+    for one ignore it.
     """
-    func = _function(effect)
-    kind = EFFECTS[effect][2]
+    from reference.effects import params_class, render
+    from reference.params import params_from_dict
+
+    _check(effect)
     disp = np.asarray(disparity, dtype=np.float32)
-    if kind == "depth":
-        z = scene.camera.depth(np.maximum(disp, 0.0) if scene.camera.doffs == 0 else disp)
-        if not np.isfinite(z).all():
-            # negative d + doffs (behind the camera) is invalid: treat as infinitely far
-            z = np.where(np.isnan(z), np.inf, z).astype(np.float32)
-        first = z
-    else:
-        first = disp
-    extras = {"camera": scene.camera, "seed": seed}
+    z = scene.camera.depth(np.maximum(disp, 0.0) if scene.camera.doffs == 0 else disp)
+    if not np.isfinite(z).all():
+        # negative d + doffs (behind the camera) is invalid: treat as infinitely far
+        z = np.where(np.isnan(z), np.inf, z).astype(np.float32)
+    alpha = None
     if scene.alpha is not None:
         a = np.asarray(scene.alpha)
-        extras["alpha"] = (a.astype(np.float32) / float(np.iinfo(a.dtype).max)) if a.dtype.kind == "u" else a
-    params, notes = translate_params(effect, params, scene)
+        alpha = (a.astype(np.float32) / float(np.iinfo(a.dtype).max)) if a.dtype.kind == "u" else a
+    kw, notes = translate_params(effect, params, scene)
     if effect == "star":
-        params.pop("disparity", None)
-    kw, dropped = _kwargs_for(func, params, extras)
-    out = func(scene.left, first, **kw)
-    if isinstance(out, tuple):  # some effects return (image, info)
-        out = out[0]
+        kw.pop("disparity", None)
+    p, dropped = params_from_dict(params_class(effect, "thesis"), kw)
+    out = render(effect, scene.left, z, model="thesis", camera=scene.camera, params=p, rng=seed, alpha=alpha,
+                 disparity=disp if EFFECTS[effect] == "disparity" else None)
     notes += [f"parameter {k!r} not accepted by {effect}; dropped" for k in dropped]
-    return np.asarray(out, dtype=np.float32), notes
+    return out.image, notes
 
 
 def error_split(effect_refined, effect_gt, reference=None, *, metrics=None, extra_references=None) -> dict:

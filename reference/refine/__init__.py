@@ -8,48 +8,53 @@ Extras shared by the family are keyword options: ``scribbles=`` (uint8 ``(M, N)`
 255 foreground, 0 background, 128 unmarked), ``alpha=`` (matte in ``[0, 1]``),
 ``disparity_right=`` and ``confidence=``. A strategy that has no use for one of these
 ignores it (so an evaluation can pass the same extras to every method); any other
-unknown option is an error that names the valid ones.
+unknown option is an error that names the valid ones. Each entry of the table lists the
+options its strategy takes (``tests/test_effect_contract.py`` checks the lists against the
+functions), so dispatching needs no signature inspection.
 """
 
 from __future__ import annotations
 
-import inspect
-
 from ..errors import StereofxError
 
-__all__ = ["REFINERS", "refine", "EXTRAS", "segment", "segment_preview"]
+__all__ = ["REFINERS", "refine", "EXTRAS", "options_of", "segment", "segment_preview"]
 
 #: Options every strategy accepts (and ignores when it has no use for them).
 EXTRAS = ("scribbles", "alpha", "disparity_right", "confidence")
 
-# name -> (module, function); modules are imported when the strategy is first used.
-_TABLE: dict[str, tuple[str, str]] = {
-    "gaussian": ("gaussian", "refine_gaussian"),
-    "joint-bilateral": ("joint_bilateral", "refine_joint_bilateral"),
-    "segment-median": ("segment_median", "refine_segment_median"),
-    "matting-layered": ("matting_layered", "refine_matting_layered"),
-    "weighted-median": ("weighted_median", "refine_weighted_median"),
-    "wls": ("wls", "refine_wls"),
-    "guided": ("guided", "refine_guided"),
-    "bilateral-solver": ("bilateral_solver", "refine_bilateral_solver"),
-    "scanline": ("scanline", "refine_scanline"),
+# name -> (module, function, the options it takes); modules are imported when first used.
+_TABLE: dict[str, tuple[str, str, tuple[str, ...]]] = {
+    "gaussian": ("gaussian", "refine_gaussian", ("sigma",)),
+    "joint-bilateral": ("joint_bilateral", "refine_joint_bilateral",
+                        ("radius", "sigma_spatial", "sigma_color", "iterations", "stride", "confidence")),
+    "segment-median": ("segment_median", "refine_segment_median",
+                       ("k", "sky", "sky_threshold", "sky_encoded", "left_band", "relax", "outlier", "bin_size",
+                        "bandwidth", "segments", "confidence")),
+    "matting-layered": ("matting_layered", "refine_matting_layered",
+                        ("scribbles", "alpha", "iterations", "radius", "sigma_spatial", "sigma_color",
+                         "fringe_factor", "n_sigma", "left_band", "relax", "outlier", "stride", "alpha_tolerance",
+                         "matting_options", "info")),
+    "weighted-median": ("weighted_median", "refine_weighted_median", ("radius", "sigma", "max_passes")),
+    "wls": ("wls", "refine_wls", ("lam", "exponent", "eps", "disparity_right", "confidence", "lr_threshold")),
+    "guided": ("guided", "refine_guided", ("radius", "eps")),
+    "bilateral-solver": ("bilateral_solver", "refine_bilateral_solver",
+                         ("lam", "sigma_spatial", "sigma_luma", "sigma_chroma", "cg_iterations", "confidence")),
+    "scanline": ("scanline", "refine_scanline", ()),
 }
 
 
 def _implementation(name: str):
     import importlib
 
-    module, func = _TABLE[name]
+    module, func, _ = _TABLE[name]
     return getattr(importlib.import_module(f"{__name__}.{module}"), func)
 
 
-def _options_of(func) -> tuple[set[str], bool]:
-    params = inspect.signature(func).parameters
-    names = {p.name for p in params.values()
-             if p.kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)}
-    names -= {"disparity", "image"}
-    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
-    return names, takes_any
+def options_of(name: str) -> tuple[str, ...]:
+    """The options strategy ``name`` takes (besides the disparity and the image)."""
+    if name not in _TABLE:
+        raise StereofxError(f"unknown refine method {name!r}; choose from {', '.join(sorted(_TABLE))}")
+    return _TABLE[name][2]
 
 
 def _call(name: str, disparity, image, options: dict):
@@ -63,10 +68,10 @@ def _call(name: str, disparity, image, options: dict):
     if d.ndim == 3 and d.shape[2] != 1:
         raise StereofxError(f"a disparity has one channel, got shape {d.shape} (an image passed as the disparity?)")
     func = _implementation(name)
-    accepted, takes_any = _options_of(func)
+    accepted = set(options_of(name))
     kwargs = {}
     for key, value in options.items():
-        if key in accepted or takes_any:
+        if key in accepted:
             kwargs[key] = value
         elif key in EXTRAS:
             continue  # a shared extra this strategy has no use for
@@ -143,8 +148,9 @@ def segment_preview(image, labels):
     return _preview(image, labels)
 
 
-def register(name: str, module: str, function: str) -> None:  # used while the package grows
-    _TABLE[name] = (module, function)
+def register(name: str, module: str, function: str, options: tuple[str, ...] = ()) -> None:
+    """Add a strategy ``reference.refine.<module>.<function>`` taking ``options``."""
+    _TABLE[name] = (module, function, tuple(options))
     REFINERS[name] = _entry(name)
 
 
