@@ -6,7 +6,7 @@ Run as ``.venv/bin/python benchmarks/editor.py`` (options: ``--repeats``, ``--th
 
 Input: the Motorcycle pair (ground-truth disparity, holes filled by the scanline
 refinement) enlarged to 1732×1155 (2.0 Mpx), with its calibration, loaded by a real
-:class:`study.editor.session.EditSession` whose preview is that full 2 Mpx (the
+:class:`editor.session.EditSession` whose preview is that full 2 Mpx (the
 preview cap is the editor's default, 2 Mpx). The session's recipe has a painted mask
 (three depth-aware strokes), a texture and a non-identity arc, as in a real edit.
 
@@ -120,7 +120,7 @@ def main() -> int:
     tex = np.tile(np.linspace(0.3, 1.0, w, dtype=np.float32), (h, 1))
     io.write_mask(tmp / "tex.png", tex)
 
-    from study.editor.session import EditSession
+    from editor.session import EditSession
 
     s = EditSession(tmp / "im0.png", tmp / "im1.png", out_dir=tmp / "out", disparity=tmp / "disp.pfm", refine=None,
                     max_preview_px=a.pixels)
@@ -176,7 +176,7 @@ def main() -> int:
     import httpx
     import uvicorn
 
-    from study.editor.server import create_app
+    from editor.server import create_app
     from study.testing import free_port
 
     app = create_app(s, token="bench-token")

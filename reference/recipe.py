@@ -1,6 +1,6 @@
 """Edit recipes: every parameter, mask and stroke of an edit, as JSON, replayable to the same pixels.
 
-The interactive editor (``stereofx edit``, :mod:`study.editor`) exports a recipe next to
+The interactive editor (``stereofx edit``, :mod:`editor`) exports a recipe next to
 its result; ``stereofx fog LEFT RIGHT --recipe edit.json -o out.png`` replays it
 (:mod:`reference.cli.recipe`). Both go
 through the same functions here (:func:`load_depth`, :func:`render_fog`, …), so the same

@@ -24,7 +24,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("synth.cli", "render synthetic stereo scenes with ground truth (Mitsuba 3)"),
     "bench": ("evaluation.cli", "benchmark refinement strategies and effects; the main job"),
     "study": ("study.cli", "2AFC perceptual studies: stimuli, serve, analyze"),
-    "edit": ("study.editor.cli", "interactive effect editor in the browser"),
+    "edit": ("editor.cli", "interactive effect editor in the browser"),
 }
 
 

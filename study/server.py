@@ -52,6 +52,7 @@ from starlette.routing import Route
 from reference.errors import StereofxError
 from study.design import Study, load_study, prepare_catch_images, trial_plan
 from study.storage import NotFound, Storage, StorageConflict, open_storage
+from webapp import ApiError, SecurityHeaders, error_response, read_json, security_headers, tokens_match
 
 WEB_DIST = Path(__file__).with_name("web") / "dist"
 SID_RE = re.compile(r"^[A-Za-z0-9_-]{22,64}$")
@@ -60,17 +61,11 @@ PROLIFIC_RE = re.compile(r"^[A-Za-z0-9]{1,64}$")
 MAX_RT_MS = 86_400_000.0
 _MEDIA = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".webp": "image/webp", ".gif": "image/gif"}
 
-SECURITY_HEADERS = [
-    (b"content-security-policy",
-     b"default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; img-src 'self' data:; font-src 'self' data:; "
-     b"connect-src 'self'; object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'"),
-    (b"x-content-type-options", b"nosniff"),
-    (b"x-frame-options", b"DENY"),
-    (b"referrer-policy", b"no-referrer"),
-    (b"cross-origin-opener-policy", b"same-origin"),
-    (b"cross-origin-resource-policy", b"same-origin"),
+SECURITY_HEADERS = security_headers(
+    b"default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; img-src 'self' data:; font-src 'self' data:; "
+    b"connect-src 'self'; object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'",
     (b"permissions-policy", b"camera=(), microphone=(), geolocation=(), interest-cohort=()"),
-]
+)
 
 
 @dataclass
@@ -102,83 +97,8 @@ class ServerConfig:
         return self.db_url or f"sqlite:///{Path(self.study_dir) / 'responses.sqlite'}"
 
 
-class ApiError(Exception):
-    def __init__(self, status: int, message: str):
-        super().__init__(message)
-        self.status = status
-        self.message = message
-
-
-def _err(status: int, message: str) -> JSONResponse:
-    return JSONResponse({"error": message}, status_code=status, headers={"cache-control": "no-store"})
-
-
 def _ok(data, status: int = 200) -> JSONResponse:
     return JSONResponse(data, status_code=status, headers={"cache-control": "no-store"})
-
-
-def _reject_constant(name):
-    raise ValueError(f"{name} is not allowed in JSON")
-
-
-def _bounded_int(text):
-    # a 4000-digit number parses, then overflows every float comparison (a 500): refuse it here
-    if len(text) > 20:
-        raise ValueError(f"an integer of {len(text)} digits is not allowed")
-    return int(text)
-
-
-async def read_json(request: Request, max_bytes: int, allowed: set[str]) -> dict:
-    """The request body as a JSON object with only ``allowed`` keys, or an ApiError (400/411/413/415)."""
-    ctype = request.headers.get("content-type", "")
-    if ctype.split(";")[0].strip().lower() != "application/json":
-        raise ApiError(415, f"content-type must be application/json, got {ctype[:60]!r}")
-    length = request.headers.get("content-length")
-    if length is not None:
-        if not length.isdigit():
-            raise ApiError(400, "content-length must be a number")
-        if int(length) > max_bytes:
-            raise ApiError(413, f"request body is {int(length)} bytes; the limit is {max_bytes}")
-    body = bytearray()
-    async for chunk in request.stream():
-        body += chunk
-        if len(body) > max_bytes:
-            raise ApiError(413, f"request body exceeds the limit of {max_bytes} bytes")
-    try:
-        data = json.loads(body.decode("utf-8"), parse_constant=_reject_constant, parse_int=_bounded_int)
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise ApiError(400, f"request body is not valid JSON: {str(exc)[:100]}") from None
-    except RecursionError:  # nested thousands deep
-        raise ApiError(400, "request body is nested too deeply") from None
-    if not isinstance(data, dict):
-        raise ApiError(400, f"request body must be a JSON object, got {type(data).__name__}")
-    extra = set(data) - allowed
-    if extra:
-        shown = sorted(str(k)[:30] for k in extra)[:5]
-        raise ApiError(400, f"unknown field(s) {shown}; allowed: {sorted(allowed)}")
-    return data
-
-
-class SecurityHeaders:
-    """Pure ASGI middleware adding security headers (default :data:`SECURITY_HEADERS`) to every
-    HTTP response that does not set them itself. The editor passes its own list."""
-
-    def __init__(self, app, headers=None):
-        self.app = app
-        self.headers = list(SECURITY_HEADERS if headers is None else headers)
-
-    async def __call__(self, scope, receive, send):
-        if scope["type"] != "http":
-            return await self.app(scope, receive, send)
-
-        async def send_with_headers(message):
-            if message["type"] == "http.response.start":
-                names = {k.lower() for k, _ in message.get("headers", [])}
-                message["headers"] = list(message.get("headers", [])) + [
-                    (k, v) for k, v in self.headers if k not in names]
-            await send(message)
-
-        await self.app(scope, receive, send_with_headers)
 
 
 class StudyService:
@@ -402,7 +322,7 @@ def create_app(config: ServerConfig) -> Starlette:
             try:
                 return await handler(request)
             except ApiError as exc:
-                return _err(exc.status, exc.message)
+                return error_response(exc.status, exc.message)
         return endpoint
 
     async def index(request: Request):
@@ -411,7 +331,7 @@ def create_app(config: ServerConfig) -> Starlette:
     async def static(request: Request):
         f = static_files.get(request.path_params["name"])
         if f is None:
-            return _err(404, "no such file")
+            return error_response(404, "no such file")
         return FileResponse(f, headers={"cache-control": "no-cache"})
 
     async def image(request: Request):
@@ -425,7 +345,7 @@ def create_app(config: ServerConfig) -> Starlette:
             return Response(data, media_type=_MEDIA.get(Path(iid).suffix, "application/octet-stream"), headers=headers)
         f = service.images.get(iid)
         if f is None:
-            return _err(404, "no such image")
+            return error_response(404, "no such image")
         return FileResponse(f, headers={"cache-control": "private, max-age=3600"})
 
     config_body = json.dumps({**study.public_config(), "n_trials": service.n_trials, **pages}).encode()
@@ -489,7 +409,7 @@ def create_app(config: ServerConfig) -> Starlette:
     def _admin(request: Request) -> None:
         auth = request.headers.get("authorization", "")
         given = auth[7:] if auth.lower().startswith("bearer ") else ""
-        if not given or not hmac.compare_digest(given.encode(), admin_token.encode()):
+        if not tokens_match(given, admin_token):
             raise ApiError(401, "admin endpoints need 'Authorization: Bearer <admin token>'")
 
     @api
@@ -521,10 +441,10 @@ def create_app(config: ServerConfig) -> Starlette:
         return PlainTextResponse("ok", headers={"cache-control": "no-store"})
 
     async def http_error(request: Request, exc: HTTPException):
-        return _err(exc.status_code, exc.detail if isinstance(exc.detail, str) else "error")
+        return error_response(exc.status_code, exc.detail if isinstance(exc.detail, str) else "error")
 
     async def server_error(request: Request, exc: Exception):
-        return _err(500, "internal server error")
+        return error_response(500, "internal server error")
 
     routes = [
         Route("/", index, methods=["GET"]),
@@ -548,7 +468,7 @@ def create_app(config: ServerConfig) -> Starlette:
 
     app = Starlette(routes=routes, exception_handlers={HTTPException: http_error, 500: server_error},
                     lifespan=lifespan)
-    app.add_middleware(SecurityHeaders)
+    app.add_middleware(SecurityHeaders, headers=SECURITY_HEADERS)
     app.state.service = service
     app.state.storage = storage
     app.state.admin_token = admin_token

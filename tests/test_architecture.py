@@ -5,7 +5,7 @@
   evaluation → study imports only the layers before it.
 * ``argparse`` and ``reference.cli`` belong to the command-line front ends only:
   ``reference/cli/``, the ``stereofx`` package, the ``cli.py`` entry modules of the
-  higher packages (evaluation, study, study.editor) and the scripts in benchmarks/ and
+  higher packages (evaluation, study, editor) and the scripts in benchmarks/ and
   scripts/. Library modules (recipes, the editor's session, evaluation, synth) never
   build or read an argparse namespace.
 """
@@ -16,8 +16,8 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("reference", "synth", "evaluation", "study", "stereofx", "benchmarks", "scripts")
-HIGHER = ("synth", "evaluation", "study", "benchmarks", "stereofx")
+PACKAGES = ("reference", "synth", "evaluation", "study", "editor", "webapp", "stereofx", "benchmarks", "scripts")
+HIGHER = ("synth", "evaluation", "study", "editor", "webapp", "benchmarks", "stereofx")
 
 
 def _module_name(path: Path) -> str:
@@ -100,6 +100,25 @@ def _upward_rule(path, module):
 
 def test_layers_import_only_downwards():
     assert _violations(_upward_rule) == []
+
+
+#: What the two web applications and their shared plumbing may import of ours: the editor is
+#: an application of the effects (reference only), not part of the 2AFC kit; what both
+#: servers guard the same way lives in ``webapp``, which imports no stereofx package.
+APP_IMPORTS = {"editor": {"reference", "webapp", "editor"}, "webapp": {"webapp"}}
+OURS = {"reference", "synth", "evaluation", "study", "editor", "webapp", "stereofx", "benchmarks", "scripts"}
+
+
+def _app_rule(path, module):
+    top, target = path.relative_to(ROOT).parts[0], module.split(".")[0]
+    if top == "study":
+        return target == "editor"
+    return top in APP_IMPORTS and target in OURS and target not in APP_IMPORTS[top]
+
+
+def test_the_editor_and_the_study_share_only_webapp():
+    assert _violations(_app_rule) == []
+    assert not (ROOT / "study" / "editor").exists()
 
 
 def test_the_checker_sees_lazy_and_relative_imports(tmp_path, monkeypatch):

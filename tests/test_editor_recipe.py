@@ -62,7 +62,7 @@ def test_scribble_image_format():
 
 
 def test_session_export_replays_to_identical_pixels(tmp_path, capsys):
-    from study.editor.session import EditSession
+    from editor.session import EditSession
 
     _pair(tmp_path)
     s = EditSession(tmp_path / "L.png", tmp_path / "R.png", out_dir=tmp_path / "out", disparity=tmp_path / "d.pfm",
@@ -103,7 +103,7 @@ def test_session_export_replays_to_identical_pixels(tmp_path, capsys):
 
 
 def test_bokeh_and_star_exports_replay_to_identical_pixels(tmp_path):
-    from study.editor.session import EditSession
+    from editor.session import EditSession
 
     left, _ = _pair(tmp_path, w=200, h=100)
     img = left.copy()

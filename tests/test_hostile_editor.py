@@ -181,7 +181,7 @@ def test_matting_layered_uses_the_scribbles_and_a_failure_keeps_the_previous_cho
 
 
 def test_matte_is_cached_per_scribble_set_and_jobs_are_bounded(tmp_path):
-    from study.editor import session as S
+    from editor import session as S
 
     _scene(tmp_path)
     ses = S.EditSession(tmp_path / "L.png", tmp_path / "R.png", out_dir=tmp_path / "out",

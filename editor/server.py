@@ -1,6 +1,6 @@
 """The editor's web app: a Starlette app made by :func:`create_app` around one :class:`EditSession`.
 
-Same framework and conventions as the study server (:mod:`study.server`): strict JSON
+Same framework and request guards as the study server (both use :mod:`webapp`): strict JSON
 bodies with only the documented keys (4xx with ``{"error": ...}`` naming the problem),
 security headers on every response (CSP ``default-src 'self'``, no framing, no
 referrer), loopback by default, no access log.
@@ -36,7 +36,6 @@ Routes (all ``/api/*`` answer JSON unless noted)
 from __future__ import annotations
 
 import functools
-import hmac
 import secrets
 from pathlib import Path
 
@@ -49,7 +48,7 @@ from starlette.responses import FileResponse, JSONResponse, Response
 from starlette.routing import Route
 
 from reference.errors import StereofxError
-from study.server import ApiError, SecurityHeaders, read_json
+from webapp import ApiError, SecurityHeaders, error_response, read_json, security_headers, tokens_match
 
 from .session import EditSession
 
@@ -59,21 +58,11 @@ HEADER = "x-stereofx-token"
 _STATIC_FILES = {"app.js": "text/javascript", "style.css": "text/css"}
 _PREVIEWS = ("original", "fog", "mask", "matte", "bokeh", "star", "depth")
 
-SECURITY_HEADERS = [
-    (b"content-security-policy",
-     b"default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' blob: data:; connect-src 'self'; "
-     b"object-src 'none'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'"),
-    (b"x-content-type-options", b"nosniff"),
-    (b"x-frame-options", b"DENY"),
-    (b"referrer-policy", b"no-referrer"),
-    (b"cross-origin-opener-policy", b"same-origin"),
-    (b"cross-origin-resource-policy", b"same-origin"),
+SECURITY_HEADERS = security_headers(
+    b"default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' blob: data:; connect-src 'self'; "
+    b"object-src 'none'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'",
     (b"cache-control", b"no-store"),
-]
-
-
-def _err(status: int, message: str) -> JSONResponse:
-    return JSONResponse({"error": message}, status_code=status)
+)
 
 
 def _bool(data: dict, key: str, default: bool = False) -> bool:
@@ -115,43 +104,43 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
 
     def _authorised(request: Request) -> bool:
         given = request.headers.get(HEADER) or request.cookies.get(COOKIE) or ""
-        return bool(given) and hmac.compare_digest(given.encode(), token.encode())
+        return tokens_match(given, token)
 
     def guard(handler):
         async def wrapped(request: Request):
             if not _host_ok(request):
-                return _err(403, "requests must be addressed to this machine's loopback name")
+                return error_response(403, "requests must be addressed to this machine's loopback name")
             origin = request.headers.get("origin")
             if origin is not None and request.method != "GET":
                 own = f"{request.url.scheme}://{request.headers.get('host', '')}"
                 if origin != own:
-                    return _err(403, f"cross-origin request from {origin[:80]!r} refused")
+                    return error_response(403, f"cross-origin request from {origin[:80]!r} refused")
             if not _authorised(request):
-                return _err(403, "this editor session needs its token: open the URL printed by 'stereofx edit'")
+                return error_response(403, "this editor session needs its token: open the URL printed by 'stereofx edit'")
             try:
                 return await handler(request)
             except ApiError as exc:
-                return _err(exc.status, exc.message)
+                return error_response(exc.status, exc.message)
             except StereofxError as exc:
-                return _err(422, str(exc))
+                return error_response(422, str(exc))
         return wrapped
 
     async def index(request: Request):
         if not _host_ok(request):
-            return _err(403, "requests must be addressed to this machine's loopback name")
+            return error_response(403, "requests must be addressed to this machine's loopback name")
         given = request.query_params.get("token", "")
-        if given and hmac.compare_digest(given.encode(), token.encode()):
+        if tokens_match(given, token):
             resp = Response(index_html, media_type="text/html; charset=utf-8")
             resp.set_cookie(COOKIE, token, httponly=True, samesite="strict", path="/")
             return resp
         if _authorised(request):
             return Response(index_html, media_type="text/html; charset=utf-8")
-        return _err(403, "this editor session needs its token: open the URL printed by 'stereofx edit'")
+        return error_response(403, "this editor session needs its token: open the URL printed by 'stereofx edit'")
 
     async def static(request: Request):
         name = request.path_params["name"]
         if name not in _STATIC_FILES:
-            return _err(404, "no such file")
+            return error_response(404, "no such file")
         return FileResponse(STATIC / name, media_type=_STATIC_FILES[name])
 
     async def json_body(request: Request, allowed: set[str]) -> dict:
@@ -294,10 +283,10 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
         return JSONResponse(session.jobs[name].status())
 
     async def http_error(request: Request, exc: HTTPException):
-        return _err(exc.status_code, exc.detail if isinstance(exc.detail, str) else "error")
+        return error_response(exc.status_code, exc.detail if isinstance(exc.detail, str) else "error")
 
     async def server_error(request: Request, exc: Exception):
-        return _err(500, "internal server error")
+        return error_response(500, "internal server error")
 
     routes = [
         Route("/", index, methods=["GET"]),

@@ -1,7 +1,7 @@
 """The interactive effect editor (``stereofx edit``, issue 12): a local web page over one stereo pair.
 
-* :class:`~study.editor.session.EditSession` — the state (pair, depth, preview, recipe, history, jobs);
-* :func:`~study.editor.server.create_app` — the Starlette app (session token, validation);
+* :class:`~editor.session.EditSession` — the state (pair, depth, preview, recipe, history, jobs);
+* :func:`~editor.server.create_app` — the Starlette app (session token, validation);
 * the recipe format (what the editor exports and the CLI replays) is :mod:`reference.recipe`.
 """
 
