@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("reference", "synth", "evaluation", "study", "stereofx", "benchmarks")
+PACKAGES = ("reference", "synth", "evaluation", "study", "editor", "webapp", "stereofx", "benchmarks")
 
 
 def _modules_with_examples() -> list[str]:
