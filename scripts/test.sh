@@ -3,4 +3,5 @@
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 export STEREOFX_QUIET=1
-exec python -m pytest "$@"
+# the slowest tests are listed at the end, so the suite's time stays visible in CI logs
+exec python -m pytest --durations=25 "$@"
