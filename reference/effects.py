@@ -129,8 +129,22 @@ def _restored(image, depth, *, camera, params: BokehParams, disparity, seed):
     return restore_highlights(image, disp, strength=params.highlight_strength, seed=seed)
 
 
-def _common_bokeh(p: BokehParams) -> dict:
-    return dict(f_number=p.f_number, focus_depth_m=p.focus_depth_m, focus_point=p.focus_point,
+def _f_number(p: BokehParams, depth, camera, alpha) -> float:
+    """``p.f_number``, or the f-number whose largest circle of confusion is ``p.max_blur_px``."""
+    if p.max_blur_px is None:
+        return p.f_number
+    from .bokeh import lens_from_camera
+    from .bokeh.coc import f_number_for_max_blur, focus_depth
+
+    w = depth.shape[1]
+    f_real, _, w_ss = lens_from_camera(camera, w, **_lens(p))
+    d_focus = focus_depth(depth, focus_depth_m=p.focus_depth_m, focus_point=p.focus_point, alpha=alpha)
+    return f_number_for_max_blur(depth, max_blur_px=p.max_blur_px, focus_depth_m=d_focus, width_px=w,
+                                 focal_length_mm=f_real, sensor_width_mm=w_ss, thesis_form=p.thesis_form)
+
+
+def _common_bokeh(p: BokehParams, depth, camera, alpha) -> dict:
+    return dict(f_number=_f_number(p, depth, camera, alpha), focus_depth_m=p.focus_depth_m, focus_point=p.focus_point,
                 aperture=p.aperture, swirl=p.swirl, occlusion=p.occlusion, hidden=p.hidden,
                 gamma_space=p.gamma_space, thesis_form=p.thesis_form, soft_edges=p.soft_edges, **_lens(p))
 
@@ -143,11 +157,11 @@ def _bokeh_thesis(image, depth, *, camera, params: BokehParams, rng, alpha, disp
     if p.highlights == "thesis":
         res = render_bokeh(image, depth, alpha=alpha, camera=camera, cat_eye=p.cat_eye, highlights=True,
                            highlight_strength=p.highlight_strength, disparity=disparity, seed=seed,
-                           **_common_bokeh(p))
+                           **_common_bokeh(p, depth, camera, alpha))
     else:
         work, _ = _restored(image, depth, camera=camera, params=p, disparity=disparity, seed=seed)
         res = render_bokeh(work, depth, alpha=alpha, camera=camera, cat_eye=p.cat_eye, highlights=False,
-                           seed=seed, **_common_bokeh(p))
+                           seed=seed, **_common_bokeh(p, depth, camera, alpha))
     return res.image, {"coc_px": res.coc_px, "signed_coc_px": res.signed_coc_px, "focus_depth_m": res.focus_depth_m,
                        "lens": res.lens, "highlights": res.highlights, "hidden_pixels": res.hidden_pixels}
 
@@ -162,7 +176,7 @@ def _bokeh_layered(image, depth, *, camera, params: BokehParams, rng, alpha, dis
         raise StereofxError("the layered bokeh takes swirl, not cat_eye")
     seed = _seed(rng)
     work, table = _restored(image, depth, camera=camera, params=p, disparity=disparity, seed=seed)
-    out, info = layered_bokeh(work, depth, alpha=alpha, camera=camera, return_info=True, **_common_bokeh(p))
+    out, info = layered_bokeh(work, depth, alpha=alpha, camera=camera, return_info=True, **_common_bokeh(p, depth, camera, alpha))
     return out, {**info, "highlights": list(table)}
 
 

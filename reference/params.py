@@ -169,7 +169,9 @@ class PhysicalFogParams:
 class BokehParams:
     """Depth-aware bokeh, thesis §5.4 (:func:`reference.bokeh.render_bokeh`; layered: partial occlusion).
 
-    ``f_number`` is the only blur-strength control (5.20), ≥ :data:`F_NUMBER_MIN`. Focus:
+    ``f_number`` is the blur-strength control (5.20), ≥ :data:`F_NUMBER_MIN`; ``max_blur_px``
+    instead gives the blur in image terms (the largest circle of confusion, px) and the
+    f-number that yields it is derived from the depth and the lens (any value > 0). Focus:
     ``focus_depth_m`` (metres), ``focus_point`` (pixel ``(x, y)``) or, with neither, the
     matte's mean depth. ``highlights``: how clipped highlights get their light back first —
     ``"thesis"`` (5.32, ``highlight_strength`` is ``C_intensity``), ``"energy"`` / ``"auto"``
@@ -178,6 +180,7 @@ class BokehParams:
     """
 
     f_number: float = 2.0
+    max_blur_px: float | None = None
     focus_depth_m: float | None = None
     focus_point: tuple | None = None
     aperture: Any = "circle"
@@ -199,6 +202,7 @@ class BokehParams:
         if isinstance(f, bool) or not isinstance(f, (int, float)) or not math.isfinite(f) or f < F_NUMBER_MIN:
             _fail(type(self), "f_number", f"≥ {F_NUMBER_MIN:g} (the fastest a lens in air can be)", f)
         object.__setattr__(self, "f_number", float(f))
+        _number(self, "max_blur_px", low=0.0, low_open=True, allow_none=True)
         _number(self, "focus_depth_m", low=0.0, low_open=True, allow_none=True)
         _number(self, "swirl", low=0.0)
         _number(self, "highlight_strength", low=0.0)

@@ -35,12 +35,15 @@ import numpy as np
 
 from ..errors import StereofxError
 
-DEFAULT_REFINE = "matting-layered"
+from ..params import DEFAULT_REFINE as _REFINE
+from ..params import F_NUMBER_MIN, BokehParams, default_of
+
+DEFAULT_REFINE = _REFINE["bokeh"]
 #: Blur when neither --f-number nor --max-blur-px is given (issue 17: a default that shows).
-#: With a calibration, physical: f/2, a fast portrait lens. Without one the lens and the
-#: scale are guesses, so the default is in image terms: the largest circle of confusion is
-#: 2 % of the image's longer side (24 px on a 1200 px image).
-DEFAULT_F_NUMBER = 2.0
+#: With a calibration, physical: BokehParams' f/2, a fast portrait lens. Without one the lens
+#: and the scale are guesses, so the default is in image terms: the largest circle of
+#: confusion is 2 % of the image's longer side (24 px on a 1200 px image).
+DEFAULT_F_NUMBER = default_of(BokehParams, "f_number")
 DEFAULT_MAX_BLUR_FRACTION = 0.02
 
 
@@ -71,9 +74,9 @@ def add_arguments(parser) -> None:
                    help="without a calibration: how far the focused point is, metres (default: the EXIF's "
                         "SubjectDistance, else 2 m); relative depth is scaled to it so --f-number blurs as that lens "
                         "would")
-    g.add_argument("--aperture", default="circle",
+    g.add_argument("--aperture", default=default_of(BokehParams, "aperture"),
                    help="circle | blades:N[:rotation_deg[:curvature]] | heart | star | drip | PATH (grayscale image)")
-    g.add_argument("--swirl", type=float, default=0.0, metavar="S", help="cat's-eye strength at the corners (0 off)")
+    g.add_argument("--swirl", type=float, default=default_of(BokehParams, "swirl"), metavar="S", help="cat's-eye strength at the corners (0 off)")
     g.add_argument("--sensor-width-mm", type=float, default=None, metavar="W", help="sensor width (default 36)")
     lens = g.add_mutually_exclusive_group()
     lens.add_argument("--focal-length-mm", type=float, default=None, metavar="F",
@@ -89,14 +92,16 @@ def add_arguments(parser) -> None:
                         "brightness over its estimated area; issue 11), so its bokeh disc stays bright; 'none' "
                         "keeps them clipped")
     g.add_argument("--no-highlights", action="store_true", help="same as --highlights none (kept for old scripts)")
-    g.add_argument("--highlight-strength", action=GivenStore, type=float, default=1.0, metavar="C",
+    g.add_argument("--highlight-strength", action=GivenStore, type=float,
+                   default=default_of(BokehParams, "highlight_strength"), metavar="C",
                    help="C_intensity of (5.32), for --highlights thesis")
     g.add_argument("--partial-occlusion", action="store_true",
                    help="render the main object (the matte of --alpha or --scribbles, required) and the background "
                         "as two layers, as a real wide aperture sees around the object's edges: the blurred "
                         "background continues behind the silhouette and through hair (issue 11). Default: the "
                         "thesis' single-layer scatter (5.21)-(5.25)")
-    g.add_argument("--occlusion", choices=("saturate", "thesis"), default="saturate", help="occlusion rule")
+    g.add_argument("--occlusion", choices=("saturate", "thesis"), default=default_of(BokehParams, "occlusion"),
+                   help="occlusion rule")
     g.add_argument("--no-hidden", action="store_true", help="do not extend the background behind foreground edges")
     g.add_argument("--gamma-space", action="store_true", help="blur sRGB-encoded values as the thesis did")
     g.add_argument("--thesis-coc", action="store_true", help="the thesis' printed CoC formula (w_SS²)")
@@ -202,9 +207,10 @@ def run(args) -> int:
         if calibrated and args.focus_point:  # refused before matching; _blur_settings says why
             raise StereofxError("with a calibration the depth is in metres: --focus-point already sets the focus "
                                 "distance; drop --focus-distance-m (or use it instead of --focus-point)")
-    # no lens in air is faster than f/0.5; a smaller one would only grow the kernels without end
-    if args.f_number is not None and args.f_number < 0.5:
-        raise StereofxError(f"--f-number must be ≥ 0.5 (the fastest a lens in air can be), got {args.f_number:g}")
+    # no lens in air is faster than F_NUMBER_MIN; a smaller one would only grow the kernels without end
+    if args.f_number is not None and args.f_number < F_NUMBER_MIN:
+        raise StereofxError(f"--f-number must be ≥ {F_NUMBER_MIN:g} (the fastest a lens in air can be), "
+                            f"got {args.f_number:g}")
     if args.focus_depth is not None:
         positive(args.focus_depth, "--focus-depth")
     focus_point = parse_floats(args.focus_point, 2, "--focus-point") if args.focus_point else None
@@ -236,7 +242,7 @@ def run(args) -> int:
         _, alpha = _read_mask_for(args.alpha, left_shape, "--alpha")
         refine_options["alpha"] = alpha
     if args.refine is None:
-        args.refine = DEFAULT_REFINE if (DEFAULT_REFINE in REFINERS and refine_options) else "joint-bilateral"
+        args.refine = DEFAULT_REFINE if (DEFAULT_REFINE in REFINERS and refine_options) else _REFINE["bokeh-without-matte"]
     pair = load_pair(args, refine_options=refine_options)
     result = pair.result
     if scribbles is not None and alpha is None:
@@ -244,11 +250,12 @@ def run(args) -> int:
 
         alpha = closed_form_matte(pair.left, scribbles)
 
-    from ..bokeh import focus_depth, lens_from_camera, render_bokeh, signed_coc_px
+    from ..bokeh import focus_depth, lens_from_camera, signed_coc_px
 
     lens_kw = dict(focal_length_mm=args.focal_length_mm, equivalent_focal_length_mm=args.equivalent_focal_length_mm,
                    sensor_width_mm=args.sensor_width_mm)
     depth, f_number, focus_m = _blur_settings(args, pair, alpha=alpha, focus_point=focus_point, lens_kw=lens_kw)
+    max_blur = _max_blur(args, pair)
     if args.baseline:
         from ..baselines.bokeh import baseline
 
@@ -260,27 +267,31 @@ def run(args) -> int:
         bg = (alpha < 0.5) & np.isfinite(coc)
         phi = float(np.median(coc[bg])) if bg.any() else 0.0
         image = baseline(pair.left, method=args.baseline, alpha=alpha, coc_px=phi, aperture=args.aperture)
-    elif mode == "thesis" and not args.partial_occlusion:
-        image = render_bokeh(pair.left, depth, f_number=f_number, focus_depth_m=focus_m,
-                             focus_point=focus_point, alpha=alpha, camera=result.camera, aperture=args.aperture,
-                             swirl=args.swirl, highlights=True,
-                             highlight_strength=args.highlight_strength, disparity=result.disparity, seed=args.seed,
-                             occlusion=args.occlusion, hidden=not args.no_hidden, gamma_space=args.gamma_space,
-                             thesis_form=args.thesis_coc, **lens_kw).image
     else:
-        # highlights restored here (once), then the effect renders without its own recovery
-        work = _restore(pair, args, mode)
-        common = dict(f_number=f_number, focus_depth_m=focus_m, focus_point=focus_point,
-                      camera=result.camera, aperture=args.aperture, swirl=args.swirl, occlusion=args.occlusion,
-                      hidden=not args.no_hidden, gamma_space=args.gamma_space, thesis_form=args.thesis_coc, **lens_kw)
-        if args.partial_occlusion:
-            from ..bokeh.partial_occlusion import layered_bokeh
+        from ..effects import render
 
-            image = layered_bokeh(work, depth, alpha=alpha, **common)
-        else:
-            image = render_bokeh(work, depth, alpha=alpha, highlights=False, **common).image
+        # the thesis' rule restores inside the scatter; the others here (once, with the pair's
+        # calibration deciding whether the depth is metric), then the effect renders without
+        thesis = mode == "thesis" and not args.partial_occlusion
+        params = BokehParams(f_number=f_number if max_blur is None else DEFAULT_F_NUMBER, max_blur_px=max_blur,
+                             focus_depth_m=focus_m, focus_point=focus_point, aperture=args.aperture,
+                             swirl=args.swirl, highlights="thesis" if thesis else "none",
+                             highlight_strength=args.highlight_strength, occlusion=args.occlusion,
+                             hidden=not args.no_hidden, gamma_space=args.gamma_space, thesis_form=args.thesis_coc,
+                             **lens_kw)
+        image = render("bokeh", pair.left if thesis else _restore(pair, args, mode), depth,
+                       model="layered" if args.partial_occlusion else "thesis", camera=result.camera, params=params,
+                       rng=args.seed, alpha=alpha, disparity=result.disparity).image
     write_result(out_path, image, tone=args.tone)
     return 0
+
+
+def _max_blur(args, pair):
+    """The blur in image terms (px) when the f-number is not given: --max-blur-px, or the
+    default without a calibration; ``None`` when the f-number sets the blur."""
+    if args.f_number is not None or (args.max_blur_px is None and not pair.relative):
+        return None
+    return args.max_blur_px if args.max_blur_px is not None else DEFAULT_MAX_BLUR_FRACTION * max(pair.left.shape[:2])
 
 
 def _blur_settings(args, pair, *, alpha, focus_point, lens_kw):
