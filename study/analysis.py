@@ -338,6 +338,31 @@ def thurstone(wins: np.ndarray) -> np.ndarray:
     return s - s.mean()
 
 
+def _vote_wins(g: pd.DataFrame) -> tuple[list[str], list[tuple[int, int, int, int]], np.ndarray]:
+    """A vote table's conditions, its pairs as ``(i, j, votes_i, votes_j)`` and the win matrix
+    (``wins[i, j]``: times ``i`` was chosen over ``j``)."""
+    conds = sorted(set(g["cond_a"]) | set(g["cond_b"]))
+    ix = {c: i for i, c in enumerate(conds)}
+    pairs = [(ix[a], ix[b], int(va), int(vb)) for a, b, va, vb in
+             zip(g["cond_a"], g["cond_b"], g["votes_a"], g["votes_b"])]
+    wins = np.zeros((len(conds), len(conds)))
+    for i, j, va, vb in pairs:
+        wins[i, j] += va
+        wins[j, i] += vb
+    return conds, pairs, wins
+
+
+def _resampled_wins(pairs, n: int, rng: np.random.Generator) -> np.ndarray:
+    """One bootstrap draw of a vote table's win matrix: each pair's votes resampled binomially
+    (a vote table has no observers to resample)."""
+    w = np.zeros((n, n))
+    for i, j, va, vb in pairs:
+        k = rng.binomial(va + vb, va / (va + vb)) if va + vb else 0
+        w[i, j] += k
+        w[j, i] += va + vb - k
+    return w
+
+
 def scaling(df: pd.DataFrame, *, bootstrap: int = 1000, seed: int = 0, confidence: float = 0.95) -> pd.DataFrame:
     """Bradley–Terry and Thurstone scales per part with bootstrap percentile intervals.
 
@@ -367,26 +392,14 @@ def scaling(df: pd.DataFrame, *, bootstrap: int = 1000, seed: int = 0, confidenc
             def draw():
                 return per[rng.integers(0, uniq.size, uniq.size)].sum(axis=0)
         else:
-            conds = sorted(set(g["cond_a"]) | set(g["cond_b"]))
-            ix = {c: i for i, c in enumerate(conds)}
-            pairs = [(ix[a], ix[b], int(va), int(vb)) for a, b, va, vb in
-                     zip(g["cond_a"], g["cond_b"], g["votes_a"], g["votes_b"])]
-            wins = np.zeros((len(conds), len(conds)))
-            for i, j, va, vb in pairs:
-                wins[i, j] += va
-                wins[j, i] += vb
+            conds, pairs, wins = _vote_wins(g)
 
             def draw():
-                w = np.zeros_like(wins)
-                for i, j, va, vb in pairs:
-                    k = rng.binomial(va + vb, va / (va + vb)) if va + vb else 0
-                    w[i, j] += k
-                    w[j, i] += va + vb - k
-                return w
+                return _resampled_wins(pairs, len(conds), rng)
         bt, th = bradley_terry(wins), thurstone(wins)
         boots_bt = np.array([bradley_terry(draw(), iterations=200, tol=1e-8) for _ in range(bootstrap)]) if bootstrap else None
         q = [(1 - confidence) / 2 * 100, (1 + confidence) / 2 * 100]
-        for c, i in ix.items():
+        for i, c in enumerate(conds):
             row = {"part": part, "condition": c, "bt_log_strength": bt[i], "thurstone": th[i]}
             if boots_bt is not None:
                 lo, hi = np.percentile(boots_bt[:, i], q)
@@ -535,25 +548,11 @@ def jod_analysis(df: pd.DataFrame, *, bootstrap: int = 1000, seed: int = 0, conf
             lo, hi = res.get("lo"), res.get("hi")
             n_obs, removed = int(keep.sum()), int((~keep).sum())
         else:
-            conds = sorted(set(g["cond_a"]) | set(g["cond_b"]))
-            ix = {c: i for i, c in enumerate(conds)}
-            pairs = [(ix[a], ix[b], int(va), int(vb)) for a, b, va, vb in
-                     zip(g["cond_a"], g["cond_b"], g["votes_a"], g["votes_b"])]
-            wins = np.zeros((len(conds), len(conds)))
-            for i, j, va, vb in pairs:
-                wins[i, j] += va
-                wins[j, i] += vb
+            conds, pairs, wins = _vote_wins(g)
             res = {"jod": jod_scale(wins)}
             lo = hi = None
             if bootstrap:
-                samples = []
-                for _ in range(bootstrap):
-                    w = np.zeros_like(wins)
-                    for i, j, va, vb in pairs:
-                        k = rng.binomial(va + vb, va / (va + vb)) if va + vb else 0
-                        w[i, j] += k
-                        w[j, i] += va + vb - k
-                    samples.append(jod_scale(w))
+                samples = [jod_scale(_resampled_wins(pairs, len(conds), rng)) for _ in range(bootstrap)]
                 lo, hi = np.percentile(samples, q[0], axis=0), np.percentile(samples, q[1], axis=0)
             n_obs, removed = None, 0
         for c, i in zip(conds, range(len(conds))):
