@@ -21,7 +21,7 @@ from ..pipeline import pair_size as _pair_size
 
 __all__ = ["add_pair_arguments", "add_output_argument", "load_pair", "PairInput", "parse_floats", "parse_settings",
            "check_output_path", "write_result", "GivenStore", "GivenFlag", "given", "parse_auto_floats",
-           "check_image_output", "check_depth_options", "pair_size", "IMAGE_OUTPUTS"]
+           "check_image_output", "check_depth_options", "pair_size", "IMAGE_OUTPUTS", "build_params"]
 
 
 def _mark(namespace, dest: str) -> None:
@@ -57,6 +57,19 @@ def refuse_other_model(flags, model: str, hint: str) -> None:
     if flags:
         verb = "belongs" if len(flags) == 1 else "belong"
         raise StereofxError(f"{', '.join(flags)} {verb} to the {model}; {hint}")
+
+
+def build_params(cls, flags: dict, **values):
+    """``cls(**values)`` (a :mod:`reference.params` dataclass, which checks every value once);
+    a refused value is reported by its option (``flags``: field -> option, e.g.
+    ``{"visibility_m": "--visibility-m"}``), not by the dataclass field."""
+    try:
+        return cls(**values)
+    except StereofxError as exc:
+        msg = str(exc)
+        for field, flag in sorted(flags.items(), key=lambda kv: -len(kv[0])):
+            msg = msg.replace(f"{cls.__name__}.{field}", flag)
+        raise StereofxError(msg) from None
 
 
 def given(args, dest: str) -> bool:

@@ -30,12 +30,13 @@ import argparse
 import numpy as np
 
 from ..errors import StereofxError
-from .common import (GivenFlag, GivenStore, add_output_argument, add_pair_arguments, given,
+from ..params import DEFAULT_REFINE, FogParams, PhysicalFogParams, default_of
+from .common import (GivenFlag, GivenStore, add_output_argument, add_pair_arguments, build_params, given,
                      load_pair, parse_auto_floats, parse_floats, parse_settings, refuse_other_model, write_result)
 
 #: --density without a calibration when none is given, per median scene depth (issue 17): half
 #: the light is lost at the median depth (τ = e^-0.7 ≈ 0.5), a fog that shows on any photo.
-#: The library's 0.1 stays the default with a calibration, where it is per metre (visibility 39 m).
+#: FogParams' 0.1 stays the default with a calibration, where it is per metre (visibility 39 m).
 RELATIVE_DENSITY = 0.7
 
 #: Short keys accepted by --height-fog, mapped to :class:`reference.fog.HeightFog` fields.
@@ -44,22 +45,22 @@ _HEIGHT_KEYS = {"falloff": "falloff_per_m", "camera_height": "camera_height_m", 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_pair_arguments(parser, default_refine="segment-median")
+    add_pair_arguments(parser, default_refine=DEFAULT_REFINE["fog"])
     add_output_argument(parser)
-    from ..fog import DEFAULTS
+    density, air, omega = (default_of(FogParams, k) for k in ("density_per_m", "air", "omega"))
 
     parser.add_argument("--model", choices=("thesis", "physical"), default="thesis",
                         help="fog model: 'thesis' (default) mixes each pixel with one fog colour by Koschmieder's "
                              "law, thesis (4.6)-(4.11); 'physical' is a fog layer lit by the sun and the sky "
                              "(visibility, layer height, sun), issue 11; it needs a calibration")
     g = parser.add_argument_group("fog, thesis model (4.6)-(4.11) (--model thesis)")
-    g.add_argument("--density", action=GivenStore, type=float, default=DEFAULTS["density_per_m"], metavar="R",
+    g.add_argument("--density", action=GivenStore, type=float, default=density, metavar="R",
                    help="optical density rho: per metre with a calibration (default "
-                        f"{DEFAULTS['density_per_m']:g}), per median scene depth without (default "
+                        f"{density:g}), per median scene depth without (default "
                         f"{RELATIVE_DENSITY:g}: half the light lost at the median depth)")
-    g.add_argument("--air", action=GivenStore, default=",".join(f"{v:g}" for v in DEFAULTS["air"]), metavar="R,G,B",
+    g.add_argument("--air", action=GivenStore, default=",".join(f"{v:g}" for v in air), metavar="R,G,B",
                    help="air colour C_air, linear RGB (default %(default)s)")
-    g.add_argument("--omega", action=GivenStore, type=float, default=DEFAULTS["omega"], metavar="W",
+    g.add_argument("--omega", action=GivenStore, type=float, default=omega, metavar="W",
                    help="weight of the blurred image in the fog colour (default %(default)s)")
     g.add_argument("--sigma", type=float, default=None, metavar="S",
                    help="blur of the fog colour in pixels (default 2%% of the longer side)")
@@ -75,9 +76,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="exponential height fog: falloff (1/m), camera_height (m), h0 (m), pitch (deg), roll (deg), "
                         "horizon_row (px), e.g. falloff=0.5,camera_height=1.6; or ground=fit to take the camera's "
                         "height and tilt from a plane fitted to the bottom of the depth map, e.g. falloff=2,ground=fit")
-    g.add_argument("--distance", action=GivenStore, choices=("ray", "z"), default="ray",
+    g.add_argument("--distance", action=GivenStore, choices=("ray", "z"), default=default_of(FogParams, "distance"),
                    help="path length along each ray (default) or the thesis' z-depth")
-    g.add_argument("--sky-distance", action=GivenStore, type=float, default=float("inf"), metavar="M",
+    g.add_argument("--sky-distance", action=GivenStore, type=float, default=default_of(FogParams, "sky_distance_m"),
+                   metavar="M",
                    help="distance given to the sky (default: infinite, pure fog colour)")
     g.add_argument("--gamma-space", action=GivenFlag, help="thesis maths on sRGB-encoded values")
     parser.add_argument("--tone", choices=("clip", "reinhard"), default="clip",
@@ -109,8 +111,8 @@ _PHYSICAL_ONLY = {"visibility_m": "--visibility-m", "layer_top_m": "--layer-top-
 
 
 def _add_physical_arguments(parser: argparse.ArgumentParser) -> None:
-    from ..fog.physical import PHYSICAL_DEFAULTS as D
-
+    D = {f: default_of(PhysicalFogParams, f) for f in ("visibility_m", "layer_top_m", "height_falloff_per_m",
+                                                       "camera_height_m", "albedo")}
     p = parser.add_argument_group(
         "fog, physical model (--model physical; issue 11, reference.fog.physical.physical_fog)",
         "A fog layer over the ground, lit by the sun and the sky; surfaces are dimmed by the light the layer "
@@ -162,54 +164,29 @@ def _thesis_conflicts(args) -> list[str]:
     return out
 
 
-def _physical_options(args) -> dict:
-    """Keywords for :func:`reference.fog.physical.physical_fog` from the options given (checked; cheap)."""
+#: PhysicalFogParams fields -> the options that set them (for its error messages)
+_PHYSICAL_FLAGS = {"visibility_m": "--visibility-m", "layer_top_m": "--layer-top-m",
+                   "height_falloff_per_m": "--height-falloff", "camera_height_m": "--camera-height-m",
+                   "pitch_deg": "--pitch-deg", "roll_deg": "--roll-deg", "sun": "--sun",
+                   "sun_irradiance": "--sun-irradiance", "sky_radiance": "--sky-radiance", "albedo": "--albedo"}
+
+
+def _physical_options(args) -> PhysicalFogParams:
+    """The physical model's params from the options given (checked by the dataclass; cheap)."""
     kw = {}
-    if args.visibility_m is not None:
-        if not (np.isfinite(args.visibility_m) and args.visibility_m > 0):
-            raise StereofxError(f"--visibility-m must be a distance > 0 m, got {args.visibility_m:g}")
-        kw["visibility_m"] = float(args.visibility_m)
-    if args.layer_top_m is not None:
-        if not (np.isfinite(args.layer_top_m) and args.layer_top_m > 0):
-            raise StereofxError(f"--layer-top-m must be a height > 0 m, got {args.layer_top_m:g}")
-        kw["layer_top_m"] = float(args.layer_top_m)
-    if args.height_falloff is not None:
-        if not (np.isfinite(args.height_falloff) and args.height_falloff >= 0):
-            raise StereofxError(f"--height-falloff must be ≥ 0 per metre, got {args.height_falloff:g}")
-        kw["height_falloff_per_m"] = float(args.height_falloff)
-    if args.camera_height_m is not None:
-        if not (np.isfinite(args.camera_height_m) and args.camera_height_m >= 0):
-            raise StereofxError(f"--camera-height-m must be a height ≥ 0 m above the ground, got "
-                                f"{args.camera_height_m:g}")
-        kw["camera_height_m"] = float(args.camera_height_m)
-    for dest, name, lim in (("pitch_deg", "--pitch-deg", 90.0), ("roll_deg", "--roll-deg", 180.0)):
-        v = getattr(args, dest)
-        if v is not None:
-            if not (np.isfinite(v) and -lim <= v <= lim):
-                raise StereofxError(f"{name} must be in [-{lim:g}, {lim:g}] degrees, got {v:g}")
-            kw[dest] = float(v)
+    for dest, field in (("visibility_m", "visibility_m"), ("layer_top_m", "layer_top_m"),
+                        ("height_falloff", "height_falloff_per_m"), ("camera_height_m", "camera_height_m"),
+                        ("pitch_deg", "pitch_deg"), ("roll_deg", "roll_deg"), ("albedo", "albedo")):
+        if getattr(args, dest) is not None:
+            kw[field] = getattr(args, dest)
     if args.sun is not None:
-        sun = parse_auto_floats(args.sun, 2, "--sun")
-        if sun != "auto":
-            el, az = sun
-            if not 0 < el <= 90:
-                raise StereofxError(f"--sun elevation must be in (0, 90] degrees above the horizon, got {el:g}")
-            if not -360 <= az <= 360:
-                raise StereofxError(f"--sun azimuth must be in [-360, 360] degrees, got {az:g}")
-        kw["sun"] = sun
+        kw["sun"] = parse_auto_floats(args.sun, 2, "--sun")
     for dest, name in (("sun_irradiance", "--sun-irradiance"), ("sky_radiance", "--sky-radiance")):
         v = getattr(args, dest)
         if v is not None:
             kw[dest] = parse_auto_floats(v, 3, name, nonnegative=True)
-    if args.albedo is not None:
-        if not (np.isfinite(args.albedo) and 0 <= args.albedo <= 1):
-            raise StereofxError(f"--albedo must be in [0, 1], got {args.albedo:g}")
-        kw["albedo"] = float(args.albedo)
-    if args.no_glow:
-        kw["glow"] = False
-    if args.no_multiple_scattering:
-        kw["multiple_scattering"] = False
-    return kw
+    return build_params(PhysicalFogParams, _PHYSICAL_FLAGS, glow=not args.no_glow,
+                        multiple_scattering=not args.no_multiple_scattering, **kw)
 
 
 def _calibrated(args) -> bool:
@@ -221,7 +198,7 @@ def _calibrated(args) -> bool:
 
 
 def _run_physical(args) -> int:
-    from ..fog.physical import physical_fog
+    from ..effects import render
 
     bad = _thesis_conflicts(args)
     refuse_other_model(bad, "thesis model (or its depth-free baseline)",
@@ -231,7 +208,7 @@ def _run_physical(args) -> int:
     from .common import check_depth_options, check_image_output, pair_size
 
     check_image_output(args.output)
-    kw = _physical_options(args)
+    params = _physical_options(args)
     pair_size(args)
     check_depth_options(args)
     if not _calibrated(args):
@@ -248,7 +225,7 @@ def _run_physical(args) -> int:
                                 "refine the disparity (e.g. --refine segment-median)")
         bar.update(note="depth")
         try:
-            out = physical_fog(pair.left, depth, camera=pair.result.camera, **kw)
+            out = render("fog", pair.left, depth, model="physical", camera=pair.result.camera, params=params).image
         except StereofxError as exc:  # name the command's options, not the function's keywords
             msg = str(exc)
             msg = msg.replace("=(r, g, b)", " R,G,B")
@@ -260,6 +237,9 @@ def _run_physical(args) -> int:
     return 0
 
 
+#: FogParams fields -> the options that set them (for its error messages)
+_THESIS_FLAGS = {"density_per_m": "--density", "air": "--air", "omega": "--omega", "sigma_px": "--sigma",
+                 "distance": "--distance", "sky_distance_m": "--sky-distance"}
 #: physical_fog keywords -> the options that set them (for its error messages)
 _KEYWORD_FLAGS = {"sky_radiance": "--sky-radiance", "sun_irradiance": "--sun-irradiance",
                   "visibility_m": "--visibility-m", "layer_top_m": "--layer-top-m",
@@ -328,18 +308,17 @@ def _strokes(path, shape=None):
 def _check_thesis_options(args):
     """Every option of the thesis model checked before any image is decoded or matched."""
     from .. import io
-    from ..validation import blur_sigma, positive
+    from ..validation import blur_sigma
     from .common import check_depth_options, check_image_output, pair_size
 
     check_image_output(args.output)
     w, h = pair_size(args)
     check_depth_options(args)
-    positive(args.density, "--density", allow_zero=True)
-    positive(args.omega, "--omega", allow_zero=True)
+    # the values FogParams checks, before anything is decoded; the blur also against the image size
+    build_params(FogParams, _THESIS_FLAGS, density_per_m=args.density, omega=args.omega,
+                 sky_distance_m=args.sky_distance, distance=args.distance)
     if args.sigma is not None:
         blur_sigma(args.sigma, (h, w), "--sigma")
-    if not (args.sky_distance > 0):  # inf (the default) is allowed; NaN and ≤ 0 are not
-        raise StereofxError(f"--sky-distance must be > 0 (or inf), got {args.sky_distance:g}")
     for flag, path in (("--texture", args.texture), ("--mask", args.mask)):
         if path:
             try:  # decoded here too (small, within the pixel limit): a corrupt file fails before matching
@@ -403,15 +382,18 @@ def run(args) -> int:
         mask = as_mask(io.read_mask(args.mask), "--mask", shape=left.shape)
     if strokes:
         mask = paint_mask(mask if mask is not None else left.shape[:2], pair.result.depth, strokes)
-    renderer = FogRenderer(left, pair.result.depth, camera=camera, sigma_px=args.sigma, distance=args.distance,
-                           sky_distance_m=args.sky_distance, gamma_space=args.gamma_space)
+    p = build_params(FogParams, _THESIS_FLAGS, density_per_m=density, air=air, omega=args.omega, sigma_px=args.sigma,
+                     distance=args.distance, sky_distance_m=args.sky_distance, gamma_space=args.gamma_space, arc=arc)
+    # prepared once, as the editor does: a ground fit needs the renderer's depth scale
+    renderer = FogRenderer(left, pair.result.depth, camera=camera, sigma_px=p.sigma_px, distance=p.distance,
+                           sky_distance_m=p.sky_distance_m, gamma_space=p.gamma_space)
     if fit_ground:
         from ..camera import StereoCamera
         from ..fog import HeightFog
 
         cam = camera or StereoCamera.relative(left.shape[1], left.shape[0])
         height_fog = HeightFog.from_ground(pair.result.depth, cam, scale=renderer.scale, **height_fog)
-    out = renderer.render(density_per_m=density, air=air, omega=args.omega, texture=texture, mask=mask, arc=arc,
-                          height_fog=height_fog)
+    out = renderer.render(density_per_m=p.density_per_m, air=p.air, omega=p.omega, texture=texture, mask=mask,
+                          arc=p.arc, height_fog=height_fog)
     write_result(args.output, out, tone=args.tone)
     return 0
