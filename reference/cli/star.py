@@ -24,14 +24,20 @@ same shape, its energy is the lamp's. It needs a calibration (calib.txt beside L
 
 from __future__ import annotations
 
+import dataclasses
+
 from ..errors import StereofxError
 # without --strength the largest star's edge is this fraction of the longer side (--strength 1: the thesis)
 from ..star import AUTO_STAR_FRACTION  # noqa: F401  (also read by cli/views)
-from .common import GivenFlag, GivenStore, given, refuse_other_model
+from ..params import DEFAULT_REFINE as _REFINE
+from ..params import MAX_VARIATIONS, PhysicalStarParams, StarParams, default_of  # noqa: F401 (cli/views)
+from .common import GivenFlag, GivenStore, build_params, given, refuse_other_model
 
-DEFAULT_REFINE = "joint-bilateral"
-#: Rotated copies merged per star (6.8): beyond a few dozen they add nothing visible, only time.
-MAX_VARIATIONS = 64
+DEFAULT_REFINE = _REFINE["star"]
+#: StarParams / PhysicalStarParams fields -> the options that set them (for their error messages)
+_FLAGS = {"strength": "--strength", "variations": "--variations", "tone": "--tone", "fallback": "--fallback",
+          "luminance": "--luminance", "f_number": "--f-number", "blades": "--blades", "rotation_deg": "--rotation",
+          "pixel_pitch_um": "--pixel-pitch-um", "psf_size": "--psf-size"}
 
 #: options of the thesis model (and its baselines), refused with --model physical: dest -> flag
 _THESIS_ONLY = {"texture": "--texture", "curvature": "--curvature", "strength": "--strength",
@@ -59,21 +65,24 @@ def add_arguments(parser) -> None:
                         "circle, filter:4|6|8, sparkle, snowflake, halo, burst, or an image file")
     t.add_argument("--blades", type=int, default=None, metavar="N",
                    help="physical star of an N-blade aperture (N even: N spikes, N odd: 2N)")
-    g.add_argument("--rotation", type=float, default=0.0, metavar="DEG", help="blade rotation for --blades")
+    g.add_argument("--rotation", type=float, default=default_of(PhysicalStarParams, "rotation_deg"), metavar="DEG",
+                   help="blade rotation for --blades")
     g.add_argument("--curvature", action=GivenStore, type=float, default=0.0, metavar="C",
                    help="blade curvature in [0, 1] for --blades (thesis model)")
-    g.add_argument("--strength", action=GivenStore, type=float, default=1.0, metavar="C",
+    g.add_argument("--strength", action=GivenStore, type=float, default=default_of(StarParams, "strength"), metavar="C",
                    help="C_intensity of (5.32); size ∝ sqrt(C). Default: chosen so that the largest star's edge "
                         f"is {AUTO_STAR_FRACTION * 100:g}%% of the image's longer side (give 1 for the thesis' value)")
-    g.add_argument("--variations", action=GivenStore, type=int, default=0, metavar="K",
+    g.add_argument("--variations", action=GivenStore, type=int, default=default_of(StarParams, "variations"),
+                   metavar="K",
                    help="rotated copies merged per star (6.8)")
     g.add_argument("--seed", action=GivenStore, type=int, default=0, metavar="S", help="seed of the variations")
-    g.add_argument("--tone", choices=("clip", "reinhard", "none"), default="clip",
+    g.add_argument("--tone", choices=("clip", "reinhard", "none"), default=default_of(StarParams, "tone"),
                    help="clip to [0, 1], tone-map (Reinhard), or keep HDR (for EXR output)")
-    g.add_argument("--fallback", action=GivenStore, choices=("median", "far", "none"), default="median",
+    g.add_argument("--fallback", action=GivenStore, choices=("median", "far", "none"),
+                   default=default_of(StarParams, "fallback"),
                    help="depth for highlights without valid disparity ('none': no star, the thesis)")
     g.add_argument("--gamma-space", action=GivenFlag, help="add stars to sRGB-encoded values as the thesis did")
-    g.add_argument("--luminance", choices=("depth", "thesis", "energy"), default="depth",
+    g.add_argument("--luminance", choices=("depth", "thesis", "energy"), default=default_of(StarParams, "luminance"),
                    help="thesis model: 'depth' (default) sizes by V = C·C_color·d² (5.32) on every clipped lamp "
                         "from one pixel up (8-bit/JPEG clipping a few codes below 255 read too); 'thesis' is the "
                         "thesis' detection exactly (R=G=B=255, 4-connected, radius > 2 px, 5.26-5.27); 'energy' "
@@ -93,7 +102,7 @@ def add_arguments(parser) -> None:
         "pattern of an N-blade aperture at the sensor's real pixel pitch (same shape for every lamp; energy = "
         "the lamp's). Its scale: one λ/D of diffraction angle spans λ·N/pitch pixels.")
     p.add_argument("--f-number", type=float, default=None, metavar="N",
-                   help="lens f-number: stars grow with N (default 16)")
+                   help=f"lens f-number: stars grow with N (default {default_of(PhysicalStarParams, 'f_number'):g})")
     p.add_argument("--pixel-pitch-um", type=float, default=None, metavar="P",
                    help="sensor pixel pitch in µm (default: sensor_width_mm in calib.txt / image width)")
     p.add_argument("--psf-size", type=int, default=None, metavar="PX",
@@ -113,12 +122,13 @@ def _texture_spec(args) -> str:
         return f"blades:{args.blades}:{args.rotation:g}:{args.curvature:g}"
     if args.rotation or args.curvature:
         raise StereofxError("--rotation and --curvature go with --blades N (or put them in --texture blades:N:R:C)")
-    return args.texture or "blades:6"
+    return args.texture or default_of(StarParams, "texture")
 
 
 def run(args) -> int:
     from .. import io
-    from ..star import get_texture, star
+    from ..effects import render
+    from ..star import get_texture
     from ..validation import check_same_size, positive
     from .common import check_depth_options, check_image_output, check_output_path, load_pair, pair_size, write_result
 
@@ -141,14 +151,15 @@ def run(args) -> int:
     table_path = check_output_path(args.table) if args.table else None
     w, h = pair_size(args)  # headers only: the pixel limit before anything is decoded
     check_depth_options(args)
-    positive(args.strength, "--strength", allow_zero=True)
-    if not 0 <= args.variations <= MAX_VARIATIONS:
-        raise StereofxError(f"--variations must be in [0, {MAX_VARIATIONS}], got {args.variations}")
+    params = build_params(StarParams, _FLAGS, strength=args.strength, variations=args.variations, tone=args.tone,
+                          fallback=args.fallback, gamma_space=args.gamma_space,
+                          luminance=getattr(args, "luminance", default_of(StarParams, "luminance")))
     if args.star_size is not None and not (0 < args.star_size <= 4 * max(w, h)):
         raise StereofxError(f"--star-size must be in (0, {4 * max(w, h)}] px (4× the image's longer side), "
                             f"got {args.star_size:g}")
     spec = _texture_spec(args)
     texture = get_texture(spec)  # fail early on a bad texture
+    params = dataclasses.replace(params, texture=texture)
     if args.baseline:
         from ..baselines.star import baseline
 
@@ -164,20 +175,23 @@ def run(args) -> int:
         print(f"{args.baseline} baseline: {len(hs)} stars (no depth)")
     else:
         pair = load_pair(args)
-        opts = dict(texture=texture, variations=args.variations, seed=args.seed, tone=args.tone,
-                    fallback=args.fallback, gamma_space=args.gamma_space, return_highlights=True,
-                    luminance=getattr(args, "luminance", "depth"))
-        image, hs = star(pair.left, pair.result.disparity, strength=args.strength, **opts)
+
+        def stars(p):
+            res = render("star", pair.left, pair.result.depth, camera=pair.result.camera, params=p, rng=args.seed,
+                         disparity=pair.result.disparity)
+            return res.image, res.info["highlights"]
+
+        image, hs = stars(params)
         if hs and not given(args, "strength"):
             # size ∝ sqrt(C_intensity · V_S): rescale C so the largest star has the default size
             from ..star import auto_strength
 
             strength = auto_strength(hs, pair.left.shape, strength=args.strength)
             if strength is not None:
-                image, hs = star(pair.left, pair.result.disparity, strength=strength, **opts)
+                image, hs = stars(dataclasses.replace(params, strength=strength))
         if not hs:
             rule = ("4-connected R=G=B=255 regions of radius > 2 px passing the shape filter, SPEC §4"
-                    if opts["luminance"] == "thesis" else "clipped cores at or a few codes below 255; any size up to a 3x3 block, "
+                    if params.luminance == "thesis" else "clipped cores at or a few codes below 255; any size up to a 3x3 block, "
                     "larger ones round and under 3 % of the width")
             raise StereofxError(f"no clipped highlights in {args.left} ({rule}): nothing to put stars on")
         fell = [h for h in hs if h.depth_source == "fallback"]
@@ -228,12 +242,11 @@ def _calibration_path(args):
 
 def _run_physical(args) -> int:
     """``--model physical``: :func:`reference.star_physical.physical_star` on the pair's left image."""
-    import math
-
     import numpy as np
 
     from .. import io
-    from ..star_physical import DEFAULT_BLADES, DEFAULT_F_NUMBER, default_psf_size, physical_star
+    from ..effects import render
+    from ..star_physical import default_psf_size
     from .common import check_depth_options, check_image_output, check_output_path, load_pair, pair_size, write_result
 
     refuse_other_model(_thesis_conflicts(args), "thesis model (or its depth-free baselines)",
@@ -243,19 +256,14 @@ def _run_physical(args) -> int:
     table_path = check_output_path(args.table) if args.table else None
     w, h = pair_size(args)
     check_depth_options(args)
-    blades = DEFAULT_BLADES if args.blades is None else args.blades
-    if blades < 3:
-        raise StereofxError(f"--blades must be ≥ 3, got {blades}")
-    f_number = DEFAULT_F_NUMBER if args.f_number is None else args.f_number
-    if not (math.isfinite(f_number) and f_number > 0):
-        raise StereofxError(f"--f-number must be a number > 0, got {f_number:g}")
-    if args.pixel_pitch_um is not None and not (math.isfinite(args.pixel_pitch_um) and args.pixel_pitch_um > 0):
-        raise StereofxError(f"--pixel-pitch-um must be a pitch > 0 µm, got {args.pixel_pitch_um:g}")
-    if args.psf_size is not None and not 3 <= args.psf_size <= 2 * max(w, h) + 1:
+    given_kw = {k: v for k, v in (("blades", args.blades), ("f_number", args.f_number),
+                                  ("pixel_pitch_um", args.pixel_pitch_um), ("psf_size", args.psf_size)) if v is not None}
+    # HDR from the registry: the command's --tone (Reinhard per channel) is applied below
+    params = build_params(PhysicalStarParams, _FLAGS, rotation_deg=args.rotation, tone="none", **given_kw)
+    blades, f_number = params.blades, params.f_number
+    if args.psf_size is not None and args.psf_size > 2 * max(w, h) + 1:  # the bound that needs the image size
         raise StereofxError(f"--psf-size must be in [3, {2 * max(w, h) + 1}] px (twice the image's longer side), "
                             f"got {args.psf_size}")
-    if not math.isfinite(args.rotation):
-        raise StereofxError(f"--rotation must be a finite angle, got {args.rotation:g}")
     calib_path = None if args.uncalibrated else _calibration_path(args)
     if calib_path is None:
         raise StereofxError("--model physical needs metric depth: give a calibration (calib.txt beside LEFT or "
@@ -266,9 +274,8 @@ def _run_physical(args) -> int:
     pair = load_pair(args)
     width = pair.left.shape[1]
     size = default_psf_size(width) if args.psf_size is None else args.psf_size
-    image, est = physical_star(pair.left, depth=pair.result.depth, camera=pair.result.camera, f_number=f_number,
-                               blades=blades, rotation_deg=args.rotation, pixel_pitch_um=args.pixel_pitch_um,
-                               psf_size=size, return_estimates=True)
+    res = render("star", pair.left, pair.result.depth, model="physical", camera=pair.result.camera, params=params)
+    image, est = res.image, res.info["lamps"]
     lamps = [e for e in est if e.method != "layers" or e.source_px > 0]
     if not lamps:
         raise StereofxError(f"none of the {len(est)} clipped regions of {args.left} looks like a light source (all lit "
