@@ -22,12 +22,10 @@ import platform
 import signal
 import socket
 import sqlite3
-import struct
 import subprocess
 import sys
 import tempfile
 import time
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -36,35 +34,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from reference import io  # noqa: E402
+from reference.hostile import jpeg_claiming, png_bomb  # noqa: E402
 
 
 # ----------------------------------------------------------------------------- hostile files
-def png_bomb(width: int, height: int) -> bytes:
-    """A valid 1-bit grey PNG of zeros: kilobytes on disk, declaring ``width × height`` pixels."""
-    def chunk(kind, data):
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-    row = b"\x00" * (1 + (width + 7) // 8)
-    z = zlib.compressobj(9)
-    idat = b"".join(z.compress(row) for _ in range(height)) + z.flush()
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 1, 0, 0, 0, 0))
-            + chunk(b"IDAT", idat) + chunk(b"IEND", b""))
-
-
-def jpeg_claiming(jpeg: bytes, width: int, height: int) -> bytes:
-    """A real JPEG whose start-of-frame header is rewritten to declare ``width × height``."""
-    b = bytearray(jpeg)
-    i = 2
-    while i < len(b):
-        m = b[i + 1]
-        if 0xC0 <= m <= 0xCF and m not in (0xC4, 0xC8, 0xCC):
-            b[i + 5:i + 7] = struct.pack(">H", height)
-            b[i + 7:i + 9] = struct.pack(">H", width)
-            return bytes(b)
-        i += 2 + struct.unpack(">H", b[i + 2:i + 4])[0]
-    raise ValueError("no SOF")
-
-
 def make_files(d: Path) -> dict:
     from reference.camera import StereoCamera
     from reference.data import motorcycle

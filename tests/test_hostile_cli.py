@@ -10,33 +10,19 @@ impossible values, a strokes file with points 10⁷ px apart.
 from __future__ import annotations
 
 import os
-import struct
 import subprocess
 import sys
 import tempfile
-import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from reference import io
+from reference.hostile import png_bomb
 
 ROOT = Path(__file__).resolve().parents[1]
 PEAK_MB = 900  # generous: a refused case never gets near decoding the 400 Mpx image (~5 GB)
-
-
-def png_bomb(path, width: int = 20000, height: int = 20000) -> Path:
-    """A valid 1-bit grey PNG of ``width × height`` zeros: tiny on disk, gigabytes once decoded."""
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-    row = b"\x00" * (1 + (width + 7) // 8)
-    z = zlib.compressobj(9)
-    idat = b"".join(z.compress(row) for _ in range(height)) + z.flush()
-    ihdr = struct.pack(">IIBBBBB", width, height, 1, 0, 0, 0, 0)
-    Path(path).write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b""))
-    return Path(path)
 
 
 # Linux starts a forked child's peak RSS at its parent's RSS (the copied address space), so the
@@ -110,7 +96,9 @@ def scene(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def bomb(tmp_path_factory):
-    return png_bomb(tmp_path_factory.mktemp("bomb") / "bomb.png")
+    path = tmp_path_factory.mktemp("bomb") / "bomb.png"
+    path.write_bytes(png_bomb(20000, 20000))
+    return path
 
 
 def test_png_bomb_is_refused_from_its_header_by_every_command(bomb, scene, tmp_path):

@@ -10,12 +10,10 @@ choice, the matte is cached per scribble set, and background jobs are bounded in
 from __future__ import annotations
 
 import os
-import struct
 import subprocess
 import sys
 import threading
 import time
-import zlib
 from pathlib import Path
 
 import httpx
@@ -23,22 +21,11 @@ import numpy as np
 import pytest
 
 from reference import io
+from reference.hostile import png_bomb
 from study.testing import free_port
 
 TOKEN = "hostile-editor-token-0123456789"
 W, H = 160, 120
-
-
-def png_bomb(width: int, height: int) -> bytes:
-    """A valid 1-bit grey PNG of zeros: a few kB declaring ``width × height`` pixels."""
-    def chunk(kind, data):
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-    row = b"\x00" * (1 + (width + 7) // 8)
-    z = zlib.compressobj(9)
-    idat = b"".join(z.compress(row) for _ in range(height)) + z.flush()
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 1, 0, 0, 0, 0))
-            + chunk(b"IDAT", idat) + chunk(b"IEND", b""))
 
 
 def _scene(d: Path) -> None:
