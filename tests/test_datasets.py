@@ -59,47 +59,24 @@ def layouts(tmp_path_factory):
     write_motorcycle(mb14)
     (mb14 / "disp0GT.pfm").rename(mb14 / "disp0.pfm")
     made["middlebury-2014"] = mb14
-    # 2001: im2.ppm / im6.ppm, disp2.pgm × 8
-    left, right, d = _motorcycle(185)
-    f = root / "mb2001" / "sawtooth"
-    f.mkdir(parents=True)
-    _write_rgb(f / "im2.ppm", left)
-    _write_rgb(f / "im6.ppm", right)
-    cv2.imwrite(str(f / "disp2.pgm"), _encode_8bit(d, 8))
-    made["2001"] = (f, d, 8.0)
-    # Tsukuba: truedisp.row3.col3.pgm × 16
-    f = root / "mb2001" / "tsukuba"
-    f.mkdir(parents=True)
-    _write_rgb(f / "im2.ppm", left)
-    _write_rgb(f / "im6.ppm", right)
-    cv2.imwrite(str(f / "truedisp.row3.col3.pgm"), _encode_8bit(d, 16))
-    made["tsukuba"] = (f, d, 16.0)
-    # 2003 quarter size (450 px wide, Teddy/Cones): im2.png / im6.png, disp2.png × 4
-    left, right, d = _motorcycle(450)
-    f = root / "mb2003" / "teddy"
-    f.mkdir(parents=True)
-    _write_rgb(f / "im2.png", left)
-    _write_rgb(f / "im6.png", right)
-    cv2.imwrite(str(f / "disp2.png"), _encode_8bit(d, 4))
-    made["2003"] = (f, d, 4.0)
-    # 2005/2006 third size (463 px wide): view1 / view5, disp1.png × 3, dmin.txt
-    left, right, d = _motorcycle(463)
-    f = root / "mb2006" / "Aloe"
-    f.mkdir(parents=True)
-    _write_rgb(f / "view1.png", left)
-    _write_rgb(f / "view5.png", right)
-    cv2.imwrite(str(f / "disp1.png"), _encode_8bit(d, 3))
-    (f / "dmin.txt").write_text("240\n")
-    made["2006"] = (f, d, 3.0)
-    # the same at half size (700 px wide, × 2)
-    left, right, d = _motorcycle(700)
-    d = np.minimum(d, 127.0)
-    f = root / "mb2006" / "Baby1"
-    f.mkdir(parents=True)
-    _write_rgb(f / "view1.png", left)
-    _write_rgb(f / "view5.png", right)
-    cv2.imwrite(str(f / "disp1.png"), _encode_8bit(d, 2))
-    made["2006-half"] = (f, d, 2.0)
+    # Middlebury 2001–2006: (folder, width, left name, right name, ground-truth name, scale)
+    old_layouts = (("2001", "mb2001/sawtooth", 185, "im2.ppm", "im6.ppm", "disp2.pgm", 8),
+                   ("tsukuba", "mb2001/tsukuba", 185, "im2.ppm", "im6.ppm", "truedisp.row3.col3.pgm", 16),
+                   ("2003", "mb2003/teddy", 450, "im2.png", "im6.png", "disp2.png", 4),  # quarter size
+                   ("2006", "mb2006/Aloe", 463, "view1.png", "view5.png", "disp1.png", 3),  # third size
+                   ("2006-half", "mb2006/Baby1", 700, "view1.png", "view5.png", "disp1.png", 2))
+    for key, folder, width, left_name, right_name, gt_name, scale in old_layouts:
+        left, right, d = _motorcycle(width)
+        if scale == 2:
+            d = np.minimum(d, 127.0)  # 8 bits at × 2
+        f = root / folder
+        f.mkdir(parents=True)
+        _write_rgb(f / left_name, left)
+        _write_rgb(f / right_name, right)
+        cv2.imwrite(str(f / gt_name), _encode_8bit(d, scale))
+        if key == "2006":
+            (f / "dmin.txt").write_text("240\n")
+        made[key] = (f, d, float(scale))
     # KITTI 2012 / 2015: 16-bit disparity × 256, projection matrices
     left, right, d = _motorcycle(200)
     fx, tx = 721.5, 0.54
