@@ -124,3 +124,25 @@ def test_weighted_median_matches_sorting_definition(rng):
             cw = np.cumsum(w[ok][order])
             expect = v[ok][order][np.searchsorted(cw, 0.5 * cw[-1] * (1 - 1e-6))]
             assert out[y, x] == expect
+
+
+def test_weighted_median_subsampled_window_stays_close_to_exact(motorcycle_half, rng):
+    from reference.refine.weighted_median import default_stride
+
+    # The default radius is exact up to r = 14 (every Middlebury-size pair) ...
+    assert default_stride(14) == 1 and default_stride(42) == 4
+    # ... and a wide window sampled every 2nd offset stays close to the exact median on real data.
+    s = motorcycle_half
+    d = s.disparity[60:180, 100:260].copy()
+    d[rng.random(d.shape) < 0.2] = nan
+    g = guide_of(s.left[60:180, 100:260])
+    exact = weighted_median_filter(d, g, radius=20, sigma=0.1)
+    fast = weighted_median_filter(d, g, radius=20, sigma=0.1, stride=2)
+    both = np.isfinite(exact) & np.isfinite(fast)
+    assert both.mean() > 0.95
+    err = np.abs(exact - fast)[both]
+    assert np.median(err) < 0.1
+    assert err.mean() < 0.3 and (err > 2).mean() < 0.02
+    # stride 1 is the exact filter itself
+    np.testing.assert_array_equal(weighted_median_filter(d, g, radius=3, sigma=0.1, stride=1),
+                                  weighted_median_filter(d, g, radius=3, sigma=0.1))

@@ -9,6 +9,14 @@ Ma et al. for stereo (their weights are the guided-filter kernel; the Gaussian c
 weight is the common variant and the one OpenCV's ``weightedMedianFilter`` calls
 ``WMF_EXP``). Exact per pixel (weighted quickselect over the window, numba); the constant-time
 histogram schemes of the papers are faster for large windows.
+
+Speed at full size: the default radius grows with the width (42 px at 12 MP: 7225 taps a
+pixel, about an hour on two cores), so, as in the joint bilateral filter, windows wider
+than ``r = 14`` are sampled on a regular sub-grid, every ``s = round(r/10)``-th offset in x
+and y (≤ 21×21 taps; the centre and the window's reach are kept). ``s = 1`` — every
+window up to ``r = 14``, i.e. the default up to 1450 px wide — is the exact filter; the
+sub-sampled median's distance to the exact one is measured in
+``tests/test_refine_filters.py``.
 """
 
 from __future__ import annotations
@@ -63,9 +71,9 @@ def _weighted_select(vals, wts, n, half):
 
 
 @njit(parallel=True, cache=True)
-def _wmf(d, guide, r, inv2s2, target, out):
+def _wmf(d, guide, nr, stride, inv2s2, target, out):
     m, n = d.shape
-    w = 2 * r + 1
+    w = 2 * nr + 1
     for y in prange(m):
         vals = np.empty(w * w, np.float32)
         wts = np.empty(w * w, np.float64)
@@ -75,8 +83,14 @@ def _wmf(d, guide, r, inv2s2, target, out):
                 continue
             cnt = 0
             total = 0.0
-            for yy in range(max(0, y - r), min(m, y + r + 1)):
-                for xx in range(max(0, x - r), min(n, x + r + 1)):
+            for iy in range(-nr, nr + 1):
+                yy = y + iy * stride
+                if yy < 0 or yy >= m:
+                    continue
+                for ix in range(-nr, nr + 1):
+                    xx = x + ix * stride
+                    if xx < 0 or xx >= n:
+                        continue
                     v = d[yy, xx]
                     if v != v:
                         continue
@@ -94,12 +108,27 @@ def _wmf(d, guide, r, inv2s2, target, out):
             out[y, x] = _weighted_select(vals, wts, cnt, 0.5 * total)
 
 
-def weighted_median_filter(disparity, guide, *, radius: int, sigma: float, target=None) -> np.ndarray:
-    """One pass (only over ``target`` pixels when given); NaN where the window holds no valid value."""
+#: Largest radius filtered with every tap (see the module notes).
+EXACT_RADIUS = 14
+
+
+def default_stride(radius: int) -> int:
+    """Tap spacing for a window of half-width ``radius``: 1 (exact) up to :data:`EXACT_RADIUS`."""
+    return 1 if radius <= EXACT_RADIUS else max(1, int(round(radius / 10)))
+
+
+def weighted_median_filter(disparity, guide, *, radius: int, sigma: float, target=None,
+                           stride: int = 1) -> np.ndarray:
+    """One pass (only over ``target`` pixels when given); NaN where the window holds no valid value.
+
+    ``stride`` > 1 takes every ``stride``-th offset of the window in x and y (the centre
+    included), for wide windows.
+    """
     d = np.ascontiguousarray(disparity, dtype=np.float32)
     out = np.empty_like(d)
     t = np.ones(d.shape, np.uint8) if target is None else np.ascontiguousarray(target, dtype=np.uint8)
-    _wmf(d, np.ascontiguousarray(guide, dtype=np.float32), int(radius), 1.0 / (2 * sigma * sigma), t, out)
+    s = int_option(stride, "stride", low=1)
+    _wmf(d, np.ascontiguousarray(guide, dtype=np.float32), int(radius) // s, s, 1.0 / (2 * sigma * sigma), t, out)
     return out
 
 
@@ -114,7 +143,8 @@ def refine_weighted_median(disparity, image, *, radius: int | None = None, sigma
     image : array_like, (M, N, 3)
         Base image (guide: sRGB encoding in ``[0, 1]``).
     radius : int, optional
-        Window half-width; default ``max(2, Ncols/100)``.
+        Window half-width; default ``max(2, Ncols/100)``. Above 14 the window is sampled
+        every ``round(radius/10)`` px (module notes).
     sigma : float
         Colour weight width on the guide's ``[0, 1]`` scale.
     max_passes : int
@@ -131,12 +161,13 @@ def refine_weighted_median(disparity, image, *, radius: int | None = None, sigma
     if not np.isfinite(d).any():
         return np.zeros_like(d)
     g = guide_of(img)
-    cur = weighted_median_filter(d, g, radius=r, sigma=sigma)
+    s = default_stride(r)
+    cur = weighted_median_filter(d, g, radius=r, sigma=sigma, stride=s)
     for _ in range(int(max_passes)):
         hole = ~np.isfinite(cur)
         if not hole.any():
             break
-        nxt = weighted_median_filter(cur, g, radius=r, sigma=sigma, target=hole)
+        nxt = weighted_median_filter(cur, g, radius=r, sigma=sigma, target=hole, stride=s)
         got = hole & np.isfinite(nxt)
         if not got.any():
             break
