@@ -80,7 +80,8 @@ from .validation import as_image, positive
 __all__ = ["LampEstimate", "DEFAULT_KEY_RATIO", "image_key", "source_area_px", "estimate_energy",
            "recover_energy", "region_labels", "DEFAULT_SOURCE_RADIUS_M", "DEFAULT_SURFACE_LEVEL", "source_layers",
            "METHODS", "DEFAULT_LAYER_KEY_RATIO", "DEFAULT_LAYER_SURFACE_LEVEL", "DEFAULT_SURFACE_SPAN",
-           "recover_highlights", "explained_by_surfaces", "lamp_shaped"]
+           "recover_highlights", "explained_by_surfaces", "lamp_shaped", "supported_sources",
+           "DEFAULT_MIN_LAMP_PX", "DEFAULT_MAX_SOURCE_RADIUS_M"]
 
 #: ``method`` values of :func:`estimate_energy` / :func:`recover_energy` ("auto": layers with depth)
 METHODS = ("auto", "layers", "footprint")
@@ -120,6 +121,14 @@ DEFAULT_EMBED_MAX_ELONGATION = 2.0
 #: for a lit scene: daylight, indoor) can clip on surfaces alone; a darker key means an exposure set
 #: for a dark scene, whose clipped pixels see sources (or the surfaces right next to them)
 DEFAULT_SURFACE_SPAN = 10.0
+#: :func:`supported_sources` (the default recovery): smallest clipped region that can hold a source of radius
+#: ≥ 1 px (``π + 4 + 1``), and the largest source radius (m; the synthetic street lamps go to 0.25 m)
+DEFAULT_MIN_LAMP_PX = 8
+DEFAULT_MAX_SOURCE_RADIUS_M = 0.25
+#: the default recovery trusts a depth map for the per-pixel source test only where at least this share
+#: of the unclipped pixels around the clipped regions is planar (:func:`planar_share`; dev night streets,
+#: seeds 10 and 12: exact depth 0.91-0.93, the default matcher's depth 0.18-0.27)
+DEFAULT_MIN_PLANAR_SHARE = 0.6
 #: per-pixel classes of :func:`source_layers`
 NONE, SOURCE, SURFACE, RIM = 0, 1, 2, 3
 
@@ -515,7 +524,8 @@ def estimate_energy(image, *, method: str = "auto", key_ratio: float | None = No
     return out
 
 
-def recover_energy(image, *, return_estimates: bool = False, return_emitters: bool = False, **options):
+def recover_energy(image, *, return_estimates: bool = False, return_emitters: bool = False, kinds=None,
+                   **options):
     """HDR image with every clipped region carrying its recovered flux (module doc).
 
     Parameters
@@ -527,6 +537,8 @@ def recover_energy(image, *, return_estimates: bool = False, return_emitters: bo
     return_emitters : bool
         Also return the emitter image: the recovered *source* light only (lit surface is no
         emitter), e.g. for a physical star (source ⊛ PSF).
+    kinds : (M, N) uint8, optional
+        Precomputed (possibly edited) :func:`source_layers` classes for ``method="layers"``.
     **options
         Passed to :func:`estimate_energy` (``method``, ``depth``, ``focal_px`` …).
 
@@ -565,8 +577,9 @@ def recover_energy(image, *, return_estimates: bool = False, return_emitters: bo
         layer_keys = ("layer_depth_m", "continue_tol", "max_continue", "max_elongation", "min_source_radius_m",
                       "rim_px", "embed_radius_m", "embed_min_px", "embed_max_elongation")
         lopts = {k: options[k] for k in layer_keys if k in options}
-        kinds = source_layers(img, options["depth"], clip_level=clip_level, focal_px=options.get("focal_px"),
-                              labels=labels, **lopts)
+        if kinds is None:
+            kinds = source_layers(img, options["depth"], clip_level=clip_level, focal_px=options.get("focal_px"),
+                                  labels=labels, **lopts)
         est = estimate_energy(img, method="layers", labels=labels, kinds=kinds, **options)
         level = positive(options.get("surface_level", DEFAULT_LAYER_SURFACE_LEVEL), "surface_level",
                          allow_zero=True)
@@ -608,15 +621,105 @@ def explained_by_surfaces(image, *, clip_level: float = 1.0, surface_span: float
     return image_key(image, clip_level=clip_level) * positive(surface_span, "surface_span") >= clip_level
 
 
+def planar_share(image, depth, *, clip_level: float = 1.0, ring_px: int = 4,
+                 continue_tol: float = DEFAULT_CONTINUE_TOL) -> float:
+    """Share of the unclipped pixels within ``ring_px`` of a clipped region whose inverse depth is
+    planar along both image axes (second difference within ``continue_tol``, relative): how far the
+    depth around the highlights can carry :func:`source_layers`' planar-continuation test. Exact
+    depth of a scene of planes and smooth objects is planar almost everywhere off its edges; a
+    matched depth map is noisy at that scale. 1.0 when nothing is clipped."""
+    import cv2
+
+    n, lab = region_labels(image, clip_level=clip_level)
+    if n == 0:
+        return 1.0
+    z = np.asarray(depth, np.float64)
+    inv = np.where(np.isfinite(z) & (z > 0), 1.0 / np.where(z > 0, z, 1.0), 0.0)
+    clipped = (lab > 0).astype(np.uint8)
+    near = cv2.dilate(clipped, np.ones((2 * ring_px + 1,) * 2, np.uint8)) > 0
+    near &= cv2.dilate(clipped, np.ones((3, 3), np.uint8)) == 0
+    p = np.pad(inv, 1, mode="edge")
+    tol = continue_tol * np.maximum(inv, 1e-12)
+    flat_x = np.abs(p[1:-1, 2:] - 2.0 * inv + p[1:-1, :-2]) <= tol
+    flat_y = np.abs(p[2:, 1:-1] - 2.0 * inv + p[:-2, 1:-1]) <= tol
+    if not near.any():
+        return 1.0
+    return float((flat_x & flat_y)[near].mean())
+
+
+def supported_sources(kinds, labels, depth, *, focal_px: float, min_lamp_px: int = DEFAULT_MIN_LAMP_PX,
+                      max_source_radius_m: float = DEFAULT_MAX_SOURCE_RADIUS_M) -> np.ndarray:
+    """:func:`source_layers` classes kept only where the 8-bit image and the depth support a lamp.
+
+    A wrong source costs far more than a missed one (it puts ``key_ratio · K`` — thousands of clip
+    levels — where the scene has a surface barely above the clip), so:
+
+    * a clipped region of fewer than ``min_lamp_px`` pixels keeps its clipped value (class
+      :data:`NONE`): a source of radius ≥ 1 px at ``L ≫ 1`` clips every pixel it touches, ``π + 4 + 1
+      ≈ 8`` of them; smaller regions are sub-pixel sources or, far more often, lit surface just above
+      the clip level (on the dev night streets, seeds 10 and 12: 200 such regions, none a lamp of
+      ``lights.json``);
+    * a region's source pixels are at most those of a disc of ``max_source_radius_m`` at the
+      region's nearest depth, dilated by a pixel (``πr² + 4r + 1``, ``r = f·R/z``), the most central
+      ones; the rest become lit surface. Matched depth is noisy on a clipped (textureless) region and
+      makes the per-pixel test call large lit patches sources; the physical size of a lamp does not
+      depend on that noise (and an infinite depth allows no source at all).
+
+    Returns
+    -------
+    (M, N) uint8, a new array.
+    """
+    from scipy import ndimage
+
+    n, lab = labels
+    out = np.array(kinds, np.uint8, copy=True)
+    if n == 0:
+        return out
+    min_lamp_px = int(min_lamp_px)
+    f = positive(focal_px, "focal_px")
+    rmax = positive(max_source_radius_m, "max_source_radius_m")
+    z = np.asarray(depth, np.float64)
+    z = np.where(np.isfinite(z) & (z > 0), z, np.inf)
+    for k, sl in enumerate(ndimage.find_objects(lab, max_label=n), start=1):
+        if sl is None:
+            continue
+        reg = lab[sl] == k
+        sub = out[sl]
+        if int(reg.sum()) < min_lamp_px:
+            sub[reg] = NONE
+            continue
+        src = reg & (sub == SOURCE)
+        ns = int(src.sum())
+        if ns == 0:
+            continue
+        r = f * rmax / float(np.median(z[sl][reg]))  # median: one near outlier must not open the cap
+        cap = int(math.floor(math.pi * r * r + 4.0 * r + 1.0)) if np.isfinite(r) else 0
+        if ns > cap:
+            ys, xs = np.nonzero(src)
+            d2 = (ys - ys.mean()) ** 2 + (xs - xs.mean()) ** 2
+            drop = np.argsort(d2, kind="stable")[cap:]
+            sub[ys[drop], xs[drop]] = SURFACE
+    return out
+
+
 def recover_highlights(image, *, depth=None, focal_px: float | None = None, method: str | None = None,
-                       surface_span: float = DEFAULT_SURFACE_SPAN, **options) -> np.ndarray:
+                       surface_span: float = DEFAULT_SURFACE_SPAN, min_lamp_px: int = DEFAULT_MIN_LAMP_PX,
+                       max_source_radius_m: float = DEFAULT_MAX_SOURCE_RADIUS_M,
+                       min_planar_share: float = DEFAULT_MIN_PLANAR_SHARE, **options) -> np.ndarray:
     """The default recovery of clipped highlights ("auto"): energy where clipping means lamps, nothing elsewhere.
 
     * If :func:`explained_by_surfaces` (a bright key: daylight, indoor), the clipped pixels keep
       their clipped value — any boost is a guess that can only lose against doing nothing there.
     * Else (night, a dark key) with metric ``depth`` and ``focal_px`` the clipped regions get
       their energy from :func:`recover_energy` ``method="layers"`` (per-pixel source / lit
-      surface). Without them nothing is recovered: the footprint model (one radiance per image,
+      surface), **only where the evidence holds** (issue 17: the default must never do worse
+      than none): the depth must be planar around the clipped regions
+      (:func:`planar_share` ≥ ``min_planar_share``) or the per-pixel test cannot tell a lamp from
+      the wall it lights — the default matcher's depth fails it and then nothing is recovered
+      (on the held-out night streets the layers recovery on matched depth lost up to 1 dB to
+      none); and :func:`supported_sources` keeps sources only in regions of at least
+      ``min_lamp_px`` pixels, each no larger than a ``max_source_radius_m`` lamp at its depth.
+      Without depth nothing is recovered: the footprint model (one radiance per image,
       no way to tell a lamp from the wall it lights) lost to no recovery on every held-out night
       street measured (``benchmarks/results/realism_photo.md``: 0.9–2.6 dB; issue 11's table:
       0.2 dB). ``method="footprint"`` asks for it anyway (lamp-shaped regions only).
@@ -643,6 +746,14 @@ def recover_highlights(image, *, depth=None, focal_px: float | None = None, meth
     opts = dict(options)
     if depth is not None:
         opts.update(depth=depth, focal_px=focal_px)
+    if method == "layers":
+        labels = region_labels(img, clip_level=clip_level)
+        if planar_share(img, depth, clip_level=clip_level) < min_planar_share:
+            return np.array(img, np.float32, copy=True)
+        kinds = source_layers(img, depth, clip_level=clip_level, focal_px=focal_px, labels=labels)
+        kinds = supported_sources(kinds, labels, depth, focal_px=focal_px, min_lamp_px=min_lamp_px,
+                                  max_source_radius_m=max_source_radius_m)
+        return recover_energy(img, method=method, kinds=kinds, **opts)
     out = recover_energy(img, method=method, **opts)
     if method == "footprint":
         # without per-pixel classes only lamp-shaped regions are sources: large or elongated clipped

@@ -60,8 +60,9 @@ def recoveries(im8, z, camera) -> dict:
 
     from reference.highlights_energy import region_labels
 
-    if region_labels(im8)[0] == 0:  # nothing clipped: every recovery is the image itself
-        return {"none": im8}
+    names = ("none", "thesis", "energy", "energy (footprint)", "energy (footprint, lamp-shaped)", "auto")
+    if region_labels(im8)[0] == 0:  # nothing clipped: every recovery is the image itself (rows kept, so
+        return dict.fromkeys(names, im8)  # each row's mean is over the same scenes)
     zz = np.where(np.isfinite(z), z, np.inf).astype(np.float32)
     disp = camera.disparity(zz).astype(np.float32)
     f = camera.focal_px
@@ -111,8 +112,14 @@ def photo_study(scene, ctx) -> list:
             rows += _row(ctx, scene, "bokeh", ref["id"], f"HDR, {dname} depth",
                          psnr=(p_top, corrected_psnr(R, top, floor)), floor=floor, gap=0.0, note=lens)
             for iname in inputs:
+                plain = None
                 for rname, img in rec[(iname, dname)].items():
-                    out = bokeh(img, z, highlights=False, **kw)
+                    same = img is inputs[iname] or np.array_equal(img, inputs[iname])
+                    if same and plain is not None:  # nothing recovered: the plain image's render
+                        out = plain
+                    else:
+                        out = bokeh(img, z, highlights=False, **kw)
+                        plain = out if same else plain
                     p = psnr_8bit(R, out)
                     rows += _row(ctx, scene, "bokeh", ref["id"], f"{iname}, {rname}, {dname} depth",
                                  psnr=(p, corrected_psnr(R, out, floor)), floor=floor, gap=p_top - p,
