@@ -31,7 +31,8 @@ import numpy as np
 from .errors import StereofxError
 from .params import BokehParams, FogParams, PhysicalFogParams, PhysicalStarParams, StarParams
 
-__all__ = ["EffectResult", "Model", "MODELS", "EFFECTS", "render", "model_of", "params_class", "FogParams",
+__all__ = ["EffectResult", "Model", "MODELS", "EFFECTS", "render", "model_of", "params_class", "depth_free_blur_px",
+           "FogParams",
            "PhysicalFogParams", "BokehParams", "StarParams", "PhysicalStarParams"]
 
 
@@ -178,6 +179,24 @@ def _bokeh_layered(image, depth, *, camera, params: BokehParams, rng, alpha, dis
     work, table = _restored(image, depth, camera=camera, params=p, disparity=disparity, seed=seed)
     out, info = layered_bokeh(work, depth, alpha=alpha, camera=camera, return_info=True, **_common_bokeh(p, depth, camera, alpha))
     return out, {**info, "highlights": list(table)}
+
+
+def depth_free_blur_px(depth, *, camera=None, params: BokehParams | None = None, alpha) -> float:
+    """The one blur size of the depth-free bokeh baseline (SPEC §7,
+    :func:`reference.baselines.bokeh.depth_free`): the median circle of confusion, px, that
+    this lens (``params``) gives the background (``alpha < 0.5``) of ``depth``; 0 without one."""
+    from .bokeh import focus_depth, lens_from_camera, signed_coc_px
+
+    p = BokehParams() if params is None else params
+    z = np.asarray(depth, dtype=np.float32)
+    a = np.asarray(alpha)
+    w = z.shape[1]
+    f_real, _, w_ss = lens_from_camera(camera, w, **_lens(p))
+    d_focus = focus_depth(z, focus_depth_m=p.focus_depth_m, focus_point=p.focus_point, alpha=a)
+    coc = np.abs(signed_coc_px(z, f_number=_f_number(p, z, camera, a), focus_depth_m=d_focus, width_px=w,
+                               focal_length_mm=f_real, sensor_width_mm=w_ss, thesis_form=p.thesis_form))
+    bg = (a < 0.5) & np.isfinite(coc)
+    return float(np.median(coc[bg])) if bg.any() else 0.0
 
 
 # ----------------------------------------------------------------------------- star

@@ -1,9 +1,9 @@
 """Ours vs the depth-free baseline for one scene and effect: the stimuli of a thesis-style study.
 
-The one place the study kit calls the effects (:mod:`reference.fog`, :mod:`reference.bokeh`,
-:mod:`reference.star`) and their depth-free baselines (:mod:`reference.baselines`, SPEC.md §7),
-each with its defaults. Depth comes from the scene's ground-truth disparity when it has one,
-else from stereo matching with the default matcher and a scanline refinement
+The one place the study kit calls the effects — through the registry
+(:func:`reference.effects.render`, each effect's thesis model with its params' defaults) — and
+their depth-free baselines (:mod:`reference.baselines`, SPEC.md §7). Depth comes from the
+scene's ground-truth disparity when it has one, else from stereo matching with the default matcher and a scanline refinement
 (:func:`reference.pipeline.depth_from_pair`).
 """
 
@@ -76,34 +76,28 @@ def render_pair(scene, effect: str, *, seed: int = 0, max_size: int = 1024) -> t
         raise StereofxError(f"unknown effect {effect!r}; choose from {', '.join(EFFECTS)}")
     left, right, disp, camera, alpha = _downscale(scene, max_size)
     disparity, depth = _depth(scene, left, right, disp, camera)
+    from reference.effects import BokehParams, depth_free_blur_px, render
+
     if effect == "fog":
         from reference.baselines.fog import baseline
-        from reference.fog import fog
 
-        ours = fog(left, depth, camera=camera)
+        ours = render("fog", left, depth, camera=camera).image
         base = baseline(left, method="gradient")
     elif effect == "bokeh":
         from reference.baselines.bokeh import baseline
-        from reference.bokeh import bokeh, focus_depth, lens_from_camera, signed_coc_px
 
         if alpha is None:
             alpha = _main_object(depth)
-        f_number = 2.0
-        ours = bokeh(left, depth, f_number=f_number, alpha=alpha, camera=camera, disparity=disparity, seed=seed)
-        f_real, _, w_ss = lens_from_camera(camera, left.shape[1])
-        d_focus = focus_depth(depth, alpha=alpha)
-        coc = np.abs(signed_coc_px(depth, f_number=f_number, focus_depth_m=d_focus, width_px=left.shape[1],
-                                   focal_length_mm=f_real, sensor_width_mm=w_ss))
-        bg = (alpha < 0.5) & np.isfinite(coc)
-        base = baseline(left, method="depth-free", alpha=alpha, coc_px=float(np.median(coc[bg])) if bg.any() else 0.0)
+        params = BokehParams()  # f/2 focused on the main object, the thesis' highlights
+        ours = render("bokeh", left, depth, camera=camera, params=params, rng=seed, alpha=alpha,
+                      disparity=disparity).image
+        base = baseline(left, method="depth-free", alpha=alpha,
+                        coc_px=depth_free_blur_px(depth, camera=camera, params=params, alpha=alpha))
     else:
         from reference.baselines.star import baseline
-        from reference.star import star
 
-        ours = star(left, disparity, seed=seed)
+        ours = render("star", left, depth, camera=camera, rng=seed, disparity=disparity).image
         base = baseline(left, method="uniform", seed=seed)
-        if isinstance(base, tuple):
-            base = base[0]
     ours = np.clip(np.asarray(ours, dtype=np.float32), 0.0, 1.0)
     base = np.clip(np.asarray(base, dtype=np.float32), 0.0, 1.0)
     return ours, base

@@ -250,35 +250,26 @@ def run(args) -> int:
 
         alpha = closed_form_matte(pair.left, scribbles)
 
-    from ..bokeh import focus_depth, lens_from_camera, signed_coc_px
-
     lens_kw = dict(focal_length_mm=args.focal_length_mm, equivalent_focal_length_mm=args.equivalent_focal_length_mm,
                    sensor_width_mm=args.sensor_width_mm)
-    depth, f_number, focus_m = _blur_settings(args, pair, alpha=alpha, focus_point=focus_point, lens_kw=lens_kw)
-    max_blur = _max_blur(args, pair)
+    depth, f_number, focus_m = _blur_settings(args, pair, alpha=alpha, focus_point=focus_point)
+    max_blur = _max_blur(args, pair)  # the registry derives the f-number that gives it
+    # the thesis' rule restores inside the scatter; the others here (once, with the pair's
+    # calibration deciding whether the depth is metric), then the effect renders without
+    thesis = mode == "thesis" and not args.partial_occlusion
+    params = BokehParams(f_number=f_number, max_blur_px=max_blur, focus_depth_m=focus_m, focus_point=focus_point,
+                         aperture=args.aperture, swirl=args.swirl, highlights="thesis" if thesis else "none",
+                         highlight_strength=args.highlight_strength, occlusion=args.occlusion,
+                         hidden=not args.no_hidden, gamma_space=args.gamma_space, thesis_form=args.thesis_coc,
+                         **lens_kw)
+    from ..effects import depth_free_blur_px, render
+
     if args.baseline:
         from ..baselines.bokeh import baseline
 
-        f_real, _, w_ss = lens_from_camera(result.camera, pair.left.shape[1], **lens_kw)
-        d_focus = focus_depth(depth, focus_depth_m=focus_m, focus_point=focus_point, alpha=alpha)
-        coc = np.abs(signed_coc_px(depth, f_number=f_number, focus_depth_m=d_focus,
-                                   width_px=pair.left.shape[1], focal_length_mm=f_real, sensor_width_mm=w_ss,
-                                   thesis_form=args.thesis_coc))
-        bg = (alpha < 0.5) & np.isfinite(coc)
-        phi = float(np.median(coc[bg])) if bg.any() else 0.0
+        phi = depth_free_blur_px(depth, camera=result.camera, params=params, alpha=alpha)
         image = baseline(pair.left, method=args.baseline, alpha=alpha, coc_px=phi, aperture=args.aperture)
     else:
-        from ..effects import render
-
-        # the thesis' rule restores inside the scatter; the others here (once, with the pair's
-        # calibration deciding whether the depth is metric), then the effect renders without
-        thesis = mode == "thesis" and not args.partial_occlusion
-        params = BokehParams(f_number=f_number if max_blur is None else DEFAULT_F_NUMBER, max_blur_px=max_blur,
-                             focus_depth_m=focus_m, focus_point=focus_point, aperture=args.aperture,
-                             swirl=args.swirl, highlights="thesis" if thesis else "none",
-                             highlight_strength=args.highlight_strength, occlusion=args.occlusion,
-                             hidden=not args.no_hidden, gamma_space=args.gamma_space, thesis_form=args.thesis_coc,
-                             **lens_kw)
         image = render("bokeh", pair.left if thesis else _restore(pair, args, mode), depth,
                        model="layered" if args.partial_occlusion else "thesis", camera=result.camera, params=params,
                        rng=args.seed, alpha=alpha, disparity=result.disparity).image
@@ -294,15 +285,15 @@ def _max_blur(args, pair):
     return args.max_blur_px if args.max_blur_px is not None else DEFAULT_MAX_BLUR_FRACTION * max(pair.left.shape[:2])
 
 
-def _blur_settings(args, pair, *, alpha, focus_point, lens_kw):
+def _blur_settings(args, pair, *, alpha, focus_point):
     """``(depth, f_number, focus_depth_m)`` for the renderer (issue 17).
 
     Relative depth (no calibration) is scaled so the focused point sits at the focus
-    distance (--focus-distance-m, --focus-depth, the EXIF's SubjectDistance, else 2 m);
-    --max-blur-px (or the uncalibrated default) becomes the f-number that gives it.
+    distance (--focus-distance-m, --focus-depth, the EXIF's SubjectDistance, else 2 m).
+    ``f_number`` is --f-number or the default; with --max-blur-px (or the uncalibrated
+    default, :func:`_max_blur`) the registry derives the f-number that gives that blur.
     """
-    from ..bokeh import lens_from_camera
-    from ..bokeh.coc import f_number_for_max_blur, focus_depth, scale_relative_depth
+    from ..bokeh.coc import scale_relative_depth
     from ..camera import DEFAULT_FOCUS_DISTANCE_M
 
     result = pair.result
@@ -317,15 +308,4 @@ def _blur_settings(args, pair, *, alpha, focus_point, lens_kw):
             raise StereofxError("with a calibration the depth is in metres: --focus-point already sets the focus "
                                 "distance; drop --focus-distance-m (or use it instead of --focus-point)")
         focus_m = args.focus_distance_m
-    max_blur = args.max_blur_px
-    if args.f_number is not None:
-        return depth, args.f_number, focus_m
-    if max_blur is None and not pair.relative:
-        return depth, DEFAULT_F_NUMBER, focus_m
-    if max_blur is None:
-        max_blur = DEFAULT_MAX_BLUR_FRACTION * max(pair.left.shape[:2])
-    f_real, _, w_ss = lens_from_camera(result.camera, pair.left.shape[1], **lens_kw)
-    d_focus = focus_depth(depth, focus_depth_m=focus_m, focus_point=focus_point, alpha=alpha)
-    f_number = f_number_for_max_blur(depth, max_blur_px=max_blur, focus_depth_m=d_focus, width_px=pair.left.shape[1],
-                                     focal_length_mm=f_real, sensor_width_mm=w_ss, thesis_form=args.thesis_coc)
-    return depth, f_number, focus_m
+    return depth, DEFAULT_F_NUMBER if args.f_number is None else args.f_number, focus_m
