@@ -28,36 +28,60 @@ __all__ = ["BilateralGrid", "bilateral_solve", "refine_bilateral_solver"]
 
 
 class BilateralGrid:
-    """Simplified bilateral grid of an image: splat/slice matrices and the blur over occupied vertices."""
+    """Simplified bilateral grid of an image: splat/slice through each pixel's vertex index, and
+    the blur over occupied vertices.
+
+    Memory: the vertex keys are built in row blocks and each pixel keeps one int32 vertex index
+    (splat = ``bincount``, slice = gather), so no full-resolution float64 coordinate arrays
+    or pixel × vertex sparse matrix exist (2.8 GB at 12 MP before).
+    """
+
+    _BLOCK_ROWS = 256
 
     def __init__(self, guide, *, sigma_spatial: float = 8.0, sigma_luma: float = 4.0, sigma_chroma: float = 4.0):
         import scipy.sparse as sp
 
-        g = np.asarray(guide, np.float64) * 255.0  # encoded RGB on 0–255
-        r, gg, b = g[..., 0], g[..., 1], g[..., 2]
-        yl = 0.299 * r + 0.587 * gg + 0.114 * b
-        u = -0.168736 * r - 0.331264 * gg + 0.5 * b + 128
-        v = 0.5 * r - 0.418688 * gg - 0.081312 * b + 128
-        m, n = yl.shape
-        yy, xx = np.mgrid[:m, :n]
-        coords = np.stack([xx / sigma_spatial, yy / sigma_spatial, yl / sigma_luma, u / sigma_chroma,
-                           v / sigma_chroma], axis=-1).reshape(-1, 5)
-        coords = np.rint(coords).astype(np.int64)
-        coords -= coords.min(axis=0)
-        span = coords.max(axis=0) + 3  # room for ±1 neighbours without collisions
+        guide = np.asarray(guide)
+        m, n = guide.shape[:2]
+        xs = np.rint(np.arange(n) / sigma_spatial).astype(np.int64)
+        sig = (sigma_luma, sigma_chroma, sigma_chroma)
+        yuv = np.empty((m, n, 3), np.int16)  # rounded Y, U, V grid coordinates (|v| < 2^15 for any σ ≥ 0.01)
+        for y0 in range(0, m, self._BLOCK_ROWS):
+            g = np.asarray(guide[y0:y0 + self._BLOCK_ROWS], np.float64) * 255.0  # encoded RGB on 0–255
+            r, gg, b = g[..., 0], g[..., 1], g[..., 2]
+            yl = 0.299 * r + 0.587 * gg + 0.114 * b
+            u = -0.168736 * r - 0.331264 * gg + 0.5 * b + 128
+            v = 0.5 * r - 0.418688 * gg - 0.081312 * b + 128
+            for c, (val, sg) in enumerate(zip((yl, u, v), sig)):
+                yuv[y0:y0 + len(g), :, c] = np.rint(val / sg)
+        lo = yuv.reshape(-1, 3).min(axis=0).astype(np.int64)
+        hi = yuv.reshape(-1, 3).max(axis=0).astype(np.int64)
+        ys_max = int(np.rint((m - 1) / sigma_spatial))
+        span = np.array([xs[-1], ys_max, *(hi - lo)], np.int64) + 3  # room for ±1 neighbours without collisions
         mult = np.cumprod(np.concatenate([[1], span[:-1]])).astype(np.int64)
-        keys = coords @ mult
-        ukeys, inverse = np.unique(keys, return_inverse=True)
+
+        def block_keys(y0, y1):
+            yy = np.rint(np.arange(y0, y1) / sigma_spatial).astype(np.int64)
+            k = xs[None, :] * mult[0] + yy[:, None] * mult[1]
+            for c in range(3):
+                k = k + (yuv[y0:y1, :, c].astype(np.int64) - lo[c]) * mult[2 + c]
+            return k.ravel()
+
+        step = self._BLOCK_ROWS
+        ukeys = np.unique(np.concatenate([np.unique(block_keys(y0, min(m, y0 + step))) for y0 in range(0, m, step)]))
+        inverse = np.empty(m * n, np.int32)
+        for y0 in range(0, m, step):
+            y1 = min(m, y0 + step)
+            inverse[y0 * n:y1 * n] = np.searchsorted(ukeys, block_keys(y0, y1))
+        del yuv
+        self.inverse = inverse
         self.npixels, self.nvertices, self.dim = m * n, len(ukeys), 5
         self.shape = (m, n)
-        self.S = sp.csr_matrix((np.ones(m * n), (inverse.ravel(), np.arange(m * n))),
-                               shape=(self.nvertices, m * n))
         self._blurs = []
-        vcoords_keys = ukeys
         for d in range(5):
             nb = sp.csr_matrix((self.nvertices, self.nvertices))
             for off in (-1, 1):
-                nkeys = vcoords_keys + off * mult[d]
+                nkeys = ukeys + off * mult[d]
                 pos = np.searchsorted(ukeys, nkeys)
                 pos = np.minimum(pos, len(ukeys) - 1)
                 hit = ukeys[pos] == nkeys
@@ -67,10 +91,10 @@ class BilateralGrid:
         self.B = sum(self._blurs[1:], self._blurs[0]) + sp.identity(self.nvertices, format="csr") * (2 * self.dim)
 
     def splat(self, x):
-        return self.S @ np.asarray(x, np.float64).ravel()
+        return np.bincount(self.inverse, weights=np.asarray(x, np.float64).ravel(), minlength=self.nvertices)
 
     def slice(self, y):
-        return (self.S.T @ y).reshape(self.shape)
+        return np.asarray(y)[self.inverse].reshape(self.shape)
 
     def blur(self, y):
         return self.B @ y
