@@ -44,7 +44,8 @@ import numpy as np
 from .errors import StereofxError
 from .validation import as_disparity, as_image, as_mask, check_same_size
 
-__all__ = ["Views", "MODES", "match_right", "forward_warp_disparity", "right_disparity", "carry_to_right",
+__all__ = ["Views", "MODES", "match_right", "forward_warp_disparity", "local_correspondence", "right_disparity",
+           "carry_to_right",
            "warp_to_left", "match_highlights", "fog_views", "bokeh_views", "star_views"]
 
 #: how the right view is made: ``"both"`` (decided once, carried through the disparity) or
@@ -134,6 +135,54 @@ def _fill_background(d: np.ndarray) -> np.ndarray:
     return np.where(valid, d, fill).astype(np.float32)
 
 
+def local_correspondence(left, right, *, max_disparity: int, window_px: int = 5, ratio: float = 0.85):
+    """Where each right pixel is in the left image, by a plain window match (no aggregation).
+
+    For every right pixel the integer disparity ``d ∈ [0, max_disparity]`` minimising the
+    mean absolute sRGB difference over a ``window_px`` square between the right image and
+    the left one at ``x + d``; kept only where it is distinct — its cost below ``ratio`` ×
+    the best cost at least 2 px away (textureless or repeated content is ambiguous). Two
+    streaming passes over the disparities, so memory stays a few images whatever the range.
+
+    Unlike a matcher made to give a good *depth* (SGM smooths along paths and fattens
+    foreground over background), this asks only which left pixel shows the same content,
+    which is what carrying a left decision needs.
+
+    Returns ``(disparity, confident)``: float32 ``(M, N)`` (NaN where not confident) and a bool mask.
+    """
+    import cv2
+
+    from .color import linear_to_srgb
+
+    il, ir = (np.ascontiguousarray(linear_to_srgb(np.clip(as_image(im, name), 0.0, 1.0)), np.float32)
+              for im, name in ((left, "left image"), (right, "right image")))
+    check_same_size(il, ir)
+    h, w = ir.shape[:2]
+    k = (int(window_px), int(window_px))
+    big = np.float32(np.inf)
+
+    def cost(d):
+        c = np.full((h, w), big, np.float32)
+        if d < w:
+            e = np.abs(il[:, d:] - ir[:, : w - d]).sum(axis=-1)
+            c[:, : w - d] = cv2.boxFilter(e, -1, (k[0], k[1]), borderType=cv2.BORDER_REFLECT)
+        return c
+
+    best = np.full((h, w), big, np.float32)
+    arg = np.zeros((h, w), np.int32)
+    for d in range(int(max_disparity) + 1):
+        c = cost(d)
+        better = c < best
+        best[better], arg[better] = c[better], d
+    second = np.full((h, w), big, np.float32)
+    for d in range(int(max_disparity) + 1):
+        c = cost(d)
+        far = np.abs(arg - d) > 1
+        second[far] = np.minimum(second[far], c[far])
+    ok = np.isfinite(second) & (best < np.float32(ratio) * second)  # one candidate is no evidence
+    return np.where(ok, arg, np.nan).astype(np.float32), ok
+
+
 def right_disparity(disparity, *, matched_right=None, tol_px: float = 1.0, images=None,
                     color_tol: float = 0.06) -> np.ndarray:
     """Disparity of the right view from the left one (px; ``x_left = x_right + d_right``).
@@ -158,7 +207,11 @@ def right_disparity(disparity, *, matched_right=None, tol_px: float = 1.0, image
         instead of the forward warp. A left estimate that is wrong somewhere (a foreground
         halo over the background, a lamp given the wall's depth) is then wrong in the same
         way on the same point of the right view, which is what consistency needs; the
-        forward warp would move the error by the wrong disparity.
+        forward warp would move the error by the wrong disparity. With ``images`` (matched or
+        not) the same is done first at the correspondences of :func:`local_correspondence`
+        wherever it is distinct: a plain window match does not fatten foreground over background as
+        an aggregated matcher does, so a left estimate's halo over the background (hair, twigs)
+        is carried with the background it lies on.
 
     Returns
     -------
@@ -195,6 +248,13 @@ def right_disparity(disparity, *, matched_right=None, tol_px: float = 1.0, image
         d_at = _remap(np.nan_to_num(dl, nan=np.nan), np.where(inside, xl, 0.0), nearest=True)
         same &= np.isfinite(d_at)
         out = np.where(same, d_at, out).astype(np.float32)
+    if images is not None and np.isfinite(dl).any():
+        h, w = dl.shape
+        dc, sure = local_correspondence(images[0], images[1], max_disparity=int(np.ceil(np.nanmax(dl))) + 2)
+        xl = np.arange(w, dtype=np.float32)[None, :] + np.nan_to_num(dc, nan=0.0)
+        d_at = _remap(dl, np.clip(xl, 0, w - 1), nearest=True)
+        take = sure & (xl <= w - 1) & np.isfinite(d_at)
+        out = np.where(take, d_at, out).astype(np.float32)
     return out
 
 
@@ -388,8 +448,22 @@ def _depth(camera, d):
     return np.where(np.isnan(z), np.inf, z).astype(np.float32)
 
 
+def _apply_to(apply_to, left, right):
+    """The images the effect operators are applied to: ``(left, right)`` or the given pair."""
+    if apply_to is None:
+        return left, right
+    try:
+        al, ar = apply_to
+    except (TypeError, ValueError):
+        raise StereofxError("apply_to must be a pair of images (left, right)") from None
+    al, ar = as_image(al, "apply_to left image"), as_image(ar, "apply_to right image")
+    check_same_size(left, al)
+    check_same_size(left, ar)
+    return al, ar
+
+
 def fog_views(left, right, disparity, *, disparity_right=None, camera=None, mode: str = "both", mask=None,
-              texture=None, strokes=None, **fog_options) -> Views:
+              texture=None, strokes=None, apply_to=None, **fog_options) -> Views:
     """Fog (:func:`reference.fog.fog`) on both views.
 
     Parameters
@@ -412,6 +486,11 @@ def fog_views(left, right, disparity, *, disparity_right=None, camera=None, mode
         Depth-aware brush strokes painted on the left view (:func:`reference.fog.paint_mask`,
         onto ``mask`` if given); the painted mask is carried. ``"independent"`` paints the
         same strokes on the right view with its own depth.
+    apply_to : (left, right) pair of images, optional
+        Apply the two views' fog to these images instead of ``left``/``right``; every
+        decision (depth, masks, correspondences) is still made on ``left``/``right``. For
+        measuring consistency (:func:`evaluation.consistency.consistent_right`): fed one
+        scene content in both views, the results differ only by what the effect decided.
     **fog_options
         The other keywords of :func:`reference.fog.fog` (``density_per_m``, ``air``, …).
     """
@@ -439,14 +518,15 @@ def fog_views(left, right, disparity, *, disparity_right=None, camera=None, mode
         fl, fr = zl[np.isfinite(zl)], zr[np.isfinite(zr)]
         if fl.size and fr.size:
             opts_r["density_per_m"] = float(fog_options["density_per_m"]) * float(np.median(fr) / np.median(fl))
-    out_l = fog(left, zl, camera=camera, mask=ml, texture=tl, **fog_options)
-    out_r = fog(right, zr, camera=camera, mask=mr, texture=tr, **opts_r)
+    al, ar = _apply_to(apply_to, left, right)
+    out_l = fog(al, zl, camera=camera, mask=ml, texture=tl, **fog_options)
+    out_r = fog(ar, zr, camera=camera, mask=mr, texture=tr, **opts_r)
     return Views(out_l, out_r, dr, {"mode": mode, "mask_right": mr})
 
 
 def bokeh_views(left, right, disparity, *, disparity_right=None, camera=None, mode: str = "both", f_number,
                 focus_depth_m=None, focus_point=None, alpha=None, highlights: bool = True,
-                highlight_strength: float = 1.0, seed: int = 0, **bokeh_options) -> Views:
+                highlight_strength: float = 1.0, seed: int = 0, apply_to=None, **bokeh_options) -> Views:
     """Bokeh (:func:`reference.bokeh.render_bokeh`) on both views.
 
     ``"both"``: one focus distance (``focus_depth_m``, or from ``focus_point``/``alpha``
@@ -454,7 +534,9 @@ def bokeh_views(left, right, disparity, *, disparity_right=None, camera=None, mo
     across the views (:func:`match_highlights`) and restored with the same energy and
     spread; each view is then blurred with its own depth (its own occlusions).
     ``"independent"``: the same options applied to each view on its own (``focus_point``
-    and ``alpha`` at the same pixels). Other keywords go to ``render_bokeh``.
+    and ``alpha`` at the same pixels). ``apply_to``: blur this ``(left, right)`` pair instead,
+    every decision (depth, focus, matte, highlights and their energy) made on ``left``/``right``
+    as without it (see :func:`fog_views`). Other keywords go to ``render_bokeh``.
     """
     from .bokeh import render_bokeh
     from .bokeh.coc import focus_depth
@@ -464,21 +546,33 @@ def bokeh_views(left, right, disparity, *, disparity_right=None, camera=None, mo
     left, right, dl, dr = _right_geometry(left, right, disparity, disparity_right, mode)
     zl, zr = _depth(camera, dl), _depth(camera, dr)
     kw = dict(f_number=f_number, camera=camera, **bokeh_options)
+    al, ar = _apply_to(apply_to, left, right)
     if mode == "independent":
-        common = dict(focus_depth_m=focus_depth_m, focus_point=focus_point, alpha=alpha, highlights=highlights,
+        common = dict(focus_depth_m=focus_depth_m, focus_point=focus_point, alpha=alpha,
                       highlight_strength=highlight_strength, seed=seed, **kw)
-        rl = render_bokeh(left, zl, disparity=dl, **common)
-        rr = render_bokeh(right, zr, disparity=dr, **common)
+        if apply_to is None:
+            rl = render_bokeh(left, zl, disparity=dl, highlights=highlights, **common)
+            rr = render_bokeh(right, zr, disparity=dr, highlights=highlights, **common)
+        else:  # each view's own highlights, found in its own image, restored in the image blurred
+            from .highlights import find_highlights
+
+            res = []
+            for img, work, z, d in ((left, al, zl, dl), (right, ar, zr, dr)):
+                if highlights:
+                    work, _ = restore_highlights(work, d, strength=highlight_strength, seed=seed,
+                                                 highlights=find_highlights(img))
+                res.append(render_bokeh(work, z, disparity=d, highlights=False, **common))
+            rl, rr = res
         return Views(rl.image, rr.image, dr, {"mode": mode, "focus_depth_m": [rl.focus_depth_m, rr.focus_depth_m]})
     fin = np.where(np.isfinite(zl), zl, np.nan)
     d_focus = focus_depth(fin, focus_depth_m=focus_depth_m, focus_point=focus_point, alpha=alpha)
     alpha_r = None if alpha is None else np.clip(carry_to_right(np.asarray(alpha, np.float32), dl, dr), 0.0, 1.0)
-    work_l, work_r, info = left, right, {}
+    work_l, work_r, info = al, ar, {}
     if highlights:
         hs_l, hs_r, info = match_highlights(left, right, dl, dr, strength=highlight_strength)
-        work_l, _ = restore_highlights(left, _disparity_for(hs_l, dl), strength=highlight_strength,
+        work_l, _ = restore_highlights(al, _disparity_for(hs_l, dl), strength=highlight_strength,
                                        highlights=hs_l, seed=seed)
-        work_r, _ = restore_highlights(right, _disparity_for(hs_r, dr), strength=highlight_strength,
+        work_r, _ = restore_highlights(ar, _disparity_for(hs_r, dr), strength=highlight_strength,
                                        highlights=hs_r, seed=seed)
     rl = render_bokeh(work_l, zl, focus_depth_m=d_focus, alpha=alpha, highlights=False, **kw)
     rr = render_bokeh(work_r, zr, focus_depth_m=d_focus, alpha=alpha_r, highlights=False, **kw)
