@@ -111,12 +111,13 @@ def _lamps(sc) -> list:
 
 
 def evaluate(folder: Path) -> list[dict]:
-    from evaluation.consistency import consistency, star_consistency
+    from evaluation.consistency import consistency, consistent_right, round_trip, star_consistency
     from evaluation.effects import gt_disparity
     from evaluation.image_metrics import psnr
     from reference import io, views
     from reference.pipeline import depth_from_pair
     from reference.refine import refine
+    from reference.views import warp_to_left
 
     sc = io.read_scene(folder)
     effect, spec = PLAN[sc.meta["family"]]
@@ -130,6 +131,10 @@ def evaluate(folder: Path) -> list[dict]:
     dense_r = refine(raw_r, sc.right, method=method)
     t_depth = time.perf_counter() - t0
     gt = gt_disparity(sc)
+    # the left image seen from the right camera (ground-truth right disparity, pixels the left camera
+    # sees): both modes' operators are also applied to (left, this), so their consistency is the effects'
+    vis_r = io.read_mask(folder / "mask1nocc.png") if (folder / "mask1nocc.png").exists() else None
+    same_r = consistent_right(sc.left, sc.right, sc.disparity_right, visible=vis_r)
     fn = {"fog": views.fog_views, "bokeh": views.bokeh_views, "star": views.star_views}[effect]
     alpha = None if sc.alpha is None else sc.alpha.astype(np.float32) / float(np.iinfo(sc.alpha.dtype).max)
     kw = _params(effect, ref, sc.camera, sc.left.shape, alpha)
@@ -157,14 +162,27 @@ def evaluate(folder: Path) -> list[dict]:
             v = fn(sc.left, sc.right, res.disparity, disparity_right=d_right, mode=mode, **opts)
             secs = time.perf_counter() - t0
             c = consistency(v.left, v.right, gt, mask_nocc=sc.mask_nocc, left_input=sc.left, right_input=sc.right)
-            if effect == "star":  # stars are compared around each lamp (evaluation.consistency.star_consistency)
+            full = c["effect_rmse"]
+            if effect == "star":  # stars are compared around each lamp (evaluation.consistency.star_consistency):
+                # the light a star adds does not depend on the image under it, so the rendered pair serves
                 sc_ = star_consistency(v.left, v.right, sc.left, sc.right, _lamps(sc),
                                        half_px=int(opts["largest_star_px"] // 2))
-                c["effect_rmse"] = sc_["rmse"]
+                eff = full = sc_["rmse"]
+            else:  # the same decisions (made on the real pair) applied to one scene content in both views
+                v2 = fn(sc.left, sc.right, res.disparity, disparity_right=d_right, mode=mode,
+                        apply_to=(sc.left, same_r), **opts)
+                # the left result through the same two resamplings as the right input made from it
+                # (evaluation.consistency.round_trip): the inputs then agree exactly on the compared pixels
+                rt = round_trip(v2.left, gt, sc.disparity_right, fill_right=v2.right, visible=vis_r)
+                eff = consistency(rt, v2.right, gt, mask_nocc=sc.mask_nocc, left_input=warp_to_left(same_r, gt),
+                                  right_input=same_r)["effect_rmse"]
             pl, pr = psnr(ref_l, v.left), psnr(ref_r, v.right)
-            gap_in = abs(psnr(ref_l, sc.left) - psnr(ref_r, sc.right))
+            in_l, in_r = psnr(ref_l, sc.left), psnr(ref_r, sc.right)
             rows.append({"scene": sc.name, "effect": name, "mode": mode, "psnr_left": pl, "psnr_right": pr,
-                         "gap_db": abs(pl - pr), "gap_inputs_db": gap_in, "effect_rmse": c["effect_rmse"], "rmse": c["rmse"],
+                         "gap_db": abs(pl - pr), "gap_inputs_db": abs(in_l - in_r),
+                         # what the effect adds to the scenes' own left/right difference
+                         "gap_effect_db": abs((pl - pr) - (in_l - in_r)),
+                         "effect_rmse": eff, "effect_rmse_full": full, "rmse": c["rmse"],
                          "input_rmse": c["input_rmse"], "render_s": secs, "depth_s": t_depth,
                          "floor_left": ref.get("noise_floor_db"), "floor_right": ref["right"].get("noise_floor_db")})
     return rows
@@ -172,19 +190,21 @@ def evaluate(folder: Path) -> list[dict]:
 
 def _table(rows: list[dict]) -> list[str]:
     lines = ["| scene | effect | mode | PSNR left (dB) | PSNR right (dB) | gap (dB) | gap of the inputs (dB) | "
-             "consistency: effect RMSE | results RMSE | inputs RMSE |",
-             "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "gap of the effect (dB) | consistency: effect RMSE | effect RMSE, full results | results RMSE | "
+             "inputs RMSE |",
+             "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         lines.append(f"| {r['scene']} | {r['effect']} | {r['mode']} | {r['psnr_left']:.2f} | {r['psnr_right']:.2f} | "
-                     f"{r['gap_db']:.2f} | {r['gap_inputs_db']:.2f} | {r['effect_rmse']:.2f} | {r['rmse']:.2f} | "
-                     f"{r['input_rmse']:.2f} |")
+                     f"{r['gap_db']:.2f} | {r['gap_inputs_db']:.2f} | {r['gap_effect_db']:.2f} | "
+                     f"{r['effect_rmse']:.2f} | {r['effect_rmse_full']:.2f} | {r['rmse']:.2f} | {r['input_rmse']:.2f} |")
     return lines
 
 
 def _summary(rows: list[dict]) -> list[str]:
-    lines = ["| effect | scenes | max per-view gap, both (dB) | mean PSNR left / right, both (dB) | "
-             "effect RMSE both / independent (mean) | ratio | per-view gap ≤ 1 dB | ratio ≤ 0.5 |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
+    lines = ["| effect | scenes | max per-view gap, both (dB) | max gap of the effect, both (dB) | "
+             "mean PSNR left / right, both (dB) | effect RMSE both / independent (mean) | ratio | "
+             "full results: effect RMSE both / independent, ratio | gap of the effect ≤ 1 dB | ratio ≤ 0.5 |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
     # per-view gap: max over scenes; ratio: of the mean effect RMSEs over the scenes
     for effect in ("fog", "fog + painted mask", "fog, no calibration", "bokeh", "star"):
         b = [r for r in rows if r["effect"] == effect and r["mode"] == "both"]
@@ -192,11 +212,14 @@ def _summary(rows: list[dict]) -> list[str]:
         if not b:
             continue
         gap = max(r["gap_db"] for r in b)
+        gap_e = max(r["gap_effect_db"] for r in b)
         eb, ei = np.mean([r["effect_rmse"] for r in b]), np.mean([r["effect_rmse"] for r in i])
         ratio = eb / ei if ei > 0 else float("nan")
-        lines.append(f"| {effect} | {len(b)} | {gap:.2f} | {np.mean([r['psnr_left'] for r in b]):.2f} / "
+        fb, fi = np.mean([r["effect_rmse_full"] for r in b]), np.mean([r["effect_rmse_full"] for r in i])
+        lines.append(f"| {effect} | {len(b)} | {gap:.2f} | {gap_e:.2f} | {np.mean([r['psnr_left'] for r in b]):.2f} / "
                      f"{np.mean([r['psnr_right'] for r in b]):.2f} | {eb:.2f} / {ei:.2f} | {ratio:.2f} | "
-                     f"{'yes' if gap <= 1.0 else 'no'} | {'yes' if ratio <= 0.5 else 'no'} |")
+                     f"{fb:.2f} / {fi:.2f}, {fb / fi if fi > 0 else float('nan'):.2f} | "
+                     f"{'yes' if gap_e <= 1.0 else 'no'} | {'yes' if ratio <= 0.5 else 'no'} |")
     return lines
 
 

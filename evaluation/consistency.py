@@ -18,6 +18,16 @@ view-dependent shading, the warp's resampling):
 
 All three after a Gaussian of ``sigma_px`` (1.5 px) over the compared pixels (see
 :func:`consistency`): the per-pixel noise of two independent renders is not the effect's.
+
+``effect_rmse`` on the pair as rendered still carries the inputs' difference wherever the
+effect is not additive: fog gives ``E − I = (C − I)(1 − τ)``, so two views with the same
+transmittance differ by ``(I_R − I_L)(1 − τ)`` — path-tracing noise, view-dependent shading
+and the warp's resampling, which no effect controls (on the 128-spp synthetic landscapes
+it is the whole of the number, the same in any rendering mode). :func:`consistent_right`
+builds a right input that *is* the left one seen from the right camera; applying each
+view's effect operator (its own depth, mask, focus, highlights — all decided on the real
+pair) to ``(I_L, consistent_right(...))`` leaves in ``effect_rmse`` only what the two
+views' effects decided differently.
 """
 
 from __future__ import annotations
@@ -26,7 +36,7 @@ import numpy as np
 
 from reference.errors import StereofxError
 
-__all__ = ["consistency", "valid_pixels", "star_consistency"]
+__all__ = ["consistency", "consistent_right", "round_trip", "valid_pixels", "star_consistency"]
 
 
 def _display(a):
@@ -37,26 +47,95 @@ def _display(a):
 
 def valid_pixels(disparity, mask_nocc=None, *, edge_px: int = 1) -> np.ndarray:
     """Left pixels with a correspondence in the right view: finite disparity, inside the right
-    frame, (with a Middlebury ``mask_nocc``) marked 255 (non-occluded), and more than
-    ``edge_px`` from a disparity jump of more than 1 px — a pixel on a silhouette mixes two
-    surfaces whose mix differs between the views, so no warp can match it."""
+    frame, (with a Middlebury ``mask_nocc``) marked 255 (non-occluded), not covered in the
+    right view by a nearer surface of the same disparity map (its z-buffered forward warp),
+    and more than ``edge_px`` from a disparity jump of more than 1 px *in either view* — a
+    pixel on a silhouette mixes two surfaces whose mix differs between the views, so no warp
+    can match it. The right view's silhouettes matter as much as the left's: a sky pixel
+    beside a branch in the left image lands on the branch's anti-aliased rim in the right
+    one (a mask made from centre rays calls it visible)."""
     import cv2
+
+    from reference.views import _fill_background, forward_warp_disparity
 
     d = np.asarray(disparity, np.float32)
     h, w = d.shape
     xr = np.arange(w)[None, :] - d
     ok = np.isfinite(d) & (xr >= 0) & (xr <= w - 1)
+    xi = np.clip(np.rint(np.nan_to_num(xr, nan=0.0)), 0, w - 1).astype(np.int64)
+    rows = np.arange(h)[:, None]
+    fw = forward_warp_disparity(d)  # the right view as this disparity map says
+    seen = fw[rows, xi]
+    ok &= ~(np.isfinite(seen) & (seen > d + 1.0))
     if edge_px > 0:
-        f = np.nan_to_num(d, nan=0.0)
         k = np.ones((3, 3), np.uint8)
-        jump = (cv2.dilate(f, k) - cv2.erode(f, k)) > 1.0
-        ok &= ~(cv2.dilate(jump.astype(np.uint8), np.ones((2 * edge_px + 1,) * 2, np.uint8)) > 0)
+        grow = np.ones((2 * edge_px + 1,) * 2, np.uint8)
+        for f, at in ((np.nan_to_num(d, nan=0.0), None), (np.nan_to_num(_fill_background(fw), nan=0.0), xi)):
+            f = np.ascontiguousarray(f, np.float32)
+            jump = cv2.dilate((cv2.dilate(f, k) - cv2.erode(f, k) > 1.0).astype(np.uint8), grow) > 0
+            ok &= ~(jump if at is None else jump[rows, at])
     if mask_nocc is not None:
         m = np.asarray(mask_nocc)
         if m.shape != d.shape:
             raise StereofxError(f"mask_nocc is {m.shape[1]}×{m.shape[0]} but the disparity is {w}×{h}")
         ok &= m == 255
     return ok
+
+
+def consistent_right(left, right, disparity_right, *, visible=None) -> np.ndarray:
+    """The left image seen from the right camera: a right input with the left one's content.
+
+    Right pixel ``x`` takes the left image at ``x + d_right`` (bilinear) where it is
+    ``visible`` to the left camera; elsewhere (occluded in the left view, or a NaN / an
+    out-of-frame correspondence) it keeps ``right``'s own pixel. Fed to both views' effects
+    (``apply_to=(left, consistent_right(...))`` of :mod:`reference.views`), the inputs agree
+    through the ground-truth warp up to the resampling, so :func:`consistency` measures the
+    effects' disagreement, not the renderer's.
+
+    Parameters
+    ----------
+    left, right : (M, N, 3) linear float
+    disparity_right : (M, N) float
+        Right disparity (px, ground truth; ``x_left = x_right + d``), NaN unknown.
+    visible : (M, N) bool or uint8, optional
+        Right pixels the left camera sees (e.g. ``mask1nocc == 255``); default every pixel
+        with a finite disparity whose correspondent lies in the left frame.
+    """
+    from reference.views import _remap
+
+    a = np.asarray(left, np.float32)
+    b = np.asarray(right, np.float32)
+    d = np.asarray(disparity_right, np.float32)
+    if a.shape != b.shape or a.ndim != 3 or d.shape != a.shape[:2]:
+        raise StereofxError(f"left, right (M, N, 3) and disparity_right (M, N) must be of one size, got "
+                            f"{a.shape}, {b.shape} and {d.shape}")
+    h, w = d.shape
+    xl = np.arange(w, dtype=np.float32)[None, :] + np.nan_to_num(d, nan=-1e6)
+    ok = np.isfinite(d) & (xl >= 0) & (xl <= w - 1)
+    if visible is not None:
+        v = np.asarray(visible)
+        if v.shape != d.shape:
+            raise StereofxError(f"visible is {v.shape[1]}×{v.shape[0]} but the disparity is {w}×{h}")
+        ok &= (v == 255) if v.dtype == np.uint8 else v.astype(bool)
+    seen = _remap(a, np.where(ok, xl, 0.0))
+    return np.where(ok[..., None], seen, b).astype(np.float32)
+
+
+def round_trip(image_left, disparity, disparity_right, *, fill_right, visible=None) -> np.ndarray:
+    """A left-view image taken to the right view and back, resampled as :func:`consistent_right`
+    and the comparison's warp resample a right input made from it.
+
+    ``warp_to_left(consistent_right(image_left, fill_right, disparity_right, visible), disparity)``:
+    compare a left result after this round trip with the right result warped into the left
+    view, and both sides have been through the same two bilinear resamplings — the inputs
+    agree exactly where the right camera sees the left one's pixels, and an effect that did
+    the same on both views scores 0 there whatever texture the two resamplings blur.
+    ``fill_right`` supplies the right pixels the left camera does not see (e.g. the right
+    result itself).
+    """
+    from reference.views import warp_to_left
+
+    return warp_to_left(consistent_right(image_left, fill_right, disparity_right, visible=visible), disparity)
 
 
 def _lowpass(img, ok, sigma_px):

@@ -315,3 +315,104 @@ def test_star_consistency_compares_the_light_around_each_lamp():
     assert same["lamps"] == 1 and same["rmse"] < 1e-3  # one star, drawn at the lamp in each view
     c = star(lamp_r, np.full((60, 120), 8.0, np.float32), texture="filter:4", strength=9.0, tone="none")
     assert star_consistency(a, c, lamp_l, lamp_r, lamps, half_px=12)["rmse"] > 1.0  # a bigger star in one view
+
+
+# ----------------------------------------------------------------------------- consistency metric
+def _halo_pair(rng, h=40, w=90, d_bg=2, d_fg=8, halo_px=4):
+    """A textured background at ``d_bg`` px behind a textured square at ``d_fg`` px, seen by
+    both cameras (integer shifts, so the pair agrees exactly), and a left estimate whose
+    foreground spills ``halo_px`` over the background to the square's right, as an aggregated
+    matcher's does."""
+    bg = rng.uniform(0.05, 0.9, (h, w + 40, 3)).astype(np.float32)
+    fg = rng.uniform(0.05, 0.9, (h, w + 40, 3)).astype(np.float32)
+    x0, x1, y0, y1 = 40, 60, 10, 30
+    left = bg[:, :w].copy()
+    left[y0:y1, x0:x1] = fg[y0:y1, x0:x1]
+    right = np.empty_like(left)
+    right[:] = bg[:, d_bg:w + d_bg]  # right x shows the background point of left x + d_bg
+    right[y0:y1, x0 - d_fg:x1 - d_fg] = fg[y0:y1, x0:x1]
+    gt = np.full((h, w), float(d_bg), np.float32)
+    gt[y0:y1, x0:x1] = d_fg
+    est = gt.copy()
+    # the halo: background pixels right of the square (seen by both cameras) given the foreground's disparity
+    est[y0:y1, x1:x1 + halo_px] = d_fg
+    return left, right, gt, est, (x0, x1, y0, y1)
+
+
+def test_local_correspondence_finds_a_shifted_texture_and_refuses_a_flat_one(rng):
+    tex = rng.uniform(0.0, 1.0, (30, 80, 3)).astype(np.float32)
+    left, right = tex[:, :74], tex[:, 3:77]  # right x shows left x + 3
+    d, sure = views.local_correspondence(left, right, max_disparity=10)
+    assert float(np.mean(sure[:, :-3])) > 0.95  # (the last 3 columns have no correspondent)
+    assert np.all(d[:, :-3][sure[:, :-3]] == 3.0)
+    flat = np.full((30, 60, 3), 0.4, np.float32)
+    _, sure_flat = views.local_correspondence(flat, flat, max_disparity=10)
+    assert not sure_flat.any()  # every disparity matches equally: nothing is distinct
+
+
+def test_right_disparity_carries_a_left_halo_with_the_background_it_lies_on(rng):
+    left, right, gt, est, (x0, x1, y0, y1) = _halo_pair(rng)
+    # the halo's background points are seen by the right camera at x − d_bg
+    halo_r = (slice(y0 + 2, y1 - 2), slice(x1 - 2, x1 + 4 - 2))
+    carried = views.right_disparity(est, images=(left, right))
+    warped = views.right_disparity(est)  # forward warp only: the halo moves with the foreground
+    assert float(np.mean(carried[halo_r] == 8.0)) > 0.9
+    assert float(np.mean(warped[halo_r] == 8.0)) < 0.5
+
+
+def test_effect_consistency_is_zero_for_one_edit_and_high_for_two(planes_scene):
+    from evaluation.consistency import consistency, consistent_right, round_trip
+    from reference.fog import fog
+
+    sc = planes_scene
+    h, w = sc.disparity.shape
+    xl = np.clip(np.rint(np.arange(w)[None, :] + sc.disparity_right).astype(int), 0, w - 1)
+    vis = np.abs(sc.disparity[np.arange(h)[:, None], xl] - sc.disparity_right) <= 1.0  # left-right check
+    same = consistent_right(sc.left, sc.right, sc.disparity_right, visible=vis)
+    zl = views._depth(sc.camera, sc.disparity)
+    zr = views._depth(sc.camera, sc.disparity_right)
+    kw = dict(camera=sc.camera, air=(0.8, 0.8, 0.85), omega=0.0)
+    a = fog(sc.left, zl, density_per_m=0.3, **kw)
+
+    def score(b):
+        rt = round_trip(a, sc.disparity, sc.disparity_right, fill_right=b, visible=vis)
+        return consistency(rt, b, sc.disparity, mask_nocc=sc.mask_nocc,
+                           left_input=views.warp_to_left(same, sc.disparity), right_input=same)
+
+    good = score(fog(same, zr, density_per_m=0.3, **kw))  # one fog, each view with its own exact depth
+    assert good["input_rmse"] < 1e-3  # the inputs agree exactly on the compared pixels
+    assert good["effect_rmse"] < 0.3
+    bad = score(fog(same, zr, density_per_m=0.6, **kw))  # the right view twice as thick
+    assert bad["effect_rmse"] > 10 * max(good["effect_rmse"], 0.1)
+    # the rendered pair's own difference (two path-traced images) is not in the first number
+    raw = consistency(a, fog(sc.right, zr, density_per_m=0.3, **kw), sc.disparity, mask_nocc=sc.mask_nocc,
+                      left_input=sc.left, right_input=sc.right)
+    assert raw["input_rmse"] > good["input_rmse"]
+
+
+def test_valid_pixels_drop_left_pixels_covered_in_the_right_view(rng):
+    from evaluation.consistency import valid_pixels
+
+    _, _, gt, _, (x0, x1, y0, y1) = _halo_pair(rng)
+    ok = valid_pixels(gt)
+    # background just left of the square is hidden behind it in the right view (x − 2 lands on it)
+    assert not ok[y0 + 3:y1 - 3, x0 - 5:x0 - 1].any()
+    assert ok[y0 + 3:y1 - 3, 70:80].all() and ok[:5, 10:80].all()
+
+
+def test_apply_to_changes_the_image_not_the_decisions(motorcycle_half):
+    left, right, disp, _ = _lamp_pair(motorcycle_half)
+    dr = views.right_disparity(disp)
+    kw = dict(camera=motorcycle_half.camera, f_number=2.0, focus_depth_m=2.0)
+    for mode in views.MODES:
+        plain = views.bokeh_views(left, right, disp, disparity_right=dr, mode=mode, **kw)
+        same = views.bokeh_views(left, right, disp, disparity_right=dr, mode=mode, apply_to=(left, right), **kw)
+        np.testing.assert_allclose(same.right, plain.right, atol=1e-5)
+        np.testing.assert_allclose(same.left, plain.left, atol=1e-5)
+    f_kw = dict(camera=motorcycle_half.camera, density_per_m=0.2, air=(0.7, 0.7, 0.7), omega=0.3)
+    a = views.fog_views(left, right, disp, disparity_right=dr, **f_kw)
+    b = views.fog_views(left, right, disp, disparity_right=dr, apply_to=(left, left), **f_kw)
+    np.testing.assert_array_equal(a.left, b.left)
+    assert np.array_equal(a.disparity_right, b.disparity_right) and not np.allclose(a.right, b.right)
+    with pytest.raises(StereofxError):
+        views.fog_views(left, right, disp, disparity_right=dr, apply_to=(left,), **f_kw)
