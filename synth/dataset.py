@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from reference.errors import StereofxError
+from reference.params import BokehParams, PhysicalStarParams, default_of
 
 __all__ = ["GENERATOR_VERSION", "generate_scene", "generate", "is_complete", "scene_name", "plan"]
 
@@ -233,7 +234,7 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
                              "params": fparams, "noise_floor_db": None, "spp": spp, "twin_of": rid,
                              "renderer": "Koschmieder on hdr0, exact ray distance"})
         elif effect == "bokeh":
-            bp = {"f_number": 2.0, "focus_depth_m": focus, "focal_length_mm": rig.focal_length_mm,
+            bp = {"f_number": default_of(BokehParams, "f_number"), "focus_depth_m": focus, "focal_length_mm": rig.focal_length_mm,
                   "sensor_width_mm": rig.sensor_width_mm, "aperture": "circle", "cat_eye": None}
             bp.update(params)
             if bp["cat_eye"]:
@@ -256,7 +257,8 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
                 refs_out[-1]["right"] = {"file": _write_ref(gt, f"{rid}_right", img1, files),
                                          "noise_floor_db": floor1, "noise_floor_spp": spp // 2}
         elif effect == "star":
-            sp = {"blades": 6, "f_number": 16.0, "rotation_deg": 0.0, "pixel_pitch_um": rig.pixel_pitch_um}
+            sp = {**{k: default_of(PhysicalStarParams, k) for k in ("blades", "f_number", "rotation_deg")},
+                  "pixel_pitch_um": rig.pixel_pitch_um}
             sp.update(params)
             psf_size = int(sp.pop("psf_size", max(15, (width // 8) | 1)))
             img = timed("star", star_render, clear, exposure * cov["emitted"], sp,

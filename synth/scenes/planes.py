@@ -14,12 +14,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..rig import Rig
+from ._defaults import F_NUMBER
 from ._procedural import (diffuse, frustum_x, light_record, mesh_shape, noise_texture, quad_mesh, sphere_shape,
                           textured)
 
 DEFAULT_REFERENCES = [  # see also ._defaults
     {"id": "fog_0", "effect": "fog", "params": {"density_per_m": 0.08, "albedo": 0.8}},
-    {"id": "bokeh_0", "effect": "bokeh", "params": {"f_number": 2.0, "aperture": "circle"}},
+    {"id": "bokeh_0", "effect": "bokeh", "params": {"f_number": F_NUMBER, "aperture": "circle"}},
 ]
 
 
