@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import StereofxError
+from .params import DEFAULT_REFINE, F_NUMBER_MIN, BokehParams, FogParams, PhysicalFogParams, StarParams, default_of
 
 __all__ = ["RECIPE_VERSION", "default_recipe", "validate_recipe", "read_recipe", "write_recipe", "depth_options",
            "load_depth", "fog_mask", "load_texture", "render_fog", "fog_camera", "scribble_image", "matte_from_scribbles",
@@ -46,14 +47,19 @@ __all__ = ["RECIPE_VERSION", "default_recipe", "validate_recipe", "read_recipe",
 
 RECIPE_VERSION = 1
 
+# the sections' defaults are the effects' params defaults (reference.params), as plain JSON values
 _DEPTH = {"disparity": None, "calib": None, "uncalibrated": False, "matcher": "default", "max_disparity": None,
-          "refine": "segment-median"}
-_FOG = {"density_per_m": 0.1, "air": [0.8, 0.8, 0.8], "omega": 0.3, "sigma_px": None, "distance": "ray",
+          "refine": DEFAULT_REFINE["fog"]}
+_FOG = {"density_per_m": default_of(FogParams, "density_per_m"), "air": list(default_of(FogParams, "air")),
+        "omega": default_of(FogParams, "omega"), "sigma_px": None, "distance": default_of(FogParams, "distance"),
         "sky_distance_m": None, "gamma_space": False, "arc": None, "height_fog": None, "texture": None, "strokes": [],
         # issue 23: the physical model (reference.fog.physical_fog) and its photographer's parameters
-        "model": "thesis", "visibility_m": 200.0, "layer_top_m": 60.0, "sun": None}
-_BOKEH = {"f_number": 2.0, "aperture": "circle", "swirl": 0.0, "focus_point": None, "scribbles": []}
-_STAR = {"texture": "blades:6", "strength": 1.0, "variations": 0, "seed": 0, "disabled": []}
+        "model": "thesis", "visibility_m": default_of(PhysicalFogParams, "visibility_m"),
+        "layer_top_m": default_of(PhysicalFogParams, "layer_top_m"), "sun": None}
+_BOKEH = {"f_number": default_of(BokehParams, "f_number"), "aperture": default_of(BokehParams, "aperture"),
+          "swirl": default_of(BokehParams, "swirl"), "focus_point": None, "scribbles": []}
+_STAR = {"texture": default_of(StarParams, "texture"), "strength": default_of(StarParams, "strength"),
+         "variations": default_of(StarParams, "variations"), "seed": 0, "disabled": []}
 _SECTIONS = {"depth": _DEPTH, "fog": _FOG, "bokeh": _BOKEH, "star": _STAR}
 _TOP = {"stereofx_recipe", "effect", "size", "density_curve", *_SECTIONS}
 EFFECTS = ("fog", "bokeh", "star")
@@ -170,7 +176,7 @@ def validate_recipe(recipe) -> dict:
         raise StereofxError("recipe fog.strokes must be a list")
     f["strokes"] = [Stroke.from_dict(s).to_dict() for s in f["strokes"]]
     b = out["bokeh"]
-    b["f_number"] = _num("bokeh", "f_number", b["f_number"], low=0.1, high=1000)
+    b["f_number"] = _num("bokeh", "f_number", b["f_number"], low=F_NUMBER_MIN, high=1000)
     b["aperture"] = _str("bokeh", "aperture", b["aperture"])
     b["swirl"] = _num("bokeh", "swirl", b["swirl"], low=0, high=1)
     b["focus_point"] = None if b["focus_point"] is None else _point("bokeh", "focus_point", b["focus_point"])
@@ -327,9 +333,10 @@ class physical_fog_of:  # noqa: N801 (a small callable holder, named for its use
                 "sun": "auto" if f["sun"] is None else tuple(f["sun"]), "sky_radiance": sky}
 
     def render(self, image, depth) -> np.ndarray:
-        from .fog import physical_fog
+        from .effects import render
 
-        return physical_fog(image, depth, camera=self.camera, **self.params(depth))
+        return render("fog", image, depth, model="physical", camera=self.camera,
+                      params=PhysicalFogParams(**self.params(depth))).image
 
 
 def density_curve(fog_section: dict, lengths, *, scale: float = 1.0) -> dict:
@@ -379,14 +386,15 @@ def matte_from_scribbles(image, scribbles) -> np.ndarray | None:
 
 def render_bokeh_recipe(image, depth, recipe: dict, *, camera=None, disparity=None, matte=None, progress_cb=None):
     """Full-resolution bokeh of a recipe; returns ``(image, matte)`` (linear RGB, matte or None)."""
-    from .bokeh import render_bokeh
+    from .effects import render
 
     b = recipe["bokeh"]
     if matte is None:
         matte = matte_from_scribbles(image, b["scribbles"])
     fp = None if b["focus_point"] is None else tuple(b["focus_point"])
-    res = render_bokeh(image, depth, f_number=b["f_number"], focus_point=fp, alpha=matte if fp is None else None,
-                       camera=camera, aperture=b["aperture"], swirl=b["swirl"], disparity=disparity, seed=0)
+    params = BokehParams(f_number=b["f_number"], focus_point=fp, aperture=b["aperture"], swirl=b["swirl"])
+    res = render("bokeh", image, depth, camera=camera, params=params, rng=0, alpha=matte if fp is None else None,
+                 disparity=disparity)
     return res.image, matte
 
 
