@@ -135,14 +135,17 @@ def _fill_background(d: np.ndarray) -> np.ndarray:
     return np.where(valid, d, fill).astype(np.float32)
 
 
-def local_correspondence(left, right, *, max_disparity: int, window_px: int = 5, ratio: float = 0.85):
+def local_correspondence(left, right, *, max_disparity: int, window_px: int = 5, ratio: float = 0.85,
+                         max_pixels: int = 1_500_000):
     """Where each right pixel is in the left image, by a plain window match (no aggregation).
 
     For every right pixel the integer disparity ``d ∈ [0, max_disparity]`` minimising the
     mean absolute sRGB difference over a ``window_px`` square between the right image and
     the left one at ``x + d``; kept only where it is distinct — its cost below ``ratio`` ×
     the best cost at least 2 px away (textureless or repeated content is ambiguous). Two
-    streaming passes over the disparities, so memory stays a few images whatever the range.
+    streaming passes over the disparities, so memory stays a few images whatever the range;
+    a pair larger than ``max_pixels`` is matched at that size (area-downscaled) and the
+    result scaled back (Motorcycle, 0.37 MP, 62 disparities: 0.8 s on the 2-core VM under load 7).
 
     Unlike a matcher made to give a good *depth* (SGM smooths along paths and fattens
     foreground over background), this asks only which left pixel shows the same content,
@@ -157,30 +160,38 @@ def local_correspondence(left, right, *, max_disparity: int, window_px: int = 5,
     il, ir = (np.ascontiguousarray(linear_to_srgb(np.clip(as_image(im, name), 0.0, 1.0)), np.float32)
               for im, name in ((left, "left image"), (right, "right image")))
     check_same_size(il, ir)
+    h0, w0 = ir.shape[:2]
+    scale = min(1.0, float(np.sqrt(max_pixels / float(h0 * w0))))
+    if scale < 1.0:
+        size = (max(1, int(round(w0 * scale))), max(1, int(round(h0 * scale))))
+        il, ir = (cv2.resize(im, size, interpolation=cv2.INTER_AREA) for im in (il, ir))
     h, w = ir.shape[:2]
-    k = (int(window_px), int(window_px))
+    n_d = int(np.ceil(int(max_disparity) * scale)) + 1
+    ones = np.ones((1, 3), np.float32)
     big = np.float32(np.inf)
 
     def cost(d):
         c = np.full((h, w), big, np.float32)
         if d < w:
-            e = np.abs(il[:, d:] - ir[:, : w - d]).sum(axis=-1)
-            c[:, : w - d] = cv2.boxFilter(e, -1, (k[0], k[1]), borderType=cv2.BORDER_REFLECT)
+            e = cv2.transform(cv2.absdiff(il[:, d:], ir[:, : w - d]), ones)
+            c[:, : w - d] = cv2.boxFilter(e, -1, (int(window_px),) * 2, borderType=cv2.BORDER_REFLECT)
         return c
 
     best = np.full((h, w), big, np.float32)
     arg = np.zeros((h, w), np.int32)
-    for d in range(int(max_disparity) + 1):
+    for d in range(n_d):
         c = cost(d)
-        better = c < best
-        best[better], arg[better] = c[better], d
+        np.copyto(arg, d, where=c < best)
+        np.minimum(best, c, out=best)
     second = np.full((h, w), big, np.float32)
-    for d in range(int(max_disparity) + 1):
-        c = cost(d)
-        far = np.abs(arg - d) > 1
-        second[far] = np.minimum(second[far], c[far])
+    for d in range(n_d):
+        np.minimum(second, cost(d), out=second, where=np.abs(arg - d) > 1)
     ok = np.isfinite(second) & (best < np.float32(ratio) * second)  # one candidate is no evidence
-    return np.where(ok, arg, np.nan).astype(np.float32), ok
+    disp = np.where(ok, arg, np.nan).astype(np.float32)
+    if scale < 1.0:
+        disp = cv2.resize(disp, (w0, h0), interpolation=cv2.INTER_NEAREST) / np.float32(scale)
+        ok = np.isfinite(disp)
+    return disp, ok
 
 
 def right_disparity(disparity, *, matched_right=None, tol_px: float = 1.0, images=None,
