@@ -42,13 +42,12 @@ from pathlib import Path
 import anyio
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
-from starlette.exceptions import HTTPException
 from starlette.requests import Request
 from starlette.responses import FileResponse, JSONResponse, Response
 from starlette.routing import Route
 
 from reference.errors import StereofxError
-from webapp import ApiError, SecurityHeaders, error_response, read_json, security_headers, tokens_match
+from webapp import EXCEPTION_HANDLERS, ApiError, SecurityHeaders, error_response, read_json, security_headers, tokens_match
 
 from .session import EditSession
 
@@ -282,12 +281,6 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
             raise ApiError(404, f"no job {name!r}; valid: {', '.join(session.jobs)}")
         return JSONResponse(session.jobs[name].status())
 
-    async def http_error(request: Request, exc: HTTPException):
-        return error_response(exc.status_code, exc.detail if isinstance(exc.detail, str) else "error")
-
-    async def server_error(request: Request, exc: Exception):
-        return error_response(500, "internal server error")
-
     routes = [
         Route("/", index, methods=["GET"]),
         Route("/static/{name}", static, methods=["GET"]),
@@ -308,7 +301,7 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
         Route("/api/export", export, methods=["POST"]),
         Route("/api/jobs/{name}", job, methods=["GET"]),
     ]
-    app = Starlette(routes=routes, exception_handlers={HTTPException: http_error, 500: server_error})
+    app = Starlette(routes=routes, exception_handlers=EXCEPTION_HANDLERS)
     app.add_middleware(SecurityHeaders, headers=SECURITY_HEADERS)
     app.state.token = token
     app.state.session = session

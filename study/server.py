@@ -44,7 +44,6 @@ from pathlib import Path
 
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
-from starlette.exceptions import HTTPException
 from starlette.requests import Request
 from starlette.responses import FileResponse, JSONResponse, PlainTextResponse, Response
 from starlette.routing import Route
@@ -52,7 +51,7 @@ from starlette.routing import Route
 from reference.errors import StereofxError
 from study.design import Study, load_study, prepare_catch_images, trial_plan
 from study.storage import NotFound, Storage, StorageConflict, open_storage
-from webapp import ApiError, SecurityHeaders, error_response, read_json, security_headers, tokens_match
+from webapp import EXCEPTION_HANDLERS, ApiError, SecurityHeaders, error_response, read_json, security_headers, tokens_match
 
 WEB_DIST = Path(__file__).with_name("web") / "dist"
 SID_RE = re.compile(r"^[A-Za-z0-9_-]{22,64}$")
@@ -440,12 +439,6 @@ def create_app(config: ServerConfig) -> Starlette:
     async def healthz(request: Request):
         return PlainTextResponse("ok", headers={"cache-control": "no-store"})
 
-    async def http_error(request: Request, exc: HTTPException):
-        return error_response(exc.status_code, exc.detail if isinstance(exc.detail, str) else "error")
-
-    async def server_error(request: Request, exc: Exception):
-        return error_response(500, "internal server error")
-
     routes = [
         Route("/", index, methods=["GET"]),
         Route("/static/{name}", static, methods=["GET"]),
@@ -466,7 +459,7 @@ def create_app(config: ServerConfig) -> Starlette:
         yield
         storage.close()
 
-    app = Starlette(routes=routes, exception_handlers={HTTPException: http_error, 500: server_error},
+    app = Starlette(routes=routes, exception_handlers=EXCEPTION_HANDLERS,
                     lifespan=lifespan)
     app.add_middleware(SecurityHeaders, headers=SECURITY_HEADERS)
     app.state.service = service

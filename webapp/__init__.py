@@ -6,9 +6,10 @@ the one home of that code (it imports no stereofx package, so both may use it):
 
 * :class:`ApiError` and :func:`read_json` — a bounded, strictly parsed JSON body;
 * :class:`SecurityHeaders` and :func:`security_headers` — the response headers both send;
-* :func:`tokens_match` — constant-time comparison of a presented token.
+* :func:`tokens_match` — constant-time comparison of a presented token;
+* :data:`EXCEPTION_HANDLERS` — framework errors and crashes as one JSON error line.
 """
 
-from .plumbing import ApiError, SecurityHeaders, error_response, read_json, security_headers, tokens_match
+from .plumbing import EXCEPTION_HANDLERS, ApiError, SecurityHeaders, error_response, read_json, security_headers, tokens_match
 
-__all__ = ["ApiError", "SecurityHeaders", "error_response", "read_json", "security_headers", "tokens_match"]
+__all__ = ["EXCEPTION_HANDLERS", "ApiError", "SecurityHeaders", "error_response", "read_json", "security_headers", "tokens_match"]

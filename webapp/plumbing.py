@@ -5,6 +5,7 @@ from __future__ import annotations
 import hmac
 import json
 
+from starlette.exceptions import HTTPException
 from starlette.requests import Request
 from starlette.responses import JSONResponse
 
@@ -36,6 +37,20 @@ class ApiError(Exception):
 def error_response(status: int, message: str) -> JSONResponse:
     """The JSON body both applications answer a refused request with (never cached)."""
     return JSONResponse({"error": message}, status_code=status, headers={"cache-control": "no-store"})
+
+
+async def _http_error(request: Request, exc: HTTPException) -> JSONResponse:
+    return error_response(exc.status_code, exc.detail if isinstance(exc.detail, str) else "error")
+
+
+async def _server_error(request: Request, exc: Exception) -> JSONResponse:
+    # never a traceback or the framework's HTML page: one JSON line, details stay in the log
+    return error_response(500, "internal server error")
+
+
+#: Starlette ``exception_handlers``: every framework error (404, 405, …) and every crash
+#: answers as :func:`error_response` does.
+EXCEPTION_HANDLERS = {HTTPException: _http_error, 500: _server_error}
 
 
 def tokens_match(given: str | None, expected: str) -> bool:
