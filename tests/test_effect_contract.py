@@ -1,0 +1,277 @@
+"""One effect contract (issue 20): every registered (effect, model) takes the same inputs and
+returns an :class:`EffectResult`; each parameter's default and bounds live in one params
+dataclass, which the command line reads; evaluation, study and synth reach the effects only
+through the registry."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import inspect
+from collections.abc import Mapping
+
+import numpy as np
+import pytest
+
+from reference.camera import StereoCamera
+from reference.effects import MODELS, EffectResult, depth_free_blur_px, model_of, render
+from reference.errors import StereofxError
+from reference.params import (DEFAULT_REFINE, BokehParams, FogParams, PhysicalFogParams, PhysicalStarParams,
+                              StarParams, default_of, params_from_dict)
+
+H, W = 48, 64
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    """A 64×48 frame: textured surfaces from 4 to 20 m, sky rows, two small clipped lamps at 3 m
+    (small enough for the energy star's lamp rule, radius under 3 % of the width)."""
+    rng = np.random.default_rng(1)
+    img = rng.uniform(0.05, 0.3, (H, W, 3)).astype(np.float32)
+    depth = np.linspace(4, 20, H * W, dtype=np.float32).reshape(H, W)
+    depth[:3] = np.inf
+    for (y, x), s in zip(((10, 10), (30, 40)), (3, 2)):
+        img[y:y + s, x:x + s] = 1.0
+        depth[y:y + s, x:x + s] = 3.0
+    cam = StereoCamera(focal_px=800.0, baseline_m=0.1, cx=W / 2, cy=H / 2, width=W, height=H, sensor_width_mm=6.0)
+    alpha = (depth < 6).astype(np.float32)
+    return img, depth, cam, alpha
+
+
+@pytest.mark.parametrize("key", sorted(MODELS), ids=lambda k: "-".join(k))
+def test_every_model_returns_the_contract(tiny, key):
+    img, depth, cam, alpha = tiny
+    effect, model = key
+    out = render(effect, img, depth, model=model, camera=cam, rng=0, alpha=alpha)
+    assert isinstance(out, EffectResult)
+    assert out.image.dtype == np.float32 and out.image.shape == img.shape
+    assert np.isfinite(out.image).all() and out.image.min() >= 0
+    assert isinstance(out.info, Mapping) and out.info["effect"] == effect and out.info["model"] == model
+    with pytest.raises(TypeError):
+        out.info["x"] = 1  # read-only
+    assert not np.array_equal(out.image, img)  # every model changes this frame
+    # the model is also found from the params' class (models sharing the thesis' class are named)
+    p = model_of(effect, model).params()
+    if model == "thesis" or type(p) is not model_of(effect, "thesis").params:
+        assert render(effect, img, depth, camera=cam, params=p, rng=0, alpha=alpha).info["model"] == model
+
+
+def test_same_inputs_same_pixels_and_rng(tiny):
+    img, depth, cam, alpha = tiny
+    p = StarParams(variations=3)
+    a = render("star", img, depth, camera=cam, params=p, rng=5).image
+    b = render("star", img, depth, camera=cam, params=p, rng=5).image
+    c = render("star", img, depth, camera=cam, params=p, rng=np.random.default_rng(5)).image
+    assert np.array_equal(a, b) and c.shape == a.shape
+    with pytest.raises(StereofxError, match="rng"):
+        render("star", img, depth, camera=cam, rng="five")
+
+
+def test_registry_equals_the_effect_functions_at_their_defaults(tiny):
+    # the params' defaults are the functions' defaults: the registry adds no behaviour of its own
+    from reference.bokeh import render_bokeh
+    from reference.fog import fog, physical_fog
+    from reference.star import star
+    from reference.star_physical import default_psf_size, physical_star
+
+    img, depth, cam, alpha = tiny
+    disp = cam.disparity(depth)
+    assert np.array_equal(render("fog", img, depth, camera=cam).image, fog(img, depth, camera=cam))
+    assert np.array_equal(render("fog", img, depth, model="physical", camera=cam).image,
+                          physical_fog(img, depth, camera=cam))
+    f = default_of(BokehParams, "f_number")
+    assert np.array_equal(render("bokeh", img, depth, camera=cam, alpha=alpha, rng=2).image,
+                          render_bokeh(img, depth, f_number=f, camera=cam, alpha=alpha, seed=2).image)
+    assert np.array_equal(render("star", img, depth, camera=cam, rng=0).image, star(img, disp))
+    assert np.array_equal(render("star", img, depth, model="physical", camera=cam).image,
+                          physical_star(img, depth=depth, camera=cam, psf_size=default_psf_size(W)))
+
+
+def _signature_defaults(func) -> dict:
+    return {k: p.default for k, p in inspect.signature(func).parameters.items()
+            if p.default is not inspect.Parameter.empty}
+
+
+@pytest.mark.parametrize("cls, func", [
+    (FogParams, "reference.fog:fog"), (PhysicalFogParams, "reference.fog.physical:physical_fog"),
+    (BokehParams, "reference.bokeh:render_bokeh"), (StarParams, "reference.star:star"),
+    (PhysicalStarParams, "reference.star_physical:physical_star")])
+def test_params_defaults_are_the_functions_defaults(cls, func):
+    import importlib
+
+    module, name = func.split(":")
+    sig = _signature_defaults(getattr(importlib.import_module(module), name))
+    shared = [f.name for f in dataclasses.fields(cls) if f.name in sig]
+    assert len(shared) >= 3, shared
+    resolved = {("PhysicalFogParams", "visibility_m"): None,  # the function reads None as its 200 m
+                ("BokehParams", "highlights"): True}  # the scatter's own recovery is the thesis' rule
+    for name in shared:
+        want = sig[name]
+        got = getattr(cls(), name)
+        if (cls.__name__, name) in resolved:
+            assert want == resolved[cls.__name__, name]
+            continue
+        assert got == (tuple(want) if isinstance(want, (list, tuple)) else want), (cls.__name__, name)
+    if cls is PhysicalFogParams:
+        from reference.fog.physical import PHYSICAL_DEFAULTS
+
+        assert cls().visibility_m == PHYSICAL_DEFAULTS["visibility_m"]
+
+
+def _parsed(command: str) -> argparse.Namespace:
+    import importlib
+
+    module = importlib.import_module(f"reference.cli.{command}")
+    parser = argparse.ArgumentParser()
+    module.add_arguments(parser)
+    return parser.parse_args(["L.png", "R.png", "-o", "out.png"])  # no options: every default
+
+
+def test_the_command_line_defaults_are_the_params_defaults():
+    fog = _parsed("fog")
+    p = FogParams()
+    assert fog.density == p.density_per_m and fog.omega == p.omega and fog.distance == p.distance
+    assert tuple(float(v) for v in fog.air.split(",")) == p.air and fog.sky_distance == p.sky_distance_m
+    assert fog.refine == DEFAULT_REFINE["fog"]
+    bokeh = _parsed("bokeh")
+    b = BokehParams()
+    assert (bokeh.aperture, bokeh.swirl, bokeh.highlight_strength, bokeh.occlusion) == (
+        b.aperture, b.swirl, b.highlight_strength, b.occlusion)
+    from reference.cli import bokeh as bokeh_cli
+
+    assert bokeh_cli.DEFAULT_F_NUMBER == b.f_number and bokeh_cli.DEFAULT_REFINE == DEFAULT_REFINE["bokeh"]
+    star = _parsed("star")
+    s = StarParams()
+    assert (star.strength, star.variations, star.tone, star.fallback, star.luminance) == (
+        s.strength, s.variations, s.tone, s.fallback, s.luminance)
+    assert star.rotation == PhysicalStarParams().rotation_deg and star.refine == DEFAULT_REFINE["star"]
+
+
+def test_the_bokeh_f_number_default_is_written_once():
+    # the literal lives in reference/params.py; the library, synth's scenes, evaluation, study and
+    # the editor read BokehParams (benchmark scripts may state their own run's lens)
+    from test_architecture import ROOT, _sources
+
+    pattern = ('"f_number": 2.0', "F_NUMBER = 2.0", "f_number = 2.0", "f_number: float = 2.0")
+    found = [str(p.relative_to(ROOT)) for p in _sources()
+             if p.relative_to(ROOT).parts[0] in ("reference", "synth", "evaluation", "study", "editor")
+             and any(t in p.read_text(encoding="utf-8") for t in pattern)]
+    assert found == ["reference/params.py"], found
+
+
+@pytest.mark.parametrize("cls, kw, field", [
+    (FogParams, {"density_per_m": -1.0}, "density_per_m"), (FogParams, {"distance": "x"}, "distance"),
+    (FogParams, {"air": (1, 2)}, "air"), (FogParams, {"sky_distance_m": 0.0}, "sky_distance_m"),
+    (PhysicalFogParams, {"visibility_m": 0.0}, "visibility_m"), (PhysicalFogParams, {"sun": (95, 0)}, "sun"),
+    (PhysicalFogParams, {"albedo": 1.5}, "albedo"), (PhysicalFogParams, {"sky_radiance": (1, 2)}, "sky_radiance"),
+    (BokehParams, {"f_number": 0.3}, "f_number"), (BokehParams, {"f_number": float("nan")}, "f_number"),
+    (BokehParams, {"highlights": "bright"}, "highlights"), (BokehParams, {"focus_point": (1,)}, "focus_point"),
+    (StarParams, {"variations": 65}, "variations"), (StarParams, {"strength": -1.0}, "strength"),
+    (StarParams, {"tone": "hdr"}, "tone"), (PhysicalStarParams, {"blades": 2}, "blades"),
+    (PhysicalStarParams, {"psf_size": 1}, "psf_size")])
+def test_a_bad_value_is_one_line_naming_the_field(cls, kw, field):
+    with pytest.raises(StereofxError) as exc:
+        cls(**kw)
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith(f"{cls.__name__}.{field} must be"), msg
+
+
+def test_the_params_are_frozen_and_read_plain_data():
+    p = BokehParams(f_number=4)
+    assert p.f_number == 4.0 and isinstance(p.f_number, float)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.f_number = 2.0
+    q, unknown = params_from_dict(FogParams, {"density_per_m": 0.2, "air": [0.7, 0.8, 0.9], "albedo": 0.9})
+    assert q == FogParams(density_per_m=0.2, air=(0.7, 0.8, 0.9)) and unknown == ["albedo"]
+
+
+def test_wrong_params_or_names_are_refused(tiny):
+    img, depth, cam, _ = tiny
+    with pytest.raises(StereofxError, match="takes PhysicalFogParams, got FogParams"):
+        render("fog", img, depth, model="physical", camera=cam, params=FogParams())
+    with pytest.raises(StereofxError, match="choose from thesis, physical"):
+        render("fog", img, depth, model="mist")
+    with pytest.raises(StereofxError, match="unknown effect"):
+        render("haze", img, depth)
+    with pytest.raises(StereofxError, match="needs metric depth"):
+        render("fog", img, depth, model="physical")
+    with pytest.raises(StereofxError, match="matte"):
+        render("bokeh", img, depth, model="layered", camera=cam)
+    with pytest.raises(StereofxError, match="depth is"):
+        render("fog", img, depth[:-1])
+
+
+def test_the_depth_free_blur_grows_as_the_lens_opens(tiny):
+    _, depth, cam, alpha = tiny
+    wide = depth_free_blur_px(depth, camera=cam, params=BokehParams(f_number=1.0), alpha=alpha)
+    narrow = depth_free_blur_px(depth, camera=cam, params=BokehParams(f_number=8.0), alpha=alpha)
+    assert wide > narrow > 0 and wide == pytest.approx(8 * narrow, rel=1e-4)  # CoC ∝ 1/N
+    assert depth_free_blur_px(depth, camera=cam, alpha=np.ones_like(alpha)) == 0.0  # no background
+
+
+def test_the_command_line_reports_a_params_check_by_its_option(tmp_path, capsys, planes_pair):
+    from reference import io
+    from stereofx.cli import main
+
+    left, right, disp, _ = planes_pair
+    io.write_image(tmp_path / "im0.png", left)
+    io.write_image(tmp_path / "im1.png", right)
+    io.write_disparity(tmp_path / "d.pfm", disp)
+    out = tmp_path / "out.png"
+    code = main(["star", str(tmp_path / "im0.png"), str(tmp_path / "im1.png"), "-o", str(out), "--uncalibrated",
+                 "--disparity", str(tmp_path / "d.pfm"), "--variations", "99", "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and not out.exists() and len(err) == 1
+    assert "--variations must be an integer in [0, 64], got 99" in err[0]
+
+
+# ----------------------------------------------------------------------------- refinement registry
+def test_each_refinement_lists_exactly_the_options_its_function_takes():
+    from reference.refine import REFINERS, _implementation, options_of
+
+    for name in REFINERS:
+        params = inspect.signature(_implementation(name)).parameters
+        assert not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()), name
+        assert set(options_of(name)) == set(params) - {"disparity", "image"}, name
+
+
+def test_a_refinement_refuses_an_option_it_does_not_list():
+    from reference.refine import refine
+
+    d = np.array([[2, np.nan, np.nan, 7]], np.float32)
+    img = np.ones((1, 4, 3), np.float32)
+    with pytest.raises(StereofxError, match="has no option 'sigma'; valid options: .*alpha"):
+        refine(d, img, method="scanline", sigma=2.0)
+    # a shared extra the strategy has no use for is ignored
+    assert np.array_equal(refine(d, img, method="scanline", alpha=np.ones((1, 4), np.float32)),
+                          refine(d, img, method="scanline"))
+
+
+# ----------------------------------------------------------------------------- import rule
+#: Effect modules the higher layers reach only through ``reference.effects``. Exempt, because
+#: they are no effect call: ``evaluation/realism/`` (the model-comparison studies measure each
+#: model's internals — PSFs, lamp energy, per-model variants — against physical references);
+#: ``reference.baselines`` (the depth-free variants, SPEC §7); ``reference.highlights`` (the
+#: highlight finder, a measurement the benchmark's star strength reads).
+EFFECT_MODULES = ("reference.fog", "reference.bokeh", "reference.star", "reference.star_physical",
+                  "reference.highlights_energy")
+
+
+def _registry_rule(path, module):
+    from test_architecture import ROOT
+
+    rel = path.relative_to(ROOT).parts
+    if rel[0] not in ("evaluation", "study", "synth") or rel[:2] == ("evaluation", "realism"):
+        return False
+    return any(module == m or module.startswith(m + ".") for m in EFFECT_MODULES)
+
+
+def test_evaluation_study_and_synth_reach_effects_only_through_the_registry(tmp_path):
+    from test_architecture import ROOT, _violations
+
+    assert _violations(_registry_rule) == []
+    # the rule sees a lazy effect import (and not the registry's)
+    assert _registry_rule(ROOT / "study" / "x.py", "reference.bokeh.partial_occlusion")
+    assert _registry_rule(ROOT / "synth" / "x.py", "reference.star")
+    assert not _registry_rule(ROOT / "study" / "x.py", "reference.effects")
+    assert not _registry_rule(ROOT / "evaluation" / "realism" / "x.py", "reference.fog")
