@@ -14,7 +14,7 @@ entry. Front ends (CLI, recipes, editor, evaluation, study stimuli) build params
 >>> import numpy as np
 >>> img = np.full((8, 8, 3), 0.5, np.float32)
 >>> out = render("fog", img, np.full((8, 8), np.inf, np.float32), params=FogParams(omega=0.0))
->>> out.image.dtype, float(out.image.max())  # the sky is pure fog colour
+>>> out.image.dtype, round(float(out.image.max()), 6)  # the sky is pure fog colour
 (dtype('float32'), 0.8)
 >>> sorted(MODELS)[:3]
 [('bokeh', 'layered'), ('bokeh', 'thesis'), ('fog', 'physical')]

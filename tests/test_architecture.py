@@ -154,3 +154,30 @@ def test_benchmarks_describe_the_machine_one_way():
 
     info = machine_info()
     assert info["nproc"] >= 1 and info["cpu"] and f"({info['nproc']} usable)" in machine_text()
+
+
+#: Effect modules the higher layers reach only through the registry (``reference.effects``,
+#: docs/architecture.md). Exempt, because they make no effect call of their own: the
+#: model-comparison studies in ``evaluation/realism/`` (they measure each model's internals —
+#: PSFs, lamp energy, per-model variants — against physical references), and the data helpers
+#: ``reference.baselines`` (the depth-free variants, SPEC §7) and ``reference.highlights`` (the
+#: highlight finder the benchmark's star strength reads).
+EFFECT_MODULES = ("reference.fog", "reference.bokeh", "reference.star", "reference.star_physical",
+                  "reference.highlights_energy")
+
+
+def _registry_rule(path, module):
+    rel = path.relative_to(ROOT).parts
+    if rel[0] not in ("evaluation", "study", "synth") or rel[:2] == ("evaluation", "realism"):
+        return False
+    return any(module == m or module.startswith(m + ".") for m in EFFECT_MODULES)
+
+
+def test_evaluation_study_and_synth_reach_effects_only_through_the_registry():
+    assert _violations(_registry_rule) == []
+    # the rule sees an effect module's submodule, and lets the registry and the exemptions pass
+    assert _registry_rule(ROOT / "study" / "x.py", "reference.bokeh.partial_occlusion")
+    assert _registry_rule(ROOT / "synth" / "x.py", "reference.star")
+    assert not _registry_rule(ROOT / "study" / "x.py", "reference.effects")
+    assert not _registry_rule(ROOT / "study" / "x.py", "reference.baselines.bokeh")
+    assert not _registry_rule(ROOT / "evaluation" / "realism" / "x.py", "reference.fog")

@@ -1,7 +1,7 @@
 """One effect contract (issue 20): every registered (effect, model) takes the same inputs and
 returns an :class:`EffectResult`; each parameter's default and bounds live in one params
-dataclass, which the command line reads; evaluation, study and synth reach the effects only
-through the registry."""
+dataclass, which the command line reads. (That evaluation, study and synth reach the effects
+only through the registry is an import rule: tests/test_architecture.py.)"""
 
 from __future__ import annotations
 
@@ -245,33 +245,3 @@ def test_a_refinement_refuses_an_option_it_does_not_list():
     # a shared extra the strategy has no use for is ignored
     assert np.array_equal(refine(d, img, method="scanline", alpha=np.ones((1, 4), np.float32)),
                           refine(d, img, method="scanline"))
-
-
-# ----------------------------------------------------------------------------- import rule
-#: Effect modules the higher layers reach only through ``reference.effects``. Exempt, because
-#: they are no effect call: ``evaluation/realism/`` (the model-comparison studies measure each
-#: model's internals — PSFs, lamp energy, per-model variants — against physical references);
-#: ``reference.baselines`` (the depth-free variants, SPEC §7); ``reference.highlights`` (the
-#: highlight finder, a measurement the benchmark's star strength reads).
-EFFECT_MODULES = ("reference.fog", "reference.bokeh", "reference.star", "reference.star_physical",
-                  "reference.highlights_energy")
-
-
-def _registry_rule(path, module):
-    from test_architecture import ROOT
-
-    rel = path.relative_to(ROOT).parts
-    if rel[0] not in ("evaluation", "study", "synth") or rel[:2] == ("evaluation", "realism"):
-        return False
-    return any(module == m or module.startswith(m + ".") for m in EFFECT_MODULES)
-
-
-def test_evaluation_study_and_synth_reach_effects_only_through_the_registry(tmp_path):
-    from test_architecture import ROOT, _violations
-
-    assert _violations(_registry_rule) == []
-    # the rule sees a lazy effect import (and not the registry's)
-    assert _registry_rule(ROOT / "study" / "x.py", "reference.bokeh.partial_occlusion")
-    assert _registry_rule(ROOT / "synth" / "x.py", "reference.star")
-    assert not _registry_rule(ROOT / "study" / "x.py", "reference.effects")
-    assert not _registry_rule(ROOT / "evaluation" / "realism" / "x.py", "reference.fog")
