@@ -85,9 +85,12 @@ def occluded(X0, X1, X2, seg_len, R, cam, f, cx, cy, zmap):
     x = np.rint(f * P0 / pz + cx)
     y = np.rint(f * P1 / pz + cy)
     h, w = zmap.shape
-    if not (x >= 0 and x < w and y >= 0 and y < h):
+    # beyond the frame the surfaces at its border are taken to go on (clamp to edge), up to half
+    # the image's size: a wall filling the frame still shadows the fog in front of it
+    m = 0.5 * max(h, w)
+    if not (x >= -m and x < w + m and y >= -m and y < h + m):
         return False
-    zo = zmap[int(y), int(x)]
+    zo = zmap[min(max(int(y), 0), h - 1), min(max(int(x), 0), w - 1)]
     if not math.isfinite(zo):
         return False
     gap = pz - zo

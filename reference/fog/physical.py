@@ -438,7 +438,15 @@ class PhysicalFogScene:
         if key not in self.cache:
             # "auto": the clear image over its clear-day irradiance on surfaces facing up
             nu = self.nw[:, 2]  # n · up (world frame)
-            cand = np.flatnonzero(~self.sky.ravel() & (nu > 0.8))
+            up_facing = ~self.sky.ravel() & (nu > 0.8)
+            # the ground lies at the fog base: a surface facing up well above it (a table, or a wall
+            # whose noisy estimated depth tilts its normals up) is not the ground that lights the fog
+            d = np.where(self.sky.ravel(), 0.0, self.dist.ravel())
+            h = self.hc + self.rw[:, 2] * d
+            near_base = np.abs(h) <= max(0.25, 0.15 * abs(self.hc)) + 0.03 * d
+            cand = np.flatnonzero(up_facing & near_base)
+            if cand.size < 10:  # no ground at the given camera height (a guessed one): any up-facing surface
+                cand = np.flatnonzero(up_facing)
             if cand.size > _FIT_PIXELS:
                 cand = cand[:: int(math.ceil(cand.size / _FIT_PIXELS))]
             nc = self.nw[cand].astype(np.float64)
@@ -1064,9 +1072,10 @@ def _depth_occluder(img, z, camera, R, cam):
         with np.errstate(invalid="ignore", divide="ignore"):
             xi = np.rint(camera.focal_px * P[..., 0] / pz + camera.cx)
             yi = np.rint(camera.focal_px * P[..., 1] / pz + camera.cy)
-        ok = (pz > 0.05) & (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
-        xi = np.where(ok, xi, 0).astype(np.int64)
-        yi = np.where(ok, yi, 0).astype(np.int64)
+        m = 0.5 * max(h, w)  # clamp to edge, as _physical_kernels.occluded
+        ok = (pz > 0.05) & (xi >= -m) & (xi < w + m) & (yi >= -m) & (yi < h + m)
+        xi = np.clip(np.where(ok, xi, 0), 0, w - 1).astype(np.int64)
+        yi = np.clip(np.where(ok, yi, 0), 0, h - 1).astype(np.int64)
         zo = zmap[yi, xi]
         gap = pz - zo
         inside = ok & np.isfinite(zo) & (gap > 0.02 * zo + 0.05) & (gap < 1.5 + 0.1 * zo + seg_len)
@@ -1171,7 +1180,17 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
         bb_lo, bb_hi = np.minimum(bb_lo, lo_s), np.maximum(bb_hi, hi_s)
     pad = 3.0 / max(sigma0, 1e-9)
     ceiling = np.minimum(hi, [np.inf, np.inf, top])
-    core_lo, core_hi = np.maximum(bb_lo, lo), np.minimum(bb_hi, ceiling)
+    # the core (denser nodes) over what most surfaces are: the 2nd–98th percentiles of the view rays'
+    # ends on surfaces (all rays' without any), so a few far outliers of an estimated depth map or a
+    # sliver of "sky" in it do not spread the core's nodes over the whole box (a near subject's fog
+    # then falls between two coarse nodes, 11 m apart on the dev portraits)
+    ends_m = surf & np.isfinite(dc) if surf.any() else np.isfinite(dc)
+    idx = np.flatnonzero(ends_m)
+    idx = idx[:: max(1, idx.size // 100_000)]
+    ends = rw[idx].astype(np.float64) * dc[idx, None] + cam
+    q_lo = np.minimum(np.percentile(ends, 2.0, axis=0), cam) if idx.size else bb_lo
+    q_hi = np.maximum(np.percentile(ends, 98.0, axis=0), cam) if idx.size else bb_hi
+    core_lo, core_hi = np.maximum(np.maximum(bb_lo, q_lo), lo), np.minimum(np.minimum(bb_hi, q_hi), ceiling)
     bb_lo = np.maximum(bb_lo - [pad, pad, 0.0], lo)
     bb_hi = np.minimum(bb_hi + [pad, pad, 0.0], ceiling)
     bb_lo[2] = max(bb_lo[2], min(0.0, float(bb_hi[2])) - 1.0)
