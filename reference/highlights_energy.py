@@ -81,7 +81,8 @@ __all__ = ["LampEstimate", "DEFAULT_KEY_RATIO", "image_key", "source_area_px", "
            "recover_energy", "region_labels", "DEFAULT_SOURCE_RADIUS_M", "DEFAULT_SURFACE_LEVEL", "source_layers",
            "METHODS", "DEFAULT_LAYER_KEY_RATIO", "DEFAULT_LAYER_SURFACE_LEVEL", "DEFAULT_SURFACE_SPAN",
            "recover_highlights", "explained_by_surfaces", "lamp_shaped", "supported_sources",
-           "DEFAULT_MIN_LAMP_PX", "DEFAULT_MAX_SOURCE_RADIUS_M"]
+           "DEFAULT_MIN_LAMP_PX", "DEFAULT_MAX_SOURCE_RADIUS_M", "planar_share", "dark_surround", "lamp_sources",
+           "DEFAULT_MIN_PLANAR_SHARE", "DEFAULT_SPOT_SURROUND"]
 
 #: ``method`` values of :func:`estimate_energy` / :func:`recover_energy` ("auto": layers with depth)
 METHODS = ("auto", "layers", "footprint")
@@ -129,6 +130,10 @@ DEFAULT_MAX_SOURCE_RADIUS_M = 0.25
 #: of the unclipped pixels around the clipped regions is planar (:func:`planar_share`; dev night streets,
 #: seeds 10 and 12: exact depth 0.91-0.93, the default matcher's depth 0.18-0.27)
 DEFAULT_MIN_PLANAR_SHARE = 0.6
+#: a clipped region under ``DEFAULT_MIN_LAMP_PX`` pixels is a (sub-pixel) lamp only where the one-pixel ring around
+#: it stays below this share of the clip level (:func:`dark_surround`): a lit surface just above the clip level has
+#: neighbours near the clip. A visual constant (dev night streets, seeds 10 and 12), not fitted on scored scenes
+DEFAULT_SPOT_SURROUND = 0.25
 #: per-pixel classes of :func:`source_layers`
 NONE, SOURCE, SURFACE, RIM = 0, 1, 2, 3
 
@@ -657,8 +662,8 @@ def supported_sources(kinds, labels, depth, *, focal_px: float, min_lamp_px: int
     * a clipped region of fewer than ``min_lamp_px`` pixels keeps its clipped value (class
       :data:`NONE`): a source of radius ≥ 1 px at ``L ≫ 1`` clips every pixel it touches, ``π + 4 + 1
       ≈ 8`` of them; smaller regions are sub-pixel sources or, far more often, lit surface just above
-      the clip level (on the dev night streets, seeds 10 and 12: 200 such regions, none a lamp of
-      ``lights.json``);
+      the clip level (on the dev night streets, seeds 10 and 12: ~250 clipped regions of ≤ 9 px,
+      none a lamp of ``lights.json``);
     * a region's source pixels are at most those of a disc of ``max_source_radius_m`` at the
       region's nearest depth, dilated by a pixel (``πr² + 4r + 1``, ``r = f·R/z``), the most central
       ones; the rest become lit surface. Matched depth is noisy on a clipped (textureless) region and
@@ -700,6 +705,61 @@ def supported_sources(kinds, labels, depth, *, focal_px: float, min_lamp_px: int
             drop = np.argsort(d2, kind="stable")[cap:]
             sub[ys[drop], xs[drop]] = SURFACE
     return out
+
+
+def dark_surround(image, labels, *, level: float = DEFAULT_SPOT_SURROUND, clip_level: float = 1.0) -> np.ndarray:
+    """Boolean per label (index 0 False): the median luminance of the one-pixel ring around the region is below
+    ``level · clip_level`` — a source standing out of its surroundings, not lit surface just above the clip."""
+    import cv2
+    from scipy import ndimage
+
+    n, lab = labels
+    out = np.zeros(n + 1, bool)
+    if n == 0:
+        return out
+    ring_lab = cv2.dilate(lab.astype(np.float32), np.ones((3, 3), np.uint8)).astype(np.int32)
+    ring = (lab == 0) & (ring_lab > 0)
+    y = _luma(np.asarray(image, np.float32))
+    med = np.asarray(ndimage.median(y[ring], ring_lab[ring], np.arange(1, n + 1)), np.float64) if ring.any() \
+        else np.zeros(n)
+    out[1:] = np.nan_to_num(med, nan=0.0) < float(level) * float(clip_level)
+    return out
+
+
+def lamp_sources(image, depth, *, focal_px: float, labels=None, clip_level: float = 1.0,
+                 min_planar_share: float = DEFAULT_MIN_PLANAR_SHARE, min_lamp_px: int = DEFAULT_MIN_LAMP_PX,
+                 max_source_radius_m: float = DEFAULT_MAX_SOURCE_RADIUS_M,
+                 spot_surround: float = DEFAULT_SPOT_SURROUND):
+    """Per-pixel :data:`SOURCE` / :data:`SURFACE` / :data:`NONE` classes for spreading lamp light (the physical star).
+
+    Where the depth is planar around the clipped regions (:func:`planar_share`) the per-pixel test of
+    :func:`source_layers`; where it is not (depth matched from the pair) every clipped pixel is a candidate.
+    Then :func:`supported_sources`' physical size cap (a ``max_source_radius_m`` lamp at the region's median
+    depth, the most central pixels), and regions under ``min_lamp_px`` pixels stay sources only when their
+    surroundings are dark (:func:`dark_surround`: a sub-pixel lamp, not a lit spot). Without trusted depth the
+    rest of a region keeps its clipped value (:data:`NONE`)."""
+    img = as_image(image, "image")
+    labels = region_labels(img, clip_level=clip_level) if labels is None else labels
+    n, lab = labels
+    trusted = planar_share(img, depth, clip_level=clip_level) >= min_planar_share
+    if trusted:
+        kinds = source_layers(img, depth, clip_level=clip_level, focal_px=focal_px, labels=labels)
+    else:  # weak per-pixel evidence: lamp-shaped regions hold a source, in the rest the layers' sources
+        kinds = source_layers(img, depth, clip_level=clip_level, focal_px=focal_px, labels=labels)
+        kinds[kinds == SURFACE] = NONE
+        kinds[lamp_shaped(lab, n, width=img.shape[1])[lab]] = SOURCE
+    kinds = supported_sources(kinds, labels, depth, focal_px=focal_px, min_lamp_px=1,
+                              max_source_radius_m=max_source_radius_m)
+    if n:
+        from scipy import ndimage
+
+        counts = np.r_[0, np.asarray(ndimage.sum(np.ones(lab.shape), lab, np.arange(1, n + 1)), np.int64)]
+        spot = (counts < int(min_lamp_px)) & ~dark_surround(img, labels, level=spot_surround, clip_level=clip_level)
+        spot[0] = False
+        kinds[spot[lab]] = NONE
+    if not trusted:
+        kinds[kinds == SURFACE] = NONE
+    return kinds
 
 
 def recover_highlights(image, *, depth=None, focal_px: float | None = None, method: str | None = None,

@@ -114,7 +114,7 @@ def _check_psf(psf) -> np.ndarray:
 
 def physical_star(image, *, depth=None, camera=None, f_number: float = DEFAULT_F_NUMBER, blades: int = DEFAULT_BLADES,
                   rotation_deg: float = 0.0, pixel_pitch_um: float | None = None, psf=None, psf_size: int | None = None,
-                  emitters=None, return_estimates: bool = False, **energy_options):
+                  emitters=None, return_estimates: bool = False, supported: bool = True, **energy_options):
     """Physical diffraction stars: ``base + emitters ⊛ PSF`` (module doc; issue 11).
 
     Parameters
@@ -152,6 +152,11 @@ def physical_star(image, *, depth=None, camera=None, f_number: float = DEFAULT_F
     return_estimates : bool
         Also return the recovery's list of :class:`reference.highlights_energy.LampEstimate`
         (``None`` with ``emitters``).
+    supported : bool
+        With depth (``method="layers"``) and ``focal_px``: spread light only from the sources
+        :func:`reference.highlights_energy.lamp_sources` supports (issue 17: the per-pixel test only
+        on planar depth, every source at most a lamp's size, lit spots just above the clip level
+        excluded); ``False``: every source :func:`~reference.highlights_energy.source_layers` finds.
     **energy_options
         Passed to :func:`reference.highlights_energy.recover_energy` (``method``,
         ``key_ratio``, ``clip_level``, ``focal_px`` — default the camera's …).
@@ -189,8 +194,9 @@ def physical_star(image, *, depth=None, camera=None, f_number: float = DEFAULT_F
     """
     from scipy.signal import fftconvolve
 
-    from .highlights_energy import recover_energy, region_labels
+    from .highlights_energy import lamp_sources, recover_energy, region_labels
     from .progress import progress
+
 
     img = as_image(image, "image").astype(np.float32, copy=False)
     h, w = img.shape[:2]
@@ -226,9 +232,15 @@ def physical_star(image, *, depth=None, camera=None, f_number: float = DEFAULT_F
         bar.update(note="psf")
         est = None
         if emitters is None:
-            hdr, est, em = recover_energy(img, return_estimates=True, return_emitters=True, **opts)
             method = opts.get("method", "auto")
             layers = method == "layers" or (method == "auto" and depth is not None)
+            kinds = None
+            if layers and depth is not None and opts.get("focal_px") is not None and supported:
+                # sources only where the image and the depth support a lamp (issue 17): a planar-depth gate,
+                # a lamp's physical size, lit spots just above the clip level excluded
+                kinds = lamp_sources(img, depth, focal_px=float(opts["focal_px"]), labels=(n, lab),
+                                     clip_level=clip_level)
+            hdr, est, em = recover_energy(img, return_estimates=True, return_emitters=True, kinds=kinds, **opts)
             # layers: the source pixels hold emitted light only (all of it is in em); footprint: the
             # region keeps its clipped value under the spread source flux
             base = np.where((em.max(axis=-1) > 0)[..., None], 0.0, hdr) if layers else img
