@@ -80,7 +80,7 @@ GREY_SATURATION = 0.05
 
 @dataclass(frozen=True)
 class Highlight:
-    """One registered highlight (a clipped 4-connected region that passed the shape filter).
+    """One registered highlight (a clipped region of :func:`clipped_regions` that passed the shape filter).
 
     Attributes
     ----------
@@ -252,10 +252,16 @@ def _components(mask: np.ndarray, connectivity: int = 8):
     return n, labels, stats, centroids
 
 
+#: connectivity of a clipped region per rule: the thesis' 4 (5.26) with "exact", 8 otherwise (a lamp's
+#: anti-aliased or JPEG-ringed core touches diagonally). The one definition: every caller goes through
+#: :func:`_clipped_components` / :func:`clipped_regions`
+CLIP_CONNECTIVITY = {"auto": 8, "exact": 4}
+
+
 def _clipped_components(img, clip_level: float, clip_rule: str = "auto", encoded: bool = False):
-    """:func:`_components` of the clipped pixels under ``clip_rule`` (8-connected; the thesis' 4)."""
+    """:func:`_components` of the clipped pixels under ``clip_rule`` (:data:`CLIP_CONNECTIVITY`)."""
     mask = _clip_mask(img, float(clip_level), clip_rule, encoded)
-    return _components(mask, 4 if clip_rule == "exact" else 8)
+    return _components(mask, CLIP_CONNECTIVITY[clip_rule])
 
 
 def clipped_regions(image, *, clip_level: float = 1.0, clip_rule: str = "auto"):
@@ -327,8 +333,7 @@ def _find_highlights(img, *, clip_level, max_aspect, min_radius_px, max_radius_f
         raise StereofxError(f"max_aspect must be ≥ 1, got {max_aspect!r}")
     positive(neighborhood, "neighborhood")
     h_img, w_img = img.shape[:2]
-    mask = _clip_mask(img, float(clip_level), clip_rule, gamma_space)
-    n, labels, stats, centroids = _components(mask, 4 if clip_rule == "exact" else 8)
+    n, labels, stats, centroids = _clipped_components(img, float(clip_level), clip_rule, gamma_space)
     if n <= 1:
         return []
     bw = stats[1:, 2].astype(np.float64)
@@ -352,7 +357,7 @@ def _find_highlights(img, *, clip_level, max_aspect, min_radius_px, max_radius_f
             yy, xx = np.nonzero(labels[y0:y0 + hh, x0:x0 + ww] == k + 1)
             r2[k + 1] = float(((xx + (x0 - centroids[k + 1, 0])) ** 2 + (yy + (y0 - centroids[k + 1, 1])) ** 2).max())
     else:  # many: one pass over all clipped pixels
-        ys, xs = np.nonzero(mask)
+        ys, xs = np.nonzero(labels)
         lab = labels[ys, xs]
         keep_pix = cand[lab - 1]
         ys, xs, lab = ys[keep_pix], xs[keep_pix], lab[keep_pix]

@@ -504,11 +504,10 @@ def _small_or_shaped(img, opts) -> list:
 
     every = _find_highlights(img, **{**opts, "shape_filter": False})
     shaped = {(h.bbox, h.area_px) for h in _find_highlights(img, **opts)}
-    from .highlights import _clip_mask, _components
+    from .highlights import _clipped_components
     from .highlights_energy import dark_surround
 
-    n, lab, _, _ = _components(_clip_mask(img, float(opts["clip_level"]), opts["clip_rule"], bool(opts["gamma_space"])),
-                               4 if opts["clip_rule"] == "exact" else 8)
+    n, lab, _, _ = _clipped_components(img, float(opts["clip_level"]), opts["clip_rule"], bool(opts["gamma_space"]))
     dark = dark_surround(img, (n - 1, lab), level=SPOT_SURROUND, clip_level=float(opts["clip_level"]))
 
     def stands_out(h):  # the region under the highlight's bounding box with its pixel count
@@ -562,7 +561,8 @@ def energy_highlights(image, *, texture, strength: float = 1.0, c_star: float = 
                       max_radius_frac: float = 0.03, elongated_above_px: int = 9) -> list:
     """Every clipped lamp as a :class:`~reference.highlights.Highlight` whose star energy follows its flux.
 
-    Regions are the 4-connected clipped regions of (5.26) from **one pixel up** (the thesis'
+    Regions are the clipped regions of :func:`reference.highlights.clipped_regions` (8-bit/JPEG clipping read,
+    8-connected) from **one pixel up** (the thesis'
     ``R_S > 2`` drops the lamps of a small photo). Regions larger than ``elongated_above_px``
     pixels must still be round (``aspect < max_aspect``: window strips and lit edges are no
     lamps); none may exceed ``max_radius_frac`` of the width. Each region's flux ``Φ`` is
@@ -577,7 +577,7 @@ def energy_highlights(image, *, texture, strength: float = 1.0, c_star: float = 
     -------
     list of Highlight, ``depth_source="energy"``, ``luminance = (N / c_star)²`` (6.6).
     """
-    from .highlights import _clip_mask, _components, _find_highlights, checked_image
+    from .highlights import _clipped_components, _find_highlights, checked_image
     from .color import LUMINANCE_WEIGHTS
     from .highlights_energy import estimate_energy, explained_by_surfaces
 
@@ -594,7 +594,7 @@ def energy_highlights(image, *, texture, strength: float = 1.0, c_star: float = 
                           neighborhood=1.5, shape_filter=False, gamma_space=False)
     if not hs:
         return []
-    n, labels, _, _ = _components(_clip_mask(img, float(clip_level)))
+    n, labels, _, _ = _clipped_components(img, float(clip_level))
     est = {e.label: e for e in estimate_energy(img, method="footprint", labels=(n - 1, labels),
                                                  clip_level=clip_level)}
     surfaces = explained_by_surfaces(img, clip_level=clip_level)

@@ -109,3 +109,22 @@ def test_supported_sources_caps_a_lamp_at_its_physical_size():
     lab2 = region_labels(small)
     k2 = source_layers(small, z, focal_px=CAM.focal_px, labels=lab2)
     assert (supported_sources(k2, lab2, z, focal_px=CAM.focal_px) == NONE).all()
+
+
+@pytest.mark.parametrize("rule, regions", [("auto", 1), ("exact", 2)])
+def test_one_clipped_region_definition(rule, regions):
+    """Two diagonal clipped pixels: one region under the default rule (8-connected), two under the thesis' (4)
+    — the same for highlight registration, lamp energy and the default star's detection."""
+    from reference.highlights import CLIP_CONNECTIVITY, clipped_regions, find_highlights
+
+    img = np.full((20, 20, 3), 0.02, np.float32)
+    img[8, 8] = img[9, 9] = 1.0
+    assert CLIP_CONNECTIVITY[rule] == (8 if rule == "auto" else 4)
+    assert clipped_regions(img, clip_rule=rule)[0] == regions
+    assert len(find_highlights(img, shape_filter=False, clip_rule=rule)) == regions
+    if rule == "auto":  # lamp energy and the stars read the default rule
+        assert region_labels(img)[0] == regions
+        from reference.star import star
+
+        _, hs = star(img, np.full((20, 20), 5.0, np.float32), tone="none", return_highlights=True)
+        assert len(hs) == regions
