@@ -161,9 +161,11 @@ def render_bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None
             work = np.asarray(work, np.float64) * model.transmission(xx, yy)[..., None]
         if gamma_space:
             work = color.linear_to_srgb(work)
-        work = np.asarray(work, dtype=np.float64)
+        # float32 light (the photo's type) stays float32: values are the same in float64, and a
+        # float64 copy would be 12 bytes a pixel more at the peak (hidden layers, 12 MP)
+        work = np.asarray(work, dtype=np.float32 if np.asarray(work).dtype == np.float32 else np.float64)
 
-        ys, xs = np.mgrid[0:h, 0:w]
+        ys, xs = np.indices((h, w), dtype=np.int32)
         ys = ys.ravel()
         xs = xs.ravel()
         near = signed.ravel()
@@ -187,27 +189,38 @@ def render_bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None
         if exact:
             from .scatter_exact import scatter_exact
 
+            rgb = np.asarray(rgb, np.float64)
             kernels = [model.dense(float(c), float(x), float(y)) for c, x, y in zip(coc, xs, ys)]
             bar.update(note="kernels")
             acc = scatter_exact(ys, xs, rgb, near, kernels, shape=(h, w), rule=occlusion)
         else:
             from .scatter import scatter_binned
 
+            # the photo's own precision for the sources' light and the uncovered-pixel fallback
+            # (float32, the output's type; the scatter sums stay float64): 12 MP peak 3.4 -> 2 GB
+            rgb = np.asarray(rgb, np.float32)
+            work = np.asarray(work, np.float32)
             keys = model.keys(coc, xs, ys)
             bank = model.bank(keys)
-            kidx = bank.index(keys)
-            bins = np.floor((near.max() - near) / bin_width_px).astype(np.int64)
+            kidx = bank.index(keys).astype(np.int32)
+            del keys, coc
+            bins = np.floor((near.max() - near) / bin_width_px).astype(np.int32)
+            del near
             order = np.argsort(bins, kind="stable")
             bins = bins[order]
             starts = np.searchsorted(bins, np.arange(int(bins[-1]) + 2))
+            del bins
             bar.update(note=f"{bank.keys.size} kernels")
-            # sorted one at a time, each replacing its source: one extra copy alive, not four
-            ys = ys[order]
-            xs = xs[order]
+            # sorted one at a time, each replacing its source: one extra copy alive, not four;
+            # positions and kernel indices as int32 (12 MP: 4 bytes a source each, not 8)
+            ys = ys[order].astype(np.int32)
+            xs = xs[order].astype(np.int32)
             rgb = rgb[order]
             kidx = kidx[order]
+            del order
+            coc = near = None
             acc = scatter_binned(ys, xs, rgb, kidx, starts, bank, shape=(h, w), rule=occlusion)
-            del keys, kidx, bins, order
+            del kidx
         del ys, xs, near, rgb, coc  # the sources (~50 bytes a pixel) are done with before compositing
         out = np.empty((h, w, 3), np.float32)
         for y0 in range(0, h, 256):  # composite in row blocks: no full-size float64 temporaries at 12 MP

@@ -128,8 +128,11 @@ def scatter_binned(ys, xs, rgb, kidx, bin_starts, bank, *, shape, rule: str = "s
     """
     h, w = int(shape[0]), int(shape[1])
     pad = int(bank.half.max()) + 2 if bank.half.size else 2
-    return _render(h, w, np.ascontiguousarray(ys, np.int64), np.ascontiguousarray(xs, np.int64),
-                   np.ascontiguousarray(rgb, np.float64), np.ascontiguousarray(kidx, np.int64),
+    # int32 positions/indices are kept as they are (no int64 copy of every source at 12 MP)
+    idx = np.int32 if all(np.asarray(a).dtype == np.int32 for a in (ys, xs, kidx)) else np.int64
+    return _render(h, w, np.ascontiguousarray(ys, idx), np.ascontiguousarray(xs, idx),
+                   np.ascontiguousarray(rgb, np.float32 if np.asarray(rgb).dtype == np.float32 else np.float64),
+                   np.ascontiguousarray(kidx, idx),
                    np.ascontiguousarray(bin_starts, np.int64), bank.start.astype(np.int64),
                    bank.dy.astype(np.int64), bank.dx.astype(np.int64), bank.val.astype(np.float64),
                    bank.half.astype(np.int64), pad, rule == "saturate")

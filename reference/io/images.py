@@ -296,12 +296,14 @@ def write_image(path, image, *, bit_depth: int = 8, encoded: bool = False, quali
     if np.issubdtype(a.dtype, np.integer):
         q = a
     else:
-        v = np.nan_to_num(np.asarray(a, dtype=np.float32), nan=0.0, posinf=1.0, neginf=0.0)
-        v = np.clip(v, 0.0, 1.0)
-        if not encoded:
-            v = linear_to_srgb(v)
         top = 255 if bit_depth == 8 else 65535
-        q = np.round(np.clip(v, 0, 1) * top).astype(np.uint8 if bit_depth == 8 else np.uint16)
+        q = np.empty(a.shape, np.uint8 if bit_depth == 8 else np.uint16)
+        for y0 in range(0, a.shape[0], 256):  # row blocks: no full-size float temporaries at 12 MP
+            v = np.nan_to_num(np.asarray(a[y0:y0 + 256], dtype=np.float32), nan=0.0, posinf=1.0, neginf=0.0)
+            v = np.clip(v, 0.0, 1.0)
+            if not encoded:
+                v = linear_to_srgb(v)
+            q[y0:y0 + 256] = np.round(np.clip(v, 0, 1) * top)
     _write_raster(p, q, quality=quality)
     return p
 
