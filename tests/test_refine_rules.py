@@ -131,3 +131,33 @@ def test_segment_without_valid_values_falls_back():
     lab = np.array([[0, 0, 1, 1]], np.int32)
     out, _ = segment_median(d, lab, k=1)
     assert np.isfinite(out).all() and (out == 1).all()
+
+
+def test_segment_median_incremental_passes_equal_recomputing_every_hole(motorcycle_half):
+    """The iteration recomputes only holes whose window gained a value: the same map as the
+    plain rule (every hole a valid value reaches, every pass) on real data and segments."""
+    import cv2
+
+    from reference.refine.segmentation import segment
+
+    s = motorcycle_half
+    d = s.disparity.copy()
+    d[:, 150:175] = nan  # a wide gap across segments, beside the real occlusion holes
+    labels = segment(s.left)
+    k = 2
+    kernel = np.ones((2 * k + 1, 2 * k + 1), np.uint8)
+    cur = segment_median_pass(d, labels, k=k)
+    plain_passes = 1
+    while True:
+        hole = ~np.isfinite(cur)
+        if not hole.any():
+            break
+        target = hole & (cv2.dilate((~hole).view(np.uint8), kernel) > 0)
+        nxt = segment_median_pass(cur, labels, k=k, target=target)
+        plain_passes += 1
+        if not np.isfinite(nxt[target]).any():
+            nxt = segment_median_pass(cur, labels, k=k, target=target, use_labels=False)
+        cur = nxt
+    out, passes = segment_median(d, labels, k=k)
+    assert passes == plain_passes > 5
+    np.testing.assert_array_equal(out, cur)

@@ -120,8 +120,11 @@ def segment_median(disparity, labels, *, k: int, max_iterations: int = 100000) -
     """(4.4) with the thesis' iteration: one pass over all pixels, then passes over the
     still-missing pixels until no gap is left.
 
-    Returns ``(dense disparity, number of passes)``. Only missing pixels with a valid pixel
-    inside their window are recomputed in the later passes (the others cannot change).
+    Returns ``(dense disparity, number of passes)``. Only missing pixels whose window gained
+    a value in the previous pass are recomputed (a missing pixel's result depends on its
+    window alone, and valid values never change after the first pass, so the others would
+    come out missing again: the same result as recomputing every hole, at 12 MP 126 passes
+    over the whole band of stuck holes otherwise).
     """
     import cv2
 
@@ -131,17 +134,28 @@ def segment_median(disparity, labels, *, k: int, max_iterations: int = 100000) -
     cur = segment_median_pass(d, labels, k=k)
     passes = 1
     kernel = np.ones((2 * k + 1, 2 * k + 1), np.uint8)
+
+    def near(mask):
+        return cv2.dilate(mask.view(np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
+
+    prev_hole = None
     while passes < max_iterations:
         hole = ~np.isfinite(cur)
         if not hole.any():
             break
-        reach = cv2.dilate((~hole).view(np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
-        target = hole & reach
+        # after the full pass every valid value may have changed; later, only the new fills
+        changed = ~hole if prev_hole is None else prev_hole & ~hole
+        target = hole & near(changed)
         nxt = segment_median_pass(cur, labels, k=k, target=target)
         passes += 1
         if not np.isfinite(nxt[target]).any():
-            # No same-segment value reaches any hole: relax the segment restriction this pass.
-            nxt = segment_median_pass(cur, labels, k=k, target=target, use_labels=False)
+            # No same-segment value reaches any hole: relax the segment restriction this pass
+            # (over every hole a valid value reaches).
+            reach = hole & near(~hole)
+            nxt = segment_median_pass(cur, labels, k=k, target=reach, use_labels=False)
+            if not np.isfinite(nxt[reach]).any():
+                break  # nothing can change any more (k = 0)
+        prev_hole = hole
         cur = nxt
     return finish(cur), passes
 
