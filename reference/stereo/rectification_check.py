@@ -9,7 +9,8 @@ disparity with no hint of why, so the effect commands check first.
 The check fits ``Δy = y_m − y_b = a + b·x + c·y`` (the first-order field a small roll, zoom
 and shift give) to the feature pairs by iteratively reweighted least squares, and reports
 the largest ``|Δy|`` the fit predicts anywhere in the image. A pair is unrectified when that
-exceeds :data:`T_VERTICAL_PX`: one pixel of vertical disparity already costs census SGM
+exceeds :data:`T_VERTICAL_PX` by more than :data:`Z_CONFIDENCE` standard errors of the fit
+(a small image's few pairs extrapolate noisily to its corners; there it is "cannot tell"): one pixel of vertical disparity already costs census SGM
 several points of bad-2.0 (tested on Motorcycle), and the keypoints' noise averages out in
 the fit to well below it.
 """
@@ -20,10 +21,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RectificationCheck", "check_rectified", "T_VERTICAL_PX", "MIN_PAIRS"]
+__all__ = ["RectificationCheck", "check_rectified", "T_VERTICAL_PX", "MIN_PAIRS", "Z_CONFIDENCE"]
 
 #: Largest predicted vertical disparity (pixels) a pair may have and still count as rectified.
 T_VERTICAL_PX = 1.0
+#: Standard errors below the estimate that the largest vertical disparity must still exceed
+#: the threshold by, to call a pair unrectified (one-sided, about 99.9 %).
+Z_CONFIDENCE = 3.0
 #: Fewer feature pairs than this and the check does not decide (``rectified`` is then None).
 MIN_PAIRS = 30
 #: Vertical search window for the check's pairs: wider than self-calibration's 1 % of the
@@ -35,8 +39,9 @@ _WINDOW = 0.05
 class RectificationCheck:
     """Result of :func:`check_rectified`.
 
-    ``rectified`` is True/False, or None when there were too few feature pairs to tell
-    (textureless images); ``max_vertical_px`` the largest ``|Δy|`` of the fitted field over
+    ``rectified`` is True/False, or None when the pairs cannot tell: too few of them
+    (textureless images), or a fitted field past the threshold only within its own
+    uncertainty (small images with few pairs); ``max_vertical_px`` the largest ``|Δy|`` of the fitted field over
     the image corners; ``median_vertical_px`` the median ``|Δy|`` of the pairs; ``pairs``
     their number; ``coefficients`` ``(a, b, c)`` of ``Δy = a + b·x + c·y``.
     """
@@ -75,16 +80,34 @@ def check_rectified(left, right, *, threshold_px: float = T_VERTICAL_PX, n_featu
         return RectificationCheck(None, float("nan"), float("nan"), k, (float("nan"),) * 3)
     dy = pr[:, 1] - pl[:, 1]
     A = np.c_[np.ones(k), pl[:, 0], pl[:, 1]]
-    w = np.ones(k)
-    coef = np.zeros(3)
-    for _ in range(10):  # IRLS with Tukey's biweight: wrong pairs get weight 0
-        coef, *_ = np.linalg.lstsq(A * w[:, None], dy * w, rcond=None)
-        r = dy - A @ coef
+    # IRLS with Tukey's biweight (wrong pairs get weight 0), started from the median shift:
+    # started from least squares, a few far-off wrong pairs on a small image can pull the
+    # fit to a tilted field that then calls the right pairs the outliers.
+    coef = np.array([float(np.median(dy)), 0.0, 0.0])
+    r = dy - A @ coef
+    for _ in range(10):
         s = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 0.25)
         u = r / (4.685 * s)
         w = np.sqrt(np.clip(1 - u * u, 0, None) ** 2)
+        coef, *_ = np.linalg.lstsq(A * w[:, None], dy * w, rcond=None)
+        r = dy - A @ coef
     corners = np.array([[1, 0, 0], [1, n - 1, 0], [1, 0, m - 1], [1, n - 1, m - 1]], np.float64)
-    worst = float(np.abs(corners @ coef).max())
-    return RectificationCheck(rectified=worst <= threshold_px, max_vertical_px=worst,
+    predicted = np.abs(corners @ coef)
+    worst = float(predicted.max())
+    # A few dozen pairs on a small image extrapolate noisily to the corners: call the pair
+    # unrectified only when even the fit's lower confidence bound is past the threshold
+    # (a false alarm self-calibrates a good pair), and undecided when only the estimate is.
+    lower = float((predicted - Z_CONFIDENCE * _prediction_se(A, w, r, corners)).max())
+    rectified = True if worst <= threshold_px else (False if lower > threshold_px else None)
+    return RectificationCheck(rectified=rectified, max_vertical_px=worst,
                               median_vertical_px=float(np.median(np.abs(dy))), pairs=k,
                               coefficients=tuple(float(c) for c in coef))
+
+
+def _prediction_se(A: np.ndarray, w: np.ndarray, r: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Standard error of the weighted least-squares fit's prediction at ``points`` (rows of A's form)."""
+    w2 = w * w
+    dof = max(float(w2.sum()) - A.shape[1], 1.0)
+    sigma2 = float((w2 * r * r).sum()) / dof
+    cov = sigma2 * np.linalg.pinv((A * w2[:, None]).T @ A)
+    return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", points, cov, points), 0.0))
