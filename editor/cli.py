@@ -29,6 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="folder for exports: result, edit.json, mask/matte, texture (default %(default)s)")
     g.add_argument("--preview-pixels", type=int, default=2_000_000, metavar="N",
                    help="largest preview in pixels (default 2 Mpx; export is always full resolution)")
+    g.add_argument("--views", choices=("left", "both"), default="left",
+                   help="'both': export renders the edit on both views (reference.views: decided on the left, "
+                        "carried to the right through the disparity) — stereofx fog|bokeh|star --views both")
+    g.add_argument("--views-format", choices=("pair", "sbs", "anaglyph", "mpo"), default="pair",
+                   help="with --views both: FX_left.png + FX_right.png (pair, default), one side-by-side or red-cyan "
+                        "image, or an MPO file")
     g.add_argument("--token", default=None, help=argparse.SUPPRESS)  # tests: a known session token
 
 
@@ -42,6 +48,11 @@ def run(args) -> int:
         raise StereofxError(f"--port must be 1..65535, got {args.port}")
     if args.preview_pixels < 10_000:
         raise StereofxError(f"--preview-pixels must be at least 10000, got {args.preview_pixels}")
+    if args.views_format != "pair" and args.views != "both":
+        raise StereofxError("--views-format is for --views both")
+    if args.views == "both" and args.uncalibrated:
+        raise StereofxError("--views both needs a rectified pair (the right view is reached through the "
+                            "disparity); drop --uncalibrated")
     import socket
 
     try:  # fail with one clear line (before computing anything) when the port is taken
@@ -53,6 +64,7 @@ def run(args) -> int:
                             "choose another --port or --host") from None
     session = EditSession(args.left, args.right, out_dir=args.out, disparity=args.disparity, calib=args.calib,
                           uncalibrated=args.uncalibrated, matcher=args.matcher, max_disparity=args.max_disparity,
-                          refine=args.refine, max_preview_px=args.preview_pixels)
+                          refine=args.refine, max_preview_px=args.preview_pixels, views=args.views,
+                          views_format=args.views_format)
     serve(session, host=args.host, port=args.port, token=args.token)
     return 0

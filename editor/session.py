@@ -164,14 +164,21 @@ class EditSession:
         How depth is obtained (as the effect commands' options).
     max_preview_px : int
         Preview size cap (pixels); 2 Mpx by default.
+    views, views_format : str
+        ``views="both"``: the export renders the edit on both views (:mod:`reference.views`)
+        and writes them as ``views_format`` (:func:`reference.io.write_views`).
     """
 
     def __init__(self, left, right, *, out_dir, disparity=None, calib=None, uncalibrated: bool = False,
                  matcher: str = "default", max_disparity: int | None = None, refine: str | None = "segment-median",
-                 max_preview_px: int = 2_000_000):
+                 max_preview_px: int = 2_000_000, views: str = "left", views_format: str = "pair"):
         from reference import io
 
         self.left_path, self.right_path = str(Path(left).resolve()), str(Path(right).resolve())
+        if views not in ("left", "both"):
+            raise StereofxError(f"views must be 'left' or 'both', got {views!r}")
+        io.views_format(f"x.{'mpo' if views_format == 'mpo' else 'png'}", views_format)  # a clear error early
+        self.views, self.views_format = views, views_format
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.lock = threading.RLock()
@@ -708,6 +715,8 @@ class EditSession:
             rec["effect"] = effect
             if effect == "fog":
                 rec["density_curve"] = self.curve()
+        if self.views == "both":
+            return self._start_export_both(effect, rec)
 
         def work(job):
             out = self.out_dir
@@ -739,6 +748,63 @@ class EditSession:
             write_recipe(out / "edit.json", rec)
             files.update(result=f"{effect}.png", recipe="edit.json")
             return {"effect": effect, "folder": str(out.resolve()), "files": files}
+
+        self.jobs["export"].start(work)
+
+    def _start_export_both(self, effect: str, rec: dict) -> None:
+        """``--views both``: the edit on both views by :mod:`reference.views` (depth, mask, matte,
+        focus and highlights decided on the left view and carried to the right), written as
+        :attr:`views_format`, with the recipe."""
+        from reference import io, views
+        from reference.pipeline import default_max_disparity
+        from reference.recipe import fog_mask, fog_params, write_recipe
+
+        if effect == "fog" and rec["fog"].get("model", "thesis") == "physical":
+            raise StereofxError("--views both renders the thesis fog; choose the thesis model to export both views")
+
+        def work(job):
+            out, pair, d = self.out_dir, self.pair, self.disparity
+            d_right = None
+            if not rec["depth"]["disparity"]:  # a given left disparity: the right one comes from it alone
+                job.report(0.05, "matching the right view")
+                max_d = rec["depth"]["max_disparity"] or default_max_disparity(pair.left.shape[1], calib=pair.calib)
+                d_right = views.match_right(pair.left, pair.right, method=rec["depth"]["matcher"],
+                                            max_disparity=int(max_d))
+            files = {}
+            job.report(0.3, f"rendering {effect} on both views at full resolution")
+            if effect == "fog":
+                f = rec["fog"]
+                mask = fog_mask(self.left.shape, self.depth, f["strokes"])
+                if mask is not None:
+                    io.write_mask(out / "mask.png", mask, bit_depth=16)
+                    files["mask"] = "mask.png"
+                tex = None if not f["texture"] else load_texture(
+                    Path(f["texture"]) if Path(f["texture"]).is_absolute() else out / f["texture"], self.left.shape)
+                v = views.fog_views(pair.left, pair.right, d, disparity_right=d_right, camera=self.camera, mask=mask,
+                                    texture=tex, distance=f["distance"], gamma_space=f["gamma_space"],
+                                    sky_distance_m=math.inf if f["sky_distance_m"] is None else f["sky_distance_m"],
+                                    **fog_params(f))
+            elif effect == "bokeh":
+                b = rec["bokeh"]
+                matte = self.matte(b["scribbles"], full=True)
+                if matte is not None:
+                    io.write_mask(out / "matte.png", matte, bit_depth=16)
+                    files["matte"] = "matte.png"
+                fp = None if b["focus_point"] is None else tuple(b["focus_point"])
+                v = views.bokeh_views(pair.left, pair.right, d, disparity_right=d_right, camera=pair.result.camera,
+                                      f_number=b["f_number"], focus_point=fp, alpha=matte if fp is None else None,
+                                      aperture=b["aperture"], swirl=b["swirl"], seed=0)
+            else:
+                s = rec["star"]
+                v = views.star_views(pair.left, pair.right, d, disparity_right=d_right, texture=s["texture"],
+                                     strength=s["strength"], variations=s["variations"], seed=s["seed"],
+                                     exclude=s["disabled"])
+            job.report(0.9, "writing files")
+            name = f"{effect}.mpo" if self.views_format == "mpo" else f"{effect}.png"
+            paths = io.write_views(out / name, v.left, v.right, form=self.views_format)
+            write_recipe(out / "edit.json", rec)
+            files.update(views=[p.name for p in paths], recipe="edit.json")
+            return {"effect": effect, "folder": str(out.resolve()), "files": files, "views": self.views_format}
 
         self.jobs["export"].start(work)
 

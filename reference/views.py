@@ -365,7 +365,8 @@ def match_highlights(left, right, disparity, disparity_right, *, strength: float
     left view at ``x + d`` likewise. Colour, class and luminance of a lamp are the same in
     both lists, so it gets one star (texture, size, colour) in both views. ``info``
     counts ``matched``, ``projected`` (placed by its disparity in the other view),
-    ``hidden`` and ``right_only`` (detected in the right image only).
+    ``hidden``, ``right_only`` (detected in the right image only) and ``left_found`` (the
+    first ``left_found`` entries are the left image's highlights in the order found).
     """
     from .highlights import estimate_luminance, find_highlights
 
@@ -378,7 +379,7 @@ def match_highlights(left, right, disparity, disparity_right, *, strength: float
     det_r = find_highlights(right, **find_options)
     used = set()
     out_l, out_r = [], []
-    info = {"matched": 0, "projected": 0, "hidden": 0, "right_only": 0}
+    info = {"matched": 0, "projected": 0, "hidden": 0, "right_only": 0, "left_found": len(hs_l)}
     for hl in hs_l:
         out_l.append(hl)
         if not np.isfinite(hl.disparity):
@@ -601,7 +602,7 @@ def _scaled(highlights, strength, largest_star_px):
 
 
 def star_views(left, right, disparity, *, disparity_right=None, mode: str = "both", strength: float = 1.0,
-               fallback: str = "median", seed: int = 0, largest_star_px: float | None = None,
+               fallback: str = "median", seed: int = 0, largest_star_px: float | None = None, exclude=(),
                **star_options) -> Views:
     """Stars (:func:`reference.star.star`, the thesis model) on both views.
 
@@ -613,6 +614,8 @@ def star_views(left, right, disparity, *, disparity_right=None, mode: str = "bot
     ``info["highlights"]`` holds the two highlight lists. ``largest_star_px`` rescales
     ``strength`` so that the largest star is that many pixels wide (``stereofx star``'s
     default): one scale for both views (``"both"``), each view its own (``"independent"``).
+    ``exclude``: positions in :func:`reference.highlights.find_highlights` of the left image
+    (the editor's disabled highlights) that get no star in either view (``"both"`` only).
     """
     from .star import star
 
@@ -629,6 +632,10 @@ def star_views(left, right, disparity, *, disparity_right=None, mode: str = "bot
             lists.append(hs)
         return Views(outs[0], outs[1], dr, {"mode": mode, "highlights": tuple(lists)})
     hs_l, hs_r, info = match_highlights(left, right, dl, dr, strength=strength, fallback=fallback)
+    off = {int(k) for k in exclude}
+    if off:  # the same lamp leaves both lists (entry k of both is one lamp)
+        keep = [k for k in range(len(hs_l)) if not (k < info["left_found"] and k in off)]
+        hs_l, hs_r = [hs_l[k] for k in keep], [hs_r[k] for k in keep]
     c = _scaled(hs_l + hs_r, strength, largest_star_px)
     if c != strength:  # V ∝ C (5.32): rescale the matched luminances, keep everything else
         k = c / strength

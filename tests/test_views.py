@@ -416,3 +416,85 @@ def test_apply_to_changes_the_image_not_the_decisions(motorcycle_half):
     assert np.array_equal(a.disparity_right, b.disparity_right) and not np.allclose(a.right, b.right)
     with pytest.raises(StereofxError):
         views.fog_views(left, right, disp, disparity_right=dr, apply_to=(left,), **f_kw)
+
+
+# ----------------------------------------------------------------------------- editor
+def _editor_pair(d, rng, w=96, h=64, d_bg=4, d_fg=12):
+    """A rectified pair that agrees exactly (integer shifts): a textured wall at ``d_bg`` px
+    behind a textured square at ``d_fg`` px, and its left disparity file."""
+    bg = rng.uniform(0.1, 0.8, (h, w + 32, 3)).astype(np.float32)
+    fg = rng.uniform(0.1, 0.8, (h, w + 32, 3)).astype(np.float32)
+    y0, y1, x0, x1 = 16, 48, 40, 70
+    left = bg[:, :w].copy()
+    left[y0:y1, x0:x1] = fg[y0:y1, x0:x1]
+    right = bg[:, d_bg:w + d_bg].copy()
+    right[y0:y1, x0 - d_fg:x1 - d_fg] = fg[y0:y1, x0:x1]
+    disp = np.full((h, w), float(d_bg), np.float32)
+    disp[y0:y1, x0:x1] = d_fg
+    io.write_image(d / "L.png", left)
+    io.write_image(d / "R.png", right)
+    io.write_disparity(d / "d.pfm", disp)
+    return disp
+
+
+def _edit(d, out, **kw):
+    from editor.session import EditSession
+
+    s = EditSession(d / "L.png", d / "R.png", out_dir=out, disparity=d / "d.pfm", refine=None, **kw)
+    s.start_depth()
+    s.jobs["depth"].wait(60)
+    assert s.ready, s.jobs["depth"].status()
+    s.set_section("fog", {"density_per_m": 0.8, "omega": 0.3, "air": [0.85, 0.85, 0.9]}, commit=True)
+    s.add_stroke({"points": [[45, 30], [65, 30]], "radius_px": 6})  # brush on the square, in the left view
+    s.start_export("fog")
+    s.jobs["export"].wait(120)
+    assert s.jobs["export"].state == "done", s.jobs["export"].status()
+    return s
+
+
+def test_editor_views_both_exports_the_same_edit_on_both_views(tmp_path, rng):
+    from PIL import Image
+
+    from evaluation.consistency import consistency
+
+    disp = _editor_pair(tmp_path, rng)
+    _edit(tmp_path, tmp_path / "one")
+    s = _edit(tmp_path, tmp_path / "both", views="both")
+    assert sorted(s.jobs["export"].status()["result"]["files"]["views"]) == ["fog_left.png", "fog_right.png"]
+    single = io.read_image(tmp_path / "one" / "fog.png")
+    left = io.read_image(tmp_path / "both" / "fog_left.png")
+    right = io.read_image(tmp_path / "both" / "fog_right.png")
+    np.testing.assert_allclose(left, single, atol=1.5 / 255)  # the left view is the editor's usual export
+    c = consistency(left, right, disp, left_input=io.read_image(tmp_path / "L.png"),
+                    right_input=io.read_image(tmp_path / "R.png"))
+    assert c["input_rmse"] < 0.5 and c["effect_rmse"] < 1.0  # the same fog and stroke on the same surfaces
+    assert float(np.abs(right - io.read_image(tmp_path / "R.png")).max()) > 0.05  # and it is fogged
+    s2 = _edit(tmp_path, tmp_path / "mpo", views="both", views_format="mpo")
+    with Image.open(tmp_path / "mpo" / "fog.mpo") as im:
+        assert im.n_frames == 2
+    assert s2.jobs["export"].status()["result"]["files"]["views"] == ["fog.mpo"]
+
+
+def test_editor_views_options_are_checked(tmp_path):
+    _editor_pair(tmp_path, np.random.default_rng(0))
+    r = subprocess.run([sys.executable, "-m", "stereofx.cli", "edit", str(tmp_path / "L.png"), str(tmp_path / "R.png"),
+                        "--views-format", "sbs", "--out", str(tmp_path / "o")], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "--views both" in r.stderr
+    from editor.session import EditSession
+
+    with pytest.raises(StereofxError):
+        EditSession(tmp_path / "L.png", tmp_path / "R.png", out_dir=tmp_path / "o2", views="three")
+
+
+def test_star_views_leaves_an_excluded_lamp_unstarred_in_both(motorcycle_half):
+    from reference.highlights import find_highlights
+
+    left, right, disp, _ = _lamp_pair(motorcycle_half)
+    kw = dict(disparity_right=views.right_disparity(disp), texture="filter:4", strength=2.0, tone="none")
+    on = views.star_views(left, right, disp, **kw)
+    lamp = min(range(len(find_highlights(left))), key=lambda k: abs(find_highlights(left)[k].x - 120))
+    off = views.star_views(left, right, disp, exclude=[lamp], **kw)
+    for a, b, img in ((on.left, off.left, left), (on.right, off.right, right)):
+        assert float(np.abs(a - img).max()) > 0.1  # the lamp's star is there when enabled
+        assert float(np.abs(b - img).max()) < float(np.abs(a - img).max()) / 4  # and gone from both views
