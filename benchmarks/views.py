@@ -13,8 +13,11 @@ effect is rendered on both views two ways:
 
 Scored: PSNR of each view against its own reference (display space, as the benchmark does), and
 the consistency of :mod:`evaluation.consistency` (right warped into the left view with the
-ground-truth disparity, non-occluded pixels): ``effect`` RMSE (what the effect changed,
-compared across views) and the raw RMSE of the results, in 8-bit levels.
+ground-truth disparity, pixels both cameras see): ``effect`` RMSE (what the effect changed,
+compared across views) with each mode's decisions applied to one scene content (the left image
+and ``consistent_right``, the left result through ``round_trip``) so that the renders' own
+left/right difference is not counted, the same on the rendered pair ("full results"), and the
+raw RMSE of the results, in 8-bit levels.
 
 Usage::
 
