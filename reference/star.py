@@ -499,16 +499,21 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
 
 def _small_or_shaped(img, opts) -> list:
     """Highlights for ``luminance="depth"``: every clipped region of at most ``SMALL_LAMP_PX`` pixels
-    (no shape to test), the larger ones through the shape filter (5.27) with ``opts``."""
+    (no shape to test; in a dark-keyed image only those on a dark ring, :data:`SPOT_SURROUND`), the larger
+    ones through the shape filter (5.27) with ``opts``."""
     from .highlights import _find_highlights
 
     every = _find_highlights(img, **{**opts, "shape_filter": False})
     shaped = {(h.bbox, h.area_px) for h in _find_highlights(img, **opts)}
     from .highlights import _clipped_components
-    from .highlights_energy import dark_surround
+    from .highlights_energy import dark_surround, explained_by_surfaces
 
     n, lab, _, _ = _clipped_components(img, float(opts["clip_level"]), opts["clip_rule"], bool(opts["gamma_space"]))
-    dark = dark_surround(img, (n - 1, lab), level=SPOT_SURROUND, clip_level=float(opts["clip_level"]))
+    if explained_by_surfaces(img, clip_level=float(opts["clip_level"])):
+        # a bright exposure (daylight, indoor): its small clipped spots are glints, the highlights a star is for
+        dark = np.ones(n, bool)
+    else:  # a night exposure: a small spot on a bright ring is lit surface just above the clip, no lamp
+        dark = dark_surround(img, (n - 1, lab), level=SPOT_SURROUND, clip_level=float(opts["clip_level"]))
 
     def stands_out(h):  # the region under the highlight's bounding box with its pixel count
         x0, y0, x1, y1 = h.bbox
