@@ -22,6 +22,11 @@ measured in the same run and every time is also given as a ratio to it.
 
 A process is stopped past ``--timeout`` seconds or ``--rss-cap`` (the machine is shared);
 such rows say so. Writes ``benchmarks/results/scale.md`` and prints it.
+
+``--only KEY ...`` runs a subset beside the SGBM_3WAY process (keys: ``depth``, ``half``
+(``--scale 0.5``), ``fog``, ``bokeh``, ``star`` and refinement names); without ``depth`` an
+existing ``raw.pfm`` in the ``--work`` folder is reused. A size is megapixels or ``WxH``
+(e.g. ``671x555``, Reindeer's size).
 """
 
 from __future__ import annotations
@@ -109,15 +114,31 @@ def run_process(cmd, *, timeout: float, rss_cap: int) -> dict:
             "err": lines[-1] if lines else ""}
 
 
-def make_pair(folder: Path, megapixels: float):
-    """Motorcycle upscaled to about ``megapixels``: writes im0.png, im1.png; returns (W, H, factor)."""
+def parse_size(text: str):
+    """``"12"`` → 12.0 megapixels; ``"671x555"`` → (671, 555) pixels."""
+    if "x" in str(text):
+        w, h = str(text).lower().split("x")
+        return int(w), int(h)
+    return float(text)
+
+
+def size_name(size) -> str:
+    return f"{size[0]}x{size[1]}" if isinstance(size, tuple) else f"{size:g}mp"
+
+
+def make_pair(folder: Path, megapixels):
+    """Motorcycle resized to about ``megapixels`` (or to ``(W, H)``): writes im0.png, im1.png;
+    returns (W, H, factor), factor the horizontal scale (disparities scale with it)."""
     import cv2
     import skimage.data
 
     left, right, _ = skimage.data.stereo_motorcycle()
     h0, w0 = left.shape[:2]
-    f = (megapixels * 1e6 / (w0 * h0)) ** 0.5
-    w, h = int(round(w0 * f)), int(round(h0 * f))
+    if isinstance(megapixels, tuple):
+        w, h = megapixels
+    else:
+        f = (megapixels * 1e6 / (w0 * h0)) ** 0.5
+        w, h = int(round(w0 * f)), int(round(h0 * f))
     folder.mkdir(parents=True, exist_ok=True)
     for name, img in (("im0.png", left), ("im1.png", right)):
         up = cv2.resize(img, (w, h), interpolation=cv2.INTER_CUBIC)
@@ -146,7 +167,7 @@ def bad2_back(path, factor, gt) -> float:
 
     d = io.read_disparity(path)
     h0, w0 = gt.shape
-    back = cv2.resize(d, (w0, h0), interpolation=cv2.INTER_NEAREST) / np.float32(factor)
+    back = cv2.resize(d, (w0, h0), interpolation=cv2.INTER_NEAREST) / np.float32(factor)  # factor: horizontal
     known = np.isfinite(gt)
     return 100.0 * float(np.mean(np.abs(scanline_fill(back)[known] - gt[known]) > 2.0))
 
@@ -170,8 +191,13 @@ def bench_size(mp: float, work: Path, args, gt) -> dict:
     from reference.refine import REFINERS
     from reference.refine.scanline import scanline_fill
 
-    folder = work / f"{mp:g}mp"
+    folder = work / size_name(mp)
     w, h, factor = make_pair(folder, mp)
+    only = set(args.only) if args.only else None
+
+    def wanted(key):
+        return only is None or key in only
+
     D = int(round(0.1 * w))
     l, r = str(folder / "im0.png"), str(folder / "im1.png")
     sfx = [PY, "-m", "stereofx"]
@@ -189,31 +215,41 @@ def bench_size(mp: float, work: Path, args, gt) -> dict:
         timeout=args.depth_timeout or args.timeout)
     raw = folder / "raw.pfm"
     dt = args.depth_timeout or args.timeout
-    res = run("depth (default matcher)", [*sfx, "depth", l, r, "-o", str(raw), "--max-disparity", str(D)], "depth",
-              timeout=dt)
-    res["bad2"] = bad2_back(raw, factor, gt) if res["rc"] == 0 else None
-    half = folder / "half.pfm"
-    res = run("depth --scale 0.5", [*sfx, "depth", l, r, "-o", str(half), "--max-disparity", str(D), "--scale", "0.5"],
-              "depth", timeout=dt)
-    res["bad2"] = bad2_back(half, factor, gt) if res["rc"] == 0 else None
+    reused = ""
+    if wanted("depth") or not raw.exists():
+        res = run("depth (default matcher)", [*sfx, "depth", l, r, "-o", str(raw), "--max-disparity", str(D)],
+                  "depth", timeout=dt)
+        res["bad2"] = bad2_back(raw, factor, gt) if res["rc"] == 0 else None
+    else:
+        reused = f"refinements and effects use the existing {raw} (not rerun)"
+    if wanted("half"):
+        half = folder / "half.pfm"
+        res = run("depth --scale 0.5", [*sfx, "depth", l, r, "-o", str(half), "--max-disparity", str(D), "--scale",
+                                        "0.5"], "depth", timeout=dt)
+        res["bad2"] = bad2_back(half, factor, gt) if res["rc"] == 0 else None
     rows[0]["bad2"] = bad2_back(folder / "sgbm.pfm", factor, gt) if rows[0]["rc"] == 0 else None
     if not raw.exists():
-        return {"size": (w, h), "D": D, "rows": rows, "kernel": {}}
+        return {"size": (w, h), "D": D, "rows": rows, "kernel": {}, "note": reused}
     dense = folder / "dense.pfm"
     io.write_disparity(dense, scanline_fill(io.read_disparity(raw)))
     given = ["--disparity", str(dense), "--refine", "none"]
-    run("fog", [*sfx, "fog", l, r, "-o", str(folder / "fog.png"), *given], "effect")
+    if wanted("fog"):
+        run("fog", [*sfx, "fog", l, r, "-o", str(folder / "fog.png"), *given], "effect")
     fx, fy = int(370 * factor), int(250 * factor)  # the engine
-    run("bokeh (circle, CoC ≤ 1 % of the width)",
-        [*sfx, "bokeh", l, r, "-o", str(folder / "bokeh.png"), *given, "--aperture", "circle",
-         "--max-blur-px", f"{0.01 * w:.1f}", "--focus-point", f"{fx},{fy}"], "effect")
-    run("star", [*sfx, "star", l, r, "-o", str(folder / "star.png"), *given], "effect")
+    if wanted("bokeh"):
+        run("bokeh (circle, CoC ≤ 1 % of the width)",
+            [*sfx, "bokeh", l, r, "-o", str(folder / "bokeh.png"), *given, "--aperture", "circle",
+             "--max-blur-px", f"{0.01 * w:.1f}", "--focus-point", f"{fx},{fy}"], "effect")
+    if wanted("star"):
+        run("star", [*sfx, "star", l, r, "-o", str(folder / "star.png"), *given], "effect")
     for method in sorted(REFINERS):
+        if not wanted(method):
+            continue
         extra = ["--scribbles", str(folder / "scribbles0.png")] if method.startswith("matting") else []
         run(f"refine {method}", [*sfx, "refine", str(raw), l, "-o", str(folder / f"ref_{method}.pfm"), "--method",
                                  method, *extra], "refine", timeout=args.refine_timeout or args.timeout)
-    kernel = kernel_times(folder, D) if args.kernel else {}
-    return {"size": (w, h), "D": D, "rows": rows, "kernel": kernel}
+    kernel = kernel_times(folder, D) if args.kernel and wanted("depth") else {}
+    return {"size": (w, h), "D": D, "rows": rows, "kernel": kernel, "note": reused}
 
 
 def report(results, args, argv, started) -> str:
@@ -237,6 +273,7 @@ def report(results, args, argv, started) -> str:
         base = next((r for r in res["rows"] if r["label"].startswith("OpenCV")), None)
         bt = base["time"] if base and base["rc"] == 0 else None
         lines += [f"## {w}×{h} ({w * h / 1e6:.1f} MP), disparities 0…{res['D']}", "",
+                  *([f"({res['note']})", ""] if res.get("note") else []),
                   "| command | peak RSS (GB) | time (s) | time ÷ SGBM_3WAY process | bad-2.0 (%) | status |",
                   "| --- | ---: | ---: | ---: | ---: | --- |"]
         for r in res["rows"]:
@@ -255,7 +292,9 @@ def report(results, args, argv, started) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--sizes", type=float, nargs="+", default=[1, 4, 12], help="megapixels")
+    ap.add_argument("--sizes", type=parse_size, nargs="+", default=[1.0, 4.0, 12.0], help="megapixels, or WxH")
+    ap.add_argument("--only", nargs="+", default=None,
+                    help="run only these rows beside SGBM_3WAY: depth half fog bokeh star <refinement names>")
     ap.add_argument("--timeout", type=float, default=300.0, help="seconds before a process is stopped")
     ap.add_argument("--depth-timeout", type=float, default=None, help="the same for matching (default --timeout)")
     ap.add_argument("--refine-timeout", type=float, default=None, help="the same for the refinements (default --timeout)")
