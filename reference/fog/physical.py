@@ -301,6 +301,10 @@ def prepare_physical_fog(image, depth, *, camera: StereoCamera,
                             roll_deg=roll_deg, ray_stride_px=ray_stride_px)
 
 
+#: how far beyond the frame (fraction of its longer side) the light field's screen-space occluder
+#: takes the surfaces at the border to go on (clamp to edge)
+_EDGE_MARGIN = 0.5
+
 #: coarse view rays aimed at (the default ``ray_stride_px`` keeps about this many)
 _COARSE_RAYS = 20_000
 
@@ -1058,11 +1062,15 @@ def _march(med: "_Medium", G, W, *, m: int, od_max: float = 8.0, occluder=None):
     return X, wts, Tend, hit, blocked, pix
 
 
-def _depth_occluder(img, z, camera, R, cam):
+def _depth_occluder(img, z, camera, R, cam, *, edge_margin: float = 0.0):
     """Screen-space occlusion of the light field by the scene in the depth map: a point in the
     view frustum more than a thickness (1.5 m + 10 % of the depth, and the march's step) behind
     the visible surface is inside that object; the ray ends there, on that pixel's surface
-    (its flat index is returned), as in screen-space ambient occlusion (Bavoil & Sainz 2008)."""
+    (its flat index is returned), as in screen-space ambient occlusion (Bavoil & Sainz 2008).
+
+    ``edge_margin`` (fraction of the frame's longer side): points projecting that far beyond the
+    frame test the surface at its edge (clamp to edge: the surfaces at the border go on), as the
+    sun's light shafts do (:func:`._physical_kernels.occluded`)."""
     h, w = z.shape
     zmap = np.where(np.isfinite(z), z, np.inf)
 
@@ -1072,7 +1080,7 @@ def _depth_occluder(img, z, camera, R, cam):
         with np.errstate(invalid="ignore", divide="ignore"):
             xi = np.rint(camera.focal_px * P[..., 0] / pz + camera.cx)
             yi = np.rint(camera.focal_px * P[..., 1] / pz + camera.cy)
-        m = 0.5 * max(h, w)  # clamp to edge, as _physical_kernels.occluded
+        m = edge_margin * max(h, w)  # beyond the frame: clamp to its edge (see the docstring)
         ok = (pz > 0.05) & (xi >= -m) & (xi < w + m) & (yi >= -m) & (yi < h + m)
         xi = np.clip(np.where(ok, xi, 0), 0, w - 1).astype(np.int64)
         yi = np.clip(np.where(ok, yi, 0), 0, h - 1).astype(np.int64)
@@ -1227,7 +1235,12 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
     W = _fibonacci_sphere(K)
     dw = 4.0 * math.pi / K
     zmap = np.where(np.isfinite(z), z, np.float32(np.inf)).astype(np.float32)
-    occ = _depth_occluder(img, z, camera, R, cam) if occlusion else None
+    # the light field's rays: a wall that fills the frame goes on beyond it (its fog is not lit from
+    # the far side) — in daylight, where the border's radiance stands for the surface beyond it;
+    # under lamps it falls off as 1/d² from each lamp, and a lit border pixel spread beyond the
+    # frame over-lights the fog (dev night streets: −0.5 to −1 dB), so there the frame is kept
+    margin = _EDGE_MARGIN if lamp is None else 0.0
+    occ = _depth_occluder(img, z, camera, R, cam, edge_margin=margin) if occlusion else None
     X, wts, Tend, hit, blk, blk_pix = _march(med, nodes, W, m=12 if not one_d else 32, occluder=occ)
     img_flat = img.reshape(-1, 3)
     blk_rad = img_flat[blk_pix].astype(np.float64)  # the occluding surfaces' clear radiance
