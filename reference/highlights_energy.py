@@ -627,12 +627,16 @@ def explained_by_surfaces(image, *, clip_level: float = 1.0, surface_span: float
 
 
 def planar_share(image, depth, *, clip_level: float = 1.0, ring_px: int = 4,
-                 continue_tol: float = DEFAULT_CONTINUE_TOL) -> float:
+                 continue_tol: float = DEFAULT_CONTINUE_TOL, valid=None) -> float:
     """Share of the unclipped pixels within ``ring_px`` of a clipped region whose inverse depth is
     planar along both image axes (second difference within ``continue_tol``, relative): how far the
     depth around the highlights can carry :func:`source_layers`' planar-continuation test. Exact
     depth of a scene of planes and smooth objects is planar almost everywhere off its edges; a
-    matched depth map is noisy at that scale. 1.0 when nothing is clipped."""
+    matched depth map is noisy at that scale. 1.0 when nothing is clipped.
+
+    A pixel counts only when it and its four neighbours carry depth: NaN (unknown) and pixels outside
+    ``valid`` (an ``(M, N)`` bool mask, e.g. where the matcher found a disparity before the holes were
+    filled: a filled hole is smooth by construction, no evidence) count as not planar."""
     import cv2
 
     n, lab = region_labels(image, clip_level=clip_level)
@@ -647,6 +651,12 @@ def planar_share(image, depth, *, clip_level: float = 1.0, ring_px: int = 4,
     tol = continue_tol * np.maximum(inv, 1e-12)
     flat_x = np.abs(p[1:-1, 2:] - 2.0 * inv + p[1:-1, :-2]) <= tol
     flat_y = np.abs(p[2:, 1:-1] - 2.0 * inv + p[:-2, 1:-1]) <= tol
+    known = ~np.isnan(z)
+    if valid is not None:
+        known &= np.asarray(valid, bool)
+    known = cv2.erode(known.astype(np.uint8), np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8),
+                      borderType=cv2.BORDER_REPLICATE) > 0
+    flat_x &= known
     if not near.any():
         return 1.0
     return float((flat_x & flat_y)[near].mean())
@@ -770,7 +780,7 @@ def lamp_sources(image, depth, *, focal_px: float, labels=None, clip_level: floa
 def recover_highlights(image, *, depth=None, focal_px: float | None = None, method: str | None = None,
                        surface_span: float = DEFAULT_SURFACE_SPAN, min_lamp_px: int = DEFAULT_MIN_LAMP_PX,
                        max_source_radius_m: float = DEFAULT_MAX_SOURCE_RADIUS_M,
-                       min_planar_share: float = DEFAULT_MIN_PLANAR_SHARE, **options) -> np.ndarray:
+                       min_planar_share: float = DEFAULT_MIN_PLANAR_SHARE, valid=None, **options) -> np.ndarray:
     """The default recovery of clipped highlights ("auto"): energy where clipping means lamps, nothing elsewhere.
 
     * If :func:`explained_by_surfaces` (a bright key: daylight, indoor), the clipped pixels keep
@@ -784,7 +794,8 @@ def recover_highlights(image, *, depth=None, focal_px: float | None = None, meth
       (on the held-out night streets the layers recovery on matched depth lost up to 1 dB to
       none); and :func:`supported_sources` keeps sources only in regions of at least
       ``min_lamp_px`` pixels, each no larger than a ``max_source_radius_m`` lamp at its depth.
-      Without depth nothing is recovered: the footprint model (one radiance per image,
+      ``valid`` (bool, the pixels where the matcher found a disparity before holes were filled)
+      keeps filled holes out of that test. Without depth nothing is recovered: the footprint model (one radiance per image,
       no way to tell a lamp from the wall it lights) lost to no recovery on every held-out night
       street measured (``benchmarks/results/realism_photo.md``: 0.9–2.6 dB; issue 11's table:
       0.2 dB). ``method="footprint"`` asks for it anyway (lamp-shaped regions only).
@@ -813,7 +824,7 @@ def recover_highlights(image, *, depth=None, focal_px: float | None = None, meth
         opts.update(depth=depth, focal_px=focal_px)
     if method == "layers":
         labels = region_labels(img, clip_level=clip_level)
-        if planar_share(img, depth, clip_level=clip_level) < min_planar_share:
+        if planar_share(img, depth, clip_level=clip_level, valid=valid) < min_planar_share:
             return np.array(img, np.float32, copy=True)
         kinds = source_layers(img, depth, clip_level=clip_level, focal_px=focal_px, labels=labels)
         kinds = supported_sources(kinds, labels, depth, focal_px=focal_px, min_lamp_px=min_lamp_px,

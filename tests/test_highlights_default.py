@@ -128,3 +128,17 @@ def test_one_clipped_region_definition(rule, regions):
 
         _, hs = star(img, np.full((20, 20), 5.0, np.float32), tone="none", return_highlights=True)
         assert len(hs) == regions
+
+
+def test_filled_holes_are_no_evidence():
+    """A matcher's holes filled smoothly look planar; with ``valid`` (where it matched) they count for nothing,
+    so the gate closes and the default gives the image back."""
+    hdr, z = night_scene()
+    im8 = np.minimum(hdr, 1.0)
+    valid = np.zeros(z.shape, bool)
+    valid[:, :8] = True  # the matcher found disparities in one strip only; the rest was filled
+    assert planar_share(im8, z) > 0.9 and planar_share(im8, z, valid=valid) < 0.1
+    assert np.array_equal(recover_highlights(im8, depth=z, focal_px=CAM.focal_px, valid=valid), im8)
+    nan_z = z.copy()
+    nan_z[20:44, 40:80] = np.nan  # unknown depth around the lamp: no evidence either
+    assert planar_share(im8, nan_z) < planar_share(im8, z)

@@ -53,8 +53,9 @@ def jpeg_roundtrip(image, quality: int = JPEG_QUALITY) -> np.ndarray:
     return srgb_to_linear(dec.astype(np.float32) / 255.0).astype(np.float32)
 
 
-def recoveries(im8, z, camera) -> dict:
-    """``{recovery: HDR image}`` from one 8-bit input and one depth."""
+def recoveries(im8, z, camera, valid=None) -> dict:
+    """``{recovery: HDR image}`` from one 8-bit input and one depth (``valid``: where a matched depth was
+    matched, not hole-filled, as ``stereofx bokeh`` passes it to the default recovery)."""
     from reference.highlights import restore_highlights
     from reference.highlights_energy import recover_energy, recover_highlights
 
@@ -70,7 +71,7 @@ def recoveries(im8, z, camera) -> dict:
             "energy": recover_energy(im8, depth=zz, focal_px=f, method="layers"),
             "energy (footprint)": recover_energy(im8, depth=zz, focal_px=f, method="footprint"),
             "energy (footprint, lamp-shaped)": recover_highlights(im8, method="footprint"),
-            "auto": recover_highlights(im8, depth=zz, focal_px=f)}
+            "auto": recover_highlights(im8, depth=zz, focal_px=f, valid=valid)}
 
 
 def _row(ctx, scene, effect, ref, model, *, psnr, floor, gap, default=False, note="") -> list:
@@ -99,7 +100,8 @@ def photo_study(scene, ctx) -> list:
     if scene.right is not None:
         depths["matched"] = ctx.estimated_depth(dense=True)
     cam = scene.camera
-    rec = {(i, d): recoveries(img, z, cam) for i, img in inputs.items() for d, z in depths.items()}
+    valid = {"matched": ~np.isnan(ctx.estimated_depth(dense=False))} if "matched" in depths else {}
+    rec = {(i, d): recoveries(img, z, cam, valid.get(d)) for i, img in inputs.items() for d, z in depths.items()}
     rows = []
     for ref in ctx.references("bokeh"):
         R = ctx.reference(ref["id"])

@@ -156,8 +156,10 @@ def _restore(pair, args, mode: str):
         from ..highlights_energy import recover_highlights
 
         metric = pair.calib is not None and not args.uncalibrated
+        raw = getattr(result, "raw", None)  # where the matcher found a disparity: filled holes are no evidence
+        valid = ~np.isnan(raw) if raw is not None and np.shape(raw) == np.shape(result.depth) else None
         return recover_highlights(pair.left, depth=result.depth if metric else None,
-                                  focal_px=result.camera.focal_px if metric else None)
+                                  focal_px=result.camera.focal_px if metric else None, valid=valid)
     if mode == "energy":
         from ..highlights_energy import recover_energy
 
