@@ -300,7 +300,9 @@ def find_highlights(image, *, clip_level: float = 1.0, max_aspect: float = 1.5, 
     clip_level : float
         ``Gmax``; 1.0 for images read by :mod:`reference.io`.
     max_aspect : float
-        Keep regions whose bounding box has ``λ_S < max_aspect`` (5.27, 1.5).
+        Keep regions whose bounding box has ``λ_S < max_aspect`` (5.27, 1.5). A region cut by
+        the frame's edge (not considered by the thesis) is judged as if mirrored across it, so
+        a lamp half out of the frame still counts as round.
     min_radius_px, max_radius_frac : float
         Keep ``min_radius_px < R_S < max_radius_frac · Ncols`` (5.27: 2 and 0.03).
     neighborhood : float
@@ -339,6 +341,14 @@ def _find_highlights(img, *, clip_level, max_aspect, min_radius_px, max_radius_f
     bw = stats[1:, 2].astype(np.float64)
     bh = stats[1:, 3].astype(np.float64)
     aspect = np.maximum(bw, bh) / np.minimum(bw, bh)
+    # A lamp cut by the frame's edge is a partial disc: judge its shape by the part that would
+    # mirror into a whole one (a half disc counts as round, a streak along the edge does not).
+    x0, y0 = stats[1:, 0], stats[1:, 1]
+    cut_x = (x0 == 0) | (x0 + stats[1:, 2] == w_img)
+    cut_y = (y0 == 0) | (y0 + stats[1:, 3] == h_img)
+    aspect = np.where(cut_x & ~cut_y, np.maximum(bw / bh, bh / (2.0 * bw)), aspect)
+    aspect = np.where(cut_y & ~cut_x, np.maximum(bh / bw, bw / (2.0 * bh)), aspect)
+    aspect = np.maximum(np.where(cut_x & cut_y, np.maximum(bw / (2.0 * bh), bh / (2.0 * bw)), aspect), 1.0)
     max_r = max_radius_frac * w_img
     if shape_filter:
         # Cheap bounds before the exact radius: max(w, h)/2 ≤ R ≤ hypot(w, h) + 0.5 (the centroid

@@ -67,6 +67,20 @@ def test_shape_filter_rejects_tiny_elongated_and_large():
     assert len(find_highlights(img2)) == 1
 
 
+def test_a_lamp_cut_by_the_frame_edge_is_still_round():
+    # Half a disc at the left edge, a quarter in the top-right corner: both lamps (λ_S of the
+    # mirrored region ≈ 1); a streak along the bottom edge (the mirrored region is 5:1) is not.
+    img = scene_with_lights([(0, 60, 4, FRINGES["yellow"]), (199, 0, 4, FRINGES["yellow"])])
+    img[116:120, 60:100] = 1.0
+    kept = sorted((round(h.x), round(h.y)) for h in find_highlights(img))
+    assert len(kept) == 2 and kept[0][0] <= 2 and abs(kept[0][1] - 60) <= 1
+    assert kept[1][0] >= 196 and kept[1][1] <= 3
+    assert all(h.aspect >= 1.0 for h in find_highlights(img))
+    # the same discs fully inside the frame were always kept
+    inside = scene_with_lights([(20, 60, 4, FRINGES["yellow"]), (170, 20, 4, FRINGES["yellow"])])
+    assert len(find_highlights(inside)) == 2
+
+
 @pytest.mark.parametrize("expected", list(FRINGES))
 def test_colour_and_class_from_most_saturated_neighbour(expected):
     fringe = FRINGES[expected]
