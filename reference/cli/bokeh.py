@@ -45,6 +45,11 @@ DEFAULT_REFINE = _REFINE["bokeh"]
 #: confusion is 2 % of the image's longer side (24 px on a 1200 px image).
 DEFAULT_F_NUMBER = default_of(BokehParams, "f_number")
 DEFAULT_MAX_BLUR_FRACTION = 0.02
+#: BokehParams fields -> the options that set them (for its error messages)
+_FLAGS = {"f_number": "--f-number", "max_blur_px": "--max-blur-px", "focus_depth_m": "--focus-depth",
+          "focus_point": "--focus-point", "swirl": "--swirl", "highlight_strength": "--highlight-strength",
+          "focal_length_mm": "--focal-length-mm", "equivalent_focal_length_mm": "--equivalent-focal-length-mm",
+          "sensor_width_mm": "--sensor-width-mm"}
 
 
 def add_arguments(parser) -> None:
@@ -177,7 +182,8 @@ def run(args) -> int:
     from .. import aperture as ap
     from ..refine import REFINERS
     from ..validation import positive
-    from .common import check_depth_options, check_image_output, load_pair, pair_size, parse_floats, write_result
+    from .common import (build_params, check_depth_options, check_image_output, load_pair, pair_size, parse_floats,
+                         write_result)
 
     if getattr(args, "views", "left") == "both" or getattr(args, "views_format", None):
         from .views import run_views  # --views both: both images, consistently (issue 22)
@@ -259,11 +265,11 @@ def run(args) -> int:
     # the thesis' rule restores inside the scatter; the others here (once, with the pair's
     # calibration deciding whether the depth is metric), then the effect renders without
     thesis = mode == "thesis" and not args.partial_occlusion
-    params = BokehParams(f_number=f_number, max_blur_px=max_blur, focus_depth_m=focus_m, focus_point=focus_point,
-                         aperture=args.aperture, swirl=args.swirl, highlights="thesis" if thesis else "none",
-                         highlight_strength=args.highlight_strength, occlusion=args.occlusion,
-                         hidden=not args.no_hidden, gamma_space=args.gamma_space, thesis_form=args.thesis_coc,
-                         **lens_kw)
+    params = build_params(BokehParams, _FLAGS, f_number=f_number, max_blur_px=max_blur, focus_depth_m=focus_m,
+                          focus_point=focus_point, aperture=args.aperture, swirl=args.swirl,
+                          highlights="thesis" if thesis else "none", highlight_strength=args.highlight_strength,
+                          occlusion=args.occlusion, hidden=not args.no_hidden, gamma_space=args.gamma_space,
+                          thesis_form=args.thesis_coc, **lens_kw)
     from ..effects import depth_free_blur_px, render
 
     if args.baseline:
