@@ -245,3 +245,12 @@ def test_a_refinement_refuses_an_option_it_does_not_list():
     # a shared extra the strategy has no use for is ignored
     assert np.array_equal(refine(d, img, method="scanline", alpha=np.ones((1, 4), np.float32)),
                           refine(d, img, method="scanline"))
+
+
+def test_each_fog_baseline_lists_exactly_the_options_its_function_takes():
+    from reference.baselines.fog import BASELINES, OPTIONS, baseline
+
+    for name, func in BASELINES.items():
+        assert list(OPTIONS[name]) == [p for p in inspect.signature(func).parameters if p != "image"], name
+    with pytest.raises(StereofxError, match="has no option"):
+        baseline(np.ones((4, 4, 3), np.float32), method="uniform", top=0.5)

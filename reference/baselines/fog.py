@@ -97,16 +97,17 @@ def gradient(image, *, top: float = 0.8, bottom: float = 0.0, start: float = 0.0
 
 #: name → baseline function ``f(image, **options)``.
 BASELINES = {"uniform": uniform, "gradient": gradient}
+#: the options each baseline takes (``--set KEY=VALUE``); a test checks them against the functions
+OPTIONS = {"uniform": ("amount", "air", "gamma_space"),
+           "gradient": ("top", "bottom", "start", "end", "air", "gamma_space")}
 
 
 def baseline(image, *, method: str, **options) -> np.ndarray:
     """Run the depth-free fog baseline named ``method`` (one of :data:`BASELINES`)."""
     if method not in BASELINES:
         raise StereofxError(f"unknown fog baseline {method!r}; choose from {', '.join(BASELINES)}")
-    import inspect
-
     func = BASELINES[method]
-    valid = [p for p in inspect.signature(func).parameters if p != "image"]
+    valid = OPTIONS[method]
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise StereofxError(f"fog baseline {method!r} has no option(s) {unknown}; valid: {', '.join(valid)}")
