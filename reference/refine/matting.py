@@ -120,10 +120,11 @@ def _diagonal(img, r, mu, dinv, out):
 
 
 @njit(parallel=True, cache=True)
-def _coefficients(img, p, r, mu, dinv, ab):
+def _coefficients(img, p, r, mu, dinv, ab, y0, y1):
+    """Window coefficients (a_k, b_k) of rows ``y0 ≤ k_y < y1``, stored at ``ab[k_y − y0]``."""
     m, n = img.shape[0], img.shape[1]
     nw = (2 * r + 1) ** 2
-    for y in prange(r, m - r):
+    for y in prange(max(r, y0), min(m - r, y1)):
         for x in range(r, n - r):
             sp = 0.0
             s0 = 0.0
@@ -143,17 +144,18 @@ def _coefficients(img, p, r, mu, dinv, ab):
             a0 = dinv[y, x, 0] * v0 + dinv[y, x, 1] * v1 + dinv[y, x, 2] * v2
             a1 = dinv[y, x, 1] * v0 + dinv[y, x, 3] * v1 + dinv[y, x, 4] * v2
             a2 = dinv[y, x, 2] * v0 + dinv[y, x, 4] * v1 + dinv[y, x, 5] * v2
-            ab[y, x, 0] = a0
-            ab[y, x, 1] = a1
-            ab[y, x, 2] = a2
-            ab[y, x, 3] = pm - (a0 * mu[y, x, 0] + a1 * mu[y, x, 1] + a2 * mu[y, x, 2])
+            ab[y - y0, x, 0] = a0
+            ab[y - y0, x, 1] = a1
+            ab[y - y0, x, 2] = a2
+            ab[y - y0, x, 3] = pm - (a0 * mu[y, x, 0] + a1 * mu[y, x, 1] + a2 * mu[y, x, 2])
 
 
 @njit(parallel=True, cache=True)
-def _apply(img, p, r, ab, count, extra, out):
-    """out = L p + extra ⊙ p, from the window coefficients ``ab``."""
+def _apply(img, p, r, ab, ab_y0, wy, wx, extra, out, y0, y1):
+    """Rows ``y0 ≤ y < y1`` of out = L p + extra ⊙ p, from the window coefficients ``ab``
+    (row ``k_y`` at ``ab[k_y − ab_y0]``); ``wy[y]·wx[x]`` windows contain pixel (y, x)."""
     m, n = img.shape[0], img.shape[1]
-    for y in prange(m):
+    for y in prange(y0, y1):
         for x in range(n):
             s0 = 0.0
             s1 = 0.0
@@ -161,16 +163,24 @@ def _apply(img, p, r, ab, count, extra, out):
             sb = 0.0
             for ky in range(max(r, y - r), min(m - r, y + r + 1)):
                 for kx in range(max(r, x - r), min(n - r, x + r + 1)):
-                    s0 += ab[ky, kx, 0]
-                    s1 += ab[ky, kx, 1]
-                    sb += ab[ky, kx, 3]
-                    s2 += ab[ky, kx, 2]
-            out[y, x] = (count[y, x] + extra[y, x]) * p[y, x] - (
+                    s0 += ab[ky - ab_y0, kx, 0]
+                    s1 += ab[ky - ab_y0, kx, 1]
+                    sb += ab[ky - ab_y0, kx, 3]
+                    s2 += ab[ky - ab_y0, kx, 2]
+            count = float(wy[y] * wx[x])
+            out[y, x] = (count + extra[y, x]) * p[y, x] - (
                 s0 * img[y, x, 0] + s1 * img[y, x, 1] + s2 * img[y, x, 2] + sb)
 
 
 class _Operator:
-    """The matting Laplacian of one image (plus an optional diagonal), matrix-free."""
+    """The matting Laplacian of one image (plus an optional diagonal), matrix-free.
+
+    ``L p`` is evaluated in bands of rows: the window coefficients of a band (and its ``r``
+    rows of halo) live in a band buffer, not a full-size (M, N, 4) float64 array (384 MB at
+    12 MP); the same arithmetic, so the same values.
+    """
+
+    _BAND = 256
 
     def __init__(self, img, r, eps):
         m, n = img.shape[:2]
@@ -182,15 +192,19 @@ class _Operator:
             i = np.arange(length)
             return np.clip(np.minimum(length - r, i + r + 1) - np.maximum(r, i - r), 0, None)
 
-        self.count = (windows(m)[:, None] * windows(n)[None, :]).astype(np.float64)
+        self.wy, self.wx = windows(m).astype(np.int64), windows(n).astype(np.int64)
         self.diag = np.empty((m, n))
         _diagonal(img, r, self.mu, self.dinv, self.diag)
-        self._ab = np.zeros((m, n, 4))
+        self._ab = np.zeros((min(m, self._BAND + 2 * r), n, 4))
 
     def apply(self, p, extra):
+        m, r = p.shape[0], self.r
         out = np.empty_like(p)
-        _coefficients(self.img, p, self.r, self.mu, self.dinv, self._ab)
-        _apply(self.img, p, self.r, self._ab, self.count, extra, out)
+        for y0 in range(0, m, self._BAND):
+            y1 = min(m, y0 + self._BAND)
+            a0, a1 = max(0, y0 - r), min(m, y1 + r)
+            _coefficients(self.img, p, r, self.mu, self.dinv, self._ab, a0, a1)
+            _apply(self.img, p, r, self._ab, a0, self.wy, self.wx, extra, out, y0, y1)
         return out
 
 
@@ -294,8 +308,8 @@ def _solve(op, known, values, x0, lam, tol, max_iter):
     """
     hard = not np.isfinite(lam)
     free = 1.0 - known if hard else np.ones_like(known)
-    extra = np.zeros_like(known) if hard else lam * known
     zero = np.zeros_like(known)
+    extra = zero if hard else lam * known
     if hard:
         xk = known * values
         b = -free * op.apply(xk, zero)
