@@ -177,7 +177,8 @@ def _bokeh_layered(image, depth, *, camera, params: BokehParams, rng, alpha, dis
         raise StereofxError("the layered bokeh takes swirl, not cat_eye")
     seed = _seed(rng)
     work, table = _restored(image, depth, camera=camera, params=p, disparity=disparity, seed=seed)
-    out, info = layered_bokeh(work, depth, alpha=alpha, camera=camera, return_info=True, **_common_bokeh(p, depth, camera, alpha))
+    out, info = layered_bokeh(work, depth, alpha=alpha, camera=camera, return_info=True,
+                              **_common_bokeh(p, depth, camera, alpha))
     return out, {**info, "highlights": list(table)}
 
 

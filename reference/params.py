@@ -32,7 +32,7 @@ from .star_physical import DEFAULT_BLADES as _BLADES
 from .star_physical import DEFAULT_F_NUMBER as _STAR_F
 
 __all__ = ["FogParams", "PhysicalFogParams", "BokehParams", "StarParams", "PhysicalStarParams", "default_of",
-           "params_from_dict", "F_NUMBER_MIN", "MAX_VARIATIONS", "BOKEH_HIGHLIGHTS", "DEFAULT_REFINE"]
+           "params_from_dict", "params_to_dict", "F_NUMBER_MIN", "MAX_VARIATIONS", "BOKEH_HIGHLIGHTS", "DEFAULT_REFINE"]
 
 #: no lens in air is faster than f/0.5; a smaller f-number would only grow the kernels without end
 F_NUMBER_MIN = 0.5
@@ -294,7 +294,39 @@ def default_of(cls, name: str):
 
 def params_from_dict(cls, values: Mapping) -> tuple[Any, list[str]]:
     """``(cls(**known), unknown_keys)``: a params object from a plain mapping (a recipe section,
-    a synthetic scene's ``meta.json`` reference), and the keys ``cls`` has no field for."""
-    fields = {f.name for f in dataclasses.fields(cls)}
-    known = {k: v for k, v in values.items() if k in fields}
+    a synthetic scene's ``meta.json`` reference, :func:`params_to_dict`'s output), and the keys
+    ``cls`` has no field for. ``None`` for a field whose default is not ``None`` (JSON has no
+    infinity) takes the default."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    known = {k: v for k, v in values.items() if k in fields
+             and not (v is None and fields[k].default is not None)}
     return cls(**known), sorted(k for k in values if k not in fields)
+
+
+def _plain(value, name: str):
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, (tuple, list)):
+        return [_plain(v, name) for v in value]
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v, name) for k, v in value.items()}
+    if hasattr(value, "to_dict"):  # BezierArc, HeightFog
+        return _plain(value.to_dict(), name)
+    raise StereofxError(f"{name} holds a {type(value).__name__}, which has no plain-data form")
+
+
+def params_to_dict(params) -> dict:
+    """The params as plain JSON values — tuples become lists, an infinite distance ``None``,
+    objects with ``to_dict`` (a BezierArc, a HeightFog) their dict — so a recipe or a
+    ``meta.json`` can store them; :func:`params_from_dict` reads them back. An array (a star
+    texture image) has no plain form and is refused: store its name or path instead.
+
+    >>> params_to_dict(FogParams(density_per_m=0.2))["sky_distance_m"] is None
+    True
+    >>> params_from_dict(FogParams, params_to_dict(FogParams(density_per_m=0.2)))[0] == FogParams(density_per_m=0.2)
+    True
+    """
+    cls = type(params)
+    return {f.name: _plain(getattr(params, f.name), f"{cls.__name__}.{f.name}") for f in dataclasses.fields(cls)}

@@ -3,8 +3,8 @@
 The one place the study kit calls the effects — through the registry
 (:func:`reference.effects.render`, each effect's thesis model with its params' defaults) — and
 their depth-free baselines (:mod:`reference.baselines`, SPEC.md §7). Depth comes from the
-scene's ground-truth disparity when it has one, else from stereo matching with the default matcher and a scanline refinement
-(:func:`reference.pipeline.depth_from_pair`).
+scene's ground-truth disparity when it has one, else from stereo matching with the default
+matcher and a scanline refinement (:func:`reference.pipeline.depth_from_pair`).
 """
 
 from __future__ import annotations

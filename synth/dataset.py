@@ -234,7 +234,8 @@ def generate_scene(folder, *, family: str, seed: int = 0, width: int = 320, heig
                              "params": fparams, "noise_floor_db": None, "spp": spp, "twin_of": rid,
                              "renderer": "Koschmieder on hdr0, exact ray distance"})
         elif effect == "bokeh":
-            bp = {"f_number": default_of(BokehParams, "f_number"), "focus_depth_m": focus, "focal_length_mm": rig.focal_length_mm,
+            bp = {"f_number": default_of(BokehParams, "f_number"), "focus_depth_m": focus,
+                  "focal_length_mm": rig.focal_length_mm,
                   "sensor_width_mm": rig.sensor_width_mm, "aperture": "circle", "cat_eye": None}
             bp.update(params)
             if bp["cat_eye"]:

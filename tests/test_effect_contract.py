@@ -17,7 +17,7 @@ from reference.camera import StereoCamera
 from reference.effects import MODELS, EffectResult, depth_free_blur_px, model_of, render
 from reference.errors import StereofxError
 from reference.params import (DEFAULT_REFINE, BokehParams, FogParams, PhysicalFogParams, PhysicalStarParams,
-                              StarParams, default_of, params_from_dict)
+                              StarParams, default_of, params_from_dict, params_to_dict)
 
 H, W = 48, 64
 
@@ -254,3 +254,24 @@ def test_each_fog_baseline_lists_exactly_the_options_its_function_takes():
         assert list(OPTIONS[name]) == [p for p in inspect.signature(func).parameters if p != "image"], name
     with pytest.raises(StereofxError, match="has no option"):
         baseline(np.ones((4, 4, 3), np.float32), method="uniform", top=0.5)
+
+
+@pytest.mark.parametrize("params", [
+    FogParams(), FogParams(density_per_m=0.4, air=(0.6, 0.7, 0.9), sky_distance_m=500.0, distance="z",
+                           height_fog={"falloff_per_m": 0.5, "camera_height_m": 1.6}),
+    PhysicalFogParams(), PhysicalFogParams(visibility_m=80.0, sun=(30.0, -20.0), sky_radiance=(1.0, 1.1, 1.3)),
+    BokehParams(), BokehParams(f_number=1.4, focus_point=(10.0, 20.0), aperture="blades:6", highlights="energy",
+                               cat_eye={"offset_per_tan_theta": 0.3}),
+    StarParams(), StarParams(texture="filter:4", strength=3.0, variations=2, tone="none"),
+    PhysicalStarParams(), PhysicalStarParams(f_number=8.0, blades=5, psf_size=31)], ids=lambda p: type(p).__name__)
+def test_params_survive_a_json_round_trip(params):
+    import json
+
+    text = json.dumps(params_to_dict(params), allow_nan=False)  # plain data: no NaN/Infinity tokens
+    back, unknown = params_from_dict(type(params), json.loads(text))
+    assert back == params and unknown == []
+
+
+def test_params_refuse_to_serialise_an_array():
+    with pytest.raises(StereofxError, match="StarParams.texture holds a ndarray"):
+        params_to_dict(StarParams(texture=np.ones((3, 3), np.float32)))

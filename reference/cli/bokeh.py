@@ -81,7 +81,8 @@ def add_arguments(parser) -> None:
                         "would")
     g.add_argument("--aperture", default=default_of(BokehParams, "aperture"),
                    help="circle | blades:N[:rotation_deg[:curvature]] | heart | star | drip | PATH (grayscale image)")
-    g.add_argument("--swirl", type=float, default=default_of(BokehParams, "swirl"), metavar="S", help="cat's-eye strength at the corners (0 off)")
+    g.add_argument("--swirl", type=float, default=default_of(BokehParams, "swirl"), metavar="S",
+                   help="cat's-eye strength at the corners (0 off)")
     g.add_argument("--sensor-width-mm", type=float, default=None, metavar="W", help="sensor width (default 36)")
     lens = g.add_mutually_exclusive_group()
     lens.add_argument("--focal-length-mm", type=float, default=None, metavar="F",
@@ -250,7 +251,8 @@ def run(args) -> int:
         _, alpha = _read_mask_for(args.alpha, left_shape, "--alpha")
         refine_options["alpha"] = alpha
     if args.refine is None:
-        args.refine = DEFAULT_REFINE if (DEFAULT_REFINE in REFINERS and refine_options) else _REFINE["bokeh-without-matte"]
+        with_matte = DEFAULT_REFINE in REFINERS and refine_options
+        args.refine = DEFAULT_REFINE if with_matte else _REFINE["bokeh-without-matte"]
     pair = load_pair(args, refine_options=refine_options)
     result = pair.result
     if scribbles is not None and alpha is None:
