@@ -92,7 +92,13 @@ def optical_depth(fog: dict, origin, dirs, t_hit) -> np.ndarray:
     return sigma * val
 
 
-def fog_render(desc: dict, fog: dict, *, spp: int, seed: int, max_depth: int = 6, view: int = 0) -> np.ndarray:
+#: Mitsuba path depth of the fog references (volpath counts every scattering or surface vertex
+#: of a path against it): they hold ``FOG_MAX_DEPTH − 1`` scattering orders.
+FOG_MAX_DEPTH = 6
+
+
+def fog_render(desc: dict, fog: dict, *, spp: int, seed: int, max_depth: int = FOG_MAX_DEPTH, view: int = 0
+               ) -> np.ndarray:
     """Left (``view=0``) or right (``view=1``) view through the fog medium (linear radiance),
     path traced with ``volpath``."""
     ms = load_scene(desc, fog=fog, integrator="volpath", max_depth=max_depth)

@@ -132,13 +132,11 @@ def _ground_extent(desc: dict, origin) -> list | None:
 
 
 def reference_orders() -> int:
-    """Scattering orders the fog references hold: ``max_depth − 1`` of :func:`synth.references.fog_render`
+    """Scattering orders the fog references hold: ``FOG_MAX_DEPTH − 1`` of :func:`synth.references.fog_render`
     (Mitsuba's volpath counts every scattering or surface vertex of a path against ``max_depth``)."""
-    import inspect
+    from synth.references import FOG_MAX_DEPTH
 
-    from synth.references import fog_render
-
-    return int(inspect.signature(fog_render).parameters["max_depth"].default) - 1
+    return FOG_MAX_DEPTH - 1
 
 
 def _thesis_kwargs(params: dict, scene) -> dict:
