@@ -268,7 +268,8 @@ def fog_study(scene, ctx) -> list:
 
 def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model="physical") -> list:
     """``depth`` (E(estimated) vs E(exact)) and ``total`` (E(estimated) vs R) rows of the
-    best-fit thesis (its parameters as fitted on the exact depth) and the physical model."""
+    best-fit thesis (its parameters as fitted on the exact depth), the recorded thesis and the
+    physical model."""
     from reference.fog import fog
     from reference.fog.physical import physical_fog
 
@@ -281,8 +282,12 @@ def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model="ph
     kw = _thesis_kwargs(ref["params"], scene)
     th = dict(density_per_m=fitted["density_per_m"], omega=fitted["omega"], sigma_px=fitted["sigma_px"],
               air=tuple(fitted["air"]), distance="ray", **kw)
+    rec = dict(density_per_m=ref["params"]["density_per_m"], air=tuple(ref["params"]["air"]), omega=0.0,
+               distance="ray", **kw)
     pairs = {"thesis (best fit)": (fog(clear, depth, camera=scene.camera, **th),
                                    fog(clear, z_est, camera=scene.camera, **th), default_model == "thesis"),
+             "thesis (recorded)": (fog(clear, depth, camera=scene.camera, **rec),
+                                   fog(clear, z_est, camera=scene.camera, **rec), False),
              "physical": (physical_fog(clear, depth, camera=scene.camera, **pk),
                           physical_fog(clear, z_est, camera=scene.camera, **pk), default_model == "physical")}
     rows = []

@@ -428,6 +428,55 @@ def normals(rw, dist, sky):
 
 
 @njit(parallel=True, cache=True)
+def robust_normals(n, rw, dist, sky, radius, blend):
+    """Normals of a noisy depth map (an estimated one): the raw normals ``n`` (:func:`normals`)
+    averaged in 3-D over a ``(2·radius+1)²`` window, Gaussian in pixels, over the neighbours at a
+    similar distance (within 25 %: the same surface, not the one behind an occlusion edge). With
+    ``blend`` the mean vector's length ``c`` (1 where they agree, ~0 for noise) also blends the result
+    towards the view-facing normal ``−ray`` (off by default: right for a wall, wrong for ground seen at
+    a grazing angle; dev landscape total −0.3 dB). Exact, smooth depth keeps its normals."""
+    h, w = dist.shape
+    out = np.zeros_like(n)
+    s2 = 2.0 * max(0.5 * radius, 0.5) ** 2
+    for y in prange(h):
+        for x in range(w):
+            if sky[y, x]:
+                continue
+            i = y * w + x
+            di = dist.flat[i]
+            mx = my = mz = 0.0
+            ws = 0.0
+            for yy in range(max(0, y - radius), min(h, y + radius + 1)):
+                for xx in range(max(0, x - radius), min(w, x + radius + 1)):
+                    if sky[yy, xx]:
+                        continue
+                    j = yy * w + xx
+                    dj = dist.flat[j]
+                    if dj > 1.25 * di or dj < 0.8 * di:
+                        continue
+                    if n[j, 0] == 0.0 and n[j, 1] == 0.0 and n[j, 2] == 0.0:
+                        continue
+                    wt = math.exp(-((yy - y) ** 2 + (xx - x) ** 2) / s2)
+                    mx += wt * n[j, 0]
+                    my += wt * n[j, 1]
+                    mz += wt * n[j, 2]
+                    ws += wt
+            vx, vy, vz = -rw[i, 0], -rw[i, 1], -rw[i, 2]
+            if ws > 0:
+                mx, my, mz = mx / ws, my / ws, mz / ws
+                c = math.sqrt(mx * mx + my * my + mz * mz)
+                # c·n̄ + (1 − c)·v: the mean vector itself, topped up towards the viewer where it is short
+                if blend:
+                    mx, my, mz = mx + (1.0 - c) * vx, my + (1.0 - c) * vy, mz + (1.0 - c) * vz
+            else:
+                mx, my, mz = vx, vy, vz
+            nn = math.sqrt(mx * mx + my * my + mz * mz)
+            if nn > 0:
+                out[i, 0], out[i, 1], out[i, 2] = mx / nn, my / nn, mz / nn
+    return out
+
+
+@njit(parallel=True, cache=True)
 def composite(img, T, ratio, L_in, out):
     """``out = T·I·ratio + L_in``."""
     h, w = T.shape

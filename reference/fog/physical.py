@@ -301,6 +301,11 @@ def prepare_physical_fog(image, depth, *, camera: StereoCamera,
                             roll_deg=roll_deg, ray_stride_px=ray_stride_px)
 
 
+#: half-width (px) of the window the surface normals are averaged over (0: the raw central differences);
+#: stereo depth is noisy at the matcher's window scale, a few pixels, whatever the image size
+_NORMAL_RADIUS_PX = 2
+_NORMAL_BLEND = False
+
 #: how far beyond the frame (fraction of its longer side) the light field's screen-space occluder
 #: takes the surfaces at the border to go on (clamp to edge)
 _EDGE_MARGIN = 0.5
@@ -315,7 +320,7 @@ class PhysicalFogScene:
     def __init__(self, image, depth, *, camera, camera_height_m, pitch_deg, roll_deg, ray_stride_px):
         from scipy.ndimage import binary_dilation
 
-        from ._physical_kernels import normals, world_rays
+        from ._physical_kernels import normals, robust_normals, world_rays
 
         img = as_image(image, "image")
         z = np.asarray(depth, np.float32)
@@ -340,6 +345,8 @@ class PhysicalFogScene:
         # world-frame rays (x right, y forward, z up), distances and normals: float32, one pass each
         self.rw, self.dist = world_rays(z, float(camera.focal_px), float(camera.cx), float(camera.cy), self.R)
         self.nw = normals(self.rw, self.dist, self.sky)
+        if _NORMAL_RADIUS_PX > 0:  # robust to an estimated depth's noise (see robust_normals)
+            self.nw = robust_normals(self.nw, self.rw, self.dist, self.sky, _NORMAL_RADIUS_PX, _NORMAL_BLEND)
         self.nw[self.sky.ravel()] = (0.0, 0.0, 1.0)  # the sky: only its "up" is used
         band = binary_dilation(self.sky) & binary_dilation(~self.sky)
         self.band = np.nonzero(band)
