@@ -119,12 +119,12 @@ def _diagonal(img, r, mu, dinv, out):
             out[y, x] = acc
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True)
 def _coefficients(img, p, r, mu, dinv, ab, y0, y1):
     """Window coefficients (a_k, b_k) of rows ``y0 ≤ k_y < y1``, stored at ``ab[k_y − y0]``."""
     m, n = img.shape[0], img.shape[1]
     nw = (2 * r + 1) ** 2
-    for y in prange(max(r, y0), min(m - r, y1)):
+    for y in range(max(r, y0), min(m - r, y1)):
         for x in range(r, n - r):
             sp = 0.0
             s0 = 0.0
@@ -150,12 +150,12 @@ def _coefficients(img, p, r, mu, dinv, ab, y0, y1):
             ab[y - y0, x, 3] = pm - (a0 * mu[y, x, 0] + a1 * mu[y, x, 1] + a2 * mu[y, x, 2])
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True)
 def _apply(img, p, r, ab, ab_y0, wy, wx, extra, out, y0, y1):
     """Rows ``y0 ≤ y < y1`` of out = L p + extra ⊙ p, from the window coefficients ``ab``
     (row ``k_y`` at ``ab[k_y − ab_y0]``); ``wy[y]·wx[x]`` windows contain pixel (y, x)."""
     m, n = img.shape[0], img.shape[1]
-    for y in prange(y0, y1):
+    for y in range(y0, y1):
         for x in range(n):
             s0 = 0.0
             s1 = 0.0
@@ -172,15 +172,31 @@ def _apply(img, p, r, ab, ab_y0, wy, wx, extra, out, y0, y1):
                 s0 * img[y, x, 0] + s1 * img[y, x, 1] + s2 * img[y, x, 2] + sb)
 
 
+@njit(parallel=True, cache=True)
+def _apply_banded(img, p, r, mu, dinv, wy, wx, extra, out, band):
+    """out = L p + extra ⊙ p in bands of ``band`` rows, one parallel launch: each band computes
+    its window coefficients (with ``r`` rows of halo) in its own small buffer."""
+    m, n = img.shape[0], img.shape[1]
+    nb = (m + band - 1) // band
+    for c in prange(nb):
+        y0 = c * band
+        y1 = min(m, y0 + band)
+        a0 = max(0, y0 - r)
+        a1 = min(m, y1 + r)
+        ab = np.zeros((a1 - a0, n, 4))
+        _coefficients(img, p, r, mu, dinv, ab, a0, a1)
+        _apply(img, p, r, ab, a0, wy, wx, extra, out, y0, y1)
+
+
 class _Operator:
     """The matting Laplacian of one image (plus an optional diagonal), matrix-free.
 
-    ``L p`` is evaluated in bands of rows: the window coefficients of a band (and its ``r``
-    rows of halo) live in a band buffer, not a full-size (M, N, 4) float64 array (384 MB at
-    12 MP); the same arithmetic, so the same values.
+    ``L p`` is evaluated in bands of 64 rows: the window coefficients of a band (and its
+    ``r`` rows of halo) live in the band's own buffer, not a full-size (M, N, 4) float64 array
+    (384 MB at 12 MP); the same arithmetic, so the same values.
     """
 
-    _BAND = 256
+    _BAND = 64
 
     def __init__(self, img, r, eps):
         m, n = img.shape[:2]
@@ -195,16 +211,10 @@ class _Operator:
         self.wy, self.wx = windows(m).astype(np.int64), windows(n).astype(np.int64)
         self.diag = np.empty((m, n))
         _diagonal(img, r, self.mu, self.dinv, self.diag)
-        self._ab = np.zeros((min(m, self._BAND + 2 * r), n, 4))
 
     def apply(self, p, extra):
-        m, r = p.shape[0], self.r
         out = np.empty_like(p)
-        for y0 in range(0, m, self._BAND):
-            y1 = min(m, y0 + self._BAND)
-            a0, a1 = max(0, y0 - r), min(m, y1 + r)
-            _coefficients(self.img, p, r, self.mu, self.dinv, self._ab, a0, a1)
-            _apply(self.img, p, r, self._ab, a0, self.wy, self.wx, extra, out, y0, y1)
+        _apply_banded(self.img, p, self.r, self.mu, self.dinv, self.wy, self.wx, extra, out, self._BAND)
         return out
 
 
@@ -307,19 +317,22 @@ def _solve(op, known, values, x0, lam, tol, max_iter):
     residual measure the unknown region alone.
     """
     hard = not np.isfinite(lam)
-    free = 1.0 - known if hard else np.ones_like(known)
-    zero = np.zeros_like(known)
+    # known/values may be boolean masks (0/1: the same values as float64, 1/8 of the memory)
+    free = 1.0 - known if hard else np.ones(known.shape)
+    zero = np.zeros(known.shape)
     extra = zero if hard else lam * known
     if hard:
-        xk = known * values
+        xk = known * values * 1.0
         b = -free * op.apply(xk, zero)
         x = free * x0 + xk
+        del xk
         res = b - free * op.apply(free * x, zero)
     else:
         b = lam * known * values
         x = x0.copy()
         res = b - op.apply(x, extra)
     pre = free / np.maximum(op.diag + extra, 1e-12)
+    op.diag = None  # only the preconditioner needs it
     z = pre * res
     p = z.copy()
     rz = float((res * z).sum())
@@ -432,8 +445,8 @@ def _matte(guide, fg, bg, r, eps, lam, tol, max_iter, c2f, min_px, its, direct_m
     if m < 2 * r + 1 or n < 2 * r + 1:
         its.append(0)
         return _nearest_known(fg, bg).astype(np.float64), 0.0
-    known = (fg | bg).astype(np.float64)
-    values = fg.astype(np.float64)
+    known = fg | bg  # boolean: _solve treats them as 0/1
+    values = fg
     x0 = None
     coarsest = True
     if c2f and m * n >= 4 * min_px and m >= 8 and n >= 8:
