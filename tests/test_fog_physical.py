@@ -255,8 +255,8 @@ def test_lamps_without_fog_return_the_clear_image():
 
 def test_lamp_lit_wall_is_dimmed_by_the_lamp_path_transmittance():
     """A wall lit only by one lamp at distance r from each point: its irradiance ratio is e^{−σr}
-    (single scattering), e^{−(1−ϖ)σr} with the multiple-scattering approximation, and both agree
-    for ϖ = 0 (no scattering)."""
+    (single scattering), e^{−(1−ϖ)σr} with absorption only, e^{−√(3(1−ϖ))σr} by default (the
+    diffusion decay rate), and all agree for ϖ = 0 (no scattering)."""
     cam = _camera()
     img = np.full((18, 24, 3), 0.2, np.float32)
     depth = np.full((18, 24), 15.0, np.float32)
@@ -271,11 +271,15 @@ def test_lamp_lit_wall_is_dimmed_by_the_lamp_path_transmittance():
     np.testing.assert_allclose(single["irradiance_ratio"][inner][..., 0], np.exp(-sigma * r[inner]), rtol=1e-4)
     _, multi = physical_fog(img, depth, albedo=0.9, lamp_multiple="absorption", **kw)
     np.testing.assert_allclose(multi["irradiance_ratio"][inner][..., 0], np.exp(-0.1 * sigma * r[inner]), rtol=1e-4)
+    # the default: the diffusion decay rate κσ, κ = √(3(1 − ϖ)), between the two
+    _, diff = physical_fog(img, depth, albedo=0.9, **kw)
+    np.testing.assert_allclose(diff["irradiance_ratio"][inner][..., 0], np.exp(-math.sqrt(0.3) * sigma * r[inner]),
+                               rtol=1e-4)
     # the transfer solver's higher orders: more light than single scattering, on the wall and in the fog
     solved, solved_info = physical_fog(img, depth, albedo=0.9, lamp_multiple="solver", **kw)
     assert (solved_info["irradiance_ratio"][inner] > single["irradiance_ratio"][inner]).all()
     assert (solved_info["inscatter"] >= single["inscatter"] - 1e-7).all()
-    for mode in ("absorption", "solver"):  # ϖ = 0: nothing scatters, every mode is the single-scattering one
+    for mode in ("diffusion", "absorption", "solver"):  # ϖ = 0: nothing scatters, every mode is the single-scattering one
         _, a0s = physical_fog(img, depth, albedo=0.0, multiple_scattering=False, **kw)
         _, a0m = physical_fog(img, depth, albedo=0.0, lamp_multiple=mode, **kw)
         np.testing.assert_allclose(a0m["irradiance_ratio"], a0s["irradiance_ratio"], rtol=1e-6)

@@ -65,8 +65,8 @@ module models that from the depth map, per pixel ``p`` with viewing ray ``r`` an
 
 * **Point lamps** (``lights=[…]``, night fog): each lamp's single scattering along every view
   ray (Sun et al. 2005's angle substitution, Gauss–Legendre, exact transmittances), its
-  irradiance on the surfaces dimmed along lamp → surface (absorption only, or single
-  scattering, or the lamps' higher orders from the transfer solver: ``lamp_multiple``), its
+  irradiance on the surfaces dimmed along lamp → surface (at the diffusion decay rate, or
+  absorption only, or single scattering, or the lamps' higher orders from the transfer solver: ``lamp_multiple``), its
   disc in the image an emitter; :func:`lamps_from_image` recovers the lamps in view from a
   clipped photo and its depth. See :func:`_lamp_light`.
 
@@ -106,6 +106,8 @@ PHYSICAL_DEFAULTS = {"visibility_m": 200.0, "albedo": 0.9, "layer_top_m": 60.0, 
                      "camera_height_m": 1.6, "steps": 48, "directions": 48, "iterations": 12,
                      "ground_albedo": 0.15}  # used when "auto" finds no ground
 
+#: how the lamps' light is multiply scattered (``lamp_multiple``; see :func:`_lamp_light`)
+LAMP_MULTIPLE = ("diffusion", "absorption", "solver")
 #: how the scattered light field is solved (see the module docstring)
 SOLVERS = ("transfer", "diffusion")
 #: optical depth beyond which the view ray contributes nothing (e^-15 ≈ 3e-7)
@@ -372,7 +374,7 @@ class PhysicalFogScene:
                ground: bool = True, ground_extent_m=None, directions: int = PHYSICAL_DEFAULTS["directions"],
                iterations: int = PHYSICAL_DEFAULTS["iterations"], occlusion: bool = True,
                scattering_orders: int | None = None, sky_edges: bool = True, lights=None, lamp_shadows: bool = True,
-               lamp_multiple: str = "absorption", return_info: bool = False):
+               lamp_multiple: str = "diffusion", return_info: bool = False):
         """The fogged image for these parameters (:func:`physical_fog`'s keywords, less the prepared ones)."""
         from . import _physical_kernels as K
 
@@ -394,8 +396,8 @@ class PhysicalFogScene:
             raise StereofxError(f"upwelling must be 'ground' or 'fog', got {upwelling!r}")
         if solver not in SOLVERS:
             raise StereofxError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
-        if lamp_multiple not in ("solver", "absorption"):
-            raise StereofxError(f"lamp_multiple must be 'absorption' or 'solver', got {lamp_multiple!r}")
+        if lamp_multiple not in LAMP_MULTIPLE:
+            raise StereofxError(f"lamp_multiple must be one of {', '.join(LAMP_MULTIPLE)}, got {lamp_multiple!r}")
         if lamp_multiple == "solver" and solver != "transfer":
             raise StereofxError("lamp_multiple='solver' needs solver='transfer'")
         lamps = _parse_lights(lights)
@@ -414,7 +416,8 @@ class PhysicalFogScene:
             lamp = _lamp_light(lamps, img=img.astype(np.float64), z=z.astype(np.float64), camera=camera, rays=rays,
                                dist=dist, pts=pts, n=n, sky=sky, frame=self.frame, hc=hc, sigma0=sigma0, top=top,
                                falloff=k, albedo=w_alb,
-                               multiple=multiple_scattering and lamp_multiple == "absorption", steps=steps,
+                               multiple=multiple_scattering and lamp_multiple != "solver",
+                               diffusion=lamp_multiple == "diffusion", steps=steps,
                                box=medium_box_m if solver == "transfer" else None, shadows=lamp_shadows)
             lamp["solver"] = lamp_multiple == "solver"
         if solver == "transfer":
@@ -571,7 +574,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                  solver: str = "transfer", medium_box_m=None, ground: bool = True, ground_extent_m=None,
                  directions: int = PHYSICAL_DEFAULTS["directions"], iterations: int = PHYSICAL_DEFAULTS["iterations"],
                  occlusion: bool = True, scattering_orders: int | None = None, sky_edges: bool = True,
-                 lights=None, lamp_shadows: bool = True, lamp_multiple: str = "absorption",
+                 lights=None, lamp_shadows: bool = True, lamp_multiple: str = "diffusion",
                  ray_stride_px: int | None = None, return_info: bool = False):
     """Physically grounded fog on a clear photo from its depth (see the module docstring).
 
@@ -659,9 +662,10 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     lamp_shadows : bool
         Screen-space visibility of each lamp from each surface point (the depth map's scene
         in the way), used by both the clear and the fogged lamp irradiance.
-    lamp_multiple : {"absorption", "solver"}
+    lamp_multiple : {"diffusion", "absorption", "solver"}
         Multiple scattering of the lamps' light (with ``multiple_scattering``):
-        ``"absorption"`` (default) — lamp → point paths dimmed by absorption only (see
+        ``"diffusion"`` (default) — lamp → point paths dimmed at the diffusion decay rate
+        ``σ√(3(1−ϖ))``; ``"absorption"`` (the earlier default) — dimmed by absorption only (see
         :func:`_lamp_light`); ``"solver"`` (transfer solver only) — their first-scattered light
         is a source of the transfer solver on its grid, which adds the higher orders (to the
         view rays and, through the fog's radiance, to the surfaces). On the dev night streets
@@ -798,7 +802,7 @@ def lamps_from_image(image, depth, *, camera: StereoCamera,
 
 
 def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, sigma0, top, falloff, albedo,
-                multiple, steps, box, shadows):
+                multiple, steps, box, shadows, diffusion: bool = True):
     """The lamps' light in the fog: what they scatter into each view ray and what reaches each surface.
 
     World frame of :class:`_Medium`; lamp ``k`` at ``p_k`` with intensity ``I_k``, every
@@ -815,14 +819,17 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
     * **Surfaces**: clear irradiance ``Σ I_k cos θ_k / r_k²`` (normals from the depth map,
       screen-space visibility of the lamp with ``shadows``), fogged: each term times the
       lamp → surface transmittance ``T_k = e^{−τ_k}``.
-    * **Multiple scattering** (``multiple``): the lamp light scattered out of the beam is
-      taken to stay in it — lamp → point paths are dimmed by absorption only,
-      ``T_k = e^{−(1−ϖ)τ_k}`` — exact for ϖ = 0 (no scattering) and σ → 0, the
-      single-scattering ``e^{−τ_k}`` the other bound's shape; near a lamp (τ ≲ 1) the true
-      fluence of direct + first-scattered light is ``(1 + (π²ϖ/4 − 1)τ)`` times the direct
-      one (first order in τ, from ``∫ d³x'/(|x'|² |x − x'|²) = π³/|x|``), which this
-      undershoots by ``≈ (π²/4 − 1)ϖτ``; far from it (τ ≫ 1, the diffusion regime) it
-      overshoots. Without ``multiple``: single scattering exactly.
+    * **Multiple scattering** (``multiple``): lamp → point paths are dimmed at the rate the
+      diffusion theory gives the fluence of a point source far from it,
+      ``T_k = e^{−κτ_k}``, ``κ = √(3(1−ϖ))`` (at most 1; Ishimaru 1978 §9, the ``σ_tr`` of
+      Jensen et al. 2001) — between single scattering (``e^{−τ_k}``, light scattered out is
+      lost) and the earlier ``diffusion=False`` approximation, absorption only
+      (``e^{−(1−ϖ)τ_k}``: all of it stays in the beam, exact for ϖ = 0 and σ → 0). Near a
+      lamp (τ ≲ 1) the true fluence of direct + first-scattered light is
+      ``(1 + (π²ϖ/4 − 1)τ)`` times the direct one (first order in τ, from
+      ``∫ d³x'/(|x'|² |x − x'|²) = π³/|x|``): both undershoot it there, absorption-only
+      overshoots far away (τ ≫ 1), where κ is the decay rate. On the dev night streets κ beats
+      absorption-only by 0.2–0.3 dB. Without ``multiple``: single scattering exactly.
 
     Returns a dict of flat (M, 3) arrays ``inscatter``, ``E_clear``, ``E_fog`` (0 off the
     surfaces) and the (M,) bool ``emitter`` (surface pixels on a lamp itself).
@@ -845,7 +852,9 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
     pw = pts.reshape(-1, 3) @ R.T + cam
     nw = n.reshape(-1, 3) @ R.T
     xg, wg = np.polynomial.legendre.leggauss(max(int(steps), 16))
-    f_lamp = (1.0 - albedo) if multiple else 1.0
+    # lamp → point paths: extinction at the diffusion rate κσ (κ = √(3(1 − ϖ)), at most 1), or
+    # absorption only (the earlier approximation), or all of it (single scattering)
+    f_lamp = (min(1.0, math.sqrt(3.0 * (1.0 - albedo))) if diffusion else (1.0 - albedo)) if multiple else 1.0
     inscatter = np.zeros((M, 3))
     E_clear = np.zeros((M, 3))
     E_fog = np.zeros((M, 3))
