@@ -16,10 +16,11 @@ ground-truth depth — and are scored by PSNR on the 8-bit sRGB output:
   set them), the fog's box (``medium_box_m``) and the ground's extent (``ground_extent_m``)
   — **nothing fitted on these scenes**; on night streets also the scene's true lamps
   (``lights``: position and intensity ``L·π r²`` from the scene description, as the sun is
-  passed for daylight), lamp light multiply scattered by the absorption-only approximation;
+  passed for daylight), lamp light multiply scattered at the diffusion decay rate;
 * ``physical (lamps, single scattering)`` / ``physical (lamps, solver orders)`` — night streets:
   the same with single scattering only / with the lamps' higher orders from the transfer
-  solver's grid; ``physical (lamps from the image)`` — lamps recovered from the clipped image and
+  solver's grid; ``physical (lamps, absorption only, before)`` — lamp paths dimmed by absorption
+  only (the default before the diffusion decay rate); ``physical (lamps from the image)`` — lamps recovered from the clipped image and
   the depth (:func:`reference.fog.physical.lamps_from_image`); ``physical (no lamps, before)`` —
   without the lamps (the model before them);
 * ``physical (orders as the reference)`` — the same with the scattering series cut where the
@@ -231,6 +232,9 @@ def fog_study(scene, ctx) -> list:
             images["physical (lamps, solver orders)"] = (
                 physical_fog(clear, depth, camera=scene.camera, lamp_multiple="solver", **pk),
                 "the same, the lamps' higher scattering orders from the transfer solver's grid", False)
+            images["physical (lamps, absorption only, before)"] = (
+                physical_fog(clear, depth, camera=scene.camera, lamp_multiple="absorption", **pk),
+                "the same, lamp paths dimmed by absorption only (the default before issue 23's diffusion rate)", False)
             from reference.fog.physical import lamps_from_image
 
             found = lamps_from_image(clear, depth, camera=scene.camera, camera_height_m=pk["camera_height_m"],
