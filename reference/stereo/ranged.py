@@ -34,6 +34,7 @@ from numba import njit, prange
 
 from ..errors import StereofxError
 from .costs import _ctpop
+from .sgm import _penalty  # the one (3.24) jump penalty of both aggregations
 from .subpixel import fit_offset
 
 __all__ = ["FULL_RANGE_LABELS", "coarse_to_fine", "range_limits", "full_range_bytes", "ranged_bytes"]
@@ -170,13 +171,6 @@ def _rstep(cost, o, c, l, src, ps, ks, xs, lq, cq, mq, c1, pen2, dst, pd, kd, xd
     return mn
 
 
-@njit(cache=True, fastmath=True, inline="always")
-def _rpen(g0, g1, c1, p2, edge):
-    diff = abs(g0 - g1) * np.float32(255.0)
-    p = np.int32(p2 * edge / max(diff, edge) + np.float32(0.5))
-    return max(p, c1)
-
-
 @njit(cache=True, fastmath=True)
 def _rsweep(cost, off, lo, cnt, gray, sign, diag, c1, p2, edge, wh, wv, wd, wmax, out):
     m, n = lo.shape
@@ -203,12 +197,12 @@ def _rsweep(cost, off, lo, cnt, gray, sign, diag, c1, p2, edge, wh, wv, wd, wmax
             else:
                 qx = x - sign
                 hmin = _rstep(cost, o, c, l, H, 1 - hc, 0, 0, lo[y, qx], cnt[y, qx], hmin, c1,
-                              _rpen(g, gray[y, qx], c1, p2, edge), H, hc, 0, 0, s, wh)
+                              _penalty(g, gray[y, qx], c1, p2, edge), H, hc, 0, 0, s, wh)
             if yi == 0:
                 Lmin[pc, 0, x] = _rstart(cost, o, c, L, pc, 0, x, s, wv)
             else:
                 Lmin[pc, 0, x] = _rstep(cost, o, c, l, L, pp, 0, x, lo[py, x], cnt[py, x], Lmin[pp, 0, x], c1,
-                                        _rpen(g, gray[py, x], c1, p2, edge), L, pc, 0, x, s, wv)
+                                        _penalty(g, gray[py, x], c1, p2, edge), L, pc, 0, x, s, wv)
             if diag:
                 for k in range(1, 3):
                     qx = x - sign if k == 1 else x + sign
@@ -216,7 +210,7 @@ def _rsweep(cost, off, lo, cnt, gray, sign, diag, c1, p2, edge, wh, wv, wd, wmax
                         Lmin[pc, k, x] = _rstart(cost, o, c, L, pc, k, x, s, wd)
                     else:
                         Lmin[pc, k, x] = _rstep(cost, o, c, l, L, pp, k, qx, lo[py, qx], cnt[py, qx],
-                                                Lmin[pp, k, qx], c1, _rpen(g, gray[py, qx], c1, p2, edge),
+                                                Lmin[pp, k, qx], c1, _penalty(g, gray[py, qx], c1, p2, edge),
                                                 L, pc, k, x, s, wd)
             for k in range(c):
                 out[o + k] = s[k]
