@@ -46,7 +46,7 @@ from .validation import as_disparity, positive
 
 __all__ = ["star", "render_stars", "get_texture", "TEXTURES", "TONES", "tone_map", "star_size_px",
            "energy_highlights", "LUMINANCES", "DEFAULT_STAR_SHARE", "SMALL_LAMP_PX", "AUTO_STAR_FRACTION",
-           "auto_strength"]
+           "auto_strength", "MIN_STAR_FRACTION", "CORE_RADIUS_PX", "lamp_cores"]
 
 #: how a star's luminance is found (issue 17): "depth" (the default) is the thesis' V_S (5.32) on every
 #: detected lamp from one clipped pixel up (8-bit/JPEG clipping read); "thesis" adds its shape filter
@@ -286,7 +286,8 @@ def render_stars(image, highlights, texture, *, c_star: float = 1.0, variations:
                          max_rotation_deg=max_rotation_deg, gamma_space=gamma_space, max_size_px=max_size_px)
 
 
-def _render_stars(img, highlights, texture, *, c_star, variations, rng, max_rotation_deg, gamma_space, max_size_px):
+def _render_stars(img, highlights, texture, *, c_star, variations, rng, max_rotation_deg, gamma_space, max_size_px,
+                  min_size_px=0.0):
     """:func:`render_stars` on an already checked image."""
     import cv2
 
@@ -308,6 +309,8 @@ def _render_stars(img, highlights, texture, *, c_star, variations, rng, max_rota
     for h in highlights:
         v = h.luminance
         n_s = star_size_px(v, c_star) if np.isfinite(v) else 0.0
+        if n_s > 0:  # every lamp's star visible; larger ones as V_S says
+            n_s = max(n_s, min_size_px)
         # Draw the variation parameters for every highlight so one star's randomness
         # does not depend on whether another one was drawn.
         thetas = rng.uniform(-max_rotation_deg, max_rotation_deg, k_var)
@@ -381,7 +384,8 @@ def tone_map(image, tone: str = "clip") -> np.ndarray:
 def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variations: int = 0, seed: int = 0,
          tone: str = "clip", highlights=None, c_star: float = 1.0, max_rotation_deg: float = 10.0,
          fallback: str = "median", texture_size: int = TEXTURE_SIZE, gamma_space: bool = False,
-         return_highlights: bool = False, luminance: str = "depth", **find_options):
+         return_highlights: bool = False, luminance: str = "depth", min_star_px: float | None = None,
+         **find_options):
     """Depth-aware diffraction stars on the clipped highlights of a photo (thesis ch. 6).
 
     Parameters
@@ -428,6 +432,11 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
         ``"energy"`` (issue 17): every clipped region from one pixel up is a lamp, its star
         carries a share of the lamp's recovered flux (:func:`energy_highlights`; no disparity
         needed, ``disparity`` may be None).
+    min_star_px : float, optional
+        Smallest star edge (px): ``N = max(N_S, min_star_px)`` for every highlight with a luminance.
+        Default: :data:`MIN_STAR_FRACTION` of the image's longer side for ``luminance="depth"`` on a night
+        exposure (clipping not explained by lit surfaces, :func:`reference.highlights_energy.explained_by_surfaces`:
+        a far lamp's ``V_S ∝ d²`` left its star a few pixels wide, invisible — issue 17), 0 otherwise (the thesis).
     **find_options
         Passed to :func:`reference.highlights.find_highlights` (``max_aspect``, …).
 
@@ -477,7 +486,7 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
         if thesis or not opts["shape_filter"]:
             hs = _find_highlights(img, **opts)
         else:
-            hs = _small_or_shaped(img, opts)
+            hs = _small_or_shaped(img, opts, disparity=disparity)
     else:
         hs = list(highlights)
     if disparity is not None:
@@ -487,9 +496,16 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
         hs = estimate_luminance(hs, disp, strength=strength, fallback=fallback)
     elif any(h.depth_source == "unset" for h in hs):
         raise StereofxError("highlights without luminance need a disparity map")
+    if min_star_px is None:  # a night photo's far lamps; in a bright exposure the stars keep V_S's sizes
+        from .highlights_energy import explained_by_surfaces
+
+        night = luminance == "depth" and hs and not explained_by_surfaces(img)
+        min_star_px = MIN_STAR_FRACTION * max(img.shape[:2]) if night else 0.0
+    min_star_px = positive(min_star_px, "min_star_px", allow_zero=True)
     rng = np.random.default_rng(seed)
     out = _render_stars(img, hs, tex, c_star=c_star, variations=variations, rng=rng,
-                        max_rotation_deg=max_rotation_deg, gamma_space=gamma_space, max_size_px=None)
+                        max_rotation_deg=max_rotation_deg, gamma_space=gamma_space, max_size_px=None,
+                        min_size_px=min_star_px)
     if tone == "clip":  # our own fresh array: clip in place
         np.clip(out, 0.0, 1.0, out=out)
     else:
@@ -497,10 +513,11 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
     return (out, hs) if return_highlights else out
 
 
-def _small_or_shaped(img, opts) -> list:
+def _small_or_shaped(img, opts, disparity=None) -> list:
     """Highlights for ``luminance="depth"``: every clipped region of at most ``SMALL_LAMP_PX`` pixels
     (no shape to test; in a dark-keyed image only those on a dark ring, :data:`SPOT_SURROUND`), the larger
-    ones through the shape filter (5.27) with ``opts``."""
+    ones through the shape filter (5.27) with ``opts``; in a night exposure the regions that fail it keep their lamp
+    cores (:func:`lamp_cores`, ``disparity`` for the depth step of a lamp in front of the surface it lights)."""
     from .highlights import _find_highlights
 
     every = _find_highlights(img, **{**opts, "shape_filter": False})
@@ -509,7 +526,8 @@ def _small_or_shaped(img, opts) -> list:
     from .highlights_energy import dark_surround, explained_by_surfaces
 
     n, lab, _, _ = _clipped_components(img, float(opts["clip_level"]), opts["clip_rule"], bool(opts["gamma_space"]))
-    if explained_by_surfaces(img, clip_level=float(opts["clip_level"])):
+    surfaces_lit = explained_by_surfaces(img, clip_level=float(opts["clip_level"]))
+    if surfaces_lit:
         # a bright exposure (daylight, indoor): its small clipped spots are glints, the highlights a star is for
         dark = np.ones(n, bool)
     else:  # a night exposure: a small spot on a bright ring is lit surface just above the clip, no lamp
@@ -523,7 +541,90 @@ def _small_or_shaped(img, opts) -> list:
 
     keep = [h for h in every if (h.area_px <= SMALL_LAMP_PX and stands_out(h))
             or (h.area_px > SMALL_LAMP_PX and (h.bbox, h.area_px) in shaped)]
+    if not surfaces_lit:  # a night exposure: a lamp inside a larger lit clipped region still gets a star
+        keep += lamp_cores(lab, [h for h in every if h.area_px > SMALL_LAMP_PX and (h.bbox, h.area_px) not in shaped],
+                           max_radius_px=float(opts["max_radius_frac"]) * img.shape[1], disparity=disparity)
     return [dataclasses.replace(h, index=i) for i, h in enumerate(keep)]
+
+
+#: a clipped region that fails the shape filter holds a lamp core where its distance transform reaches this
+#: radius (px): a disc of radius 2 px (13 clipped pixels) fits inside, as the smallest lamp region of
+#: ``SMALL_LAMP_PX``+ pixels does; a one- or two-pixel-wide strip (lit edge, window frame) has none. Dev night
+#: streets, seeds 10 and 12: 11 of the 16 visible lamps sit in such regions' cores; a visual constant.
+CORE_RADIUS_PX = 2.0
+#: ... and only where the region is at most this many times the core's disc: a lamp with a short lit stretch
+#: beside it (its housing, the top of its pole: dev seeds 10, 12, 14 ratios 1.4–6.2), not one thick spot of a lit
+#: facade or a long pole (ratios 6.2–17; 13 of those 15 cores are ≥ 7.7 and none is a lamp)
+CORE_MAX_REGION_RATIO = 7.0
+#: a blob of a clipped region is a lamp in front of its surface where its disparity exceeds the region's median by
+#: this factor (dev seed 10, exact depth: the lamp on a lit facade 1.37 px against 1.01); a geometric constant
+CORE_DEPTH_STEP = 1.1
+
+
+def _depth_step_core(mask, disp, step):
+    """``(row, col, pixels)`` of the largest round blob of ``mask`` nearer than the rest, or None."""
+    if disp is None:
+        return None
+    from scipy import ndimage
+
+    d = np.where(mask & np.isfinite(disp), disp, np.nan)
+    if np.count_nonzero(np.isfinite(d)) < 2 * SMALL_LAMP_PX:
+        return None
+    med = float(np.nanmedian(d))
+    if not med > 0:
+        return None
+    near = np.nan_to_num(d, nan=-np.inf) > step * med
+    lab, n = ndimage.label(near, structure=np.ones((3, 3)))
+    best = None
+    for j, sl in enumerate(ndimage.find_objects(lab), start=1):
+        blob = lab[sl] == j
+        area = int(blob.sum())
+        hh, ww = blob.shape
+        if area < SMALL_LAMP_PX or 2 * area > mask.sum() or max(hh, ww) / min(hh, ww) >= 1.5:
+            continue
+        if best is None or area > best[2]:
+            yy, xx = np.nonzero(blob)
+            best = (sl[0].start + float(yy.mean()), sl[1].start + float(xx.mean()), area)
+    return best
+
+
+def lamp_cores(labels, highlights, *, min_radius_px: float = CORE_RADIUS_PX, max_radius_px: float = np.inf,
+               max_region_ratio: float = CORE_MAX_REGION_RATIO, disparity=None,
+               depth_step: float = CORE_DEPTH_STEP) -> list:
+    """One lamp core per region of ``highlights`` (rejected by the shape filter): the centre of the plateau of its
+    distance transform (the thickest spot: a lamp on a pole, a lamp in its lit housing) when that radius is at
+    least ``min_radius_px`` and below ``max_radius_px`` and the region holds at most ``max_region_ratio`` times
+    the core's disc. Where ``disparity`` is given and a round blob of the region lies nearer than the rest (its
+    disparity more than ``depth_step`` times the region's median, at least ``SMALL_LAMP_PX`` pixels, under half
+    the region: a lamp in front of the facade or pole it lights, which the 8-bit image cannot separate) that
+    blob is the core instead, radius from its area. The core is a Highlight at that point, ``radius_px`` the
+    distance, ``area_px`` the disc's pixels; colour and shape fields are the region's."""
+    from scipy import ndimage
+
+    out = []
+    for h in highlights:
+        x0, y0, x1, y1 = h.bbox
+        sub = labels[y0:y1, x0:x1]
+        ks, cs = np.unique(sub, return_counts=True)
+        k = ks[(ks > 0) & (cs == h.area_px)]
+        if not k.size:
+            continue
+        m = sub == k[0]
+        step = _depth_step_core(m, None if disparity is None else disparity[y0:y1, x0:x1], depth_step)
+        if step is not None:
+            cy, cx, area = step
+            out.append(dataclasses.replace(h, x=float(x0 + cx), y=float(y0 + cy), radius_px=math.sqrt(area / math.pi) + 0.5,
+                                           area_px=int(area), aspect=1.0))
+            continue
+        dt = ndimage.distance_transform_edt(np.pad(m, 1))[1:-1, 1:-1]
+        r = float(dt.max())
+        if r < min_radius_px or r >= max_radius_px or h.area_px > max_region_ratio * math.pi * r * r:
+            continue
+        yy, xx = np.nonzero(dt >= r - 1e-6)
+        i = int(np.argmin((yy - yy.mean()) ** 2 + (xx - xx.mean()) ** 2))  # the plateau's most central pixel
+        out.append(dataclasses.replace(h, x=float(x0 + xx[i]), y=float(y0 + yy[i]), radius_px=r,
+                                       area_px=int(round(math.pi * r * r)), aspect=1.0))
+    return out
 
 
 #: a clipped region of at most ``SMALL_LAMP_PX`` pixels is a lamp only where the pixels around it stay below this
@@ -531,12 +632,23 @@ def _small_or_shaped(img, opts) -> list:
 #: a sub-pixel source stands out of its surroundings, a lit surface just above the clip level has neighbours near
 #: it (dev night streets, seeds 10 and 12: 238 of the 250 clipped regions of ≤ 9 px sit on a brighter ring, and
 #: none of the 250 is a lamp of lights.json). A visual constant, not fitted on scored scenes.
-from .highlights_energy import DEFAULT_SPOT_SURROUND as SPOT_SURROUND  # noqa: E402  (one constant for both)
+#: The star reads a tighter ring than the physical star's sources (``DEFAULT_SPOT_SURROUND`` = 0.25): a small spot
+#: whose ring median is 0.05–0.25 of the clip is a lit glint on a surface (dev seeds 10, 12, 14: every such spot sat
+#: ≥ 5 px from any lamp of lights.json, the two lamps of ≤ 9 px had rings of 0.01; the near glints, large V_S, got
+#: the biggest stars: seeds 10–16, exact depth, no minimum size, 33.9 → 34.9 dB); a sub-pixel lamp on a night sky
+#: keeps a ring near black
+SPOT_SURROUND = 0.05
 
 
 #: ``stereofx star`` without ``--strength``: the largest star's edge is this fraction of the image's longer
 #: side (issue 17: C_intensity = 1 gave 22 px stars on the 741 px Quick-start pair, invisible)
 AUTO_STAR_FRACTION = 0.08  # as the uniform baseline's default star size
+#: ``luminance="depth"``: the smallest star's edge as a fraction of the image's longer side (``max(N_S, ·)``):
+#: V_S ∝ d² left far lamps' stars 1–3 px wide beside the largest at ``AUTO_STAR_FRACTION``. Dev night streets
+#: (seeds 10, 12, 14, 15, 16), lamps with a visible star exact / matched depth and PSNR exact: 0 → 43 / 35 %,
+#: 34.9 dB; 0.04 → 74 / 73 %, 35.5; 0.05 → 87 / 82 %, 35.4; 0.06 → 92 / 85 %, 35.4; 0.07 → 95 / 88 %, 35.2; 0.08 →
+#: 95 / 88 %, 34.8 (today's star: 14 / 13 %, 33.9). The knee, 0.06; visual, not fitted on scored scenes
+MIN_STAR_FRACTION = 0.06
 
 
 def auto_strength(highlights, shape, *, strength: float = 1.0, fraction: float = AUTO_STAR_FRACTION) -> float | None:
