@@ -547,9 +547,9 @@ def _small_or_shaped(img, opts, disparity=None) -> list:
     return [dataclasses.replace(h, index=i) for i, h in enumerate(keep)]
 
 
-#: a clipped region that fails the shape filter holds a lamp core where its distance transform reaches this
-#: radius (px): a disc of radius 2 px (13 clipped pixels) fits inside, as the smallest lamp region of
-#: ``SMALL_LAMP_PX``+ pixels does; a one- or two-pixel-wide strip (lit edge, window frame) has none. Dev night
+#: a clipped region that fails the shape filter holds a lamp core where its distance transform (to the nearest
+#: unclipped pixel centre) reaches this radius (px): a 3×3 block fits inside, as in the smallest lamp region of
+#: ``SMALL_LAMP_PX``+ pixels; a one- or two-pixel-wide strip (lit edge, window frame) has none. Dev night
 #: streets, seeds 10 and 12: 11 of the 16 visible lamps sit in such regions' cores; a visual constant.
 CORE_RADIUS_PX = 2.0
 #: ... and only where the region is at most this many times the core's disc: a lamp with a short lit stretch
