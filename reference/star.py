@@ -550,7 +550,7 @@ def _small_or_shaped(img, opts, disparity=None) -> list:
 #: a clipped region that fails the shape filter holds a lamp core where its distance transform (to the nearest
 #: unclipped pixel centre) reaches this radius (px): a 3×3 block fits inside, as in the smallest lamp region of
 #: ``SMALL_LAMP_PX``+ pixels; a one- or two-pixel-wide strip (lit edge, window frame) has none. Dev night
-#: streets, seeds 10 and 12: 11 of the 16 visible lamps sit in such regions' cores; a visual constant.
+#: streets, seeds 10 and 12: 7 of the 16 visible lamps sit inside such regions; a visual constant.
 CORE_RADIUS_PX = 2.0
 #: ... and only where the region is at most this many times the core's disc: a lamp with a short lit stretch
 #: beside it (its housing, the top of its pole: dev seeds 10, 12, 14 ratios 1.4–6.2), not one thick spot of a lit
