@@ -346,10 +346,16 @@ class PhysicalFogScene:
         self.sky = ~np.isfinite(z)
         # world-frame rays (x right, y forward, z up), distances and normals: float32, one pass each
         self.rw, self.dist = world_rays(z, float(camera.focal_px), float(camera.cx), float(camera.cy), self.R)
-        self.nw = normals(self.rw, self.dist, self.sky)
-        if _NORMAL_RADIUS_PX > 0:  # robust to an estimated depth's noise (see robust_normals)
-            self.nw = robust_normals(self.nw, self.rw, self.dist, self.sky, _NORMAL_RADIUS_PX, _NORMAL_BLEND)
-        self.nw[self.sky.ravel()] = (0.0, 0.0, 1.0)  # the sky: only its "up" is used
+        raw = normals(self.rw, self.dist, self.sky)
+        raw[self.sky.ravel()] = (0.0, 0.0, 1.0)  # the sky: only its "up" is used
+        # the lighting fits ("auto" sun) keep the raw normals: their pixel-scale detail is the shading
+        # the fit explains (averaged normals lost 0.5–1 dB of auto light on a dev landscape); they are
+        # dropped once the fits' samples are taken (the first render)
+        self.nw_fit = raw
+        self.nw = raw
+        if _NORMAL_RADIUS_PX > 0:  # the surfaces' irradiance: robust to an estimated depth's noise (robust_normals)
+            self.nw = robust_normals(raw, self.rw, self.dist, self.sky, _NORMAL_RADIUS_PX, _NORMAL_BLEND)
+            self.nw[self.sky.ravel()] = (0.0, 0.0, 1.0)
         band = binary_dilation(self.sky) & binary_dilation(~self.sky)
         self.band = np.nonzero(band)
         self.pure_sky = self.sky & ~band
@@ -401,8 +407,10 @@ class PhysicalFogScene:
         if lamp_multiple == "solver" and solver != "transfer":
             raise StereofxError("lamp_multiple='solver' needs solver='transfer'")
         lamps = _parse_lights(lights)
-        light = _lighting(img, sky, self.nw, self.R, self.frame, sun=sun, sky_radiance=sky_radiance,
+        light = _lighting(img, sky, self.nw_fit, self.R, self.frame, sun=sun, sky_radiance=sky_radiance,
                           sun_irradiance=sun_irradiance, cache=self.cache)
+        if "surf" in self.cache:
+            self.nw_fit = self.nw  # the fits' samples are taken: the raw normals are not needed again
         Es, Ls = light["sun_irradiance"], light["sky_radiance"]
         up, fwd, right = self.frame
         s = sun_vector(light["sun"][0], light["sun"][1], up, fwd, right)
