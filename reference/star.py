@@ -30,6 +30,9 @@ Deviations from the thesis (switches that reproduce it)
   from one clipped pixel up (the thesis' ``R_S > 2`` px drops the lamps of a small photo) and
   reads 8-bit/JPEG clipping a few codes below 255 (:func:`reference.highlights.clipped_regions`);
   ``luminance="thesis"`` is the thesis' detection (5.26–5.27) exactly.
+- In a night exposure the default also gives a region that fails the shape filter its lamp core
+  (:func:`lamp_cores`), skips small spots on a lit ring (:data:`SPOT_SURROUND`) and draws no star under
+  :data:`MIN_STAR_FRACTION` of the longer side (``min_star_px=0`` is the thesis' size).
 """
 
 from __future__ import annotations
