@@ -278,10 +278,9 @@ class EditSession:
             self.version += 1
 
     def start_refine(self, method: str | None, *, commit: bool = True) -> None:
-        from reference.refine import REFINERS
+        from reference.refine import refine_name
 
-        if method is not None and method not in REFINERS:
-            raise StereofxError(f"refinement must be 'none' or one of {', '.join(sorted(REFINERS))}, got {method!r}")
+        method = refine_name(method, option="refinement")
         self._need_ready()
         with self.lock:
             scr = self.recipe["bokeh"]["scribbles"]

@@ -147,10 +147,9 @@ class PairInput:
 def check_depth_options(*, refine: str | None = None, matcher: str | None = None, max_disparity: int | None = None,
                         disparity=None) -> None:
     """The depth options checked before anything is read or matched (messages name the CLI's options)."""
-    from .refine import REFINERS
+    from .refine import refine_name
 
-    if refine not in (None, "", "none") and refine not in REFINERS:
-        raise StereofxError(f"unknown --refine {refine!r}; choose from none, {', '.join(sorted(REFINERS))}")
+    refine_name(refine)
     if matcher is not None and disparity is None:
         from .stereo import matcher_names
 

@@ -24,7 +24,7 @@ def scene(tmp_path, planes_pair):
 
 def test_refine_command_writes_dense_pfm(scene):
     tmp, gt = scene
-    rc = main(["refine", str(tmp / "d.pfm"), str(tmp / "im0.png"), "-o", str(tmp / "o.pfm"), "--method",
+    rc = main(["refine", str(tmp / "d.pfm"), str(tmp / "im0.png"), "-o", str(tmp / "o.pfm"), "--refine",
                "segment-median", "--set", "k=2", "--set", "sky=false", "--segments-preview", str(tmp / "seg.png"), "--quiet"])
     assert rc == 0
     out = io.read_disparity(tmp / "o.pfm")
@@ -41,10 +41,22 @@ def test_refine_command_with_scribbles(scene):
 
 def test_user_errors_are_one_line_and_exit_2(scene):
     tmp, _ = scene
-    for extra in (["--method", "nope"], ["--method", "gaussian", "--set", "bogus=1"],
-                  ["--method", "matting-layered"]):
+    for extra in (["--refine", "nope"], ["--refine", "none"], ["--method", "gaussian", "--set", "bogus=1"],
+                  ["--refine", "matting-layered"]):
         r = subprocess.run([sys.executable, "-m", "stereofx", "refine", str(tmp / "d.pfm"), str(tmp / "im0.png"),
                             "-o", str(tmp / "x.pfm"), *extra], capture_output=True, text=True)
         assert r.returncode == 2, r.stderr
         assert r.stderr.count("\n") == 1 and "error:" in r.stderr and "Traceback" not in r.stderr
         assert not (tmp / "x.pfm").exists()
+
+
+def test_refine_and_method_name_the_same_option(scene):
+    # one name for the strategy in every command (the effects' --refine); --method still works
+    tmp, _ = scene
+    outs = []
+    for flag in ("--refine", "--method"):
+        out = tmp / f"o{flag}.pfm"
+        assert main(["refine", str(tmp / "d.pfm"), str(tmp / "im0.png"), "-o", str(out), flag, "scanline",
+                     "--quiet"]) == 0
+        outs.append(io.read_disparity(out))
+    assert np.array_equal(outs[0], outs[1])

@@ -1,4 +1,4 @@
-"""Refine a disparity map: ``stereofx refine DISP.pfm IMAGE -o OUT.pfm --method NAME``.
+"""Refine a disparity map: ``stereofx refine DISP.pfm IMAGE -o OUT.pfm --refine NAME``.
 
 DISP is a disparity in pixels (PFM/EXR, or a KITTI 16-bit PNG) with ``inf``/NaN for
 missing values; IMAGE the base (left) image. The output is dense (no missing value).
@@ -8,10 +8,10 @@ Methods: the thesis' ``gaussian``, ``joint-bilateral``, ``segment-median`` (fog)
 
 Examples::
 
-    stereofx refine disp.pfm im0.png -o fog.pfm --method segment-median --set k=7
-    stereofx refine disp.pfm im0.png -o bokeh.pfm --method matting-layered --scribbles scribbles0.png
-    stereofx refine disp.pfm im0.png -o wls.pfm --method wls --disparity-right disp1.pfm
-    stereofx refine disp.pfm im0.png -o sm.pfm --method segment-median --segments-preview seg.png
+    stereofx refine disp.pfm im0.png -o fog.pfm --refine segment-median --set k=7
+    stereofx refine disp.pfm im0.png -o bokeh.pfm --refine matting-layered --scribbles scribbles0.png
+    stereofx refine disp.pfm im0.png -o wls.pfm --refine wls --disparity-right disp1.pfm
+    stereofx refine disp.pfm im0.png -o sm.pfm --refine segment-median --segments-preview seg.png
 """
 
 from __future__ import annotations
@@ -31,7 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("disparity", metavar="DISP", help="raw disparity (.pfm, .exr or KITTI .png); inf/NaN = missing")
     parser.add_argument("image", metavar="IMAGE", help="base (left) image")
     parser.add_argument("-o", "--output", required=True, metavar="OUT.pfm", help="refined disparity (.pfm or .exr)")
-    parser.add_argument("--method", required=True, metavar="NAME", help="one of: " + ", ".join(sorted(REFINERS)))
+    parser.add_argument("--refine", "--method", dest="method", required=True, metavar="NAME",
+                        help="the strategy, as --refine of the effect commands (--method: the older name): one of "
+                             + ", ".join(sorted(REFINERS)))
     parser.add_argument("--scribbles", metavar="PNG", help="matting strokes: 255 object, 0 background, 128 unmarked")
     parser.add_argument("--alpha", metavar="PNG", help="a ready matte of the main object (8/16-bit)")
     parser.add_argument("--disparity-right", metavar="PFM", help="right-view disparity (wls: left-right check)")
@@ -46,11 +48,11 @@ def run(args) -> int:
     from pathlib import Path
 
     from .. import io
-    from ..refine import REFINERS, refine
+    from ..refine import refine, refine_name
     from .common import check_output_path, parse_settings
 
-    if args.method not in REFINERS:
-        raise StereofxError(f"unknown refine method {args.method!r}; choose from {', '.join(sorted(REFINERS))}")
+    if refine_name(args.method) is None:
+        raise StereofxError("stereofx refine needs a strategy (--refine NAME), not 'none'")
     out = check_output_path(args.output)
     if out.suffix.lower() not in (".pfm", ".exr"):
         raise StereofxError(f"output {out.name} must end in .pfm or .exr")

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from ..errors import StereofxError
 
-__all__ = ["REFINERS", "refine", "EXTRAS", "options_of", "segment", "segment_preview"]
+__all__ = ["REFINERS", "refine", "refine_name", "EXTRAS", "options_of", "segment", "segment_preview"]
 
 #: Options every strategy accepts (and ignores when it has no use for them).
 EXTRAS = ("scribbles", "alpha", "disparity_right", "confidence")
@@ -132,6 +132,21 @@ def refine(disparity, image=None, *, method: str, **options):
     if not isinstance(method, str) or method not in REFINERS:
         raise StereofxError(f"unknown refine method {method!r}; choose from {', '.join(sorted(REFINERS))}")
     return REFINERS[method](disparity, image, **options)
+
+
+def refine_name(name, *, option: str = "--refine") -> str | None:
+    """The one check of a refinement's name, for every front end: ``None`` for no refinement
+    (``None``, ``""`` or ``"none"``, how the CLI, recipes and the editor spell it), else a
+    name of :data:`REFINERS`; anything else is a :class:`StereofxError` naming ``option``.
+
+    >>> refine_name("none") is None, refine_name("scanline")
+    (True, 'scanline')
+    """
+    if name is None or name == "" or name == "none":
+        return None
+    if not isinstance(name, str) or name not in REFINERS:
+        raise StereofxError(f"unknown {option} {name!r}; choose from none, {', '.join(sorted(REFINERS))}")
+    return name
 
 
 def segment(image, **options):
