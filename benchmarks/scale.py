@@ -75,14 +75,29 @@ def load_text() -> str:
     return "/".join(f"{v:.1f}" for v in os.getloadavg())
 
 
+# A child's ru_maxrss starts at its parent's RSS when it execs (Linux keeps the old mm's high-water
+# mark), so the command runs under this small launcher, which reports the grandchild's own peak
+# and CPU time on the pipe whose descriptor is its first argument.
+LAUNCHER = r"""
+import os, subprocess, sys
+p = subprocess.Popen(sys.argv[2:])
+_, status, u = os.wait4(p.pid, 0)
+os.write(int(sys.argv[1]), b"%d %f\n" % (u.ru_maxrss, u.ru_utime + u.ru_stime))
+sys.exit(os.waitstatus_to_exitcode(status) % 256)
+"""
+
+
 def run_process(cmd, *, timeout: float, rss_cap: int) -> dict:
-    """Run ``cmd``; wall time, peak RSS (``ru_maxrss``), exit status, last stderr line."""
+    """Run ``cmd``; wall time, peak RSS (``ru_maxrss``), CPU time, exit status, last stderr line."""
     import psutil
 
     err = tempfile.TemporaryFile()
     env = dict(os.environ, STEREOFX_QUIET="1")
+    rfd, wfd = os.pipe()
     t0 = time.perf_counter()
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, env=env)
+    p = subprocess.Popen([PY, "-c", LAUNCHER, str(wfd), *cmd], stdout=subprocess.DEVNULL, stderr=err, env=env,
+                         pass_fds=(wfd,))
+    os.close(wfd)
     stopped = []
 
     def watch():
@@ -90,13 +105,11 @@ def run_process(cmd, *, timeout: float, rss_cap: int) -> dict:
             proc = psutil.Process(p.pid)
             while p.returncode is None:
                 rss = sum(c.memory_info().rss for c in [proc, *proc.children(recursive=True)])
-                if rss > rss_cap:
-                    stopped.append(f"stopped above {rss_cap / 2**30:.0f} GB")
-                    p.kill()
-                    return
-                if time.perf_counter() - t0 > timeout:
-                    stopped.append(f"stopped after {timeout:.0f} s")
-                    p.kill()
+                if rss > rss_cap or time.perf_counter() - t0 > timeout:
+                    stopped.append(f"stopped above {rss_cap / 2**30:.0f} GB" if rss > rss_cap
+                                   else f"stopped after {timeout:.0f} s")
+                    for c in [*proc.children(recursive=True), proc]:  # the command, then the launcher
+                        c.kill()
                     return
                 time.sleep(0.1)
         except psutil.NoSuchProcess:
@@ -108,10 +121,15 @@ def run_process(cmd, *, timeout: float, rss_cap: int) -> dict:
     wall = time.perf_counter() - t0
     p.returncode = os.waitstatus_to_exitcode(status)
     th.join(timeout=1)
+    with os.fdopen(rfd, "rb") as f:
+        report = f.read().split()
+    # a stopped command never reports: its peak until then is the launcher tree's (floor: ours)
+    rss_kb, cpu = (int(report[0]), float(report[1])) if len(report) == 2 else (
+        usage.ru_maxrss, usage.ru_utime + usage.ru_stime)
     err.seek(0)
     lines = [ln for ln in err.read().decode("utf-8", "replace").splitlines() if ln.strip()]
-    return {"time": wall, "rss": usage.ru_maxrss * 1024, "rc": p.returncode, "note": stopped[0] if stopped else "",
-            "err": lines[-1] if lines else ""}
+    return {"time": wall, "rss": rss_kb * 1024, "cpu": cpu, "rc": p.returncode,
+            "note": stopped[0] if stopped else "", "err": lines[-1] if lines else ""}
 
 
 def parse_size(text: str):
@@ -206,7 +224,8 @@ def bench_size(mp: float, work: Path, args, gt) -> dict:
     def run(label, cmd, group, timeout=None):
         res = run_process(cmd, timeout=timeout or args.timeout, rss_cap=int(args.rss_cap * 2**30))
         res.update(label=label, group=group)
-        print(f"{w}×{h}: {label}: {res['time']:.1f} s, {res['rss'] / 2**30:.2f} GB, rc {res['rc']} {res['note']} "
+        print(f"{w}×{h}: {label}: {res['time']:.1f} s ({res['cpu']:.1f} CPU-s), {res['rss'] / 2**30:.2f} GB, "
+              f"rc {res['rc']} {res['note']} "
               f"{res['err'] if res['rc'] else ''} (load {load_text()})", file=sys.stderr, flush=True)
         rows.append(res)
         return res
@@ -260,8 +279,10 @@ def report(results, args, argv, started) -> str:
              f"- command: `{' '.join(['.venv/bin/python', 'benchmarks/scale.py', *argv])}`",
              "- pair: Middlebury Motorcycle (scikit-image) upscaled bicubically to each size; disparities "
              "0 … 10 % of the width. Every row is one process, run one at a time: peak RSS = the child's "
-             "`ru_maxrss`, time = wall time from start to exit. Ratios: ÷ the OpenCV SGBM_3WAY process of the "
-             "same size in this run.",
+             "`ru_maxrss` (through a small launcher, so it is not floored at this script's RSS), time = wall time "
+             "from start to exit, CPU = the command's user + system CPU seconds (less sensitive to other jobs on "
+             "a shared machine; both cores count). Ratios: ÷ the OpenCV SGBM_3WAY process of the same size in "
+             "this run.",
              "- bad-2.0: after scaling the disparity back to 741×500, over all pixels with ground truth after the "
              "same scanline fill (benchmarks/stereo.py). Refinements get the default matcher's disparity; fog, "
              "bokeh and star get it scanline-filled (`--disparity … --refine none`).",
@@ -272,15 +293,19 @@ def report(results, args, argv, started) -> str:
         w, h = res["size"]
         base = next((r for r in res["rows"] if r["label"].startswith("OpenCV")), None)
         bt = base["time"] if base and base["rc"] == 0 else None
+        bc = base["cpu"] if base and base["rc"] == 0 else None
         lines += [f"## {w}×{h} ({w * h / 1e6:.1f} MP), disparities 0…{res['D']}", "",
                   *([f"({res['note']})", ""] if res.get("note") else []),
-                  "| command | peak RSS (GB) | time (s) | time ÷ SGBM_3WAY process | bad-2.0 (%) | status |",
-                  "| --- | ---: | ---: | ---: | ---: | --- |"]
+                  "| command | peak RSS (GB) | time (s) | time ÷ SGBM_3WAY process | CPU (s) | CPU ÷ SGBM_3WAY "
+                  "| bad-2.0 (%) | status |",
+                  "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
         for r in res["rows"]:
             status = "ok" if r["rc"] == 0 else (r["note"] or f"exit {r['rc']}: {r['err'][:140]}")
             ratio = f"{r['time'] / bt:.1f}×" if bt else "–"
             b2 = f"{r['bad2']:.2f}" if r.get("bad2") is not None else ""
-            lines.append(f"| {r['label']} | {r['rss'] / 2**30:.2f} | {r['time']:.1f} | {ratio} | {b2} | {status} |")
+            cratio = f"{r['cpu'] / bc:.1f}×" if bc else "–"
+            lines.append(f"| {r['label']} | {r['rss'] / 2**30:.2f} | {r['time']:.1f} | {ratio} | {r['cpu']:.1f} | "
+                         f"{cratio} | {b2} | {status} |")
         if res["kernel"]:
             k = res["kernel"]
             lines += ["", f"Kernel only (in-process `match`, images in memory): default {k['default']:.1f} s, "
