@@ -1,0 +1,173 @@
+"""The fog panel of the editor: depth-aware brush strokes, the mask, a density texture, the
+preview render (thesis model: one fused pass of :meth:`reference.fog.FogRenderer.render_srgb8`;
+physical model: a prepared :class:`reference.fog.PhysicalFogScene`) and the fog-vs-distance curve."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from reference.errors import StereofxError
+from reference.recipe import density_curve, load_texture
+
+from .preview import encode_jpeg, to_srgb8
+
+
+class FogEditing:
+    """The fog edits of :class:`~editor.session.EditSession` (a mixin: it uses the session's lock, recipe, depth and preview)."""
+
+    def add_stroke(self, stroke: dict) -> None:
+        from reference.fog import Stroke
+
+        self._need_ready()
+        from reference.fog.brush import MAX_STROKES, check_stroke
+
+        if isinstance(stroke, dict) and isinstance(stroke.get("points"), list) and len(stroke["points"]) > 20000:
+            raise StereofxError("a stroke may have at most 20000 points")  # before converting them
+        obj = Stroke.from_dict(stroke)
+        h, w = self.left.shape[:2]
+        check_stroke(obj, (h, w))  # points near the image, radius, samples, painting work
+        if len(self.recipe["fog"]["strokes"]) >= MAX_STROKES:
+            raise StereofxError(f"at most {MAX_STROKES} strokes; clear some first")
+        s = obj.to_dict()
+        if not any(-s["radius_px"] <= x < w + s["radius_px"] and -s["radius_px"] <= y < h + s["radius_px"]
+                   for x, y in s["points"]):
+            raise StereofxError(f"the stroke lies outside the {w}×{h} image")
+        with self.lock:
+            self._commit(lambda r: r["fog"].__setitem__("strokes", r["fog"]["strokes"] + [s]))
+
+    def clear_strokes(self) -> None:
+        with self.lock:
+            self._commit(lambda r: r["fog"].__setitem__("strokes", []))
+
+    def mask_preview(self) -> np.ndarray | None:
+        """The fog mask at preview size (strokes scaled), painted incrementally."""
+        from reference.fog import paint_mask
+
+        with self.lock:
+            strokes = self.recipe["fog"]["strokes"]
+            if not strokes:
+                return None
+            if self._mask_p is None or self._mask_n > len(strokes):
+                self._mask_p, self._mask_n = np.zeros(self.depth_p.shape, np.float32), 0
+            base, done, depth_p = self._mask_p, self._mask_n, self.depth_p
+            new = strokes[done:]
+            if not new:
+                return base
+        # painted without the lock (it can take a while): other requests go on meanwhile
+        scaled = [{**s, "points": self.to_preview(s["points"]).tolist(),
+                   "radius_px": max(0.5, s["radius_px"] * self.scale)} for s in new]
+        painted = paint_mask(base, depth_p, scaled)
+        with self.lock:
+            if self._mask_p is base and self._mask_n == done and self.depth_p is depth_p:
+                self._mask_p, self._mask_n = painted, done + len(new)
+            return painted
+
+    def set_texture(self, data: bytes, suffix: str) -> None:
+        import cv2
+
+        from reference.io import encoded_size
+
+        if len(data) == 0:
+            raise StereofxError("the texture upload is empty")
+        if data[:8] != b"\x89PNG\r\n\x1a\n" and data[:2] != b"\xff\xd8":
+            raise StereofxError("the texture is not a PNG or JPEG image")
+        encoded_size(data, "the texture")  # size from the header, refused before any decoding
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise StereofxError("the texture is not a PNG or JPEG image OpenCV can read")
+        name = f"texture{suffix}"
+        path = self.out_dir / name
+        from reference.io import atomic_path
+
+        with atomic_path(path) as tmp:
+            Path(tmp).write_bytes(data)
+        load_texture(path, self.left_p.shape)  # readable the way the replay reads it
+        with self.lock:
+            self._commit(lambda r: r["fog"].__setitem__("texture", name))
+            self._texture_key = None
+
+    def clear_texture(self) -> None:
+        with self.lock:
+            self._commit(lambda r: r["fog"].__setitem__("texture", None))
+
+    def texture_preview(self):
+        with self.lock:
+            name = self.recipe["fog"]["texture"]
+            if name is None:
+                return None
+            key = (name, (self.out_dir / name).stat().st_mtime_ns)
+            if self._texture_key != key:
+                self._texture_p = load_texture(self.out_dir / name, self.left_p.shape)
+                self._texture_key = key
+            return self._texture_p
+
+    def render_fog_preview(self) -> tuple[bytes, float]:
+        """The fog preview as JPEG and the render time in ms (render_srgb8 only)."""
+        from reference.recipe import fog_params
+
+        self._need_ready()
+        if self.recipe["fog"].get("model") == "physical":
+            return self._render_physical_preview()
+        mask, texture = self.mask_preview(), self.texture_preview()  # the slow parts, before taking the lock
+        with self.lock:
+            f = self.recipe["fog"]
+            p = fog_params(f)
+            sigma = p.pop("sigma_px")
+            if sigma is not None:
+                sigma *= self.scale
+            mask, texture = self.mask_preview(), self.texture_preview()  # up to date (cheap now)
+            if self._frame is None or self._frame.shape != self.left_p.shape:
+                self._frame = np.empty(self.left_p.shape, np.uint8)
+            # The renderer caches one blurred image per σ and one length map per height fog (each a
+            # full preview-sized array): dragging σ or the height-fog sliders through many values would
+            # pile them up, so start a fresh renderer after a few distinct ones (costs one preparation).
+            self._variants.add((sigma, None if p["height_fog"] is None else p["height_fog"], f["distance"],
+                                f["sky_distance_m"], f["gamma_space"]))
+            if len(self._variants) > 6:
+                from reference.fog import FogRenderer
+
+                self.renderer = FogRenderer(self.left_p, self.depth_p, **self._renderer_args)
+                self._variants = set()
+            t0 = time.perf_counter()
+            self.renderer.render_srgb8(sigma_px=sigma, mask=mask, texture=texture, distance=f["distance"],
+                                       sky_distance_m=math.inf if f["sky_distance_m"] is None else f["sky_distance_m"],
+                                       gamma_space=f["gamma_space"], out=self._frame, **p)
+            ms = (time.perf_counter() - t0) * 1000
+            return encode_jpeg(self._frame), ms
+
+    def _render_physical_preview(self) -> tuple[bytes, float]:
+        """The physical model's preview (issue 23): prepared once per depth on the preview
+        (:func:`reference.fog.prepare_physical_fog`), re-rendered for each visibility / layer top / sun."""
+        from reference.fog import prepare_physical_fog
+        from reference.recipe import physical_fog_of
+
+        with self.lock:
+            f = dict(self.recipe["fog"])
+            cam_p = self._renderer_args["camera"]
+            if getattr(self, "_phys", None) is None:
+                holder = physical_fog_of(f, camera=cam_p)  # refuses relative depth
+                self._phys = (holder, prepare_physical_fog(self.left_p, self.depth_p, camera=cam_p))
+            phys = self._phys
+        holder, scene = phys
+        holder.f = f
+        t0 = time.perf_counter()
+        out = scene.render(**holder.params(self.depth_p))
+        ms = (time.perf_counter() - t0) * 1000
+        return encode_jpeg(to_srgb8(out)), ms
+
+    def curve(self, n: int = 96) -> dict:
+        """Fog amount vs distance for the plot beside the arc (0 … the 98th percentile of the distances)."""
+        self._need_ready()
+        with self.lock:
+            f = self.recipe["fog"]
+            g = self.renderer.length(distance=f["distance"])
+            finite = g[np.isfinite(g)]
+            top = float(np.percentile(finite, 98)) if finite.size else 1.0
+            lengths = np.linspace(0.0, max(top, 1e-6), n)
+            out = density_curve(f, lengths, scale=self.renderer.scale)
+            out["unit"] = "m" if self.camera is not None else "depth units"
+            return out
