@@ -173,11 +173,10 @@ def _bokeh_layered(image, depth, *, camera, params: BokehParams, rng, alpha, dis
     if alpha is None:
         raise StereofxError("the layered bokeh (partial occlusion) needs the main object's matte: give alpha=")
     p = params
-    if p.cat_eye:
-        raise StereofxError("the layered bokeh takes swirl, not cat_eye")
     seed = _seed(rng)
     work, table = _restored(image, depth, camera=camera, params=p, disparity=disparity, seed=seed)
-    out, info = layered_bokeh(work, depth, alpha=alpha, camera=camera, return_info=True,
+    # both layers go through render_bokeh, which takes a physical stop (cat_eye) as the thesis model does
+    out, info = layered_bokeh(work, depth, alpha=alpha, camera=camera, cat_eye=p.cat_eye, return_info=True,
                               **_common_bokeh(p, depth, camera, alpha))
     return out, {**info, "highlights": list(table)}
 
@@ -226,7 +225,7 @@ def _star_physical(image, depth, *, camera, params: PhysicalStarParams, rng, alp
     size = default_psf_size(image.shape[1]) if p.psf_size is None else p.psf_size
     out, est = physical_star(image, depth=depth, camera=camera, f_number=p.f_number, blades=p.blades,
                              rotation_deg=p.rotation_deg, pixel_pitch_um=p.pixel_pitch_um, psf_size=size,
-                             return_estimates=True)
+                             method=p.recovery, return_estimates=True)
     return tone_map(out, p.tone), {"lamps": est, "psf_size": size | 1}
 
 

@@ -30,6 +30,7 @@ from .fog.model import DEFAULTS as _FOG
 from .fog.physical import PHYSICAL_DEFAULTS as _PHYS
 from .star_physical import DEFAULT_BLADES as _BLADES
 from .star_physical import DEFAULT_F_NUMBER as _STAR_F
+from .highlights_energy import METHODS as _RECOVERY_METHODS
 
 __all__ = ["FogParams", "PhysicalFogParams", "BokehParams", "StarParams", "PhysicalStarParams", "default_of",
            "params_from_dict", "params_to_dict", "F_NUMBER_MIN", "MAX_VARIATIONS", "BOKEH_HIGHLIGHTS", "DEFAULT_REFINE"]
@@ -260,7 +261,9 @@ class PhysicalStarParams:
 
     An ``blades``-blade aperture at ``f_number``, rotated ``rotation_deg``; the sensor's
     ``pixel_pitch_um`` (``None``: the camera's sensor width / image width); ``psf_size`` the
-    pattern's window edge in px (``None``: ``max(15, width/8)``). The result is linear HDR
+    pattern's window edge in px (``None``: ``max(15, width/8)``); ``recovery`` the
+    lamps' energy model (:func:`reference.highlights_energy.recover_energy`'s ``method``:
+    ``"auto"`` is ``"layers"`` with depth, else ``"footprint"``). The result is linear HDR
     (``tone="none"``) unless ``tone`` says otherwise.
     """
 
@@ -269,6 +272,7 @@ class PhysicalStarParams:
     rotation_deg: float = 0.0
     pixel_pitch_um: float | None = None
     psf_size: int | None = None
+    recovery: str = "auto"
     tone: str = "none"
 
     def __post_init__(self):
@@ -281,6 +285,7 @@ class PhysicalStarParams:
         s = self.psf_size
         if s is not None and (isinstance(s, bool) or not isinstance(s, int) or s < 3):
             _fail(type(self), "psf_size", "an integer ≥ 3 px", s)
+        _choice(self, "recovery", _RECOVERY_METHODS)
         _choice(self, "tone", ("clip", "reinhard", "none"))
 
 

@@ -7,12 +7,14 @@ model, synth's exact matte — with the reference's lens (f-number, focal length
 aperture; the cat's-eye stop where the reference has one), and is scored by PSNR on the
 8-bit sRGB output, ``overall`` and in a ``band`` around the subject's silhouette:
 
-* ``thesis`` — :func:`reference.bokeh.bokeh` with ``occlusion="thesis", hidden=False``
+* ``thesis`` — the registry's ``("bokeh", "thesis")`` with ``occlusion="thesis", hidden=False``
   (5.21–5.25, linear light);
 * ``saturate+hidden`` — the library's single-layer default (Porter–Duff *saturate* and
   the morphological hidden-surface push of :mod:`reference.bokeh.hidden`);
-* ``layered`` — :func:`reference.bokeh.partial_occlusion.layered_bokeh`: matte-separated
-  foreground over a pull–push-inpainted background.
+* ``layered`` — ``("bokeh", "layered")`` (:func:`reference.bokeh.partial_occlusion.layered_bokeh`):
+  matte-separated foreground over a pull–push-inpainted background.
+
+All through :func:`reference.effects.render` with :func:`lens_params`.
 
 Nothing is fitted. The band is every pixel within ``max(3, 2 % of the width)`` px of a
 fractional (0.02 < α < 0.98) or edge matte pixel.
@@ -83,17 +85,42 @@ def lens_kwargs(params: dict, scene) -> dict:
     return kw
 
 
-def bokeh_models(image, depth, alpha, kw) -> dict:
-    """``{model: (image, note, is_library_default)}`` for one input image."""
-    from reference.bokeh import bokeh
-    from reference.bokeh.partial_occlusion import layered_bokeh
+def lens_params(params: dict, scene, **options):
+    """The :class:`reference.params.BokehParams` of a synth bokeh reference's lens
+    (:func:`lens_kwargs`), no highlight recovery (the studies give the input they score),
+    ``options`` overriding (e.g. ``occlusion="thesis", hidden=False``)."""
+    from reference.params import BokehParams
 
-    out = {"thesis": (bokeh(image, depth, occlusion="thesis", hidden=False, highlights=False, **kw),
+    kw = lens_kwargs(params, scene)
+    for k in ("camera", "seed"):  # the render's inputs, not the lens
+        kw.pop(k)
+    return BokehParams(highlights="none", **{**kw, **options})
+
+
+def lens_note(p) -> str:
+    """``"f/1.4 circle"`` (``" cat-eye"`` with a physical stop) of a :class:`BokehParams`."""
+    return f"f/{p.f_number:g} {p.aperture}" + (" cat-eye" if p.cat_eye else "")
+
+
+def render_bokeh_model(model: str, image, depth, p, scene, alpha=None) -> np.ndarray:
+    """One bokeh model of the registry (``"thesis"`` single layer or ``"layered"``) on the
+    scene's camera, seed 0: the linear image."""
+    from reference.effects import render
+
+    return render("bokeh", image, depth, model=model, camera=scene.camera, params=p, rng=0, alpha=alpha).image
+
+
+def bokeh_models(image, depth, alpha, p, scene) -> dict:
+    """``{model: (image, note, is_library_default)}`` for one input image and lens ``p``."""
+    from dataclasses import replace
+
+    thesis = replace(p, occlusion="thesis", hidden=False)
+    out = {"thesis": (render_bokeh_model("thesis", image, depth, thesis, scene),
                       "occlusion rule (5.25), no hidden surfaces", False),
-           "saturate+hidden": (bokeh(image, depth, highlights=False, **kw),
+           "saturate+hidden": (render_bokeh_model("thesis", image, depth, p, scene),
                                "single layer: saturate rule + hidden-surface push", True)}
     if alpha is not None:
-        out["layered"] = (layered_bokeh(image, depth, alpha=alpha, **kw),
+        out["layered"] = (render_bokeh_model("layered", image, depth, p, scene, alpha),
                           "matte layers, pull-push background (partial occlusion)", False)
     return out
 
@@ -120,11 +147,11 @@ def bokeh_study(scene, ctx) -> list:
         R = ctx.reference(ref["id"])
         floor = ref.get("noise_floor_db")
         floor = float(floor) if floor is not None else float("nan")
-        kw = lens_kwargs(ref["params"], scene)
-        note_lens = f"f/{kw['f_number']:g} {kw['aperture']}" + (" cat-eye" if "cat_eye" in kw else "")
-        exact = bokeh_models(hdr, depth, alpha, kw)
+        lens = lens_params(ref["params"], scene)
+        note_lens = lens_note(lens)
+        exact = bokeh_models(hdr, depth, alpha, lens, scene)
         if z_est is not None:
-            for model, (img, note, default) in bokeh_models(hdr, z_est, alpha, kw).items():
+            for model, (img, note, default) in bokeh_models(hdr, z_est, alpha, lens, scene).items():
                 base = exact[model][0]
                 rows.append(Row("bokeh", ctx.family, scene.name, ref["id"], model, part="overall", split="depth",
                                 psnr_db=psnr_8bit(base, img), default=default,

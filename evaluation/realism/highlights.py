@@ -26,7 +26,8 @@ For the new estimator its per-region ``radiance`` is scored against the lamps' t
 * ``true HDR`` — the measurement applied to the exposed HDR image (checks the measure).
 
 **Bokeh from the clipped image** (PSNR rows, reference ``bokeh_k``): the layered
-partial-occlusion bokeh (and the thesis bokeh) from the 8-bit image with no recovery, the
+partial-occlusion bokeh (and the thesis bokeh), through :func:`reference.effects.render`
+with ``highlights="none"`` (the recovery is the stage compared), from the 8-bit image with no recovery, the
 thesis recovery and the energy recovery, beside the same from the true HDR input — the
 gap HDR − clipped is what clipping costs, the rows in between how much of it each
 recovery wins back.
@@ -123,7 +124,7 @@ def highlights_study(scene, ctx) -> list:
     """Per-lamp energy of clipped highlights vs lights.json, and bokeh from the clipped image."""
     from reference.highlights_energy import estimate_energy, region_labels
 
-    from .bokeh import lens_kwargs, scene_matte
+    from .bokeh import lens_params, render_bokeh_model, scene_matte
 
     im8 = np.asarray(scene.left, np.float32)
     n, labels = region_labels(im8)
@@ -149,30 +150,27 @@ def highlights_study(scene, ctx) -> list:
         for metric, val in (("spearman", rho), ("log10_ratio_mae", lr)):
             rows.append(Row("highlights", ctx.family, scene.name, "lights.json", model, part="radiance",
                             metric=metric, value=val, note=f"{note}; {how}").as_dict())
-    # bokeh from the clipped image
-    from reference.bokeh import bokeh
-    from reference.bokeh.partial_occlusion import layered_bokeh
-
+    # bokeh from the clipped image: the registry's thesis-occlusion and layered models, no recovery of their own
     alpha = scene_matte(scene)
     exact = {}
     for ref in ctx.references("bokeh"):
         R = ctx.reference(ref["id"])
         floor = ref.get("noise_floor_db")
         floor = float(floor) if floor is not None else float("nan")
-        kw = lens_kwargs(ref["params"], scene)
+        lens = lens_params(ref["params"], scene)
+        thesis = lens_params(ref["params"], scene, occlusion="thesis", hidden=False)
         for src, img in {"true HDR": hdr, **images}.items():
-            outs = {f"thesis bokeh, {src}": bokeh(img, depth, occlusion="thesis", hidden=False, highlights=False,
-                                                  **kw)}
+            outs = {f"thesis bokeh, {src}": render_bokeh_model("thesis", img, depth, thesis, scene)}
             if alpha is not None:
-                outs[f"layered bokeh, {src}"] = layered_bokeh(img, depth, alpha=alpha, **kw)
+                outs[f"layered bokeh, {src}"] = render_bokeh_model("layered", img, depth, lens, scene, alpha)
             for model, out in outs.items():
                 rows.append(Row("highlights", ctx.family, scene.name, ref["id"], model, part="overall",
                                 split="model", psnr_db=psnr_8bit(R, out), noise_floor_db=floor,
                                 psnr_vs_clean_db=corrected_psnr(R, out, floor),
-                                note=f"f/{kw['f_number']:g} {kw['aperture']}; input: {src}").as_dict())
+                                note=f"f/{lens.f_number:g} {lens.aperture}; input: {src}").as_dict())
                 exact[(ref["id"], model)] = out
         if ESTIMATED_DEPTH and scene.right is not None:
-            rows += _depth_split(ctx, scene, R, ref["id"], floor, kw, exact)
+            rows += _depth_split(ctx, scene, R, ref["id"], floor, thesis, exact)
     return rows
 
 
@@ -180,11 +178,12 @@ def highlights_study(scene, ctx) -> list:
 ESTIMATED_DEPTH = True
 
 
-def _depth_split(ctx, scene, R, rid, floor, kw, exact) -> list:
-    """The thesis bokeh from the clipped, thesis-restored and energy-recovered image, all on the
-    default matcher's depth: ``depth`` (vs the same on exact depth) and ``total`` (vs the reference)."""
-    from reference.bokeh import bokeh
+def _depth_split(ctx, scene, R, rid, floor, thesis, exact) -> list:
+    """The thesis bokeh (lens ``thesis``) from the clipped, thesis-restored and energy-recovered image,
+    all on the default matcher's depth: ``depth`` (vs the same on exact depth) and ``total`` (vs the reference)."""
     from reference.highlights import restore_highlights
+
+    from .bokeh import render_bokeh_model
     from reference.highlights_energy import recover_energy
 
     z = ctx.estimated_depth(dense=True)
@@ -196,7 +195,7 @@ def _depth_split(ctx, scene, R, rid, floor, kw, exact) -> list:
     note = "default matcher on the 8-bit pair, holes filled"
     for src, img in inputs.items():
         model = f"thesis bokeh, {src}"
-        out = bokeh(img, z, occlusion="thesis", hidden=False, highlights=False, **kw)
+        out = render_bokeh_model("thesis", img, z, thesis, scene)
         rows.append(Row("highlights", ctx.family, scene.name, rid, model, part="overall", split="depth",
                         psnr_db=psnr_8bit(exact[(rid, model)], out), noise_floor_db=float("nan"),
                         note=f"E(estimated depth) vs E(exact depth); {note}").as_dict())

@@ -24,7 +24,8 @@ fog (the thesis model with the reference's recorded density and airlight: the ph
 not the model's), star (night streets: thesis star, ``luminance="energy"`` star, physical star;
 plus ``lamps_with_star`` — the share of the visible in-frame lamps of ``lights.json`` whose
 surroundings get visible star light — and the Spearman rank correlation of star flux with lamp
-flux).
+flux). Every effect runs through :func:`reference.effects.render`; the recoveries are called
+as the preprocessing stage they are (the bokeh's own ``highlights="none"``).
 """
 
 from __future__ import annotations
@@ -85,11 +86,12 @@ def _row(ctx, scene, effect, ref, model, *, psnr, floor, gap, default=False, not
 @register("photo", families=FAMILIES, order=60)
 def photo_study(scene, ctx) -> list:
     """Effects from the 8-bit (and JPEG) image and matched depth, with the gap to the exact-HDR result."""
-    from reference.bokeh import bokeh
-    from reference.fog import fog
+    from reference.effects import render
+    from reference.errors import StereofxError
+    from reference.params import FogParams, params_from_dict
 
     from ..effects import translate_params
-    from .bokeh import lens_kwargs
+    from .bokeh import lens_note, lens_params, render_bokeh_model
 
     hdr = ctx.clear_hdr()
     im8 = np.asarray(scene.left, np.float32)
@@ -106,10 +108,10 @@ def photo_study(scene, ctx) -> list:
     for ref in ctx.references("bokeh"):
         R = ctx.reference(ref["id"])
         floor = float(ref.get("noise_floor_db") or float("nan"))
-        kw = lens_kwargs(ref["params"], scene)
-        lens = f"f/{kw['f_number']:g} {kw['aperture']}" + (" cat-eye" if "cat_eye" in kw else "")
+        lp = lens_params(ref["params"], scene)  # highlights="none": the recovery is the stage compared
+        lens = lens_note(lp)
         for dname, z in depths.items():
-            top = bokeh(hdr, z, highlights=False, **kw)
+            top = render_bokeh_model("thesis", hdr, z, lp, scene)
             p_top = psnr_8bit(R, top)
             rows += _row(ctx, scene, "bokeh", ref["id"], f"HDR, {dname} depth",
                          psnr=(p_top, corrected_psnr(R, top, floor)), floor=floor, gap=0.0, note=lens)
@@ -120,7 +122,7 @@ def photo_study(scene, ctx) -> list:
                     if same and plain is not None:  # nothing recovered: the plain image's render
                         out = plain
                     else:
-                        out = bokeh(img, z, highlights=False, **kw)
+                        out = render_bokeh_model("thesis", img, z, lp, scene)
                         plain = out if same else plain
                     p = psnr_8bit(R, out)
                     rows += _row(ctx, scene, "bokeh", ref["id"], f"{iname}, {rname}, {dname} depth",
@@ -130,13 +132,16 @@ def photo_study(scene, ctx) -> list:
         R = ctx.reference(ref["id"])
         floor = float(ref.get("noise_floor_db") or float("nan"))
         kw, _ = translate_params("fog", ref["params"], scene)
+        fp, dropped = params_from_dict(FogParams, kw)
+        if dropped:  # a recorded parameter the thesis fog cannot take would make these rows another model's
+            raise StereofxError(f"fog reference {ref['id']}: parameters {dropped} are not FogParams fields")
         for dname, z in depths.items():
-            top = fog(hdr, z, camera=cam, **kw)
+            top = render("fog", hdr, z, camera=cam, params=fp).image
             p_top = psnr_8bit(R, top)
             rows += _row(ctx, scene, "fog", ref["id"], f"HDR, {dname} depth", psnr=(p_top, corrected_psnr(R, top, floor)),
                          floor=floor, gap=0.0, note="thesis fog, recorded density and airlight")
             for iname, img in inputs.items():
-                out = fog(img, z, camera=cam, **kw)
+                out = render("fog", img, z, camera=cam, params=fp).image
                 p = psnr_8bit(R, out)
                 rows += _row(ctx, scene, "fog", ref["id"], f"{iname}, {dname} depth",
                              psnr=(p, corrected_psnr(R, out, floor)), floor=floor, gap=p_top - p,
@@ -174,22 +179,22 @@ def lamps_with_star(base, out, lights, *, inner_px: float = 1.5, outer_px: float
 def _default_star(im, disp, tex):
     """What ``stereofx star`` does without options: the default star, its strength set so the
     largest star is ``AUTO_STAR_FRACTION`` of the longer side."""
-    from reference.star import auto_strength, star
+    from reference.star import auto_strength
 
-    out, hs = star(im, disp, texture=tex, tone="none", return_highlights=True)
-    c = auto_strength(hs, im.shape)
-    return out if c is None else star(im, disp, texture=tex, tone="none", strength=c)
+    from .star import thesis_star
+
+    out, hs = thesis_star(im, disp, tex, luminance="depth")
+    c = auto_strength(hs, im.shape)  # the CLI's rule, applied to the highlights the registry reports
+    return out if c is None else thesis_star(im, disp, tex, luminance="depth", strength=c)[0]
 
 
 def _star_rows(scene, ctx, hdr, inputs, depths) -> list:
     import json
 
     from reference.highlights_energy import region_labels
-    from reference.star import star
-    from reference.star_physical import physical_star
 
     from .highlights import _scores, lamp_truth, region_flux
-    from .star import star_psf_for
+    from .star import physical_star_model, star_params, thesis_star
 
     refs = ctx.references("star")
     path = ctx.folder / "lights.json"
@@ -202,18 +207,18 @@ def _star_rows(scene, ctx, hdr, inputs, depths) -> list:
         R = ctx.reference(ref["id"])
         params = ref["params"]
         tex = f"blades:{int(params.get('blades', 6))}"
-        psf = star_psf_for(params, ctx.meta, hdr.shape[1])
+        sp = star_params(params, ctx.meta, hdr.shape[1], recovery="layers")
         for iname, im in inputs.items():
             n, labels = region_labels(im)
             truth = {k: v[0] for k, v in lamp_truth(ctx, labels).items()}
             for dname, z in depths.items():
                 zz = np.where(np.isfinite(z), z, np.inf).astype(np.float32)
                 disp = cam.disparity(zz).astype(np.float32)
-                models = {"thesis": star(im, disp, texture=tex, tone="none", luminance="thesis"),
+                models = {"thesis": thesis_star(im, disp, tex)[0],
                           "default (luminance=depth, auto strength)": _default_star(im, disp, tex),
-                          "thesis, luminance=energy": star(im, None, texture=tex, tone="none", luminance="energy")}
+                          "thesis, luminance=energy": thesis_star(im, None, tex, luminance="energy")[0]}
                 if n > 0:
-                    models["physical"] = physical_star(im, psf=psf, depth=zz, focal_px=cam.focal_px, method="layers")
+                    models["physical"] = physical_star_model(im, zz, cam, sp, True)
                 for model, out in models.items():
                     hit, tot = lamps_with_star(im, out, lights)
                     rho, lr, k = _scores(truth, region_flux(out, labels, list(truth), grow_px=3))

@@ -9,15 +9,18 @@ lamp), and its **energy is the lamp's flux**. The thesis (6.6) instead sizes a s
 
 Models, from the clipped 8-bit image with the ground-truth disparity:
 
-* ``thesis`` — :func:`reference.star.star` with the reference's blade count (its physical
-  Fraunhofer texture), thesis sizes and luminances, ``tone="none"``;
-* ``physical`` — :func:`reference.star_physical.physical_star`: the recovered *source* light of
-  :func:`reference.highlights_energy.recover_energy` (``method="layers"`` with the exact
-  depth: the pixels classed as source carry it, lit surface is no emitter), convolved with
-  the same PSF as the reference (size and energy per lamp as the physics says);
-* ``physical (footprint)`` — the same with the first energy model (``method="footprint"``);
-* ``physical, true HDR`` — :func:`reference.star_physical.physical_star` with the true emitter energy replaced by
-  the exposed HDR values on the clipped regions (what a perfect recovery would give).
+* ``thesis`` — the registry's ``("star", "thesis")`` (:func:`reference.star.star`) with the
+  reference's blade count (its physical Fraunhofer texture), thesis sizes and luminances,
+  ``tone="none"``;
+* ``physical`` — ``("star", "physical")`` (:func:`reference.star_physical.physical_star`): the
+  recovered *source* light of :func:`reference.highlights_energy.recover_energy`
+  (``recovery="layers"`` with the exact depth: the pixels classed as source carry it, lit
+  surface is no emitter), convolved with the reference's PSF (:func:`star_params`: the same
+  f-number, blades, pixel pitch and window; size and energy per lamp as the physics says);
+* ``physical (footprint)`` — the same with the first energy model (``recovery="footprint"``);
+* ``physical, true HDR`` — :func:`reference.star_physical.physical_star` called directly with
+  the true emitter energy (the exposed HDR values on the clipped regions: what a perfect
+  recovery would give) — an oracle input no photo has, so the registry has no field for it.
 
 Rows: PSNR on the 8-bit output (``overall``), and per-lamp flux (``metric`` rows): the
 reference's and each model's luminance summed over each clipped region that holds a visible
@@ -30,26 +33,59 @@ background, ranked against the reference's (``spearman``, goal
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from reference.color import LUMINANCE_WEIGHTS
-from reference.star_physical import default_psf_size, physical_psf, physical_star
+from reference.star_physical import default_psf_size, physical_psf
 
 from . import Row, corrected_psnr, psnr_8bit, register
 
 FAMILIES = ("night_street",)
 
 
-def star_psf_for(params: dict, meta: dict, width: int) -> np.ndarray:
-    """The reference's PSF (same call as synth's star renderer): :func:`reference.star_physical.physical_psf`."""
+def star_params(params: dict, meta: dict, width: int, **options):
+    """The :class:`reference.params.PhysicalStarParams` of a synth star reference: its f-number,
+    blades, rotation, the camera's pixel pitch and the reference's PSF window; ``options``
+    (e.g. ``recovery="layers"``) added."""
+    from reference.params import PhysicalStarParams
+
     pitch = float(params.get("pixel_pitch_um") or meta["camera"].get("pixel_pitch_um"))
     size = int(params.get("psf_size") or default_psf_size(width)) | 1
-    return physical_psf(size=size, f_number=float(params.get("f_number", 22.0)), blades=int(params.get("blades", 6)),
-                        rotation_deg=float(params.get("rotation_deg", 0.0)), pixel_pitch_um=pitch)
+    return PhysicalStarParams(f_number=float(params.get("f_number", 22.0)), blades=int(params.get("blades", 6)),
+                              rotation_deg=float(params.get("rotation_deg", 0.0)), pixel_pitch_um=pitch,
+                              psf_size=size, **options)
 
 
-def _no_highlights(image, **_):
-    return np.asarray(image, np.float32).copy()
+def star_psf_for(params: dict, meta: dict, width: int) -> np.ndarray:
+    """The reference's PSF (same call as synth's star renderer): :func:`reference.star_physical.physical_psf`."""
+    p = star_params(params, meta, width)
+    return physical_psf(size=p.psf_size, f_number=p.f_number, blades=p.blades, rotation_deg=p.rotation_deg,
+                        pixel_pitch_um=p.pixel_pitch_um)
+
+
+def thesis_star(image, disparity, texture: str, *, depth=None, luminance: str = "thesis", strength: float = 1.0):
+    """The registry's thesis star (``luminance="energy"``: the energy model, no disparity needed),
+    ``tone="none"``, seed 0 — returns ``(image, highlights)``."""
+    from reference.effects import render
+    from reference.params import StarParams
+
+    model = "energy" if luminance == "energy" else "thesis"
+    z = np.zeros(np.shape(image)[:2], np.float32) if depth is None else depth  # only its shape is read
+    res = render("star", image, z, model=model, params=StarParams(texture=texture, tone="none", luminance=luminance,
+                                                                  strength=strength), rng=0, disparity=disparity)
+    return res.image, res.info["highlights"]
+
+
+def physical_star_model(image, depth, camera, p, has_lamps: bool) -> np.ndarray:
+    """The registry's physical star with params ``p``; without a clipped lamp there is no light to
+    spread (the model refuses such an image): the image as it is."""
+    from reference.effects import render
+
+    if not has_lamps:
+        return np.asarray(image, np.float32).copy()
+    return render("star", image, depth, model="physical", camera=camera, params=p).image
 
 
 def _second_moment_radius(image, base, labels, lab, half) -> float:
@@ -69,15 +105,12 @@ def _second_moment_radius(image, base, labels, lab, half) -> float:
 ESTIMATED_DEPTH = True
 
 
-def _depth_split(ctx, scene, im8, R, rid, psf, params, models, phys) -> list:
+def _depth_split(ctx, scene, im8, R, rid, sp, params, models, has_lamps) -> list:
     """``depth`` (E(estimated) vs E(exact depth)) and ``total`` (E(estimated) vs the reference) rows."""
     z = ctx.estimated_depth(dense=True)
     disp = scene.camera.disparity(np.where(np.isfinite(z), z, np.inf)).astype(np.float32)
-    from reference.star import star
-
-    est = {"thesis": star(im8, disp, texture=f"blades:{int(params.get('blades', 6))}", tone="none",
-                          luminance="thesis"),
-           "physical": phys(im8, psf=psf, depth=z, focal_px=scene.camera.focal_px, method="layers")}
+    est = {"thesis": thesis_star(im8, disp, f"blades:{int(params.get('blades', 6))}", depth=z)[0],
+           "physical": physical_star_model(im8, z, scene.camera, replace(sp, recovery="layers"), has_lamps)}
     rows = []
     for model, img in est.items():
         note = "default matcher on the 8-bit pair, holes filled"
@@ -94,7 +127,7 @@ def _depth_split(ctx, scene, im8, R, rid, psf, params, models, phys) -> list:
 def star_study(scene, ctx) -> list:
     """Thesis star vs physical (energy ⊛ Fraunhofer) star against the HDR ⊗ Fraunhofer reference."""
     from reference.highlights_energy import region_labels
-    from reference.star import star
+    from reference.star_physical import physical_star
 
     from ..effects import gt_disparity
     from .highlights import _scores, lamp_truth, region_flux
@@ -108,31 +141,32 @@ def star_study(scene, ctx) -> list:
     disp = gt_disparity(scene)
     hdr = ctx.clear_hdr()
     w = im8.shape[1]
-    # no clipped lamp: no light to spread (physical_star refuses such an image), the image as it is
-    phys = physical_star if labels.max() > 0 else _no_highlights
+    has_lamps = bool(labels.max() > 0)
+    cam = scene.camera
     rows = []
     for ref in refs:
         R = ctx.reference(ref["id"])
         params = ref["params"]
-        psf = star_psf_for(params, ctx.meta, w)
-        half = psf.shape[0] // 2
+        sp = star_params(params, ctx.meta, w)
+        half = sp.psf_size // 2
         models = {
-            "thesis": (star(im8, disp, texture=f"blades:{int(params.get('blades', 6))}", tone="none",
-                          luminance="thesis"),
+            "thesis": (thesis_star(im8, disp, f"blades:{int(params.get('blades', 6))}", depth=depth)[0],
                        "thesis sizes sqrt(V), V = C·C_color·d² (5.32, 6.6)", True),
-            "physical": (phys(im8, psf=psf, depth=depth, focal_px=scene.camera.focal_px, method="layers"),
+            "physical": (physical_star_model(im8, depth, cam, replace(sp, recovery="layers"), has_lamps),
                          "energy recovery (layers) ⊛ the reference's Fraunhofer PSF", False),
-            "physical (footprint)": (phys(im8, psf=psf, depth=depth, focal_px=scene.camera.focal_px,
-                                                   method="footprint"),
+            "physical (footprint)": (physical_star_model(im8, depth, cam, replace(sp, recovery="footprint"),
+                                                         has_lamps),
                                      "energy recovery (footprint) ⊛ the reference's Fraunhofer PSF", False),
-            "physical, true HDR": (phys(im8, psf=psf, emitters=hdr),
+            # the oracle: the true emitted light, an input no photo has (no params field carries an image)
+            "physical, true HDR": (physical_star(im8, psf=star_psf_for(params, ctx.meta, w), emitters=hdr)
+                                   if has_lamps else im8.copy(),
                                    "true HDR on the clipped regions ⊛ PSF (perfect recovery)", False),
         }
         regions = sorted(lamp_truth(ctx, labels))  # clipped regions holding a visible lamp
         ref_flux = region_flux(R, labels, regions, grow_px=3)
         ref_flux = {k: v for k, v in ref_flux.items() if v > 0}
         if ESTIMATED_DEPTH and scene.right is not None:
-            rows += _depth_split(ctx, scene, im8, R, ref["id"], psf, params, models, phys)
+            rows += _depth_split(ctx, scene, im8, R, ref["id"], sp, params, models, has_lamps)
         for model, (img, note, default) in models.items():
             rows.append(Row("star", ctx.family, scene.name, ref["id"], model, part="overall", split="model",
                             psnr_db=psnr_8bit(R, img), noise_floor_db=float("nan"),
