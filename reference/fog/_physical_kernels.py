@@ -438,6 +438,10 @@ def robust_normals(n, rw, dist, sky, radius, blend):
     h, w = dist.shape
     out = np.zeros_like(n)
     s2 = 2.0 * max(0.5 * radius, 0.5) ** 2
+    gw = np.empty((2 * radius + 1, 2 * radius + 1))  # the Gaussian's weights, once
+    for a in range(2 * radius + 1):
+        for b in range(2 * radius + 1):
+            gw[a, b] = math.exp(-((a - radius) ** 2 + (b - radius) ** 2) / s2)
     for y in prange(h):
         for x in range(w):
             if sky[y, x]:
@@ -456,7 +460,7 @@ def robust_normals(n, rw, dist, sky, radius, blend):
                         continue
                     if n[j, 0] == 0.0 and n[j, 1] == 0.0 and n[j, 2] == 0.0:
                         continue
-                    wt = math.exp(-((yy - y) ** 2 + (xx - x) ** 2) / s2)
+                    wt = gw[yy - y + radius, xx - x + radius]
                     mx += wt * n[j, 0]
                     my += wt * n[j, 1]
                     mz += wt * n[j, 2]
