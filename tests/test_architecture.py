@@ -157,27 +157,86 @@ def test_benchmarks_describe_the_machine_one_way():
 
 
 #: Effect modules the higher layers reach only through the registry (``reference.effects``,
-#: docs/architecture.md). Exempt, because they make no effect call of their own: the
-#: model-comparison studies in ``evaluation/realism/`` (they measure each model's internals —
-#: PSFs, lamp energy, per-model variants — against physical references), and the data helpers
-#: ``reference.baselines`` (the depth-free variants, SPEC §7) and ``reference.highlights`` (the
-#: highlight finder the benchmark's star strength reads).
+#: docs/architecture.md). Not effect modules, so never flagged: ``reference.baselines`` (the
+#: depth-free variants, SPEC §7) and ``reference.highlights`` (the highlight finder and the
+#: thesis restoration the benchmark's star strength and the realism studies read).
 EFFECT_MODULES = ("reference.fog", "reference.bokeh", "reference.star", "reference.star_physical",
                   "reference.highlights_energy")
 
+#: Names inside the effect modules that are no effect call, imported by name (``from m import n``)
+#: anywhere in evaluation, study and synth, each with why.
+HELPERS = {
+    "reference.highlights_energy.recover_energy": "highlight recovery, compared as a preprocessing stage "
+                                                  "(the bokeh then runs with highlights='none')",
+    "reference.highlights_energy.recover_highlights": "the same, the bokeh CLI's default recovery",
+    "reference.highlights_energy.region_labels": "the one definition of a clipped region, for measuring lamps",
+    "reference.highlights_energy.estimate_energy": "the per-lamp energy estimate, scored against lights.json",
+    "reference.star.auto_strength": "the star CLI's default-strength rule, applied to the registry's info",
+    "reference.star_physical.physical_psf": "the reference's PSF (synth's call), for sizing windows",
+    "reference.star_physical.default_psf_size": "the PSF window edge synth's reference uses",
+    "reference.fog.physical.lamps_from_image": "light estimation from the clipped image, scored as such",
+}
 
-def _registry_rule(path, module):
-    rel = path.relative_to(ROOT).parts
-    if rel[0] not in ("evaluation", "study", "synth") or rel[:2] == ("evaluation", "realism"):
+#: Direct effect calls that remain, per file, each with why the registry cannot express them.
+DIRECT_CALLS = {
+    ("evaluation/realism/star.py", "reference.star_physical.physical_star"):
+        "the perfect-recovery oracle: emitters = the true HDR, an input no photo has (no params field holds an image)",
+    ("evaluation/realism/fog.py", "reference.fog.physical.physical_fog"):
+        "the physical-fog variants compared (scene lamps, fog box, ground extent, scattering orders, solvers, "
+        "lamp paths) are not PhysicalFogParams fields yet",
+    ("evaluation/realism/fog.py", "reference.fog.FogRenderer"):
+        "the thesis fit re-renders one prepared scene at every Nelder-Mead step",
+}
+
+
+def _effect_imports(path):
+    """``(name, line)`` per imported name: ``import m`` gives ``m``, ``from m import n`` gives
+    ``m.n`` only (so a helper can be imported by name from an effect module)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    package = _module_name(path).split(".")
+    if path.name != "__init__.py":
+        package = package[:-1]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name, node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            module = (".".join(package[:len(package) - (node.level - 1)] + ([node.module] if node.module else []))
+                      if node.level else node.module)
+            for alias in node.names:
+                yield f"{module}.{alias.name}", node.lineno
+
+
+def _registry_rule(path, name):
+    """True when ``name`` (a module or ``module.attribute``) imported in ``path`` reaches an effect
+    module outside the registry, the helpers and the listed direct calls."""
+    rel = path.relative_to(ROOT)
+    if rel.parts[0] not in ("evaluation", "study", "synth"):
         return False
-    return any(module == m or module.startswith(m + ".") for m in EFFECT_MODULES)
+    if name in HELPERS or (rel.as_posix(), name) in DIRECT_CALLS:
+        return False
+    return any(name == m or name.startswith(m + ".") for m in EFFECT_MODULES)
 
 
 def test_evaluation_study_and_synth_reach_effects_only_through_the_registry():
-    assert _violations(_registry_rule) == []
-    # the rule sees an effect module's submodule, and lets the registry and the exemptions pass
+    found = sorted({f"{p.relative_to(ROOT)}:{line} imports {name}" for p in _sources()
+                    for name, line in _effect_imports(p) if _registry_rule(p, name)})
+    assert found == []
+    # the rule sees an effect module's submodule and its functions, and lets the registry and the helpers pass
     assert _registry_rule(ROOT / "study" / "x.py", "reference.bokeh.partial_occlusion")
     assert _registry_rule(ROOT / "synth" / "x.py", "reference.star")
+    assert _registry_rule(ROOT / "evaluation" / "realism" / "x.py", "reference.fog.fog")
+    assert _registry_rule(ROOT / "evaluation" / "realism" / "bokeh.py", "reference.star_physical.physical_star")
     assert not _registry_rule(ROOT / "study" / "x.py", "reference.effects")
     assert not _registry_rule(ROOT / "study" / "x.py", "reference.baselines.bokeh")
-    assert not _registry_rule(ROOT / "evaluation" / "realism" / "x.py", "reference.fog")
+    assert not _registry_rule(ROOT / "evaluation" / "realism" / "x.py", "reference.highlights_energy.region_labels")
+    # every exemption names something that exists and is still imported (a stale entry is removed)
+    used = {(p.relative_to(ROOT).as_posix(), name) for p in _sources() for name, _ in _effect_imports(p)}
+    for rel, name in DIRECT_CALLS:
+        assert (rel, name) in used, f"stale DIRECT_CALLS entry {rel}: {name}"
+    for name in HELPERS:
+        assert any(n == name for _, n in used), f"stale HELPERS entry {name}"
+        module, attr = name.rsplit(".", 1)
+        import importlib
+
+        assert hasattr(importlib.import_module(module), attr), name

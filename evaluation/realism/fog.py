@@ -4,12 +4,13 @@ For every fog reference of a scene (``gt/fog_k.exr``: Mitsuba ``volpath`` throug
 fog medium), both models run on the **exact** input — the exposed HDR left image and the
 ground-truth depth — and are scored by PSNR on the 8-bit sRGB output:
 
-* ``thesis`` — :func:`reference.fog.fog` ((4.6)–(4.8), exact ray distances, height fog
+* ``thesis`` — the thesis fog (:func:`reference.fog.fog`: (4.6)–(4.8), exact ray distances, height fog
   when the reference has one), with ρ, ω, σ and the air colour **fitted to the reference
   itself** (least squares on the display values): the best the thesis model can do, an
   upper bound that favours it;
 * ``thesis (recorded)`` — the same with the reference's own density and the
-  least-squares airlight synth records (its Koschmieder twin);
+  least-squares airlight synth records (its Koschmieder twin), through
+  :func:`reference.effects.render` (the fit re-renders one prepared ``FogRenderer``);
 * ``physical`` — :func:`reference.fog.physical.physical_fog` with the fog's recorded
   physical parameters (visibility from σt, albedo, layer top, falloff, camera height)
   and the scene's true sun and sky (from the scene description, as a photographer would
@@ -151,6 +152,14 @@ def _thesis_kwargs(params: dict, scene) -> dict:
     return kw
 
 
+def thesis_fog(image, depth, camera, **options) -> np.ndarray:
+    """The registry's thesis fog with :class:`reference.params.FogParams` ``options``: the linear image."""
+    from reference.effects import render
+    from reference.params import FogParams
+
+    return render("fog", image, depth, camera=camera, params=FogParams(**options)).image
+
+
 def fit_thesis(clear, depth, camera, reference, *, params: dict, scene, max_iter: int = 300) -> tuple:
     """Best-fit thesis fog: ρ, ω, σ (px) and air colour minimising the display-space MSE to ``reference``.
 
@@ -188,7 +197,6 @@ def fit_thesis(clear, depth, camera, reference, *, params: dict, scene, max_iter
 @register("fog", families=FAMILIES, order=10)
 def fog_study(scene, ctx) -> list:
     """Thesis fog (best fit) vs physical fog against every fog reference of the scene."""
-    from reference.fog import fog
     from reference.fog.physical import physical_fog
 
     refs = ctx.references("fog")
@@ -211,8 +219,8 @@ def fog_study(scene, ctx) -> list:
             f"{k}={v:.3g}" if not isinstance(v, list) else f"{k}=({', '.join(f'{c:.3g}' for c in v)})"
             for k, v in fitted.items()), default_model == "thesis")
         kw = _thesis_kwargs(params, scene)
-        images["thesis (recorded)"] = (fog(clear, depth, camera=scene.camera, density_per_m=params["density_per_m"],
-                                           air=tuple(params["air"]), omega=0.0, distance="ray", **kw),
+        images["thesis (recorded)"] = (thesis_fog(clear, depth, scene.camera, density_per_m=params["density_per_m"],
+                                                  air=tuple(params["air"]), omega=0.0, distance="ray", **kw),
                                        "recorded density and least-squares airlight, ω = 0", False)
         pk = physical_params(params, desc, ctx.exposure)
         images["physical"] = (physical_fog(clear, depth, camera=scene.camera, **pk),
@@ -274,7 +282,6 @@ def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model="ph
     """``depth`` (E(estimated) vs E(exact)) and ``total`` (E(estimated) vs R) rows of the
     best-fit thesis (its parameters as fitted on the exact depth), the recorded thesis and the
     physical model."""
-    from reference.fog import fog
     from reference.fog.physical import physical_fog
 
     try:
@@ -288,10 +295,10 @@ def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model="ph
               air=tuple(fitted["air"]), distance="ray", **kw)
     rec = dict(density_per_m=ref["params"]["density_per_m"], air=tuple(ref["params"]["air"]), omega=0.0,
                distance="ray", **kw)
-    pairs = {"thesis (best fit)": (fog(clear, depth, camera=scene.camera, **th),
-                                   fog(clear, z_est, camera=scene.camera, **th), default_model == "thesis"),
-             "thesis (recorded)": (fog(clear, depth, camera=scene.camera, **rec),
-                                   fog(clear, z_est, camera=scene.camera, **rec), False),
+    pairs = {"thesis (best fit)": (thesis_fog(clear, depth, scene.camera, **th),
+                                   thesis_fog(clear, z_est, scene.camera, **th), default_model == "thesis"),
+             "thesis (recorded)": (thesis_fog(clear, depth, scene.camera, **rec),
+                                   thesis_fog(clear, z_est, scene.camera, **rec), False),
              "physical": (physical_fog(clear, depth, camera=scene.camera, **pk),
                           physical_fog(clear, z_est, camera=scene.camera, **pk), default_model == "physical")}
     rows = []
