@@ -475,6 +475,7 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
                                 "clip_level, max_aspect, max_radius_frac and the parameters of star()")
         highlights = energy_highlights(img, texture=tex, strength=strength, c_star=c_star, **find_options)
         disparity = None
+    lit = None  # explained_by_surfaces(img), when already computed
     if highlights is None:
         if disparity is None:
             raise StereofxError("star needs a disparity map (or highlights with their luminance)")
@@ -489,7 +490,10 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
         if thesis or not opts["shape_filter"]:
             hs = _find_highlights(img, **opts)
         else:
-            hs = _small_or_shaped(img, opts, disparity=disparity)
+            from .highlights_energy import explained_by_surfaces
+
+            lit = explained_by_surfaces(img, clip_level=float(opts["clip_level"]))  # once: it reads every pixel
+            hs = _small_or_shaped(img, opts, disparity=disparity, surfaces_lit=lit)
     else:
         hs = list(highlights)
     if disparity is not None:
@@ -502,7 +506,7 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
     if min_star_px is None:  # a night photo's far lamps; in a bright exposure the stars keep V_S's sizes
         from .highlights_energy import explained_by_surfaces
 
-        night = luminance == "depth" and hs and not explained_by_surfaces(img)
+        night = luminance == "depth" and hs and not (lit if lit is not None else explained_by_surfaces(img))
         min_star_px = MIN_STAR_FRACTION * max(img.shape[:2]) if night else 0.0
     min_star_px = positive(min_star_px, "min_star_px", allow_zero=True)
     rng = np.random.default_rng(seed)
@@ -516,7 +520,7 @@ def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variati
     return (out, hs) if return_highlights else out
 
 
-def _small_or_shaped(img, opts, disparity=None) -> list:
+def _small_or_shaped(img, opts, disparity=None, surfaces_lit=None) -> list:
     """Highlights for ``luminance="depth"``: every clipped region of at most ``SMALL_LAMP_PX`` pixels
     (no shape to test; in a dark-keyed image only those on a dark ring, :data:`SPOT_SURROUND`), the larger
     ones through the shape filter (5.27) with ``opts``; in a night exposure the regions that fail it keep their lamp
@@ -524,12 +528,18 @@ def _small_or_shaped(img, opts, disparity=None) -> list:
     from .highlights import _find_highlights
 
     every = _find_highlights(img, **{**opts, "shape_filter": False})
-    shaped = {(h.bbox, h.area_px) for h in _find_highlights(img, **opts)}
+    # the shape filter (5.27) on the regions already measured (the same test _find_highlights applies)
+    max_r = float(opts["max_radius_frac"]) * img.shape[1]
+    shaped = {(h.bbox, h.area_px) for h in every
+              if h.aspect < float(opts["max_aspect"]) and float(opts["min_radius_px"]) < h.radius_px < max_r}
     from .highlights import _clipped_components
-    from .highlights_energy import dark_surround, explained_by_surfaces
+    from .highlights_energy import dark_surround
 
     n, lab, _, _ = _clipped_components(img, float(opts["clip_level"]), opts["clip_rule"], bool(opts["gamma_space"]))
-    surfaces_lit = explained_by_surfaces(img, clip_level=float(opts["clip_level"]))
+    if surfaces_lit is None:
+        from .highlights_energy import explained_by_surfaces
+
+        surfaces_lit = explained_by_surfaces(img, clip_level=float(opts["clip_level"]))
     if surfaces_lit:
         # a bright exposure (daylight, indoor): its small clipped spots are glints, the highlights a star is for
         dark = np.ones(n, bool)

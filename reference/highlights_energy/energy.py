@@ -133,12 +133,14 @@ def _method(method, depth) -> str:
 
 def image_key(image, *, clip_level: float = 1.0, eps: float = 1e-4) -> float:
     """Log-average luminance of the pixels with no channel clipped (Reinhard et al. 2002)."""
-    img = np.asarray(image, np.float64)
-    y = _luma(img)
+    img = np.asarray(image)
+    if img.dtype != np.float32:
+        img = img.astype(np.float64)
+    y = _luma(img)  # float32 for a float32 photo: no full-size float64 copy (12 MP: 290 MB)
     ok = img.max(axis=-1) < clip_level
     if not ok.any():
         return 1.0
-    return float(np.exp(np.mean(np.log(eps + y[ok]))))
+    return float(np.exp(np.mean(np.log(eps + y[ok].astype(np.float64)))))
 
 
 def source_area_px(pixels, *, pixel_dilation: bool = True, min_area_px: float = 0.5) -> np.ndarray:
