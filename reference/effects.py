@@ -101,7 +101,10 @@ def _fog_physical(image, depth, *, camera, params: PhysicalFogParams, rng, alpha
                                  pitch_deg=p.pitch_deg, roll_deg=p.roll_deg)
     out = scene.render(visibility_m=p.visibility_m, albedo=p.albedo, layer_top_m=p.layer_top_m,
                        height_falloff_per_m=p.height_falloff_per_m, sun=p.sun, sun_irradiance=p.sun_irradiance,
-                       sky_radiance=p.sky_radiance, glow=p.glow, multiple_scattering=p.multiple_scattering)
+                       sky_radiance=p.sky_radiance, glow=p.glow, multiple_scattering=p.multiple_scattering,
+                       solver=p.solver, scattering_orders=p.scattering_orders, lamp_multiple=p.lamp_multiple,
+                       medium_box_m=p.medium_box_m, ground_extent_m=p.ground_extent_m,
+                       lights=None if p.lights is None else list(p.lights))
     return out, {}
 
 

@@ -27,7 +27,9 @@ from typing import Any, Mapping
 from .errors import StereofxError
 # the effect modules' own constants stay their defaults' one home; the params read them
 from .fog.model import DEFAULTS as _FOG
+from .fog.physical import LAMP_MULTIPLE as _LAMP_MULTIPLE
 from .fog.physical import PHYSICAL_DEFAULTS as _PHYS
+from .fog.physical import SOLVERS as _FOG_SOLVERS
 from .star_physical import DEFAULT_BLADES as _BLADES
 from .star_physical import DEFAULT_F_NUMBER as _STAR_F
 from .highlights_energy import METHODS as _RECOVERY_METHODS
@@ -74,7 +76,7 @@ def _choice(p, name: str, choices) -> None:
 
 def _auto_or_floats(p, name: str, n: int, *, nonnegative: bool) -> None:
     v = getattr(p, name)
-    if v == "auto":
+    if isinstance(v, str) and v == "auto":  # (an array compared with a string has no truth value)
         return
     try:
         vals = tuple(float(x) for x in v)
@@ -83,6 +85,20 @@ def _auto_or_floats(p, name: str, n: int, *, nonnegative: bool) -> None:
     if len(vals) != n or not all(math.isfinite(x) and (x >= 0 or not nonnegative) for x in vals):
         _fail(type(p), name, f"'auto' or {n} finite numbers" + (" ≥ 0" if nonnegative else ""), v)
     object.__setattr__(p, name, vals)
+
+
+def _corners(p, name: str, n: int) -> None:
+    """``None`` or two corners of ``n`` finite numbers (a box in metres), kept as nested tuples."""
+    v = getattr(p, name)
+    if v is None:
+        return
+    try:
+        box = tuple(tuple(float(x) for x in corner) for corner in v)
+    except (TypeError, ValueError):
+        box = ()
+    if len(box) != 2 or not all(len(c) == n and all(math.isfinite(x) for x in c) for c in box):
+        _fail(type(p), name, f"two corners of {n} finite numbers (metres)", v)
+    object.__setattr__(p, name, box)
 
 
 @dataclass(frozen=True)
@@ -131,7 +147,11 @@ class PhysicalFogParams:
     ground: extinction ``3.912 / V`` per metre) — the one density name of this model. Heights
     in metres above the fog base, angles in degrees; ``sun`` is ``"auto"`` or ``(elevation,
     azimuth)``; ``sun_irradiance`` / ``sky_radiance`` ``"auto"`` or linear RGB. Needs metric
-    depth (a camera).
+    depth (a camera). The scene's extent and lamps, in the model's frame (x right, y forward
+    from the camera, z up from the fog base, metres): ``medium_box_m`` ``((x0, y0, z0), (x1,
+    y1, z1))`` the fog box, ``ground_extent_m`` ``((x0, y0), (x1, y1))``, ``lights`` point lamps
+    ``{"position_m", "intensity"[, "radius_m"]}``; ``solver``, ``scattering_orders`` (``None``:
+    all) and ``lamp_multiple`` as :func:`reference.fog.physical.physical_fog` takes them.
     """
 
     visibility_m: float = _PHYS["visibility_m"]
@@ -146,8 +166,32 @@ class PhysicalFogParams:
     sky_radiance: Any = "auto"
     glow: bool = True
     multiple_scattering: bool = True
+    solver: str = "transfer"
+    scattering_orders: int | None = None
+    lamp_multiple: str = "diffusion"
+    medium_box_m: Any = None
+    ground_extent_m: Any = None
+    lights: Any = None
 
     def __post_init__(self):
+        _choice(self, "solver", _FOG_SOLVERS)
+        _choice(self, "lamp_multiple", _LAMP_MULTIPLE)
+        n = self.scattering_orders
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+            _fail(type(self), "scattering_orders", "None (all) or an integer ≥ 1", n)
+        _corners(self, "medium_box_m", 3)
+        _corners(self, "ground_extent_m", 2)
+        if self.lights is not None:
+            try:
+                lamps = tuple(dict(L) for L in self.lights)
+                ok = all(len(tuple(float(v) for v in L["position_m"])) == 3
+                         and len(tuple(float(v) for v in L["intensity"])) == 3 for L in lamps)
+            except (TypeError, ValueError, KeyError):
+                ok = False
+            if not ok:
+                _fail(type(self), "lights", "point lamps {'position_m': (x, y, z), 'intensity': (r, g, b)}",
+                      self.lights)
+            object.__setattr__(self, "lights", lamps)
         _number(self, "visibility_m", low=0.0, low_open=True)
         _number(self, "layer_top_m", low=0.0, low_open=True)
         _number(self, "height_falloff_per_m", low=0.0)
@@ -155,7 +199,7 @@ class PhysicalFogParams:
         _number(self, "pitch_deg", low=-90.0, high=90.0)
         _number(self, "roll_deg", low=-180.0, high=180.0)
         _number(self, "albedo", low=0.0, high=1.0)
-        if self.sun != "auto":
+        if not (isinstance(self.sun, str) and self.sun == "auto"):
             _auto_or_floats(self, "sun", 2, nonnegative=False)
             el, az = self.sun
             if not 0 < el <= 90:

@@ -175,15 +175,13 @@ HELPERS = {
     "reference.star_physical.physical_psf": "the reference's PSF (synth's call), for sizing windows",
     "reference.star_physical.default_psf_size": "the PSF window edge synth's reference uses",
     "reference.fog.physical.lamps_from_image": "light estimation from the clipped image, scored as such",
+    "reference.fog.physical.KOSCHMIEDER": "the visibility constant 3.912, to state a recorded extinction as visibility",
 }
 
 #: Direct effect calls that remain, per file, each with why the registry cannot express them.
 DIRECT_CALLS = {
     ("evaluation/realism/star.py", "reference.star_physical.physical_star"):
         "the perfect-recovery oracle: emitters = the true HDR, an input no photo has (no params field holds an image)",
-    ("evaluation/realism/fog.py", "reference.fog.physical.physical_fog"):
-        "the physical-fog variants compared (scene lamps, fog box, ground extent, scattering orders, solvers, "
-        "lamp paths) are not PhysicalFogParams fields yet",
     ("evaluation/realism/fog.py", "reference.fog.FogRenderer"):
         "the thesis fit re-renders one prepared scene at every Nelder-Mead step",
 }

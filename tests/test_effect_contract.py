@@ -275,3 +275,40 @@ def test_params_survive_a_json_round_trip(params):
 def test_params_refuse_to_serialise_an_array():
     with pytest.raises(StereofxError, match="StarParams.texture holds a ndarray"):
         params_to_dict(StarParams(texture=np.ones((3, 3), np.float32)))
+
+
+def test_the_realism_variants_are_params_fields(tiny):
+    # the realism studies' model variants (issue 20) are params of the registry, each passed through
+    from reference.bokeh.partial_occlusion import layered_bokeh
+    from reference.fog import physical_fog
+    from reference.star_physical import default_psf_size, physical_star
+
+    img, depth, cam, alpha = tiny
+    lit = img.copy()
+    lit[20:23, 30:33] = 1.0  # a clipped lamp for the star
+    p = PhysicalFogParams(solver="diffusion", scattering_orders=2, lamp_multiple="absorption",
+                          lights=[{"position_m": (0.5, 4.0, 1.5), "intensity": (2.0, 2.0, 1.5)}])
+    assert np.array_equal(render("fog", img, depth, camera=cam, params=p).image,
+                          physical_fog(img, depth, camera=cam, solver="diffusion", scattering_orders=2,
+                                       lamp_multiple="absorption", lights=[dict(p.lights[0])]))
+    box = PhysicalFogParams(medium_box_m=[[-20, -1, -5], [20, 80, 30]], ground_extent_m=[[-20, 0], [20, 60]])
+    assert box.medium_box_m == ((-20.0, -1.0, -5.0), (20.0, 80.0, 30.0)) and box.ground_extent_m[1] == (20.0, 60.0)
+    assert np.array_equal(render("fog", img, depth, camera=cam, params=box).image,
+                          physical_fog(img, depth, camera=cam, medium_box_m=box.medium_box_m,
+                                       ground_extent_m=box.ground_extent_m))
+    for bad, field in ((dict(solver="exact"), "solver"), (dict(scattering_orders=0), "scattering_orders"),
+                       (dict(lamp_multiple="x"), "lamp_multiple"), (dict(medium_box_m=[[0, 0], [1, 1]]), "medium_box_m"),
+                       (dict(ground_extent_m=[[0, 0, 0]]), "ground_extent_m"),
+                       (dict(lights=[{"position_m": (1, 2)}]), "lights")):
+        with pytest.raises(StereofxError, match=f"PhysicalFogParams.{field} "):
+            PhysicalFogParams(**bad)
+    s = PhysicalStarParams(recovery="footprint")
+    assert np.array_equal(render("star", lit, depth, model="physical", camera=cam, params=s).image,
+                          physical_star(lit, depth=depth, camera=cam, psf_size=default_psf_size(W), method="footprint"))
+    with pytest.raises(StereofxError, match="PhysicalStarParams.recovery "):
+        PhysicalStarParams(recovery="oracle")
+    ce = {"offset_per_tan_theta": 0.3, "secondary_scale": 1.25}
+    b = BokehParams(f_number=1.4, focus_depth_m=2.0, cat_eye=ce, highlights="none")
+    assert np.array_equal(render("bokeh", img, depth, model="layered", camera=cam, params=b, alpha=alpha).image,
+                          layered_bokeh(img, depth, alpha=alpha, camera=cam, f_number=1.4, focus_depth_m=2.0,
+                                        cat_eye=ce))

@@ -11,7 +11,8 @@ ground-truth depth — and are scored by PSNR on the 8-bit sRGB output:
 * ``thesis (recorded)`` — the same with the reference's own density and the
   least-squares airlight synth records (its Koschmieder twin), through
   :func:`reference.effects.render` (the fit re-renders one prepared ``FogRenderer``);
-* ``physical`` — :func:`reference.fog.physical.physical_fog` with the fog's recorded
+* ``physical`` — the registry's ``("fog", "physical")`` (:func:`reference.fog.physical.physical_fog`;
+  every variant below a :class:`reference.params.PhysicalFogParams`) with the fog's recorded
   physical parameters (visibility from σt, albedo, layer top, falloff, camera height)
   and the scene's true sun and sky (from the scene description, as a photographer would
   set them), the fog's box (``medium_box_m``) and the ground's extent (``ground_extent_m``)
@@ -160,6 +161,18 @@ def thesis_fog(image, depth, camera, **options) -> np.ndarray:
     return render("fog", image, depth, camera=camera, params=FogParams(**options)).image
 
 
+def physical_model(image, depth, camera, **options) -> np.ndarray:
+    """The registry's physical fog for :func:`physical_params`' keywords ``options``; the recorded
+    extinction becomes the model's one density name, the visibility ``3.912 / σ``."""
+    from reference.effects import render
+    from reference.fog.physical import KOSCHMIEDER
+    from reference.params import PhysicalFogParams
+
+    kw = dict(options)
+    kw["visibility_m"] = KOSCHMIEDER / float(kw.pop("density_per_m"))
+    return render("fog", image, depth, model="physical", camera=camera, params=PhysicalFogParams(**kw)).image
+
+
 def fit_thesis(clear, depth, camera, reference, *, params: dict, scene, max_iter: int = 300) -> tuple:
     """Best-fit thesis fog: ρ, ω, σ (px) and air colour minimising the display-space MSE to ``reference``.
 
@@ -197,8 +210,6 @@ def fit_thesis(clear, depth, camera, reference, *, params: dict, scene, max_iter
 @register("fog", families=FAMILIES, order=10)
 def fog_study(scene, ctx) -> list:
     """Thesis fog (best fit) vs physical fog against every fog reference of the scene."""
-    from reference.fog.physical import physical_fog
-
     refs = ctx.references("fog")
     if not refs:
         return []
@@ -223,44 +234,44 @@ def fog_study(scene, ctx) -> list:
                                                   air=tuple(params["air"]), omega=0.0, distance="ray", **kw),
                                        "recorded density and least-squares airlight, ω = 0", False)
         pk = physical_params(params, desc, ctx.exposure)
-        images["physical"] = (physical_fog(clear, depth, camera=scene.camera, **pk),
+        images["physical"] = (physical_model(clear, depth, scene.camera, **pk),
                               "recorded fog params, true sun and sky (and lamps), fog box and ground extent; "
                               "nothing fitted",
                               default_model == "physical")
         n_ref = reference_orders()
         images["physical (orders as the reference)"] = (
-            physical_fog(clear, depth, camera=scene.camera, scattering_orders=n_ref, **pk),
+            physical_model(clear, depth, scene.camera, scattering_orders=n_ref, **pk),
             f"the same, keeping the first {n_ref} scattering orders, as the volpath reference "
             f"(max_depth {n_ref + 1}) does", False)
         if pk.get("lights"):
             images["physical (lamps, single scattering)"] = (
-                physical_fog(clear, depth, camera=scene.camera, multiple_scattering=False,
+                physical_model(clear, depth, scene.camera, multiple_scattering=False,
                              **{k: v for k, v in pk.items()}),
                 "the same, single scattering only (lamp light and the sky's; lamp paths dimmed by e^-tau)", False)
             images["physical (lamps, solver orders)"] = (
-                physical_fog(clear, depth, camera=scene.camera, lamp_multiple="solver", **pk),
+                physical_model(clear, depth, scene.camera, lamp_multiple="solver", **pk),
                 "the same, the lamps' higher scattering orders from the transfer solver's grid", False)
             images["physical (lamps, absorption only, before)"] = (
-                physical_fog(clear, depth, camera=scene.camera, lamp_multiple="absorption", **pk),
+                physical_model(clear, depth, scene.camera, lamp_multiple="absorption", **pk),
                 "the same, lamp paths dimmed by absorption only (the default before issue 23's diffusion rate)", False)
             from reference.fog.physical import lamps_from_image
 
             found = lamps_from_image(clear, depth, camera=scene.camera, camera_height_m=pk["camera_height_m"],
                                      pitch_deg=pk["pitch_deg"])
             images["physical (lamps from the image)"] = (
-                physical_fog(clear, depth, camera=scene.camera, **{**pk, "lights": found}),
+                physical_model(clear, depth, scene.camera, **{**pk, "lights": found}),
                 f"the same with the {len(found)} lamps recovered from the clipped image and the depth "
                 "(reference.highlights_energy; only lamps in view)", False)
             images["physical (no lamps, before)"] = (
-                physical_fog(clear, depth, camera=scene.camera, **{k: v for k, v in pk.items() if k != "lights"}),
+                physical_model(clear, depth, scene.camera, **{k: v for k, v in pk.items() if k != "lights"}),
                 "the same without the scene's lamps (sky light only, image-space glow): the model before", False)
         before = {k: v for k, v in pk.items() if k not in ("medium_box_m", "ground_extent_m", "lights")}
         images["physical (diffusion, before)"] = (
-            physical_fog(clear, depth, camera=scene.camera, solver="diffusion", **before),
+            physical_model(clear, depth, scene.camera, solver="diffusion", **before),
             "the earlier solver: horizontally infinite layer, diffusion approximation", False)
         auto = {k: v for k, v in pk.items() if k not in ("sun", "sun_irradiance", "sky_radiance")}
         try:
-            images["physical (auto light)"] = (physical_fog(clear, depth, camera=scene.camera, **auto),
+            images["physical (auto light)"] = (physical_model(clear, depth, scene.camera, **auto),
                                                "sun direction, sun and sky light estimated from the image", False)
         except StereofxError as exc:  # not applicable, e.g. no sky pixels to estimate the sky from
             rows.append(Row("fog", ctx.family, scene.name, ref["id"], "physical (auto light)", status="skipped",
@@ -282,7 +293,6 @@ def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model="ph
     """``depth`` (E(estimated) vs E(exact)) and ``total`` (E(estimated) vs R) rows of the
     best-fit thesis (its parameters as fitted on the exact depth), the recorded thesis and the
     physical model."""
-    from reference.fog.physical import physical_fog
 
     try:
         z_est = ctx.estimated_depth()
@@ -299,8 +309,8 @@ def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model="ph
                                    thesis_fog(clear, z_est, scene.camera, **th), default_model == "thesis"),
              "thesis (recorded)": (thesis_fog(clear, depth, scene.camera, **rec),
                                    thesis_fog(clear, z_est, scene.camera, **rec), False),
-             "physical": (physical_fog(clear, depth, camera=scene.camera, **pk),
-                          physical_fog(clear, z_est, camera=scene.camera, **pk), default_model == "physical")}
+             "physical": (physical_model(clear, depth, scene.camera, **pk),
+                          physical_model(clear, z_est, scene.camera, **pk), default_model == "physical")}
     rows = []
     for model, (exact, est, default) in pairs.items():
         rows.append(Row("fog", ctx.family, scene.name, ref["id"], model, split="depth", psnr_db=psnr_8bit(exact, est),
