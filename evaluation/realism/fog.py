@@ -53,7 +53,10 @@ FAMILIES = ("landscape", "portrait", "night_street", "planes")
 #: 28.7 dB with all scattering orders vs the thesis' 29.5 best fit / 28.3 recorded, and far more
 #: sensitive to estimated depth: 24.8 vs 29.3 dB total) and lamp-lit night fog (with the true lamps,
 #: physical 23.6 / 26.2 dB dev / held-out vs the thesis' best fit 24.2 / 26.1: not a win on both,
-#: and behind with estimated depth, 14.1 vs 16.2 held-out total)
+#: and behind with estimated depth, 14.1 vs 16.2 held-out total). Issue 23's second pass
+#: (realism_fog_fast.md) put the portrait with exact depth ahead (+0.8 / +1.1 dB) but left it
+#: behind with estimated depth (−1.8 / −2.6) and the night street behind the best fit (−0.5), so
+#: the per-family defaults stand.
 DEFAULT_MODEL = {"landscape": "physical"}
 #: also run both models on the depth estimated from the 8-bit pair (the depth/total split)
 ESTIMATED_DEPTH = True
