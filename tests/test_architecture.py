@@ -25,9 +25,10 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def imported_modules(path: Path):
+def imported_modules(path: Path, *, from_module: bool = True):
     """``(module, line)`` for every import in ``path``, lazy ones inside functions included;
-    relative imports resolved, ``from a import b`` also reported as ``a.b``."""
+    relative imports resolved, ``from a import b`` reported as ``a.b`` (and as ``a`` too unless
+    ``from_module=False``)."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     package = _module_name(path).split(".")
     if path.name != "__init__.py":
@@ -42,7 +43,8 @@ def imported_modules(path: Path):
                 module = ".".join(base + ([node.module] if node.module else []))
             else:
                 module = node.module
-            yield module, node.lineno
+            if from_module:
+                yield module, node.lineno
             for alias in node.names:
                 yield f"{module}.{alias.name}", node.lineno
 
@@ -190,19 +192,7 @@ DIRECT_CALLS = {
 def _effect_imports(path):
     """``(name, line)`` per imported name: ``import m`` gives ``m``, ``from m import n`` gives
     ``m.n`` only (so a helper can be imported by name from an effect module)."""
-    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    package = _module_name(path).split(".")
-    if path.name != "__init__.py":
-        package = package[:-1]
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            for alias in node.names:
-                yield alias.name, node.lineno
-        elif isinstance(node, ast.ImportFrom):
-            module = (".".join(package[:len(package) - (node.level - 1)] + ([node.module] if node.module else []))
-                      if node.level else node.module)
-            for alias in node.names:
-                yield f"{module}.{alias.name}", node.lineno
+    return imported_modules(path, from_module=False)
 
 
 def _registry_rule(path, name):
