@@ -331,6 +331,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     args.load_start = load_text()
     started = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    from reference import io
     from reference.data import motorcycle
 
     gt = motorcycle().disparity
@@ -340,11 +341,7 @@ def main(argv=None) -> int:
         for mp in args.sizes:  # the report is rewritten after each size: a long run keeps what it measured
             results.append(bench_size(mp, work, args, gt))
             text = report(results, args, argv, started)
-            out = Path(args.output)
-            out.parent.mkdir(parents=True, exist_ok=True)
-            tmp_out = out.with_suffix(".md.tmp")
-            tmp_out.write_text(text)
-            os.replace(tmp_out, out)
+            io.write_text(args.output, text, parents=True)
     print(text)
     return 0
 

@@ -33,6 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("STEREOFX_QUIET", "1")
 
+from reference import io  # noqa: E402
 from reference.refine.scanline import scanline_fill  # noqa: E402
 from reference.stereo import match  # noqa: E402
 
@@ -245,11 +246,7 @@ def main(argv=None) -> int:
         shutil.rmtree(tmp, ignore_errors=True)
     all_methods = methods + (["pandora"] if pandora is not None else [])
     text = report(pairs, all_methods, times, cpu, quality, invalid, thin_q, rounds, prounds, argv)
-    out = Path(args.output)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_out = out.with_suffix(".md.tmp")
-    tmp_out.write_text(text)
-    os.replace(tmp_out, out)
+    io.write_text(args.output, text, parents=True)
     print(text)
     return 0
 

@@ -19,7 +19,7 @@ One module per kind of file; everything is importable from here:
 """
 
 from .calibration import calib_from_camera, camera_from_calib, read_calib, write_calib
-from .files import atomic_path, read_json, write_json
+from .files import atomic_path, read_json, write_json, write_text
 # _decode_integer is re-exported for reference.data (the bundled scene is decoded with it)
 from .images import (_decode_integer, encoded_size, image_size, raster_size, read_disparity, read_exr, read_image,
                      read_mask, read_pfm, set_max_pixels, write_disparity, write_exr, write_image, write_mask,
@@ -44,6 +44,7 @@ __all__ = [
     "calib_from_camera",
     "read_json",
     "write_json",
+    "write_text",
     "Scene",
     "read_scene",
     "write_scene",

@@ -68,3 +68,13 @@ def write_json(path, data) -> Path:
     with atomic_path(p) as tmp:
         tmp.write_text(json.dumps(data, indent=2, default=default, allow_nan=True) + "\n")
     return p
+
+
+def write_text(path, text: str, *, parents: bool = False) -> Path:
+    """Write ``text`` (UTF-8) atomically; ``parents=True`` creates the missing folders first."""
+    path = Path(path)
+    if parents:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return path
