@@ -100,3 +100,16 @@ def test_cli_alpha_of_wrong_size(scene, capsys):
     code = main(_args(folder, out, "--f-number", "2", "--alpha", str(folder / "small.png")))
     err = capsys.readouterr().err.strip()
     assert code == 2 and "10×10" in err and len(err.splitlines()) == 1 and not out.exists()
+
+
+def test_a_lens_that_barely_blurs_says_so(scene, capsys):
+    # f/16 on this small calibrated pair blurs well under 2 px: the photo comes back almost
+    # unchanged, which is right for that lens, so the command says why and how to get more
+    folder, _, _ = scene
+    base = ["bokeh", str(folder / "im0.png"), str(folder / "im1.png"), "--disparity", str(folder / "disp.pfm"),
+            "--refine", "none", "--no-highlights"]
+    assert main([*base, "-o", str(folder / "a.png"), "--f-number", "16"]) == 0
+    err = capsys.readouterr().err
+    assert "blurs this photo by at most" in err and "--max-blur-px" in err and err.count("\n") == 1
+    assert main([*base, "-o", str(folder / "c.png"), "--f-number", "1.0", "--equivalent-focal-length-mm", "150"]) == 0
+    assert "blurs this photo" not in capsys.readouterr().err  # a blur that shows needs no note

@@ -280,11 +280,32 @@ def run(args) -> int:
         phi = depth_free_blur_px(depth, camera=result.camera, params=params, alpha=alpha)
         image = baseline(pair.left, method=args.baseline, alpha=alpha, coc_px=phi, aperture=args.aperture)
     else:
-        image = render("bokeh", pair.left if thesis else _restore(pair, args, mode), depth,
-                       model="layered" if args.partial_occlusion else "thesis", camera=result.camera, params=params,
-                       rng=args.seed, alpha=alpha, disparity=result.disparity).image
+        res = render("bokeh", pair.left if thesis else _restore(pair, args, mode), depth,
+                     model="layered" if args.partial_occlusion else "thesis", camera=result.camera, params=params,
+                     rng=args.seed, alpha=alpha, disparity=result.disparity)
+        image = res.image
+        _note_small_blur(args, res.info.get("coc_px"))
     write_result(out_path, image, tone=args.tone)
     return 0
+
+
+#: Below this largest circle of confusion (px) an f-number's blur is hard to see at all.
+VISIBLE_BLUR_PX = 2.0
+
+
+def _note_small_blur(args, coc_px) -> None:
+    """One line on stderr when the lens the user asked for barely blurs this photo (a phone's
+    small sensor at f/2 blurs a background about a pixel at 12 MP: right, but surprising). A
+    note on the result, not progress: like the rectification note it is not silenced by --quiet."""
+    if args.f_number is None or coc_px is None:
+        return
+    c = np.asarray(coc_px, dtype=np.float32)
+    largest = float(np.nanmax(c)) if np.isfinite(c).any() else 0.0
+    if largest < VISIBLE_BLUR_PX:
+        import sys
+
+        print(f"stereofx bokeh: at f/{args.f_number:g} this lens blurs this photo by at most {largest:.1f} px (its "
+              f"depth of field); --max-blur-px N sets the largest blur in pixels instead", file=sys.stderr)
 
 
 def _max_blur(args, pair):
