@@ -47,7 +47,8 @@ from starlette.responses import FileResponse, JSONResponse, Response
 from starlette.routing import Route
 
 from reference.errors import StereofxError
-from webapp import EXCEPTION_HANDLERS, ApiError, SecurityHeaders, error_response, read_json, security_headers, tokens_match
+from webapp import (EXCEPTION_HANDLERS, ApiError, SecurityHeaders, error_response, read_body, read_json,
+                    security_headers, tokens_match)
 
 from .session import EditSession
 
@@ -213,12 +214,8 @@ def create_app(session: EditSession, *, token: str | None = None, allowed_hosts=
         suffix = {"image/png": ".png", "image/jpeg": ".jpg"}.get(ctype)
         if suffix is None:
             raise ApiError(415, f"texture must be sent as image/png or image/jpeg, got {ctype[:40]!r}")
-        body = bytearray()
-        async for chunk in request.stream():
-            body += chunk
-            if len(body) > max_upload_bytes:
-                raise ApiError(413, f"texture exceeds {max_upload_bytes} bytes")
-        await work(session.set_texture, bytes(body), suffix)
+        body = await read_body(request, max_upload_bytes, what="texture")
+        await work(session.set_texture, body, suffix)
         return JSONResponse({"texture": session.recipe["fog"]["texture"]})
 
     @guard

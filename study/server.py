@@ -51,7 +51,8 @@ from starlette.routing import Route
 from reference.errors import StereofxError
 from study.design import Study, load_study, prepare_catch_images, trial_plan
 from study.storage import NotFound, Storage, StorageConflict, open_storage
-from webapp import EXCEPTION_HANDLERS, ApiError, SecurityHeaders, error_response, read_json, security_headers, tokens_match
+from webapp import (EXCEPTION_HANDLERS, ApiError, SecurityHeaders, error_response, read_json, security_headers,
+                    tokens_match)
 
 WEB_DIST = Path(__file__).with_name("web") / "dist"
 SID_RE = re.compile(r"^[A-Za-z0-9_-]{22,64}$")

@@ -69,22 +69,29 @@ def _bounded_int(text):
     return int(text)
 
 
-async def read_json(request: Request, max_bytes: int, allowed: set[str]) -> dict:
-    """The request body as a JSON object with only ``allowed`` keys, or an ApiError (400/413/415)."""
-    ctype = request.headers.get("content-type", "")
-    if ctype.split(";")[0].strip().lower() != "application/json":
-        raise ApiError(415, f"content-type must be application/json, got {ctype[:60]!r}")
+async def read_body(request: Request, max_bytes: int, *, what: str = "request body") -> bytes:
+    """The raw body, refused with 413 past ``max_bytes`` — from its declared length when there is
+    one (before reading anything), else while it streams in (400 for a malformed length)."""
     length = request.headers.get("content-length")
     if length is not None:
         if not length.isdigit():
             raise ApiError(400, "content-length must be a number")
         if int(length) > max_bytes:
-            raise ApiError(413, f"request body is {int(length)} bytes; the limit is {max_bytes}")
+            raise ApiError(413, f"{what} is {int(length)} bytes; the limit is {max_bytes}")
     body = bytearray()
     async for chunk in request.stream():
         body += chunk
         if len(body) > max_bytes:
-            raise ApiError(413, f"request body exceeds the limit of {max_bytes} bytes")
+            raise ApiError(413, f"{what} exceeds the limit of {max_bytes} bytes")
+    return bytes(body)
+
+
+async def read_json(request: Request, max_bytes: int, allowed: set[str]) -> dict:
+    """The request body as a JSON object with only ``allowed`` keys, or an ApiError (400/413/415)."""
+    ctype = request.headers.get("content-type", "")
+    if ctype.split(";")[0].strip().lower() != "application/json":
+        raise ApiError(415, f"content-type must be application/json, got {ctype[:60]!r}")
+    body = await read_body(request, max_bytes)
     try:
         data = json.loads(body.decode("utf-8"), parse_constant=_reject_constant, parse_int=_bounded_int)
     except (UnicodeDecodeError, ValueError) as exc:
