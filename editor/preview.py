@@ -36,6 +36,6 @@ def encode_png(img: np.ndarray) -> bytes:
 
 
 def to_srgb8(linear: np.ndarray) -> np.ndarray:
-    from reference.color import linear_to_srgb
+    from reference.color import linear_to_srgb8
 
-    return np.round(np.clip(linear_to_srgb(np.clip(linear, 0, 1)), 0, 1) * 255).astype(np.uint8)
+    return linear_to_srgb8(linear)

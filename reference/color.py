@@ -13,6 +13,7 @@ import numpy as np
 __all__ = [
     "srgb_to_linear",
     "linear_to_srgb",
+    "linear_to_srgb8",
     "rgb_to_xyz",
     "xyz_to_rgb",
     "rgb_to_lab",
@@ -54,6 +55,11 @@ def linear_to_srgb(linear) -> np.ndarray:
     return np.where(v <= 0.0031308, v * 12.92, 1.055 * np.power(np.maximum(v, 0.0031308), 1 / 2.4) - 0.055).astype(
         np.float32
     )
+
+
+def linear_to_srgb8(linear) -> np.ndarray:
+    """Linear light → display image: clipped to [0, 1], sRGB-encoded, rounded to uint8."""
+    return np.round(np.clip(linear_to_srgb(np.clip(linear, 0, 1)), 0, 1) * 255).astype(np.uint8)
 
 
 def rgb_to_xyz(rgb) -> np.ndarray:

@@ -4,12 +4,19 @@ Every entry takes the same inputs — the linear image, its z-depth (metres, ``+
 relative without a camera), the keyword-only ``camera``, ``params`` (the model's frozen
 dataclass from :mod:`reference.params`), ``rng`` and the optional per-pixel maps ``alpha``
 (matte of the main object), ``disparity`` (px, for the models that size by disparity; derived
-from the depth through the camera when omitted) and ``mask`` (the fog mask ``M``) — and
+from the depth through the camera when omitted), ``mask`` (the fog mask ``M``), ``texture``
+(the fog's density texture ``T``), ``highlights`` (the star's highlights, e.g. a user's edited
+list from :func:`reference.highlights.find_highlights`) and ``emitters`` (the emitted light
+itself, linear RGB: an oracle input for studies — no photo has it) — and
 returns one :class:`EffectResult`: a linear float32 ``(M, N, 3)`` image plus an ``info``
 mapping (what the model measured on the way: highlights, circles of confusion, lamps). An
 input a model has no use for is ignored, so a caller can pass the same inputs to every
 entry. Front ends (CLI, recipes, editor, evaluation, study stimuli) build params and call
 :func:`render`; they do not call the effect modules.
+
+A front end that re-renders one photo for many parameters (the editor's previews, a fit)
+calls :func:`prepare` once and :meth:`Prepared.render` per frame: what no render parameter
+changes (path lengths, rays, normals) is computed once, and the frames equal :func:`render`'s.
 
 >>> import numpy as np
 >>> img = np.full((8, 8, 3), 0.5, np.float32)
@@ -18,6 +25,10 @@ entry. Front ends (CLI, recipes, editor, evaluation, study stimuli) build params
 (dtype('float32'), 0.8)
 >>> sorted(MODELS)[:3]
 [('bokeh', 'layered'), ('bokeh', 'thesis'), ('fog', 'physical')]
+>>> fog = prepare("fog", img, np.full((8, 8), 2.0, np.float32))
+>>> a, b = fog.render(FogParams(density_per_m=0.1)), fog.render(FogParams(density_per_m=0.5))
+>>> bool(b.image.mean() > a.image.mean())  # denser fog: closer to the bright fog colour
+True
 """
 
 from __future__ import annotations
@@ -31,7 +42,7 @@ import numpy as np
 from .errors import StereofxError
 from .params import BokehParams, FogParams, PhysicalFogParams, PhysicalStarParams, StarParams
 
-__all__ = ["EffectResult", "Model", "MODELS", "EFFECTS", "render", "model_of", "params_class", "depth_free_blur_px",
+__all__ = ["EffectResult", "Model", "MODELS", "EFFECTS", "INPUTS", "render", "prepare", "Prepared", "model_of", "params_class", "depth_free_blur_px",
            "FogParams",
            "PhysicalFogParams", "BokehParams", "StarParams", "PhysicalStarParams"]
 
@@ -52,13 +63,25 @@ class EffectResult:
 
 @dataclass(frozen=True)
 class Model:
-    """A registered (effect, model): its params class, one line of doc and the function."""
+    """A registered (effect, model): its params class, one line of doc and the function.
+
+    A model that can be prepared also has ``prepare(image, depth, camera=, params=)`` → its
+    engine (what no render changes, built from the params fields named in ``prepared_by``) and
+    ``draw(engine, params, inputs)`` → ``(image, info)``; its ``run`` is the two in a row."""
 
     effect: str
     name: str
     params: type
     doc: str
     run: Callable
+    prepare: Callable | None = None
+    prepared_by: tuple[str, ...] = ()
+    draw: Callable | None = None
+    draw_srgb8: Callable | None = None
+
+
+#: the per-pixel (and per-photo) inputs every entry accepts besides image, depth, camera, params, rng
+INPUTS = ("alpha", "disparity", "mask", "texture", "highlights", "emitters")
 
 
 def _seed(rng) -> int | None:
@@ -79,26 +102,49 @@ def _disparity(depth, camera, disparity):
 
 
 # ----------------------------------------------------------------------------- fog
-def _fog_thesis(image, depth, *, camera, params: FogParams, rng, alpha, disparity, mask):
+#: FogParams fields the thesis fog's prepared renderer is built from (the rest are per frame)
+_FOG_PREPARED = ("occlusion_blur", "soft_edges")
+
+
+def _fog_thesis_prepare(image, depth, *, camera, params: FogParams):
     from .fog import FogRenderer
 
     p = params
-    r = FogRenderer(image, depth, camera=camera, sigma_px=p.sigma_px, distance=p.distance,
-                    sky_distance_m=p.sky_distance_m, gamma_space=p.gamma_space, occlusion_blur=p.occlusion_blur,
-                    soft_edges=p.soft_edges)
-    out = r.render(density_per_m=p.density_per_m, air=p.air, omega=p.omega, mask=mask, arc=p.arc,
-                   height_fog=p.height_fog)
-    return out, {"scale": getattr(r, "scale", None)}
+    return FogRenderer(image, depth, camera=camera, sigma_px=p.sigma_px, distance=p.distance,
+                       sky_distance_m=p.sky_distance_m, gamma_space=p.gamma_space, occlusion_blur=p.occlusion_blur,
+                       soft_edges=p.soft_edges)
 
 
-def _fog_physical(image, depth, *, camera, params: PhysicalFogParams, rng, alpha, disparity, mask):
+def _fog_thesis_frame(p: FogParams, inputs) -> dict:
+    return dict(density_per_m=p.density_per_m, air=p.air, omega=p.omega, sigma_px=p.sigma_px,
+                texture=inputs.get("texture"), mask=inputs.get("mask"), arc=p.arc, height_fog=p.height_fog,
+                distance=p.distance, sky_distance_m=p.sky_distance_m, gamma_space=p.gamma_space)
+
+
+def _fog_thesis_draw(r, params: FogParams, inputs):
+    return r.render(**_fog_thesis_frame(params, inputs)), {"scale": r.scale}
+
+
+def _fog_thesis_srgb8(r, params: FogParams, inputs, out):
+    return r.render_srgb8(out=out, **_fog_thesis_frame(params, inputs))
+
+
+#: PhysicalFogParams fields the physical fog's prepared scene is built from
+_PHYSICAL_PREPARED = ("camera_height_m", "pitch_deg", "roll_deg")
+
+
+def _fog_physical_prepare(image, depth, *, camera, params: PhysicalFogParams):
     from .fog import prepare_physical_fog
 
     if camera is None:
         raise StereofxError("the physical fog needs metric depth: give a camera (a calibration)")
     p = params
-    scene = prepare_physical_fog(image, depth, camera=camera, camera_height_m=p.camera_height_m,
-                                 pitch_deg=p.pitch_deg, roll_deg=p.roll_deg)
+    return prepare_physical_fog(image, depth, camera=camera, camera_height_m=p.camera_height_m,
+                                pitch_deg=p.pitch_deg, roll_deg=p.roll_deg)
+
+
+def _fog_physical_draw(scene, params: PhysicalFogParams, inputs):
+    p = params
     out = scene.render(visibility_m=p.visibility_m, albedo=p.albedo, layer_top_m=p.layer_top_m,
                        height_falloff_per_m=p.height_falloff_per_m, sun=p.sun, sun_irradiance=p.sun_irradiance,
                        sky_radiance=p.sky_radiance, glow=p.glow, multiple_scattering=p.multiple_scattering,
@@ -106,6 +152,13 @@ def _fog_physical(image, depth, *, camera, params: PhysicalFogParams, rng, alpha
                        medium_box_m=p.medium_box_m, ground_extent_m=p.ground_extent_m,
                        lights=None if p.lights is None else list(p.lights))
     return out, {}
+
+
+def _prepared_run(prepare_fn, draw_fn):
+    """A model's one-shot ``run``: prepare, then draw once."""
+    def run(image, depth, *, camera, params, rng=None, **inputs):
+        return draw_fn(prepare_fn(image, depth, camera=camera, params=params), params, inputs)
+    return run
 
 
 # ----------------------------------------------------------------------------- bokeh
@@ -153,7 +206,7 @@ def _common_bokeh(p: BokehParams, depth, camera, alpha) -> dict:
                 gamma_space=p.gamma_space, thesis_form=p.thesis_form, soft_edges=p.soft_edges, **_lens(p))
 
 
-def _bokeh_thesis(image, depth, *, camera, params: BokehParams, rng, alpha, disparity, mask):
+def _bokeh_thesis(image, depth, *, camera, params: BokehParams, rng, alpha=None, disparity=None, **_):
     from .bokeh import render_bokeh
 
     p = params
@@ -170,7 +223,7 @@ def _bokeh_thesis(image, depth, *, camera, params: BokehParams, rng, alpha, disp
                        "lens": res.lens, "highlights": res.highlights, "hidden_pixels": res.hidden_pixels}
 
 
-def _bokeh_layered(image, depth, *, camera, params: BokehParams, rng, alpha, disparity, mask):
+def _bokeh_layered(image, depth, *, camera, params: BokehParams, rng, alpha=None, disparity=None, **_):
     from .bokeh.partial_occlusion import layered_bokeh
 
     if alpha is None:
@@ -203,7 +256,8 @@ def depth_free_blur_px(depth, *, camera=None, params: BokehParams | None = None,
 
 
 # ----------------------------------------------------------------------------- star
-def _star_thesis(image, depth, *, camera, params: StarParams, rng, alpha, disparity, mask, luminance=None):
+def _star_thesis(image, depth, *, camera, params: StarParams, rng, disparity=None, highlights=None,
+                 luminance=None, **_):
     from .star import star
 
     p = params
@@ -212,7 +266,8 @@ def _star_thesis(image, depth, *, camera, params: StarParams, rng, alpha, dispar
     seed = _seed(rng)
     out, hs = star(image, disp, texture=p.texture, strength=p.strength, variations=p.variations,
                    seed=0 if seed is None else seed, tone=p.tone, fallback=p.fallback, gamma_space=p.gamma_space,
-                   luminance=lum, c_star=p.c_star, max_rotation_deg=p.max_rotation_deg, return_highlights=True)
+                   luminance=lum, c_star=p.c_star, max_rotation_deg=p.max_rotation_deg, highlights=highlights,
+                   return_highlights=True)
     return out, {"highlights": hs}
 
 
@@ -220,22 +275,27 @@ def _star_energy(image, depth, **kw):
     return _star_thesis(image, depth, luminance="energy", **kw)
 
 
-def _star_physical(image, depth, *, camera, params: PhysicalStarParams, rng, alpha, disparity, mask):
+def _star_physical(image, depth, *, camera, params: PhysicalStarParams, rng, emitters=None, **_):
     from .star import tone_map
     from .star_physical import default_psf_size, physical_star
 
     p = params
     size = default_psf_size(image.shape[1]) if p.psf_size is None else p.psf_size
+    # emitters (an oracle's true emitted light) replace the recovery's on the clipped regions
     out, est = physical_star(image, depth=depth, camera=camera, f_number=p.f_number, blades=p.blades,
                              rotation_deg=p.rotation_deg, pixel_pitch_um=p.pixel_pitch_um, psf_size=size,
-                             method=p.recovery, return_estimates=True)
+                             method=p.recovery, emitters=emitters, return_estimates=True)
     return tone_map(out, p.tone), {"lamps": est, "psf_size": size | 1}
 
 
 #: (effect, model) → :class:`Model`. A new model goes here (and its params in reference.params).
 MODELS: dict[tuple[str, str], Model] = {(m.effect, m.name): m for m in (
-    Model("fog", "thesis", FogParams, "Koschmieder mix with one fog colour, thesis (4.6)-(4.11)", _fog_thesis),
-    Model("fog", "physical", PhysicalFogParams, "a fog layer lit by the sun and the sky (issue 11)", _fog_physical),
+    Model("fog", "thesis", FogParams, "Koschmieder mix with one fog colour, thesis (4.6)-(4.11)",
+          _prepared_run(_fog_thesis_prepare, _fog_thesis_draw), _fog_thesis_prepare, _FOG_PREPARED, _fog_thesis_draw,
+          _fog_thesis_srgb8),
+    Model("fog", "physical", PhysicalFogParams, "a fog layer lit by the sun and the sky (issue 11)",
+          _prepared_run(_fog_physical_prepare, _fog_physical_draw), _fog_physical_prepare, _PHYSICAL_PREPARED,
+          _fog_physical_draw),
     Model("bokeh", "thesis", BokehParams, "the thesis' single-layer scatter (5.21)-(5.25)", _bokeh_thesis),
     Model("bokeh", "layered", BokehParams, "matte and background as two layers: partial occlusion (issue 11)",
           _bokeh_layered),
@@ -265,13 +325,9 @@ def params_class(effect: str, model: str = "thesis") -> type:
     return model_of(effect, model).params
 
 
-def render(effect: str, image, depth, *, model: str | None = None, camera=None, params=None, rng=None,
-           alpha=None, disparity=None, mask=None) -> EffectResult:
-    """Apply (effect, model) to ``image`` with ``depth``: see the module docstring.
-
-    ``model`` defaults to the one whose params class ``params`` is (``"thesis"`` when both are
-    left out, or when several models share the class); ``params`` to that class' defaults.
-    """
+def _entry_and_params(effect: str, model: str | None, params):
+    """The registered model (``None``: the one whose params class ``params`` is, else "thesis") and
+    its params (``None``: the class' defaults)."""
     if model is None:
         model = "thesis"
         if params is not None and not isinstance(params, model_of(effect, "thesis").params):
@@ -282,13 +338,105 @@ def render(effect: str, image, depth, *, model: str | None = None, camera=None, 
         params = entry.params()
     elif not isinstance(params, entry.params):
         raise StereofxError(f"{effect} model {model!r} takes {entry.params.__name__}, got {type(params).__name__}")
+    return entry, params
+
+
+def _checked(image, depth, inputs: dict):
+    """The image, its depth and the inputs, checked once: one-line errors naming what is wrong."""
     from .validation import as_image, as_mask, size_text
 
+    unknown = sorted(set(inputs) - set(INPUTS))
+    if unknown:
+        raise StereofxError(f"unknown effect input {unknown[0]!r}; the inputs are {', '.join(INPUTS)}")
     img = as_image(image, "image")
     z = np.asarray(depth, dtype=np.float32)
     if z.shape != img.shape[:2]:
         raise StereofxError(f"depth is {size_text(z.shape)} but the image is {size_text(img.shape)}")
-    if alpha is not None:
-        alpha = as_mask(alpha, "alpha", shape=img.shape)
-    out, info = entry.run(img, z, camera=camera, params=params, rng=rng, alpha=alpha, disparity=disparity, mask=mask)
-    return EffectResult(out, {"effect": effect, "model": model, **info})
+    inputs = {k: v for k, v in inputs.items() if v is not None}
+    if "alpha" in inputs:
+        inputs["alpha"] = as_mask(inputs["alpha"], "alpha", shape=img.shape)
+    return img, z, inputs
+
+
+def render(effect: str, image, depth, *, model: str | None = None, camera=None, params=None, rng=None,
+           **inputs) -> EffectResult:
+    """Apply (effect, model) to ``image`` with ``depth``: see the module docstring.
+
+    ``model`` defaults to the one whose params class ``params`` is (``"thesis"`` when both are
+    left out, or when several models share the class); ``params`` to that class' defaults.
+    ``inputs`` are the optional maps of :data:`INPUTS` (``alpha=``, ``mask=`` …).
+    """
+    entry, params = _entry_and_params(effect, model, params)
+    img, z, inputs = _checked(image, depth, inputs)
+    out, info = entry.run(img, z, camera=camera, params=params, rng=rng, **inputs)
+    return EffectResult(out, {"effect": entry.effect, "model": entry.name, **info})
+
+
+class Prepared:
+    """(effect, model) prepared on one image and depth (:func:`prepare`); :meth:`render` per frame.
+
+    Each frame equals :func:`render` of the same inputs and params. A params change to a field
+    the preparation was built from (the model's ``prepared_by``) prepares again, transparently;
+    other changes only re-render. ``engine`` is the model's own prepared object (for
+    model-specific queries, e.g. the thesis fog's path lengths), ``None`` for a model that has no
+    preparation (then every frame is a full :func:`render`). Not thread-safe: one per thread.
+    """
+
+    def __init__(self, entry: Model, image, depth, *, camera, params, rng, inputs: dict):
+        self.model, self.camera, self.rng = entry, camera, rng
+        self.image, self.depth, self.inputs = _checked(image, depth, inputs)
+        self.params = params
+        self.engine = None
+        self._key = None
+        self._engine_for(params)
+
+    def _engine_for(self, params):
+        key = tuple(getattr(params, f) for f in self.model.prepared_by)
+        if self.model.prepare is not None and (self.engine is None or key != self._key):
+            self.engine = self.model.prepare(self.image, self.depth, camera=self.camera, params=params)
+            self._key = key
+        return self.engine
+
+    def _frame(self, params, inputs: dict):
+        _, params = _entry_and_params(self.model.effect, self.model.name, self.params if params is None else params)
+        if inputs:
+            inputs = {**self.inputs, **_checked(self.image, self.depth, inputs)[2]}
+        else:
+            inputs = self.inputs
+        return params, inputs
+
+    def render(self, params=None, *, rng=None, **inputs) -> EffectResult:
+        """The frame for ``params`` (default: those given to :func:`prepare`); ``inputs`` replace
+        the prepared ones for this frame (``mask=`` of a new stroke …)."""
+        params, inputs = self._frame(params, inputs)
+        m = self.model
+        if m.draw is None:
+            out, info = m.run(self.image, self.depth, camera=self.camera, params=params,
+                              rng=self.rng if rng is None else rng, **inputs)
+        else:
+            out, info = m.draw(self._engine_for(params), params, inputs)
+        return EffectResult(out, {"effect": m.effect, "model": m.name, **info})
+
+    def render_srgb8(self, params=None, *, out=None, **inputs) -> np.ndarray:
+        """The frame as a display image, uint8 sRGB ``(M, N, 3)`` clipped (into ``out`` when given,
+        a C-contiguous uint8 array of that shape): one fused pass where the model has one (the
+        thesis fog), else :meth:`render` encoded."""
+        params, inputs = self._frame(params, inputs)
+        if self.model.draw_srgb8 is not None:
+            return self.model.draw_srgb8(self._engine_for(params), params, inputs, out)
+        from .color import linear_to_srgb8
+
+        enc = linear_to_srgb8(self.render(params, **inputs).image)
+        if out is None:
+            return enc
+        out[...] = enc
+        return out
+
+
+def prepare(effect: str, image, depth, *, model: str | None = None, camera=None, params=None, rng=None,
+            **inputs) -> Prepared:
+    """Prepare (effect, model) on ``image`` and ``depth`` for many frames (the editor's previews,
+    a fit): :class:`Prepared`. Arguments as :func:`render`; ``params`` are the first frame's
+    and those the preparation is built from."""
+    entry, params = _entry_and_params(effect, model, params)
+    return Prepared(entry, image, depth, camera=camera, params=params, rng=rng, inputs=inputs)

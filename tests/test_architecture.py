@@ -174,19 +174,13 @@ HELPERS = {
     "reference.highlights_energy.region_labels": "the one definition of a clipped region, for measuring lamps",
     "reference.highlights_energy.estimate_energy": "the per-lamp energy estimate, scored against lights.json",
     "reference.star.auto_strength": "the star CLI's default-strength rule, applied to the registry's info",
-    "reference.star_physical.physical_psf": "the reference's PSF (synth's call), for sizing windows",
     "reference.star_physical.default_psf_size": "the PSF window edge synth's reference uses",
     "reference.fog.physical.lamps_from_image": "light estimation from the clipped image, scored as such",
     "reference.fog.physical.KOSCHMIEDER": "the visibility constant 3.912, to state a recorded extinction as visibility",
 }
 
 #: Direct effect calls that remain, per file, each with why the registry cannot express them.
-DIRECT_CALLS = {
-    ("evaluation/realism/star.py", "reference.star_physical.physical_star"):
-        "the perfect-recovery oracle: emitters = the true HDR, an input no photo has (no params field holds an image)",
-    ("evaluation/realism/fog.py", "reference.fog.FogRenderer"):
-        "the thesis fit re-renders one prepared scene at every Nelder-Mead step",
-}
+DIRECT_CALLS: dict = {}  # (file, name) → why it may call an effect module directly; none left
 
 
 def _effect_imports(path):

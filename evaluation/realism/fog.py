@@ -10,7 +10,7 @@ ground-truth depth — and are scored by PSNR on the 8-bit sRGB output:
   upper bound that favours it;
 * ``thesis (recorded)`` — the same with the reference's own density and the
   least-squares airlight synth records (its Koschmieder twin), through
-  :func:`reference.effects.render` (the fit re-renders one prepared ``FogRenderer``);
+  :func:`reference.effects.render` (the fit re-renders one :func:`reference.effects.prepare`d scene);
 * ``physical`` — the registry's ``("fog", "physical")`` (:func:`reference.fog.physical.physical_fog`;
   every variant below a :class:`reference.params.PhysicalFogParams`) with the fog's recorded
   physical parameters (visibility from σt, albedo, layer top, falloff, camera height)
@@ -39,6 +39,7 @@ Parts: ``overall`` and ``surfaces`` (pixels with finite depth).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -185,18 +186,20 @@ def fit_thesis(clear, depth, camera, reference, *, params: dict, scene, max_iter
     from scipy.optimize import minimize
 
     from reference.color import linear_to_srgb
-    from reference.fog import FogRenderer
+    from reference.effects import prepare
+    from reference.params import FogParams
 
     kw = _thesis_kwargs(params, scene)
-    r = FogRenderer(clear, depth, camera=camera, distance="ray")
+    base = FogParams(distance="ray", **kw)
+    r = prepare("fog", clear, depth, camera=camera, params=base)  # one preparation for every step
     target = linear_to_srgb(np.clip(reference, 0, 1))
     rho0 = float(params["density_per_m"])
     air0 = np.asarray(params.get("air", (0.8, 0.8, 0.8)), np.float64)
 
     def render(x):
         rho, om, sg = math.exp(x[0]), math.exp(x[1]), math.exp(x[2])
-        air = np.maximum(x[3:6], 0.0)
-        return r.render(density_per_m=rho, air=tuple(air), omega=om, sigma_px=min(max(sg, 0.5), 200.0), **kw)
+        air = tuple(float(v) for v in np.maximum(x[3:6], 0.0))
+        return r.render(replace(base, density_per_m=rho, air=air, omega=om, sigma_px=min(max(sg, 0.5), 200.0))).image
 
     def loss(x):
         out = linear_to_srgb(np.clip(render(x), 0, 1))

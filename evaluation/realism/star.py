@@ -18,9 +18,9 @@ Models, from the clipped 8-bit image with the ground-truth disparity:
   surface is no emitter), convolved with the reference's PSF (:func:`star_params`: the same
   f-number, blades, pixel pitch and window; size and energy per lamp as the physics says);
 * ``physical (footprint)`` — the same with the first energy model (``recovery="footprint"``);
-* ``physical, true HDR`` — :func:`reference.star_physical.physical_star` called directly with
-  the true emitter energy (the exposed HDR values on the clipped regions: what a perfect
-  recovery would give) — an oracle input no photo has, so the registry has no field for it.
+* ``physical, true HDR`` — the same registry entry given the true emitter energy as its
+  ``emitters`` input (the exposed HDR values on the clipped regions: what a perfect recovery
+  would give) — an oracle input no photo has.
 
 Rows: PSNR on the 8-bit output (``overall``), and per-lamp flux (``metric`` rows): the
 reference's and each model's luminance summed over each clipped region that holds a visible
@@ -38,7 +38,7 @@ from dataclasses import replace
 import numpy as np
 
 from reference.color import LUMINANCE_WEIGHTS
-from reference.star_physical import default_psf_size, physical_psf
+from reference.star_physical import default_psf_size
 
 from . import Row, corrected_psnr, psnr_8bit, register
 
@@ -56,13 +56,6 @@ def star_params(params: dict, meta: dict, width: int, **options):
     return PhysicalStarParams(f_number=float(params.get("f_number", 22.0)), blades=int(params.get("blades", 6)),
                               rotation_deg=float(params.get("rotation_deg", 0.0)), pixel_pitch_um=pitch,
                               psf_size=size, **options)
-
-
-def star_psf_for(params: dict, meta: dict, width: int) -> np.ndarray:
-    """The reference's PSF (same call as synth's star renderer): :func:`reference.star_physical.physical_psf`."""
-    p = star_params(params, meta, width)
-    return physical_psf(size=p.psf_size, f_number=p.f_number, blades=p.blades, rotation_deg=p.rotation_deg,
-                        pixel_pitch_um=p.pixel_pitch_um)
 
 
 def thesis_star(image, disparity, texture: str, *, depth=None, luminance: str = "thesis", strength: float = 1.0):
@@ -126,8 +119,8 @@ def _depth_split(ctx, scene, im8, R, rid, sp, params, models, has_lamps) -> list
 @register("star", families=FAMILIES, order=40)
 def star_study(scene, ctx) -> list:
     """Thesis star vs physical (energy ⊛ Fraunhofer) star against the HDR ⊗ Fraunhofer reference."""
+    from reference.effects import render
     from reference.highlights_energy import region_labels
-    from reference.star_physical import physical_star
 
     from ..effects import gt_disparity
     from .highlights import _scores, lamp_truth, region_flux
@@ -158,8 +151,8 @@ def star_study(scene, ctx) -> list:
                                                          has_lamps),
                                      "energy recovery (footprint) ⊛ the reference's Fraunhofer PSF", False),
             # the oracle: the true emitted light, an input no photo has (no params field carries an image)
-            "physical, true HDR": (physical_star(im8, psf=star_psf_for(params, ctx.meta, w), emitters=hdr)
-                                   if has_lamps else im8.copy(),
+            "physical, true HDR": (render("star", im8, depth, model="physical", camera=cam, params=sp,
+                                          emitters=hdr).image if has_lamps else im8.copy(),
                                    "true HDR on the clipped regions ⊛ PSF (perfect recovery)", False),
         }
         regions = sorted(lamp_truth(ctx, labels))  # clipped regions holding a visible lamp
