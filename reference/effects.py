@@ -102,8 +102,9 @@ def _disparity(depth, camera, disparity):
 
 
 # ----------------------------------------------------------------------------- fog
-#: FogParams fields the thesis fog's prepared renderer is built from (the rest are per frame)
-_FOG_PREPARED = ("occlusion_blur", "soft_edges")
+#: FogParams fields the thesis fog's prepared renderer is built from (the rest are per frame; the
+#: distance fields also fix the depth scale it reports)
+_FOG_PREPARED = ("occlusion_blur", "soft_edges", "distance", "sky_distance_m")
 
 
 def _fog_thesis_prepare(image, depth, *, camera, params: FogParams):
@@ -115,18 +116,22 @@ def _fog_thesis_prepare(image, depth, *, camera, params: FogParams):
                        soft_edges=p.soft_edges)
 
 
-def _fog_thesis_frame(p: FogParams, inputs) -> dict:
-    return dict(density_per_m=p.density_per_m, air=p.air, omega=p.omega, sigma_px=p.sigma_px,
+def _fog_thesis_frame(r, p: FogParams, inputs) -> dict:
+    from .fog import default_sigma
+
+    # every field explicit: a frame never falls back on what the renderer was prepared with
+    sigma = default_sigma(r.image.shape) if p.sigma_px is None else p.sigma_px
+    return dict(density_per_m=p.density_per_m, air=p.air, omega=p.omega, sigma_px=sigma,
                 texture=inputs.get("texture"), mask=inputs.get("mask"), arc=p.arc, height_fog=p.height_fog,
                 distance=p.distance, sky_distance_m=p.sky_distance_m, gamma_space=p.gamma_space)
 
 
 def _fog_thesis_draw(r, params: FogParams, inputs):
-    return r.render(**_fog_thesis_frame(params, inputs)), {"scale": r.scale}
+    return r.render(**_fog_thesis_frame(r, params, inputs)), {"scale": r.scale}
 
 
 def _fog_thesis_srgb8(r, params: FogParams, inputs, out):
-    return r.render_srgb8(out=out, **_fog_thesis_frame(params, inputs))
+    return r.render_srgb8(out=out, **_fog_thesis_frame(r, params, inputs))
 
 
 #: PhysicalFogParams fields the physical fog's prepared scene is built from
@@ -341,21 +346,28 @@ def _entry_and_params(effect: str, model: str | None, params):
     return entry, params
 
 
-def _checked(image, depth, inputs: dict):
-    """The image, its depth and the inputs, checked once: one-line errors naming what is wrong."""
-    from .validation import as_image, as_mask, size_text
+def _checked_inputs(shape, inputs: dict) -> dict:
+    """The optional inputs (:data:`INPUTS`), the ``None`` ones dropped, the matte checked."""
+    from .validation import as_mask
 
     unknown = sorted(set(inputs) - set(INPUTS))
     if unknown:
         raise StereofxError(f"unknown effect input {unknown[0]!r}; the inputs are {', '.join(INPUTS)}")
+    inputs = {k: v for k, v in inputs.items() if v is not None}
+    if "alpha" in inputs:
+        inputs["alpha"] = as_mask(inputs["alpha"], "alpha", shape=shape)
+    return inputs
+
+
+def _checked(image, depth, inputs: dict):
+    """The image, its depth and the inputs, checked once: one-line errors naming what is wrong."""
+    from .validation import as_image, size_text
+
     img = as_image(image, "image")
     z = np.asarray(depth, dtype=np.float32)
     if z.shape != img.shape[:2]:
         raise StereofxError(f"depth is {size_text(z.shape)} but the image is {size_text(img.shape)}")
-    inputs = {k: v for k, v in inputs.items() if v is not None}
-    if "alpha" in inputs:
-        inputs["alpha"] = as_mask(inputs["alpha"], "alpha", shape=img.shape)
-    return img, z, inputs
+    return img, z, _checked_inputs(img.shape, inputs)
 
 
 def render(effect: str, image, depth, *, model: str | None = None, camera=None, params=None, rng=None,
@@ -399,15 +411,16 @@ class Prepared:
 
     def _frame(self, params, inputs: dict):
         _, params = _entry_and_params(self.model.effect, self.model.name, self.params if params is None else params)
-        if inputs:
-            inputs = {**self.inputs, **_checked(self.image, self.depth, inputs)[2]}
-        else:
-            inputs = self.inputs
-        return params, inputs
+        if not inputs:
+            return params, self.inputs
+        given = _checked_inputs(self.image.shape, inputs)
+        # an input given as None removes the prepared one for this frame
+        merged = {k: v for k, v in self.inputs.items() if k not in inputs}
+        return params, {**merged, **given}
 
     def render(self, params=None, *, rng=None, **inputs) -> EffectResult:
         """The frame for ``params`` (default: those given to :func:`prepare`); ``inputs`` replace
-        the prepared ones for this frame (``mask=`` of a new stroke …)."""
+        the prepared ones for this frame (``mask=`` of a new stroke; ``mask=None``: no mask)."""
         params, inputs = self._frame(params, inputs)
         m = self.model
         if m.draw is None:

@@ -43,7 +43,7 @@ from .params import DEFAULT_REFINE, F_NUMBER_MIN, BokehParams, FogParams, Physic
 
 __all__ = ["RECIPE_VERSION", "default_recipe", "validate_recipe", "read_recipe", "write_recipe", "depth_options",
            "load_depth", "fog_mask", "load_texture", "render_fog", "fog_camera", "scribble_image", "matte_from_scribbles",
-           "render_bokeh_recipe", "render_star_recipe", "density_curve"]
+           "render_bokeh_recipe", "render_star_recipe", "density_curve", "thesis_fog_params"]
 
 RECIPE_VERSION = 1
 
@@ -287,6 +287,17 @@ def fog_params(fog_section: dict) -> dict:
             "height_fog": None if f["height_fog"] is None else HeightFog.from_dict(f["height_fog"])}
 
 
+def thesis_fog_params(fog_section: dict, *, sigma_px: float | None = None) -> FogParams:
+    """The :class:`reference.params.FogParams` of a recipe's fog section (thesis model);
+    ``sigma_px`` replaces the section's blur (the editor's preview scales it)."""
+    f = fog_section
+    kw = fog_params(f)
+    if sigma_px is not None:
+        kw["sigma_px"] = sigma_px
+    return FogParams(distance=f["distance"], gamma_space=f["gamma_space"],
+                     sky_distance_m=math.inf if f["sky_distance_m"] is None else f["sky_distance_m"], **kw)
+
+
 def render_fog(image, depth, recipe: dict, *, camera=None, base: Path | None = None, mask=None,
                texture=None) -> np.ndarray:
     """Full-resolution fog of a recipe; linear RGB float32 ``(M, N, 3)``.
@@ -294,7 +305,7 @@ def render_fog(image, depth, recipe: dict, *, camera=None, base: Path | None = N
     ``mask``/``texture`` may be given when already computed (they must equal
     :func:`fog_mask` / :func:`load_texture` of the recipe; the editor passes its own).
     """
-    from .fog import FogRenderer
+    from .effects import render
 
     f = recipe["fog"]
     if f.get("model", "thesis") == "physical":
@@ -304,12 +315,7 @@ def render_fog(image, depth, recipe: dict, *, camera=None, base: Path | None = N
         mask = fog_mask(shape, depth, f["strokes"])
     if texture is None and f["texture"]:
         texture = load_texture(_resolve(f["texture"], base), shape)
-    sky = math.inf if f["sky_distance_m"] is None else f["sky_distance_m"]
-    r = FogRenderer(image, depth, camera=camera, sigma_px=f["sigma_px"], distance=f["distance"], sky_distance_m=sky,
-                    gamma_space=f["gamma_space"])
-    p = fog_params(f)
-    p.pop("sigma_px")
-    return r.render(texture=texture, mask=mask, **p)
+    return render("fog", image, depth, camera=camera, params=thesis_fog_params(f), mask=mask, texture=texture).image
 
 
 class physical_fog_of:  # noqa: N801 (a small callable holder, named for its use)
@@ -400,13 +406,14 @@ def render_bokeh_recipe(image, depth, recipe: dict, *, camera=None, disparity=No
 
 def render_star_recipe(image, disparity, recipe: dict, *, highlights=None):
     """Full-resolution stars of a recipe; returns ``(image, highlights)`` (all found, with the disabled ones off)."""
+    from .effects import render
     from .highlights import find_highlights
-    from .star import star
 
     s = recipe["star"]
     found = find_highlights(image) if highlights is None else list(highlights)
     off = set(s["disabled"])
     use = [h for h in found if h.index not in off]
-    out = star(image, disparity, texture=s["texture"], strength=s["strength"], variations=s["variations"],
-               seed=s["seed"], highlights=use)
+    params = StarParams(texture=s["texture"], strength=s["strength"], variations=s["variations"])
+    z = np.zeros(np.shape(image)[:2], np.float32)  # the thesis star sizes by the disparity; only the shape is read
+    out = render("star", image, z, params=params, rng=s["seed"], disparity=disparity, highlights=use).image
     return out, found

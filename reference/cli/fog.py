@@ -26,6 +26,7 @@ needs metric depth: a calibration (calib.txt beside LEFT, or --calib).
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 
@@ -365,7 +366,8 @@ def run(args) -> int:
     if args.set:
         raise StereofxError("--set is for --baseline options; fog parameters have their own flags")
     # Parse everything cheap before the (possibly long) depth computation.
-    from ..fog import BezierArc, FogRenderer, paint_mask
+    from ..effects import prepare
+    from ..fog import BezierArc, paint_mask
 
     w, h = _check_thesis_options(args)
     arc = BezierArc.from_flat(parse_floats(args.arc, 8, "--arc"), extend=not args.no_extend) if args.arc else None
@@ -385,15 +387,13 @@ def run(args) -> int:
     p = build_params(FogParams, _THESIS_FLAGS, density_per_m=density, air=air, omega=args.omega, sigma_px=args.sigma,
                      distance=args.distance, sky_distance_m=args.sky_distance, gamma_space=args.gamma_space, arc=arc)
     # prepared once, as the editor does: a ground fit needs the renderer's depth scale
-    renderer = FogRenderer(left, pair.result.depth, camera=camera, sigma_px=p.sigma_px, distance=p.distance,
-                           sky_distance_m=p.sky_distance_m, gamma_space=p.gamma_space)
+    fog = prepare("fog", left, pair.result.depth, camera=camera, params=p, texture=texture, mask=mask)
     if fit_ground:
         from ..camera import StereoCamera
         from ..fog import HeightFog
 
         cam = camera or StereoCamera.relative(left.shape[1], left.shape[0])
-        height_fog = HeightFog.from_ground(pair.result.depth, cam, scale=renderer.scale, **height_fog)
-    out = renderer.render(density_per_m=p.density_per_m, air=p.air, omega=p.omega, texture=texture, mask=mask,
-                          arc=p.arc, height_fog=height_fog)
+        height_fog = HeightFog.from_ground(pair.result.depth, cam, scale=fog.engine.scale, **height_fog)
+    out = fog.render(replace(p, height_fog=height_fog)).image
     write_result(args.output, out, tone=args.tone)
     return 0
