@@ -1,6 +1,7 @@
 """The fog panel of the editor: depth-aware brush strokes, the mask, a density texture, the
-preview render (thesis model: one fused pass of :meth:`reference.fog.FogRenderer.render_srgb8`;
-physical model: a prepared :class:`reference.fog.PhysicalFogScene`) and the fog-vs-distance curve."""
+preview render (prepared once by :func:`reference.effects.prepare`; thesis model: one fused pass,
+:meth:`reference.effects.Prepared.render_srgb8`; physical model: its prepared scene re-rendered)
+and the fog-vs-distance curve."""
 
 from __future__ import annotations
 
@@ -105,57 +106,60 @@ class FogEditing:
                 self._texture_key = key
             return self._texture_p
 
+    def _preview_params(self):
+        """The recipe's thesis fog params on the preview: its blur scaled to the preview's size."""
+        from reference.fog import default_sigma
+        from reference.recipe import thesis_fog_params
+
+        f = self.recipe["fog"]
+        return thesis_fog_params(f, sigma_px=(f["sigma_px"] or default_sigma(self.left.shape)) * self.scale)
+
+    def _prepare_fog(self):
+        """The thesis fog prepared on the preview (:func:`reference.effects.prepare`)."""
+        from reference.effects import prepare
+
+        return prepare("fog", self.left_p, self.depth_p, camera=self.camera_p, params=self._preview_params())
+
     def render_fog_preview(self) -> tuple[bytes, float]:
         """The fog preview as JPEG and the render time in ms (render_srgb8 only)."""
-        from reference.recipe import fog_params
-
         self._need_ready()
         if self.recipe["fog"].get("model") == "physical":
             return self._render_physical_preview()
         mask, texture = self.mask_preview(), self.texture_preview()  # the slow parts, before taking the lock
         with self.lock:
-            f = self.recipe["fog"]
-            p = fog_params(f)
-            sigma = p.pop("sigma_px")
-            if sigma is not None:
-                sigma *= self.scale
+            p = self._preview_params()
             mask, texture = self.mask_preview(), self.texture_preview()  # up to date (cheap now)
             if self._frame is None or self._frame.shape != self.left_p.shape:
                 self._frame = np.empty(self.left_p.shape, np.uint8)
             # The renderer caches one blurred image per σ and one length map per height fog (each a
             # full preview-sized array): dragging σ or the height-fog sliders through many values would
             # pile them up, so start a fresh renderer after a few distinct ones (costs one preparation).
-            self._variants.add((sigma, None if p["height_fog"] is None else p["height_fog"], f["distance"],
-                                f["sky_distance_m"], f["gamma_space"]))
+            self._variants.add((p.sigma_px, p.height_fog, p.distance, p.sky_distance_m, p.gamma_space))
             if len(self._variants) > 6:
-                from reference.fog import FogRenderer
-
-                self.renderer = FogRenderer(self.left_p, self.depth_p, **self._renderer_args)
+                self.renderer = self._prepare_fog()
                 self._variants = set()
             t0 = time.perf_counter()
-            self.renderer.render_srgb8(sigma_px=sigma, mask=mask, texture=texture, distance=f["distance"],
-                                       sky_distance_m=math.inf if f["sky_distance_m"] is None else f["sky_distance_m"],
-                                       gamma_space=f["gamma_space"], out=self._frame, **p)
+            self.renderer.render_srgb8(p, mask=mask, texture=texture, out=self._frame)
             ms = (time.perf_counter() - t0) * 1000
             return encode_jpeg(self._frame), ms
 
     def _render_physical_preview(self) -> tuple[bytes, float]:
         """The physical model's preview (issue 23): prepared once per depth on the preview
-        (:func:`reference.fog.prepare_physical_fog`), re-rendered for each visibility / layer top / sun."""
-        from reference.fog import prepare_physical_fog
+        (:func:`reference.effects.prepare`), re-rendered for each visibility / layer top / sun."""
+        from reference.effects import prepare
+        from reference.params import PhysicalFogParams
         from reference.recipe import physical_fog_of
 
         with self.lock:
             f = dict(self.recipe["fog"])
-            cam_p = self._renderer_args["camera"]
+            holder = physical_fog_of(f, camera=self.camera_p)  # refuses relative depth
+            params = PhysicalFogParams(**holder.params(self.depth_p))
             if getattr(self, "_phys", None) is None:
-                holder = physical_fog_of(f, camera=cam_p)  # refuses relative depth
-                self._phys = (holder, prepare_physical_fog(self.left_p, self.depth_p, camera=cam_p))
+                self._phys = prepare("fog", self.left_p, self.depth_p, model="physical", camera=self.camera_p,
+                                     params=params)
             phys = self._phys
-        holder, scene = phys
-        holder.f = f
         t0 = time.perf_counter()
-        out = scene.render(**holder.params(self.depth_p))
+        out = phys.render(params).image
         ms = (time.perf_counter() - t0) * 1000
         return encode_jpeg(to_srgb8(out)), ms
 
@@ -164,10 +168,10 @@ class FogEditing:
         self._need_ready()
         with self.lock:
             f = self.recipe["fog"]
-            g = self.renderer.length(distance=f["distance"])
+            g = self.renderer.engine.length(distance=f["distance"])  # the thesis fog's path lengths
             finite = g[np.isfinite(g)]
             top = float(np.percentile(finite, 98)) if finite.size else 1.0
             lengths = np.linspace(0.0, max(top, 1e-6), n)
-            out = density_curve(f, lengths, scale=self.renderer.scale)
+            out = density_curve(f, lengths, scale=self.renderer.engine.scale)
             out["unit"] = "m" if self.camera is not None else "depth units"
             return out

@@ -14,7 +14,7 @@ count, length and radius), so a hostile or careless request never stalls the oth
 matte is cached per scribble set (preview and full resolution), so bokeh, the
 ``matting-layered`` refinement and the export reuse it. Fog
 re-renders synchronously on the preview (one fused pass of
-:meth:`reference.fog.FogRenderer.render_srgb8`).
+:meth:`reference.effects.Prepared.render_srgb8`).
 
 This module holds what every panel shares (the pair and its depth, refinement, the recipe and
 its undo history, export, the state the page polls); each effect's own edits are a mixin of
@@ -150,8 +150,6 @@ class EditSession(FogEditing, BokehEditing, StarEditing):
     def _set_depth(self, pair, disparity) -> None:
         import cv2
 
-        from reference.fog import FogRenderer, default_sigma
-
         depth = pair.result.camera.depth(disparity) if disparity is not pair.result.disparity else pair.result.depth
         pw, ph = self.preview_size
         depth_p = cv2.resize(depth, (pw, ph), interpolation=cv2.INTER_NEAREST) if self.scale < 1 else depth
@@ -160,14 +158,10 @@ class EditSession(FogEditing, BokehEditing, StarEditing):
         cam = fog_camera(pair)
         cam_p = None if cam is None else (cam.scaled(self.scale) if self.scale < 1 else cam)
         with self.lock:
-            f = self.recipe["fog"]
-            sigma_full = f["sigma_px"] or default_sigma(self.left.shape)
             self.pair, self.depth, self.disparity, self.camera = pair, depth, disparity, cam
             self.depth_p = np.ascontiguousarray(depth_p, dtype=np.float32)
-            self._renderer_args = dict(camera=cam_p, sigma_px=sigma_full * self.scale, distance=f["distance"],
-                                       sky_distance_m=math.inf if f["sky_distance_m"] is None else f["sky_distance_m"],
-                                       gamma_space=f["gamma_space"])
-            self.renderer = FogRenderer(self.left_p, self.depth_p, **self._renderer_args)
+            self.camera_p = cam_p
+            self.renderer = self._prepare_fog()
             self._variants = set()
             self._phys = None  # the physical model's prepared preview (made when first chosen)
             self._mask_p, self._mask_n = None, 0
