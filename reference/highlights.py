@@ -51,6 +51,7 @@ __all__ = [
     "Highlight",
     "CLASS_WEIGHTS",
     "FALLBACKS",
+    "DEFAULTS",
     "color_class",
     "find_highlights",
     "estimate_luminance",
@@ -66,6 +67,9 @@ CLASS_WEIGHTS: dict[str, float] = {"red": 0.3, "yellow": 1.0, "green": 0.4, "oth
 
 #: What to do with a highlight whose own disparity is invalid (see :func:`estimate_luminance`).
 FALLBACKS = ("median", "far", "none")
+#: Defaults of the luminance estimate (5.32), each written once: ``strength`` is its ``C_intensity``
+#: (1 in the thesis), ``fallback`` one of :data:`FALLBACKS`. The bokeh's and the star's defaults read these.
+DEFAULTS = {"strength": 1.0, "fallback": "median"}
 
 #: Rules for a clipped pixel (:func:`clipped_regions`): "auto" reads 8-bit/JPEG clipping, "exact" is 5.26.
 CLIP_RULES = ("auto", "exact")
@@ -482,8 +486,8 @@ def _sample_disparity(disp, h: Highlight, fallback: str, min_valid: int):
     return float("nan"), "none"
 
 
-def estimate_luminance(highlights, disparity, *, strength: float = 1.0, fallback: str = "median",
-                       min_valid: int = 8) -> list[Highlight]:
+def estimate_luminance(highlights, disparity, *, strength: float = DEFAULTS["strength"],
+                       fallback: str = DEFAULTS["fallback"], min_valid: int = 8) -> list[Highlight]:
     """Fill in each highlight's disparity and luminance ``V_S`` (5.32).
 
     ``V_S = C_intensity · C_color(S) · d(p_S)²`` with ``C_intensity = strength``, ``d(p_S)``
@@ -562,9 +566,9 @@ def _window_sigma(window_px: float) -> float:
     return 0.3 * ((window_px - 1.0) * 0.5 - 1.0) + 0.8
 
 
-def restore_highlights(image, disparity, *, strength: float = 1.0, rng=None, seed: int | None = None,
-                       highlights=None, fallback: str = "median", blur_px=(2.0, 5.0), paint_color: bool = True,
-                       **find_options):
+def restore_highlights(image, disparity, *, strength: float = DEFAULTS["strength"], rng=None,
+                       seed: int | None = None, highlights=None, fallback: str = DEFAULTS["fallback"],
+                       blur_px=(2.0, 5.0), paint_color: bool = True, **find_options):
     """HDR image with the clipped highlights restored (5.29–5.32).
 
     For each highlight: its clipped pixels get the recovered colour (max channel 1) when

@@ -2,9 +2,11 @@
 
 Every front end (the CLI, recipes, the editor, evaluation, the study's stimuli, synth's
 reference defaults) builds one of these and hands it to :func:`reference.effects.render`.
-Each default and each bound is written here once; the command line reads its argparse
-defaults from :func:`default_of` and the effect functions' own defaults are checked against
-these in ``tests/test_effect_contract.py``.
+Each bound is written here once, and each default once: a default the effect function shares
+is read from the effect module's own table (``reference.fog.DEFAULTS``, ``reference.bokeh.DEFAULTS``,
+``reference.star.DEFAULTS``, ``reference.star_physical.DEFAULTS``, ``PHYSICAL_DEFAULTS`` …), which the
+function's signature reads too (``tests/test_effect_contract.py`` checks both sides by their source);
+the command line reads its argparse defaults from :func:`default_of`.
 
 Validation runs in ``__post_init__``: a bad value raises :class:`StereofxError` naming the
 field (``BokehParams.f_number must be ≥ 0.5 …``), so no caller checks a value a second time.
@@ -25,14 +27,16 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from .errors import StereofxError
-# the effect modules' own constants stay their defaults' one home; the params read them
+# the effect modules' own tables stay their defaults' one home; the params and the functions read them
+from .bokeh import DEFAULTS as _BOKEH
 from .fog.model import DEFAULTS as _FOG
 from .fog.physical import LAMP_MULTIPLE as _LAMP_MULTIPLE
 from .fog.physical import PHYSICAL_DEFAULTS as _PHYS
 from .fog.physical import SOLVERS as _FOG_SOLVERS
-from .star_physical import DEFAULT_BLADES as _BLADES
-from .star_physical import DEFAULT_F_NUMBER as _STAR_F
+from .highlights_energy import DEFAULT_METHOD as _RECOVERY
 from .highlights_energy import METHODS as _RECOVERY_METHODS
+from .star import DEFAULTS as _STAR
+from .star_physical import DEFAULTS as _PSTAR
 
 __all__ = ["FogParams", "PhysicalFogParams", "BokehParams", "StarParams", "PhysicalStarParams", "default_of",
            "params_from_dict", "params_to_dict", "F_NUMBER_MIN", "MAX_VARIATIONS", "BOKEH_HIGHLIGHTS", "DEFAULT_REFINE"]
@@ -116,13 +120,13 @@ class FogParams:
     air: tuple = tuple(_FOG["air"])
     omega: float = _FOG["omega"]
     sigma_px: float | None = None
-    distance: str = "ray"
-    sky_distance_m: float = math.inf
-    gamma_space: bool = False
+    distance: str = _FOG["distance"]
+    sky_distance_m: float = _FOG["sky_distance_m"]
+    gamma_space: bool = _FOG["gamma_space"]
     arc: Any = None
     height_fog: Any = None
-    occlusion_blur: bool = False
-    soft_edges: bool = True
+    occlusion_blur: bool = _FOG["occlusion_blur"]
+    soft_edges: bool = _FOG["soft_edges"]
 
     def __post_init__(self):
         _number(self, "density_per_m", low=0.0)
@@ -228,16 +232,18 @@ class BokehParams:
     max_blur_px: float | None = None
     focus_depth_m: float | None = None
     focus_point: tuple | None = None
-    aperture: Any = "circle"
-    swirl: float = 0.0
+    aperture: Any = _BOKEH["aperture"]
+    swirl: float = _BOKEH["swirl"]
     cat_eye: Mapping | None = None
+    # a choice of BOKEH_HIGHLIGHTS, the params' own: render_bokeh's bool only switches its scatter's
+    # thesis restoration (its default True is this "thesis")
     highlights: str = "thesis"
-    highlight_strength: float = 1.0
-    occlusion: str = "saturate"
-    hidden: bool = True
-    gamma_space: bool = False
-    thesis_form: bool = False
-    soft_edges: bool = True
+    highlight_strength: float = _BOKEH["highlight_strength"]
+    occlusion: str = _BOKEH["occlusion"]
+    hidden: bool = _BOKEH["hidden"]
+    gamma_space: bool = _BOKEH["gamma_space"]
+    thesis_form: bool = _BOKEH["thesis_form"]
+    soft_edges: bool = _BOKEH["soft_edges"]
     focal_length_mm: float | None = None
     equivalent_focal_length_mm: float | None = None
     sensor_width_mm: float | None = None
@@ -277,15 +283,15 @@ class StarParams:
     ``fallback`` the depth of highlights without disparity; ``luminance`` the sizing rule.
     """
 
-    texture: Any = "blades:6"
-    strength: float = 1.0
-    variations: int = 0
-    tone: str = "clip"
-    fallback: str = "median"
-    gamma_space: bool = False
-    luminance: str = "depth"
-    c_star: float = 1.0
-    max_rotation_deg: float = 10.0
+    texture: Any = _STAR["texture"]
+    strength: float = _STAR["strength"]
+    variations: int = _STAR["variations"]
+    tone: str = _STAR["tone"]
+    fallback: str = _STAR["fallback"]
+    gamma_space: bool = _STAR["gamma_space"]
+    luminance: str = _STAR["luminance"]
+    c_star: float = _STAR["c_star"]
+    max_rotation_deg: float = _STAR["max_rotation_deg"]
 
     def __post_init__(self):
         _number(self, "strength", low=0.0)
@@ -311,13 +317,13 @@ class PhysicalStarParams:
     (``tone="none"``) unless ``tone`` says otherwise.
     """
 
-    f_number: float = _STAR_F
-    blades: int = _BLADES
-    rotation_deg: float = 0.0
+    f_number: float = _PSTAR["f_number"]
+    blades: int = _PSTAR["blades"]
+    rotation_deg: float = _PSTAR["rotation_deg"]
     pixel_pitch_um: float | None = None
     psf_size: int | None = None
-    recovery: str = "auto"
-    tone: str = "none"
+    recovery: str = _RECOVERY
+    tone: str = _PSTAR["tone"]
 
     def __post_init__(self):
         _number(self, "f_number", low=0.0, low_open=True)

@@ -45,10 +45,11 @@ from pathlib import Path
 import numpy as np
 
 from .errors import StereofxError
+from .highlights import DEFAULTS as _HIGHLIGHTS
 from .validation import as_disparity, positive
 
 __all__ = ["star", "render_stars", "get_texture", "TEXTURES", "TONES", "tone_map", "star_size_px",
-           "energy_highlights", "LUMINANCES", "DEFAULT_STAR_SHARE", "SMALL_LAMP_PX", "AUTO_STAR_FRACTION",
+           "energy_highlights", "DEFAULTS", "LUMINANCES", "DEFAULT_STAR_SHARE", "SMALL_LAMP_PX", "AUTO_STAR_FRACTION",
            "auto_strength", "MIN_STAR_FRACTION", "CORE_RADIUS_PX", "lamp_cores"]
 
 #: how a star's luminance is found (issue 17): "depth" (the default) is the thesis' V_S (5.32) on every
@@ -64,6 +65,14 @@ SMALL_LAMP_PX = 9
 DEFAULT_STAR_SHARE = 0.01
 
 TONES = ("clip", "reinhard", "none")
+
+#: Defaults of :func:`star`'s options, each written once (:class:`reference.params.StarParams`, the
+#: command line and this module's helpers read them): the 6-blade Fraunhofer pattern, the luminance
+#: estimate's ``C_intensity`` and fallback (:data:`reference.highlights.DEFAULTS`), no variations,
+#: ``C_star`` = 1 (6.6) and ±10° rotations (6.8) as in the thesis, clipped output.
+DEFAULTS = {"texture": "blades:6", "strength": _HIGHLIGHTS["strength"], "variations": 0, "tone": "clip",
+            "fallback": _HIGHLIGHTS["fallback"], "gamma_space": False, "luminance": "depth", "c_star": 1.0,
+            "max_rotation_deg": 10.0}
 
 #: Default texture edge length (px, odd so the centre is a pixel).
 TEXTURE_SIZE = 255
@@ -191,7 +200,7 @@ def _named_texture(name: str, size: int) -> np.ndarray:
     return _square(TEXTURES[name](size), size)
 
 
-def get_texture(texture="blades:6", *, size: int = TEXTURE_SIZE) -> np.ndarray:
+def get_texture(texture=DEFAULTS["texture"], *, size: int = TEXTURE_SIZE) -> np.ndarray:
     """Star texture ``α``: ``(size, size, 3)`` float32 in ``[0, 1]``, peak 1 at the centre.
 
     Parameters
@@ -238,7 +247,7 @@ def get_texture(texture="blades:6", *, size: int = TEXTURE_SIZE) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- rendering
-def star_size_px(luminance: float, c_star: float = 1.0) -> float:
+def star_size_px(luminance: float, c_star: float = DEFAULTS["c_star"]) -> float:
     """Texture edge length ``N_S = C_star · sqrt(V_S)`` (6.6), px."""
     return float(c_star) * math.sqrt(max(float(luminance), 0.0))
 
@@ -253,8 +262,10 @@ def _pyramid(tex: np.ndarray) -> list:
     return levels
 
 
-def render_stars(image, highlights, texture, *, c_star: float = 1.0, variations: int = 0, rng=None,
-                 max_rotation_deg: float = 10.0, gamma_space: bool = False, max_size_px: float | None = None) -> np.ndarray:
+def render_stars(image, highlights, texture, *, c_star: float = DEFAULTS["c_star"],
+                 variations: int = DEFAULTS["variations"], rng=None,
+                 max_rotation_deg: float = DEFAULTS["max_rotation_deg"], gamma_space: bool = DEFAULTS["gamma_space"],
+                 max_size_px: float | None = None) -> np.ndarray:
     """Add one star per highlight (6.6–6.8); linear result, not clipped.
 
     Parameters
@@ -361,7 +372,7 @@ def _render_stars(img, highlights, texture, *, c_star, variations, rng, max_rota
     return out.astype(np.float32, copy=False)
 
 
-def tone_map(image, tone: str = "clip") -> np.ndarray:
+def tone_map(image, tone: str = DEFAULTS["tone"]) -> np.ndarray:
     """Map a linear HDR result for output.
 
     ``"clip"`` clips to ``[0, 1]``; ``"reinhard"`` applies Reinhard et al. (2002, eq. 4) to
@@ -384,11 +395,12 @@ def tone_map(image, tone: str = "clip") -> np.ndarray:
     return np.clip(img * scale[..., None], 0.0, 1.0).astype(np.float32)
 
 
-def star(image, disparity, *, texture="blades:6", strength: float = 1.0, variations: int = 0, seed: int = 0,
-         tone: str = "clip", highlights=None, c_star: float = 1.0, max_rotation_deg: float = 10.0,
-         fallback: str = "median", texture_size: int = TEXTURE_SIZE, gamma_space: bool = False,
-         return_highlights: bool = False, luminance: str = "depth", min_star_px: float | None = None,
-         **find_options):
+def star(image, disparity, *, texture=DEFAULTS["texture"], strength: float = DEFAULTS["strength"],
+         variations: int = DEFAULTS["variations"], seed: int = 0, tone: str = DEFAULTS["tone"], highlights=None,
+         c_star: float = DEFAULTS["c_star"], max_rotation_deg: float = DEFAULTS["max_rotation_deg"],
+         fallback: str = DEFAULTS["fallback"], texture_size: int = TEXTURE_SIZE,
+         gamma_space: bool = DEFAULTS["gamma_space"], return_highlights: bool = False,
+         luminance: str = DEFAULTS["luminance"], min_star_px: float | None = None, **find_options):
     """Depth-aware diffraction stars on the clipped highlights of a photo (thesis ch. 6).
 
     Parameters
@@ -664,7 +676,8 @@ AUTO_STAR_FRACTION = 0.08  # as the uniform baseline's default star size
 MIN_STAR_FRACTION = 0.06
 
 
-def auto_strength(highlights, shape, *, strength: float = 1.0, fraction: float = AUTO_STAR_FRACTION) -> float | None:
+def auto_strength(highlights, shape, *, strength: float = DEFAULTS["strength"],
+                  fraction: float = AUTO_STAR_FRACTION) -> float | None:
     """The strength that makes the largest star of ``highlights`` (luminances at ``strength``)
     ``fraction`` of the image's longer side (size ∝ sqrt(strength)); None when none has a luminance."""
     lum = [h.luminance for h in highlights if h.luminance == h.luminance and h.luminance > 0]
@@ -674,7 +687,7 @@ def auto_strength(highlights, shape, *, strength: float = 1.0, fraction: float =
     return float(strength) * target ** 2 / max(lum)
 
 
-def with_luminance(highlights, sizes_px, *, c_star: float = 1.0, color=None) -> list:
+def with_luminance(highlights, sizes_px, *, c_star: float = DEFAULTS["c_star"], color=None) -> list:
     """Highlights whose luminance gives star edge lengths ``sizes_px`` (for depth-free
     baselines): ``V = (N / C_star)²``; optionally one ``color`` for all."""
     out = []
@@ -686,7 +699,7 @@ def with_luminance(highlights, sizes_px, *, c_star: float = 1.0, color=None) -> 
     return out
 
 
-def energy_highlights(image, *, texture, strength: float = 1.0, c_star: float = 1.0,
+def energy_highlights(image, *, texture, strength: float = DEFAULTS["strength"], c_star: float = DEFAULTS["c_star"],
                       star_share: float = DEFAULT_STAR_SHARE, clip_level: float = 1.0, max_aspect: float = 1.5,
                       max_radius_frac: float = 0.03, elongated_above_px: int = 9) -> list:
     """Every clipped lamp as a :class:`~reference.highlights.Highlight` whose star energy follows its flux.

@@ -35,13 +35,16 @@ import numpy as np
 from .errors import StereofxError
 from .validation import as_image, positive
 
-__all__ = ["physical_star", "physical_psf", "pixel_pitch_um_of", "default_psf_size", "DEFAULT_F_NUMBER",
+__all__ = ["physical_star", "physical_psf", "pixel_pitch_um_of", "default_psf_size", "DEFAULTS", "DEFAULT_F_NUMBER",
            "DEFAULT_BLADES"]
 
-#: f-number of the physical star when none is given (synth's star reference default).
-DEFAULT_F_NUMBER = 16.0
-#: blade count of the aperture when none is given.
-DEFAULT_BLADES = 6
+#: Defaults of the physical star, each written once (:class:`reference.params.PhysicalStarParams` and
+#: the command line read them): f/16 (synth's star reference), a 6-blade aperture unrotated, and the
+#: result kept linear HDR (``tone`` of :func:`reference.star.tone_map`, applied by the registry).
+DEFAULTS = {"f_number": 16.0, "blades": 6, "rotation_deg": 0.0, "tone": "none"}
+#: the f-number and blade count under their older names
+DEFAULT_F_NUMBER = DEFAULTS["f_number"]
+DEFAULT_BLADES = DEFAULTS["blades"]
 
 
 def default_psf_size(width: int) -> int:
@@ -62,8 +65,8 @@ def pixel_pitch_um_of(camera, width: int) -> float:
     return float(positive(sensor, "camera.sensor_width_mm")) * 1000.0 / float(width)
 
 
-def physical_psf(*, size: int, f_number: float = DEFAULT_F_NUMBER, blades: int = DEFAULT_BLADES,
-                 rotation_deg: float = 0.0, pixel_pitch_um: float) -> np.ndarray:
+def physical_psf(*, size: int, f_number: float = DEFAULTS["f_number"], blades: int = DEFAULTS["blades"],
+                 rotation_deg: float = DEFAULTS["rotation_deg"], pixel_pitch_um: float) -> np.ndarray:
     """Spectral Fraunhofer PSF of an ``blades``-blade aperture, ``(size, size, 3)`` float32, unit sum per channel.
 
     :func:`reference.diffraction.star_psf` of ``"blades:N"`` at ``f_number`` and the sensor's
@@ -112,8 +115,9 @@ def _check_psf(psf) -> np.ndarray:
     return k
 
 
-def physical_star(image, *, depth=None, camera=None, f_number: float = DEFAULT_F_NUMBER, blades: int = DEFAULT_BLADES,
-                  rotation_deg: float = 0.0, pixel_pitch_um: float | None = None, psf=None, psf_size: int | None = None,
+def physical_star(image, *, depth=None, camera=None, f_number: float = DEFAULTS["f_number"],
+                  blades: int = DEFAULTS["blades"], rotation_deg: float = DEFAULTS["rotation_deg"],
+                  pixel_pitch_um: float | None = None, psf=None, psf_size: int | None = None,
                   emitters=None, return_estimates: bool = False, supported: bool = True, **energy_options):
     """Physical diffraction stars: ``base + emitters ⊛ PSF`` (module doc; issue 11).
 

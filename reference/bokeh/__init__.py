@@ -28,13 +28,24 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import StereofxError
+from ..highlights import DEFAULTS as _HIGHLIGHTS
 from ..validation import as_image, as_mask, positive, size_text
+from .coc import DEFAULTS as _COC
 from .coc import FULL_FRAME_WIDTH_MM, coc_diameter_px, focus_depth, resolve_lens, signed_coc_px
 
 __all__ = ["bokeh", "render_bokeh", "BokehResult", "coc_diameter_px", "signed_coc_px", "focus_depth",
-           "OCCLUSION_RULES", "lens_from_camera"]
+           "OCCLUSION_RULES", "lens_from_camera", "DEFAULTS"]
 
 OCCLUSION_RULES = ("saturate", "thesis")
+
+#: Defaults of :func:`render_bokeh` / :func:`bokeh`, each written once (:class:`reference.params.BokehParams`
+#: and the command line read them): a circular aperture, the beyond-the-thesis occlusion (``"saturate"``,
+#: ``hidden``) and soft edges on (module doc), the scatter restoring highlights itself with the luminance
+#: estimate's ``C_intensity`` (:data:`reference.highlights.DEFAULTS`), (5.20) as corrected
+#: (:data:`reference.bokeh.coc.DEFAULTS`). The f-number has no default here: ``BokehParams.f_number``.
+DEFAULTS = {"aperture": "circle", "swirl": 0.0, "secondary_scale": 1.25, "highlights": True,
+            "highlight_strength": _HIGHLIGHTS["strength"], "exact": False, "occlusion": "saturate", "hidden": True,
+            "gamma_space": False, "bin_width_px": 1.0, "thesis_form": _COC["thesis_form"], "soft_edges": True}
 
 
 @dataclass
@@ -88,12 +99,15 @@ def lens_from_camera(camera, width_px: int, *, focal_length_mm=None, equivalent_
 
 
 def render_bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None, alpha=None, camera=None,
-                 focal_length_mm=None, equivalent_focal_length_mm=None, sensor_width_mm=None, aperture="circle",
-                 swirl: float = 0.0, secondary_scale: float = 1.25, highlights: bool = True,
-                 highlight_strength: float = 1.0, disparity=None, rng=None, seed: int | None = None,
-                 exact: bool = False, occlusion: str = "saturate", hidden: bool = True, gamma_space: bool = False,
-                 bin_width_px: float = 1.0, max_coc_px: float | None = None, thesis_form: bool = False,
-                 cat_eye: dict | None = None, soft_edges: bool = True) -> BokehResult:
+                 focal_length_mm=None, equivalent_focal_length_mm=None, sensor_width_mm=None,
+                 aperture=DEFAULTS["aperture"], swirl: float = DEFAULTS["swirl"],
+                 secondary_scale: float = DEFAULTS["secondary_scale"], highlights: bool = DEFAULTS["highlights"],
+                 highlight_strength: float = DEFAULTS["highlight_strength"], disparity=None, rng=None,
+                 seed: int | None = None, exact: bool = DEFAULTS["exact"], occlusion: str = DEFAULTS["occlusion"],
+                 hidden: bool = DEFAULTS["hidden"], gamma_space: bool = DEFAULTS["gamma_space"],
+                 bin_width_px: float = DEFAULTS["bin_width_px"], max_coc_px: float | None = None,
+                 thesis_form: bool = DEFAULTS["thesis_form"], cat_eye: dict | None = None,
+                 soft_edges: bool = DEFAULTS["soft_edges"]) -> BokehResult:
     """Depth-aware bokeh; see :func:`bokeh` for the parameters. Returns a :class:`BokehResult`."""
     from .. import color
     from ..progress import progress
@@ -238,11 +252,14 @@ def render_bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None
 
 
 def bokeh(image, depth, *, f_number, focus_depth_m=None, focus_point=None, alpha=None, camera=None,
-          focal_length_mm=None, equivalent_focal_length_mm=None, sensor_width_mm=None, aperture="circle",
-          swirl: float = 0.0, secondary_scale: float = 1.25, highlights: bool = True, highlight_strength: float = 1.0,
-          disparity=None, rng=None, seed: int | None = None, exact: bool = False, occlusion: str = "saturate",
-          hidden: bool = True, gamma_space: bool = False, bin_width_px: float = 1.0, max_coc_px: float | None = None,
-          thesis_form: bool = False, cat_eye: dict | None = None, soft_edges: bool = True) -> np.ndarray:
+          focal_length_mm=None, equivalent_focal_length_mm=None, sensor_width_mm=None, aperture=DEFAULTS["aperture"],
+          swirl: float = DEFAULTS["swirl"], secondary_scale: float = DEFAULTS["secondary_scale"],
+          highlights: bool = DEFAULTS["highlights"], highlight_strength: float = DEFAULTS["highlight_strength"],
+          disparity=None, rng=None, seed: int | None = None, exact: bool = DEFAULTS["exact"],
+          occlusion: str = DEFAULTS["occlusion"], hidden: bool = DEFAULTS["hidden"],
+          gamma_space: bool = DEFAULTS["gamma_space"], bin_width_px: float = DEFAULTS["bin_width_px"],
+          max_coc_px: float | None = None, thesis_form: bool = DEFAULTS["thesis_form"], cat_eye: dict | None = None,
+          soft_edges: bool = DEFAULTS["soft_edges"]) -> np.ndarray:
     """Render a shallow depth of field (thesis §5.4).
 
     Parameters

@@ -8,10 +8,13 @@ from ..errors import StereofxError
 from ..validation import positive
 
 __all__ = ["coc_diameter_px", "signed_coc_px", "focus_depth", "FULL_FRAME_WIDTH_MM", "resolve_lens",
-           "scale_relative_depth", "f_number_for_max_blur", "MAX_BLUR_PERCENTILE"]
+           "scale_relative_depth", "f_number_for_max_blur", "MAX_BLUR_PERCENTILE", "DEFAULTS"]
 
 #: ``w_FF``: width of a full-frame (35 mm) sensor.
 FULL_FRAME_WIDTH_MM = 36.0
+#: Defaults of the CoC options, each written once (:data:`reference.bokeh.DEFAULTS` reads them):
+#: ``thesis_form`` False is (5.20) with the errata's ``w_SS`` (the printed form has ``w_SS²``).
+DEFAULTS = {"thesis_form": False}
 
 
 def resolve_lens(*, focal_length_mm=None, equivalent_focal_length_mm=None, sensor_width_mm=None):
@@ -28,7 +31,8 @@ def resolve_lens(*, focal_length_mm=None, equivalent_focal_length_mm=None, senso
 
 
 def signed_coc_px(depth, *, f_number, focus_depth_m, width_px, focal_length_mm=None,
-                  equivalent_focal_length_mm=None, sensor_width_mm=None, thesis_form: bool = False) -> np.ndarray:
+                  equivalent_focal_length_mm=None, sensor_width_mm=None,
+                  thesis_form: bool = DEFAULTS["thesis_form"]) -> np.ndarray:
     """CoC diameter with a sign: positive in front of the focus plane, negative behind it.
 
     The sign orders surfaces: a larger signed value is nearer the camera, for every
@@ -54,7 +58,8 @@ def signed_coc_px(depth, *, f_number, focus_depth_m, width_px, focal_length_mm=N
 
 
 def coc_diameter_px(depth, *, f_number, focus_depth_m, width_px, focal_length_mm=None,
-                    equivalent_focal_length_mm=None, sensor_width_mm=None, thesis_form: bool = False) -> np.ndarray:
+                    equivalent_focal_length_mm=None, sensor_width_mm=None,
+                    thesis_form: bool = DEFAULTS["thesis_form"]) -> np.ndarray:
     """Circle-of-confusion diameter in pixels (5.20), thin lens, full-frame-equivalent focal length.
 
     ``φ̂ = | N_cols · f_FF² · w_SS · (D_focus − D) / (w_FF · F · D · (D_focus·w_FF − f_FF·w_SS)) |``
@@ -153,7 +158,7 @@ MAX_BLUR_PERCENTILE = 99.5
 
 
 def f_number_for_max_blur(depth, *, max_blur_px, focus_depth_m, width_px, focal_length_mm, sensor_width_mm,
-                          thesis_form: bool = False) -> float:
+                          thesis_form: bool = DEFAULTS["thesis_form"]) -> float:
     """The f-number whose largest circle of confusion over ``depth`` is ``max_blur_px`` pixels.
 
     A blur control in image terms, as BokehMe's blur parameter (Peng et al. 2022): the CoC

@@ -106,7 +106,7 @@ def _render(h, w, ys, xs, rgb, kidx, bin_starts, kstart, kdy, kdx, kval, khalf, 
     return acc
 
 
-def scatter_binned(ys, xs, rgb, kidx, bin_starts, bank, *, shape, rule: str = "saturate"):
+def scatter_binned(ys, xs, rgb, kidx, bin_starts, bank, *, shape, rule: str):
     """Composite sources (already sorted by bin, nearest bin first).
 
     Parameters

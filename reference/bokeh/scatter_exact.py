@@ -16,7 +16,7 @@ import numpy as np
 __all__ = ["scatter_exact"]
 
 
-def scatter_exact(ys, xs, rgb, nearness, kernels, *, shape, rule: str = "thesis"):
+def scatter_exact(ys, xs, rgb, nearness, kernels, *, shape, rule: str):
     """Reference compositing.
 
     Parameters

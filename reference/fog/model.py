@@ -47,8 +47,11 @@ from .height import HeightFog, effective_length
 __all__ = ["fog", "FogRenderer", "DEFAULTS", "path_length", "default_sigma", "gaussian_blur", "occlusion_aware_blur",
            "soft_edge_depth"]
 
-#: Defaults of the fog parameters (the CLI uses them too).
-DEFAULTS = {"density_per_m": 0.1, "air": (0.8, 0.8, 0.8), "omega": 0.3, "lut_size": 4096}
+#: Defaults of the fog parameters, each written once (:class:`reference.params.FogParams` and the
+#: command line read them): the path length along the view ray, the sky at infinity (pure fog colour),
+#: the mix in linear light, the plain blur of ``C_fog`` and soft depth edges.
+DEFAULTS = {"density_per_m": 0.1, "air": (0.8, 0.8, 0.8), "omega": 0.3, "lut_size": 4096, "distance": "ray",
+            "sky_distance_m": np.inf, "gamma_space": False, "occlusion_blur": False, "soft_edges": True}
 
 _DISTANCES = ("ray", "z")
 
@@ -238,8 +241,8 @@ def _as_air(air) -> np.ndarray:
     return a
 
 
-def path_length(depth, *, camera: StereoCamera | None = None, distance: str = "ray",
-                sky_distance_m: float = np.inf) -> tuple[np.ndarray, float]:
+def path_length(depth, *, camera: StereoCamera | None = None, distance: str = DEFAULTS["distance"],
+                sky_distance_m: float = DEFAULTS["sky_distance_m"]) -> tuple[np.ndarray, float]:
     """Path length through the fog per pixel and the unit it is in.
 
     Parameters
@@ -318,8 +321,9 @@ class FogRenderer:
     """
 
     def __init__(self, image, depth, *, camera: StereoCamera | None = None, sigma_px: float | None = None,
-                 distance: str = "ray", sky_distance_m: float = np.inf, gamma_space: bool = False,
-                 occlusion_blur: bool = False, soft_edges: bool = True):
+                 distance: str = DEFAULTS["distance"], sky_distance_m: float = DEFAULTS["sky_distance_m"],
+                 gamma_space: bool = DEFAULTS["gamma_space"], occlusion_blur: bool = DEFAULTS["occlusion_blur"],
+                 soft_edges: bool = DEFAULTS["soft_edges"]):
         self.occlusion_blur = bool(occlusion_blur)
         self.image = as_image(image, "image")
         self.depth = _as_depth(depth, self.image.shape)
@@ -526,8 +530,9 @@ def _encode_table(gamma: bool) -> np.ndarray:
 
 def fog(image, depth, *, camera: StereoCamera | None = None, density_per_m: float = DEFAULTS["density_per_m"],
         air=DEFAULTS["air"], omega: float = DEFAULTS["omega"], sigma_px: float | None = None, texture=None, mask=None,
-        arc=None, height_fog=None, distance: str = "ray", sky_distance_m: float = np.inf,
-        gamma_space: bool = False, occlusion_blur: bool = False, soft_edges: bool = True) -> np.ndarray:
+        arc=None, height_fog=None, distance: str = DEFAULTS["distance"],
+        sky_distance_m: float = DEFAULTS["sky_distance_m"], gamma_space: bool = DEFAULTS["gamma_space"],
+        occlusion_blur: bool = DEFAULTS["occlusion_blur"], soft_edges: bool = DEFAULTS["soft_edges"]) -> np.ndarray:
     """Depth-aware fog on a photo (thesis (4.6)–(4.11), SPEC §3).
 
     Parameters

@@ -77,7 +77,7 @@ everything is importable from here.
 from .energy import (NONE, RIM, SOURCE, SURFACE, DEFAULT_BOUND_ABOVE_PX, DEFAULT_CONTINUE_TOL,
                      DEFAULT_EMBED_MAX_ELONGATION, DEFAULT_EMBED_MIN_PX, DEFAULT_EMBED_RADIUS_M,
                      DEFAULT_GLOW_EXPONENT, DEFAULT_GLOW_WINDOW_M, DEFAULT_KEY_RATIO, DEFAULT_LAYER_DEPTH_M,
-                     DEFAULT_LAYER_KEY_RATIO, DEFAULT_LAYER_SURFACE_LEVEL, DEFAULT_MAX_CONTINUE,
+                     DEFAULT_LAYER_KEY_RATIO, DEFAULT_LAYER_SURFACE_LEVEL, DEFAULT_MAX_CONTINUE, DEFAULT_METHOD,
                      DEFAULT_MAX_ELONGATION, DEFAULT_MIN_SOURCE_RADIUS_M, DEFAULT_RIM_PX, DEFAULT_SOURCE_RADIUS_M,
                      DEFAULT_SURFACE_LEVEL, LampEstimate, METHODS, _luma, estimate_energy, image_key, recover_energy,
                      region_labels, source_area_px, source_layers)
@@ -88,7 +88,7 @@ from .recovery import recover_highlights
 
 __all__ = ["LampEstimate", "DEFAULT_KEY_RATIO", "image_key", "source_area_px", "estimate_energy",
            "recover_energy", "region_labels", "DEFAULT_SOURCE_RADIUS_M", "DEFAULT_SURFACE_LEVEL", "source_layers",
-           "METHODS", "DEFAULT_LAYER_KEY_RATIO", "DEFAULT_LAYER_SURFACE_LEVEL", "DEFAULT_SURFACE_SPAN",
-           "recover_highlights", "explained_by_surfaces", "lamp_shaped", "supported_sources",
+           "METHODS", "DEFAULT_METHOD", "DEFAULT_LAYER_KEY_RATIO", "DEFAULT_LAYER_SURFACE_LEVEL",
+           "DEFAULT_SURFACE_SPAN", "recover_highlights", "explained_by_surfaces", "lamp_shaped", "supported_sources",
            "DEFAULT_MIN_LAMP_PX", "DEFAULT_MAX_SOURCE_RADIUS_M", "planar_share", "dark_surround", "lamp_sources",
            "DEFAULT_MIN_PLANAR_SHARE", "DEFAULT_SPOT_SURROUND"]

@@ -14,6 +14,8 @@ from ..validation import as_image, positive
 
 #: ``method`` values of :func:`estimate_energy` / :func:`recover_energy` ("auto": layers with depth)
 METHODS = ("auto", "layers", "footprint")
+#: the ``method`` when none is given (:class:`reference.params.PhysicalStarParams`' ``recovery`` reads it)
+DEFAULT_METHOD = "auto"
 
 
 #: exposed lamp luminance / image key; fitted on synth night streets, seeds 500–501 (docs/realism.md)
@@ -331,7 +333,7 @@ def _layer_estimates(img, n, lab, kinds, *, key_ratio, surface_level, ring_px, m
     return out
 
 
-def estimate_energy(image, *, method: str = "auto", key_ratio: float | None = None, clip_level: float = 1.0,
+def estimate_energy(image, *, method: str = DEFAULT_METHOD, key_ratio: float | None = None, clip_level: float = 1.0,
                     depth=None, focal_px: float | None = None, source_radius_m: float = DEFAULT_SOURCE_RADIUS_M,
                     surface_level: float | None = None, pixel_dilation: bool = True,
                     min_area_px: float = 0.5, ring_px: int = 2, min_pixels: int = 1,
@@ -521,7 +523,7 @@ def recover_energy(image, *, return_estimates: bool = False, return_emitters: bo
     img = as_image(image, "image")
     clip_level = float(options.get("clip_level", 1.0))
     labels = region_labels(img, clip_level=clip_level)
-    method = _method(options.pop("method", "auto"), options.get("depth"))
+    method = _method(options.pop("method", DEFAULT_METHOD), options.get("depth"))
     hdr = np.array(img, dtype=np.float32, copy=True)
     em = np.zeros_like(hdr)
     lab = labels[1]
