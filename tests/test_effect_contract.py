@@ -1,14 +1,20 @@
 """One effect contract (issue 20): every registered (effect, model) takes the same inputs and
-returns an :class:`EffectResult`; each parameter's default and bounds live in one params
-dataclass, which the command line reads. (That evaluation, study and synth reach the effects
-only through the registry is an import rule: tests/test_architecture.py.)"""
+returns an :class:`EffectResult`; each parameter's bounds live in one params dataclass, which the
+command line reads, and each default is written once, in the effect module's table that both the
+dataclass and the effect function read (checked on their source). (That evaluation, study and synth
+reach the effects only through the registry is an import rule: tests/test_architecture.py.)"""
 
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
+import functools
+import importlib.util
 import inspect
+import textwrap
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -87,35 +93,189 @@ def test_registry_equals_the_effect_functions_at_their_defaults(tiny):
                           physical_star(img, depth=depth, camera=cam, psf_size=default_psf_size(W)))
 
 
-def _signature_defaults(func) -> dict:
-    return {k: p.default for k, p in inspect.signature(func).parameters.items()
-            if p.default is not inspect.Parameter.empty}
+# ----------------------------------------------------------------------------- each default written once
+#: every function a params class' fields reach on the registry's way (``module:qualname``; a class
+#: means its ``__init__``), with the fields it takes under another name (field → parameter)
+PARAMS_FUNCTIONS = {
+    FogParams: ["reference.fog.model:fog", "reference.fog.model:FogRenderer", "reference.fog.model:FogRenderer.render",
+                "reference.fog.model:path_length"],
+    # PhysicalFogParams joins when reference/fog/physical reads PHYSICAL_DEFAULTS for all its shared
+    # options (pitch_deg, roll_deg, sun, solver … are still literals in physical_fog's signature)
+    BokehParams: ["reference.bokeh:render_bokeh", "reference.bokeh:bokeh",
+                  "reference.bokeh.partial_occlusion:layered_bokeh", "reference.bokeh.coc:signed_coc_px",
+                  "reference.bokeh.coc:f_number_for_max_blur", "reference.bokeh.coc:focus_depth",
+                  "reference.bokeh:lens_from_camera",
+                  ("reference.highlights:restore_highlights", {"highlight_strength": "strength"})],
+    StarParams: ["reference.star:star", "reference.star:render_stars", "reference.star:get_texture",
+                 "reference.star:tone_map", "reference.highlights:estimate_luminance"],
+    PhysicalStarParams: ["reference.star_physical:physical_star", "reference.star_physical:physical_psf",
+                         ("reference.highlights_energy.energy:estimate_energy", {"recovery": "method"}),
+                         "reference.star:tone_map"],
+}
+#: deliberate differences between a field and the function parameter of its name, (params class,
+#: field, function) → (the field's default, the parameter's default, why)
+DIFFERENT = {
+    ("BokehParams", "highlights", "render_bokeh"): (
+        "thesis", True, "a choice of BOKEH_HIGHLIGHTS, the params' own; render_bokeh's bool switches its scatter's "
+        "own thesis restoration (5.32), True being 'thesis' (any other choice restores first, then passes False)"),
+    ("BokehParams", "highlights", "bokeh"): ("thesis", True, "as render_bokeh"),
+    ("BokehParams", "highlights", "restore_highlights"): (
+        "thesis", None, "another thing of the same name: the detected highlights to restore (None: detect them)"),
+    ("PhysicalStarParams", "tone", "tone_map"): (
+        "none", "clip", "the physical star stays linear HDR; tone_map's default is the thesis star's clip"),
+}
+#: function parameters whose ``None`` is resolved to the field's default inside (not a second value)
+NONE_MEANS_THE_DEFAULT = {
+    ("FogRenderer.render", "distance"): "the renderer's, FogParams.distance at construction",
+    ("FogRenderer.render", "sky_distance_m"): "the renderer's",
+    ("FogRenderer.render", "gamma_space"): "the renderer's",
+}
 
 
-@pytest.mark.parametrize("cls, func", [
-    (FogParams, "reference.fog:fog"), (PhysicalFogParams, "reference.fog.physical:physical_fog"),
-    (BokehParams, "reference.bokeh:render_bokeh"), (StarParams, "reference.star:star"),
-    (PhysicalStarParams, "reference.star_physical:physical_star")])
-def test_params_defaults_are_the_functions_defaults(cls, func):
+def _func(spec: str):
     import importlib
 
-    module, name = func.split(":")
-    sig = _signature_defaults(getattr(importlib.import_module(module), name))
-    shared = [f.name for f in dataclasses.fields(cls) if f.name in sig]
-    assert len(shared) >= 3, shared
-    resolved = {("PhysicalFogParams", "visibility_m"): None,  # the function reads None as its 200 m
-                ("BokehParams", "highlights"): True}  # the scatter's own recovery is the thesis' rule
-    for name in shared:
-        want = sig[name]
-        got = getattr(cls(), name)
-        if (cls.__name__, name) in resolved:
-            assert want == resolved[cls.__name__, name]
-            continue
-        assert got == (tuple(want) if isinstance(want, (list, tuple)) else want), (cls.__name__, name)
-    if cls is PhysicalFogParams:
-        from reference.fog.physical import PHYSICAL_DEFAULTS
+    module, qualname = spec.split(":")
+    obj = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    return (obj.__init__ if inspect.isclass(obj) else obj), module
 
-        assert cls().visibility_m == PHYSICAL_DEFAULTS["visibility_m"]
+
+def _pairs(cls):
+    for entry in PARAMS_FUNCTIONS[cls]:
+        spec, renamed = entry if isinstance(entry, tuple) else (entry, {})
+        yield spec, renamed
+
+
+@functools.lru_cache(maxsize=None)
+def _module_tree(module: str) -> ast.Module:
+    import importlib
+
+    return ast.parse(Path(importlib.import_module(module).__file__).read_text(encoding="utf-8"))
+
+
+def _defaults_in_source(func) -> dict:
+    """Parameter → the AST node of its default, parsed from the function's own source."""
+    fn = ast.parse(textwrap.dedent(inspect.getsource(func))).body[0]
+    a = fn.args
+    positional = a.posonlyargs + a.args
+    out = dict(zip((p.arg for p in positional[len(positional) - len(a.defaults):]), a.defaults))
+    out.update({p.arg: d for p, d in zip(a.kwonlyargs, a.kw_defaults) if d is not None})
+    return out
+
+
+def _field_defaults_in_params_source(cls) -> dict:
+    """Field → the AST node of its default, parsed from reference/params.py."""
+    (node,) = [n for n in _module_tree("reference.params").body if isinstance(n, ast.ClassDef) and n.name == cls.__name__]
+    return {s.target.id: s.value for s in node.body if isinstance(s, ast.AnnAssign) and s.value is not None}
+
+
+def _definition(module: str, name: str):
+    """``(module, name, node)``: where ``name`` of ``module`` is assigned, through ``from … import … as``."""
+    import importlib
+
+    for node in _module_tree(module).body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == name for t in node.targets):
+            return module, name, node.value
+        if isinstance(node, ast.ImportFrom):
+            for alias in node.names:
+                if (alias.asname or alias.name) == name:
+                    package = importlib.import_module(module).__package__
+                    source = importlib.util.resolve_name("." * node.level + (node.module or ""), package)
+                    return _definition(source, alias.name)
+    raise AssertionError(f"{name} is not assigned at module level in {module}")
+
+
+def _reads_a_table(node) -> bool:
+    """A default that reads a module's table (``DEFAULTS["x"]``, ``tuple(_FOG["air"])``) or named constant."""
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "tuple" and node.args:
+        return _reads_a_table(node.args[0])
+    return isinstance(node, ast.Name) or (isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name)
+                                          and isinstance(node.slice, ast.Constant))
+
+
+def _home(module: str, node):
+    """Where the value of default ``node`` (in ``module``) is written: follows table entries and imports to
+    the one literal, ``(module, table, key)`` or ``(module, constant)``."""
+    if isinstance(node, ast.Call):
+        return _home(module, node.args[0])
+    if isinstance(node, ast.Name):
+        mod, name, value = _definition(module, node.id)
+        return _home(mod, value) if _reads_a_table(value) else (mod, name)
+    mod, table, value = _definition(module, node.value.id)
+    assert isinstance(value, ast.Dict), f"{mod}.{table} is not a table"
+    key = node.slice.value
+    (entry,) = [v for k, v in zip(value.keys, value.values) if isinstance(k, ast.Constant) and k.value == key]
+    return _home(mod, entry) if _reads_a_table(entry) else (mod, table, key)
+
+
+def _is_none(node) -> bool:
+    return isinstance(node, ast.Constant) and node.value is None
+
+
+def _shared(cls, func, renamed):
+    names = {f.name for f in dataclasses.fields(cls)}
+    params = inspect.signature(func).parameters
+    return {field: renamed.get(field, field) for field in names if renamed.get(field, field) in params}
+
+
+@pytest.mark.parametrize("cls", list(PARAMS_FUNCTIONS), ids=lambda c: c.__name__)
+def test_each_shared_default_is_written_once_in_its_effect_modules_table(cls):
+    # by the source: for every field a params class shares with a function it reaches, neither the
+    # dataclass' default nor the signature's is a literal (None, "not given", excepted); each reads
+    # a table, and every side leads, through tables and imports, to the same one literal
+    fields = _field_defaults_in_params_source(cls)
+    for spec, renamed in _pairs(cls):
+        func, module = _func(spec)
+        shared = _shared(cls, func, renamed)
+        assert shared, f"{spec} shares no field with {cls.__name__}: a stale entry"
+        in_source = _defaults_in_source(func)
+        name = spec.split(":")[1]
+        for field, param in shared.items():
+            ours, theirs = fields[field], in_source.get(param)
+            if theirs is None:  # a required parameter (render_bokeh's f_number): the params' default is the one
+                continue
+            different = (cls.__name__, field, name) in DIFFERENT
+            for where, node in ((f"{cls.__name__}.{field}", ours), (f"{name}({param}=…)", theirs)):
+                if not _is_none(node) and not (different and node is ours):
+                    assert _reads_a_table(node), f"{where} defaults to the literal {ast.unparse(node)}"
+            if _is_none(ours) or _is_none(theirs) or different:
+                continue
+            ours_at, theirs_at = _home("reference.params", ours), _home(module, theirs)
+            assert ours_at == theirs_at, f"{cls.__name__}.{field} is written at {ours_at}, {name}'s {param} at {theirs_at}"
+
+
+@pytest.mark.parametrize("cls", list(PARAMS_FUNCTIONS), ids=lambda c: c.__name__)
+def test_the_params_and_their_functions_agree_on_each_default_at_run_time(cls):
+    params = cls()
+    for spec, renamed in _pairs(cls):
+        func, _ = _func(spec)
+        name = spec.split(":")[1]
+        sig = inspect.signature(func).parameters
+        for field, param in _shared(cls, func, renamed).items():
+            want, got = getattr(params, field), sig[param].default
+            if got is inspect.Parameter.empty:
+                continue
+            if (cls.__name__, field, name) in DIFFERENT:
+                field_default, param_default, _ = DIFFERENT[cls.__name__, field, name]
+                assert (want, got) == (field_default, param_default), (cls.__name__, field, spec)
+            elif got is None and want is not None:
+                assert (name, param) in NONE_MEANS_THE_DEFAULT, (cls.__name__, field, spec)
+            else:
+                assert want == (tuple(got) if isinstance(got, (list, tuple)) else got), (cls.__name__, field, spec)
+    # the listed exceptions are still live (a stale entry would document nothing)
+    for (cls_name, field, name) in DIFFERENT:
+        if cls_name == cls.__name__:
+            assert any(spec.endswith(":" + name) for spec, _ in _pairs(cls)), (cls_name, field, name)
+
+
+def test_the_physical_fog_reads_none_as_its_tables_visibility():
+    # physical_fog's visibility_m=None (density may be given instead) is PHYSICAL_DEFAULTS' visibility
+    from reference.fog.physical import PHYSICAL_DEFAULTS, physical_fog
+
+    assert inspect.signature(physical_fog).parameters["visibility_m"].default is None
+    assert PhysicalFogParams().visibility_m == PHYSICAL_DEFAULTS["visibility_m"]
 
 
 def _parsed(command: str) -> argparse.Namespace:
