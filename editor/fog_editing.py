@@ -5,7 +5,6 @@ and the fog-vs-distance curve."""
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 

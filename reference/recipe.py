@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import StereofxError
-from .params import DEFAULT_REFINE, F_NUMBER_MIN, BokehParams, FogParams, PhysicalFogParams, StarParams, default_of
+from .params import DEFAULT_REFINE, BokehParams, FogParams, PhysicalFogParams, StarParams, default_of
 
 __all__ = ["RECIPE_VERSION", "default_recipe", "validate_recipe", "read_recipe", "write_recipe", "depth_options",
            "load_depth", "fog_mask", "load_texture", "render_fog", "fog_camera", "scribble_image", "matte_from_scribbles",
@@ -149,14 +149,14 @@ def validate_recipe(recipe) -> dict:
     d["uncalibrated"] = _bool("depth", "uncalibrated", d["uncalibrated"])
     d["max_disparity"] = _num("depth", "max_disparity", d["max_disparity"], low=1, allow_none=True, integer=True)
     f = out["fog"]
-    f["density_per_m"] = _num("fog", "density_per_m", f["density_per_m"], low=0)
+    f["density_per_m"] = _num("fog", "density_per_m", f["density_per_m"])
     if not (isinstance(f["air"], list) and len(f["air"]) == 3):
         raise StereofxError(f"recipe fog.air must be [r, g, b], got {f['air']!r}")
-    f["air"] = [_num("fog", "air", v, low=0) for v in f["air"]]
-    f["omega"] = _num("fog", "omega", f["omega"], low=0)
-    f["sigma_px"] = _num("fog", "sigma_px", f["sigma_px"], low=1e-3, allow_none=True)
-    f["distance"] = _str("fog", "distance", f["distance"], choices=("ray", "z"))
-    f["sky_distance_m"] = _num("fog", "sky_distance_m", f["sky_distance_m"], low=1e-9, allow_none=True)
+    f["air"] = [_num("fog", "air", v) for v in f["air"]]
+    f["omega"] = _num("fog", "omega", f["omega"])
+    f["sigma_px"] = _num("fog", "sigma_px", f["sigma_px"], allow_none=True)
+    f["distance"] = _str("fog", "distance", f["distance"])
+    f["sky_distance_m"] = _num("fog", "sky_distance_m", f["sky_distance_m"], allow_none=True)
     f["gamma_space"] = _bool("fog", "gamma_space", f["gamma_space"])
     if f["arc"] is not None:
         f["arc"] = BezierArc.from_dict(f["arc"]).to_dict()  # validates
@@ -166,19 +166,19 @@ def validate_recipe(recipe) -> dict:
         HeightFog.from_dict(f["height_fog"])
     f["texture"] = _str("fog", "texture", f["texture"], allow_none=True)
     f["model"] = _str("fog", "model", f["model"], choices=("thesis", "physical"))
-    f["visibility_m"] = _num("fog", "visibility_m", f["visibility_m"], low=1e-3)
-    f["layer_top_m"] = _num("fog", "layer_top_m", f["layer_top_m"], low=1e-3)
+    f["visibility_m"] = _num("fog", "visibility_m", f["visibility_m"])
+    f["layer_top_m"] = _num("fog", "layer_top_m", f["layer_top_m"])
     if f["sun"] is not None:  # None: estimated from the photo ("auto"); else [elevation°, azimuth°]
         if not (isinstance(f["sun"], list) and len(f["sun"]) == 2):
             raise StereofxError(f"recipe fog.sun must be null or [elevation_deg, azimuth_deg], got {f['sun']!r}")
-        f["sun"] = [_num("fog", "sun", f["sun"][0], low=0, high=90), _num("fog", "sun", f["sun"][1], low=-180, high=180)]
+        f["sun"] = [_num("fog", "sun", v) for v in f["sun"]]
     if not isinstance(f["strokes"], list):
         raise StereofxError("recipe fog.strokes must be a list")
     f["strokes"] = [Stroke.from_dict(s).to_dict() for s in f["strokes"]]
     b = out["bokeh"]
-    b["f_number"] = _num("bokeh", "f_number", b["f_number"], low=F_NUMBER_MIN, high=1000)
+    b["f_number"] = _num("bokeh", "f_number", b["f_number"])
     b["aperture"] = _str("bokeh", "aperture", b["aperture"])
-    b["swirl"] = _num("bokeh", "swirl", b["swirl"], low=0, high=1)
+    b["swirl"] = _num("bokeh", "swirl", b["swirl"])
     b["focus_point"] = None if b["focus_point"] is None else _point("bokeh", "focus_point", b["focus_point"])
     if not isinstance(b["scribbles"], list):
         raise StereofxError("recipe bokeh.scribbles must be a list")
@@ -195,13 +195,30 @@ def validate_recipe(recipe) -> dict:
     b["scribbles"] = clean
     s = out["star"]
     s["texture"] = _str("star", "texture", s["texture"])
-    s["strength"] = _num("star", "strength", s["strength"], low=0, high=1000)
-    s["variations"] = _num("star", "variations", s["variations"], low=0, high=16, integer=True)
+    s["strength"] = _num("star", "strength", s["strength"])
+    s["variations"] = _num("star", "variations", s["variations"], integer=True)
     s["seed"] = _num("star", "seed", s["seed"], low=0, integer=True)
     if not isinstance(s["disabled"], list):
         raise StereofxError("recipe star.disabled must be a list of highlight indices")
     s["disabled"] = sorted({_num("star", "disabled", v, low=0, integer=True) for v in s["disabled"]})
+    # every bound of an effect parameter is its params class' (reference.params), checked there once
+    _check_params("fog", lambda: thesis_fog_params(f))
+    _check_params("fog", lambda: PhysicalFogParams(visibility_m=f["visibility_m"], layer_top_m=f["layer_top_m"],
+                                                   sun="auto" if f["sun"] is None else tuple(f["sun"])))
+    _check_params("bokeh", lambda: BokehParams(f_number=b["f_number"], aperture=b["aperture"], swirl=b["swirl"],
+                                               focus_point=None if b["focus_point"] is None else tuple(b["focus_point"])))
+    _check_params("star", lambda: StarParams(texture=s["texture"], strength=s["strength"], variations=s["variations"]))
     return out
+
+
+def _check_params(section: str, build) -> None:
+    """Build a section's params; their one-line error, named as the recipe names the key."""
+    try:
+        build()
+    except StereofxError as exc:
+        import re
+
+        raise StereofxError(re.sub(r"^\w+Params\.", f"recipe {section}.", str(exc))) from None
 
 
 def read_recipe(path) -> tuple[dict, Path]:

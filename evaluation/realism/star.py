@@ -40,7 +40,7 @@ import numpy as np
 from reference.color import LUMINANCE_WEIGHTS
 from reference.star_physical import default_psf_size
 
-from . import Row, corrected_psnr, psnr_8bit, register
+from . import Row, psnr_8bit, register
 
 FAMILIES = ("night_street",)
 
