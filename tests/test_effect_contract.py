@@ -305,6 +305,40 @@ def test_the_command_line_defaults_are_the_params_defaults():
     assert (star.strength, star.variations, star.tone, star.fallback, star.luminance) == (
         s.strength, s.variations, s.tone, s.fallback, s.luminance)
     assert star.rotation == PhysicalStarParams().rotation_deg and star.refine == DEFAULT_REFINE["star"]
+    # a switch can only turn its field away from the default: untyped, it must leave the default
+    assert fog.gamma_space == p.gamma_space and star.gamma_space == s.gamma_space
+    assert (not bokeh.no_hidden, bokeh.gamma_space, bokeh.thesis_coc) == (b.hidden, b.gamma_space, b.thesis_form)
+
+
+#: effect-command options whose destination is a params field under another name
+_OPTION_FIELDS = {"density": "density_per_m", "sky_distance": "sky_distance_m", "sigma": "sigma_px",
+                  "rotation": "rotation_deg", "height_falloff": "height_falloff_per_m", "thesis_coc": "thesis_form",
+                  "focus_distance_m": "focus_depth_m"}
+
+
+@pytest.mark.parametrize("command, classes", [("fog", (FogParams, PhysicalFogParams)), ("bokeh", (BokehParams,)),
+                                              ("star", (StarParams, PhysicalStarParams))])
+def test_the_effect_commands_write_no_default_of_a_params_field(command, classes):
+    # by the source of reference/cli/<command>.py: an option that sets a params field defaults to
+    # None (the params decide) or to a value read from the dataclass (default_of), never a literal
+    fields = {f.name for cls in classes for f in dataclasses.fields(cls)}
+    tree = _module_tree(f"reference.cli.{command}")
+    checked = []
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "add_argument"):
+            continue
+        longs = [a.value for a in node.args if isinstance(a, ast.Constant) and str(a.value).startswith("--")]
+        kw = {k.arg: k.value for k in node.keywords}
+        dest = kw["dest"].value if "dest" in kw else longs[0][2:].replace("-", "_") if longs else None
+        if _OPTION_FIELDS.get(dest, dest) not in fields or "default" not in kw:
+            continue
+        checked.append(dest)
+        try:
+            value = ast.literal_eval(kw["default"])
+        except ValueError:  # not a literal: read from somewhere
+            continue
+        assert value is None, f"{command} {longs[0]} writes the default {value!r} of a params field"
+    assert len(checked) >= 4, checked
 
 
 def test_the_bokeh_f_number_default_is_written_once():
