@@ -98,6 +98,7 @@ def test_registry_equals_the_effect_functions_at_their_defaults(tiny):
 #: means its ``__init__``), with the fields it takes under another name (field → parameter)
 PARAMS_FUNCTIONS = {
     FogParams: ["reference.fog.model:fog", "reference.fog.model:FogRenderer", "reference.fog.model:FogRenderer.render",
+                "reference.fog.model:FogRenderer.render_srgb8", "reference.fog.model:FogRenderer.transmittance",
                 "reference.fog.model:path_length"],
     # PhysicalFogParams joins when reference/fog/physical reads PHYSICAL_DEFAULTS for all its shared
     # options (pitch_deg, roll_deg, sun, solver … are still literals in physical_fog's signature)
@@ -124,11 +125,12 @@ DIFFERENT = {
     ("PhysicalStarParams", "tone", "tone_map"): (
         "none", "clip", "the physical star stays linear HDR; tone_map's default is the thesis star's clip"),
 }
-#: function parameters whose ``None`` is resolved to the field's default inside (not a second value)
+#: function parameters whose ``None`` is resolved to the field's default inside (not a second value),
+#: by (function or the class of its methods, parameter)
 NONE_MEANS_THE_DEFAULT = {
-    ("FogRenderer.render", "distance"): "the renderer's, FogParams.distance at construction",
-    ("FogRenderer.render", "sky_distance_m"): "the renderer's",
-    ("FogRenderer.render", "gamma_space"): "the renderer's",
+    ("FogRenderer", "distance"): "a prepared renderer's frame: its own, FogParams.distance at construction",
+    ("FogRenderer", "sky_distance_m"): "a prepared renderer's frame: its own",
+    ("FogRenderer", "gamma_space"): "a prepared renderer's frame: its own",
 }
 
 
@@ -261,7 +263,8 @@ def test_the_params_and_their_functions_agree_on_each_default_at_run_time(cls):
                 field_default, param_default, _ = DIFFERENT[cls.__name__, field, name]
                 assert (want, got) == (field_default, param_default), (cls.__name__, field, spec)
             elif got is None and want is not None:
-                assert (name, param) in NONE_MEANS_THE_DEFAULT, (cls.__name__, field, spec)
+                assert {(name, param), (name.split(".")[0], param)} & set(NONE_MEANS_THE_DEFAULT), (
+                    cls.__name__, field, spec)
             else:
                 assert want == (tuple(got) if isinstance(got, (list, tuple)) else got), (cls.__name__, field, spec)
     # the listed exceptions are still live (a stale entry would document nothing)
