@@ -43,7 +43,9 @@ def _parse_lights(lights) -> list:
 
 
 def lamps_from_image(image, depth, *, camera: StereoCamera,
-                     camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"], pitch_deg: float = 0.0, roll_deg: float = 0.0, clip_level: float = 1.0, **energy_options) -> list:
+                     camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"],
+                     pitch_deg: float = PHYSICAL_DEFAULTS["pitch_deg"], roll_deg: float = PHYSICAL_DEFAULTS["roll_deg"],
+                     clip_level: float = 1.0, **energy_options) -> list:
     """Lamps for :func:`physical_fog` (``lights=``) recovered from a clipped photo and its depth.
 
     Each clipped region's source (:func:`reference.highlights_energy.estimate_energy`, with the

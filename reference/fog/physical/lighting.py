@@ -11,11 +11,13 @@ from ...camera import StereoCamera
 from ...errors import StereofxError
 from ...validation import as_image
 
-from .medium import _frame, sun_vector
+from .medium import PHYSICAL_DEFAULTS, _frame, sun_vector
 
 
-def estimate_lighting(image, depth, *, camera: StereoCamera, pitch_deg: float = 0.0, roll_deg: float = 0.0,
-                      sun="auto", sky_radiance="auto", sun_irradiance="auto") -> dict:
+def estimate_lighting(image, depth, *, camera: StereoCamera, pitch_deg: float = PHYSICAL_DEFAULTS["pitch_deg"],
+                      roll_deg: float = PHYSICAL_DEFAULTS["roll_deg"], sun=PHYSICAL_DEFAULTS["sun"],
+                      sky_radiance=PHYSICAL_DEFAULTS["sky_radiance"],
+                      sun_irradiance=PHYSICAL_DEFAULTS["sun_irradiance"]) -> dict:
     """Sun direction, sun irradiance and sky radiance for :func:`physical_fog` ("auto" values).
 
     * sky radiance: median colour of the sky pixels (``depth = inf``) that are not clipped;

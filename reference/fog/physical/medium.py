@@ -11,10 +11,14 @@ import numpy as np
 from ...camera import StereoCamera
 
 
-#: Defaults of :func:`physical_fog`.
+#: Defaults of :func:`physical_fog` (and of :class:`reference.params.PhysicalFogParams`, which reads
+#: the ones it shares from here: each written once). ``ground_albedo`` is the value "auto" falls back
+#: to where it finds no ground (the keyword's default is "auto").
 PHYSICAL_DEFAULTS = {"visibility_m": 200.0, "albedo": 0.9, "layer_top_m": 60.0, "height_falloff_per_m": 0.0,
-                     "camera_height_m": 1.6, "steps": 48, "directions": 48, "iterations": 12,
-                     "ground_albedo": 0.15}  # used when "auto" finds no ground
+                     "camera_height_m": 1.6, "pitch_deg": 0.0, "roll_deg": 0.0, "sun": "auto",
+                     "sun_irradiance": "auto", "sky_radiance": "auto", "glow": True, "multiple_scattering": True,
+                     "solver": "transfer", "lamp_multiple": "diffusion", "steps": 48, "directions": 48,
+                     "iterations": 12, "ground_albedo": 0.15}
 
 
 #: how the lamps' light is multiply scattered (``lamp_multiple``; see :func:`_lamp_light`)

@@ -20,8 +20,9 @@ from .transfer import _transfer_solve
 
 
 def prepare_physical_fog(image, depth, *, camera: StereoCamera,
-                         camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"], pitch_deg: float = 0.0,
-                         roll_deg: float = 0.0, ray_stride_px: int | None = None) -> "PhysicalFogScene":
+                         camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"],
+                         pitch_deg: float = PHYSICAL_DEFAULTS["pitch_deg"],
+                         roll_deg: float = PHYSICAL_DEFAULTS["roll_deg"], ray_stride_px: int | None = None) -> "PhysicalFogScene":
     """Prepare :func:`physical_fog` on one photo and depth map: what no fog, light or sun parameter
     changes (rays, distances, normals, the sky's edge, the lighting fits' samples) is computed once, and
     :meth:`PhysicalFogScene.render` takes the rest of :func:`physical_fog`'s keywords, caching between
@@ -103,14 +104,15 @@ class PhysicalFogScene:
 
     def render(self, *, visibility_m: float | None = None, density_per_m: float | None = None,
                albedo: float = PHYSICAL_DEFAULTS["albedo"], layer_top_m: float = PHYSICAL_DEFAULTS["layer_top_m"],
-               height_falloff_per_m: float = PHYSICAL_DEFAULTS["height_falloff_per_m"], sun="auto",
-               sun_irradiance="auto", sky_radiance="auto", ground_albedo="auto", multiple_scattering: bool = True,
-               upwelling: str = "ground", shadows: bool = False, glow: bool = True,
-               steps: int = PHYSICAL_DEFAULTS["steps"], solver: str = "transfer", medium_box_m=None,
+               height_falloff_per_m: float = PHYSICAL_DEFAULTS["height_falloff_per_m"], sun=PHYSICAL_DEFAULTS["sun"],
+               sun_irradiance=PHYSICAL_DEFAULTS["sun_irradiance"], sky_radiance=PHYSICAL_DEFAULTS["sky_radiance"],
+               ground_albedo="auto", multiple_scattering: bool = PHYSICAL_DEFAULTS["multiple_scattering"],
+               upwelling: str = "ground", shadows: bool = False, glow: bool = PHYSICAL_DEFAULTS["glow"],
+               steps: int = PHYSICAL_DEFAULTS["steps"], solver: str = PHYSICAL_DEFAULTS["solver"], medium_box_m=None,
                ground: bool = True, ground_extent_m=None, directions: int = PHYSICAL_DEFAULTS["directions"],
                iterations: int = PHYSICAL_DEFAULTS["iterations"], occlusion: bool = True,
                scattering_orders: int | None = None, sky_edges: bool = True, lights=None, lamp_shadows: bool = True,
-               lamp_multiple: str = "diffusion", return_info: bool = False):
+               lamp_multiple: str = PHYSICAL_DEFAULTS["lamp_multiple"], return_info: bool = False):
         """The fogged image for these parameters (:func:`physical_fog`'s keywords, less the prepared ones)."""
         from .. import _physical_kernels as K
 
@@ -305,14 +307,16 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                  density_per_m: float | None = None, albedo: float = PHYSICAL_DEFAULTS["albedo"],
                  layer_top_m: float = PHYSICAL_DEFAULTS["layer_top_m"],
                  height_falloff_per_m: float = PHYSICAL_DEFAULTS["height_falloff_per_m"],
-                 camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"], pitch_deg: float = 0.0,
-                 roll_deg: float = 0.0, sun="auto", sun_irradiance="auto", sky_radiance="auto",
-                 ground_albedo="auto", multiple_scattering: bool = True, upwelling: str = "ground",
-                 shadows: bool = False, glow: bool = True, steps: int = PHYSICAL_DEFAULTS["steps"],
-                 solver: str = "transfer", medium_box_m=None, ground: bool = True, ground_extent_m=None,
+                 camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"],
+                 pitch_deg: float = PHYSICAL_DEFAULTS["pitch_deg"], roll_deg: float = PHYSICAL_DEFAULTS["roll_deg"],
+                 sun=PHYSICAL_DEFAULTS["sun"], sun_irradiance=PHYSICAL_DEFAULTS["sun_irradiance"],
+                 sky_radiance=PHYSICAL_DEFAULTS["sky_radiance"], ground_albedo="auto",
+                 multiple_scattering: bool = PHYSICAL_DEFAULTS["multiple_scattering"], upwelling: str = "ground",
+                 shadows: bool = False, glow: bool = PHYSICAL_DEFAULTS["glow"], steps: int = PHYSICAL_DEFAULTS["steps"],
+                 solver: str = PHYSICAL_DEFAULTS["solver"], medium_box_m=None, ground: bool = True, ground_extent_m=None,
                  directions: int = PHYSICAL_DEFAULTS["directions"], iterations: int = PHYSICAL_DEFAULTS["iterations"],
                  occlusion: bool = True, scattering_orders: int | None = None, sky_edges: bool = True,
-                 lights=None, lamp_shadows: bool = True, lamp_multiple: str = "diffusion",
+                 lights=None, lamp_shadows: bool = True, lamp_multiple: str = PHYSICAL_DEFAULTS["lamp_multiple"],
                  ray_stride_px: int | None = None, return_info: bool = False):
     """Physically grounded fog on a clear photo from its depth (see the module docstring).
 
