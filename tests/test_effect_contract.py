@@ -100,8 +100,9 @@ PARAMS_FUNCTIONS = {
     FogParams: ["reference.fog.model:fog", "reference.fog.model:FogRenderer", "reference.fog.model:FogRenderer.render",
                 "reference.fog.model:FogRenderer.render_srgb8", "reference.fog.model:FogRenderer.transmittance",
                 "reference.fog.model:path_length"],
-    # PhysicalFogParams joins when reference/fog/physical reads PHYSICAL_DEFAULTS for all its shared
-    # options (pitch_deg, roll_deg, sun, solver … are still literals in physical_fog's signature)
+    PhysicalFogParams: ["reference.fog.physical:physical_fog", "reference.fog.physical:prepare_physical_fog",
+                        "reference.fog.physical:PhysicalFogScene.render", "reference.fog.physical:estimate_lighting",
+                        "reference.fog.physical:lamps_from_image"],
     BokehParams: ["reference.bokeh:render_bokeh", "reference.bokeh:bokeh",
                   "reference.bokeh.partial_occlusion:layered_bokeh", "reference.bokeh.coc:signed_coc_px",
                   "reference.bokeh.coc:f_number_for_max_blur", "reference.bokeh.coc:focus_depth",
@@ -131,6 +132,8 @@ NONE_MEANS_THE_DEFAULT = {
     ("FogRenderer", "distance"): "a prepared renderer's frame: its own, FogParams.distance at construction",
     ("FogRenderer", "sky_distance_m"): "a prepared renderer's frame: its own",
     ("FogRenderer", "gamma_space"): "a prepared renderer's frame: its own",
+    ("physical_fog", "visibility_m"): "PHYSICAL_DEFAULTS' visibility unless density_per_m is given instead",
+    ("PhysicalFogScene", "visibility_m"): "as physical_fog",
 }
 
 
@@ -141,7 +144,8 @@ def _func(spec: str):
     obj = importlib.import_module(module)
     for part in qualname.split("."):
         obj = getattr(obj, part)
-    return (obj.__init__ if inspect.isclass(obj) else obj), module
+    func = obj.__init__ if inspect.isclass(obj) else obj
+    return func, func.__module__  # where its source is, and the names it reads
 
 
 def _pairs(cls):
