@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import StereofxError
+from .highlights import DEFAULTS as _HIGHLIGHTS
 from .validation import as_disparity, as_image, as_mask, check_same_size
 
 __all__ = ["Views", "MODES", "match_right", "forward_warp_disparity", "local_correspondence", "right_disparity",
@@ -349,7 +350,8 @@ def _moved(hh, x, *, luminance=None):
     return dataclasses.replace(hh, x=float(x), bbox=(x0 + dx, y0, x1 + dx, y1), **kw)
 
 
-def match_highlights(left, right, disparity, disparity_right, *, strength: float = 1.0, fallback: str = "median",
+def match_highlights(left, right, disparity, disparity_right, *, strength: float = _HIGHLIGHTS["strength"],
+                     fallback: str = _HIGHLIGHTS["fallback"],
                      max_offset_px: float = 2.0, **find_options):
     """Highlights registered once for both views and matched across them.
 
@@ -538,7 +540,8 @@ def fog_views(left, right, disparity, *, disparity_right=None, camera=None, mode
 
 def bokeh_views(left, right, disparity, *, disparity_right=None, camera=None, mode: str = "both", f_number,
                 focus_depth_m=None, focus_point=None, alpha=None, highlights: bool = True,
-                highlight_strength: float = 1.0, seed: int = 0, apply_to=None, **bokeh_options) -> Views:
+                highlight_strength: float = _HIGHLIGHTS["strength"], seed: int = 0, apply_to=None,
+                **bokeh_options) -> Views:
     """Bokeh (:func:`reference.bokeh.render_bokeh`) on both views.
 
     ``"both"``: one focus distance (``focus_depth_m``, or from ``focus_point``/``alpha``
@@ -601,8 +604,8 @@ def _scaled(highlights, strength, largest_star_px):
     return float(strength) * float(largest_star_px) ** 2 / max(lum)
 
 
-def star_views(left, right, disparity, *, disparity_right=None, mode: str = "both", strength: float = 1.0,
-               fallback: str = "median", seed: int = 0, largest_star_px: float | None = None, exclude=(),
+def star_views(left, right, disparity, *, disparity_right=None, mode: str = "both",
+               strength: float = _HIGHLIGHTS["strength"], fallback: str = _HIGHLIGHTS["fallback"], seed: int = 0, largest_star_px: float | None = None, exclude=(),
                **star_options) -> Views:
     """Stars (:func:`reference.star.star`, the thesis model) on both views.
 

@@ -16,13 +16,16 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import StereofxError
+from ..star import DEFAULTS as _STAR
+from ..star import TEXTURE_SIZE
 from ..validation import as_image, positive
 
 __all__ = ["BASELINES", "baseline", "uniform", "random_sized"]
 
 
-def uniform(image, *, texture="blades:6", size_px: float | None = None, color=(1.0, 1.0, 1.0), seed: int = 0,
-            variations: int = 0, tone: str = "clip", texture_size: int = 255, return_highlights: bool = False):
+def uniform(image, *, texture=_STAR["texture"], size_px: float | None = None, color=(1.0, 1.0, 1.0), seed: int = 0,
+            variations: int = _STAR["variations"], tone: str = _STAR["tone"], texture_size: int = TEXTURE_SIZE,
+            return_highlights: bool = False):
     """Equal stars on every clipped region (the tutorials' uniform-sized star effect).
 
     Parameters
@@ -51,8 +54,9 @@ def uniform(image, *, texture="blades:6", size_px: float | None = None, color=(1
     return (out, hs) if return_highlights else out
 
 
-def random_sized(image, *, texture="blades:6", size_range_px=None, seed: int = 0, variations: int = 0,
-                 tone: str = "clip", texture_size: int = 255, return_highlights: bool = False, **find_options):
+def random_sized(image, *, texture=_STAR["texture"], size_range_px=None, seed: int = 0,
+                 variations: int = _STAR["variations"], tone: str = _STAR["tone"], texture_size: int = TEXTURE_SIZE,
+                 return_highlights: bool = False, **find_options):
     """Stars of random size on the registered highlights (Fig. 6.11, "random-sized").
 
     Parameters
