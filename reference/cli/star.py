@@ -176,9 +176,9 @@ def run(args) -> int:
     else:
         pair = load_pair(args)
 
-        def stars(p):
+        def stars(p, found=None):
             res = render("star", pair.left, pair.result.depth, camera=pair.result.camera, params=p, rng=args.seed,
-                         disparity=pair.result.disparity)
+                         disparity=pair.result.disparity, highlights=found)
             return res.image, res.info["highlights"]
 
         image, hs = stars(params)
@@ -188,7 +188,11 @@ def run(args) -> int:
 
             strength = auto_strength(hs, pair.left.shape, strength=args.strength)
             if strength is not None:
-                image, hs = stars(dataclasses.replace(params, strength=strength))
+                # the same highlights again (their luminance is recomputed at the new strength): detecting
+                # them reads every pixel several times, which at 12 MP is most of the command's time. The
+                # energy model's luminances come with its detection, so it detects again.
+                image, hs = stars(dataclasses.replace(params, strength=strength),
+                                  None if params.luminance == "energy" else hs)
         if not hs:
             rule = ("4-connected R=G=B=255 regions of radius > 2 px passing the shape filter, SPEC §4"
                     if params.luminance == "thesis" else "clipped cores at or a few codes below 255; any size up to a 3x3 block, "
