@@ -366,3 +366,17 @@ def test_maps_outside_the_unit_range_are_clipped_and_nan_refused(scene):
         r.render(mask=bad)
     with pytest.raises(StereofxError, match="NaN"):
         r.render(texture=bad.astype(np.float64))
+
+
+def test_dense_fog_on_the_sky_is_the_fog_colour_without_warnings():
+    # ρ times the sky's (capped) infinite length overflows to −inf on purpose: τ = 0, no RuntimeWarning
+    import warnings
+
+    img = np.full((6, 8, 3), 0.3, np.float32)
+    depth = np.full((6, 8), 5.0, np.float32)
+    depth[:2] = np.inf
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = fog(img, depth, density_per_m=2.5, air=(0.7, 0.75, 0.8), omega=0.0)
+    np.testing.assert_allclose(out[:2], np.broadcast_to(np.float32([0.7, 0.75, 0.8]), (2, 8, 3)), atol=1e-6)
+    assert (out[2:] < 0.8).all() and (out[2:] > 0.3).all()

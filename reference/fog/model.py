@@ -401,7 +401,8 @@ class FogRenderer:
         g = self._capped(distance, sky_distance_m, height_fog)
         t = np.empty(shape[:2], np.float32) if out is None else out
         if texture is None and mask is None:
-            np.multiply(g, np.float32(-rho), out=t)
+            with np.errstate(over="ignore"):  # ρ · (a capped infinite length) → −inf → τ = 0, as meant
+                np.multiply(g, np.float32(-rho), out=t)
         else:
             from ._kernels import optical_kernel
 
