@@ -42,9 +42,9 @@ import numpy as np
 from .errors import StereofxError
 from .params import BokehParams, FogParams, PhysicalFogParams, PhysicalStarParams, StarParams
 
-__all__ = ["EffectResult", "Model", "MODELS", "EFFECTS", "INPUTS", "render", "prepare", "Prepared", "model_of", "params_class", "depth_free_blur_px",
-           "FogParams",
-           "PhysicalFogParams", "BokehParams", "StarParams", "PhysicalStarParams"]
+__all__ = ["EffectResult", "Model", "MODELS", "EFFECTS", "INPUTS", "render", "prepare", "Prepared", "model_of",
+           "params_class", "depth_free_blur_px", "FogParams", "PhysicalFogParams", "BokehParams", "StarParams",
+           "PhysicalStarParams"]
 
 
 @dataclass(frozen=True)

@@ -205,8 +205,9 @@ def validate_recipe(recipe) -> dict:
     _check_params("fog", lambda: thesis_fog_params(f))
     _check_params("fog", lambda: PhysicalFogParams(visibility_m=f["visibility_m"], layer_top_m=f["layer_top_m"],
                                                    sun="auto" if f["sun"] is None else tuple(f["sun"])))
+    focus = None if b["focus_point"] is None else tuple(b["focus_point"])
     _check_params("bokeh", lambda: BokehParams(f_number=b["f_number"], aperture=b["aperture"], swirl=b["swirl"],
-                                               focus_point=None if b["focus_point"] is None else tuple(b["focus_point"])))
+                                               focus_point=focus))
     _check_params("star", lambda: StarParams(texture=s["texture"], strength=s["strength"], variations=s["variations"]))
     return out
 

@@ -605,8 +605,8 @@ def _scaled(highlights, strength, largest_star_px):
 
 
 def star_views(left, right, disparity, *, disparity_right=None, mode: str = "both",
-               strength: float = _HIGHLIGHTS["strength"], fallback: str = _HIGHLIGHTS["fallback"], seed: int = 0, largest_star_px: float | None = None, exclude=(),
-               **star_options) -> Views:
+               strength: float = _HIGHLIGHTS["strength"], fallback: str = _HIGHLIGHTS["fallback"], seed: int = 0,
+               largest_star_px: float | None = None, exclude=(), **star_options) -> Views:
     """Stars (:func:`reference.star.star`, the thesis model) on both views.
 
     ``"both"``: highlights registered once and matched (:func:`match_highlights`), so a

@@ -10,7 +10,6 @@ import argparse
 import ast
 import dataclasses
 import functools
-import importlib.util
 import inspect
 import textwrap
 from collections.abc import Mapping

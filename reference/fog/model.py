@@ -370,8 +370,6 @@ class FogRenderer:
 
     def blurred(self, sigma_px: float | None = None, *, gamma_space: bool | None = None) -> np.ndarray:
         """``G_σ ⋆ I`` (in the encoded domain with ``gamma_space``), cached per σ."""
-        import cv2
-
         sigma = self.sigma_px if sigma_px is None else blur_sigma(sigma_px, self.image.shape)  # bounded: kernel ∝ σ
         gamma = self.gamma_space if gamma_space is None else bool(gamma_space)
         key = (sigma, gamma)
