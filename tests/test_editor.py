@@ -505,3 +505,32 @@ def test_physical_fog_model_in_chromium(editor_calibrated):
             assert problems == [], problems
         finally:
             browser.close()
+
+
+def test_an_image_replaced_while_loading_settles_its_waiter(editor):
+    """Two previews set on one <img> back to back (a fog render landing while a tab switch redraws):
+    the first load is aborted and fires no event, yet both waiters must settle, else the page's busy
+    count never returns to 0 (the control-tour test once waited 180 s on exactly this)."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=shutil.which("chromium"), args=CHROMIUM_ARGS, headless=True)
+        try:
+            page = browser.new_context().new_page()
+            page.set_default_timeout(60000)
+            page.goto(editor.url)
+            page.wait_for_function("() => window.__editor.ready === true")
+            settled = page.evaluate("""async () => {
+                const png = async (w) => { const c = new OffscreenCanvas(w, w); c.getContext('2d').fillRect(0, 0, w, w);
+                                           return await c.convertToBlob({ type: 'image/png' }); };
+                const img = new Image();
+                const a = window.__editor.setImage(img, await png(2000));
+                const b = window.__editor.setImage(img, await png(8));
+                const bad = window.__editor.setImage(new Image(), new Blob(['not an image'], { type: 'image/png' }));
+                const timeout = new Promise((r) => setTimeout(() => r('timeout'), 10000));
+                const all = Promise.all([a, b, bad]).then(() => 'settled');
+                return [await Promise.race([all, timeout]), img.naturalWidth];
+            }""")
+            assert settled == ["settled", 8]  # every waiter settled; the newer image is the one shown
+        finally:
+            browser.close()

@@ -74,11 +74,21 @@
   function setImage(img, blob) {
     const url = URL.createObjectURL(blob);
     return new Promise((resolve) => {
-      img.onload = () => { if (img.dataset.url) URL.revokeObjectURL(img.dataset.url); img.dataset.url = url; resolve(); };
-      img.onerror = () => resolve();
+      // A newer image replacing one still loading aborts that load, which then fires no event: settle
+      // its waiter here, or whoever awaits it (and the busy count) would wait forever.
+      if (img._settle) img._settle(true);
+      const settle = (aborted) => {
+        if (aborted) URL.revokeObjectURL(url);
+        if (img._settle === settle) img._settle = null;
+        resolve();
+      };
+      img._settle = settle;
+      img.onload = () => { if (img.dataset.url) URL.revokeObjectURL(img.dataset.url); img.dataset.url = url; settle(); };
+      img.onerror = () => settle(true);
       img.src = url;
     });
   }
+  E.setImage = setImage;  // for the browser test of the replaced-while-loading case
   async function loadInto(img, path) {
     const r = await api(path, undefined, { blob: true });
     await setImage(img, await r.blob());
