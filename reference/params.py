@@ -39,7 +39,8 @@ from .star import DEFAULTS as _STAR
 from .star_physical import DEFAULTS as _PSTAR
 
 __all__ = ["FogParams", "PhysicalFogParams", "BokehParams", "StarParams", "PhysicalStarParams", "default_of",
-           "params_from_dict", "params_to_dict", "F_NUMBER_MIN", "MAX_VARIATIONS", "BOKEH_HIGHLIGHTS", "DEFAULT_REFINE"]
+           "params_from_dict", "params_to_dict", "F_NUMBER_MIN", "MAX_VARIATIONS", "BOKEH_HIGHLIGHTS",
+           "COMMAND_BOKEH_HIGHLIGHTS", "DEFAULT_REFINE"]
 
 #: no lens in air is faster than f/0.5; a smaller f-number would only grow the kernels without end
 F_NUMBER_MIN = 0.5
@@ -47,6 +48,9 @@ F_NUMBER_MIN = 0.5
 MAX_VARIATIONS = 64
 #: how the bokeh restores clipped highlights before blurring (see :class:`BokehParams`)
 BOKEH_HIGHLIGHTS = ("thesis", "energy", "auto", "none")
+#: the bokeh *command's* recovery by default (issue 17: on an 8-bit photo never worse than none); the
+#: library's BokehParams keeps the thesis' rule, so thesis reproductions and studies stay the thesis'
+COMMAND_BOKEH_HIGHLIGHTS = "auto"
 #: the refinement each effect command uses by default ("none" keeps the raw disparity); bokeh's
 #: default depends on a matte being given (reference.cli.bokeh)
 DEFAULT_REFINE = {"fog": "segment-median", "star": "joint-bilateral", "bokeh": "matting-layered",

@@ -512,3 +512,12 @@ def test_the_realism_variants_are_params_fields(tiny):
     assert np.array_equal(render("bokeh", img, depth, model="layered", camera=cam, params=b, alpha=alpha).image,
                           layered_bokeh(img, depth, alpha=alpha, camera=cam, f_number=1.4, focus_depth_m=2.0,
                                         cat_eye=ce))
+
+
+def test_the_bokeh_commands_highlight_default_is_named_once():
+    # the command's photo default (issue 17) differs from the library's thesis rule on purpose; both are named
+    from reference.cli import bokeh as bokeh_cli
+    from reference.params import BOKEH_HIGHLIGHTS, COMMAND_BOKEH_HIGHLIGHTS
+
+    assert COMMAND_BOKEH_HIGHLIGHTS in BOKEH_HIGHLIGHTS and BokehParams().highlights == "thesis"
+    assert bokeh_cli._highlight_mode(_parsed("bokeh")) == COMMAND_BOKEH_HIGHLIGHTS

@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import StereofxError
 
 from ..params import DEFAULT_REFINE as _REFINE
-from ..params import F_NUMBER_MIN, BokehParams, default_of
+from ..params import COMMAND_BOKEH_HIGHLIGHTS, F_NUMBER_MIN, BokehParams, default_of
 
 DEFAULT_REFINE = _REFINE["bokeh"]
 #: Blur when neither --f-number nor --max-blur-px is given (issue 17: a default that shows).
@@ -139,7 +139,7 @@ def _highlight_mode(args) -> str:
         if mode not in (None, "none"):
             raise StereofxError(f"--no-highlights means --highlights none; it contradicts --highlights {mode}")
         mode = "none"
-    mode = mode or "auto"
+    mode = mode or COMMAND_BOKEH_HIGHLIGHTS
     if mode != "thesis" and given(args, "highlight_strength"):
         raise StereofxError(f"--highlight-strength is C_intensity of the thesis' rule (5.32); it does nothing with "
                             f"--highlights {mode}")
