@@ -15,7 +15,7 @@ from .camera import StereoCamera
 from .errors import StereofxError
 from .validation import as_disparity, as_image, check_same_size
 
-__all__ = ["DepthResult", "depth_from_pair", "default_max_disparity", "PairInput", "load_pair", "pair_size",
+__all__ = ["DepthResult", "depth_from_pair", "fog_refine_options", "default_max_disparity", "PairInput", "load_pair", "pair_size",
            "check_depth_options"]
 
 
@@ -127,6 +127,16 @@ def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparit
     else:
         dense = raw
     return DepthResult(camera=camera, raw=raw, disparity=dense, depth=camera.depth(dense), report=report)
+
+
+def fog_refine_options(camera: StereoCamera, extinction_per_m: float) -> dict:
+    """Options of the physical fog's default refinement (``DEFAULT_REFINE["fog-physical"]``,
+    :mod:`reference.refine.fog_transmittance`) for a fog of extinction ``extinction_per_m``
+    (at the ground) seen by ``camera``."""
+    sigma = float(extinction_per_m)
+    if not (np.isfinite(sigma) and sigma > 0):
+        raise StereofxError(f"the fog's extinction must be a finite number > 0 per metre, got {extinction_per_m!r}")
+    return {"extinction_px": sigma * float(camera.focal_px) * float(camera.baseline_m), "doffs_px": float(camera.doffs)}
 
 
 @dataclass

@@ -194,13 +194,28 @@ class RealismContext:
 
         return np.asarray(read_exr(self.folder / self.ref_meta(rid)["file"]), np.float32)[..., :3]
 
-    def estimated_depth(self, *, dense: bool = True) -> np.ndarray:
+    def estimated_depth(self, *, dense: bool = True, refine: str | None = None,
+                        refine_options: dict | None = None) -> np.ndarray:
         """Depth (m) from the scene's 8-bit pair with the library's default matcher, cached per scene.
 
         ``dense=True`` fills the matcher's holes as KITTI does (background interpolation of
-        the disparity), since most effects need a dense map; the sky stays ``+inf``."""
-        key = "dense" if dense else "raw"
+        the disparity), since most effects need a dense map; the sky stays ``+inf``.
+        ``refine`` (a :data:`reference.refine.REFINERS` name, with ``refine_options``) refines
+        the same raw disparity as an effect command would instead (cached per name and options)."""
         cache = self.__dict__.setdefault("_est", {})
+        if refine is not None:
+            key = ("refine", refine, repr(sorted((refine_options or {}).items())))
+            if key not in cache:
+                from reference.refine import refine as run_refine
+
+                cam = self.scene.camera
+                raw = self.estimated_depth(dense=False)
+                d = run_refine(cam.disparity(raw), np.asarray(self.scene.left, np.float32), method=refine,
+                               **(refine_options or {}))
+                z = cam.depth(np.asarray(d, np.float32))
+                cache[key] = np.where(np.isfinite(z), z, np.inf).astype(np.float32)
+            return cache[key]
+        key = "dense" if dense else "raw"
         if key not in cache:
             if "raw" not in cache:
                 from reference.pipeline import depth_from_pair

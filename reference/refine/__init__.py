@@ -40,6 +40,8 @@ _TABLE: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "bilateral-solver": ("bilateral_solver", "refine_bilateral_solver",
                          ("lam", "sigma_spatial", "sigma_luma", "sigma_chroma", "cg_iterations", "confidence")),
     "scanline": ("scanline", "refine_scanline", ()),
+    "fog-transmittance": ("fog_transmittance", "refine_fog_transmittance",
+                          ("extinction_px", "doffs_px", "radius", "sigma_color", "sky_min_fraction", "confidence")),
 }
 
 

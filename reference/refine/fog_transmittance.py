@@ -1,0 +1,178 @@
+"""Depth for a fog: the distance whose transmittance is its neighbours' mean (issue 23).
+
+A fog image is, per pixel, close to affine in the transmittance ``T = exp(−σ·z)``:
+``out ≈ I·T·r + S·(1 − T)``. When the distance ``z`` is uncertain, the fog image with the
+least expected squared error therefore uses the *expected transmittance*, not the
+transmittance of the expected (or median) distance. This strategy estimates that
+expectation from a colour-weighted window — the pixels that look like this one are
+samples of its distance — and returns the disparity whose transmittance it is:
+
+    T̄(p) = Σ_q w(p, q)·exp(−k / d_q) / Σ_q w(p, q),      d*(p) = k / (−ln T̄(p))
+
+with ``k = σ·f·B`` (extinction × focal length in px × baseline: the optical depth at a
+disparity of 1 px) and ``w`` a Gaussian in image distance and in sRGB colour difference.
+Where the window agrees (a plane, a clean surface) ``d* ≈ d``; where it does not (a
+depth edge the matcher cannot place, foreground disparity fattened over the background
+showing between hair strands, noise on a far wall) the fog is what it would be on
+average over the plausible distances rather than a guess at one of them.
+
+Before that, a disparity of 0 (infinitely far) is kept only where it is sky: a zero
+region touching the top of the frame and covering at least ``sky_min_fraction`` of it,
+(beyond the left band), or a pixel of the thesis sky rule (4.1). Anywhere else a 0 is a failed match (a pixel of
+the left band, with no counterpart in the right image, takes the smallest disparity the
+search allows) and becomes a hole, filled like every other hole by the scanline
+background fill (:mod:`reference.refine.scanline`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ..errors import StereofxError
+from ..validation import as_disparity, as_image, check_same_size
+from .rules import left_band_mask, sky_mask
+from .scanline import scanline_fill
+
+__all__ = ["refine_fog_transmittance", "sky_zeros", "RADIUS_FRACTION", "SIGMA_COLOR", "SKY_MIN_FRACTION"]
+
+#: window radius as a fraction of the image width (8 px at 160 px): the scale of the matcher's gross errors
+RADIUS_FRACTION = 0.05
+#: colour tolerance of the window's weights (sRGB-encoded units)
+SIGMA_COLOR = 0.2
+#: a zero-disparity region is sky when it touches the top row and covers at least this share of the frame
+SKY_MIN_FRACTION = 0.01
+#: at most this many taps along each axis of the window (the window is sampled sparsely beyond)
+MAX_TAPS = 9
+
+
+def sky_zeros(disparity, image, *, min_fraction: float = SKY_MIN_FRACTION) -> np.ndarray:
+    """Boolean mask of the zero (or negative) disparities that are sky.
+
+    A connected zero region beyond the left band (4.2) is sky when it touches the top row and
+    covers at least ``min_fraction`` of the frame (the band's pixels have no counterpart in
+    the right image: its zeros are not sky, they are filled from their row); a zero pixel of
+    the thesis sky rule (4.1) is sky too.
+    """
+    from scipy import ndimage
+
+    d = np.asarray(disparity)
+    zero = np.isfinite(d) & (d <= 0)
+    if not zero.any():
+        return zero
+    # beyond the left band (4.2) only: a band of failed matches runs the frame's height and would join
+    # any sky; the band's zeros become holes, filled from their row (sky again beside a sky)
+    beyond = ~left_band_mask(np.where(zero, np.nan, d))
+    labels, n = ndimage.label(zero & beyond)
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    top = np.zeros(n + 1, bool)
+    top[labels[0]] = True
+    keep = top & (sizes >= float(min_fraction) * zero.size)
+    keep[0] = False
+    return keep[labels] | (zero & sky_mask(image))
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _mean_transmittance(T, g, offsets, spatial, inv2sc2):
+    h, w = T.shape
+    out = np.empty((h, w), np.float32)
+    for y in prange(h):
+        for x in range(w):
+            num = 0.0
+            den = 0.0
+            g0 = g[y, x, 0]
+            g1 = g[y, x, 1]
+            g2 = g[y, x, 2]
+            for i in range(offsets.shape[0]):
+                yy = min(max(y + offsets[i, 0], 0), h - 1)
+                xx = min(max(x + offsets[i, 1], 0), w - 1)
+                a = g[yy, xx, 0] - g0
+                b = g[yy, xx, 1] - g1
+                c = g[yy, xx, 2] - g2
+                wq = spatial[i] * math.exp(-(a * a + b * b + c * c) * inv2sc2)
+                num += wq * T[yy, xx]
+                den += wq
+            out[y, x] = num / den
+    return out
+
+
+def refine_fog_transmittance(disparity, image, *, extinction_px: float | None = None, doffs_px: float = 0.0,
+                             radius: int | None = None,
+                             sigma_color: float = SIGMA_COLOR, sky_min_fraction: float = SKY_MIN_FRACTION,
+                             confidence=None) -> np.ndarray:
+    """Dense disparity whose fog transmittance is the colour-weighted mean of its window's.
+
+    Parameters
+    ----------
+    disparity : array_like, shape (M, N)
+        Raw disparity in pixels, NaN where missing.
+    image : array_like, shape (M, N, 3)
+        The left image, linear RGB ≥ 0 (the weights compare its sRGB-encoded colours).
+    extinction_px : float, optional
+        ``σ·f·B``: the fog's extinction (per metre) × the focal length (px) × the baseline (m),
+        so that ``T = exp(−extinction_px / d)``; > 0. The physical fog's pipeline passes its
+        fog's (:func:`reference.pipeline.fog_refine_options`); without one, the optical depth
+        is 1 at the median disparity.
+    doffs_px : float
+        The calibration's ``doffs`` (``z = f·B / (d + doffs)``); 0 for identical cameras.
+    radius : int, optional
+        Window radius in pixels; default ``RADIUS_FRACTION`` of the width (at least 2).
+    sigma_color : float
+        Colour tolerance of the weights (sRGB units, > 0).
+    sky_min_fraction : float
+        Smallest share of the frame a zero region touching the top must cover to stay sky.
+    confidence : ignored
+        Accepted like every strategy's shared extra.
+
+    Returns
+    -------
+    ndarray, float32, shape (M, N)
+        Dense disparity (``−doffs_px``, infinitely far, only where the window's fog is opaque).
+    """
+    if extinction_px is not None:
+        k = float(extinction_px)
+        if not (math.isfinite(k) and k > 0):
+            raise StereofxError(f"extinction_px must be a finite number > 0, got {extinction_px!r}")
+    if not (math.isfinite(float(sigma_color)) and float(sigma_color) > 0):
+        raise StereofxError(f"sigma_color must be a finite number > 0, got {sigma_color!r}")
+    if not (0.0 <= float(sky_min_fraction) <= 1.0):
+        raise StereofxError(f"sky_min_fraction must be in [0, 1], got {sky_min_fraction!r}")
+    d = as_disparity(disparity)
+    img = as_image(image)
+    check_same_size(img, d, "image", "disparity")
+    h, w = d.shape
+    r = max(2, int(round(RADIUS_FRACTION * w))) if radius is None else int(radius)
+    if r < 1:
+        raise StereofxError(f"radius must be ≥ 1 pixel, got {radius!r}")
+    off = float(doffs_px)
+    if not math.isfinite(off):
+        raise StereofxError(f"doffs_px must be a finite number, got {doffs_px!r}")
+    d = np.where(np.isfinite(d), d, np.nan).astype(np.float32)
+    floor = max(0.0, -off)  # the matcher's smallest disparity, or infinitely far: sky or a failed match
+    zero = np.isfinite(d) & (d <= floor)
+    d[zero & ~sky_zeros(d, img, min_fraction=sky_min_fraction)] = np.nan  # a failed match, not sky
+    d = scanline_fill(d)
+    e = np.maximum(d + off, 0.0)  # ∝ 1 / z
+    if extinction_px is None:  # no fog given: optical depth 1 at the median distance
+        pos = e[e > 0]
+        k = float(np.median(pos)) if pos.size else 1.0
+    with np.errstate(divide="ignore"):
+        T = np.exp(-k / e).astype(np.float32)  # infinitely far → T = 0
+    from ..color import linear_to_srgb
+
+    g = np.ascontiguousarray(linear_to_srgb(np.clip(img, 0.0, 1.0)), np.float32)
+    step = max(1, -(-r // (MAX_TAPS // 2)))  # sparse taps: the cost does not grow with the image
+    ax = np.arange(-r, r + 1, step)
+    oy, ox = np.meshgrid(ax, ax, indexing="ij")
+    offsets = np.stack([oy.ravel(), ox.ravel()], 1).astype(np.int64)
+    s = r / 2.0
+    spatial = np.exp(-(offsets ** 2).sum(1) / (2 * s * s)).astype(np.float32)
+    Tm = _mean_transmittance(T, g, offsets, spatial, np.float32(1.0 / (2 * float(sigma_color) ** 2)))
+    Tm = np.clip(Tm, 0.0, 1.0)
+    with np.errstate(divide="ignore"):
+        out = np.where(Tm > 0, k / -np.log(np.minimum(Tm, np.float32(1 - 1e-7))), 0.0) - off
+    # a window that agrees keeps its own value exactly (float rounding must not move a clean plane)
+    same = np.abs(Tm - T) <= 1e-6
+    return np.where(same, d, out).astype(np.float32)

@@ -1,0 +1,91 @@
+"""The physical fog's default refinement (issue 23): mean transmittance of like-coloured neighbours."""
+
+import numpy as np
+import pytest
+
+from reference.camera import StereoCamera
+from reference.errors import StereofxError
+from reference.params import DEFAULT_REFINE
+from reference.pipeline import fog_refine_options
+from reference.refine import refine
+from reference.refine.fog_transmittance import sky_zeros
+
+K = 20.0  # extinction_px: optical depth 10 at d = 2 px, 2 at d = 10 px
+
+
+def _textured(h, w, colour, seed=0):
+    rng = np.random.default_rng(seed)
+    return (np.asarray(colour, np.float32) + 0.02 * rng.random((h, w, 3))).astype(np.float32)
+
+
+def test_a_clean_plane_is_left_alone():
+    img = _textured(30, 40, [0.3, 0.3, 0.3])
+    flat = np.full((30, 40), 5.0, np.float32)
+    out = refine(flat, img, method="fog-transmittance", extinction_px=K)
+    np.testing.assert_array_equal(out, flat)  # a window that agrees keeps its value exactly
+    tilted = np.tile(np.linspace(4.0, 6.0, 40, dtype=np.float32), (30, 1))
+    out = refine(tilted, img, method="fog-transmittance", extinction_px=K)
+    assert np.abs(out - tilted).max() < 0.02 * 6.0  # a tilted plane moves by < 2 %
+
+
+def test_a_fattened_band_takes_the_background_fog():
+    # backdrop (grey, d = 2) with a red subject (d = 10) on the right; the matcher fattened the
+    # subject's disparity 3 px over the backdrop, as window matching does at a depth edge
+    h, w = 40, 160  # the window: 8 px (5 % of the width)
+    img = _textured(h, w, [0.4, 0.4, 0.4])
+    img[:, 120:] = _textured(h, 40, [0.8, 0.1, 0.1], seed=1)
+    truth = np.full((h, w), 2.0, np.float32)
+    truth[:, 120:] = 10.0
+    raw = truth.copy()
+    raw[:, 117:120] = 10.0
+    out = refine(raw, img, method="fog-transmittance", extinction_px=K)
+    t_true, t_raw, t_out = (np.exp(-K / d[:, 117:120]) for d in (truth, raw, out))
+    # the band's transmittance error (what the fog image shows) drops by ~half: its like-coloured
+    # window holds 8 px of true backdrop beside the 3 px band (the rest is the mean's prior)
+    assert np.abs(t_out - t_true).mean() < 0.6 * np.abs(t_raw - t_true).mean()
+    # the subject keeps its own distance: its colour differs from the band's
+    assert np.abs(out[:, 124:] - 10.0).max() < 0.5
+
+
+def test_a_sky_sliver_is_a_failed_match_and_real_sky_stays_sky():
+    h, w = 40, 60
+    img = _textured(h, w, [0.35, 0.3, 0.25])
+    d = np.full((h, w), 6.0, np.float32)
+    d[:, :3] = 0.0  # the left band: zeros down the frame's height (no counterpart in the right image)
+    d[20:24, 30:34] = 0.0  # a textureless spot matched at the search's floor
+    out = refine(d, img, method="fog-transmittance", extinction_px=K)
+    assert (out > 5.0).all()  # no pixel became infinitely far
+    sky = d.copy()
+    sky[:12] = 0.0  # a real sky over the frame's top, pale (not the thesis' blue sky rule)
+    img[:12] = _textured(12, w, [0.5, 0.6, 0.7], seed=2)
+    mask = sky_zeros(sky, img)
+    assert mask[:12, 3:].all() and not mask[12:].any()
+    out = refine(sky, img, method="fog-transmittance", extinction_px=K)
+    # sky beyond the window (3 px) from the wall stays infinitely far; the wall keeps its distance
+    assert (out[:8] == 0).all() and (out[12:] > 5.0).all()
+
+
+def test_bad_input_is_refused():
+    img = _textured(8, 10, [0.3, 0.3, 0.3])
+    d = np.full((8, 10), 3.0, np.float32)
+    with pytest.raises(StereofxError, match="extinction_px"):
+        refine(d, img, method="fog-transmittance", extinction_px=-1.0)
+    with pytest.raises(StereofxError, match="sigma_color"):
+        refine(d, img, method="fog-transmittance", extinction_px=K, sigma_color=0.0)
+    with pytest.raises(StereofxError):
+        refine(d, img[:4], method="fog-transmittance", extinction_px=K)
+    with pytest.raises(StereofxError, match="no option"):
+        refine(d, img, method="fog-transmittance", extinction=K)
+    with pytest.raises(StereofxError, match="extinction"):
+        fog_refine_options(StereoCamera(focal_px=100.0, baseline_m=0.1, cx=5.0, cy=4.0, width=10, height=8), 0.0)
+
+
+def test_the_physical_default_reads_the_fog_and_the_camera():
+    assert DEFAULT_REFINE["fog-physical"] == "fog-transmittance"
+    cam = StereoCamera(focal_px=200.0, baseline_m=0.1, cx=5.0, cy=4.0, width=10, height=8, doffs=1.5)
+    opts = fog_refine_options(cam, 0.05)
+    assert opts == pytest.approx({"extinction_px": 0.05 * 200.0 * 0.1, "doffs_px": 1.5})
+    # with doffs the far plane is d = −doffs: a clean map stays as it is
+    d = np.full((8, 10), 4.0, np.float32)
+    out = refine(d, _textured(8, 10, [0.3, 0.3, 0.3]), method="fog-transmittance", **opts)
+    np.testing.assert_array_equal(out, d)
