@@ -148,6 +148,13 @@ def _fog_physical_prepare(image, depth, *, camera, params: PhysicalFogParams):
                                 pitch_deg=p.pitch_deg, roll_deg=p.roll_deg)
 
 
+def _fog_physical_run(image, depth, *, camera, params: PhysicalFogParams, rng=None, **inputs):
+    """One render: the scene keeps no per-pixel tables for a next one (memory at 12 Mpx)."""
+    scene = _fog_physical_prepare(image, depth, camera=camera, params=params)
+    scene.keep_tables = False
+    return _fog_physical_draw(scene, params, inputs)
+
+
 def _fog_physical_draw(scene, params: PhysicalFogParams, inputs):
     p = params
     out = scene.render(visibility_m=p.visibility_m, albedo=p.albedo, layer_top_m=p.layer_top_m,
@@ -299,7 +306,7 @@ MODELS: dict[tuple[str, str], Model] = {(m.effect, m.name): m for m in (
           _prepared_run(_fog_thesis_prepare, _fog_thesis_draw), _fog_thesis_prepare, _FOG_PREPARED, _fog_thesis_draw,
           _fog_thesis_srgb8),
     Model("fog", "physical", PhysicalFogParams, "a fog layer lit by the sun and the sky (issue 11)",
-          _prepared_run(_fog_physical_prepare, _fog_physical_draw), _fog_physical_prepare, _PHYSICAL_PREPARED,
+          _fog_physical_run, _fog_physical_prepare, _PHYSICAL_PREPARED,
           _fog_physical_draw),
     Model("bokeh", "thesis", BokehParams, "the thesis' single-layer scatter (5.21)-(5.25)", _bokeh_thesis),
     Model("bokeh", "layered", BokehParams, "matte and background as two layers: partial occlusion (issue 11)",

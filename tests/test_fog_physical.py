@@ -422,3 +422,60 @@ def test_recipe_with_the_physical_model_renders_physical_fog():
     bad["fog"]["sun"] = [40.0]
     with pytest.raises(StereofxError, match="fog.sun"):
         validate_recipe(bad)
+
+
+def test_colour_sun_and_density_changes_equal_fresh_renders():
+    """A prepared scene keeps what a light change does not touch (the layer's grid and view-ray tables,
+    each pixel's place on the coarse rays): a colour change reads them, a density or sun change after it
+    rebuilds what it must; every frame equals a fresh render of its parameters (float32 rounding),
+    lamps, a fog box and the sky's edge included."""
+    from reference.fog.physical import prepare_physical_fog
+
+    img, z, cam = _motorcycle_with_sky(72, 54)
+    box = ((-8.0, -1.0, -2.0), (8.0, 40.0, 12.0))
+    lamp = [{"position_m": (1.0, 6.0, 2.5), "intensity": (0.6, 0.5, 0.4), "radius_m": 0.1}]
+    # the box's 3-D grid with few directions and iterations: seconds, not a minute
+    for extra in ({}, {"medium_box_m": box, "lights": lamp, "directions": 12, "iterations": 4}):
+        prep = prepare_physical_fog(img, z, camera=cam, ray_stride_px=3)
+        base = dict(visibility_m=60.0, sun=(35, 30), sky_radiance=(0.5, 0.6, 0.8), sun_irradiance=(2.0, 1.9, 1.6),
+                    **extra)
+        steps = [base, dict(base, sky_radiance=(0.3, 0.5, 0.9)),  # colour: the tables are read
+                 dict(base, sky_radiance=(0.3, 0.5, 0.9), sun_irradiance=(1.0, 1.2, 1.5)),
+                 dict(base, sky_radiance=(0.3, 0.5, 0.9), sun=(55, -20)),  # sun after a colour change
+                 dict(base, sky_radiance=(0.3, 0.5, 0.9), sun=(55, -20), visibility_m=25.0),  # density
+                 dict(base, sky_radiance=(0.7, 0.7, 0.7), sun=(55, -20), visibility_m=25.0),
+                 base]  # back where it started
+        tables = []
+        frames = []
+        for kw in steps:
+            frames.append(prep.render(**kw))
+            tables.append(prep.cache["gather"])
+            fresh = physical_fog(img, z, camera=cam, ray_stride_px=3, **kw)
+            scale = float(np.abs(fresh).max())
+            assert np.abs(frames[-1] - fresh).max() <= 1e-6 * scale, (extra.keys(), kw)
+        # the colour and sun changes took the kept tables; the density change made new ones
+        assert tables[1] is tables[0] and tables[3] is tables[0] and tables[4][0] != tables[0][0]
+        assert np.abs(frames[1] - frames[0]).mean() > 1e-3 and np.abs(frames[4] - frames[3]).mean() > 1e-3
+        np.testing.assert_array_equal(frames[-1], frames[0])
+
+
+def test_a_one_shot_render_keeps_no_per_pixel_tables():
+    """physical_fog and the registry's one-shot render do not keep the re-render tables (memory)."""
+    from reference.effects import prepare, render
+    from reference.fog.physical import prepare_physical_fog
+    from reference.params import PhysicalFogParams
+
+    img, z, cam = _motorcycle_with_sky(48, 36)
+    p = PhysicalFogParams(visibility_m=60.0, sun=(35.0, 30.0), sky_radiance=(0.5, 0.6, 0.8))
+    prepared = prepare("fog", img, z, model="physical", camera=cam, params=p)
+    a = prepared.render(p).image
+    engine = prepared.engine
+    assert "gather" in engine.cache and "layer" in engine.cache
+    b = prepared.render(PhysicalFogParams(visibility_m=90.0, sun=(50.0, 10.0), sky_radiance=(0.4, 0.6, 0.9))).image
+    assert prepared.engine is engine  # a visibility, sun or colour change keeps the prepared scene
+    np.testing.assert_array_equal(render("fog", img, z, model="physical", camera=cam, params=p).image, a)
+    assert np.abs(a - b).mean() > 1e-3
+    scene = prepare_physical_fog(img, z, camera=cam)
+    scene.keep_tables = False
+    scene.render(visibility_m=60.0, sun=(35, 30), sky_radiance=(0.5, 0.6, 0.8))
+    assert "gather" not in scene.cache and "layer" not in scene.cache

@@ -203,42 +203,69 @@ def shaft_table(dirs, tnodes, cam, s, R, f, cx, cy, zmap, steps):
 
 
 @njit(parallel=True, cache=True)
-def inscatter_table(dirs, texit, tnodes, shafts, use_shafts, cam, s, lo, hi, sigma0, top, k, albedo, Es,
-                    J, ax0, ax1, ax2):
-    """Cumulative in-scattered light ``C_j = ∫_0^{t_j} σ T(0,t) S(t) dt`` along every coarse ray and its
-    transmittance ``E_j = T(0, t_j)``: exact segment weights ``E_j − E_{j+1}`` times the source at the
-    midpoint, ``S = ϖ E_sun T_sun V/4π + J`` (J trilinear from the solver's grid)."""
+def inscatter_segments(dirs, texit, tnodes, shafts, use_shafts, cam, s, lo, hi, sigma0, top, k, albedo):
+    """What the coarse rays' quadrature needs that no light colour changes: per ray and segment the
+    transmittance ``E_j = T(0, t_j)`` (Nr, K + 1), the exact segment weight ``w = E_j − E_{j+1}``, the
+    sun's factor ``ϖ T_sun V`` at the midpoint (shafts ``V``) and the midpoint itself (Nr, K, 3)."""
     nr, kk = tnodes.shape[0], tnodes.shape[1] - 1
-    C = np.zeros((nr, kk + 1, 3))
     E = np.ones((nr, kk + 1))
+    wseg = np.zeros((nr, kk))
+    sunf = np.zeros((nr, kk))
+    q = np.zeros((nr, kk, 3))
     for r in prange(nr):
-        jv = np.zeros(3)
         u = dirs[r, 2]
         for j in range(kk):
             t1 = tnodes[r, j + 1]
             E[r, j + 1] = math.exp(-segment_od(cam[2], u, min(t1, texit[r]), sigma0, top, k))
-            wseg = E[r, j] - E[r, j + 1]
-            if wseg <= 0.0:
-                for c in range(3):
-                    C[r, j + 1, c] = C[r, j, c]
+            wseg[r, j] = E[r, j] - E[r, j + 1]
+            if wseg[r, j] <= 0.0:
                 continue
             tm = 0.5 * (tnodes[r, j] + t1)
             q0, q1, q2 = cam[0] + dirs[r, 0] * tm, cam[1] + dirs[r, 1] * tm, cam[2] + u * tm
             Tq = sun_transmittance(q0, q1, q2, s, lo, hi, sigma0, top, k)
             if use_shafts:
                 Tq *= shafts[r, j]
-            trilinear(J, ax0, ax1, ax2, q0, q1, q2, jv)
-            for c in range(3):
-                C[r, j + 1, c] = C[r, j, c] + wseg * (albedo * Tq * Es[c] * _INV4PI + jv[c])
-    return C, E
+            sunf[r, j] = albedo * Tq
+            q[r, j, 0], q[r, j, 1], q[r, j, 2] = q0, q1, q2
+    return E, wseg, sunf, q
 
 
 @njit(parallel=True, cache=True)
-def gather_inscatter(D, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigma0, top, k, out):
+def inscatter_table(wseg, sunf, q, Es, J, ax0, ax1, ax2):
+    """Cumulative in-scattered light ``C_j = ∫_0^{t_j} σ T(0,t) S(t) dt`` along every coarse ray from
+    :func:`inscatter_segments`: segment weight times the source at the midpoint,
+    ``S = ϖ E_sun T_sun V/4π + J`` (J trilinear from the solver's grid)."""
+    nr, kk = wseg.shape[0], wseg.shape[1]
+    C = np.zeros((nr, kk + 1, 3))
+    for r in prange(nr):
+        jv = np.zeros(3)
+        for j in range(kk):
+            w = wseg[r, j]
+            if w <= 0.0:
+                for c in range(3):
+                    C[r, j + 1, c] = C[r, j, c]
+                continue
+            trilinear(J, ax0, ax1, ax2, q[r, j, 0], q[r, j, 1], q[r, j, 2], jv)
+            for c in range(3):
+                C[r, j + 1, c] = C[r, j, c] + w * (sunf[r, j] * Es[c] * _INV4PI + jv[c])
+    return C
+
+
+#: gather_inscatter's modes: find each pixel's place on its coarse rays and use it; also keep it in the
+#: tables; or read it from the tables (kept for this density and layer: a colour or sun change)
+GATHER_FIND, GATHER_KEEP, GATHER_READ = 0, 1, 2
+
+
+@njit(parallel=True, cache=True)
+def gather_inscatter(D, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigma0, top, k, out, jt, ft, mode):
     """Each pixel's in-scattered light from the coarse rays around it: bilinear in the image, each
     coarse ray's cumulative integral read at the pixel's own distance ``D`` (exact transmittance of
     that ray inside the segment), coarse rays that stop short of ``D`` (they hit a nearer surface)
-    left out where another one reaches it (depth guidance)."""
+    left out where another one reaches it (depth guidance).
+
+    Where on ray ``r`` the distance falls (segment ``j``, fraction ``fr`` of its transmittance drop,
+    float32) depends on the density and the layer only, not on the light: ``mode`` GATHER_KEEP also
+    writes it to ``jt``/``ft`` (h, w, 4), GATHER_READ takes it from there (the same numbers either way)."""
     h, w = D.shape
     ny, nx = ys.shape[0], xs.shape[0]
     kk = tnodes.shape[1] - 1
@@ -272,26 +299,34 @@ def gather_inscatter(D, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigm
                         continue
                     r = (iy + by) * nx + (ix + bx)
                     wt = wy * wx
-                    # the cumulative integral of ray r at distance d
-                    tn = tnodes[r]
-                    if d >= tn[kk]:
-                        j, fr = kk - 1, 1.0
+                    b = 2 * by + bx
+                    if mode == GATHER_READ:
+                        j, fr = int(jt[y, x, b]), np.float64(ft[y, x, b])
                     else:
-                        lo_, hi_ = 0, kk
-                        while hi_ - lo_ > 1:
-                            mid = (lo_ + hi_) // 2
-                            if tn[mid] <= d:
-                                lo_ = mid
-                            else:
-                                hi_ = mid
-                        j = lo_
-                        dE = E[r, j] - E[r, j + 1]
-                        if dE > 1e-12:
-                            Ed = math.exp(-segment_od(cam[2], dirs_c[r, 2], min(d, texit_c[r]), sigma0, top, k))
-                            fr = min(max((E[r, j] - Ed) / dE, 0.0), 1.0)
+                        # the cumulative integral of ray r at distance d
+                        tn = tnodes[r]
+                        if d >= tn[kk]:
+                            j, frx = kk - 1, 1.0
                         else:
-                            span = tn[j + 1] - tn[j]
-                            fr = (d - tn[j]) / span if span > 0 else 1.0
+                            lo_, hi_ = 0, kk
+                            while hi_ - lo_ > 1:
+                                mid = (lo_ + hi_) // 2
+                                if tn[mid] <= d:
+                                    lo_ = mid
+                                else:
+                                    hi_ = mid
+                            j = lo_
+                            dE = E[r, j] - E[r, j + 1]
+                            if dE > 1e-12:
+                                Ed = math.exp(-segment_od(cam[2], dirs_c[r, 2], min(d, texit_c[r]), sigma0, top, k))
+                                frx = min(max((E[r, j] - Ed) / dE, 0.0), 1.0)
+                            else:
+                                span = tn[j + 1] - tn[j]
+                                frx = (d - tn[j]) / span if span > 0 else 1.0
+                        fr = np.float64(np.float32(frx))  # as the tables keep it
+                        if mode == GATHER_KEEP:
+                            jt[y, x, b] = j
+                            ft[y, x, b] = fr
                     good = Dc_own[r] >= 0.9 * d - 0.05
                     for c in range(3):
                         v = C[r, j, c] + fr * (C[r, j + 1, c] - C[r, j, c])
@@ -345,34 +380,71 @@ _SH_C = (0.282095, 0.488603, 1.092548, 0.315392, 0.546274)
 
 
 @njit(cache=True, inline="always")
-def sh9_irradiance(sh, nx, ny, nz, A, out):
-    """``out[c] = Σ_i A_i Y_i(n) sh[i, c]`` (order-2 real SH, the clamped-cosine convolution A)."""
-    Y = (0.282095, 0.488603 * ny, 0.488603 * nz, 0.488603 * nx, 1.092548 * nx * ny, 1.092548 * ny * nz,
-         0.315392 * (3 * nz * nz - 1), 1.092548 * nx * nz, 0.546274 * (nx * nx - ny * ny))
-    for c in range(3):
-        v = 0.0
-        for i in range(9):
-            v += A[i] * Y[i] * sh[i * 3 + c]
-        out[c] = max(v, 0.0)
+def _corners(ax0, ax1, ax2, p0, p1, p2, ci, cw):
+    """:func:`trilinear`'s corners of a point, in its order: flat node indices ``ci`` and weights ``cw``
+    (8 at most; returns how many), so several fields share one search of the node axes."""
+    i0, f0 = _axis(p0, ax0)
+    i1, f1 = _axis(p1, ax1)
+    i2, f2 = _axis(p2, ax2)
+    n0, n1, n2 = ax0.shape[0], ax1.shape[0], ax2.shape[0]
+    m = 0
+    for b0 in range(2):
+        w0 = f0 if b0 else 1.0 - f0
+        if w0 == 0.0 or (b0 and n0 == 1):
+            continue
+        for b1 in range(2):
+            w1 = f1 if b1 else 1.0 - f1
+            if w1 == 0.0 or (b1 and n1 == 1):
+                continue
+            for b2 in range(2):
+                w2 = f2 if b2 else 1.0 - f2
+                if w2 == 0.0 or (b2 and n2 == 1):
+                    continue
+                ci[m] = ((i0 + b0) * n1 + (i1 + b1)) * n2 + (i2 + b2)
+                cw[m] = w0 * w1 * w2
+                m += 1
+    return m
 
 
 @njit(cache=True, inline="always")
-def _surface_ratio_one(i, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0, ax1, ax2, A, lampE,
-                       lamp_fog, lamp_clear, ratio, f, f0, e, e0):
+def _surface_ratio_one(i, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, shf, sh0f, ax0, ax1, ax2, A, lampE,
+                       lamp_fog, lamp_clear, ratio, ci, cw, AY):
     """``ratio[i] = E_fog/E_clear`` at surface pixel ``i`` (flat): the diffuse part of both from the
-    order-2 SH of the grid's radiance (trilinear), the sun's through ``T_sun`` (f, f0, e, e0: scratch)."""
+    order-2 SH of the grid's radiance (``shf``, ``sh0f``: (nodes, 27)), each corner's SH projected on the
+    normal's clamped-cosine lobe and weighted trilinearly (one dot product per corner, not an
+    interpolated 27-vector: 2/3 of the work); the sun's part through ``T_sun`` (ci, cw, AY: scratch)."""
     d = dist.flat[i]
     p0, p1, p2 = cam[0] + rw[i, 0] * d, cam[1] + rw[i, 1] * d, cam[2] + rw[i, 2] * d
-    trilinear(sh, ax0, ax1, ax2, p0, p1, p2, f)
-    trilinear(sh0, ax0, ax1, ax2, p0, p1, p2, f0)
-    sh9_irradiance(f, nw[i, 0], nw[i, 1], nw[i, 2], A, e)
-    sh9_irradiance(f0, nw[i, 0], nw[i, 1], nw[i, 2], A, e0)
+    m = _corners(ax0, ax1, ax2, p0, p1, p2, ci, cw)
+    nx, ny, nz = nw[i, 0], nw[i, 1], nw[i, 2]
+    AY[0] = A[0] * 0.282095
+    AY[1] = A[1] * (0.488603 * ny)
+    AY[2] = A[2] * (0.488603 * nz)
+    AY[3] = A[3] * (0.488603 * nx)
+    AY[4] = A[4] * (1.092548 * nx * ny)
+    AY[5] = A[5] * (1.092548 * ny * nz)
+    AY[6] = A[6] * (0.315392 * (3 * nz * nz - 1))
+    AY[7] = A[7] * (1.092548 * nx * nz)
+    AY[8] = A[8] * (0.546274 * (nx * nx - ny * ny))
+    f0_, f1_, f2_, c0_, c1_, c2_ = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for q in range(m):
+        o = ci[q]
+        for t in range(9):
+            a = cw[q] * AY[t]
+            f0_ += a * shf[o, 3 * t]
+            f1_ += a * shf[o, 3 * t + 1]
+            f2_ += a * shf[o, 3 * t + 2]
+            c0_ += a * sh0f[o, 3 * t]
+            c1_ += a * sh0f[o, 3 * t + 1]
+            c2_ += a * sh0f[o, 3 * t + 2]
     Ts = sun_transmittance(p0, p1, p2, s, lo, hi, sigma0, top, k)
-    cs = nw[i, 0] * s[0] + nw[i, 1] * s[1] + nw[i, 2] * s[2]
+    cs = nx * s[0] + ny * s[1] + nz * s[2]
     direct = max(cs, 0.0) * vis.flat[i]
     for c in range(3):
-        Ef = direct * Es[c] * Ts + e[c]
-        Ec = direct * Es[c] + e0[c]
+        ef = f0_ if c == 0 else (f1_ if c == 1 else f2_)
+        ec = c0_ if c == 0 else (c1_ if c == 1 else c2_)
+        Ef = direct * Es[c] * Ts + max(ef, 0.0)
+        Ec = direct * Es[c] + max(ec, 0.0)
         if lampE:
             Ef += lamp_fog[i, c]
             Ec += lamp_clear[i, c]
@@ -575,14 +647,16 @@ def world_rays(z, f, cx, cy, R):
 @njit(parallel=True, cache=True)
 def surface_ratio_mask(mask, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0, ax1, ax2, A,
                        lampE, lamp_fog, lamp_clear, ratio):
-    """:func:`surface_ratio` at the pixels where ``mask`` is set (no index list: memory at 12 Mpx)."""
+    """The surfaces' irradiance ratio (:func:`_surface_ratio_one`) at the pixels where ``mask`` is set
+    (no index list: memory at 12 Mpx); ``sh``, ``sh0`` (nx, ny, nz, 27) on the node axes."""
     h, w = mask.shape
+    shf = sh.reshape(-1, 27)
+    sh0f = sh0.reshape(-1, 27)
     for y in prange(h):
-        f = np.empty(27)  # scratch per row, not per pixel
-        f0 = np.empty(27)
-        e = np.empty(3)
-        e0 = np.empty(3)
+        ci = np.empty(8, np.int64)  # scratch per row, not per pixel
+        cw = np.empty(8)
+        AY = np.empty(9)
         for x in range(w):
             if mask[y, x]:
-                _surface_ratio_one(y * w + x, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0,
-                                   ax1, ax2, A, lampE, lamp_fog, lamp_clear, ratio, f, f0, e, e0)
+                _surface_ratio_one(y * w + x, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, shf, sh0f, ax0,
+                                   ax1, ax2, A, lampE, lamp_fog, lamp_clear, ratio, ci, cw, AY)

@@ -91,6 +91,9 @@ class PhysicalFogScene:
         self.band = np.nonzero(band)
         self.pure_sky = self.sky & ~band
         self.cache = {}
+        #: keep the per-pixel tables that make a colour or sun change cheap (prepared scenes that are
+        #: re-rendered); physical_fog's one render does not need them (memory at 12 Mpx)
+        self.keep_tables = True
 
     # arrays the numpy parts (diffusion solver, lamps, shadows) take, in float64 (made on demand)
     def _geometry64(self):
@@ -177,8 +180,11 @@ class PhysicalFogScene:
         if sky_edges and self.band[0].size:
             out = _unmix_sky_edges(img, sky, self.band, self.pure_sky, T, ratio, L_in, out)
         if glow and lamp is None:
-            out += _glow(img, z, T, Ls, w_alb, camera)
-        out = np.maximum(out, 0.0).astype(np.float32)
+            if "img_max" not in self.cache:  # the brightest channel of the photo, once
+                self.cache["img_max"] = float(img.max()) if img.size else 0.0
+            if self.cache["img_max"] > _GLOW_FACTOR * max(float(np.max(Ls)), 1e-6):  # else _glow adds 0
+                out += _glow(img, z, T, Ls, w_alb, camera)
+        out = np.maximum(out, 0.0, out=out)
         if return_info:
             return out, {"transmittance": T.astype(np.float32), "inscatter": L_in.astype(np.float32),
                          "irradiance_ratio": ratio.astype(np.float32), "sun_visible": vis, "sun": light["sun"],
@@ -190,6 +196,23 @@ class PhysicalFogScene:
             return np.broadcast_to(np.asarray(ground_albedo, np.float64), (3,)).copy()
         key = ("rho_g", tuple(np.round(s, 12)), tuple(Es), tuple(Ls))
         if key not in self.cache:
+            nc, nu_c, ic, clipped = self._ground_candidates()
+            cs0 = np.maximum(nc @ (self.R @ s), 0.0)
+            e0 = cs0[:, None] * Es + (math.pi * 0.5 * (1 + nu_c))[:, None] * Ls
+            ok = (e0.min(axis=-1) > 1e-6) & ~clipped
+            if ok.sum() >= 10:
+                val = np.clip(np.median(math.pi * ic[ok] / e0[ok], axis=0), 0.0, 1.0)  # Lambertian: ρ = πL/E
+            else:
+                val = np.full(3, PHYSICAL_DEFAULTS["ground_albedo"])
+            for old in [kk for kk in self.cache if isinstance(kk, tuple) and kk[0] == "rho_g"][:-7]:
+                del self.cache[old]  # a slider's trail of colours: keep the latest few
+            self.cache[key] = val
+        return self.cache[key].copy()
+
+    def _ground_candidates(self):
+        """The "auto" ground albedo's samples (geometry and image only, once): normals, n · up, clear
+        radiance and whether it is clipped, at the surfaces facing up near the fog base."""
+        if "ground_cand" not in self.cache:
             # "auto": the clear image over its clear-day irradiance on surfaces facing up
             nu = self.nw[:, 2]  # n · up (world frame)
             up_facing = ~self.sky.ravel() & (nu > 0.8)
@@ -204,16 +227,9 @@ class PhysicalFogScene:
             if cand.size > _FIT_PIXELS:
                 cand = cand[:: int(math.ceil(cand.size / _FIT_PIXELS))]
             nc = self.nw[cand].astype(np.float64)
-            cs0 = np.maximum(nc @ (self.R @ s), 0.0)
-            e0 = cs0[:, None] * Es + (math.pi * 0.5 * (1 + nu[cand].astype(np.float64)))[:, None] * Ls
             ic = self.img.reshape(-1, 3)[cand].astype(np.float64)
-            ok = (e0.min(axis=-1) > 1e-6) & ~_clipped(ic)
-            if ok.sum() >= 10:
-                val = np.clip(np.median(math.pi * ic[ok] / e0[ok], axis=0), 0.0, 1.0)  # Lambertian: ρ = πL/E
-            else:
-                val = np.full(3, PHYSICAL_DEFAULTS["ground_albedo"])
-            self.cache[key] = val
-        return self.cache[key].copy()
+            self.cache["ground_cand"] = (nc, nu[cand].astype(np.float64), ic, _clipped(ic))
+        return self.cache["ground_cand"]
 
     def _diffusion(self, *, s, sigma0, top, k, mu_s, Es, Ls, rho_g, w_alb, multiple, upwelling, shadows, steps, lamp):
         """The earlier solver (the module docstring): numpy, per pixel."""
@@ -427,6 +443,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     """
     prep = prepare_physical_fog(image, depth, camera=camera, camera_height_m=camera_height_m, pitch_deg=pitch_deg,
                                 roll_deg=roll_deg, ray_stride_px=ray_stride_px)
+    prep.keep_tables = False  # one render: nothing to keep for the next
     return prep.render(visibility_m=visibility_m, density_per_m=density_per_m, albedo=albedo, layer_top_m=layer_top_m,
                        height_falloff_per_m=height_falloff_per_m, sun=sun, sun_irradiance=sun_irradiance,
                        sky_radiance=sky_radiance, ground_albedo=ground_albedo, multiple_scattering=multiple_scattering,
@@ -451,7 +468,11 @@ def _unmix_sky_edges(img, sky, band, pure_sky, T, ratio, L_in, out, *, r: int = 
     return res
 
 
-def _glow(img, z, T, Ls, albedo, camera, *, factor: float = 4.0):
+#: a glow source is brighter than this many times the sky (:func:`_glow`)
+_GLOW_FACTOR = 4.0
+
+
+def _glow(img, z, T, Ls, albedo, camera, *, factor: float = _GLOW_FACTOR):
     """Forward-scattered halo of sources much brighter than the sky (lamps): the part of their
     light the fog scatters, ``ϖ(1 − T)``, spread with an energy-normalised ``1/(γ² + γ₀²)``
     kernel (small-angle point-source single scattering, Sun et al. 2005), γ₀ one pixel."""

@@ -160,15 +160,11 @@ def _trilinear_matrix(c, wts, gshape):
     return csr_matrix((np.concatenate(V_), (np.concatenate(R_), np.concatenate(C_))), shape=(n_rows, ng))
 
 
-def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, Es, Ls, rho_g, albedo, multiple,
-                    shadows, box, ground, ground_extent, directions, steps, iterations, occlusion, orders=None,
-                    lamp=None):
-    """In-scattered light, transmittance and surface irradiance ratio by discrete-ordinates source
-    iteration in a fog box (world frame of :class:`_Medium`); see the module docstring.
-
-    The grid's problem (nodes × directions) is numpy and does not grow with the image; the per-pixel
-    and per-ray work (view-ray extent, the view rays' quadrature on every ``prep.stride``-th pixel, its
-    gather at each pixel's distance, the surfaces' irradiance ratio) is in numba kernels."""
+def _layer(prep: "PhysicalFogScene", *, sigma0, top, falloff, lo, hi, extent, ground, directions, steps, occlusion,
+           lamp, med, clear):
+    """What :func:`_transfer_solve` needs that no light (sun, colour) changes: the view rays' extent in the
+    fog and their transmittance, the grid and its rays (march, occlusion, interpolation matrix) and the
+    coarse view rays' nodes."""
     from scipy.ndimage import maximum_filter1d
 
     from .. import _physical_kernels as Kn
@@ -176,25 +172,7 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
     img, z, camera, sky, hc = prep.img, prep.z, prep.camera, prep.sky, prep.hc
     R = prep.R
     cam = np.array([0.0, 0.0, hc])
-    if box is None:
-        lo, hi = np.array([-np.inf, -np.inf, -np.inf]), np.array([np.inf, np.inf, top])
-    else:
-        bx = np.asarray(box, np.float64).reshape(2, 3)
-        lo, hi = np.minimum(bx[0], bx[1]), np.maximum(bx[0], bx[1])
-        if not np.all((cam > lo) & (cam < hi)):
-            raise StereofxError(f"medium_box_m {bx.tolist()} must contain the camera at {cam.tolist()} "
-                                "(x right, y forward from the camera, z up from the fog base)")
-    extent = None
-    if ground_extent is not None:
-        ge = np.asarray(ground_extent, np.float64).reshape(2, 2)
-        extent = (tuple(np.minimum(ge[0], ge[1])), tuple(np.maximum(ge[0], ge[1])))
-    s_w = R @ s
-    med = _Medium(sigma0=sigma0, top=top, falloff=falloff, lo=lo, hi=hi, ground=bool(ground), ground_extent=extent,
-                  Ls=Ls, Es=Es, s_w=s_w)
-    clear = _Medium(sigma0=0.0, top=top, falloff=0.0, lo=lo, hi=hi, ground=bool(ground), ground_extent=extent,
-                    Ls=Ls, Es=Es, s_w=s_w)
     shape = z.shape
-    M = shape[0] * shape[1]
     rw = prep.rw
     # the view ray inside the fog: to the surface or out of the box (the sky); capped where opaque
     D, od_D, Dcap = Kn.view_extent(rw, prep.dist, sky, cam, lo, hi, sigma0, top, falloff, _OD_MAX)
@@ -274,6 +252,79 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
     margin = _EDGE_MARGIN if lamp is None else 0.0
     occ = _depth_occluder(img, z, camera, R, cam, edge_margin=margin) if occlusion else None
     X, wts, Tend, hit, blk, blk_pix = _march(med, nodes, W, m=12 if not one_d else 32, occluder=occ)
+    def coords(p):
+        return [np.zeros(p.shape[:-1]) if len(ax) == 1
+                else np.interp(p[..., a], ax, np.arange(len(ax), dtype=np.float64)) for a, ax in enumerate(axes)]
+
+    B = _trilinear_matrix(coords(X), wts, gshape)  # (N+1)·K rows: Σ_m w_m S(X_m) = B @ S_grid
+    _, hit0 = clear.trace(nodes, W)
+    st = prep.stride
+    h, w = shape
+    ys = np.unique(np.append(np.arange(0, h, st), h - 1)).astype(np.int64)
+    xs = np.unique(np.append(np.arange(0, w, st), w - 1)).astype(np.int64)
+    Dmax = Dcap if st == 1 else maximum_filter1d(maximum_filter1d(Dcap, 2 * st + 1, axis=0), 2 * st + 1, axis=1)
+    Dmax = np.ascontiguousarray(Dmax[np.ix_(ys, xs)].ravel())
+    Dc_own = np.ascontiguousarray(Dcap[np.ix_(ys, xs)].ravel())
+    cidx = (ys[:, None] * w + xs[None, :]).ravel()
+    dirs_c = np.ascontiguousarray(rw[cidx], np.float64)
+    texit_c = _box_exit(cam[None, :], dirs_c, lo, hi)[0]
+    n_geo = max(8, int(steps) // 2)
+    n_uni = max(8, int(steps) - n_geo)
+    tnodes = Kn.ray_node_table(dirs_c, Dmax, n_geo, n_uni)
+    T = np.exp(-od_D)
+    return (Dcap, surf, dist_f, axes, gshape, nodes, probe, W, dw, zmap, occ, Tend, hit, blk, blk_pix, B, hit0, st, ys,
+            xs, Dmax, Dc_own, dirs_c, texit_c, n_geo, n_uni, tnodes, T)
+
+
+def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, Es, Ls, rho_g, albedo, multiple,
+                    shadows, box, ground, ground_extent, directions, steps, iterations, occlusion, orders=None,
+                    lamp=None):
+    """In-scattered light, transmittance and surface irradiance ratio by discrete-ordinates source
+    iteration in a fog box (world frame of :class:`_Medium`); see the module docstring.
+
+    The grid's problem (nodes × directions) is numpy and does not grow with the image; the per-pixel
+    and per-ray work (view-ray extent, the view rays' quadrature on every ``prep.stride``-th pixel, its
+    gather at each pixel's distance, the surfaces' irradiance ratio) is in numba kernels."""
+    from .. import _physical_kernels as Kn
+
+    img, z, camera, sky, hc = prep.img, prep.z, prep.camera, prep.sky, prep.hc
+    R = prep.R
+    cam = np.array([0.0, 0.0, hc])
+    if box is None:
+        lo, hi = np.array([-np.inf, -np.inf, -np.inf]), np.array([np.inf, np.inf, top])
+    else:
+        bx = np.asarray(box, np.float64).reshape(2, 3)
+        lo, hi = np.minimum(bx[0], bx[1]), np.maximum(bx[0], bx[1])
+        if not np.all((cam > lo) & (cam < hi)):
+            raise StereofxError(f"medium_box_m {bx.tolist()} must contain the camera at {cam.tolist()} "
+                                "(x right, y forward from the camera, z up from the fog base)")
+    extent = None
+    if ground_extent is not None:
+        ge = np.asarray(ground_extent, np.float64).reshape(2, 2)
+        extent = (tuple(np.minimum(ge[0], ge[1])), tuple(np.maximum(ge[0], ge[1])))
+    s_w = R @ s
+    med = _Medium(sigma0=sigma0, top=top, falloff=falloff, lo=lo, hi=hi, ground=bool(ground), ground_extent=extent,
+                  Ls=Ls, Es=Es, s_w=s_w)
+    clear = _Medium(sigma0=0.0, top=top, falloff=0.0, lo=lo, hi=hi, ground=bool(ground), ground_extent=extent,
+                    Ls=Ls, Es=Es, s_w=s_w)
+    shape = z.shape
+    M = shape[0] * shape[1]
+    rw = prep.rw
+    # everything that depends on the layer (density, extent, box, grid) but not on the light: kept for
+    # the latest layer in a scene that is re-rendered (a colour or sun change skips it)
+    lkey = ("layer", sigma0, top, falloff, tuple(lo), tuple(hi), extent, bool(ground), int(directions), int(steps),
+            bool(occlusion), lamp is None)
+    cached = prep.cache.get("layer")
+    if cached is not None and cached[0] == lkey:
+        layer = cached[1]
+    else:
+        prep.cache.pop("layer", None)
+        layer = _layer(prep, sigma0=sigma0, top=top, falloff=falloff, lo=lo, hi=hi, extent=extent, ground=ground,
+                       directions=directions, steps=steps, occlusion=occlusion, lamp=lamp, med=med, clear=clear)
+        if prep.keep_tables:
+            prep.cache["layer"] = (lkey, layer)
+    (Dcap, surf, dist_f, axes, gshape, nodes, probe, W, dw, zmap, occ, Tend, hit, blk, blk_pix, B, hit0, st, ys, xs,
+     Dmax, Dc_own, dirs_c, texit_c, n_geo, n_uni, tnodes, T) = layer
     img_flat = img.reshape(-1, 3)
     blk_rad = img_flat[blk_pix].astype(np.float64)  # the occluding surfaces' clear radiance
     if lamp is not None:  # the lamps' own pixels: their light is the explicit lamps' (no double count)
@@ -284,11 +335,6 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
         pw_blk = cam + rw[blk_pix.ravel()].astype(np.float64) * dist_f[blk_pix.ravel(), None]
         blk_rad = _cone_radiance(src, z, sky, camera, pw_blk.reshape(blk_pix.shape + (3,)), nodes, blk_pix, dw)
 
-    def coords(p):
-        return [np.zeros(p.shape[:-1]) if len(ax) == 1
-                else np.interp(p[..., a], ax, np.arange(len(ax), dtype=np.float64)) for a, ax in enumerate(axes)]
-
-    B = _trilinear_matrix(coords(X), wts, gshape)  # (N+1)·K rows: Σ_m w_m S(X_m) = B @ S_grid
     S_sun = albedo * med.sun_transmittance(nodes)[:, None] * Es[None, :] / (4.0 * math.pi)  # (N+1, 3)
     if lamp is not None and lamp.get("solver") and multiple:
         # the lamps' first-scattered light joins the direct source: the iteration adds its higher
@@ -300,7 +346,6 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
     # clear day: the ground under the sun and the (partly occluded) sky; its SH at the nodes
     Lk0_probe = np.where(blk[-1, :, None], blk_rad[-1], Ls)
     Lg_clear = rho_g * (Es * mu_s + dw * np.sum(W[upw, 2, None] * Lk0_probe[upw], axis=0)) / math.pi
-    _, hit0 = clear.trace(nodes, W)
     Lk0 = np.where(blk[..., None], blk_rad, np.where((hit0 & ~blk)[..., None], Lg_clear, Ls))
     sh0 = np.ascontiguousarray(np.einsum("nkc,ki->nic", Lk0[:-1], Y).reshape(*gshape, 27) * dw)
     Ts_probe = float(med.sun_transmittance(probe[None, :])[0])
@@ -344,8 +389,9 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
     lamp_fog = lamp["E_fog"] if lampE else np.zeros((1, 3))
     lamp_clear = lamp["E_clear"] if lampE else np.zeros((1, 3))
 
+    ratio = np.ones((M, 3), np.float32)  # 1 off the surfaces; both passes write the surface pixels they take
+
     def ratio_at(mask, sh):
-        ratio = np.ones((M, 3), np.float32)
         if mask.any():
             Kn.surface_ratio_mask(mask.reshape(shape), rw, prep.dist, prep.nw, vis_f, cam, s_w, lo, hi, sigma0, top,
                                   falloff, np.asarray(Es, np.float64), sh, sh0, ax0, ax1, ax2, _SH_A, lampE, lamp_fog,
@@ -360,24 +406,11 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
     if occ is not None and blk.any():
         seen = np.zeros(M, bool)  # surfaces the grid's rays end on
         seen[blk_pix[blk]] = True
-        r1 = ratio_at(seen & surf, sh)
-        J, sh = field(blk_rad * r1[blk_pix])
+        r1 = ratio_at(seen & surf, sh)[blk_pix]
+        J, sh = field(blk_rad * r1)
     ratio = ratio_at(surf, sh)
     # view rays: the quadrature on the coarse rays (every stride-th pixel; all with stride 1), each
     # pixel reading the rays around it at its own distance
-    st = prep.stride
-    h, w = shape
-    ys = np.unique(np.append(np.arange(0, h, st), h - 1)).astype(np.int64)
-    xs = np.unique(np.append(np.arange(0, w, st), w - 1)).astype(np.int64)
-    Dmax = Dcap if st == 1 else maximum_filter1d(maximum_filter1d(Dcap, 2 * st + 1, axis=0), 2 * st + 1, axis=1)
-    Dmax = np.ascontiguousarray(Dmax[np.ix_(ys, xs)].ravel())
-    Dc_own = np.ascontiguousarray(Dcap[np.ix_(ys, xs)].ravel())
-    cidx = (ys[:, None] * w + xs[None, :]).ravel()
-    dirs_c = np.ascontiguousarray(rw[cidx], np.float64)
-    texit_c = _box_exit(cam[None, :], dirs_c, lo, hi)[0]
-    n_geo = max(8, int(steps) // 2)
-    n_uni = max(8, int(steps) - n_geo)
-    tnodes = Kn.ray_node_table(dirs_c, Dmax, n_geo, n_uni)
     if occ is not None:
         # light shafts: the sun blocked where the depth map's scene is in the way (per sun and node set)
         key = ("shafts", tuple(np.round(s_w, 12)), hc, st, n_geo, n_uni, hash(Dmax.tobytes()))
@@ -389,9 +422,31 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
         shafts = prep.cache[key]
     else:
         shafts = np.ones((1, 1))
-    C, E = Kn.inscatter_table(dirs_c, texit_c, tnodes, shafts, occ is not None, cam, s_w, lo, hi, sigma0, top,
-                              falloff, albedo, np.asarray(Es, np.float64), J, ax0, ax1, ax2)
+    # what the view rays need that no light colour changes (per density, layer, sun): kept for the
+    # latest one; the light (sun irradiance, sky, the grid's J) then costs one pass over the segments
+    key = ("segments", lkey, tuple(np.round(s_w, 12)), albedo)
+    if prep.cache.get("segments", (None,))[0] != key:
+        prep.cache["segments"] = (key, Kn.inscatter_segments(dirs_c, texit_c, tnodes, shafts, occ is not None, cam,
+                                                             s_w, lo, hi, sigma0, top, falloff, albedo))
+    E, wseg, sunf, qmid = prep.cache["segments"][1]
+    C = Kn.inscatter_table(wseg, sunf, qmid, np.asarray(Es, np.float64), J, ax0, ax1, ax2)
     L_in = np.empty(shape + (3,), np.float32)
-    Kn.gather_inscatter(Dcap, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigma0, top, falloff, L_in)
-    T = np.exp(-od_D)
+    # each pixel's place on its coarse rays depends on the density and the layer only: kept (24 bytes a
+    # pixel) when the scene is re-rendered (prep.keep_tables), so a colour or sun change only reads it
+    gkey = ("gather", lkey)
+    tables = prep.cache.get("gather")
+    jtype = np.int16 if n_geo + n_uni < 32767 else np.int32
+    if tables is not None and tables[0] == gkey:
+        mode, jt, ft = Kn.GATHER_READ, tables[1], tables[2]
+    elif prep.keep_tables:
+        if tables is not None and tables[1].dtype == jtype:  # the last layer's tables: overwritten
+            jt, ft = tables[1], tables[2]
+        else:
+            jt, ft = np.empty(shape + (4,), jtype), np.empty(shape + (4,), np.float32)
+        mode = Kn.GATHER_KEEP
+        prep.cache["gather"] = (gkey, jt, ft)
+    else:
+        mode, jt, ft = Kn.GATHER_FIND, np.zeros((1, 1, 4), np.int16), np.zeros((1, 1, 4), np.float32)
+    Kn.gather_inscatter(Dcap, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigma0, top, falloff, L_in, jt, ft,
+                        mode)
     return L_in, T, ratio.reshape(img.shape), vis
