@@ -15,6 +15,11 @@ from numba import njit, prange
 
 _INV4PI = 1.0 / (4.0 * math.pi)
 
+#: the per-pixel kernels' modes (gather_inscatter, surface_ratio_mask): compute what depends on the layer
+#: (and sun) and use it; also keep it in the caller's tables; or read it from them (kept for this layer
+#: and sun: a colour change, or for the gather a sun change too)
+GATHER_FIND, GATHER_KEEP, GATHER_READ = 0, 1, 2
+
 
 @njit(cache=True, inline="always")
 def column_depth(h, sigma0, top, k):
@@ -251,11 +256,6 @@ def inscatter_table(wseg, sunf, q, Es, J, ax0, ax1, ax2):
     return C
 
 
-#: gather_inscatter's modes: find each pixel's place on its coarse rays and use it; also keep it in the
-#: tables; or read it from the tables (kept for this density and layer: a colour or sun change)
-GATHER_FIND, GATHER_KEEP, GATHER_READ = 0, 1, 2
-
-
 @njit(parallel=True, cache=True)
 def gather_inscatter(D, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigma0, top, k, out, jt, ft, mode):
     """Each pixel's in-scattered light from the coarse rays around it: bilinear in the image, each
@@ -408,11 +408,13 @@ def _corners(ax0, ax1, ax2, p0, p1, p2, ci, cw):
 
 @njit(cache=True, inline="always")
 def _surface_ratio_one(i, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, shf, sh0f, ax0, ax1, ax2, A, lampE,
-                       lamp_fog, lamp_clear, ratio, ci, cw, AY):
+                       lamp_fog, lamp_clear, ratio, ci, cw, AY, sun, mode):
     """``ratio[i] = E_fog/E_clear`` at surface pixel ``i`` (flat): the diffuse part of both from the
     order-2 SH of the grid's radiance (``shf``, ``sh0f``: (nodes, 27)), each corner's SH projected on the
     normal's clamped-cosine lobe and weighted trilinearly (one dot product per corner, not an
-    interpolated 27-vector: 2/3 of the work); the sun's part through ``T_sun`` (ci, cw, AY: scratch)."""
+    interpolated 27-vector: 2/3 of the work); the sun's part through ``T_sun`` (ci, cw, AY: scratch).
+    ``sun`` (M, 2): the sun's ``max(n·s, 0)·V`` and ``T_sun`` per pixel, written (``mode`` GATHER_KEEP) or
+    read (GATHER_READ: a colour change, same density and sun) — half the cost of a pixel."""
     d = dist.flat[i]
     p0, p1, p2 = cam[0] + rw[i, 0] * d, cam[1] + rw[i, 1] * d, cam[2] + rw[i, 2] * d
     m = _corners(ax0, ax1, ax2, p0, p1, p2, ci, cw)
@@ -437,9 +439,14 @@ def _surface_ratio_one(i, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es,
             c0_ += a * sh0f[o, 3 * t]
             c1_ += a * sh0f[o, 3 * t + 1]
             c2_ += a * sh0f[o, 3 * t + 2]
-    Ts = sun_transmittance(p0, p1, p2, s, lo, hi, sigma0, top, k)
-    cs = nx * s[0] + ny * s[1] + nz * s[2]
-    direct = max(cs, 0.0) * vis.flat[i]
+    if mode == GATHER_READ:
+        direct, Ts = sun[i, 0], sun[i, 1]
+    else:
+        Ts = sun_transmittance(p0, p1, p2, s, lo, hi, sigma0, top, k)
+        cs = nx * s[0] + ny * s[1] + nz * s[2]
+        direct = max(cs, 0.0) * vis.flat[i]
+        if mode == GATHER_KEEP:
+            sun[i, 0], sun[i, 1] = direct, Ts
     for c in range(3):
         ef = f0_ if c == 0 else (f1_ if c == 1 else f2_)
         ec = c0_ if c == 0 else (c1_ if c == 1 else c2_)
@@ -646,9 +653,10 @@ def world_rays(z, f, cx, cy, R):
 
 @njit(parallel=True, cache=True)
 def surface_ratio_mask(mask, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0, ax1, ax2, A,
-                       lampE, lamp_fog, lamp_clear, ratio):
+                       lampE, lamp_fog, lamp_clear, ratio, sun, mode):
     """The surfaces' irradiance ratio (:func:`_surface_ratio_one`) at the pixels where ``mask`` is set
-    (no index list: memory at 12 Mpx); ``sh``, ``sh0`` (nx, ny, nz, 27) on the node axes."""
+    (no index list: memory at 12 Mpx); ``sh``, ``sh0`` (nx, ny, nz, 27) on the node axes; ``sun`` and
+    ``mode`` as :func:`_surface_ratio_one` takes them."""
     h, w = mask.shape
     shf = sh.reshape(-1, 27)
     sh0f = sh0.reshape(-1, 27)
@@ -659,4 +667,4 @@ def surface_ratio_mask(mask, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, 
         for x in range(w):
             if mask[y, x]:
                 _surface_ratio_one(y * w + x, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, shf, sh0f, ax0,
-                                   ax1, ax2, A, lampE, lamp_fog, lamp_clear, ratio, ci, cw, AY)
+                                   ax1, ax2, A, lampE, lamp_fog, lamp_clear, ratio, ci, cw, AY, sun, mode)

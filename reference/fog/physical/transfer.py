@@ -391,11 +391,24 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
 
     ratio = np.ones((M, 3), np.float32)  # 1 off the surfaces; both passes write the surface pixels they take
 
-    def ratio_at(mask, sh):
+    # the sun's part of each surface pixel's irradiance (n·s, shadow, T_sun: 16 B/px) for this layer and
+    # sun, kept in a scene that is re-rendered: a colour change reads it
+    skey = ("sun_part", lkey, tuple(np.round(s_w, 12)), bool(shadows))
+    kept = prep.cache.get("sun_part")
+    if kept is not None and kept[0] == skey:
+        sun_mode, sun_part = Kn.GATHER_READ, kept[1]
+    elif prep.keep_tables:
+        sun_mode = Kn.GATHER_KEEP
+        sun_part = kept[1] if kept is not None else np.empty((M, 2))  # the last sun's table: overwritten
+        prep.cache["sun_part"] = (skey, sun_part)
+    else:
+        sun_mode, sun_part = Kn.GATHER_FIND, np.zeros((1, 2))
+
+    def ratio_at(mask, sh, mode=Kn.GATHER_FIND):
         if mask.any():
             Kn.surface_ratio_mask(mask.reshape(shape), rw, prep.dist, prep.nw, vis_f, cam, s_w, lo, hi, sigma0, top,
                                   falloff, np.asarray(Es, np.float64), sh, sh0, ax0, ax1, ax2, _SH_A, lampE, lamp_fog,
-                                  lamp_clear, ratio)
+                                  lamp_clear, ratio, sun_part, mode)
             if lampE:
                 ratio[lamp["emitter"]] = 1.0
         return ratio
@@ -406,9 +419,9 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
     if occ is not None and blk.any():
         seen = np.zeros(M, bool)  # surfaces the grid's rays end on
         seen[blk_pix[blk]] = True
-        r1 = ratio_at(seen & surf, sh)[blk_pix]
+        r1 = ratio_at(seen & surf, sh, Kn.GATHER_READ if sun_mode == Kn.GATHER_READ else Kn.GATHER_FIND)[blk_pix]
         J, sh = field(blk_rad * r1)
-    ratio = ratio_at(surf, sh)
+    ratio = ratio_at(surf, sh, sun_mode)
     # view rays: the quadrature on the coarse rays (every stride-th pixel; all with stride 1), each
     # pixel reading the rays around it at its own distance
     if occ is not None:
