@@ -345,6 +345,60 @@ def gather_inscatter(D, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigm
 
 
 @njit(parallel=True, cache=True)
+def gather_read(D, Dc_own, ys, xs, C, out, jt, ft):
+    """:func:`gather_inscatter` in mode GATHER_READ (the same arithmetic, the same numbers), without the
+    search and the mode's branches: a colour or sun change."""
+    h, w = D.shape
+    ny, nx = ys.shape[0], xs.shape[0]
+    for y in prange(h):
+        iy = 0
+        while iy < ny - 2 and ys[iy + 1] <= y:
+            iy += 1
+        fy = 0.0 if ny == 1 else (y - ys[iy]) / max(ys[iy + 1] - ys[iy], 1)
+        ix = 0
+        for x in range(w):
+            while ix < nx - 2 and xs[ix + 1] <= x:
+                ix += 1
+            fx = 0.0 if nx == 1 else (x - xs[ix]) / max(xs[ix + 1] - xs[ix], 1)
+            d = D[y, x]
+            wsum, wsumf = 0.0, 0.0
+            a0 = a1 = a2 = f0 = f1 = f2 = 0.0
+            for b in range(4):
+                by, bx = b >> 1, b & 1
+                wy = fy if by else 1.0 - fy
+                if wy <= 0.0 or (by and ny == 1):
+                    continue
+                wx = fx if bx else 1.0 - fx
+                if wx <= 0.0 or (bx and nx == 1):
+                    continue
+                r = (iy + by) * nx + (ix + bx)
+                wt = wy * wx
+                j = jt[y, x, b]
+                fr = np.float64(ft[y, x, b])
+                v0 = C[r, j, 0] + fr * (C[r, j + 1, 0] - C[r, j, 0])
+                v1 = C[r, j, 1] + fr * (C[r, j + 1, 1] - C[r, j, 1])
+                v2 = C[r, j, 2] + fr * (C[r, j + 1, 2] - C[r, j, 2])
+                f0 += wt * v0
+                f1 += wt * v1
+                f2 += wt * v2
+                wsumf += wt
+                if Dc_own[r] >= 0.9 * d - 0.05:
+                    a0 += wt * v0
+                    a1 += wt * v1
+                    a2 += wt * v2
+                    wsum += wt
+            if wsum > 1e-6:
+                out[y, x, 0] = a0 / wsum
+                out[y, x, 1] = a1 / wsum
+                out[y, x, 2] = a2 / wsum
+            else:
+                s = max(wsumf, 1e-12)
+                out[y, x, 0] = f0 / s
+                out[y, x, 1] = f1 / s
+                out[y, x, 2] = f2 / s
+
+
+@njit(parallel=True, cache=True)
 def view_extent(rw, dist, sky, cam, lo, hi, sigma0, top, k, od_max):
     """Per pixel: the view ray's length inside the fog ``D`` (to the surface or out of the box), its
     optical depth, and ``Dcap`` — where the optical depth reaches ``od_max`` (bisection), else ``D``

@@ -460,6 +460,9 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
         prep.cache["gather"] = (gkey, jt, ft)
     else:
         mode, jt, ft = Kn.GATHER_FIND, np.zeros((1, 1, 4), np.int16), np.zeros((1, 1, 4), np.float32)
-    Kn.gather_inscatter(Dcap, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigma0, top, falloff, L_in, jt, ft,
-                        mode)
+    if mode == Kn.GATHER_READ:
+        Kn.gather_read(Dcap, Dc_own, ys, xs, C, L_in, jt, ft)
+    else:
+        Kn.gather_inscatter(Dcap, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigma0, top, falloff, L_in, jt,
+                            ft, mode)
     return L_in, T, ratio.reshape(img.shape), vis
