@@ -147,6 +147,8 @@ def _case(model: str, npz: str, repeats: int) -> dict:
                    "colour": lambda i: p.render(**dict(PHYS, sky_radiance=(0.5, 0.6, 0.8 - 0.02 * (i + 1)))),
                    "sun": lambda i: p.render(**dict(PHYS, sun=(35.0 + 5 * (i + 1), 30.0 - 10 * (i + 1))))}
     for name, fn in changes.items():
+        if model == "physical":  # each timed frame then differs from the one before in this one parameter
+            p.render(**PHYS)
         ts = []
         for i in range(repeats):
             t0 = time.perf_counter()
