@@ -196,12 +196,18 @@ class PhysicalFogScene:
             return np.broadcast_to(np.asarray(ground_albedo, np.float64), (3,)).copy()
         key = ("rho_g", tuple(np.round(s, 12)), tuple(Es), tuple(Ls))
         if key not in self.cache:
-            nc, nu_c, ic, clipped = self._ground_candidates()
-            cs0 = np.maximum(nc @ (self.R @ s), 0.0)
-            e0 = cs0[:, None] * Es + (math.pi * 0.5 * (1 + nu_c))[:, None] * Ls
-            ok = (e0.min(axis=-1) > 1e-6) & ~clipped
-            if ok.sum() >= 10:
-                val = np.clip(np.median(math.pi * ic[ok] / e0[ok], axis=0), 0.0, 1.0)  # Lambertian: ρ = πL/E
+            nc, vf, icT, clipped = self._ground_candidates()
+            skey = ("rho_g_sun", tuple(np.round(s, 12)))
+            if self.cache.get("rho_g_sun", (None,))[0] != skey:  # n·s at the samples: per sun
+                self.cache["rho_g_sun"] = (skey, np.maximum(nc @ (self.R @ s), 0.0))
+            cs0 = self.cache["rho_g_sun"][1]
+            # per channel, contiguous (the same numbers as the (n, 3) form, a few times faster)
+            e0 = [cs0 * Es[c] + vf * Ls[c] for c in range(3)]
+            ok = (np.minimum(np.minimum(e0[0], e0[1]), e0[2]) > 1e-6) & ~clipped
+            if ok.sum() >= 10:  # Lambertian: ρ = πL/E
+                every = bool(ok.all())
+                val = np.clip(np.array([np.median(math.pi * icT[c] / e0[c] if every else math.pi * icT[c][ok] / e0[c][ok])
+                                        for c in range(3)]), 0.0, 1.0)
             else:
                 val = np.full(3, PHYSICAL_DEFAULTS["ground_albedo"])
             for old in [kk for kk in self.cache if isinstance(kk, tuple) and kk[0] == "rho_g"][:-7]:
@@ -210,8 +216,9 @@ class PhysicalFogScene:
         return self.cache[key].copy()
 
     def _ground_candidates(self):
-        """The "auto" ground albedo's samples (geometry and image only, once): normals, n · up, clear
-        radiance and whether it is clipped, at the surfaces facing up near the fog base."""
+        """The "auto" ground albedo's samples (geometry and image only, once): normals, the sky's share
+        ``π(1 + n·up)/2``, clear radiance per channel (3, n) and whether it is clipped, at the surfaces
+        facing up near the fog base."""
         if "ground_cand" not in self.cache:
             # "auto": the clear image over its clear-day irradiance on surfaces facing up
             nu = self.nw[:, 2]  # n · up (world frame)
@@ -228,7 +235,8 @@ class PhysicalFogScene:
                 cand = cand[:: int(math.ceil(cand.size / _FIT_PIXELS))]
             nc = self.nw[cand].astype(np.float64)
             ic = self.img.reshape(-1, 3)[cand].astype(np.float64)
-            self.cache["ground_cand"] = (nc, nu[cand].astype(np.float64), ic, _clipped(ic))
+            vf = math.pi * 0.5 * (1 + nu[cand].astype(np.float64))
+            self.cache["ground_cand"] = (nc, vf, np.ascontiguousarray(ic.T), _clipped(ic))
         return self.cache["ground_cand"]
 
     def _diffusion(self, *, s, sigma0, top, k, mu_s, Es, Ls, rho_g, w_alb, multiple, upwelling, shadows, steps, lamp):
