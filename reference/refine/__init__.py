@@ -41,7 +41,8 @@ _TABLE: dict[str, tuple[str, str, tuple[str, ...]]] = {
                          ("lam", "sigma_spatial", "sigma_luma", "sigma_chroma", "cg_iterations", "confidence")),
     "scanline": ("scanline", "refine_scanline", ()),
     "fog-transmittance": ("fog_transmittance", "refine_fog_transmittance",
-                          ("extinction_px", "doffs_px", "radius", "sigma_color", "sky_min_fraction", "confidence")),
+                          ("extinction_px", "doffs_px", "radius", "sigma_color", "sky_min_fraction", "presmooth",
+                           "confidence")),
 }
 
 
