@@ -89,3 +89,40 @@ def test_the_physical_default_reads_the_fog_and_the_camera():
     d = np.full((8, 10), 4.0, np.float32)
     out = refine(d, _textured(8, 10, [0.3, 0.3, 0.3]), method="fog-transmittance", **opts)
     np.testing.assert_array_equal(out, d)
+
+
+def test_the_physical_fog_command_uses_it_unless_refine_is_given(tmp_path):
+    from reference import io
+    from reference.effects import render
+    from reference.params import PhysicalFogParams
+    from stereofx.cli import main
+
+    h, w = 30, 40
+    cam = StereoCamera(focal_px=40.0, baseline_m=0.3, cx=w / 2 - 0.5, cy=h / 2 - 0.5, width=w, height=h)
+    img = _textured(h, w, [0.3, 0.25, 0.2])
+    img[:, 25:] = _textured(h, 15, [0.6, 0.1, 0.1], seed=3)
+    d = np.full((h, w), 1.2, np.float32)  # a wall at 10 m …
+    d[:, 25:] = 6.0  # … and a near subject at 2 m
+    d[:, :2] = 0.0  # the left band, matched at the search's floor: not sky
+    io.write_image(tmp_path / "im0.png", img)
+    io.write_image(tmp_path / "im1.png", img)
+    io.write_disparity(tmp_path / "d.pfm", d)
+    io.write_calib(tmp_path / "calib.txt", io.calib_from_camera(cam, ndisp=16))
+    opts = ["--model", "physical", "--visibility-m", "30", "--sun", "40,30", "--sun-irradiance", "3,3,3",
+            "--sky-radiance", "0.5,0.5,0.6", "--quiet", "--disparity", str(tmp_path / "d.pfm")]
+    own, raw = tmp_path / "own.exr", tmp_path / "raw.exr"
+    assert main(["fog", str(tmp_path / "im0.png"), str(tmp_path / "im1.png"), "-o", str(own), *opts]) == 0
+    assert main(["fog", str(tmp_path / "im0.png"), str(tmp_path / "im1.png"), "-o", str(raw), *opts,
+                 "--refine", "none"]) == 0
+    left = io.read_image(tmp_path / "im0.png")
+    cam_read = io.camera_from_calib(io.read_calib(tmp_path / "calib.txt"), width=w, height=h)
+    refined = refine(d, left, method="fog-transmittance", **fog_refine_options(cam_read, 3.912 / 30))
+    params = PhysicalFogParams(visibility_m=30, sun=(40.0, 30.0), sun_irradiance=(3.0, 3.0, 3.0),
+                               sky_radiance=(0.5, 0.5, 0.6))
+    expect = render("fog", left, cam_read.depth(refined), model="physical", camera=cam_read, params=params).image
+    got = io.read_image(own)
+    np.testing.assert_allclose(got, expect, rtol=1e-3, atol=1e-4)
+    # the raw map's left band is "sky" (+inf): full fog there; the refined one sees the wall
+    assert np.abs(refined[:, :2] - 1.2).max() < 0.1
+    band_raw = io.read_image(raw)[:, :2]
+    assert np.abs(band_raw - got[:, :2]).mean() > 0.1 * band_raw.mean()
