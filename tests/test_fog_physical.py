@@ -479,3 +479,23 @@ def test_a_one_shot_render_keeps_no_per_pixel_tables():
     scene.keep_tables = False
     scene.render(visibility_m=60.0, sun=(35, 30), sky_radiance=(0.5, 0.6, 0.8))
     assert "gather" not in scene.cache and "layer" not in scene.cache
+
+
+def test_layer_kernels_equal_their_numpy_forms():
+    """The coarse rays' window maximum and the view rays' end bounds (numba, one pass) give numpy's
+    numbers exactly: two maximum_filter1d passes (reflected border) and the min/max of float32 products."""
+    from scipy.ndimage import maximum_filter1d
+
+    from reference.fog import _physical_kernels as Kn
+
+    img, z, cam = _motorcycle_with_sky(75, 52)
+    d = np.where(np.isfinite(z), z, 1e6).astype(np.float32)
+    for st in (2, 4, 30):
+        ys = np.unique(np.append(np.arange(0, d.shape[0], st), d.shape[0] - 1)).astype(np.int64)
+        xs = np.unique(np.append(np.arange(0, d.shape[1], st), d.shape[1] - 1)).astype(np.int64)
+        want = maximum_filter1d(maximum_filter1d(d, 2 * st + 1, axis=0), 2 * st + 1, axis=1)[np.ix_(ys, xs)]
+        np.testing.assert_array_equal(Kn.window_max_at(d, ys, xs, st), want)
+    rw = np.ascontiguousarray(cam.rays().reshape(-1, 3), np.float32)
+    lo, hi = Kn.ray_bounds(rw, d.ravel())
+    assert list(lo) == [float(np.min(rw[:, a] * d.ravel())) for a in range(3)]
+    assert list(hi) == [float(np.max(rw[:, a] * d.ravel())) for a in range(3)]

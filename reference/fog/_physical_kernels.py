@@ -398,6 +398,41 @@ def gather_read(D, Dc_own, ys, xs, C, out, jt, ft):
                 out[y, x, 2] = f2 / s
 
 
+@njit(cache=True)
+def ray_bounds(rw, dc):
+    """Per axis the least and greatest ``rw[i, a] · dc[i]`` (float32 products, as numpy forms them): the
+    view rays' ends, one pass without temporaries."""
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for i in range(rw.shape[0]):
+        for a in range(3):
+            v = rw[i, a] * dc[i]
+            if v < lo[a]:
+                lo[a] = v
+            if v > hi[a]:
+                hi[a] = v
+    return lo, hi
+
+
+@njit(parallel=True, cache=True)
+def window_max_at(D, ys, xs, r):
+    """``max`` of ``D`` over the ``(2r+1)²`` window around each (ys[a], xs[b]), clipped to the image: what
+    two ``maximum_filter1d`` passes give there (their reflected border repeats values of the window)."""
+    h, w = D.shape
+    out = np.empty((ys.shape[0], xs.shape[0]), D.dtype)
+    for a in prange(ys.shape[0]):
+        y0, y1 = max(0, ys[a] - r), min(h, ys[a] + r + 1)
+        for b in range(xs.shape[0]):
+            x0, x1 = max(0, xs[b] - r), min(w, xs[b] + r + 1)
+            m = D[y0, x0]
+            for y in range(y0, y1):
+                for x in range(x0, x1):
+                    if D[y, x] > m:
+                        m = D[y, x]
+            out[a, b] = m
+    return out
+
+
 @njit(parallel=True, cache=True)
 def view_extent(rw, dist, sky, cam, lo, hi, sigma0, top, k, od_max):
     """Per pixel: the view ray's length inside the fog ``D`` (to the surface or out of the box), its

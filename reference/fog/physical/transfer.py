@@ -165,8 +165,6 @@ def _layer(prep: "PhysicalFogScene", *, sigma0, top, falloff, lo, hi, extent, gr
     """What :func:`_transfer_solve` needs that no light (sun, colour) changes: the view rays' extent in the
     fog and their transmittance, the grid and its rays (march, occlusion, interpolation matrix) and the
     coarse view rays' nodes."""
-    from scipy.ndimage import maximum_filter1d
-
     from .. import _physical_kernels as Kn
 
     img, z, camera, sky, hc = prep.img, prep.z, prep.camera, prep.sky, prep.hc
@@ -181,8 +179,9 @@ def _layer(prep: "PhysicalFogScene", *, sigma0, top, falloff, lo, hi, extent, gr
     # grid over the fog the view rays and surfaces see, a few mean free paths beyond (clipped to
     # the box); one node along a horizontal axis the problem does not depend on
     dc = Dcap.ravel()
-    bb_lo = np.array([min(float(np.min(rw[:, a] * dc)), 0.0) for a in range(3)]) + cam
-    bb_hi = np.array([max(float(np.max(rw[:, a] * dc)), 0.0) for a in range(3)]) + cam
+    ends_lo, ends_hi = Kn.ray_bounds(rw, dc)
+    bb_lo = np.array([min(float(ends_lo[a]), 0.0) for a in range(3)]) + cam
+    bb_hi = np.array([max(float(ends_hi[a]), 0.0) for a in range(3)]) + cam
     if surf.any():
         key = ("surface_bounds", hc)  # the surfaces' extent and median position: geometry only
         if key not in prep.cache:
@@ -262,8 +261,9 @@ def _layer(prep: "PhysicalFogScene", *, sigma0, top, falloff, lo, hi, extent, gr
     h, w = shape
     ys = np.unique(np.append(np.arange(0, h, st), h - 1)).astype(np.int64)
     xs = np.unique(np.append(np.arange(0, w, st), w - 1)).astype(np.int64)
-    Dmax = Dcap if st == 1 else maximum_filter1d(maximum_filter1d(Dcap, 2 * st + 1, axis=0), 2 * st + 1, axis=1)
-    Dmax = np.ascontiguousarray(Dmax[np.ix_(ys, xs)].ravel())
+    # the longest view ray within a stride of each coarse ray (the nodes must reach every pixel that reads it)
+    Dmax = Dcap[np.ix_(ys, xs)] if st == 1 else Kn.window_max_at(Dcap, ys, xs, st)
+    Dmax = np.ascontiguousarray(Dmax.ravel())
     Dc_own = np.ascontiguousarray(Dcap[np.ix_(ys, xs)].ravel())
     cidx = (ys[:, None] * w + xs[None, :]).ravel()
     dirs_c = np.ascontiguousarray(rw[cidx], np.float64)
