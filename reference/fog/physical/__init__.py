@@ -71,13 +71,26 @@ module models that from the depth map, per pixel ``p`` with viewing ray ``r`` an
   clipped photo and its depth. See :func:`_lamp_light`.
 
 **Speed** (issue 23): :func:`prepare_physical_fog` keeps what no fog or light parameter changes
-(rays, distances, normals, the sky's edge, the lighting fits' samples) and ``render`` caches the
-light shafts per sun; the grid's problem (nodes × directions, numpy) does not grow with the
-image, the per-pixel and per-ray work runs in numba kernels (:mod:`._physical_kernels`). The
-view-ray quadrature runs on every ``ray_stride_px``-th pixel only: each pixel reads the
-cumulative in-scattered light of the four coarse rays around it *at its own distance*, inside
-the segment through that ray's exact transmittance, leaving out rays that a nearer surface stops
-short of it (depth guidance); its own transmittance stays exact.
+(rays, distances, normals, the sky's edge, the lighting fits' samples, the "auto" ground albedo's
+samples); the grid's problem (nodes × directions, numpy) does not grow with the image, the
+per-pixel and per-ray work runs in numba kernels (:mod:`._physical_kernels`). The view-ray
+quadrature runs on every ``ray_stride_px``-th pixel only: each pixel reads the cumulative
+in-scattered light of the four coarse rays around it *at its own distance*, inside the segment
+through that ray's exact transmittance, leaving out rays that a nearer surface stops short of it
+(depth guidance); its own transmittance stays exact. A prepared scene that is re-rendered keeps,
+for the latest value of what they depend on, exactly what a change leaves alone — per **layer**
+(density, top, falloff, box, ground extent): the view rays' extent and transmittance, the grid, its
+march and interpolation matrix, the coarse rays' nodes and each pixel's place on its four coarse
+rays (segment and transmittance fraction, 24 B a pixel); per layer and **sun**: the light shafts,
+the coarse rays' segment weights and sun factors, each surface pixel's sun term (16 B a pixel) —
+so a colour change re-solves only the grid (resolution-independent) and reads the tables, a sun
+change recomputes its sun-dependent parts, a density change everything but the geometry. The
+output is a fresh render's (float32 rounding; tested). Light transport is linear in the sources,
+but this model's colour change is not a few multiply-adds: the occluding surfaces' fogged radiance
+``I·E_fog/E_clear`` feeds back into the grid, the "auto" ground albedo is ``π I/E_clear``, and the
+source iteration's stopping test and geometric tail depend on the sources, so the grid is solved
+again and the per-pixel irradiance ratio (the SH at each pixel) recomputed. ``physical_fog`` and the
+registry's one-shot render keep no per-pixel tables (``keep_tables``).
 
 Photographer's parameters: ``visibility_m`` (meteorological visibility, ``σ₀ = 3.912/V``,
 Koschmieder's 2 % contrast threshold), ``layer_top_m`` (how high the fog reaches),
