@@ -52,10 +52,9 @@ BOKEH_HIGHLIGHTS = ("thesis", "energy", "auto", "none")
 #: library's BokehParams keeps the thesis' rule, so thesis reproductions and studies stay the thesis'
 COMMAND_BOKEH_HIGHLIGHTS = "auto"
 #: the refinement each effect command uses by default ("none" keeps the raw disparity); bokeh's
-#: default depends on a matte being given (reference.cli.bokeh); the physical fog's ("fog-physical") reads
-#: the fog's own extinction (reference.pipeline.fog_refine_options; issue 23)
+#: default depends on a matte being given (reference.cli.bokeh)
 DEFAULT_REFINE = {"fog": "segment-median", "star": "joint-bilateral", "bokeh": "matting-layered",
-                  "bokeh-without-matte": "joint-bilateral", "fog-physical": "fog-transmittance"}
+                  "bokeh-without-matte": "joint-bilateral"}
 
 
 def _fail(cls, name: str, expected: str, value) -> None:

@@ -5,7 +5,6 @@ import pytest
 
 from reference.camera import StereoCamera
 from reference.errors import StereofxError
-from reference.params import DEFAULT_REFINE
 from reference.pipeline import fog_refine_options
 from reference.refine import refine
 from reference.refine.fog_transmittance import sky_zeros
@@ -80,8 +79,7 @@ def test_bad_input_is_refused():
         fog_refine_options(StereoCamera(focal_px=100.0, baseline_m=0.1, cx=5.0, cy=4.0, width=10, height=8), 0.0)
 
 
-def test_the_physical_default_reads_the_fog_and_the_camera():
-    assert DEFAULT_REFINE["fog-physical"] == "fog-transmittance"
+def test_the_fog_options_read_the_fog_and_the_camera():
     cam = StereoCamera(focal_px=200.0, baseline_m=0.1, cx=5.0, cy=4.0, width=10, height=8, doffs=1.5)
     opts = fog_refine_options(cam, 0.05)
     assert opts == pytest.approx({"extinction_px": 0.05 * 200.0 * 0.1, "doffs_px": 1.5})
@@ -91,7 +89,7 @@ def test_the_physical_default_reads_the_fog_and_the_camera():
     np.testing.assert_array_equal(out, d)
 
 
-def test_the_physical_fog_command_uses_it_unless_refine_is_given(tmp_path):
+def test_the_physical_fog_command_passes_its_fog_to_it(tmp_path):
     from reference import io
     from reference.effects import render
     from reference.params import PhysicalFogParams
@@ -111,7 +109,8 @@ def test_the_physical_fog_command_uses_it_unless_refine_is_given(tmp_path):
     opts = ["--model", "physical", "--visibility-m", "30", "--sun", "40,30", "--sun-irradiance", "3,3,3",
             "--sky-radiance", "0.5,0.5,0.6", "--quiet", "--disparity", str(tmp_path / "d.pfm")]
     own, raw = tmp_path / "own.exr", tmp_path / "raw.exr"
-    assert main(["fog", str(tmp_path / "im0.png"), str(tmp_path / "im1.png"), "-o", str(own), *opts]) == 0
+    assert main(["fog", str(tmp_path / "im0.png"), str(tmp_path / "im1.png"), "-o", str(own), *opts,
+                 "--refine", "fog-transmittance"]) == 0
     assert main(["fog", str(tmp_path / "im0.png"), str(tmp_path / "im1.png"), "-o", str(raw), *opts,
                  "--refine", "none"]) == 0
     left = io.read_image(tmp_path / "im0.png")

@@ -327,26 +327,29 @@ def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model="ph
         rows.append(Row("fog", ctx.family, scene.name, ref["id"], model, split="total", psnr_db=psnr_8bit(R, est),
                         noise_floor_db=floor, psnr_vs_clean_db=corrected_psnr(R, est, floor), default=default,
                         note="estimated depth (default matcher) vs the reference").as_dict())
-    # each model with the depth its own command computes from the pair (issue 23): the thesis'
-    # DEFAULT_REFINE["fog"], the physical model's fog-transmittance refinement for this fog
+    # each model with the depth its own command computes from the pair (issue 23): `stereofx fog`
+    # refines with DEFAULT_REFINE["fog"] for both models; the physical model beside it with the
+    # refinement made for it (--refine fog-transmittance, this fog's extinction), not a default
     try:
-        own = {"thesis": ctx.estimated_depth(refine=DEFAULT_REFINE["fog"]),
-               "physical": ctx.estimated_depth(refine=DEFAULT_REFINE["fog-physical"],
-                                               refine_options=fog_refine_options(scene.camera, pk["density_per_m"]))}
+        z_cmd = ctx.estimated_depth(refine=DEFAULT_REFINE["fog"])
+        z_ft = ctx.estimated_depth(refine="fog-transmittance",
+                                   refine_options=fog_refine_options(scene.camera, pk["density_per_m"]))
     except Exception as exc:  # a failing refinement must not hide the other rows
         return rows + [Row("fog", ctx.family, scene.name, ref["id"], "", split="total (own pipeline)", status="error",
                            note=f"depth estimation failed: {exc}").as_dict()]
-    for model, (exact, _, default) in pairs.items():
-        z_own = own["physical" if model == "physical" else "thesis"]
-        kwm = pk if model == "physical" else (th if model == "thesis (best fit)" else rec)
-        est = (physical_model(clear, z_own, scene.camera, **kwm) if model == "physical"
-               else thesis_fog(clear, z_own, scene.camera, **kwm))
-        name = DEFAULT_REFINE["fog-physical" if model == "physical" else "fog"]
+    runs = {"thesis (best fit)": (thesis_fog, th, z_cmd, DEFAULT_REFINE["fog"]),
+            "thesis (recorded)": (thesis_fog, rec, z_cmd, DEFAULT_REFINE["fog"]),
+            "physical": (physical_model, pk, z_cmd, DEFAULT_REFINE["fog"]),
+            "physical (fog-transmittance)": (physical_model, pk, z_ft, "fog-transmittance")}
+    for model, (fn, kwm, z_own, name) in runs.items():
+        exact, _, default = pairs["physical" if model.startswith("physical") else model]
+        default = default and model in pairs  # the fog-transmittance rows are an option, not the default
+        est = fn(clear, z_own, scene.camera, **kwm)
         rows.append(Row("fog", ctx.family, scene.name, ref["id"], model, split="depth (own pipeline)",
                         psnr_db=psnr_8bit(exact, est), noise_floor_db=float("nan"), default=default,
                         note=f"E(estimated depth) vs E(exact depth); default matcher, refined by {name}").as_dict())
         rows.append(Row("fog", ctx.family, scene.name, ref["id"], model, split="total (own pipeline)",
                         psnr_db=psnr_8bit(R, est), noise_floor_db=floor, psnr_vs_clean_db=corrected_psnr(R, est, floor),
-                        default=default, note=f"estimated depth (default matcher, refined by {name}, as its "
-                                               "command does) vs the reference").as_dict())
+                        default=default, note=f"estimated depth (default matcher, refined by {name}) vs the "
+                                              "reference").as_dict())
     return rows

@@ -113,7 +113,7 @@ def add_pair_arguments(parser: argparse.ArgumentParser, *, default_refine: str |
     g.add_argument("--scale", type=float, default=1.0, metavar="S",
                    help="match at S times the size (0 < S ≤ 1, e.g. 0.5 for big photos) and upsample the disparity "
                         "guided by the full-size image")
-    g.add_argument("--refine", action=GivenStore, default=default_refine, metavar="METHOD",
+    g.add_argument("--refine", default=default_refine, metavar="METHOD",
                    help=f"refinement strategy (default: {default_refine}; 'none' keeps raw disparity)")
 
 

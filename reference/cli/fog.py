@@ -117,9 +117,9 @@ def _add_physical_arguments(parser: argparse.ArgumentParser) -> None:
     p = parser.add_argument_group(
         "fog, physical model (--model physical; issue 11, reference.fog.physical.physical_fog)",
         "A fog layer over the ground, lit by the sun and the sky; surfaces are dimmed by the light the layer "
-        "takes away and veiled by the light it scatters. Needs metric depth (a calibration). From a pair "
-        "its depth is refined by 'fog-transmittance' (the fog of the mean transmittance of like-coloured "
-        "neighbours: least error where the matched depth is uncertain) unless --refine is given.")
+        "takes away and veiled by the light it scatters. Needs metric depth (a calibration). With "
+        "--refine fog-transmittance the depth from a pair is refined for this fog (the fog of the mean "
+        "transmittance of like-coloured neighbours: least error where the matched depth is uncertain).")
     p.add_argument("--visibility-m", type=float, default=None, metavar="V",
                    help="meteorological visibility at the ground (m): the distance at which a black object's "
                         "contrast drops to 2 %%, extinction 3.912/V per metre (default "
@@ -219,18 +219,19 @@ def _run_physical(args) -> int:
                             "--calib), not --uncalibrated")
     from ..progress import progress
 
-    own_refine = not given(args, "refine")  # the physical fog's own refinement reads its fog (issue 23)
-    if own_refine:
+    # 'fog-transmittance' reads the fog's extinction and the camera (issue 23): refined once both are known
+    fog_refine = args.refine == "fog-transmittance"
+    if fog_refine:
         args.refine = "none"
     with progress(2, "physical fog") as bar:
         pair = load_pair(args)
         depth = pair.result.depth
-        if own_refine:
+        if fog_refine:
             from ..pipeline import fog_refine_options
             from ..refine import refine
 
             cam = pair.result.camera
-            d = refine(pair.result.raw, pair.left, method=DEFAULT_REFINE["fog-physical"],
+            d = refine(pair.result.raw, pair.left, method="fog-transmittance",
                        **fog_refine_options(cam, 3.912 / params.visibility_m))
             depth = cam.depth(d)
         nan = int(np.isnan(depth).sum())
