@@ -227,12 +227,13 @@ def _run_physical(args) -> int:
         pair = load_pair(args)
         depth = pair.result.depth
         if fog_refine:
+            from ..fog.physical import KOSCHMIEDER
             from ..pipeline import fog_refine_options
             from ..refine import refine
 
             cam = pair.result.camera
             d = refine(pair.result.raw, pair.left, method="fog-transmittance",
-                       **fog_refine_options(cam, 3.912 / params.visibility_m))
+                       **fog_refine_options(cam, KOSCHMIEDER / params.visibility_m))
             depth = cam.depth(d)
         nan = int(np.isnan(depth).sum())
         if nan:
