@@ -7,7 +7,8 @@ from reference.camera import StereoCamera
 from reference.errors import StereofxError
 from reference.pipeline import fog_refine_options
 from reference.refine import refine
-from reference.refine.fog_transmittance import sky_zeros
+from reference.refine.fog_transmittance import far_sky, sky_zeros
+from reference.refine.rules import sky_mask
 
 K = 20.0  # extinction_px: optical depth 10 at d = 2 px, 2 at d = 10 px
 
@@ -64,6 +65,46 @@ def test_a_sky_sliver_is_a_failed_match_and_real_sky_stays_sky():
     assert (out[:8] == 0).all() and (out[12:] > 5.0).all()
 
 
+def _right_of(left, disparity):
+    """The right view of ``left`` for an integer disparity per pixel: R(x − d) = L(x)."""
+    h, w = disparity.shape
+    right = np.empty_like(left)
+    cols = np.arange(w)
+    for y in range(h):
+        right[y] = left[y, np.clip(cols + int(disparity[y, 0]), 0, w - 1)]
+    return right
+
+
+def test_a_bright_region_the_pair_places_far_is_sky():
+    h, w = 40, 60
+    img = _textured(h, w, [0.35, 0.3, 0.25])
+    truth = np.full((h, w), 6.0, np.float32)
+    img[:12] = np.array([0.5, 0.8, 1.0], np.float32)  # a clear, textureless sky (rule 4.1: blue > 0.9)
+    truth[:12] = 0.0
+    right = _right_of(img, truth)
+    matched = truth.copy()
+    matched[:12] = 4.0  # the matcher's smoothness gave the sky the horizon's disparity
+    mask = far_sky(matched, img, right)
+    assert mask[:12].all() and not mask[12:].any()
+    out = refine(matched, img, method="fog-transmittance", extinction_px=K, right=right)
+    assert (out[:8] == 0).all() and (out[14:] > 5.0).all()
+    # without the right image only zero disparities can be sky: the sky keeps the matcher's 4 px
+    assert (refine(matched, img, method="fog-transmittance", extinction_px=K)[:8] > 3.0).all()
+    # a pale, textured wall at 3 px passes the sky rule but matches only at its own disparity
+    wall = img.copy()
+    rng = np.random.default_rng(4)
+    wall[:12] = np.float32([0.45, 0.75, 0.85]) + np.float32(0.15) * rng.random((12, w, 3), np.float32)
+    d_wall = truth.copy()
+    d_wall[:12] = 3.0
+    assert sky_mask(wall)[:6].mean() > 0.9  # the thesis rule alone would call it sky
+    assert not far_sky(d_wall, wall, _right_of(wall, d_wall)).any()
+    # a region clipped in every channel (a lamp, a lit wall at night) has no colour to match
+    lit = img.copy()
+    lit[:12] = 1.0
+    assert sky_mask(lit)[:6].all()
+    assert not far_sky(matched, lit, _right_of(lit, truth)).any()
+
+
 def test_bad_input_is_refused():
     img = _textured(8, 10, [0.3, 0.3, 0.3])
     d = np.full((8, 10), 3.0, np.float32)
@@ -75,6 +116,10 @@ def test_bad_input_is_refused():
         refine(d, img[:4], method="fog-transmittance", extinction_px=K)
     with pytest.raises(StereofxError, match="no option"):
         refine(d, img, method="fog-transmittance", extinction=K)
+    bright = img.copy()
+    bright[:2] = 1.0  # a sky rule region at the top, so the right image is read
+    with pytest.raises(StereofxError):
+        refine(d, bright, method="fog-transmittance", extinction_px=K, right=bright[:, :5])
     with pytest.raises(StereofxError, match="extinction"):
         fog_refine_options(StereoCamera(focal_px=100.0, baseline_m=0.1, cx=5.0, cy=4.0, width=10, height=8), 0.0)
 

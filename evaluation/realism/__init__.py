@@ -201,17 +201,19 @@ class RealismContext:
         ``dense=True`` fills the matcher's holes as KITTI does (background interpolation of
         the disparity), since most effects need a dense map; the sky stays ``+inf``.
         ``refine`` (a :data:`reference.refine.REFINERS` name, with ``refine_options``) refines
-        the same raw disparity as an effect command would instead (cached per name and options)."""
+        the same raw disparity as an effect command would instead (cached per name and options; a
+        strategy that takes the right image, as an effect command gives it, gets the scene's)."""
         cache = self.__dict__.setdefault("_est", {})
         if refine is not None:
             key = ("refine", refine, repr(sorted((refine_options or {}).items())))
             if key not in cache:
-                from reference.refine import refine as run_refine
+                from reference.refine import options_of, refine as run_refine
 
                 cam = self.scene.camera
                 raw = self.estimated_depth(dense=False)
+                extra = {"right": np.asarray(self.scene.right, np.float32)} if "right" in options_of(refine) else {}
                 d = run_refine(cam.disparity(raw), np.asarray(self.scene.left, np.float32), method=refine,
-                               **(refine_options or {}))
+                               **extra, **(refine_options or {}))
                 z = cam.depth(np.asarray(d, np.float32))
                 cache[key] = np.where(np.isfinite(z), z, np.inf).astype(np.float32)
             return cache[key]

@@ -232,7 +232,7 @@ def _run_physical(args) -> int:
             from ..refine import refine
 
             cam = pair.result.camera
-            d = refine(pair.result.raw, pair.left, method="fog-transmittance",
+            d = refine(pair.result.raw, pair.left, method="fog-transmittance", right=pair.right,
                        **fog_refine_options(cam, KOSCHMIEDER / params.visibility_m))
             depth = cam.depth(d)
         nan = int(np.isnan(depth).sum())

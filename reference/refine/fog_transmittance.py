@@ -23,6 +23,15 @@ the left band, with no counterpart in the right image, takes the smallest dispar
 search allows) and becomes a hole, filled like every other hole by the scanline
 background fill (:mod:`reference.refine.scanline`); the filled map is then smoothed by the
 joint bilateral filter (``presmooth``) before the mean.
+
+With the right image (``right=``), a bright upper region of the thesis sky rule (4.1) that
+touches the top of the frame is made sky (infinitely far) when the pair agrees it is:
+the left image matches the right one at the far plane's disparity as well as at the
+matcher's own, within one 8-bit level per channel (:func:`far_sky`). A textureless sky
+matches at every disparity, and the matcher's smoothness gives it the horizon's 3–5 px
+(dev landscapes); a pale textured wall matches only at its own. Regions most of whose
+pixels are clipped in every channel (a lamp, a lit wall in a night shot) carry no colour to
+match and are not made sky.
 """
 
 from __future__ import annotations
@@ -37,7 +46,8 @@ from ..validation import as_disparity, as_image, check_same_size
 from .rules import left_band_mask, sky_mask
 from .scanline import scanline_fill
 
-__all__ = ["refine_fog_transmittance", "sky_zeros", "RADIUS_FRACTION", "SIGMA_COLOR", "SKY_MIN_FRACTION"]
+__all__ = ["refine_fog_transmittance", "sky_zeros", "far_sky", "RADIUS_FRACTION", "SIGMA_COLOR", "SKY_MIN_FRACTION",
+           "SKY_MATCH_TOLERANCE"]
 
 #: window radius as a fraction of the image width (8 px at 160 px): the scale of the matcher's gross errors
 RADIUS_FRACTION = 0.05
@@ -47,6 +57,9 @@ SIGMA_COLOR = 0.2
 SKY_MIN_FRACTION = 0.01
 #: at most this many taps along each axis of the window (the window is sampled sparsely beyond)
 MAX_TAPS = 9
+#: far_sky: the far plane must match the pair within this much of the matcher's disparity (sum of the three
+#: sRGB channels' absolute differences, 3×3 mean): one 8-bit level per channel
+SKY_MATCH_TOLERANCE = 3 / 255
 
 
 def sky_zeros(disparity, image, *, min_fraction: float = SKY_MIN_FRACTION) -> np.ndarray:
@@ -73,6 +86,49 @@ def sky_zeros(disparity, image, *, min_fraction: float = SKY_MIN_FRACTION) -> np
     keep = top & (sizes >= float(min_fraction) * zero.size)
     keep[0] = False
     return keep[labels] | (zero & sky_mask(image))
+
+
+def far_sky(disparity, image, right, *, far_px: float = 0.0, tolerance: float = SKY_MATCH_TOLERANCE) -> np.ndarray:
+    """Boolean mask of the pixels of the sky rule (4.1) that the pair places infinitely far.
+
+    A connected region of the rule that touches the top row is sky when at least half its
+    pixels match the right image at the far plane's disparity ``far_px`` (−doffs) as well as at
+    their own (``disparity``, rounded; NaN counts as the far plane), within ``tolerance``, and
+    fewer than half are clipped in every channel (no colour left to match).
+    """
+    from scipy import ndimage
+    from scipy.ndimage import uniform_filter
+
+    from ..color import linear_to_srgb
+
+    img, rgt = as_image(image), as_image(right, "right")
+    check_same_size(img, rgt, "image", "right")
+    d = np.asarray(disparity, np.float32)
+    rule = sky_mask(img)
+    if not rule[0].any():
+        return np.zeros(d.shape, bool)
+    h, w = d.shape
+    gl = linear_to_srgb(np.clip(img, 0.0, 1.0))
+    gr = linear_to_srgb(np.clip(rgt, 0.0, 1.0))
+    rows = np.arange(h)[:, None]
+
+    def cost(shift):  # 3×3 mean of Σ_c |L(x) − R(x − shift)|
+        xs = np.clip(np.arange(w)[None, :] - np.rint(shift).astype(np.int64), 0, w - 1)
+        return uniform_filter(np.abs(gl - gr[rows, xs]).sum(-1), 3)
+
+    own = np.where(np.isfinite(d), d, float(far_px))
+    agrees = cost(np.full(d.shape, float(far_px))) <= cost(own) + float(tolerance)
+    clipped = (img >= 0.999).all(-1)
+    labels, n = ndimage.label(rule)
+    idx = np.arange(1, n + 1)
+    keep = np.zeros(n + 1, bool)
+    keep[1:] = (np.asarray(ndimage.mean(agrees, labels, idx)) >= 0.5) & \
+        (np.asarray(ndimage.mean(clipped, labels, idx)) < 0.5)
+    top = np.zeros(n + 1, bool)
+    top[labels[0]] = True
+    keep &= top
+    keep[0] = False
+    return keep[labels]
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -102,7 +158,7 @@ def _mean_transmittance(T, g, offsets, spatial, inv2sc2):
 def refine_fog_transmittance(disparity, image, *, extinction_px: float | None = None, doffs_px: float = 0.0,
                              radius: int | None = None,
                              sigma_color: float = SIGMA_COLOR, sky_min_fraction: float = SKY_MIN_FRACTION,
-                             presmooth: bool = True, confidence=None) -> np.ndarray:
+                             presmooth: bool = True, right=None, confidence=None) -> np.ndarray:
     """Dense disparity whose fog transmittance is the colour-weighted mean of its window's.
 
     Parameters
@@ -128,6 +184,9 @@ def refine_fog_transmittance(disparity, image, *, extinction_px: float | None = 
         Smooth the filled disparity with the joint bilateral filter (its defaults,
         :mod:`reference.refine.joint_bilateral`) before the mean: the matcher's noise on dark,
         weakly textured surfaces (dev night streets: +1.2 to +2.3 dB on the fog image).
+    right : array_like, shape (M, N, 3), optional
+        The right image (linear RGB): bright upper regions that the pair places infinitely far
+        become sky (:func:`far_sky`). Without it only zero disparities can be sky.
     confidence : ignored
         Accepted like every strategy's shared extra.
 
@@ -156,6 +215,8 @@ def refine_fog_transmittance(disparity, image, *, extinction_px: float | None = 
         raise StereofxError(f"doffs_px must be a finite number, got {doffs_px!r}")
     d = np.where(np.isfinite(d), d, np.nan).astype(np.float32)
     floor = max(0.0, -off)  # the matcher's smallest disparity, or infinitely far: sky or a failed match
+    if right is not None:  # a textureless sky the matcher gave the horizon's disparity
+        d[far_sky(d, img, right, far_px=-off)] = floor
     zero = np.isfinite(d) & (d <= floor)
     d[zero & ~sky_zeros(d, img, min_fraction=sky_min_fraction)] = np.nan  # a failed match, not sky
     d = scanline_fill(d)
