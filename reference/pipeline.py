@@ -69,7 +69,8 @@ def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparit
     refine : str, optional
         A name from :data:`reference.refine.REFINERS`; ``None`` keeps the raw disparity.
     refine_options : dict, optional
-        Keyword options for the refinement (``scribbles=``, ``alpha=``, …).
+        Keyword options for the refinement (``scribbles=``, ``alpha=``, …). A strategy that
+        takes the right image (``right=``) gets this pair's, unless the pair was self-calibrated.
     check_rectified : {None, "self-calibrate", "refuse"}
         Before matching a pair taken as rectified, measure its features' vertical disparity
         (:func:`reference.stereo.rectification_check.check_rectified`); when it is not
@@ -121,9 +122,12 @@ def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparit
         raise StereofxError("the disparity has no valid (finite) value: there is no depth to use"
                             + ("" if disparity is not None else "; check the pair and --max-disparity"))
     if refine:
-        from .refine import refine as run_refine
+        from .refine import options_of, refine as run_refine
 
-        dense = run_refine(raw, left, method=refine, **(refine_options or {}))
+        options = dict(refine_options or {})
+        if "right" in options_of(refine) and not uncalibrated:  # a rectified pair: the right view lines up
+            options.setdefault("right", right)
+        dense = run_refine(raw, left, method=refine, **options)
     else:
         dense = raw
     return DepthResult(camera=camera, raw=raw, disparity=dense, depth=camera.depth(dense), report=report)

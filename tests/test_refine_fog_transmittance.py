@@ -105,6 +105,23 @@ def test_a_bright_region_the_pair_places_far_is_sky():
     assert not far_sky(matched, lit, _right_of(lit, truth)).any()
 
 
+def test_the_pipeline_gives_the_strategy_its_right_image():
+    from reference.pipeline import depth_from_pair
+
+    h, w = 40, 60
+    img = _textured(h, w, [0.35, 0.3, 0.25])
+    truth = np.full((h, w), 6.0, np.float32)
+    img[:12] = np.array([0.5, 0.8, 1.0], np.float32)
+    truth[:12] = 0.0
+    matched = truth.copy()
+    matched[:12] = 4.0
+    cam = StereoCamera(focal_px=60.0, baseline_m=0.2, cx=w / 2 - 0.5, cy=h / 2 - 0.5, width=w, height=h)
+    res = depth_from_pair(img, _right_of(img, truth), camera=cam, disparity=matched, refine="fog-transmittance",
+                          refine_options={"extinction_px": K})
+    assert (res.disparity[:8] == 0).all() and np.isinf(res.depth[:8]).all()
+    assert (res.disparity[14:] > 5.0).all()
+
+
 def test_bad_input_is_refused():
     img = _textured(8, 10, [0.3, 0.3, 0.3])
     d = np.full((8, 10), 3.0, np.float32)
