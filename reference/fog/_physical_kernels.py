@@ -137,30 +137,21 @@ def _axis(x, ax):
 
 
 @njit(cache=True, inline="always")
-def trilinear(field, ax0, ax1, ax2, p0, p1, p2, out):
-    """``out[:] = field`` (nx, ny, nz, C) trilinear at a point (as map_coordinates order 1, "nearest")."""
-    i0, f0 = _axis(p0, ax0)
-    i1, f1 = _axis(p1, ax1)
-    i2, f2 = _axis(p2, ax2)
-    n0, n1, n2 = ax0.shape[0], ax1.shape[0], ax2.shape[0]
+def trilinear(field, ax0, ax1, ax2, p0, p1, p2, out, ci, cw):
+    """``out[:] = field`` (nx, ny, nz, C) trilinear at a point (as map_coordinates order 1, "nearest");
+    ``ci``/``cw`` are scratch for :func:`_corners` (8 each)."""
+    m = _corners(ax0, ax1, ax2, p0, p1, p2, ci, cw)
+    n1, n2 = ax1.shape[0], ax2.shape[0]
     C = field.shape[3]
     for c in range(C):
         out[c] = 0.0
-    for b0 in range(2):
-        w0 = f0 if b0 else 1.0 - f0
-        if w0 == 0.0 or (b0 and n0 == 1):
-            continue
-        for b1 in range(2):
-            w1 = f1 if b1 else 1.0 - f1
-            if w1 == 0.0 or (b1 and n1 == 1):
-                continue
-            for b2 in range(2):
-                w2 = f2 if b2 else 1.0 - f2
-                if w2 == 0.0 or (b2 and n2 == 1):
-                    continue
-                wt = w0 * w1 * w2
-                for c in range(C):
-                    out[c] += wt * field[i0 + b0, i1 + b1, i2 + b2, c]
+    for j in range(m):
+        q = ci[j]
+        i2 = q % n2
+        i1 = (q // n2) % n1
+        i0 = q // (n1 * n2)
+        for c in range(C):
+            out[c] += cw[j] * field[i0, i1, i2, c]
 
 
 @njit(cache=True)
@@ -244,13 +235,15 @@ def inscatter_table(wseg, sunf, q, Es, J, ax0, ax1, ax2):
     C = np.zeros((nr, kk + 1, 3))
     for r in prange(nr):
         jv = np.zeros(3)
+        ci = np.empty(8, np.int64)
+        cw = np.empty(8)
         for j in range(kk):
             w = wseg[r, j]
             if w <= 0.0:
                 for c in range(3):
                     C[r, j + 1, c] = C[r, j, c]
                 continue
-            trilinear(J, ax0, ax1, ax2, q[r, j, 0], q[r, j, 1], q[r, j, 2], jv)
+            trilinear(J, ax0, ax1, ax2, q[r, j, 0], q[r, j, 1], q[r, j, 2], jv, ci, cw)
             for c in range(3):
                 C[r, j + 1, c] = C[r, j, c] + w * (sunf[r, j] * Es[c] * _INV4PI + jv[c])
     return C
