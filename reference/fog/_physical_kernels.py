@@ -249,6 +249,16 @@ def inscatter_table(wseg, sunf, q, Es, J, ax0, ax1, ax2):
     return C
 
 
+@njit(cache=True, inline="always")
+def _coarse_cell(i, v, vs):
+    """The coarse rays' cell holding pixel coordinate ``v`` (rays at ``vs``), searched on from ``i``
+    (the coordinate only grows along a row), and ``v``'s fraction of the way to the next ray."""
+    n = vs.shape[0]
+    while i < n - 2 and vs[i + 1] <= v:
+        i += 1
+    return i, 0.0 if n == 1 else (v - vs[i]) / max(vs[i + 1] - vs[i], 1)
+
+
 @njit(parallel=True, cache=True)
 def gather_inscatter(D, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigma0, top, k, out, jt, ft, mode):
     """Each pixel's in-scattered light from the coarse rays around it: bilinear in the image, each
@@ -263,20 +273,12 @@ def gather_inscatter(D, Dc_own, ys, xs, dirs_c, texit_c, tnodes, C, E, cam, sigm
     ny, nx = ys.shape[0], xs.shape[0]
     kk = tnodes.shape[1] - 1
     for y in prange(h):
-        iy = 0
-        while iy < ny - 2 and ys[iy + 1] <= y:
-            iy += 1
-        if ny == 1:
-            fy = 0.0
-        else:
-            fy = (y - ys[iy]) / max(ys[iy + 1] - ys[iy], 1)
+        iy, fy = _coarse_cell(0, y, ys)
         acc = np.zeros(3)
         accf = np.zeros(3)
         ix = 0
         for x in range(w):
-            while ix < nx - 2 and xs[ix + 1] <= x:
-                ix += 1
-            fx = 0.0 if nx == 1 else (x - xs[ix]) / max(xs[ix + 1] - xs[ix], 1)
+            ix, fx = _coarse_cell(ix, x, xs)
             d = D[y, x]
             wsum, wsumf = 0.0, 0.0
             for c in range(3):
@@ -344,15 +346,10 @@ def gather_read(D, Dc_own, ys, xs, C, out, jt, ft):
     h, w = D.shape
     ny, nx = ys.shape[0], xs.shape[0]
     for y in prange(h):
-        iy = 0
-        while iy < ny - 2 and ys[iy + 1] <= y:
-            iy += 1
-        fy = 0.0 if ny == 1 else (y - ys[iy]) / max(ys[iy + 1] - ys[iy], 1)
+        iy, fy = _coarse_cell(0, y, ys)
         ix = 0
         for x in range(w):
-            while ix < nx - 2 and xs[ix + 1] <= x:
-                ix += 1
-            fx = 0.0 if nx == 1 else (x - xs[ix]) / max(xs[ix + 1] - xs[ix], 1)
+            ix, fx = _coarse_cell(ix, x, xs)
             d = D[y, x]
             wsum, wsumf = 0.0, 0.0
             a0 = a1 = a2 = f0 = f1 = f2 = 0.0
