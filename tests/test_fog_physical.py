@@ -499,3 +499,33 @@ def test_layer_kernels_equal_their_numpy_forms():
     lo, hi = Kn.ray_bounds(rw, d.ravel())
     assert list(lo) == [float(np.min(rw[:, a] * d.ravel())) for a in range(3)]
     assert list(hi) == [float(np.max(rw[:, a] * d.ravel())) for a in range(3)]
+
+
+def test_preview_is_near_the_exact_render_and_leaves_it_exact():
+    """render(preview=True): the light solved on every k-th pixel and upsampled with depth guidance,
+    every pixel's transmittance exact; within 8-bit display noise of the exact render for a first
+    frame and colour, sun and density changes (a fog box and a lamp included); the exact renders in
+    the same scene stay a fresh render's; ``live_preview`` makes it the default."""
+    from reference.color import linear_to_srgb
+    from reference.fog.physical import prepare_physical_fog
+
+    img, z, cam = _motorcycle_with_sky(128, 96)
+    box = ((-8.0, -1.0, -2.0), (8.0, 40.0, 12.0))
+    lamp = [{"position_m": (1.0, 6.0, 2.5), "intensity": (0.6, 0.5, 0.4), "radius_m": 0.1}]
+    for extra in ({}, {"medium_box_m": box, "lights": lamp, "directions": 12, "iterations": 4}):
+        prep = prepare_physical_fog(img, z, camera=cam)
+        base = dict(visibility_m=60.0, sun=(35, 30), sky_radiance=(0.5, 0.6, 0.8), sun_irradiance="auto", **extra)
+        for kw in (base, dict(base, sky_radiance=(0.3, 0.5, 0.9)), dict(base, sun=(55, -20)),
+                   dict(base, visibility_m=25.0)):
+            pv, info = prep.render(**kw, preview=True, return_info=True)
+            ex, info_ex = prep.render(**kw, return_info=True)
+            assert info["preview_stride_px"] == 2 and pv.shape == ex.shape
+            np.testing.assert_array_equal(info["transmittance"], info_ex["transmittance"])
+            a, b = (linear_to_srgb(np.clip(v, 0, 1)) for v in (pv, ex))
+            psnr = 10 * np.log10(1.0 / np.mean((a - b) ** 2))
+            assert 38.0 < psnr < 80.0, (extra.keys(), kw, psnr)  # near, and not the exact image itself
+            fresh = physical_fog(img, z, camera=cam, **kw)
+            assert np.abs(ex - fresh).max() <= 1e-6 * float(np.abs(fresh).max())
+        prep.live_preview = True
+        np.testing.assert_array_equal(prep.render(**base), prep.render(**base, preview=True))
+        assert not np.array_equal(prep.render(**base), prep.render(**base, preview=False))

@@ -747,3 +747,102 @@ def surface_ratio_mask(mask, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, 
             if mask[y, x]:
                 _surface_ratio_one(y * w + x, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, shf, sh0f, ax0,
                                    ax1, ax2, A, lampE, lamp_fog, lamp_clear, ratio, ci, cw, AY, sun, mode)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _ratio_wide(a0, b0, dp, sc, npx, npy, npz, Ds, skys, nws, rs, out3):
+    """The ratio from the surface samples of the 4×4 window (equal weights times the range weight):
+    a pixel whose 2×2 samples are all sky; 1 without any."""
+    hs, ws = Ds.shape
+    emin = 1e300
+    for a in range(max(a0 - 1, 0), min(a0 + 3, hs)):
+        for b in range(max(b0 - 1, 0), min(b0 + 3, ws)):
+            if not skys[a, b]:
+                g = (Ds[a, b] - dp) * sc
+                cs = npx * nws[a, b, 0] + npy * nws[a, b, 1] + npz * nws[a, b, 2]
+                emin = min(emin, g * g + max(0.0, 1.0 - cs) * 10.0)
+    out3[0] = out3[1] = out3[2] = 1.0
+    if emin >= 1e300:
+        return
+    s0 = s1 = s2 = wsum = 0.0
+    for a in range(max(a0 - 1, 0), min(a0 + 3, hs)):
+        for b in range(max(b0 - 1, 0), min(b0 + 3, ws)):
+            if not skys[a, b]:
+                g = (Ds[a, b] - dp) * sc
+                cs = npx * nws[a, b, 0] + npy * nws[a, b, 1] + npz * nws[a, b, 2]
+                wq = max(0.0, 1.0 - (g * g + max(0.0, 1.0 - cs) * 10.0 - emin))
+                s0 += wq * rs[a, b, 0]
+                s1 += wq * rs[a, b, 1]
+                s2 += wq * rs[a, b, 2]
+                wsum += wq
+    out3[0], out3[1], out3[2] = s0 / wsum, s1 / wsum, s2 / wsum
+
+
+#: fastmath: a preview, not the exact render (sums reordered); inputs are finite
+@njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
+def upsample_preview(k, img, T, Dcap, sky, nw, Ds, skys, nws, Ts, Ls, rs, L_out, r_out, out):
+    """The preview's joint-bilateral upsampling (Kopf et al. 2007) of the in-scattered light ``Ls`` and
+    the surfaces' irradiance ratio ``rs`` computed on every ``k``-th pixel (sample ``(a, b)`` is pixel
+    ``(a·k, b·k)``; ``Ds``, ``skys``, ``nws``, ``Ts`` its view-ray length, sky, normal and transmittance)
+    to every pixel, and the composite ``out = T·I·ratio + L`` in the same pass. Each pixel takes the 2×2
+    samples around it, bilinear, times a range weight ``max(0, 1 − (e − e_min))``,
+    ``e = (ΔD / (0.1 D + 0.01))²`` on the view-ray lengths ``Dcap`` — the best-matching sample always
+    counts, so a pixel across a depth edge takes the samples on its side (no transcendental function:
+    one memory-bound pass). The in-scattered light is carried as its mean source ``L/(1 − T)`` and
+    multiplied by the pixel's own exact ``1 − T`` (most of its change with distance); the ratio is 1 on
+    the sky, from the surface samples only, and from the 4×4 window's (distance and normal,
+    :func:`_ratio_wide`) where the 2×2 are all sky. (Normals in the 2×2 weight as well: 0.5–1 dB closer to
+    the exact render on the Motorcycle and a dev portrait, more work per pixel.)"""
+    h, w = T.shape
+    hs, ws = Ts.shape
+    inv_k = 1.0 / k
+    for y in prange(h):
+        wide = np.empty(3)
+        a0 = min(y // k, hs - 1)
+        a1 = min(a0 + 1, hs - 1)
+        ty = 0.0 if a0 == hs - 1 else (y - a0 * k) * inv_k
+        for x in range(w):
+            b0 = min(x // k, ws - 1)
+            b1 = min(b0 + 1, ws - 1)
+            tx = 0.0 if b0 == ws - 1 else (x - b0 * k) * inv_k
+            w00, w01, w10, w11 = (1.0 - ty) * (1.0 - tx), (1.0 - ty) * tx, ty * (1.0 - tx), ty * tx
+            dp = Dcap[y, x]
+            sc = 1.0 / (0.1 * dp + 0.01)
+            e00 = ((Ds[a0, b0] - dp) * sc) ** 2
+            e01 = ((Ds[a0, b1] - dp) * sc) ** 2
+            e10 = ((Ds[a1, b0] - dp) * sc) ** 2
+            e11 = ((Ds[a1, b1] - dp) * sc) ** 2
+            emin = min(e00 if w00 > 0 else 1e300, e01 if w01 > 0 else 1e300, e10 if w10 > 0 else 1e300,
+                       e11 if w11 > 0 else 1e300)
+            v00 = w00 * max(0.0, 1.0 - (e00 - emin))
+            v01 = w01 * max(0.0, 1.0 - (e01 - emin))
+            v10 = w10 * max(0.0, 1.0 - (e10 - emin))
+            v11 = w11 * max(0.0, 1.0 - (e11 - emin))
+            wsum = v00 + v01 + v10 + v11
+            st = v00 * (1.0 - Ts[a0, b0]) + v01 * (1.0 - Ts[a0, b1]) + v10 * (1.0 - Ts[a1, b0]) + v11 * (1.0 - Ts[a1, b1])
+            t = T[y, x]
+            f = (1.0 - t) / st if st > 1e-9 * wsum else 1.0 / wsum  # no fog before the samples: their light
+            l0 = f * (v00 * Ls[a0, b0, 0] + v01 * Ls[a0, b1, 0] + v10 * Ls[a1, b0, 0] + v11 * Ls[a1, b1, 0])
+            l1 = f * (v00 * Ls[a0, b0, 1] + v01 * Ls[a0, b1, 1] + v10 * Ls[a1, b0, 1] + v11 * Ls[a1, b1, 1])
+            l2 = f * (v00 * Ls[a0, b0, 2] + v01 * Ls[a0, b1, 2] + v10 * Ls[a1, b0, 2] + v11 * Ls[a1, b1, 2])
+            r0 = r1 = r2 = 1.0  # the sky's
+            if not sky[y, x]:
+                u00 = 0.0 if skys[a0, b0] else v00
+                u01 = 0.0 if skys[a0, b1] else v01
+                u10 = 0.0 if skys[a1, b0] else v10
+                u11 = 0.0 if skys[a1, b1] else v11
+                us = u00 + u01 + u10 + u11
+                if us > 0.0:
+                    iw = 1.0 / us
+                    r0 = iw * (u00 * rs[a0, b0, 0] + u01 * rs[a0, b1, 0] + u10 * rs[a1, b0, 0] + u11 * rs[a1, b1, 0])
+                    r1 = iw * (u00 * rs[a0, b0, 1] + u01 * rs[a0, b1, 1] + u10 * rs[a1, b0, 1] + u11 * rs[a1, b1, 1])
+                    r2 = iw * (u00 * rs[a0, b0, 2] + u01 * rs[a0, b1, 2] + u10 * rs[a1, b0, 2] + u11 * rs[a1, b1, 2])
+                else:
+                    i = y * w + x
+                    _ratio_wide(a0, b0, dp, sc, nw[i, 0], nw[i, 1], nw[i, 2], Ds, skys, nws, rs, wide)
+                    r0, r1, r2 = wide[0], wide[1], wide[2]
+            L_out[y, x, 0], L_out[y, x, 1], L_out[y, x, 2] = l0, l1, l2
+            r_out[y, x, 0], r_out[y, x, 1], r_out[y, x, 2] = r0, r1, r2
+            out[y, x, 0] = t * img[y, x, 0] * r0 + l0
+            out[y, x, 1] = t * img[y, x, 1] * r1 + l1
+            out[y, x, 2] = t * img[y, x, 2] * r2 + l2

@@ -46,9 +46,11 @@ def estimate_lighting(image, depth, *, camera: StereoCamera, pitch_deg: float = 
 _FIT_PIXELS = 1_000_000
 
 
-def _lighting(img, sky, nw, R, frame, *, sun, sky_radiance, sun_irradiance, cache) -> dict:
+def _lighting(img, sky, nw, R, frame, *, sun, sky_radiance, sun_irradiance, cache, fit_samples: int | None = None) -> dict:
     """:func:`estimate_lighting` on prepared world-frame normals ``nw`` (M·N, 3; ``R`` camera → world); ``cache`` keeps the per-image parts
-    (sky colour, the surface samples, the "auto" sun search) between renders of one prepared scene."""
+    (sky colour, the surface samples, the "auto" sun search) between renders of one prepared scene.
+    ``fit_samples``: the given sun's irradiance fit on about this many of the samples, evenly spread (a
+    preview's; None: all of them)."""
     from ...color import luminance
 
     up, fwd, right = frame
@@ -91,12 +93,13 @@ def _lighting(img, sky, nw, R, frame, *, sun, sky_radiance, sun_irradiance, cach
         ratio = best[3] / max(best[4], 1e-9)
     else:
         out["sun"] = (float(sun[0]), float(sun[1]))
-        key = ("ratio", out["sun"])
+        st = 1 if fit_samples is None else max(1, lum.size // int(fit_samples))
+        key = ("ratio", out["sun"]) if st == 1 else ("ratio", out["sun"], st)
         if key not in cache:
             s = sun_vector(out["sun"][0], out["sun"][1], up, fwd, right)
-            c = np.maximum(ns @ s, 0.0)
+            c = np.maximum(ns[::st] @ s, 0.0)
             A = np.stack([np.ones_like(c), c], 1)
-            coef, *_ = np.linalg.lstsq(A, lum, rcond=None)
+            coef, *_ = np.linalg.lstsq(A, lum[::st], rcond=None)
             cache[key] = max(coef[1], 0.0) / max(coef[0], 1e-9)
         ratio = cache[key]
     if isinstance(sun_irradiance, str):

@@ -46,6 +46,10 @@ _NORMAL_BLEND = False
 #: coarse view rays aimed at (the default ``ray_stride_px`` keeps about this many)
 _COARSE_RAYS = 20_000
 
+#: a preview's scene (``render(preview=True)``): about this many pixels (every k-th of the photo's), this
+#: many coarse view rays, and the given sun's irradiance fit on about this many samples
+_PREVIEW_PIXELS, _PREVIEW_RAYS, _PREVIEW_FIT = 120_000, 5_000, 50_000
+
 
 class PhysicalFogScene:
     """A photo and its depth prepared for :func:`physical_fog` (:func:`prepare_physical_fog`)."""
@@ -94,6 +98,8 @@ class PhysicalFogScene:
         #: keep the per-pixel tables that make a colour or sun change cheap (prepared scenes that are
         #: re-rendered); physical_fog's one render does not need them (memory at 12 Mpx)
         self.keep_tables = True
+        #: render(preview=None) previews (:meth:`_render_preview`): set by a live preview (the editor)
+        self.live_preview = False
 
     # arrays the numpy parts (diffusion solver, lamps, shadows) take, in float64 (made on demand)
     def _geometry64(self):
@@ -115,9 +121,22 @@ class PhysicalFogScene:
                ground: bool = True, ground_extent_m=None, directions: int = PHYSICAL_DEFAULTS["directions"],
                iterations: int = PHYSICAL_DEFAULTS["iterations"], occlusion: bool = True,
                scattering_orders: int | None = None, sky_edges: bool = True, lights=None, lamp_shadows: bool = True,
-               lamp_multiple: str = PHYSICAL_DEFAULTS["lamp_multiple"], return_info: bool = False):
-        """The fogged image for these parameters (:func:`physical_fog`'s keywords, less the prepared ones)."""
+               lamp_multiple: str = PHYSICAL_DEFAULTS["lamp_multiple"], return_info: bool = False,
+               preview: bool | None = None):
+        """The fogged image for these parameters (:func:`physical_fog`'s keywords, less the prepared ones).
+
+        ``preview=True`` (a live preview's re-renders; transfer solver, else ignored): the light — the
+        surfaces' irradiance ratio and the in-scattered light — is solved on every ``k``-th pixel and
+        upsampled with depth guidance (:meth:`_render_preview`); each pixel's transmittance stays exact.
+        Not the exact render's image (8-bit PSNR against it: benchmarks/results/fog.md, sixth run).
+        Default (None): the scene's ``live_preview`` (False unless a caller such as the editor sets it)."""
         from .. import _physical_kernels as K
+
+        if preview is None:
+            preview = self.live_preview
+        if preview and solver == "transfer":
+            kw = {n: v for n, v in locals().items() if n not in ("self", "K", "preview", "return_info")}
+            return self._render_preview(kw, return_info=return_info)
 
         img, z, camera, sky = self.img, self.z, self.camera, self.sky
         if density_per_m is None:
@@ -189,6 +208,83 @@ class PhysicalFogScene:
             return out, {"transmittance": T.astype(np.float32), "inscatter": L_in.astype(np.float32),
                          "irradiance_ratio": ratio.astype(np.float32), "sun_visible": vis, "sun": light["sun"],
                          "sun_irradiance": Es, "sky_radiance": Ls, "sigma0": sigma0}
+        return out
+
+    def _preview_scene(self):
+        """The preview's scene: every ``k``-th pixel of this one (``k`` so that it has about
+        ``_PREVIEW_PIXELS``, at least 2), its camera scaled to match, this scene's normals, fewer
+        coarse view rays (about ``_PREVIEW_RAYS``); made once."""
+        if "preview" not in self.cache:
+            h, w = self.z.shape
+            k = max(2, int(round(math.sqrt(h * w / _PREVIEW_PIXELS))))
+            c = self.camera
+            # sample (a, b) is pixel (a·k, b·k): its ray (k·b − cx)/f = (b − cx/k)/(f/k)
+            cam = StereoCamera(focal_px=c.focal_px / k, baseline_m=c.baseline_m, cx=c.cx / k, cy=c.cy / k,
+                               width=(w + k - 1) // k, height=(h + k - 1) // k, doffs=c.doffs / k)
+            img, z = self.img[::k, ::k], self.z[::k, ::k]
+            stride = max(1, int(round(math.sqrt(img.shape[0] * img.shape[1] / _PREVIEW_RAYS))))
+            sub = PhysicalFogScene(img, z, camera=cam, camera_height_m=self.hc, pitch_deg=self.pitch_deg,
+                                   roll_deg=self.roll_deg, ray_stride_px=stride)
+            # this scene's (full-resolution) normals at the samples, not the subsampled depth's
+            sub.nw = np.ascontiguousarray(self.nw.reshape(h, w, 3)[::k, ::k].reshape(-1, 3))
+            sub.nw_fit = sub.nw  # its light is given (this scene's fits), never fitted
+            self.cache["preview"] = (k, sub)
+        return self.cache["preview"]
+
+    def _render_preview(self, kw, *, return_info):
+        """:meth:`render` with ``preview=True``: the light of the :meth:`_preview_scene` (the same sun,
+        sun irradiance and sky, this scene's fits — the given sun's irradiance fit on a subsample), upsampled
+        to every pixel (:func:`reference.fog._physical_kernels.upsample_preview`) and composited with every
+        pixel's exact transmittance; the sky's edge unmixed at full resolution, a glow from the samples."""
+        from .. import _physical_kernels as K
+        from .medium import _OD_MAX
+        from .transfer import _box_bounds
+
+        k, sub = self._preview_scene()
+        img, sky = self.img, self.sky
+        light = _lighting(img, sky, self.nw_fit, self.R, self.frame, sun=kw["sun"], sky_radiance=kw["sky_radiance"],
+                          sun_irradiance=kw["sun_irradiance"], cache=self.cache,
+                          fit_samples=_PREVIEW_FIT)
+        if "surf" in self.cache:
+            self.nw_fit = self.nw
+        glow = kw["glow"]
+        sub_kw = dict(kw, sun=light["sun"], sun_irradiance=light["sun_irradiance"], sky_radiance=light["sky_radiance"],
+                      glow=False, sky_edges=False)
+        _, info = sub.render(**sub_kw, return_info=True)
+        sigma0 = info["sigma0"]
+        cam = np.array([0.0, 0.0, self.hc])
+        top, fall = positive(kw["layer_top_m"], "layer_top_m"), float(kw["height_falloff_per_m"])
+        lo, hi = _box_bounds(kw["medium_box_m"], top, cam)
+        tkey = ("preview_T", sigma0, top, fall, tuple(lo), tuple(hi))
+        if self.cache.get("preview_T", (None,))[0] != tkey:  # every pixel's exact transmittance: per layer
+            self.cache.pop("preview_T", None)
+            _, od, Dcap = K.view_extent(self.rw, self.dist, sky, cam, lo, hi, sigma0, top, fall, _OD_MAX)
+            self.cache["preview_T"] = (tkey, np.exp(-od), Dcap, np.ascontiguousarray(Dcap[::k, ::k]))
+        T, Dcap, Ds = self.cache["preview_T"][1:]
+        if "preview_buf" not in self.cache:  # the full-resolution light: reused from frame to frame
+            self.cache["preview_buf"] = (np.empty(img.shape, np.float32), np.empty(img.shape, np.float32))
+        L_in, ratio = self.cache["preview_buf"]
+        out = np.empty(img.shape, np.float32)
+        K.upsample_preview(k, img, T, Dcap, sky, self.nw, Ds, sub.sky, sub.nw.reshape(sub.img.shape), info["transmittance"],
+                           info["inscatter"], info["irradiance_ratio"], L_in, ratio, out)
+        if kw["sky_edges"] and self.band[0].size:
+            out = _unmix_sky_edges(img, sky, self.band, self.pure_sky, T, ratio, L_in, out)
+        if glow and kw["lights"] is None:
+            Ls = light["sky_radiance"]
+            if "img_max" not in self.cache:
+                self.cache["img_max"] = float(img.max()) if img.size else 0.0
+            if self.cache["img_max"] > _GLOW_FACTOR * max(float(np.max(Ls)), 1e-6):
+                import cv2
+
+                g = _glow(sub.img, sub.z, info["transmittance"], Ls, float(kw["albedo"]), sub.camera)
+                if not np.isscalar(g):
+                    out += cv2.resize(np.asarray(g, np.float32), (img.shape[1], img.shape[0]),
+                                      interpolation=cv2.INTER_LINEAR)
+        out = np.maximum(out, 0.0, out=out)
+        if return_info:
+            vis = np.repeat(np.repeat(info["sun_visible"], k, 0), k, 1)[: img.shape[0], : img.shape[1]]
+            return out, dict(info, transmittance=T.copy(), inscatter=L_in.copy(), irradiance_ratio=ratio.copy(),
+                             sun_visible=vis, preview_stride_px=k)
         return out
 
     def _ground_albedo(self, ground_albedo, s, Es, Ls):

@@ -276,6 +276,18 @@ def _layer(prep: "PhysicalFogScene", *, sigma0, top, falloff, lo, hi, extent, gr
             xs, Dmax, Dc_own, dirs_c, texit_c, n_geo, n_uni, tnodes, T)
 
 
+def _box_bounds(box, top, cam):
+    """The fog box's corners ``lo``, ``hi`` (world frame; default: unbounded sideways, up to ``top``)."""
+    if box is None:
+        return np.array([-np.inf, -np.inf, -np.inf]), np.array([np.inf, np.inf, top])
+    bx = np.asarray(box, np.float64).reshape(2, 3)
+    lo, hi = np.minimum(bx[0], bx[1]), np.maximum(bx[0], bx[1])
+    if not np.all((cam > lo) & (cam < hi)):
+        raise StereofxError(f"medium_box_m {bx.tolist()} must contain the camera at {cam.tolist()} "
+                            "(x right, y forward from the camera, z up from the fog base)")
+    return lo, hi
+
+
 def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, Es, Ls, rho_g, albedo, multiple,
                     shadows, box, ground, ground_extent, directions, steps, iterations, occlusion, orders=None,
                     lamp=None):
@@ -290,14 +302,7 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
     img, z, camera, sky, hc = prep.img, prep.z, prep.camera, prep.sky, prep.hc
     R = prep.R
     cam = np.array([0.0, 0.0, hc])
-    if box is None:
-        lo, hi = np.array([-np.inf, -np.inf, -np.inf]), np.array([np.inf, np.inf, top])
-    else:
-        bx = np.asarray(box, np.float64).reshape(2, 3)
-        lo, hi = np.minimum(bx[0], bx[1]), np.maximum(bx[0], bx[1])
-        if not np.all((cam > lo) & (cam < hi)):
-            raise StereofxError(f"medium_box_m {bx.tolist()} must contain the camera at {cam.tolist()} "
-                                "(x right, y forward from the camera, z up from the fog base)")
+    lo, hi = _box_bounds(box, top, cam)
     extent = None
     if ground_extent is not None:
         ge = np.asarray(ground_extent, np.float64).reshape(2, 2)
