@@ -138,17 +138,21 @@ def _case(model: str, npz: str, repeats: int) -> dict:
         t0 = time.perf_counter()
         physical_fog(img[:16, :16], depth[:16, :16], camera=cam, **PHYS)
         res["kernel_load_ms"] = (time.perf_counter() - t0) * 1000
+        # "physical-preview": every frame with preview=True (the editor's live preview: the light of every
+        # k-th pixel, upsampled), the first one included
+        pv = model == "physical-preview"
         t0 = time.perf_counter()
         p = prepare_physical_fog(img, depth, camera=cam)
-        p.render(**PHYS)
+        p.render(**PHYS, preview=pv)
         res["first_ms"] = (time.perf_counter() - t0) * 1000
-        res["stride_px"] = p.stride
-        changes = {"density": lambda i: p.render(**dict(PHYS, visibility_m=110.0 + 10 * i)),
-                   "colour": lambda i: p.render(**dict(PHYS, sky_radiance=(0.5, 0.6, 0.8 - 0.02 * (i + 1)))),
-                   "sun": lambda i: p.render(**dict(PHYS, sun=(35.0 + 5 * (i + 1), 30.0 - 10 * (i + 1))))}
+        res["stride_px"] = p.stride if not pv else f"{p.cache['preview'][0]}·{p.cache['preview'][1].stride}"
+        changes = {"density": lambda i: p.render(**dict(PHYS, visibility_m=110.0 + 10 * i), preview=pv),
+                   "colour": lambda i: p.render(**dict(PHYS, sky_radiance=(0.5, 0.6, 0.8 - 0.02 * (i + 1))),
+                                                preview=pv),
+                   "sun": lambda i: p.render(**dict(PHYS, sun=(35.0 + 5 * (i + 1), 30.0 - 10 * (i + 1))), preview=pv)}
     for name, fn in changes.items():
-        if model == "physical":  # each timed frame then differs from the one before in this one parameter
-            p.render(**PHYS)
+        if model != "thesis":  # each timed frame then differs from the one before in this one parameter
+            p.render(**PHYS, preview=pv)
         ts = []
         for i in range(repeats):
             t0 = time.perf_counter()
@@ -176,7 +180,7 @@ def models_main(args) -> int:
             np.savez(npz, img=img, depth=depth, focal_px=cam.focal_px, baseline_m=cam.baseline_m, cx=cam.cx,
                      cy=cam.cy, doffs=cam.doffs)
             del img, depth
-            for model in ("thesis", "physical"):
+            for model in ("thesis", "physical", "physical-preview"):
                 load0 = os.getloadavg()[0]
                 t0 = time.perf_counter()
                 env = dict(os.environ, NUMBA_NUM_THREADS=str(args.threads), STEREOFX_QUIET="1")
@@ -204,7 +208,9 @@ def models_main(args) -> int:
              "- input: Motorcycle resized (ground-truth depth, holes scanline-filled); thesis: `fog()` one-shot, then "
              "`FogRenderer.render`; physical: `prepare_physical_fog(...).render(visibility_m=100, sun=(35, 30), "
              "sky_radiance=(0.5, 0.6, 0.8))` (transfer solver, all defaults: occlusion, light shafts, "
-             "multiple scattering), then `render` again with one parameter changed",
+             "multiple scattering), then `render` again with one parameter changed; physical-preview: every "
+             "frame `render(..., preview=True)` (the light of every k-th pixel upsampled; stride column: "
+             "k · the preview scene's view-ray stride)",
              "- each model and size in a fresh process: **process** = its whole wall time (Python start, imports, "
              "the numba kernels' disk cache, reading the input, first render, the re-renders, exit); "
              "**first render** = the call itself in that process; re-render = median (best) of the repeats; "

@@ -157,6 +157,9 @@ class FogEditing:
                 self._phys = prepare("fog", self.left_p, self.depth_p, model="physical", camera=self.camera_p,
                                      params=params)
             phys = self._phys
+            # live: the light solved on every k-th pixel and upsampled (render(preview=True)); the export
+            # renders the full image exactly
+            phys.engine.live_preview = True
         t0 = time.perf_counter()
         out = phys.render(params).image
         ms = (time.perf_counter() - t0) * 1000
