@@ -780,69 +780,101 @@ def _ratio_wide(a0, b0, dp, sc, npx, npy, npz, Ds, skys, nws, rs, out3):
 
 #: fastmath: a preview, not the exact render (sums reordered); inputs are finite
 @njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
-def upsample_preview(k, img, T, Dcap, sky, nw, Ds, skys, nws, Ts, Ls, rs, L_out, r_out, out):
+def upsample_preview(k, img, T, Dcap, sky, nw, Ds, skys, nws, Ts, Ls, rs, keep, L_out, r_out, out):
     """The preview's joint-bilateral upsampling (Kopf et al. 2007) of the in-scattered light ``Ls`` and
     the surfaces' irradiance ratio ``rs`` computed on every ``k``-th pixel (sample ``(a, b)`` is pixel
     ``(a·k, b·k)``; ``Ds``, ``skys``, ``nws``, ``Ts`` its view-ray length, sky, normal and transmittance)
-    to every pixel, and the composite ``out = T·I·ratio + L`` in the same pass. Each pixel takes the 2×2
-    samples around it, bilinear, times a range weight ``max(0, 1 − (e − e_min))``,
-    ``e = (ΔD / (0.1 D + 0.01))²`` on the view-ray lengths ``Dcap`` — the best-matching sample always
-    counts, so a pixel across a depth edge takes the samples on its side (no transcendental function:
-    one memory-bound pass). The in-scattered light is carried as its mean source ``L/(1 − T)`` and
-    multiplied by the pixel's own exact ``1 − T`` (most of its change with distance); the ratio is 1 on
-    the sky, from the surface samples only, and from the 4×4 window's (distance and normal,
-    :func:`_ratio_wide`) where the 2×2 are all sky. (Normals in the 2×2 weight as well: 0.5–1 dB closer to
-    the exact render on the Motorcycle and a dev portrait, more work per pixel.)"""
+    to every pixel, and the composite ``out = T·I·ratio + L`` in the same pass (``L_out``, ``r_out``
+    written where ``keep`` is set only), cell by cell of the samples (their values read once per k×k
+    pixels). Each pixel takes the 2×2 samples around it, bilinear, times a range weight
+    ``max(0, 1 − (e − e_min))``, ``e = (ΔD / (0.1 D + 0.01))²`` on the view-ray lengths ``Dcap`` — the
+    best-matching sample always counts, so a pixel across a depth edge takes the samples on its side
+    (no transcendental function). The in-scattered light is carried as its mean source ``L/(1 − T)``
+    and multiplied by the pixel's own exact ``1 − T`` (most of its change with distance); the ratio is
+    1 on the sky, from the surface samples only, and from the 4×4 window's (distance and normal,
+    :func:`_ratio_wide`) where the 2×2 are all sky. (Normals in the 2×2 weight as well: 0.5–1 dB closer
+    to the exact render on the Motorcycle and a dev portrait, more work per pixel.)"""
     h, w = T.shape
     hs, ws = Ts.shape
     inv_k = 1.0 / k
-    for y in prange(h):
+    for a0 in prange(hs):
         wide = np.empty(3)
-        a0 = min(y // k, hs - 1)
         a1 = min(a0 + 1, hs - 1)
-        ty = 0.0 if a0 == hs - 1 else (y - a0 * k) * inv_k
-        for x in range(w):
-            b0 = min(x // k, ws - 1)
+        y_end = min(a0 * k + k, h) if a0 < hs - 1 else h
+        for b0 in range(ws):
             b1 = min(b0 + 1, ws - 1)
-            tx = 0.0 if b0 == ws - 1 else (x - b0 * k) * inv_k
-            w00, w01, w10, w11 = (1.0 - ty) * (1.0 - tx), (1.0 - ty) * tx, ty * (1.0 - tx), ty * tx
-            dp = Dcap[y, x]
-            sc = 1.0 / (0.1 * dp + 0.01)
-            e00 = ((Ds[a0, b0] - dp) * sc) ** 2
-            e01 = ((Ds[a0, b1] - dp) * sc) ** 2
-            e10 = ((Ds[a1, b0] - dp) * sc) ** 2
-            e11 = ((Ds[a1, b1] - dp) * sc) ** 2
-            emin = min(e00 if w00 > 0 else 1e300, e01 if w01 > 0 else 1e300, e10 if w10 > 0 else 1e300,
-                       e11 if w11 > 0 else 1e300)
-            v00 = w00 * max(0.0, 1.0 - (e00 - emin))
-            v01 = w01 * max(0.0, 1.0 - (e01 - emin))
-            v10 = w10 * max(0.0, 1.0 - (e10 - emin))
-            v11 = w11 * max(0.0, 1.0 - (e11 - emin))
-            wsum = v00 + v01 + v10 + v11
-            st = v00 * (1.0 - Ts[a0, b0]) + v01 * (1.0 - Ts[a0, b1]) + v10 * (1.0 - Ts[a1, b0]) + v11 * (1.0 - Ts[a1, b1])
-            t = T[y, x]
-            f = (1.0 - t) / st if st > 1e-9 * wsum else 1.0 / wsum  # no fog before the samples: their light
-            l0 = f * (v00 * Ls[a0, b0, 0] + v01 * Ls[a0, b1, 0] + v10 * Ls[a1, b0, 0] + v11 * Ls[a1, b1, 0])
-            l1 = f * (v00 * Ls[a0, b0, 1] + v01 * Ls[a0, b1, 1] + v10 * Ls[a1, b0, 1] + v11 * Ls[a1, b1, 1])
-            l2 = f * (v00 * Ls[a0, b0, 2] + v01 * Ls[a0, b1, 2] + v10 * Ls[a1, b0, 2] + v11 * Ls[a1, b1, 2])
-            r0 = r1 = r2 = 1.0  # the sky's
-            if not sky[y, x]:
-                u00 = 0.0 if skys[a0, b0] else v00
-                u01 = 0.0 if skys[a0, b1] else v01
-                u10 = 0.0 if skys[a1, b0] else v10
-                u11 = 0.0 if skys[a1, b1] else v11
-                us = u00 + u01 + u10 + u11
-                if us > 0.0:
-                    iw = 1.0 / us
-                    r0 = iw * (u00 * rs[a0, b0, 0] + u01 * rs[a0, b1, 0] + u10 * rs[a1, b0, 0] + u11 * rs[a1, b1, 0])
-                    r1 = iw * (u00 * rs[a0, b0, 1] + u01 * rs[a0, b1, 1] + u10 * rs[a1, b0, 1] + u11 * rs[a1, b1, 1])
-                    r2 = iw * (u00 * rs[a0, b0, 2] + u01 * rs[a0, b1, 2] + u10 * rs[a1, b0, 2] + u11 * rs[a1, b1, 2])
-                else:
-                    i = y * w + x
-                    _ratio_wide(a0, b0, dp, sc, nw[i, 0], nw[i, 1], nw[i, 2], Ds, skys, nws, rs, wide)
-                    r0, r1, r2 = wide[0], wide[1], wide[2]
-            L_out[y, x, 0], L_out[y, x, 1], L_out[y, x, 2] = l0, l1, l2
-            r_out[y, x, 0], r_out[y, x, 1], r_out[y, x, 2] = r0, r1, r2
-            out[y, x, 0] = t * img[y, x, 0] * r0 + l0
-            out[y, x, 1] = t * img[y, x, 1] * r1 + l1
-            out[y, x, 2] = t * img[y, x, 2] * r2 + l2
+            x_end = min(b0 * k + k, w) if b0 < ws - 1 else w
+            d00, d01, d10, d11 = Ds[a0, b0], Ds[a0, b1], Ds[a1, b0], Ds[a1, b1]
+            o00, o01, o10, o11 = 1.0 - Ts[a0, b0], 1.0 - Ts[a0, b1], 1.0 - Ts[a1, b0], 1.0 - Ts[a1, b1]
+            k00, k01, k10, k11 = skys[a0, b0], skys[a0, b1], skys[a1, b0], skys[a1, b1]
+            # the four samples' light and ratio in locals, once per cell (the pixels' loop then reads its own)
+            Ls_00_0 = Ls[a0, b0, 0]
+            Ls_00_1 = Ls[a0, b0, 1]
+            Ls_00_2 = Ls[a0, b0, 2]
+            Ls_01_0 = Ls[a0, b1, 0]
+            Ls_01_1 = Ls[a0, b1, 1]
+            Ls_01_2 = Ls[a0, b1, 2]
+            Ls_10_0 = Ls[a1, b0, 0]
+            Ls_10_1 = Ls[a1, b0, 1]
+            Ls_10_2 = Ls[a1, b0, 2]
+            Ls_11_0 = Ls[a1, b1, 0]
+            Ls_11_1 = Ls[a1, b1, 1]
+            Ls_11_2 = Ls[a1, b1, 2]
+            rs_00_0 = rs[a0, b0, 0]
+            rs_00_1 = rs[a0, b0, 1]
+            rs_00_2 = rs[a0, b0, 2]
+            rs_01_0 = rs[a0, b1, 0]
+            rs_01_1 = rs[a0, b1, 1]
+            rs_01_2 = rs[a0, b1, 2]
+            rs_10_0 = rs[a1, b0, 0]
+            rs_10_1 = rs[a1, b0, 1]
+            rs_10_2 = rs[a1, b0, 2]
+            rs_11_0 = rs[a1, b1, 0]
+            rs_11_1 = rs[a1, b1, 1]
+            rs_11_2 = rs[a1, b1, 2]
+            for y in range(a0 * k, y_end):
+                ty = 0.0 if a0 == hs - 1 else (y - a0 * k) * inv_k
+                for x in range(b0 * k, x_end):
+                    tx = 0.0 if b0 == ws - 1 else (x - b0 * k) * inv_k
+                    w00, w01, w10, w11 = (1.0 - ty) * (1.0 - tx), (1.0 - ty) * tx, ty * (1.0 - tx), ty * tx
+                    dp = Dcap[y, x]
+                    sc = 1.0 / (0.1 * dp + 0.01)
+                    e00 = ((d00 - dp) * sc) ** 2
+                    e01 = ((d01 - dp) * sc) ** 2
+                    e10 = ((d10 - dp) * sc) ** 2
+                    e11 = ((d11 - dp) * sc) ** 2
+                    emin = min(e00 if w00 > 0 else 1e300, e01 if w01 > 0 else 1e300, e10 if w10 > 0 else 1e300,
+                               e11 if w11 > 0 else 1e300)
+                    v00 = w00 * max(0.0, 1.0 - (e00 - emin))
+                    v01 = w01 * max(0.0, 1.0 - (e01 - emin))
+                    v10 = w10 * max(0.0, 1.0 - (e10 - emin))
+                    v11 = w11 * max(0.0, 1.0 - (e11 - emin))
+                    wsum = v00 + v01 + v10 + v11
+                    st = v00 * o00 + v01 * o01 + v10 * o10 + v11 * o11
+                    t = T[y, x]
+                    f = (1.0 - t) / st if st > 1e-9 * wsum else 1.0 / wsum
+                    l0 = f * (v00 * Ls_00_0 + v01 * Ls_01_0 + v10 * Ls_10_0 + v11 * Ls_11_0)
+                    l1 = f * (v00 * Ls_00_1 + v01 * Ls_01_1 + v10 * Ls_10_1 + v11 * Ls_11_1)
+                    l2 = f * (v00 * Ls_00_2 + v01 * Ls_01_2 + v10 * Ls_10_2 + v11 * Ls_11_2)
+                    r0 = r1 = r2 = 1.0
+                    if not sky[y, x]:
+                        u00 = 0.0 if k00 else v00
+                        u01 = 0.0 if k01 else v01
+                        u10 = 0.0 if k10 else v10
+                        u11 = 0.0 if k11 else v11
+                        us = u00 + u01 + u10 + u11
+                        if us > 0.0:
+                            iw = 1.0 / us
+                            r0 = iw * (u00 * rs_00_0 + u01 * rs_01_0 + u10 * rs_10_0 + u11 * rs_11_0)
+                            r1 = iw * (u00 * rs_00_1 + u01 * rs_01_1 + u10 * rs_10_1 + u11 * rs_11_1)
+                            r2 = iw * (u00 * rs_00_2 + u01 * rs_01_2 + u10 * rs_10_2 + u11 * rs_11_2)
+                        else:
+                            i = y * w + x
+                            _ratio_wide(a0, b0, dp, sc, nw[i, 0], nw[i, 1], nw[i, 2], Ds, skys, nws, rs, wide)
+                            r0, r1, r2 = wide[0], wide[1], wide[2]
+                    if keep[y, x]:
+                        L_out[y, x, 0], L_out[y, x, 1], L_out[y, x, 2] = l0, l1, l2
+                        r_out[y, x, 0], r_out[y, x, 1], r_out[y, x, 2] = r0, r1, r2
+                    out[y, x, 0] = t * img[y, x, 0] * r0 + l0
+                    out[y, x, 1] = t * img[y, x, 1] * r1 + l1
+                    out[y, x, 2] = t * img[y, x, 2] * r2 + l2

@@ -48,7 +48,7 @@ _COARSE_RAYS = 20_000
 
 #: a preview's scene (``render(preview=True)``): about this many pixels (every k-th of the photo's), this
 #: many coarse view rays, and the given sun's irradiance fit on about this many samples
-_PREVIEW_PIXELS, _PREVIEW_RAYS, _PREVIEW_FIT = 120_000, 5_000, 50_000
+_PREVIEW_PIXELS, _PREVIEW_RAYS, _PREVIEW_FIT = 120_000, 2_500, 50_000
 
 
 class PhysicalFogScene:
@@ -261,12 +261,22 @@ class PhysicalFogScene:
             _, od, Dcap = K.view_extent(self.rw, self.dist, sky, cam, lo, hi, sigma0, top, fall, _OD_MAX)
             self.cache["preview_T"] = (tkey, np.exp(-od), Dcap, np.ascontiguousarray(Dcap[::k, ::k]))
         T, Dcap, Ds = self.cache["preview_T"][1:]
-        if "preview_buf" not in self.cache:  # the full-resolution light: reused from frame to frame
-            self.cache["preview_buf"] = (np.empty(img.shape, np.float32), np.empty(img.shape, np.float32))
-        L_in, ratio = self.cache["preview_buf"]
+        if "preview_buf" not in self.cache:
+            # the full-resolution light, reused from frame to frame; written only where it is read again:
+            # next to the sky's edge (_unmix_sky_edges' window), or everywhere for return_info
+            from scipy.ndimage import binary_dilation
+
+            near = np.zeros(sky.shape, bool)
+            if self.band[0].size:
+                near[self.band] = True
+                near = binary_dilation(near, np.ones((7, 7), bool))
+            self.cache["preview_buf"] = (np.empty(img.shape, np.float32), np.empty(img.shape, np.float32), near,
+                                         np.ones(sky.shape, bool))
+        L_in, ratio, near, every = self.cache["preview_buf"]
         out = np.empty(img.shape, np.float32)
         K.upsample_preview(k, img, T, Dcap, sky, self.nw, Ds, sub.sky, sub.nw.reshape(sub.img.shape), info["transmittance"],
-                           info["inscatter"], info["irradiance_ratio"], L_in, ratio, out)
+                           info["inscatter"], info["irradiance_ratio"], every if return_info else near, L_in, ratio,
+                           out)
         if kw["sky_edges"] and self.band[0].size:
             out = _unmix_sky_edges(img, sky, self.band, self.pure_sky, T, ratio, L_in, out)
         if glow and kw["lights"] is None:
