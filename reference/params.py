@@ -52,9 +52,11 @@ BOKEH_HIGHLIGHTS = ("thesis", "energy", "auto", "none")
 #: library's BokehParams keeps the thesis' rule, so thesis reproductions and studies stay the thesis'
 COMMAND_BOKEH_HIGHLIGHTS = "auto"
 #: the refinement each effect command uses by default ("none" keeps the raw disparity); bokeh's
-#: default depends on a matte being given (reference.cli.bokeh)
-DEFAULT_REFINE = {"fog": "segment-median", "star": "joint-bilateral", "bokeh": "matting-layered",
-                  "bokeh-without-matte": "joint-bilateral"}
+#: default depends on a matte being given (reference.cli.bokeh); the physical fog model's is the
+#: refinement made for it (issue 23: on fresh dev scenes 3.6 dB ahead of segment-median on portraits,
+#: 1.4 on night streets, 0.2–0.3 behind on landscapes; benchmarks/results/realism_fog_fast.md, sixth pass)
+DEFAULT_REFINE = {"fog": "segment-median", "fog-physical": "fog-transmittance", "star": "joint-bilateral",
+                  "bokeh": "matting-layered", "bokeh-without-matte": "joint-bilateral"}
 
 
 def _fail(cls, name: str, expected: str, value) -> None:

@@ -135,9 +135,9 @@ def depth_from_pair(left, right, *, camera: StereoCamera | None = None, disparit
 
 def fog_refine_options(camera: StereoCamera, extinction_per_m: float) -> dict:
     """Options of the fog-made refinement (``--refine fog-transmittance``,
-    :mod:`reference.refine.fog_transmittance`; an option, not a default: see
-    benchmarks/results/realism_fog_fast.md) for a fog of extinction ``extinction_per_m``
-    (at the ground) seen by ``camera``."""
+    :mod:`reference.refine.fog_transmittance`; the physical fog command's default,
+    ``DEFAULT_REFINE["fog-physical"]``: see benchmarks/results/realism_fog_fast.md) for a fog of
+    extinction ``extinction_per_m`` (at the ground) seen by ``camera``."""
     sigma = float(extinction_per_m)
     if not (np.isfinite(sigma) and sigma > 0):
         raise StereofxError(f"the fog's extinction must be a finite number > 0 per metre, got {extinction_per_m!r}")

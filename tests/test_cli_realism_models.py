@@ -168,6 +168,28 @@ def test_fog_physical_switches_change_the_light_as_physics_says(fog_scene, tmp_p
     assert out["absorbing"][wall].mean() < b[wall].mean()
 
 
+def test_fog_physical_refines_the_depth_for_its_fog_by_default(fog_scene, tmp_path, capsys):
+    """Issue 23: --model physical refines with fog-transmittance unless --refine says otherwise;
+    the thesis model keeps segment-median."""
+    d = fog_scene["dir"]
+
+    def run(out, *extra):
+        return main(["fog", str(d / "im0.png"), str(d / "im1.png"), "-o", str(out), "--disparity", str(d / "d.pfm"),
+                     "--quiet", "--visibility-m", "150", "--sun", "40,30", "--model", "physical", *extra])
+
+    paths = {k: tmp_path / f"{k}.exr" for k in ("default", "ft", "sm")}
+    assert run(paths["default"]) == 0
+    assert run(paths["ft"], "--refine", "fog-transmittance") == 0
+    assert run(paths["sm"], "--refine", "segment-median") == 0
+    img = {k: io.read_image(p) for k, p in paths.items()}
+    np.testing.assert_array_equal(img["default"], img["ft"])
+    assert np.abs(img["default"] - img["sm"]).max() > 1e-3  # the refinement is not the thesis model's
+    with pytest.raises(SystemExit):
+        main(["fog", "--help"])
+    said = " ".join(capsys.readouterr().out.split())
+    assert "segment-median with --model thesis, fog-transmittance with --model physical" in said
+
+
 def test_fog_thesis_default_unchanged_by_the_new_switch(fog_scene, tmp_path):
     a, b = tmp_path / "a.exr", tmp_path / "b.exr"
     assert _fog(fog_scene, a, "--density", "0.05") == 0

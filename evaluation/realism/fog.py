@@ -328,22 +328,27 @@ def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model="ph
                         noise_floor_db=floor, psnr_vs_clean_db=corrected_psnr(R, est, floor), default=default,
                         note="estimated depth (default matcher) vs the reference").as_dict())
     # each model with the depth its own command computes from the pair (issue 23): `stereofx fog`
-    # refines with DEFAULT_REFINE["fog"] for both models; the physical model beside it with the
-    # refinement made for it (--refine fog-transmittance, this fog's extinction), not a default
+    # refines with DEFAULT_REFINE["fog"] (segment-median), `stereofx fog --model physical` with
+    # DEFAULT_REFINE["fog-physical"] (fog-transmittance, this fog's extinction); the physical model
+    # with segment-median beside it (its command's default before the sixth pass), not a default
+    thesis_refine, physical_refine = DEFAULT_REFINE["fog"], DEFAULT_REFINE["fog-physical"]
+
+    def own(name):
+        opts = fog_refine_options(scene.camera, pk["density_per_m"]) if name == "fog-transmittance" else None
+        return ctx.estimated_depth(refine=name, refine_options=opts)
+
     try:
-        z_cmd = ctx.estimated_depth(refine=DEFAULT_REFINE["fog"])
-        z_ft = ctx.estimated_depth(refine="fog-transmittance",
-                                   refine_options=fog_refine_options(scene.camera, pk["density_per_m"]))
+        z_thesis, z_physical = own(thesis_refine), own(physical_refine)
     except Exception as exc:  # a failing refinement must not hide the other rows
         return rows + [Row("fog", ctx.family, scene.name, ref["id"], "", split="total (own pipeline)", status="error",
                            note=f"depth estimation failed: {exc}").as_dict()]
-    runs = {"thesis (best fit)": (thesis_fog, th, z_cmd, DEFAULT_REFINE["fog"]),
-            "thesis (recorded)": (thesis_fog, rec, z_cmd, DEFAULT_REFINE["fog"]),
-            "physical": (physical_model, pk, z_cmd, DEFAULT_REFINE["fog"]),
-            "physical (fog-transmittance)": (physical_model, pk, z_ft, "fog-transmittance")}
+    runs = {"thesis (best fit)": (thesis_fog, th, z_thesis, thesis_refine),
+            "thesis (recorded)": (thesis_fog, rec, z_thesis, thesis_refine),
+            "physical": (physical_model, pk, z_physical, physical_refine),
+            f"physical ({thesis_refine}, before)": (physical_model, pk, z_thesis, thesis_refine)}
     for model, (fn, kwm, z_own, name) in runs.items():
         exact, _, default = pairs["physical" if model.startswith("physical") else model]
-        default = default and model in pairs  # the fog-transmittance rows are an option, not the default
+        default = default and model in pairs  # the "before" rows are a comparison, not the default
         est = fn(clear, z_own, scene.camera, **kwm)
         rows.append(Row("fog", ctx.family, scene.name, ref["id"], model, split="depth (own pipeline)",
                         psnr_db=psnr_8bit(exact, est), noise_floor_db=float("nan"), default=default,

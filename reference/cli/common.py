@@ -94,8 +94,10 @@ def add_output_argument(parser: argparse.ArgumentParser, *, help: str = "output 
     parser.add_argument("-o", "--output", required=True, metavar="OUT", help=help)
 
 
-def add_pair_arguments(parser: argparse.ArgumentParser, *, default_refine: str | None, depth_options: bool = True) -> None:
-    """LEFT RIGHT plus the options that say how to get depth for them."""
+def add_pair_arguments(parser: argparse.ArgumentParser, *, default_refine: str | None, depth_options: bool = True,
+                       refine_default_help: str | None = None) -> None:
+    """LEFT RIGHT plus the options that say how to get depth for them (``refine_default_help``: what
+    --refine's help says of its default, when the command's default depends on other options)."""
     parser.add_argument("left", metavar="LEFT", help="left (base) image")
     parser.add_argument("right", metavar="RIGHT", help="right image")
     if not depth_options:
@@ -113,8 +115,9 @@ def add_pair_arguments(parser: argparse.ArgumentParser, *, default_refine: str |
     g.add_argument("--scale", type=float, default=1.0, metavar="S",
                    help="match at S times the size (0 < S ≤ 1, e.g. 0.5 for big photos) and upsample the disparity "
                         "guided by the full-size image")
-    g.add_argument("--refine", default=default_refine, metavar="METHOD",
-                   help=f"refinement strategy (default: {default_refine}; 'none' keeps raw disparity)")
+    g.add_argument("--refine", action=GivenStore, default=default_refine, metavar="METHOD",
+                   help=f"refinement strategy (default: {refine_default_help or default_refine}; 'none' keeps raw "
+                        "disparity)")
 
 
 def parse_floats(text: str, n: int | None, name: str) -> tuple[float, ...]:

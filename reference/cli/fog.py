@@ -46,7 +46,9 @@ _HEIGHT_KEYS = {"falloff": "falloff_per_m", "camera_height": "camera_height_m", 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_pair_arguments(parser, default_refine=DEFAULT_REFINE["fog"])
+    add_pair_arguments(parser, default_refine=DEFAULT_REFINE["fog"],
+                       refine_default_help=f"{DEFAULT_REFINE['fog']} with --model thesis, "
+                                           f"{DEFAULT_REFINE['fog-physical']} with --model physical")
     add_output_argument(parser)
     density, air, omega = (default_of(FogParams, k) for k in ("density_per_m", "air", "omega"))
 
@@ -117,9 +119,9 @@ def _add_physical_arguments(parser: argparse.ArgumentParser) -> None:
     p = parser.add_argument_group(
         "fog, physical model (--model physical; issue 11, reference.fog.physical.physical_fog)",
         "A fog layer over the ground, lit by the sun and the sky; surfaces are dimmed by the light the layer "
-        "takes away and veiled by the light it scatters. Needs metric depth (a calibration). With "
-        "--refine fog-transmittance the depth from a pair is refined for this fog (the fog of the mean "
-        "transmittance of like-coloured neighbours: least error where the matched depth is uncertain).")
+        "takes away and veiled by the light it scatters. Needs metric depth (a calibration). By default "
+        "the depth from a pair is refined for this fog (--refine fog-transmittance: the fog of the mean "
+        "transmittance of like-coloured neighbours, least error where the matched depth is uncertain).")
     p.add_argument("--visibility-m", type=float, default=None, metavar="V",
                    help="meteorological visibility at the ground (m): the distance at which a black object's "
                         "contrast drops to 2 %%, extinction 3.912/V per metre (default "
@@ -219,6 +221,8 @@ def _run_physical(args) -> int:
                             "--calib), not --uncalibrated")
     from ..progress import progress
 
+    if not given(args, "refine"):  # the physical model's own default (issue 23, DEFAULT_REFINE)
+        args.refine = DEFAULT_REFINE["fog-physical"]
     # 'fog-transmittance' reads the fog's extinction and the camera (issue 23): refined once both are known
     fog_refine = args.refine == "fog-transmittance"
     if fog_refine:
