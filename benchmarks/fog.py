@@ -165,6 +165,36 @@ def _case(model: str, npz: str, repeats: int) -> dict:
     return res
 
 
+def preview_ab_main(args) -> int:
+    """``--preview-ab``: exact and preview re-renders of the physical model in one process, alternated frame by
+    frame on two prepared scenes (the same change series as ``--models``): median (best) wall ms and CPU ms."""
+    from reference.fog import physical_fog, prepare_physical_fog
+
+    for size in args.sizes.split(","):
+        w, h = (int(v) for v in size.lower().split("x"))
+        img, depth, cam = prepare_input(w, h)
+        physical_fog(img[:16, :16], depth[:16, :16], camera=cam, **PHYS)
+        scenes = {m: prepare_physical_fog(img, depth, camera=cam) for m in ("exact", "preview")}
+        changes = {"density": lambda i: dict(PHYS, visibility_m=110.0 + 10 * i),
+                   "colour": lambda i: dict(PHYS, sky_radiance=(0.5, 0.6, 0.8 - 0.02 * (i + 1))),
+                   "sun": lambda i: dict(PHYS, sun=(35.0 + 5 * (i + 1), 30.0 - 10 * (i + 1)))}
+        print(f"{w}x{h}: load {os.getloadavg()[0]:.2f}")
+        for name, fn in changes.items():
+            times = {m: ([], []) for m in scenes}
+            for m, p in scenes.items():  # the series starts from the base frame
+                p.render(**PHYS, preview=m == "preview")
+            for i in range(args.repeats):
+                for m, p in scenes.items():
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    p.render(**fn(i), preview=m == "preview")
+                    times[m][0].append((time.perf_counter() - t0) * 1000)
+                    times[m][1].append((time.process_time() - c0) * 1000)
+            print(f"  {name}: " + " | ".join(f"{m} {np.median(t):.0f} ({np.min(t):.0f}) ms, CPU {np.median(c):.0f} ms"
+                                             for m, (t, c) in times.items()))
+        print(f"  load {os.getloadavg()[0]:.2f}")
+    return 0
+
+
 def models_main(args) -> int:
     """``--models``: each model at each size in its own process (whole-process wall time, peak RSS)."""
     import json
@@ -255,7 +285,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-write", action="store_true", help="print only")
     ap.add_argument("--models", action="store_true",
                     help="physical vs thesis model at --sizes, each in its own process (issue 23)")
-    ap.add_argument("--sizes", default="672x448,1732x1155,4243x2828", help="WxH list for --models")
+    ap.add_argument("--preview-ab", action="store_true",
+                    help="the physical model's exact and preview re-renders alternated in one process, at --sizes")
+    ap.add_argument("--sizes", default="672x448,1732x1155,4243x2828", help="WxH list for --models, --preview-ab")
     ap.add_argument("--_case", nargs=2, metavar=("MODEL", "NPZ"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args._case:
@@ -263,6 +295,8 @@ def main(argv=None) -> int:
 
         print(json.dumps(_case(args._case[0], args._case[1], args.repeats)))
         return 0
+    if args.preview_ab:
+        return preview_ab_main(args)
     if args.models:
         return models_main(args)
     os.environ.setdefault("STEREOFX_QUIET", "1")

@@ -92,6 +92,16 @@ source iteration's stopping test and geometric tail depend on the sources, so th
 again and the per-pixel irradiance ratio (the SH at each pixel) recomputed. ``physical_fog`` and the
 registry's one-shot render keep no per-pixel tables (``keep_tables``).
 
+**Preview** (``render(..., preview=True)``, or a scene's ``live_preview``: the editor's live slider
+updates; the transfer solver): the light is solved on a scene of every ``k``-th pixel (about 120 000
+samples, ``k ≥ 2``; this scene's normals; about 2 500 coarse view rays; the given sun's irradiance fit
+on about 50 000 samples) with this scene's sun, sun irradiance, sky and the same keywords, and one pass
+upsamples it to every pixel with depth guidance and composites (:func:`._physical_kernels.upsample_preview`:
+the in-scattered light as its mean source times each pixel's own exact ``1 − T``); every pixel's
+transmittance is exact, the sky's edge is unmixed at full resolution. It is not the exact image
+(8-bit PSNR against it: 2 Mpx Motorcycle 48–50 dB; the dev scenes, 160×120, 33–46 dB, where it saves
+nothing: their fog box's 3-D grid solve dominates); a render without it is exact as before.
+
 Photographer's parameters: ``visibility_m`` (meteorological visibility, ``σ₀ = 3.912/V``,
 Koschmieder's 2 % contrast threshold), ``layer_top_m`` (how high the fog reaches),
 ``height_falloff_per_m`` (0 = a flat-topped layer), the sun as ``(elevation°, azimuth°)``
