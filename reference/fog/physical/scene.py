@@ -242,6 +242,9 @@ class PhysicalFogScene:
 
         k, sub = self._preview_scene()
         img, sky = self.img, self.sky
+        lamps = _parse_lights(kw["lights"])  # (a generator of lamps is read once: here)
+        if kw["lights"] is not None:
+            kw = dict(kw, lights=[{"position_m": p, "intensity": i, "radius_m": r} for p, i, r in lamps])
         light = _lighting(img, sky, self.nw_fit, self.R, self.frame, sun=kw["sun"], sky_radiance=kw["sky_radiance"],
                           sun_irradiance=kw["sun_irradiance"], cache=self.cache,
                           fit_samples=_PREVIEW_FIT)
@@ -279,7 +282,7 @@ class PhysicalFogScene:
                            out)
         if kw["sky_edges"] and self.band[0].size:
             out = _unmix_sky_edges(img, sky, self.band, self.pure_sky, T, ratio, L_in, out)
-        if glow and kw["lights"] is None:
+        if glow and not lamps:  # as the exact path: no glow beside lamps
             Ls = light["sky_radiance"]
             if "img_max" not in self.cache:
                 self.cache["img_max"] = float(img.max()) if img.size else 0.0
