@@ -95,7 +95,8 @@ registry's one-shot render keep no per-pixel tables (``keep_tables``).
 **Preview** (``render(..., preview=True)``, or a scene's ``live_preview``: the editor's live slider
 updates; the transfer solver): the light is solved on a scene of every ``k``-th pixel (about 120 000
 samples, ``k ≥ 2``; this scene's normals; about 2 500 coarse view rays; the given sun's irradiance fit
-on about 50 000 samples) with this scene's sun, sun irradiance, sky and the same keywords, and one pass
+on about 50 000 samples; an "auto" ground albedo from the samples) with this scene's sun, sun
+irradiance, sky and the same keywords, and one pass
 upsamples it to every pixel with depth guidance and composites (:func:`._physical_kernels.upsample_preview`:
 the in-scattered light as its mean source times each pixel's own exact ``1 − T``); every pixel's
 transmittance is exact, the sky's edge is unmixed at full resolution. It is not the exact image

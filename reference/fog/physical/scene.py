@@ -233,7 +233,8 @@ class PhysicalFogScene:
 
     def _render_preview(self, kw, *, return_info):
         """:meth:`render` with ``preview=True``: the light of the :meth:`_preview_scene` (the same sun,
-        sun irradiance and sky, this scene's fits — the given sun's irradiance fit on a subsample), upsampled
+        sun irradiance and sky, this scene's fits — the given sun's irradiance fit on a subsample; an "auto"
+        ground albedo from the samples' surfaces), upsampled
         to every pixel (:func:`reference.fog._physical_kernels.upsample_preview`) and composited with every
         pixel's exact transmittance; the sky's edge unmixed at full resolution, a glow from the samples."""
         from .. import _physical_kernels as K
