@@ -187,3 +187,30 @@ def test_the_physical_fog_command_passes_its_fog_to_it(tmp_path):
     assert np.abs(refined[:, :2] - 1.2).max() < 0.1
     band_raw = io.read_image(raw)[:, :2]
     assert np.abs(band_raw - got[:, :2]).mean() > 0.1 * band_raw.mean()
+
+
+def test_a_large_map_is_refined_on_a_stride_and_brought_back_to_full_size():
+    """``work_pixels``: the fattened band of the test above, four times the size, refined on every
+    2nd pixel (the disparity, k and window scaled with it) comes out as at full size."""
+    h, w = 80, 320
+    img = _textured(h, w, [0.4, 0.4, 0.4])
+    img[:, 240:] = _textured(h, 80, [0.8, 0.1, 0.1], seed=1)
+    truth = np.full((h, w), 4.0, np.float32)
+    truth[:, 240:] = 20.0
+    raw = truth.copy()
+    raw[:, 234:240] = 20.0
+    raw[10:14, 100:104] = np.nan  # a hole
+    k = 2 * K
+    full = refine(raw, img, method="fog-transmittance", extinction_px=k, work_pixels=None)
+    strided = refine(raw, img, method="fog-transmittance", extinction_px=k, work_pixels=h * w // 4)
+    assert strided.shape == full.shape and np.isfinite(strided).all()
+    t_full, t_str, t_true, t_raw = (np.exp(-k / d) for d in (full, strided, truth, raw))
+    assert np.abs(t_str - t_full).mean() < 0.01
+    band = (slice(None), slice(234, 240))
+    assert np.abs(t_str - t_true)[band].mean() < 0.6 * np.abs(t_raw - t_true)[band].mean()
+    assert np.abs(strided[:, :200] - 4.0).max() < 0.05 and np.abs(strided[:, 250:] - 20.0).max() < 0.5
+    flat = np.full((h, w), 5.0, np.float32)  # a clean plane is still a clean plane
+    np.testing.assert_allclose(refine(flat, img, method="fog-transmittance", extinction_px=k, work_pixels=1000),
+                               flat, rtol=1e-5)
+    with pytest.raises(StereofxError, match="work_pixels"):
+        refine(raw, img, method="fog-transmittance", extinction_px=k, work_pixels=0)

@@ -42,7 +42,7 @@ _TABLE: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "scanline": ("scanline", "refine_scanline", ()),
     "fog-transmittance": ("fog_transmittance", "refine_fog_transmittance",
                           ("extinction_px", "doffs_px", "radius", "sigma_color", "sky_min_fraction", "presmooth",
-                           "right", "confidence")),
+                           "right", "work_pixels", "confidence")),
 }
 
 

@@ -47,7 +47,7 @@ from .rules import left_band_mask, sky_mask
 from .scanline import scanline_fill
 
 __all__ = ["refine_fog_transmittance", "sky_zeros", "far_sky", "RADIUS_FRACTION", "SIGMA_COLOR", "SKY_MIN_FRACTION",
-           "SKY_MATCH_TOLERANCE"]
+           "SKY_MATCH_TOLERANCE", "WORK_PIXELS"]
 
 #: window radius as a fraction of the image width (8 px at 160 px): the scale of the matcher's gross errors
 RADIUS_FRACTION = 0.05
@@ -60,6 +60,10 @@ MAX_TAPS = 9
 #: far_sky: the far plane must match the pair within this much of the matcher's disparity (sum of the three
 #: sRGB channels' absolute differences, 3×3 mean): one 8-bit level per channel
 SKY_MATCH_TOLERANCE = 3 / 255
+#: larger maps are refined on every s-th pixel (at most this many) and the mean transmittance brought back
+#: to full size guided by the image: the window is 5 % of the width and the smoothing a 30th, so a photo's
+#: detail beyond this adds cost, not information (a 12 MP photo: 25 s at full size)
+WORK_PIXELS = 1_000_000
 
 
 def sky_zeros(disparity, image, *, min_fraction: float = SKY_MIN_FRACTION) -> np.ndarray:
@@ -132,6 +136,48 @@ def far_sky(disparity, image, right, *, far_px: float = 0.0, tolerance: float = 
 
 
 @njit(cache=True, parallel=True, fastmath=True)
+def _upsample_transmittance(Tl, gl, g, s, off, inv2sc2, T_own, out):
+    """Joint bilateral upsampling (Kopf et al. 2007) of the transmittance of every s-th pixel: each pixel
+    takes its 4×4 nearest samples, weighted bilinearly-wide in space and by colour likeness. A pixel none
+    of whose samples resembles it (colour 3σ away: a thin branch against the sky, missed by the stride)
+    keeps its own matched transmittance ``T_own`` where it has one (≥ 0), else the samples' in space."""
+    h, w = out.shape
+    hl, wl = Tl.shape
+    # sample (i, j) sits at pixel (i·s + off, j·s + off)
+    for y in prange(h):
+        fy = (y - off) / s
+        y0 = int(math.floor(fy))
+        for x in range(w):
+            fx = (x - off) / s
+            x0 = int(math.floor(fx))
+            num = 0.0
+            den = 0.0
+            num_s = 0.0
+            den_s = 0.0
+            for iy in range(y0 - 1, y0 + 3):
+                yy = min(max(iy, 0), hl - 1)
+                wy = max(0.0, 1.0 - abs(fy - iy) / 2.0)
+                for ix in range(x0 - 1, x0 + 3):
+                    xx = min(max(ix, 0), wl - 1)
+                    ws = wy * max(0.0, 1.0 - abs(fx - ix) / 2.0)
+                    a = gl[yy, xx, 0] - g[y, x, 0]
+                    b = gl[yy, xx, 1] - g[y, x, 1]
+                    c = gl[yy, xx, 2] - g[y, x, 2]
+                    wq = ws * math.exp(-(a * a + b * b + c * c) * inv2sc2)
+                    num += wq * Tl[yy, xx]
+                    den += wq
+                    num_s += ws * Tl[yy, xx]
+                    den_s += ws
+            if den > 0.0111 * den_s:  # some sample within 3σ of its colour (e^-4.5)
+                out[y, x] = num / den
+            elif T_own[y, x] >= 0.0:
+                out[y, x] = T_own[y, x]
+            else:
+                out[y, x] = num / den if den > 1e-12 else num_s / den_s
+    return out
+
+
+@njit(cache=True, parallel=True, fastmath=True)
 def _mean_transmittance(T, g, offsets, spatial, inv2sc2):
     h, w = T.shape
     out = np.empty((h, w), np.float32)
@@ -158,7 +204,8 @@ def _mean_transmittance(T, g, offsets, spatial, inv2sc2):
 def refine_fog_transmittance(disparity, image, *, extinction_px: float | None = None, doffs_px: float = 0.0,
                              radius: int | None = None,
                              sigma_color: float = SIGMA_COLOR, sky_min_fraction: float = SKY_MIN_FRACTION,
-                             presmooth: bool = True, right=None, confidence=None) -> np.ndarray:
+                             presmooth: bool = True, right=None, work_pixels: int | None = WORK_PIXELS,
+                             confidence=None) -> np.ndarray:
     """Dense disparity whose fog transmittance is the colour-weighted mean of its window's.
 
     Parameters
@@ -187,6 +234,11 @@ def refine_fog_transmittance(disparity, image, *, extinction_px: float | None = 
     right : array_like, shape (M, N, 3), optional
         The right image (linear RGB): bright upper regions that the pair places infinitely far
         become sky (:func:`far_sky`). Without it only zero disparities can be sky.
+    work_pixels : int, optional
+        A map of more pixels is refined on every ``s``-th pixel (``s`` the smallest stride that
+        leaves at most ``work_pixels``; the disparity, calibration and window scaled with it) and
+        the mean transmittance brought back to full size by joint bilateral upsampling guided by
+        ``image``; ``None`` refines at full size.
     confidence : ignored
         Accepted like every strategy's shared extra.
 
@@ -214,6 +266,12 @@ def refine_fog_transmittance(disparity, image, *, extinction_px: float | None = 
     if not math.isfinite(off):
         raise StereofxError(f"doffs_px must be a finite number, got {doffs_px!r}")
     d = np.where(np.isfinite(d), d, np.nan).astype(np.float32)
+    if work_pixels is not None and not (isinstance(work_pixels, (int, np.integer)) and int(work_pixels) >= 1):
+        raise StereofxError(f"work_pixels must be a whole number ≥ 1 or None, got {work_pixels!r}")
+    if work_pixels is not None and h * w > int(work_pixels):
+        return _refine_strided(d, img, right, k=None if extinction_px is None else k, off=off, r=r,
+                               sigma_color=float(sigma_color), sky_min_fraction=float(sky_min_fraction),
+                               presmooth=presmooth, work_pixels=int(work_pixels))
     floor = max(0.0, -off)  # the matcher's smallest disparity, or infinitely far: sky or a failed match
     if right is not None:  # a textureless sky the matcher gave the horizon's disparity
         d[far_sky(d, img, right, far_px=-off)] = floor
@@ -246,3 +304,47 @@ def refine_fog_transmittance(disparity, image, *, extinction_px: float | None = 
     # a window that agrees keeps its own value exactly (float rounding must not move a clean plane)
     same = np.abs(Tm - T) <= 1e-6
     return np.where(same, d, out).astype(np.float32)
+
+
+def _refine_strided(d, img, right, *, k, off, r, sigma_color, sky_min_fraction, presmooth, work_pixels):
+    """:func:`refine_fog_transmittance` on every s-th pixel, its mean transmittance upsampled."""
+    import cv2
+
+    from ..color import linear_to_srgb
+
+    h, w = d.shape
+    st = int(math.ceil(math.sqrt(h * w / work_pixels)))
+    while -(-h // st) * -(-w // st) > work_pixels:
+        st += 1
+    hl, wl = -(-h // st), -(-w // st)
+    c = (st - 1) // 2  # the sample of each s×s block: its centre pixel (NaN and zeros keep their meaning)
+    ys = np.minimum(np.arange(hl) * st + c, h - 1)
+    xs = np.minimum(np.arange(wl) * st + c, w - 1)
+    # disparity, doffs and k = σ·f·B all scale with the width: T = exp(−k / (d + doffs)) is unchanged
+    dl = np.ascontiguousarray(d[np.ix_(ys, xs)] / st, np.float32)
+
+    def small(a):
+        return np.ascontiguousarray(cv2.resize(np.asarray(a, np.float32), (wl, hl), interpolation=cv2.INTER_AREA))
+
+    il = small(img)
+    rl = None if right is None else small(as_image(right, "right"))
+    if k is None:  # no fog given: optical depth 1 at the median distance, as at full size
+        e = d + off
+        pos = e[np.isfinite(e) & (e > 0)]
+        k = float(np.median(pos)) if pos.size else 1.0
+    out_l = refine_fog_transmittance(dl, il, extinction_px=k / st, doffs_px=off / st, radius=max(1, round(r / st)),
+                                     sigma_color=sigma_color, sky_min_fraction=sky_min_fraction, presmooth=presmooth,
+                                     right=rl, work_pixels=None)
+    with np.errstate(divide="ignore"):
+        Tl = np.exp(-(k / st) / np.maximum(out_l + off / st, 0.0)).astype(np.float32)
+    g = np.ascontiguousarray(linear_to_srgb(np.clip(img, 0.0, 1.0)), np.float32)
+    gl = np.ascontiguousarray(g[np.ix_(ys, xs)])
+    # the matcher's own value where it found one (not a zero: sky or a failed match, decided at the stride)
+    e_own = d + off
+    with np.errstate(divide="ignore", invalid="ignore"):
+        T_own = np.where(np.isfinite(e_own) & (d > max(0.0, -off)), np.exp(-k / np.maximum(e_own, 1e-12)), -1.0)
+    Tm = _upsample_transmittance(Tl, gl, g, st, c, np.float32(1.0 / (2 * sigma_color ** 2)),
+                                 np.ascontiguousarray(T_own, np.float32), np.empty((h, w), np.float32))
+    Tm = np.clip(Tm, 0.0, 1.0)
+    with np.errstate(divide="ignore"):
+        return (np.where(Tm > 0, k / -np.log(np.minimum(Tm, np.float32(1 - 1e-7))), 0.0) - off).astype(np.float32)
