@@ -28,16 +28,22 @@ def test_a_clean_plane_is_left_alone():
     assert np.abs(out - tilted).max() < 0.02 * 6.0  # a tilted plane moves by < 2 %
 
 
-def test_a_fattened_band_takes_the_background_fog():
-    # backdrop (grey, d = 2) with a red subject (d = 10) on the right; the matcher fattened the
-    # subject's disparity 3 px over the backdrop, as window matching does at a depth edge
-    h, w = 40, 160  # the window: 8 px (5 % of the width)
+def _fattened_band(scale=1):
+    """A grey backdrop (d = 2) with a red subject (d = 10) on its right quarter, 40×160 (× ``scale``,
+    disparities too); the matched disparity fattens the subject 3 px (× scale) over the backdrop, as
+    window matching does at a depth edge. Returns (image, true disparity, matched disparity)."""
+    h, w, edge, band = 40 * scale, 160 * scale, 120 * scale, 3 * scale
     img = _textured(h, w, [0.4, 0.4, 0.4])
-    img[:, 120:] = _textured(h, 40, [0.8, 0.1, 0.1], seed=1)
-    truth = np.full((h, w), 2.0, np.float32)
-    truth[:, 120:] = 10.0
+    img[:, edge:] = _textured(h, w - edge, [0.8, 0.1, 0.1], seed=1)
+    truth = np.full((h, w), 2.0 * scale, np.float32)
+    truth[:, edge:] = 10.0 * scale
     raw = truth.copy()
-    raw[:, 117:120] = 10.0
+    raw[:, edge - band:edge] = 10.0 * scale
+    return img, truth, raw
+
+
+def test_a_fattened_band_takes_the_background_fog():
+    img, truth, raw = _fattened_band()  # the window: 8 px (5 % of the width)
     out = refine(raw, img, method="fog-transmittance", extinction_px=K)
     t_true, t_raw, t_out = (np.exp(-K / d[:, 117:120]) for d in (truth, raw, out))
     # the band's transmittance error (what the fog image shows) drops by ~half: its like-coloured
@@ -192,13 +198,8 @@ def test_the_physical_fog_command_passes_its_fog_to_it(tmp_path):
 def test_a_large_map_is_refined_on_a_stride_and_brought_back_to_full_size():
     """``work_pixels``: the fattened band of the test above, four times the size, refined on every
     2nd pixel (the disparity, k and window scaled with it) comes out as at full size."""
-    h, w = 80, 320
-    img = _textured(h, w, [0.4, 0.4, 0.4])
-    img[:, 240:] = _textured(h, 80, [0.8, 0.1, 0.1], seed=1)
-    truth = np.full((h, w), 4.0, np.float32)
-    truth[:, 240:] = 20.0
-    raw = truth.copy()
-    raw[:, 234:240] = 20.0
+    img, truth, raw = _fattened_band(scale=2)
+    h, w = raw.shape
     raw[10:14, 100:104] = np.nan  # a hole
     k = 2 * K
     full = refine(raw, img, method="fog-transmittance", extinction_px=k, work_pixels=None)
