@@ -215,3 +215,5 @@ def test_a_large_map_is_refined_on_a_stride_and_brought_back_to_full_size():
                                flat, rtol=1e-5)
     with pytest.raises(StereofxError, match="work_pixels"):
         refine(raw, img, method="fog-transmittance", extinction_px=k, work_pixels=0)
+    with pytest.raises(StereofxError, match="right"):  # a wrong-sized right image is refused, not resized
+        refine(raw, img, method="fog-transmittance", extinction_px=k, right=img[:, :100], work_pixels=1000)

@@ -32,6 +32,12 @@ matches at every disparity, and the matcher's smoothness gives it the horizon's 
 (dev landscapes); a pale textured wall matches only at its own. Regions most of whose
 pixels are clipped in every channel (a lamp, a lit wall in a night shot) carry no colour to
 match and are not made sky.
+
+A map larger than ``WORK_PIXELS`` is refined on every s-th pixel (disparity, calibration and
+window scaled, so the transmittance is the same) and the window's mean transmittance brought
+back to full size by joint bilateral upsampling guided by the image (Kopf et al. 2007): the
+window is 5 % of the width, so a 12 MP photo's extra detail costs time (25 s) and adds little
+(benchmarks/results/fog.md, sixth run).
 """
 
 from __future__ import annotations
@@ -299,8 +305,7 @@ def refine_fog_transmittance(disparity, image, *, extinction_px: float | None = 
     spatial = np.exp(-(offsets ** 2).sum(1) / (2 * s * s)).astype(np.float32)
     Tm = _mean_transmittance(T, g, offsets, spatial, np.float32(1.0 / (2 * float(sigma_color) ** 2)))
     Tm = np.clip(Tm, 0.0, 1.0)
-    with np.errstate(divide="ignore"):
-        out = np.where(Tm > 0, k / -np.log(np.minimum(Tm, np.float32(1 - 1e-7))), 0.0) - off
+    out = _disparity_of(Tm, k, off)
     # a window that agrees keeps its own value exactly (float rounding must not move a clean plane)
     same = np.abs(Tm - T) <= 1e-6
     return np.where(same, d, out).astype(np.float32)
@@ -327,8 +332,11 @@ def _refine_strided(d, img, right, *, k, off, r, sigma_color, sky_min_fraction, 
         return np.ascontiguousarray(cv2.resize(np.asarray(a, np.float32), (wl, hl), interpolation=cv2.INTER_AREA))
 
     il = small(img)
-    rl = None if right is None else small(as_image(right, "right"))
-    if k is None:  # no fog given: optical depth 1 at the median distance, as at full size
+    if right is not None:
+        right = as_image(right, "right")
+        check_same_size(img, right, "image", "right")
+    rl = None if right is None else small(right)
+    if k is None:  # no fog given: optical depth 1 at the median matched distance
         e = d + off
         pos = e[np.isfinite(e) & (e > 0)]
         k = float(np.median(pos)) if pos.size else 1.0
@@ -345,6 +353,10 @@ def _refine_strided(d, img, right, *, k, off, r, sigma_color, sky_min_fraction, 
         T_own = np.where(np.isfinite(e_own) & (d > max(0.0, -off)), np.exp(-k / np.maximum(e_own, 1e-12)), -1.0)
     Tm = _upsample_transmittance(Tl, gl, g, st, c, np.float32(1.0 / (2 * sigma_color ** 2)),
                                  np.ascontiguousarray(T_own, np.float32), np.empty((h, w), np.float32))
-    Tm = np.clip(Tm, 0.0, 1.0)
+    return _disparity_of(np.clip(Tm, 0.0, 1.0), k, off).astype(np.float32)
+
+
+def _disparity_of(T, k, off):
+    """The disparity whose transmittance is ``T`` (``T = exp(−k / (d + off))``; 0 → the far plane, −off)."""
     with np.errstate(divide="ignore"):
-        return (np.where(Tm > 0, k / -np.log(np.minimum(Tm, np.float32(1 - 1e-7))), 0.0) - off).astype(np.float32)
+        return np.where(T > 0, k / -np.log(np.minimum(T, np.float32(1 - 1e-7))), 0.0) - off
