@@ -107,8 +107,14 @@ def test_auto_lighting_estimates():
     img[:15] = rng.normal((0.4, 0.5, 0.7), 0.01, (15, 40, 3))
     light = estimate_lighting(img, depth, camera=cam, sun=(40.0, 0.0), sun_irradiance=(1, 1, 1))
     np.testing.assert_allclose(light["sky_radiance"], (0.4, 0.5, 0.7), atol=0.01)
-    with pytest.raises(StereofxError, match="sky_radiance"):
-        estimate_lighting(img, np.full((30, 40), 5.0, np.float32), camera=cam)
+    # no sky in view (a wall at 5 m): the brightest surfaces' colour stands for the sky's light
+    wall = np.full((30, 40), 5.0, np.float32)
+    lit = estimate_lighting(img, wall, camera=cam, sun=(40.0, 0.0), sun_irradiance=(1, 1, 1))
+    np.testing.assert_allclose(lit["sky_radiance"], img[:15].reshape(-1, 3)[
+        np.argsort(img[:15].reshape(-1, 3) @ (0.2126, 0.7152, 0.0722))[-12:]].mean(0), atol=0.01)
+    assert lit["sky_radiance"][2] > lit["sky_radiance"][0]  # the bluish top half, not the grey bottom
+    with pytest.raises(StereofxError, match="sky_radiance"):  # no sky and nothing unclipped to read
+        estimate_lighting(np.ones_like(img), wall, camera=cam)
 
 
 def test_user_errors_and_registry():

@@ -20,7 +20,10 @@ def estimate_lighting(image, depth, *, camera: StereoCamera, pitch_deg: float = 
                       sun_irradiance=PHYSICAL_DEFAULTS["sun_irradiance"]) -> dict:
     """Sun direction, sun irradiance and sky radiance for :func:`physical_fog` ("auto" values).
 
-    * sky radiance: median colour of the sky pixels (``depth = inf``) that are not clipped;
+    * sky radiance: median colour of the sky pixels (``depth = inf``) that are not clipped; with
+      no sky in view (an indoor scene, a wall behind the subject), the colour of the brightest
+      unclipped surfaces (the top 2 % by luminance): what a near-white surface that faces the sky
+      shows, the only witness of the sky's light such a photo has;
     * sun direction: the (elevation, azimuth) on a 5° grid whose ``max(n·s, 0)`` (normals
       of the depth map) best explains the surfaces' luminance by a straight-line fit
       ``lum ≈ a + b·max(n·s, 0)`` (largest R²);
@@ -58,9 +61,11 @@ def _lighting(img, sky, nw, R, frame, *, sun, sky_radiance, sun_irradiance, cach
     if isinstance(sky_radiance, str):
         if "sky" not in cache:
             cand = sky & ~_clipped(img)
-            cache["sky"] = np.median(img[cand], axis=0).astype(np.float64) if cand.sum() >= 10 else None
+            cache["sky"] = np.median(img[cand], axis=0).astype(np.float64) if cand.sum() >= 10 else \
+                _sky_from_surfaces(img, sky)
         if cache["sky"] is None:
-            raise StereofxError("sky_radiance='auto' needs unclipped sky pixels (depth = inf); give sky_radiance=(r, g, b)")
+            raise StereofxError("sky_radiance='auto' needs unclipped sky pixels (depth = inf) or unclipped surfaces; "
+                                "give sky_radiance=(r, g, b)")
         out["sky_radiance"] = cache["sky"].copy()
     else:
         out["sky_radiance"] = np.asarray(sky_radiance, np.float64).reshape(3)
@@ -108,6 +113,24 @@ def _lighting(img, sky, nw, R, frame, *, sun, sky_radiance, sun_irradiance, cach
     else:
         out["sun_irradiance"] = np.asarray(sun_irradiance, np.float64).reshape(3)
     return out
+
+
+#: no sky in view: the sky radiance is the mean colour of this top share of the unclipped surfaces by luminance
+_BRIGHT_SURFACES = 0.02
+
+
+def _sky_from_surfaces(img, sky):
+    """The sky radiance when no sky is in view: the brightest unclipped surfaces' mean colour (None if too few)."""
+    from ...color import luminance
+
+    cand = ~sky & ~_clipped(img)
+    if cand.sum() < 10:
+        return None
+    px = img[cand]
+    lum = luminance(px.reshape(-1, 1, 3)).reshape(-1)
+    top = px[lum >= np.quantile(lum, 1.0 - _BRIGHT_SURFACES)]
+    col = top.mean(axis=0).astype(np.float64)
+    return col if float(col.max()) > 0 else None
 
 
 def _clipped(img) -> np.ndarray:
