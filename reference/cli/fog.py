@@ -147,7 +147,7 @@ def _add_physical_arguments(parser: argparse.ArgumentParser) -> None:
                         "lit/shaded contrast")
     p.add_argument("--sky-radiance", default=None, metavar="auto|R,G,B",
                    help="brightness of the clear sky, linear RGB in the image's exposure; 'auto' (default) the "
-                        "median of the sky pixels (needs sky in the picture)")
+                        "median of the sky pixels, or with no sky in the picture the colour of its brightest surfaces")
     p.add_argument("--albedo", type=float, default=None, metavar="A",
                    help="share of the light a fog droplet scatters rather than absorbs, in [0, 1]: ~0.9-1 for "
                         f"water fog, lower for smoke or smog (default {D['albedo']:g})")
