@@ -238,11 +238,15 @@ def test_fog_physical_needs_calibration_and_dense_depth(fog_scene, tmp_path, cap
     d[20:24, 5:9] = np.nan
     io.write_disparity(tmp_path / "d.pfm", d)
     assert "NaN" in _one_line_error(capsys, _fog(scene, out, "--model", "physical"), out)
-    # no sky in the picture: its radiance cannot be "auto"
+    # no sky in the picture: "auto" reads the sky's light off the brightest surfaces (an indoor photo
+    # renders instead of failing); a given sky radiance still rules
     d[np.isnan(d) | (d <= 0)] = 0.4
     io.write_disparity(tmp_path / "d.pfm", d)
-    assert "--sky-radiance" in _one_line_error(capsys, _fog(scene, out, "--model", "physical"), out)
-    assert _fog(scene, out, "--model", "physical", "--sky-radiance", "0.1,0.12,0.2") == 0 and out.exists()
+    auto, given_sky = tmp_path / "auto.exr", tmp_path / "given.exr"
+    assert _fog(scene, auto, "--model", "physical") == 0 and auto.exists()
+    assert _fog(scene, given_sky, "--model", "physical", "--sky-radiance", "0.01,0.012,0.02") == 0
+    a, g = io.read_image(auto), io.read_image(given_sky)
+    assert np.isfinite(a).all() and a.min() >= 0 and np.abs(a - g).mean() > 1e-3  # the sky's light came from the image
 
 
 # ----------------------------------------------------------------------------- bokeh
