@@ -3,12 +3,13 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from evaluation import realism
-from evaluation.realism import Row, corrected_psnr, psnr_8bit, register, run_realism, write_tables
+from evaluation.realism import RealismContext, Row, corrected_psnr, psnr_8bit, register, run_realism, write_tables
 
 
 @pytest.fixture(scope="module")
@@ -105,3 +106,33 @@ def test_bench_realism_cli(planes_scene, tmp_path):
     assert bad.returncode == 2 and "--size" in bad.stderr and "Traceback" not in bad.stderr
     meta = json.loads((planes_scene / "meta.json").read_text())
     assert meta["family"] == "planes"
+
+
+def test_physical_fog_term_split(planes_scene, tmp_path):
+    """benchmarks/fog_terms.py: the physical fog's terms swapped between exact and estimated depth."""
+    from evaluation.realism.fog_terms import TERM_ROWS, physical_term_split
+
+    from reference.io import read_scene
+
+    ctx = RealismContext(folder=planes_scene, meta=json.loads((planes_scene / "meta.json").read_text()), family="planes")
+    ctx.scene = read_scene(planes_scene)
+    z = ctx.gt_depth()
+    # with the exact depth as the "own" one every swap is the identity: each row is the exact render
+    same = {r["row"]: r["psnr_db"] for r in physical_term_split(planes_scene, depth=z)}
+    assert list(same) == list(TERM_ROWS)
+    for row in TERM_ROWS:
+        ref = same["exact depth"] if "normals" in row or row.endswith("depth") else same["exact (T·I·r + L_in)"]
+        assert same[row] == pytest.approx(ref, abs=1e-6), row
+    # with the depth from the pair: every row renders and scores
+    own = {r["row"]: r["psnr_db"] for r in physical_term_split(planes_scene)}
+    assert all(np.isfinite(v) and v > 10 for v in own.values())
+    res = subprocess.run([sys.executable, "benchmarks/fog_terms.py", str(planes_scene.parent), "--out",
+                          str(tmp_path / "t.md")], capture_output=True, text=True, cwd=Path(__file__).parents[1],
+                         env={**__import__("os").environ, "STEREOFX_QUIET": "1"})
+    assert res.returncode == 0, res.stderr
+    table = (tmp_path / "t.md").read_text()
+    assert "| own + exact r |" in table and "planes (mean of 1)" in table
+    for bad in (["--refine", "nope", str(planes_scene)], [str(tmp_path / "empty")]):
+        res = subprocess.run([sys.executable, "benchmarks/fog_terms.py", *bad], capture_output=True, text=True,
+                             cwd=Path(__file__).parents[1])
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and res.stderr.startswith("error:"), res.stderr

@@ -1,0 +1,107 @@
+"""Where the physical fog loses with estimated depth: its error split into the model's terms.
+
+The physical fog is ``out = T·I·r + L_in`` (transmittance ``T``, the surfaces' irradiance ratio ``r``,
+in-scattered light ``L_in``; :mod:`reference.fog.physical`). Rendered once on the scene's exact depth
+and once on the depth its command computes from the pair (the default matcher, then
+``DEFAULT_REFINE["fog-physical"]``), each term of the exact render is put in turn into the
+estimated one (and each term of the estimated one into the exact render), and so are the exact
+depth's surface normals (which ``r`` reads) — over the whole frame, the far half and the near half of
+the exact depth (split at the geometric mean of its 5th and 95th percentiles). The PSNR of each
+composite against the reference says how much of the loss each term carries. The swapped rows are
+bare composites (no unmixing at the sky's edge, no glow): compare them with the ``(T·I·r + L_in)`` rows.
+
+:func:`physical_term_split` does one scene folder; ``benchmarks/fog_terms.py`` runs it on many and
+writes the table (benchmarks/results/realism_fog_fast.md, seventh pass).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["physical_term_split", "TERM_ROWS"]
+
+#: the rows of :func:`physical_term_split`, in order
+TERM_ROWS = ("exact depth", "own depth", "exact (T·I·r + L_in)", "own (T·I·r + L_in)",
+             "own + exact T", "own + exact r", "own + exact L_in",
+             "exact + own T", "exact + own r", "exact + own L_in",
+             "own + exact normals", "own + exact normals (far)", "own + exact normals (near)")
+
+_PREPARED = ("camera_height_m", "pitch_deg", "roll_deg")
+
+
+def physical_term_split(folder, *, refine: str | None = None, depth=None) -> list[dict]:
+    """Rows ``{scene, family, reference, row, psnr_db}`` (``row`` in :data:`TERM_ROWS`) for every fog
+    reference of one synth scene folder (:func:`synth.dataset.generate_scene`'s layout) that has a
+    right image.
+
+    "own" depth: the default matcher's on the scene's 8-bit pair refined with ``refine`` (a
+    :data:`reference.refine.REFINERS` name; default ``DEFAULT_REFINE["fog-physical"]``, what
+    ``stereofx fog --model physical`` does), or ``depth`` (metres, ``+inf`` sky) when given."""
+    import json
+
+    from reference.errors import StereofxError
+    from reference.fog._physical_kernels import composite
+    from reference.fog.physical.scene import prepare_physical_fog
+    from reference.io import read_scene
+    from reference.params import DEFAULT_REFINE
+    from reference.pipeline import fog_refine_options
+
+    from . import RealismContext, psnr_8bit
+    from .fog import physical_params
+
+    folder = Path(folder)
+    meta = json.loads((folder / "meta.json").read_text())
+    ctx = RealismContext(folder=folder, meta=meta, family=meta["family"])
+    ctx.scene = scene = read_scene(folder)
+    if scene.right is None:
+        raise StereofxError(f"{folder}: the term split needs the scene's right image")
+    cam, clear, z_exact = scene.camera, ctx.clear_hdr(), ctx.gt_depth()
+    zl = np.log(np.where(np.isfinite(z_exact), z_exact, np.nanmax(np.where(np.isfinite(z_exact), z_exact, 0)) * 10))
+    far = (z_exact > np.exp(0.5 * (np.percentile(zl, 5) + np.percentile(zl, 95)))).ravel()
+    rows = []
+    for ref in ctx.references("fog"):
+        R = ctx.reference(ref["id"])
+        pk = physical_params(ref["params"], ctx.desc(), ctx.exposure)
+        kw = {k: v for k, v in pk.items() if k not in _PREPARED}
+        pre = {k: pk[k] for k in _PREPARED if k in pk}
+        if depth is not None:
+            z_own = np.asarray(depth, np.float32)
+            if z_own.shape != z_exact.shape:
+                raise StereofxError(f"depth is {z_own.shape} but the scene is {z_exact.shape}")
+        else:
+            name = refine or DEFAULT_REFINE["fog-physical"]
+            opts = fog_refine_options(cam, pk["density_per_m"]) if name == "fog-transmittance" else None
+            z_own = ctx.estimated_depth(refine=name, refine_options=opts)
+
+        def scene_of(z, normals=None, mask=None):
+            s = prepare_physical_fog(clear, z, camera=cam, **pre)
+            if normals is not None:
+                s.nw = s.nw.copy()
+                s.nw[mask] = normals[mask]
+            return s
+
+        exact = scene_of(z_exact)
+        img_e, info_e = exact.render(**kw, return_info=True)
+        img_o, info_o = scene_of(z_own).render(**kw, return_info=True)
+        terms_e = [info_e[k] for k in ("transmittance", "irradiance_ratio", "inscatter")]
+        terms_o = [info_o[k] for k in ("transmittance", "irradiance_ratio", "inscatter")]
+
+        def mix(terms):
+            out = np.empty(clear.shape, np.float32)
+            composite(np.ascontiguousarray(clear, np.float32), *[np.ascontiguousarray(t, np.float32) for t in terms],
+                      out)
+            return np.maximum(out, 0.0)
+
+        images = {"exact depth": img_e, "own depth": img_o, "exact (T·I·r + L_in)": mix(terms_e),
+                  "own (T·I·r + L_in)": mix(terms_o)}
+        for i, t in enumerate(("T", "r", "L_in")):
+            images[f"own + exact {t}"] = mix([terms_e[j] if j == i else terms_o[j] for j in range(3)])
+            images[f"exact + own {t}"] = mix([terms_o[j] if j == i else terms_e[j] for j in range(3)])
+        for label, mask in (("", np.ones_like(far)), (" (far)", far), (" (near)", ~far)):
+            images[f"own + exact normals{label}"] = scene_of(z_own, exact.nw, mask).render(**kw)
+        for row in TERM_ROWS:
+            rows.append({"scene": folder.name, "family": meta["family"], "reference": ref["id"], "row": row,
+                         "psnr_db": float(psnr_8bit(R, images[row]))})
+    return rows
