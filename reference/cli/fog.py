@@ -147,7 +147,9 @@ def _add_physical_arguments(parser: argparse.ArgumentParser) -> None:
                         "lit/shaded contrast")
     p.add_argument("--sky-radiance", default=None, metavar="auto|R,G,B",
                    help="brightness of the clear sky, linear RGB in the image's exposure; 'auto' (default) the "
-                        "median of the sky pixels, or with no sky in the picture the colour of its brightest surfaces")
+                        "median of the sky pixels, or with no sky in the picture the colour of its brightest surfaces (a "
+                        "rough guess: give R,G,B, and --sun, when you know them; without sky in view the estimated "
+                        "light cost 11-14 dB on synthetic portraits, benchmarks/results/realism_fog_fast.md)")
     p.add_argument("--albedo", type=float, default=None, metavar="A",
                    help="share of the light a fog droplet scatters rather than absorbs, in [0, 1]: ~0.9-1 for "
                         f"water fog, lower for smoke or smog (default {D['albedo']:g})")
