@@ -126,12 +126,13 @@ def test_physical_fog_term_split(planes_scene, tmp_path):
     # with the depth from the pair: every row renders and scores
     own = {r["row"]: r["psnr_db"] for r in physical_term_split(planes_scene)}
     assert all(np.isfinite(v) and v > 10 for v in own.values())
-    res = subprocess.run([sys.executable, "benchmarks/fog_terms.py", str(planes_scene.parent), "--out",
+    res = subprocess.run([sys.executable, "benchmarks/fog_terms.py", str(planes_scene.parent), "--light", "--out",
                           str(tmp_path / "t.md")], capture_output=True, text=True, cwd=Path(__file__).parents[1],
                          env={**__import__("os").environ, "STEREOFX_QUIET": "1"})
     assert res.returncode == 0, res.stderr
     table = (tmp_path / "t.md").read_text()
     assert "| own + exact r |" in table and "planes (mean of 1)" in table
+    assert "| exact depth, auto sun and sky |" in table  # --light: the light estimated from the image
     for bad in (["--refine", "nope", str(planes_scene)], [str(tmp_path / "empty")]):
         res = subprocess.run([sys.executable, "benchmarks/fog_terms.py", *bad], capture_output=True, text=True,
                              cwd=Path(__file__).parents[1])

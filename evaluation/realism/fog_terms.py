@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["physical_term_split", "TERM_ROWS"]
+__all__ = ["physical_term_split", "TERM_ROWS", "LIGHT_ROWS"]
 
 #: the rows of :func:`physical_term_split`, in order
 TERM_ROWS = ("exact depth", "own depth", "exact (T·I·r + L_in)", "own (T·I·r + L_in)",
@@ -28,17 +28,24 @@ TERM_ROWS = ("exact depth", "own depth", "exact (T·I·r + L_in)", "own (T·I·r
              "exact + own T", "exact + own r", "exact + own L_in",
              "own + exact normals", "own + exact normals (far)", "own + exact normals (near)")
 
+#: the rows ``light=True`` adds: the exact depth with the light estimated from the image (NaN where refused)
+LIGHT_ROWS = ("exact depth, auto sky radiance", "exact depth, auto sun", "exact depth, auto sun and sky")
+
 _PREPARED = ("camera_height_m", "pitch_deg", "roll_deg")
+_LIGHT_KEYS = {"exact depth, auto sky radiance": ("sky_radiance",), "exact depth, auto sun": ("sun", "sun_irradiance"),
+               "exact depth, auto sun and sky": ("sun", "sun_irradiance", "sky_radiance")}
 
 
-def physical_term_split(folder, *, refine: str | None = None, depth=None) -> list[dict]:
+def physical_term_split(folder, *, refine: str | None = None, depth=None, light: bool = False) -> list[dict]:
     """Rows ``{scene, family, reference, row, psnr_db}`` (``row`` in :data:`TERM_ROWS`) for every fog
     reference of one synth scene folder (:func:`synth.dataset.generate_scene`'s layout) that has a
     right image.
 
     "own" depth: the default matcher's on the scene's 8-bit pair refined with ``refine`` (a
     :data:`reference.refine.REFINERS` name; default ``DEFAULT_REFINE["fog-physical"]``, what
-    ``stereofx fog --model physical`` does), or ``depth`` (metres, ``+inf`` sky) when given."""
+    ``stereofx fog --model physical`` does), or ``depth`` (metres, ``+inf`` sky) when given.
+    ``light=True`` adds :data:`LIGHT_ROWS`: the scene's true sun or sky (or both) replaced by the
+    estimate from the image (``"auto"``, as ``--sun auto`` / ``--sky-radiance auto``)."""
     import json
 
     from reference.errors import StereofxError
@@ -101,7 +108,13 @@ def physical_term_split(folder, *, refine: str | None = None, depth=None) -> lis
             images[f"exact + own {t}"] = mix([terms_o[j] if j == i else terms_e[j] for j in range(3)])
         for label, mask in (("", np.ones_like(far)), (" (far)", far), (" (near)", ~far)):
             images[f"own + exact normals{label}"] = scene_of(z_own, exact.nw, mask).render(**kw)
-        for row in TERM_ROWS:
+        if light:
+            for row, keys in _LIGHT_KEYS.items():
+                try:
+                    images[row] = scene_of(z_exact).render(**{k: v for k, v in kw.items() if k not in keys})
+                except StereofxError:  # nothing to estimate it from
+                    images[row] = None
+        for row in TERM_ROWS + (LIGHT_ROWS if light else ()):
             rows.append({"scene": folder.name, "family": meta["family"], "reference": ref["id"], "row": row,
-                         "psnr_db": float(psnr_8bit(R, images[row]))})
+                         "psnr_db": float("nan") if images[row] is None else float(psnr_8bit(R, images[row]))})
     return rows
