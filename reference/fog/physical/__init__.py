@@ -94,7 +94,7 @@ registry's one-shot render keep no per-pixel tables (``keep_tables``).
 
 **Preview** (``render(..., preview=True)``, or a scene's ``live_preview``: the editor's live slider
 updates; the transfer solver): the light is solved on a scene of every ``k``-th pixel (about 120 000
-samples, ``k ≥ 2``; this scene's normals; about 2 500 coarse view rays; the given sun's irradiance fit
+samples, ``k ≥ 2``; this scene's normals; about 2 500 coarse view rays, each on at most 16 nodes; the given sun's irradiance fit
 on about 50 000 samples; an "auto" ground albedo from the samples) with this scene's sun, sun
 irradiance, sky and the same keywords, and one pass
 upsamples it to every pixel with depth guidance and composites (:func:`._physical_kernels.upsample_preview`:

@@ -49,6 +49,10 @@ _COARSE_RAYS = 20_000
 #: a preview's scene (``render(preview=True)``): about this many pixels (every k-th of the photo's), this
 #: many coarse view rays, and the given sun's irradiance fit on about this many samples
 _PREVIEW_PIXELS, _PREVIEW_RAYS, _PREVIEW_FIT = 120_000, 2_500, 50_000
+#: at most this many quadrature nodes along a preview's view rays (``steps``): a 2 Mpx re-render takes
+#: 0.75–0.97 of the time, the preview 0.0–0.65 dB further from the exact render (still ≥ 38.7 dB on the dev
+#: scenes; benchmarks/results/fog.md, seventh run)
+_PREVIEW_STEPS = 16
 
 
 class PhysicalFogScene:
@@ -253,7 +257,7 @@ class PhysicalFogScene:
             self.nw_fit = self.nw
         glow = kw["glow"]
         sub_kw = dict(kw, sun=light["sun"], sun_irradiance=light["sun_irradiance"], sky_radiance=light["sky_radiance"],
-                      glow=False, sky_edges=False)
+                      glow=False, sky_edges=False, steps=min(int(kw["steps"]), _PREVIEW_STEPS))
         _, info = sub.render(**sub_kw, return_info=True)
         sigma0 = info["sigma0"]
         cam = np.array([0.0, 0.0, self.hc])
