@@ -48,11 +48,10 @@ def physical_term_split(folder, *, refine: str | None = None, depth=None, light:
     estimate from the image (``"auto"``, as ``--sun auto`` / ``--sky-radiance auto``)."""
     import json
 
+    from reference.effects import prepare
     from reference.errors import StereofxError
-    from reference.fog._physical_kernels import composite
-    from reference.fog.physical.scene import prepare_physical_fog
     from reference.io import read_scene
-    from reference.params import DEFAULT_REFINE
+    from reference.params import DEFAULT_REFINE, PhysicalFogParams
     from reference.pipeline import fog_refine_options
 
     from . import RealismContext, psnr_8bit
@@ -83,7 +82,8 @@ def physical_term_split(folder, *, refine: str | None = None, depth=None, light:
             z_own = ctx.estimated_depth(refine=name, refine_options=opts)
 
         def scene_of(z, normals=None, mask=None):
-            s = prepare_physical_fog(clear, z, camera=cam, **pre)
+            # the registry's prepared physical fog; its engine is the model's prepared scene
+            s = prepare("fog", clear, z, model="physical", camera=cam, params=PhysicalFogParams(**pre)).engine
             if normals is not None:
                 s.nw = s.nw.copy()
                 s.nw[mask] = normals[mask]
@@ -95,11 +95,9 @@ def physical_term_split(folder, *, refine: str | None = None, depth=None, light:
         terms_e = [info_e[k] for k in ("transmittance", "irradiance_ratio", "inscatter")]
         terms_o = [info_o[k] for k in ("transmittance", "irradiance_ratio", "inscatter")]
 
-        def mix(terms):
-            out = np.empty(clear.shape, np.float32)
-            composite(np.ascontiguousarray(clear, np.float32), *[np.ascontiguousarray(t, np.float32) for t in terms],
-                      out)
-            return np.maximum(out, 0.0)
+        def mix(terms):  # out = T·I·r + L_in, as the model composites
+            T, r, L = terms
+            return np.maximum(T[..., None] * clear * r + L, 0.0)
 
         images = {"exact depth": img_e, "own depth": img_o, "exact (T·I·r + L_in)": mix(terms_e),
                   "own (T·I·r + L_in)": mix(terms_o)}
