@@ -147,11 +147,12 @@ class FogEditing:
         (:func:`reference.effects.prepare`), re-rendered for each visibility / layer top / sun."""
         from reference.effects import prepare
         from reference.params import PhysicalFogParams
-        from reference.recipe import physical_fog_of
+        from reference.recipe import depth_precision, physical_fog_of
 
         with self.lock:
             f = dict(self.recipe["fog"])
-            holder = physical_fog_of(f, camera=self.camera_p)  # refuses relative depth
+            holder = physical_fog_of(f, camera=self.camera_p,  # refuses relative depth
+                                     depth_precision_px=depth_precision(self.recipe))
             params = PhysicalFogParams(**holder.params(self.depth_p))
             if getattr(self, "_phys", None) is None:
                 self._phys = prepare("fog", self.left_p, self.depth_p, model="physical", camera=self.camera_p,

@@ -135,7 +135,7 @@ def _fog_thesis_srgb8(r, params: FogParams, inputs, out):
 
 
 #: PhysicalFogParams fields the physical fog's prepared scene is built from
-_PHYSICAL_PREPARED = ("camera_height_m", "pitch_deg", "roll_deg")
+_PHYSICAL_PREPARED = ("camera_height_m", "pitch_deg", "roll_deg", "depth_precision_px")
 
 
 def _fog_physical_prepare(image, depth, *, camera, params: PhysicalFogParams):
@@ -145,7 +145,7 @@ def _fog_physical_prepare(image, depth, *, camera, params: PhysicalFogParams):
         raise StereofxError("the physical fog needs metric depth: give a camera (a calibration)")
     p = params
     return prepare_physical_fog(image, depth, camera=camera, camera_height_m=p.camera_height_m,
-                                pitch_deg=p.pitch_deg, roll_deg=p.roll_deg)
+                                pitch_deg=p.pitch_deg, roll_deg=p.roll_deg, depth_precision_px=p.depth_precision_px)
 
 
 def _fog_physical_run(image, depth, *, camera, params: PhysicalFogParams, rng=None, **inputs):

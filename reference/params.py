@@ -162,6 +162,9 @@ class PhysicalFogParams:
     y1, z1))`` the fog box, ``ground_extent_m`` ``((x0, y0), (x1, y1))``, ``lights`` point lamps
     ``{"position_m", "intensity"[, "radius_m"]}``; ``solver``, ``scattering_orders`` (``None``:
     all) and ``lamp_multiple`` as :func:`reference.fog.physical.physical_fog` takes them.
+    ``depth_precision_px``: the depth's disparity precision when it was estimated from the pair
+    (:data:`reference.stereo.SUBPIXEL_PRECISION_PX`), ``None`` for an exact depth
+    (:mod:`reference.fog.physical.normals`).
     """
 
     visibility_m: float = _PHYS["visibility_m"]
@@ -182,8 +185,12 @@ class PhysicalFogParams:
     medium_box_m: Any = None
     ground_extent_m: Any = None
     lights: Any = None
+    #: the disparity precision (px) of a depth estimated from a stereo pair (the command that matched
+    #: it sets it): normals then an expectation over their uncertainty; None: exact depth
+    depth_precision_px: float | None = None
 
     def __post_init__(self):
+        _number(self, "depth_precision_px", low=0, low_open=True, allow_none=True)
         _choice(self, "solver", _FOG_SOLVERS)
         _choice(self, "lamp_multiple", _LAMP_MULTIPLE)
         n = self.scattering_orders

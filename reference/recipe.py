@@ -327,7 +327,7 @@ def render_fog(image, depth, recipe: dict, *, camera=None, base: Path | None = N
 
     f = recipe["fog"]
     if f.get("model", "thesis") == "physical":
-        return physical_fog_of(f, camera=camera).render(image, depth)
+        return physical_fog_of(f, camera=camera, depth_precision_px=depth_precision(recipe)).render(image, depth)
     shape = np.shape(image)
     if mask is None:
         mask = fog_mask(shape, depth, f["strokes"])
@@ -336,25 +336,35 @@ def render_fog(image, depth, recipe: dict, *, camera=None, base: Path | None = N
     return render("fog", image, depth, camera=camera, params=thesis_fog_params(f), mask=mask, texture=texture).image
 
 
+def depth_precision(recipe: dict) -> float | None:
+    """The disparity precision of the recipe's depth: the default matcher's when it is matched from the
+    pair (:data:`reference.stereo.SUBPIXEL_PRECISION_PX`), None when it is read from a disparity file."""
+    from .stereo import SUBPIXEL_PRECISION_PX
+
+    return SUBPIXEL_PRECISION_PX if recipe.get("depth", {}).get("disparity") is None else None
+
+
 class physical_fog_of:  # noqa: N801 (a small callable holder, named for its use)
     """The physical fog of a recipe's fog section (``model: "physical"``): ``visibility_m``,
     ``layer_top_m``, ``sun`` (None = estimated from the photo) and the sky's colour — estimated from
     the sky pixels, or the section's ``air`` colour where the depth has no sky. The mask, texture,
     arc and the thesis' ρ/ω/σ do not apply to it. ``render(image, depth)`` renders; ``params(depth)``
-    gives the keywords of :meth:`reference.fog.PhysicalFogScene.render`."""
+    gives the :class:`reference.params.PhysicalFogParams` keywords (``depth_precision_px``: the depth's,
+    :func:`depth_precision`)."""
 
-    def __init__(self, fog_section: dict, *, camera=None):
+    def __init__(self, fog_section: dict, *, camera=None, depth_precision_px: float | None = None):
         from .camera import StereoCamera
 
         if not isinstance(camera, StereoCamera):
             raise StereofxError("the physical fog model needs a calibrated pair (metric depth)")
-        self.f, self.camera = fog_section, camera
+        self.f, self.camera, self.depth_precision_px = fog_section, camera, depth_precision_px
 
     def params(self, depth) -> dict:
         f = self.f
         sky = "auto" if np.isinf(np.asarray(depth)).sum() >= 10 else tuple(f["air"])
         return {"visibility_m": f["visibility_m"], "layer_top_m": f["layer_top_m"],
-                "sun": "auto" if f["sun"] is None else tuple(f["sun"]), "sky_radiance": sky}
+                "sun": "auto" if f["sun"] is None else tuple(f["sun"]), "sky_radiance": sky,
+                "depth_precision_px": self.depth_precision_px}
 
     def render(self, image, depth) -> np.ndarray:
         from .effects import render

@@ -412,6 +412,7 @@ def test_recipe_with_the_physical_model_renders_physical_fog():
     """A recipe's fog.model = "physical" (the editor's choice) replays through physical_fog with its
     visibility, layer top and sun; the sky colour is the recipe's air where the depth has no sky."""
     from reference.recipe import default_recipe, render_fog, validate_recipe
+    from reference.stereo import SUBPIXEL_PRECISION_PX
 
     img, z, cam = _motorcycle_with_sky(48, 36)
     z_nosky = np.where(np.isfinite(z), z, 30.0).astype(np.float32)
@@ -419,9 +420,15 @@ def test_recipe_with_the_physical_model_renders_physical_fog():
     rec["fog"].update(model="physical", visibility_m=80.0, layer_top_m=25.0, sun=[40.0, -20.0])
     rec = validate_recipe(rec)
     got = render_fog(img, z_nosky, rec, camera=cam)
-    want = physical_fog(img, z_nosky, camera=cam, visibility_m=80.0, layer_top_m=25.0, sun=(40.0, -20.0),
-                        sky_radiance=tuple(rec["fog"]["air"]))
+    kw = dict(camera=cam, visibility_m=80.0, layer_top_m=25.0, sun=(40.0, -20.0), sky_radiance=tuple(rec["fog"]["air"]))
+    # the recipe's depth is matched from the pair (no disparity file): its normals are uncertain
+    want = physical_fog(img, z_nosky, depth_precision_px=SUBPIXEL_PRECISION_PX, **kw)
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
+    # read from a disparity file: taken as exact
+    rec["depth"]["disparity"] = "given.pfm"
+    np.testing.assert_allclose(render_fog(img, z_nosky, rec, camera=cam), physical_fog(img, z_nosky, **kw),
+                               rtol=1e-6, atol=1e-7)
+    assert not np.allclose(got, physical_fog(img, z_nosky, **kw), atol=1e-4)
     with pytest.raises(StereofxError, match="calibrated"):
         render_fog(img, z_nosky, rec, camera=None)
     bad = default_recipe()

@@ -46,6 +46,7 @@ import numpy as np
 from reference.errors import StereofxError
 from reference.params import DEFAULT_REFINE
 from reference.pipeline import fog_refine_options
+from reference.stereo import SUBPIXEL_PRECISION_PX
 
 from . import Row, corrected_psnr, psnr_8bit, register
 
@@ -308,6 +309,8 @@ def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model="ph
         return [Row("fog", ctx.family, scene.name, ref["id"], "", split="total", status="error",
                     note=f"depth estimation failed: {exc}").as_dict()]
     depth = ctx.gt_depth()
+    # an estimated depth's normals are uncertain: the physical model is told so, as its command does
+    pk_est = dict(pk, depth_precision_px=SUBPIXEL_PRECISION_PX)
     kw = _thesis_kwargs(ref["params"], scene)
     th = dict(density_per_m=fitted["density_per_m"], omega=fitted["omega"], sigma_px=fitted["sigma_px"],
               air=tuple(fitted["air"]), distance="ray", **kw)
@@ -318,7 +321,7 @@ def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model="ph
              "thesis (recorded)": (thesis_fog(clear, depth, scene.camera, **rec),
                                    thesis_fog(clear, z_est, scene.camera, **rec), False),
              "physical": (physical_model(clear, depth, scene.camera, **pk),
-                          physical_model(clear, z_est, scene.camera, **pk), default_model == "physical")}
+                          physical_model(clear, z_est, scene.camera, **pk_est), default_model == "physical")}
     rows = []
     for model, (exact, est, default) in pairs.items():
         rows.append(Row("fog", ctx.family, scene.name, ref["id"], model, split="depth", psnr_db=psnr_8bit(exact, est),
@@ -344,8 +347,10 @@ def _depth_split(ctx, scene, clear, R, floor, ref, fitted, pk, default_model="ph
                            note=f"depth estimation failed: {exc}").as_dict()]
     runs = {"thesis (best fit)": (thesis_fog, th, z_thesis, thesis_refine),
             "thesis (recorded)": (thesis_fog, rec, z_thesis, thesis_refine),
-            "physical": (physical_model, pk, z_physical, physical_refine),
-            f"physical ({thesis_refine}, before)": (physical_model, pk, z_thesis, thesis_refine)}
+            "physical": (physical_model, pk_est, z_physical, physical_refine),
+            f"physical ({thesis_refine}, before)": (physical_model, pk_est, z_thesis, thesis_refine),
+            # the depth's normals taken as measured (the eighth pass' change undone)
+            "physical (normals as estimated, before)": (physical_model, pk, z_physical, physical_refine)}
     for model, (fn, kwm, z_own, name) in runs.items():
         exact, _, default = pairs["physical" if model.startswith("physical") else model]
         default = default and model in pairs  # the "before" rows are a comparison, not the default

@@ -53,6 +53,7 @@ def physical_term_split(folder, *, refine: str | None = None, depth=None, light:
     from reference.io import read_scene
     from reference.params import DEFAULT_REFINE, PhysicalFogParams
     from reference.pipeline import fog_refine_options
+    from reference.stereo import SUBPIXEL_PRECISION_PX
 
     from . import RealismContext, psnr_8bit
     from .fog import physical_params
@@ -81,17 +82,23 @@ def physical_term_split(folder, *, refine: str | None = None, depth=None, light:
             opts = fog_refine_options(cam, pk["density_per_m"]) if name == "fog-transmittance" else None
             z_own = ctx.estimated_depth(refine=name, refine_options=opts)
 
-        def scene_of(z, normals=None, mask=None):
-            # the registry's prepared physical fog; its engine is the model's prepared scene
-            s = prepare("fog", clear, z, model="physical", camera=cam, params=PhysicalFogParams(**pre)).engine
+        def scene_of(z, normals=None, mask=None, estimated=False):
+            # the registry's prepared physical fog; its engine is the model's prepared scene. An estimated
+            # depth is marked as the command marks it (its normals a distribution); exact normals put
+            # in it are sharp again
+            p = PhysicalFogParams(**pre, depth_precision_px=SUBPIXEL_PRECISION_PX if estimated else None)
+            s = prepare("fog", clear, z, model="physical", camera=cam, params=p).engine
             if normals is not None:
                 s.nw = s.nw.copy()
                 s.nw[mask] = normals[mask]
+                if s.spread is not None:
+                    s.spread = s.spread.copy()
+                    s.spread[mask] = 1.0
             return s
 
         exact = scene_of(z_exact)
         img_e, info_e = exact.render(**kw, return_info=True)
-        img_o, info_o = scene_of(z_own).render(**kw, return_info=True)
+        img_o, info_o = scene_of(z_own, estimated=True).render(**kw, return_info=True)
         terms_e = [info_e[k] for k in ("transmittance", "irradiance_ratio", "inscatter")]
         terms_o = [info_o[k] for k in ("transmittance", "irradiance_ratio", "inscatter")]
 
@@ -105,7 +112,7 @@ def physical_term_split(folder, *, refine: str | None = None, depth=None, light:
             images[f"own + exact {t}"] = mix([terms_e[j] if j == i else terms_o[j] for j in range(3)])
             images[f"exact + own {t}"] = mix([terms_o[j] if j == i else terms_e[j] for j in range(3)])
         for label, mask in (("", np.ones_like(far)), (" (far)", far), (" (near)", ~far)):
-            images[f"own + exact normals{label}"] = scene_of(z_own, exact.nw, mask).render(**kw)
+            images[f"own + exact normals{label}"] = scene_of(z_own, exact.nw, mask, estimated=True).render(**kw)
         if light:
             for row, keys in _LIGHT_KEYS.items():
                 try:

@@ -246,6 +246,12 @@ def _run_physical(args) -> int:
             raise StereofxError(f"depth has {nan} invalid (NaN) pixels; the physical fog needs a dense depth — "
                                 "refine the disparity (e.g. --refine segment-median)")
         bar.update(note="depth")
+        if not getattr(args, "disparity", None):  # matched here: its normals are uncertain (issue 23)
+            from dataclasses import replace
+
+            from ..stereo import SUBPIXEL_PRECISION_PX
+
+            params = replace(params, depth_precision_px=SUBPIXEL_PRECISION_PX)
         try:
             out = render("fog", pair.left, depth, model="physical", camera=pair.result.camera, params=params).image
         except StereofxError as exc:  # name the command's options, not the function's keywords

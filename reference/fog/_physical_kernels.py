@@ -487,7 +487,7 @@ def _corners(ax0, ax1, ax2, p0, p1, p2, ci, cw):
 
 @njit(cache=True, inline="always")
 def _surface_ratio_one(i, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, shf, sh0f, ax0, ax1, ax2, A, lampE,
-                       lamp_fog, lamp_clear, ratio, ci, cw, AY, sun, mode):
+                       lamp_fog, lamp_clear, ratio, ci, cw, AY, sun, mode, spread):
     """``ratio[i] = E_fog/E_clear`` at surface pixel ``i`` (flat): the diffuse part of both from the
     order-2 SH of the grid's radiance (``shf``, ``sh0f``: (nodes, 27)), each corner's SH projected on the
     normal's clamped-cosine lobe and weighted trilinearly (one dot product per corner, not an
@@ -498,15 +498,17 @@ def _surface_ratio_one(i, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es,
     p0, p1, p2 = cam[0] + rw[i, 0] * d, cam[1] + rw[i, 1] * d, cam[2] + rw[i, 2] * d
     m = _corners(ax0, ax1, ax2, p0, p1, p2, ci, cw)
     nx, ny, nz = nw[i, 0], nw[i, 1], nw[i, 2]
+    g1 = spread[i] if spread.shape[0] > 1 else 1.0
+    g2 = 2.0 * g1 * g1 / (3.0 - g1 * g1)
     AY[0] = A[0] * 0.282095
-    AY[1] = A[1] * (0.488603 * ny)
-    AY[2] = A[2] * (0.488603 * nz)
-    AY[3] = A[3] * (0.488603 * nx)
-    AY[4] = A[4] * (1.092548 * nx * ny)
-    AY[5] = A[5] * (1.092548 * ny * nz)
-    AY[6] = A[6] * (0.315392 * (3 * nz * nz - 1))
-    AY[7] = A[7] * (1.092548 * nx * nz)
-    AY[8] = A[8] * (0.546274 * (nx * nx - ny * ny))
+    AY[1] = A[1] * (0.488603 * ny) * g1
+    AY[2] = A[2] * (0.488603 * nz) * g1
+    AY[3] = A[3] * (0.488603 * nx) * g1
+    AY[4] = A[4] * (1.092548 * nx * ny) * g2
+    AY[5] = A[5] * (1.092548 * ny * nz) * g2
+    AY[6] = A[6] * (0.315392 * (3 * nz * nz - 1)) * g2
+    AY[7] = A[7] * (1.092548 * nx * nz) * g2
+    AY[8] = A[8] * (0.546274 * (nx * nx - ny * ny)) * g2
     f0_, f1_, f2_, c0_, c1_, c2_ = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     for q in range(m):
         o = ci[q]
@@ -523,6 +525,12 @@ def _surface_ratio_one(i, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es,
     else:
         Ts = sun_transmittance(p0, p1, p2, s, lo, hi, sigma0, top, k)
         cs = nx * s[0] + ny * s[1] + nz * s[2]
+        if g1 < 1.0:  # E[max(n·s, 0)] with n ~ the normal's spread: n·s taken as Gaussian
+            mu = g1 * cs
+            var = (1.0 - g2) / 3.0 + (g2 - g1 * g1) * cs * cs
+            sd = math.sqrt(max(var, 1e-12))
+            tt = mu / sd
+            cs = mu * 0.5 * (1.0 + math.erf(tt / math.sqrt(2.0))) + sd * math.exp(-0.5 * tt * tt) / math.sqrt(2.0 * math.pi)
         direct = max(cs, 0.0) * vis.flat[i]
         if mode == GATHER_KEEP:
             sun[i, 0], sun[i, 1] = direct, Ts
@@ -732,7 +740,7 @@ def world_rays(z, f, cx, cy, R):
 
 @njit(parallel=True, cache=True)
 def surface_ratio_mask(mask, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, sh, sh0, ax0, ax1, ax2, A,
-                       lampE, lamp_fog, lamp_clear, ratio, sun, mode):
+                       lampE, lamp_fog, lamp_clear, ratio, sun, mode, spread):
     """The surfaces' irradiance ratio (:func:`_surface_ratio_one`) at the pixels where ``mask`` is set
     (no index list: memory at 12 Mpx); ``sh``, ``sh0`` (nx, ny, nz, 27) on the node axes; ``sun`` and
     ``mode`` as :func:`_surface_ratio_one` takes them."""
@@ -746,7 +754,7 @@ def surface_ratio_mask(mask, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, 
         for x in range(w):
             if mask[y, x]:
                 _surface_ratio_one(y * w + x, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, shf, sh0f, ax0,
-                                   ax1, ax2, A, lampE, lamp_fog, lamp_clear, ratio, ci, cw, AY, sun, mode)
+                                   ax1, ax2, A, lampE, lamp_fog, lamp_clear, ratio, ci, cw, AY, sun, mode, spread)
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")

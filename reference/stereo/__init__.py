@@ -23,7 +23,12 @@ from ..errors import StereofxError
 from .costs import COSTS, cost_volume
 
 __all__ = ["match", "MATCHERS", "DEFAULT_MATCHER", "COSTS", "cost_volume", "self_calibrate", "SelfCalibration",
-           "matcher_names"]
+           "matcher_names", "SUBPIXEL_PRECISION_PX"]
+
+#: the default matcher's sub-pixel precision (px): RMS error 0.24 px (robust σ 0.21) over the pixels within
+#: 1 px of the ground truth, on Middlebury Motorcycle (skimage.data.stereo_motorcycle) at full and half
+#: size; what an effect that reads the depth's local shape (the physical fog's normals) should expect
+SUBPIXEL_PRECISION_PX = 0.25
 
 
 def _sgm(left, right, *, cost=None, max_disparity=64, **options):

@@ -12,6 +12,7 @@ from ...errors import StereofxError
 from ...validation import as_image
 
 from .medium import PHYSICAL_DEFAULTS, _box_exit, _density, _depth_occluder, _frame, _segment_od
+from .normals import expected_clamped_cosine
 
 
 def _parse_lights(lights) -> list:
@@ -87,7 +88,7 @@ def lamps_from_image(image, depth, *, camera: StereoCamera,
 
 
 def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, sigma0, top, falloff, albedo,
-                multiple, steps, box, shadows, diffusion: bool = True):
+                multiple, steps, box, shadows, diffusion: bool = True, spread=None):
     """The lamps' light in the fog: what they scatter into each view ray and what reaches each surface.
 
     World frame of :class:`_Medium`; lamp ``k`` at ``p_k`` with intensity ``I_k``, every
@@ -181,7 +182,8 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
         r = np.maximum(np.linalg.norm(vs, axis=1), 1e-6)
         on_lamp = r < 1.5 * radius
         emitter[np.flatnonzero(surf)[on_lamp]] = True
-        cos = np.maximum(np.sum(ns * vs, axis=1) / r, 0.0)
+        cos = np.sum(ns * vs, axis=1) / r
+        cos = np.maximum(cos, 0.0) if spread is None else expected_clamped_cosine(cos, spread[surf])
         vis = np.ones(r.shape)
         if occ is not None:
             lit = cos > 0

@@ -16,13 +16,15 @@ from .lamps import _lamp_light, _parse_lights
 from .lighting import _FIT_PIXELS, _clipped, _expn, _lighting
 from .medium import (KOSCHMIEDER, LAMP_MULTIPLE, PHYSICAL_DEFAULTS, SOLVERS, _OD_MAX, _frame, _segment_od, _shadow,
                      column_depth, sun_vector)
+from .normals import at_ground_height, normal_posterior
 from .transfer import _transfer_solve
 
 
 def prepare_physical_fog(image, depth, *, camera: StereoCamera,
                          camera_height_m: float = PHYSICAL_DEFAULTS["camera_height_m"],
                          pitch_deg: float = PHYSICAL_DEFAULTS["pitch_deg"],
-                         roll_deg: float = PHYSICAL_DEFAULTS["roll_deg"], ray_stride_px: int | None = None) -> "PhysicalFogScene":
+                         roll_deg: float = PHYSICAL_DEFAULTS["roll_deg"], ray_stride_px: int | None = None,
+                         depth_precision_px: float | None = None) -> "PhysicalFogScene":
     """Prepare :func:`physical_fog` on one photo and depth map: what no fog, light or sun parameter
     changes (rays, distances, normals, the sky's edge, the lighting fits' samples) is computed once, and
     :meth:`PhysicalFogScene.render` takes the rest of :func:`physical_fog`'s keywords, caching between
@@ -30,9 +32,14 @@ def prepare_physical_fog(image, depth, *, camera: StereoCamera,
 
     ``ray_stride_px``: the view-ray quadrature runs on every ``ray_stride_px``-th pixel in each
     direction and each pixel reads those around it at its own distance (see :func:`physical_fog`);
-    default ``max(1, round(√(M·N / 20000)))`` (every pixel up to ~45 000 pixels)."""
+    default ``max(1, round(√(M·N / 20000)))`` (every pixel up to ~45 000 pixels).
+
+    ``depth_precision_px``: the disparity precision (px) of a depth estimated from a stereo pair
+    (:data:`reference.stereo.SUBPIXEL_PRECISION_PX` for the default matcher): the surfaces' irradiance is
+    then an expectation over the normals the depth leaves possible (:mod:`.normals`); ``None`` (exact
+    depth): the depth's normals as they are."""
     return PhysicalFogScene(image, depth, camera=camera, camera_height_m=camera_height_m, pitch_deg=pitch_deg,
-                            roll_deg=roll_deg, ray_stride_px=ray_stride_px)
+                            roll_deg=roll_deg, ray_stride_px=ray_stride_px, depth_precision_px=depth_precision_px)
 
 
 #: half-width (px) of the window the surface normals are averaged over (0: the raw central differences);
@@ -58,7 +65,8 @@ _PREVIEW_STEPS = 16
 class PhysicalFogScene:
     """A photo and its depth prepared for :func:`physical_fog` (:func:`prepare_physical_fog`)."""
 
-    def __init__(self, image, depth, *, camera, camera_height_m, pitch_deg, roll_deg, ray_stride_px):
+    def __init__(self, image, depth, *, camera, camera_height_m, pitch_deg, roll_deg, ray_stride_px,
+                 depth_precision_px=None):
         from scipy.ndimage import binary_dilation
 
         from .._physical_kernels import normals, robust_normals, world_rays
@@ -95,6 +103,16 @@ class PhysicalFogScene:
         if _NORMAL_RADIUS_PX > 0:  # the surfaces' irradiance: robust to an estimated depth's noise (robust_normals)
             self.nw = robust_normals(raw, self.rw, self.dist, self.sky, _NORMAL_RADIUS_PX, _NORMAL_BLEND)
             self.nw[self.sky.ravel()] = (0.0, 0.0, 1.0)
+        #: the normals' mean resultant length per pixel (None: all 1, a sharp lobe): an estimated
+        #: depth's normals are a distribution (:mod:`.normals`), an exact depth's are not
+        self.spread = None
+        if depth_precision_px is not None:
+            p = float(depth_precision_px)
+            if not (math.isfinite(p) and p > 0):
+                raise StereofxError(f"depth_precision_px must be a number > 0 (px) or None, got {depth_precision_px!r}")
+            self.nw, self.spread = normal_posterior(
+                self.nw, self.rw, self.dist, self.sky, z, baseline_m=camera.baseline_m, precision_px=p,
+                radius_px=max(_NORMAL_RADIUS_PX, 1), ground=at_ground_height(self.rw, self.dist, self.sky, self.hc))
         band = binary_dilation(self.sky) & binary_dilation(~self.sky)
         self.band = np.nonzero(band)
         self.pure_sky = self.sky & ~band
@@ -184,7 +202,8 @@ class PhysicalFogScene:
                                falloff=k, albedo=w_alb,
                                multiple=multiple_scattering and lamp_multiple != "solver",
                                diffusion=lamp_multiple == "diffusion", steps=steps,
-                               box=medium_box_m if solver == "transfer" else None, shadows=lamp_shadows)
+                               box=medium_box_m if solver == "transfer" else None, shadows=lamp_shadows,
+                               spread=self.spread)
             lamp["solver"] = lamp_multiple == "solver"
         if solver == "transfer":
             L_in, T, ratio, vis = _transfer_solve(
@@ -231,6 +250,8 @@ class PhysicalFogScene:
                                    roll_deg=self.roll_deg, ray_stride_px=stride)
             # this scene's (full-resolution) normals at the samples, not the subsampled depth's
             sub.nw = np.ascontiguousarray(self.nw.reshape(h, w, 3)[::k, ::k].reshape(-1, 3))
+            if self.spread is not None:
+                sub.spread = np.ascontiguousarray(self.spread.reshape(h, w)[::k, ::k].ravel())
             sub.nw_fit = sub.nw  # its light is given (this scene's fits), never fitted
             self.cache["preview"] = (k, sub)
         return self.cache["preview"]
@@ -339,9 +360,7 @@ class PhysicalFogScene:
             up_facing = ~self.sky.ravel() & (nu > 0.8)
             # the ground lies at the fog base: a surface facing up well above it (a table, or a wall
             # whose noisy estimated depth tilts its normals up) is not the ground that lights the fog
-            d = np.where(self.sky.ravel(), 0.0, self.dist.ravel())
-            h = self.hc + self.rw[:, 2] * d
-            near_base = np.abs(h) <= max(0.25, 0.15 * abs(self.hc)) + 0.03 * d
+            near_base = at_ground_height(self.rw, self.dist, self.sky, self.hc)
             cand = np.flatnonzero(up_facing & near_base)
             if cand.size < 10:  # no ground at the given camera height (a guessed one): any up-facing surface
                 cand = np.flatnonzero(up_facing)
@@ -455,7 +474,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
                  directions: int = PHYSICAL_DEFAULTS["directions"], iterations: int = PHYSICAL_DEFAULTS["iterations"],
                  occlusion: bool = True, scattering_orders: int | None = None, sky_edges: bool = True,
                  lights=None, lamp_shadows: bool = True, lamp_multiple: str = PHYSICAL_DEFAULTS["lamp_multiple"],
-                 ray_stride_px: int | None = None, return_info: bool = False):
+                 ray_stride_px: int | None = None, depth_precision_px: float | None = None, return_info: bool = False):
     """Physically grounded fog on a clear photo from its depth (see the module docstring).
 
     Parameters
@@ -556,6 +575,10 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
         pixel then reads the cumulative in-scattered light of the four rays around it at its own
         distance, through its own exact transmittance, leaving out rays stopped by a nearer
         surface (:func:`prepare_physical_fog`; default: every pixel up to ~45 000 pixels).
+    depth_precision_px : float, optional
+        The disparity precision (px) of a depth estimated from a stereo pair: the surfaces'
+        irradiance is then an expectation over the normals it leaves possible (:mod:`.normals`);
+        default ``None``, an exact depth (its normals as they are).
     return_info : bool
         Also return a dict with the transmittance, in-scattered light and lighting used.
 
@@ -564,7 +587,7 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     (M, N, 3) float32 linear RGB (and the info dict with ``return_info``).
     """
     prep = prepare_physical_fog(image, depth, camera=camera, camera_height_m=camera_height_m, pitch_deg=pitch_deg,
-                                roll_deg=roll_deg, ray_stride_px=ray_stride_px)
+                                roll_deg=roll_deg, ray_stride_px=ray_stride_px, depth_precision_px=depth_precision_px)
     prep.keep_tables = False  # one render: nothing to keep for the next
     return prep.render(visibility_m=visibility_m, density_per_m=density_per_m, albedo=albedo, layer_top_m=layer_top_m,
                        height_falloff_per_m=height_falloff_per_m, sun=sun, sun_irradiance=sun_irradiance,

@@ -81,6 +81,8 @@ def _sh9(w) -> np.ndarray:
 
 #: clamped-cosine convolution of the SH bands: irradiance ``E(n) = Σ Â_l L_lm Y_lm(n)``
 #: (Ramamoorthi & Hanrahan 2001, "An efficient representation for irradiance environment maps")
+#: a scene whose normals are sharp (exact depth): one element, read as g₁ = 1 everywhere
+_NO_SPREAD = np.ones(1, np.float32)
 _SH_A = np.array([math.pi] + [2 * math.pi / 3] * 3 + [math.pi / 4] * 5)
 
 
@@ -413,7 +415,7 @@ def _transfer_solve(prep: "PhysicalFogScene", *, s, sigma0, top, falloff, mu_s, 
         if mask.any():
             Kn.surface_ratio_mask(mask.reshape(shape), rw, prep.dist, prep.nw, vis_f, cam, s_w, lo, hi, sigma0, top,
                                   falloff, np.asarray(Es, np.float64), sh, sh0, ax0, ax1, ax2, _SH_A, lampE, lamp_fog,
-                                  lamp_clear, ratio, sun_part, mode)
+                                  lamp_clear, ratio, sun_part, mode, _NO_SPREAD if prep.spread is None else prep.spread)
             if lampE:
                 ratio[lamp["emitter"]] = 1.0
         return ratio

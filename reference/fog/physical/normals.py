@@ -1,0 +1,85 @@
+"""Surface normals from an estimated depth that know their own uncertainty.
+
+A stereo pair with a phone's baseline resolves a surface's orientation only close to the camera: a
+plane's normal follows the disparity's gradient, ``tan θ ≈ f·∂d/∂x / d``, and a disparity precision
+``σd`` over a window of radius ``r`` px gives ``σ(tan θ) ≈ f·σd / (2r·d) = σd·Z / (2r·B)`` (``f`` cancels: the
+same at any image size). At 2 m with 6.5 cm that is ~1.5 for ``σd`` = 0.1 px: the normal is not measured.
+The irradiance a surface receives is then an expectation over the normals it may have, not the value at a
+noisy estimate (whose error picks sun or shade at random).
+
+The normal's distribution is a von Mises–Fisher one, the product of
+* the depth's estimate ``n̂`` with concentration ``κ_d = 1/σ(tan θ)²`` (the likelihood), and
+* a prior: surfaces at the ground's height face up; any other visible surface faces the viewer, its
+  normals spread as the projected area weights them (``p(n) ∝ max(n·v, 0)``, whose mean resultant
+  length 2/3 is a vMF's with κ₀ ≈ 2.9),
+
+a vMF again, with mean direction along ``κ_d·n̂ + κ₀·m₀`` and concentration its length. Its mean resultant
+length ``g₁ = coth κ − 1/κ`` scales the irradiance's first SH band and ``g₂ ≈ 2g₁²/(3 − g₁²)`` (from
+Banerjee et al. 2005's ``κ ≈ g₁(3 − g₁²)/(1 − g₁²)`` and ``g₂ = 1 − 3g₁/κ``) the second: the expected
+irradiance for an order-2 SH light (Ramamoorthi & Hanrahan 2001's clamped-cosine bands, blurred by the
+vMF). A sun or lamp's ``max(n·s, 0)`` becomes ``E[max(x, 0)]`` for ``x = n·s`` taken as Gaussian with the
+vMF's mean and variance (:func:`expected_clamped_cosine`).
+
+Exact depth (``precision_px=None``) keeps its normals and a sharp lobe (``g₁ = 1``): the model's
+output does not change.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: the prior's concentration: a vMF whose mean resultant length is that of ``p(n) ∝ max(n·v, 0)`` (2/3)
+PRIOR_KAPPA = 2.9
+
+
+def mean_resultant_length(kappa):
+    """``A(κ) = coth κ − 1/κ`` (vMF on the sphere), ``κ/3`` near 0, 1 at ``κ = ∞``."""
+    k = np.asarray(kappa, np.float64)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        a = 1.0 / np.tanh(np.minimum(k, 50.0)) - 1.0 / k
+    return np.where(k < 1e-3, k / 3.0, np.where(np.isfinite(k), a, 1.0))
+
+
+def expected_clamped_cosine(c, g1):
+    """``E[max(n·s, 0)]`` for a normal of mean resultant length ``g1`` whose mean direction makes
+    ``cos = c`` with ``s``: ``n·s`` as Gaussian, mean ``g₁c``, variance ``(1 − g₂)/3 + (g₂ − g₁²)c²``
+    (the vMF's second moment ``E[nnᵀ] = (1 − g₂)/3·I + g₂·mmᵀ``); ``max(c, 0)`` for ``g₁ = 1``."""
+    from scipy.special import ndtr
+
+    c = np.asarray(c, np.float64)
+    g1 = np.asarray(g1, np.float64)
+    g2 = 2.0 * g1 * g1 / (3.0 - g1 * g1)
+    mu = g1 * c
+    sd = np.sqrt(np.maximum((1.0 - g2) / 3.0 + (g2 - g1 * g1) * c * c, 1e-12))
+    t = mu / sd
+    e = mu * ndtr(t) + sd * np.exp(-0.5 * t * t) / math.sqrt(2.0 * math.pi)
+    return np.where(g1 >= 1.0, np.maximum(c, 0.0), e)
+
+
+def normal_posterior(nw, rw, dist, sky, z, *, baseline_m, precision_px, radius_px, ground):
+    """The normals' posterior (module docstring): unit mean directions (M, 3, float32, world frame)
+    and mean resultant lengths ``g₁`` (M, float32). ``nw`` the depth's normals over a window of
+    ``radius_px``, ``rw`` the unit rays, ``ground`` (M,) bool: surfaces at the ground's height (prior
+    "up"), the others' prior faces the viewer."""
+    v = -rw.astype(np.float64)
+    zz = np.where(np.isfinite(z), z, 0.0).ravel().astype(np.float64)
+    s_tan = float(precision_px) * zz / (2.0 * max(float(radius_px), 0.5) * float(baseline_m))
+    kd = 1.0 / np.maximum(s_tan, 1e-9) ** 2
+    m0 = np.where(ground[:, None], np.array([0.0, 0.0, 1.0]), v)
+    m = kd[:, None] * nw.astype(np.float64) + PRIOR_KAPPA * m0
+    kappa = np.linalg.norm(m, axis=1)
+    m /= np.maximum(kappa, 1e-12)[:, None]
+    m[sky.ravel()] = (0.0, 0.0, 1.0)
+    g1 = mean_resultant_length(kappa)
+    g1[sky.ravel()] = 1.0
+    return m.astype(np.float32), g1.astype(np.float32)
+
+
+def at_ground_height(rw, dist, sky, hc):
+    """(M,) bool: surface points at the fog base's height (the ground), within 0.25 m or 15 % of the
+    camera height, plus 3 % of their distance (an estimated depth's error grows with it)."""
+    d = np.where(sky.ravel(), 0.0, dist.ravel())
+    h = hc + rw[:, 2] * d
+    return ~sky.ravel() & (np.abs(h) <= max(0.25, 0.15 * abs(hc)) + 0.03 * d)
