@@ -167,14 +167,24 @@ def _case(model: str, npz: str, repeats: int) -> dict:
 
 def preview_ab_main(args) -> int:
     """``--preview-ab``: exact and preview re-renders of the physical model in one process, alternated frame by
-    frame on two prepared scenes (the same change series as ``--models``): median (best) wall ms and CPU ms."""
+    frame on two prepared scenes (the same change series as ``--models``): median (best) wall ms and CPU ms.
+    With ``--depth-precision PX``: exact re-renders of the depth taken as exact and of the same depth marked
+    as estimated with that precision (its normals a distribution), and each one's prepare + first render."""
     from reference.fog import physical_fog, prepare_physical_fog
 
     for size in args.sizes.split(","):
         w, h = (int(v) for v in size.lower().split("x"))
         img, depth, cam = prepare_input(w, h)
         physical_fog(img[:16, :16], depth[:16, :16], camera=cam, **PHYS)
-        scenes = {m: prepare_physical_fog(img, depth, camera=cam) for m in ("exact", "preview")}
+        if args.depth_precision is None:
+            scenes = {m: prepare_physical_fog(img, depth, camera=cam) for m in ("exact", "preview")}
+        else:
+            scenes = {}
+            for m, prec in (("exact depth", None), (f"precision {args.depth_precision:g} px", args.depth_precision)):
+                t0 = time.perf_counter()
+                scenes[m] = prepare_physical_fog(img, depth, camera=cam, depth_precision_px=prec)
+                scenes[m].render(**PHYS)
+                print(f"{w}x{h} {m}: prepare + first render {(time.perf_counter() - t0) * 1000:.0f} ms")
         changes = {"density": lambda i: dict(PHYS, visibility_m=110.0 + 10 * i),
                    "colour": lambda i: dict(PHYS, sky_radiance=(0.5, 0.6, 0.8 - 0.02 * (i + 1))),
                    "sun": lambda i: dict(PHYS, sun=(35.0 + 5 * (i + 1), 30.0 - 10 * (i + 1)))}
@@ -288,6 +298,8 @@ def main(argv=None) -> int:
     ap.add_argument("--preview-ab", action="store_true",
                     help="the physical model's exact and preview re-renders alternated in one process, at --sizes")
     ap.add_argument("--sizes", default="672x448,1732x1155,4243x2828", help="WxH list for --models, --preview-ab")
+    ap.add_argument("--depth-precision", type=float, default=None, metavar="PX",
+                    help="with --preview-ab: exact depth against the same depth marked with this precision")
     ap.add_argument("--_case", nargs=2, metavar=("MODEL", "NPZ"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args._case:

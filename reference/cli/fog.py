@@ -110,7 +110,8 @@ _PHYSICAL_ONLY = {"visibility_m": "--visibility-m", "layer_top_m": "--layer-top-
                   "height_falloff": "--height-falloff", "camera_height_m": "--camera-height-m",
                   "pitch_deg": "--pitch-deg", "roll_deg": "--roll-deg", "sun": "--sun",
                   "sun_irradiance": "--sun-irradiance", "sky_radiance": "--sky-radiance", "albedo": "--albedo",
-                  "no_glow": "--no-glow", "no_multiple_scattering": "--no-multiple-scattering"}
+                  "no_glow": "--no-glow", "no_multiple_scattering": "--no-multiple-scattering",
+                  "depth_precision": "--depth-precision"}
 
 
 def _add_physical_arguments(parser: argparse.ArgumentParser) -> None:
@@ -155,6 +156,11 @@ def _add_physical_arguments(parser: argparse.ArgumentParser) -> None:
                         f"water fog, lower for smoke or smog (default {D['albedo']:g})")
     p.add_argument("--no-glow", action="store_true",
                    help="no glow around light sources far brighter than the sky (lamps, the sun disc)")
+    p.add_argument("--depth-precision", type=float, default=None, metavar="PX",
+                   help="sub-pixel precision of the disparity (px): the surfaces' light is then an average over the "
+                        "orientations a depth that precise allows (a phone pair cannot tell a far wall's tilt). "
+                        "Default: the matcher's, 0.25, when the pair is matched here; none (the depth taken as "
+                        "exact) with --disparity")
     p.add_argument("--no-multiple-scattering", action="store_true",
                    help="single scattering only (light scattered once); by default the light scattered many "
                         "times inside the layer is approximated too")
@@ -175,7 +181,8 @@ def _thesis_conflicts(args) -> list[str]:
 _PHYSICAL_FLAGS = {"visibility_m": "--visibility-m", "layer_top_m": "--layer-top-m",
                    "height_falloff_per_m": "--height-falloff", "camera_height_m": "--camera-height-m",
                    "pitch_deg": "--pitch-deg", "roll_deg": "--roll-deg", "sun": "--sun",
-                   "sun_irradiance": "--sun-irradiance", "sky_radiance": "--sky-radiance", "albedo": "--albedo"}
+                   "sun_irradiance": "--sun-irradiance", "sky_radiance": "--sky-radiance", "albedo": "--albedo",
+                   "depth_precision_px": "--depth-precision"}
 
 
 def _physical_options(args) -> PhysicalFogParams:
@@ -183,7 +190,8 @@ def _physical_options(args) -> PhysicalFogParams:
     kw = {}
     for dest, field in (("visibility_m", "visibility_m"), ("layer_top_m", "layer_top_m"),
                         ("height_falloff", "height_falloff_per_m"), ("camera_height_m", "camera_height_m"),
-                        ("pitch_deg", "pitch_deg"), ("roll_deg", "roll_deg"), ("albedo", "albedo")):
+                        ("pitch_deg", "pitch_deg"), ("roll_deg", "roll_deg"), ("albedo", "albedo"),
+                        ("depth_precision", "depth_precision_px")):
         if getattr(args, dest) is not None:
             kw[field] = getattr(args, dest)
     if args.sun is not None:
@@ -246,7 +254,8 @@ def _run_physical(args) -> int:
             raise StereofxError(f"depth has {nan} invalid (NaN) pixels; the physical fog needs a dense depth — "
                                 "refine the disparity (e.g. --refine segment-median)")
         bar.update(note="depth")
-        if not getattr(args, "disparity", None):  # matched here: its normals are uncertain (issue 23)
+        if args.depth_precision is None and not getattr(args, "disparity", None):
+            # matched here: its normals are as uncertain as the matcher's sub-pixel precision (issue 23)
             from dataclasses import replace
 
             from ..stereo import SUBPIXEL_PRECISION_PX

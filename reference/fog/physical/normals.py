@@ -58,23 +58,31 @@ def expected_clamped_cosine(c, g1):
     return np.where(g1 >= 1.0, np.maximum(c, 0.0), e)
 
 
-def normal_posterior(nw, rw, dist, sky, z, *, baseline_m, precision_px, radius_px, ground):
+def normal_posterior(nw, rw, dist, sky, z, *, baseline_m, precision_px, radius_px, ground, chunk=1 << 20):
     """The normals' posterior (module docstring): unit mean directions (M, 3, float32, world frame)
     and mean resultant lengths ``g₁`` (M, float32). ``nw`` the depth's normals over a window of
     ``radius_px``, ``rw`` the unit rays, ``ground`` (M,) bool: surfaces at the ground's height (prior
-    "up"), the others' prior faces the viewer."""
-    v = -rw.astype(np.float64)
-    zz = np.where(np.isfinite(z), z, 0.0).ravel().astype(np.float64)
-    s_tan = float(precision_px) * zz / (2.0 * max(float(radius_px), 0.5) * float(baseline_m))
-    kd = 1.0 / np.maximum(s_tan, 1e-9) ** 2
-    m0 = np.where(ground[:, None], np.array([0.0, 0.0, 1.0]), v)
-    m = kd[:, None] * nw.astype(np.float64) + PRIOR_KAPPA * m0
-    kappa = np.linalg.norm(m, axis=1)
-    m /= np.maximum(kappa, 1e-12)[:, None]
-    m[sky.ravel()] = (0.0, 0.0, 1.0)
-    g1 = mean_resultant_length(kappa)
-    g1[sky.ravel()] = 1.0
-    return m.astype(np.float32), g1.astype(np.float32)
+    "up"), the others' prior faces the viewer. In blocks of ``chunk`` pixels (memory at 12 Mpx)."""
+    M = nw.shape[0]
+    m_out = np.empty((M, 3), np.float32)
+    g_out = np.empty(M, np.float32)
+    zf, skyf = np.asarray(z).ravel(), np.asarray(sky).ravel()
+    scale = float(precision_px) / (2.0 * max(float(radius_px), 0.5) * float(baseline_m))
+    for a in range(0, M, chunk):
+        b = min(M, a + chunk)
+        zz = np.where(np.isfinite(zf[a:b]), zf[a:b], 0.0).astype(np.float64)
+        kd = 1.0 / np.maximum(scale * zz, 1e-9) ** 2  # 1/σ(tan θ)²
+        m0 = -rw[a:b].astype(np.float64)
+        m0[ground[a:b]] = (0.0, 0.0, 1.0)
+        m = kd[:, None] * nw[a:b] + PRIOR_KAPPA * m0
+        kappa = np.linalg.norm(m, axis=1)
+        m /= np.maximum(kappa, 1e-12)[:, None]
+        s = skyf[a:b]
+        m[s] = (0.0, 0.0, 1.0)
+        g = mean_resultant_length(kappa)
+        g[s] = 1.0
+        m_out[a:b], g_out[a:b] = m, g
+    return m_out, g_out
 
 
 def at_ground_height(rw, dist, sky, hc):
