@@ -84,9 +84,10 @@ def test_fog_study_on_a_real_render(planes_scene):
     # the depth/total split: the models also run on the depth estimated from the pair
     assert {(r["model"], r["split"]) for r in ok if r["split"] != "model"} == {
         (m, s) for m in ("thesis (best fit)", "thesis (recorded)", "physical") for s in ("depth", "total")} | {
-        (m, s) for m in ("thesis (best fit)", "thesis (recorded)", "physical", "physical (segment-median, before)")
+        (m, s) for m in ("thesis (best fit)", "thesis (recorded)", "physical", "physical (segment-median, before)",
+                         "physical (normals as estimated, before)")
         for s in ("depth (own pipeline)", "total (own pipeline)")}  # each model with its command's depth (issue 23)
-    assert not any(r["default"] for r in ok if r["model"] == "physical (segment-median, before)")
+    assert not any(r["default"] for r in ok if r["model"].endswith(", before)"))
     own = {r["model"]: r["note"] for r in ok if r["split"] == "total (own pipeline)"}
     assert "fog-transmittance" in own["physical"] and "segment-median" in own["thesis (recorded)"]
     # the best fit is at least as good as the recorded thesis parameters (it starts there)

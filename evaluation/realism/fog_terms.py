@@ -43,7 +43,8 @@ def physical_term_split(folder, *, refine: str | None = None, depth=None, light:
 
     "own" depth: the default matcher's on the scene's 8-bit pair refined with ``refine`` (a
     :data:`reference.refine.REFINERS` name; default ``DEFAULT_REFINE["fog-physical"]``, what
-    ``stereofx fog --model physical`` does), or ``depth`` (metres, ``+inf`` sky) when given.
+    ``stereofx fog --model physical`` does, its normals as uncertain as the matcher's precision), or
+    ``depth`` (metres, ``+inf`` sky) when given (taken as exact, as the command takes a ``--disparity``).
     ``light=True`` adds :data:`LIGHT_ROWS`: the scene's true sun or sky (or both) replaced by the
     estimate from the image (``"auto"``, as ``--sun auto`` / ``--sky-radiance auto``)."""
     import json
@@ -98,7 +99,7 @@ def physical_term_split(folder, *, refine: str | None = None, depth=None, light:
 
         exact = scene_of(z_exact)
         img_e, info_e = exact.render(**kw, return_info=True)
-        img_o, info_o = scene_of(z_own, estimated=True).render(**kw, return_info=True)
+        img_o, info_o = scene_of(z_own, estimated=depth is None).render(**kw, return_info=True)
         terms_e = [info_e[k] for k in ("transmittance", "irradiance_ratio", "inscatter")]
         terms_o = [info_o[k] for k in ("transmittance", "irradiance_ratio", "inscatter")]
 
@@ -112,7 +113,7 @@ def physical_term_split(folder, *, refine: str | None = None, depth=None, light:
             images[f"own + exact {t}"] = mix([terms_e[j] if j == i else terms_o[j] for j in range(3)])
             images[f"exact + own {t}"] = mix([terms_o[j] if j == i else terms_e[j] for j in range(3)])
         for label, mask in (("", np.ones_like(far)), (" (far)", far), (" (near)", ~far)):
-            images[f"own + exact normals{label}"] = scene_of(z_own, exact.nw, mask, estimated=True).render(**kw)
+            images[f"own + exact normals{label}"] = scene_of(z_own, exact.nw, mask, estimated=depth is None).render(**kw)
         if light:
             for row, keys in _LIGHT_KEYS.items():
                 try:
