@@ -127,8 +127,9 @@ def test_fog_physical_shorter_visibility_is_darker_and_greyer_far_away(fog_scene
     thesis, short, long_ = tmp_path / "thesis.exr", tmp_path / "v80.exr", tmp_path / "v800.exr"
     assert _fog(fog_scene, thesis) == 0
     # sun, sun irradiance and sky radiance all "auto" (estimated from the image and its depth)
-    assert _fog(fog_scene, short, "--model", "physical", "--visibility-m", "80") == 0
-    assert _fog(fog_scene, long_, "--model", "physical", "--visibility-m", "800") == 0
+    # at the clear photo's exposure (--exposure keep): the physical brightness
+    assert _fog(fog_scene, short, "--model", "physical", "--visibility-m", "80", "--exposure", "keep") == 0
+    assert _fog(fog_scene, long_, "--model", "physical", "--visibility-m", "800", "--exposure", "keep") == 0
     t, s, lg = (io.read_image(p) for p in (thesis, short, long_))
     assert np.isfinite(s).all() and np.isfinite(lg).all() and s.min() >= 0
     assert np.abs(s - t).mean() > 0.02 and np.abs(lg - t).mean() > 0.02  # not the thesis model
@@ -141,9 +142,26 @@ def test_fog_physical_shorter_visibility_is_darker_and_greyer_far_away(fog_scene
     assert _contrast(s, wall) / _contrast(lg, wall) < _contrast(s, near) / _contrast(lg, near)
 
 
+def test_fog_physical_is_re_exposed_like_a_camera_by_default(fog_scene, tmp_path):
+    """--exposure auto (the default): the physical brightness times one number, so that the fogged photo's
+    median luminance is the clear photo's; --exposure keep leaves it at the clear photo's exposure."""
+    opts = ["--model", "physical", "--visibility-m", "40", "--sun", "40,30", "--sun-irradiance", "3,3,3",
+            "--sky-radiance", "0.12,0.15,0.22"]
+    auto, keep = tmp_path / "auto.exr", tmp_path / "keep.exr"
+    assert _fog(fog_scene, auto, *opts) == 0
+    assert _fog(fog_scene, keep, *opts, "--exposure", "keep") == 0
+    a, k = io.read_image(auto), io.read_image(keep)
+    clear = io.read_image(fog_scene["dir"] / "im0.png")
+    assert np.median(_lum(k)) < 0.8 * np.median(_lum(clear))  # a 40 m fog under a 60 m layer: darker
+    assert np.median(_lum(a)) == pytest.approx(np.median(_lum(clear)), rel=0.02)
+    ratio = a[k > 1e-3] / k[k > 1e-3]
+    assert ratio.std() < 0.01 * ratio.mean()  # one scale for every pixel and channel
+    assert _fog(fog_scene, tmp_path / "t.exr", "--exposure", "auto") == 2  # the thesis model has no such option
+
+
 def test_fog_physical_switches_change_the_light_as_physics_says(fog_scene, tmp_path):
     base = ["--model", "physical", "--visibility-m", "200", "--sun", "40,30", "--sun-irradiance", "3,3,3",
-            "--sky-radiance", "0.12,0.15,0.22"]
+            "--sky-radiance", "0.12,0.15,0.22", "--exposure", "keep"]
     runs = {"base": [], "no_glow": ["--no-glow"], "single": ["--no-multiple-scattering"], "low_sun": ["--sun", "10,30"],
             "thin": ["--layer-top-m", "5"], "falloff": ["--height-falloff", "0.3"], "absorbing": ["--albedo", "0.5"]}
     out = {}

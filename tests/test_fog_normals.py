@@ -119,7 +119,7 @@ def test_exact_depth_is_unchanged_and_a_matched_one_is_marked(motorcycle_half, t
     io.write_image(right, s.right)
     io.write_calib(tmp_path / "calib.txt", io.calib_from_camera(s.camera, ndisp=32))
     opts = ["--model", "physical", "--visibility-m", "30", "--sun", "40,30", "--sun-irradiance", "3,3,3",
-            "--sky-radiance", "0.5,0.6,0.8", "--quiet"]
+            "--sky-radiance", "0.5,0.6,0.8", "--exposure", "keep", "--quiet"]
     assert main(["fog", str(left), str(right), "-o", str(tmp_path / "cli.exr"), *opts]) == 0
     cli = io.read_image(tmp_path / "cli.exr")
 

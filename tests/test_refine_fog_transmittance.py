@@ -175,7 +175,7 @@ def test_the_physical_fog_command_passes_its_fog_to_it(tmp_path):
     io.write_disparity(tmp_path / "d.pfm", d)
     io.write_calib(tmp_path / "calib.txt", io.calib_from_camera(cam, ndisp=16))
     opts = ["--model", "physical", "--visibility-m", "30", "--sun", "40,30", "--sun-irradiance", "3,3,3",
-            "--sky-radiance", "0.5,0.5,0.6", "--quiet", "--disparity", str(tmp_path / "d.pfm")]
+            "--sky-radiance", "0.5,0.5,0.6", "--exposure", "keep", "--quiet", "--disparity", str(tmp_path / "d.pfm")]
     own, raw = tmp_path / "own.exr", tmp_path / "raw.exr"
     assert main(["fog", str(tmp_path / "im0.png"), str(tmp_path / "im1.png"), "-o", str(own), *opts,
                  "--refine", "fog-transmittance"]) == 0

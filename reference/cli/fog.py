@@ -111,7 +111,7 @@ _PHYSICAL_ONLY = {"visibility_m": "--visibility-m", "layer_top_m": "--layer-top-
                   "pitch_deg": "--pitch-deg", "roll_deg": "--roll-deg", "sun": "--sun",
                   "sun_irradiance": "--sun-irradiance", "sky_radiance": "--sky-radiance", "albedo": "--albedo",
                   "no_glow": "--no-glow", "no_multiple_scattering": "--no-multiple-scattering",
-                  "depth_precision": "--depth-precision"}
+                  "depth_precision": "--depth-precision", "exposure": "--exposure"}
 
 
 def _add_physical_arguments(parser: argparse.ArgumentParser) -> None:
@@ -161,6 +161,11 @@ def _add_physical_arguments(parser: argparse.ArgumentParser) -> None:
                         "orientations a depth that precise allows (a phone pair cannot tell a far wall's tilt). "
                         "Default: the matcher's, 0.25, when the pair is matched here; none (the depth taken as "
                         "exact) with --disparity")
+    p.add_argument("--exposure", choices=("auto", "keep"), default=None,
+                   help="'auto' (default): re-exposed as a camera's metering would, the fogged photo's median "
+                        "luminance brought to the clear photo's (a dense fog under a thick layer takes most of the "
+                        "daylight: at the clear photo's exposure it is nearly black); 'keep': the clear photo's "
+                        "exposure, the physical brightness (what the realism benchmark compares)")
     p.add_argument("--no-multiple-scattering", action="store_true",
                    help="single scattering only (light scattered once); by default the light scattered many "
                         "times inside the layer is approximated too")
@@ -202,6 +207,25 @@ def _physical_options(args) -> PhysicalFogParams:
             kw[dest] = parse_auto_floats(v, 3, name, nonnegative=True)
     return build_params(PhysicalFogParams, _PHYSICAL_FLAGS, glow=not args.no_glow,
                         multiple_scattering=not args.no_multiple_scattering, **kw)
+
+
+#: Rec. 709 luminance weights of linear RGB
+_LUMA = np.array([0.2126, 0.7152, 0.0722], np.float32)
+
+
+def reexposed(image, clear):
+    """``image`` scaled so that its median luminance is ``clear``'s: a camera's metering of the fogged scene
+    (``--exposure auto``). The medians over every 4th pixel (row and column: memory at 12 Mpx); float32
+    ``image`` is scaled in place. Unchanged when either median is 0 (a black frame has nothing to meter)."""
+    def median_luma(a):
+        return float(np.median(np.asarray(a[::4, ::4], np.float32) @ _LUMA))
+
+    y_out, y_in = median_luma(image), median_luma(clear)
+    if not (y_out > 0 and y_in > 0):
+        return image
+    out = image if isinstance(image, np.ndarray) and image.dtype == np.float32 else np.asarray(image, np.float32)
+    out *= np.float32(y_in / y_out)
+    return out
 
 
 def _calibrated(args) -> bool:
@@ -256,8 +280,6 @@ def _run_physical(args) -> int:
         bar.update(note="depth")
         if args.depth_precision is None and not getattr(args, "disparity", None):
             # matched here: its normals are as uncertain as the matcher's sub-pixel precision (issue 23)
-            from dataclasses import replace
-
             from ..stereo import SUBPIXEL_PRECISION_PX
 
             params = replace(params, depth_precision_px=SUBPIXEL_PRECISION_PX)
@@ -269,6 +291,8 @@ def _run_physical(args) -> int:
             for key, flag in _KEYWORD_FLAGS.items():
                 msg = msg.replace(key, flag)
             raise StereofxError(msg) from None
+        if (args.exposure or "auto") == "auto":
+            out = reexposed(out, pair.left)
         bar.update(note="fog")
     write_result(args.output, out, tone=args.tone)
     return 0
