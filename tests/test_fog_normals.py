@@ -169,3 +169,14 @@ def fog_pair(tmp_path, motorcycle_half):
     io.write_image(right, s.right[:40, :60])
     io.write_calib(tmp_path / "calib.txt", io.calib_from_camera(s.camera, ndisp=32))
     return left, right
+
+
+def test_the_help_names_the_matchers_precision(capsys):
+    """`stereofx fog --help` states the default --depth-precision: the constant it uses."""
+    from stereofx.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["fog", "--help"])
+    said = " ".join(capsys.readouterr().out.split())
+    assert f"the matcher's, {SUBPIXEL_PRECISION_PX:g}, when the pair is matched here" in said
+    assert "--exposure" in said
