@@ -114,6 +114,7 @@ sun: from the lit/unlit contrast).
 The package, by concept: :mod:`~reference.fog.physical.medium` (the layer, optical depths,
 geometry, occlusion), :mod:`~reference.fog.physical.lighting` (sun and sky from the photo),
 :mod:`~reference.fog.physical.lamps` (point lamps in night fog),
+:mod:`~reference.fog.physical.normals` (an estimated depth's normals as a distribution),
 :mod:`~reference.fog.physical.transfer` (the multiple-scattering solvers),
 :mod:`~reference.fog.physical.scene` (the prepared scene and :func:`physical_fog`) and
 :mod:`~reference.fog.physical.models` (models by name); everything is importable from here.

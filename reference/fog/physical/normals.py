@@ -21,7 +21,8 @@ vMF). A sun or lamp's ``max(n·s, 0)`` becomes ``E[max(x, 0)]`` for ``x = n·s``
 vMF's mean and variance (:func:`expected_clamped_cosine`).
 
 Exact depth (``precision_px=None``) keeps its normals and a sharp lobe (``g₁ = 1``): the model's
-output does not change.
+output does not change. The transfer solver (the default) and the lamps take the spread; the earlier
+``solver="diffusion"`` reads the mean direction only.
 """
 
 from __future__ import annotations
