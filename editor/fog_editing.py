@@ -162,7 +162,7 @@ class FogEditing:
             # renders the full image exactly
             phys.engine.live_preview = True
         t0 = time.perf_counter()
-        out = phys.render(params).image
+        out = holder.exposed(phys.render(params).image, self.left_p)  # as the export: re-exposed (recipe "exposure")
         ms = (time.perf_counter() - t0) * 1000
         return encode_jpeg(to_srgb8(out)), ms
 

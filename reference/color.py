@@ -143,3 +143,19 @@ def luminance(rgb) -> np.ndarray:
     rgb = np.asarray(rgb, dtype=np.float32)
     wr, wg, wb = LUMINANCE_WEIGHTS
     return (wr * rgb[..., 0] + wg * rgb[..., 1] + wb * rgb[..., 2]).astype(np.float32)
+
+
+def reexposed(image, reference):
+    """``image`` scaled so that its median luminance is ``reference``'s: a camera's metering of a scene
+    whose light changed (the physical fog's ``exposure="auto"``: a dense fog under a thick layer takes
+    most of the daylight). The medians over every 4th pixel in each direction (memory at 12 Mpx); a
+    float32 ``image`` is scaled in place. Unchanged when either median is 0 (nothing to meter)."""
+    def median_luma(a):
+        return float(np.median(luminance(np.asarray(a)[::4, ::4])))
+
+    y_out, y_ref = median_luma(image), median_luma(reference)
+    if not (y_out > 0 and y_ref > 0):
+        return image
+    out = image if isinstance(image, np.ndarray) and image.dtype == np.float32 else np.asarray(image, np.float32)
+    out *= np.float32(y_ref / y_out)
+    return out

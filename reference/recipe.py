@@ -17,7 +17,9 @@ Format (``"stereofx_recipe": 1``; unknown keys are errors, so typos do not pass 
       "fog":   {"density_per_m", "air": [r, g, b], "omega", "sigma_px": null | px,
                 "distance": "ray" | "z", "sky_distance_m": null (= infinite) | m,
                 "gamma_space", "arc": null | BezierArc.to_dict(), "height_fog": null | {HeightFog fields},
-                "texture": null | PATH, "strokes": [Stroke.to_dict(), ...]},
+                "texture": null | PATH, "strokes": [Stroke.to_dict(), ...],
+                "model": "thesis" | "physical", "visibility_m", "layer_top_m", "sun": null | [elev, azim],
+                "exposure": "auto" | "keep"},      # the physical model's (issue 23)
       "bokeh": {"f_number", "aperture", "swirl", "focus_point": null | [x, y],
                 "scribbles": [{"points": [[x, y], ...], "radius_px", "label": "fg" | "bg"}, ...]},
       "star":  {"texture", "strength", "variations", "seed", "disabled": [highlight index, ...]},
@@ -55,7 +57,9 @@ _FOG = {"density_per_m": default_of(FogParams, "density_per_m"), "air": list(def
         "sky_distance_m": None, "gamma_space": False, "arc": None, "height_fog": None, "texture": None, "strokes": [],
         # issue 23: the physical model (reference.fog.physical_fog) and its photographer's parameters
         "model": "thesis", "visibility_m": default_of(PhysicalFogParams, "visibility_m"),
-        "layer_top_m": default_of(PhysicalFogParams, "layer_top_m"), "sun": None}
+        "layer_top_m": default_of(PhysicalFogParams, "layer_top_m"), "sun": None,
+        # "auto": re-exposed as a camera's metering would (reference.color.reexposed); "keep": the physical brightness
+        "exposure": "auto"}
 _BOKEH = {"f_number": default_of(BokehParams, "f_number"), "aperture": default_of(BokehParams, "aperture"),
           "swirl": default_of(BokehParams, "swirl"), "focus_point": None, "scribbles": []}
 _STAR = {"texture": default_of(StarParams, "texture"), "strength": default_of(StarParams, "strength"),
@@ -166,6 +170,7 @@ def validate_recipe(recipe) -> dict:
         HeightFog.from_dict(f["height_fog"])
     f["texture"] = _str("fog", "texture", f["texture"], allow_none=True)
     f["model"] = _str("fog", "model", f["model"], choices=("thesis", "physical"))
+    f["exposure"] = _str("fog", "exposure", f["exposure"], choices=("auto", "keep"))
     f["visibility_m"] = _num("fog", "visibility_m", f["visibility_m"])
     f["layer_top_m"] = _num("fog", "layer_top_m", f["layer_top_m"])
     if f["sun"] is not None:  # None: estimated from the photo ("auto"); else [elevation°, azimuth°]
@@ -369,8 +374,16 @@ class physical_fog_of:  # noqa: N801 (a small callable holder, named for its use
     def render(self, image, depth) -> np.ndarray:
         from .effects import render
 
-        return render("fog", image, depth, model="physical", camera=self.camera,
-                      params=PhysicalFogParams(**self.params(depth))).image
+        out = render("fog", image, depth, model="physical", camera=self.camera,
+                     params=PhysicalFogParams(**self.params(depth))).image
+        return self.exposed(out, image)
+
+    def exposed(self, out, image):
+        """The section's ``exposure``: ``"auto"`` (default) re-exposes as a camera would
+        (:func:`reference.color.reexposed`), ``"keep"`` the clear photo's exposure."""
+        from .color import reexposed
+
+        return reexposed(out, image) if self.f.get("exposure", "auto") == "auto" else out
 
 
 def density_curve(fog_section: dict, lengths, *, scale: float = 1.0) -> dict:

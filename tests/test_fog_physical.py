@@ -411,13 +411,14 @@ def test_coarse_view_rays_match_every_pixel_rays():
 def test_recipe_with_the_physical_model_renders_physical_fog():
     """A recipe's fog.model = "physical" (the editor's choice) replays through physical_fog with its
     visibility, layer top and sun; the sky colour is the recipe's air where the depth has no sky."""
+    from reference.color import luminance
     from reference.recipe import default_recipe, render_fog, validate_recipe
     from reference.stereo import SUBPIXEL_PRECISION_PX
 
     img, z, cam = _motorcycle_with_sky(48, 36)
     z_nosky = np.where(np.isfinite(z), z, 30.0).astype(np.float32)
     rec = default_recipe()
-    rec["fog"].update(model="physical", visibility_m=80.0, layer_top_m=25.0, sun=[40.0, -20.0])
+    rec["fog"].update(model="physical", visibility_m=80.0, layer_top_m=25.0, sun=[40.0, -20.0], exposure="keep")
     rec = validate_recipe(rec)
     got = render_fog(img, z_nosky, rec, camera=cam)
     kw = dict(camera=cam, visibility_m=80.0, layer_top_m=25.0, sun=(40.0, -20.0), sky_radiance=tuple(rec["fog"]["air"]))
@@ -429,6 +430,16 @@ def test_recipe_with_the_physical_model_renders_physical_fog():
     np.testing.assert_allclose(render_fog(img, z_nosky, rec, camera=cam), physical_fog(img, z_nosky, **kw),
                                rtol=1e-6, atol=1e-7)
     assert not np.allclose(got, physical_fog(img, z_nosky, **kw), atol=1e-4)
+    # the default exposure, "auto": the same image times one number, its median luminance the photo's
+    rec["fog"]["exposure"], rec["depth"]["disparity"] = "auto", None
+    auto = render_fog(img, z_nosky, rec, camera=cam)
+    k = np.median(luminance(auto[::4, ::4])) / np.median(luminance(img[::4, ::4]))  # metered on every 4th pixel
+    assert k == pytest.approx(1.0, rel=1e-4)
+    s = auto[want > 1e-4] / want[want > 1e-4]
+    assert s.std() < 1e-3 * s.mean()
+    rec["fog"]["exposure"] = "bright"
+    with pytest.raises(StereofxError, match="exposure"):
+        validate_recipe(rec)
     with pytest.raises(StereofxError, match="calibrated"):
         render_fog(img, z_nosky, rec, camera=None)
     bad = default_recipe()

@@ -209,25 +209,6 @@ def _physical_options(args) -> PhysicalFogParams:
                         multiple_scattering=not args.no_multiple_scattering, **kw)
 
 
-#: Rec. 709 luminance weights of linear RGB
-_LUMA = np.array([0.2126, 0.7152, 0.0722], np.float32)
-
-
-def reexposed(image, clear):
-    """``image`` scaled so that its median luminance is ``clear``'s: a camera's metering of the fogged scene
-    (``--exposure auto``). The medians over every 4th pixel (row and column: memory at 12 Mpx); float32
-    ``image`` is scaled in place. Unchanged when either median is 0 (a black frame has nothing to meter)."""
-    def median_luma(a):
-        return float(np.median(np.asarray(a[::4, ::4], np.float32) @ _LUMA))
-
-    y_out, y_in = median_luma(image), median_luma(clear)
-    if not (y_out > 0 and y_in > 0):
-        return image
-    out = image if isinstance(image, np.ndarray) and image.dtype == np.float32 else np.asarray(image, np.float32)
-    out *= np.float32(y_in / y_out)
-    return out
-
-
 def _calibrated(args) -> bool:
     from pathlib import Path
 
@@ -292,6 +273,8 @@ def _run_physical(args) -> int:
                 msg = msg.replace(key, flag)
             raise StereofxError(msg) from None
         if (args.exposure or "auto") == "auto":
+            from ..color import reexposed
+
             out = reexposed(out, pair.left)
         bar.update(note="fog")
     write_result(args.output, out, tone=args.tone)
