@@ -10,8 +10,8 @@ import pytest
 
 from reference import io
 from reference.errors import StereofxError
-from reference.fog.physical.normals import (PRIOR_KAPPA, at_ground_height, expected_clamped_cosine,
-                                            mean_resultant_length, normal_posterior)
+from reference.fog.physical.medium import at_ground_height
+from reference.fog.physical.normals import PRIOR_KAPPA, expected_clamped_cosine, mean_resultant_length, normal_posterior
 from reference.params import PhysicalFogParams
 from reference.stereo import SUBPIXEL_PRECISION_PX
 

@@ -104,6 +104,13 @@ def _shadow(points, depth, camera, s, *, steps: int = 20, max_m: float = 60.0):
         vis &= ~occ
     return vis
 
+def at_ground_height(rw, dist, sky, hc):
+    """(M,) bool: surface points at the fog base's height (the ground), within 0.25 m or 15 % of the
+    camera height, plus 3 % of their distance (an estimated depth's error grows with it)."""
+    d = np.where(sky.ravel(), 0.0, dist.ravel())
+    h = hc + rw[:, 2] * d
+    return ~sky.ravel() & (np.abs(h) <= max(0.25, 0.15 * abs(hc)) + 0.03 * d)
+
 
 def _box_exit(p, w, lo, hi) -> np.ndarray:
     """Distance from points ``p`` (N, 3) along directions ``w`` (K, 3) to the box's boundary (N, K)."""

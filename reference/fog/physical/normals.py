@@ -84,11 +84,3 @@ def normal_posterior(nw, rw, dist, sky, z, *, baseline_m, precision_px, radius_p
         g[s] = 1.0
         m_out[a:b], g_out[a:b] = m, g
     return m_out, g_out
-
-
-def at_ground_height(rw, dist, sky, hc):
-    """(M,) bool: surface points at the fog base's height (the ground), within 0.25 m or 15 % of the
-    camera height, plus 3 % of their distance (an estimated depth's error grows with it)."""
-    d = np.where(sky.ravel(), 0.0, dist.ravel())
-    h = hc + rw[:, 2] * d
-    return ~sky.ravel() & (np.abs(h) <= max(0.25, 0.15 * abs(hc)) + 0.03 * d)

@@ -15,8 +15,8 @@ from ...validation import as_image, positive
 from .lamps import _lamp_light, _parse_lights
 from .lighting import _FIT_PIXELS, _clipped, _expn, _lighting
 from .medium import (KOSCHMIEDER, LAMP_MULTIPLE, PHYSICAL_DEFAULTS, SOLVERS, _OD_MAX, _frame, _segment_od, _shadow,
-                     column_depth, sun_vector)
-from .normals import at_ground_height, normal_posterior
+                     at_ground_height, column_depth, sun_vector)
+from .normals import normal_posterior
 from .transfer import _transfer_solve
 
 
