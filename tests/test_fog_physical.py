@@ -277,15 +277,22 @@ def test_lamp_lit_wall_is_dimmed_by_the_lamp_path_transmittance():
     np.testing.assert_allclose(single["irradiance_ratio"][inner][..., 0], np.exp(-sigma * r[inner]), rtol=1e-4)
     _, multi = physical_fog(img, depth, albedo=0.9, lamp_multiple="absorption", **kw)
     np.testing.assert_allclose(multi["irradiance_ratio"][inner][..., 0], np.exp(-0.1 * sigma * r[inner]), rtol=1e-4)
-    # the default: the diffusion decay rate κσ, κ = √(3(1 − ϖ)), between the two
-    _, diff = physical_fog(img, depth, albedo=0.9, **kw)
-    np.testing.assert_allclose(diff["irradiance_ratio"][inner][..., 0], np.exp(-math.sqrt(0.3) * sigma * r[inner]),
-                               rtol=1e-4)
+    # the surfaces: the diffusion decay rate κσ, κ = √(3(1 − ϖ)), between the two — in the default
+    # ("orders") and in "diffusion"
+    _, diff = physical_fog(img, depth, albedo=0.9, lamp_multiple="diffusion", **kw)
+    _, orders = physical_fog(img, depth, albedo=0.9, **kw)
+    for info in (diff, orders):
+        np.testing.assert_allclose(info["irradiance_ratio"][inner][..., 0],
+                                   np.exp(-math.sqrt(0.3) * sigma * r[inner]), rtol=1e-4)
+    # the view rays' fog by the lamp's fluence order by order: more than single scattering everywhere, and
+    # near this lamp (τ ≤ 0.4 to every point) more than e^{−κτ}, which undershoots the fluence there
+    assert (orders["inscatter"] > single["inscatter"]).all()
+    assert (orders["inscatter"] > diff["inscatter"]).all()
     # the transfer solver's higher orders: more light than single scattering, on the wall and in the fog
     solved, solved_info = physical_fog(img, depth, albedo=0.9, lamp_multiple="solver", **kw)
     assert (solved_info["irradiance_ratio"][inner] > single["irradiance_ratio"][inner]).all()
     assert (solved_info["inscatter"] >= single["inscatter"] - 1e-7).all()
-    for mode in ("diffusion", "absorption", "solver"):  # ϖ = 0: nothing scatters, every mode is the single-scattering one
+    for mode in ("orders", "diffusion", "absorption", "solver"):  # ϖ = 0: nothing scatters, every mode is the single-scattering one
         _, a0s = physical_fog(img, depth, albedo=0.0, multiple_scattering=False, **kw)
         _, a0m = physical_fog(img, depth, albedo=0.0, lamp_multiple=mode, **kw)
         np.testing.assert_allclose(a0m["irradiance_ratio"], a0s["irradiance_ratio"], rtol=1e-6)

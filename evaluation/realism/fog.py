@@ -260,6 +260,10 @@ def fog_study(scene, ctx) -> list:
             images["physical (lamps, solver orders)"] = (
                 physical_model(clear, depth, scene.camera, lamp_multiple="solver", **pk),
                 "the same, the lamps' higher scattering orders from the transfer solver's grid", False)
+            images["physical (lamps, diffusion rate, before)"] = (
+                physical_model(clear, depth, scene.camera, lamp_multiple="diffusion", **pk),
+                "the same, the view rays' lamp paths dimmed at the diffusion rate e^-kappa tau (the default "
+                "before the lamps' fluence by orders)", False)
             images["physical (lamps, absorption only, before)"] = (
                 physical_model(clear, depth, scene.camera, lamp_multiple="absorption", **pk),
                 "the same, lamp paths dimmed by absorption only (the default before issue 23's diffusion rate)", False)

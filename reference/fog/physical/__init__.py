@@ -64,9 +64,12 @@ module models that from the depth map, per pixel ``p`` with viewing ray ``r`` an
   ``∝ 1/(γ² + γ₀²)``), energy-normalised.
 
 * **Point lamps** (``lights=[…]``, night fog): each lamp's single scattering along every view
-  ray (Sun et al. 2005's angle substitution, Gauss–Legendre, exact transmittances), its
-  irradiance on the surfaces dimmed along lamp → surface (at the diffusion decay rate, or
-  absorption only, or single scattering, or the lamps' higher orders from the transfer solver: ``lamp_multiple``), its
+  ray (Sun et al. 2005's angle substitution, Gauss–Legendre, exact transmittances) lit by the
+  lamp's fluence order by order of scattering (``point_fluence.py``: an infinite fog's orders,
+  those beyond the first weighted by the probability of scattering again before the light leaves
+  the street), its irradiance on the surfaces dimmed along lamp → surface (at the diffusion decay
+  rate, or absorption only, or single scattering, or the lamps' higher orders from the transfer
+  solver: ``lamp_multiple``), its
   disc in the image an emitter; :func:`lamps_from_image` recovers the lamps in view from a
   clipped photo and its depth. See :func:`_lamp_light`.
 

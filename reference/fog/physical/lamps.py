@@ -13,6 +13,7 @@ from ...validation import as_image
 
 from .medium import PHYSICAL_DEFAULTS, _box_exit, _density, _depth_occluder, _frame, _segment_od
 from .normals import expected_clamped_cosine
+from .point_fluence import fluence_factor, scatter_probability
 
 
 def _parse_lights(lights) -> list:
@@ -88,7 +89,7 @@ def lamps_from_image(image, depth, *, camera: StereoCamera,
 
 
 def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, sigma0, top, falloff, albedo,
-                multiple, steps, box, shadows, diffusion: bool = True, spread=None):
+                multiple, steps, box, shadows, diffusion: bool = True, orders: bool = True, spread=None):
     """The lamps' light in the fog: what they scatter into each view ray and what reaches each surface.
 
     World frame of :class:`_Medium`; lamp ``k`` at ``p_k`` with intensity ``I_k``, every
@@ -116,6 +117,14 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
       ``∫ d³x'/(|x'|² |x − x'|²) = π³/|x|``): both undershoot it there, absorption-only
       overshoots far away (τ ≫ 1), where κ is the decay rate. On the dev night streets κ beats
       absorption-only by 0.2–0.3 dB. Without ``multiple``: single scattering exactly.
+    * **Orders** (``orders``, with ``multiple`` and ``diffusion``; the default): the view rays' fog
+      is lit by the lamp's fluence order by order of scattering (:mod:`.point_fluence`: exact for
+      an infinite fog, orders beyond the first weighted by the lamp's probability of scattering
+      again before its light leaves the fog) — for isotropic scattering the in-scattered light is
+      ``ϖσφ/(4π)`` exactly, where ``e^{−κτ}`` undershoots the fluence near the lamp (0.58 against
+      1.21 at τ = 1 in a street with ``P = 0.3``). The surfaces keep ``e^{−κτ}``: their irradiance
+      needs the scattered light's directions, which the fluence does not hold. On fresh dev night
+      streets (512 spp): 25.7 dB against 24.2 with ``e^{−κτ}`` (benchmarks/results/realism_fog_fast.md).
 
     Returns a dict of flat (M, 3) arrays ``inscatter``, ``E_clear``, ``E_fog`` (0 off the
     surfaces) and the (M,) bool ``emitter`` (surface pixels on a lamp itself).
@@ -145,7 +154,8 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
     E_clear = np.zeros((M, 3))
     E_fog = np.zeros((M, 3))
     emitter = np.zeros(M, bool)
-    occ = _depth_occluder(img, z, camera, R, cam) if shadows else None
+    use_orders = multiple and diffusion and orders
+    occ = _depth_occluder(img, z, camera, R, cam) if (shadows or use_orders) else None
     ps, ns = pw[surf], nw[surf]
     yy, xx = np.divmod(np.arange(M), shape[1])
     for pos, inten, radius in lamps:
@@ -172,7 +182,12 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
         h = hc + rw[:, 2, None] * t
         od_view = _segment_od(hc, np.broadcast_to(rw[:, 2, None], t.shape), t, sigma0, top, falloff)
         od_lamp = _segment_od(pos[2], (h - pos[2]) / d, d, sigma0, top, falloff)
-        f = _density(h, sigma0, top, falloff) * np.exp(-od_view - f_lamp * od_lamp)
+        if use_orders:
+            tab_t, tab_g = _fluence_table(pos, radius, occ=occ, sigma0=sigma0, top=top, falloff=falloff, lo=lo,
+                                          hi=hi, albedo=albedo)
+            f = _density(h, sigma0, top, falloff) * np.exp(-od_view) * np.interp(od_lamp, tab_t, tab_g, right=0.0)
+        else:
+            f = _density(h, sigma0, top, falloff) * np.exp(-od_view - f_lamp * od_lamp)
         integ = (f @ wg) * half / b  # ∫ σ T T_k / d² dt
         inscatter += (albedo / (4.0 * math.pi)) * integ[:, None] * inten[None, :]
         # --- surfaces
@@ -185,7 +200,7 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
         cos = np.sum(ns * vs, axis=1) / r
         cos = np.maximum(cos, 0.0) if spread is None else expected_clamped_cosine(cos, spread[surf])
         vis = np.ones(r.shape)
-        if occ is not None:
+        if shadows:
             lit = cos > 0
             if lit.any():
                 # march towards the lamp from 0.15 m off the surface to 1.5 radii short of it
@@ -203,6 +218,14 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
         E_clear[surf] += e
         E_fog[surf] += e * np.exp(-f_lamp * od_s)[:, None]
     return {"inscatter": inscatter, "E_clear": E_clear, "E_fog": E_fog, "emitter": emitter, "lamps": lamps}
+
+
+def _fluence_table(pos, radius, *, occ, sigma0, top, falloff, lo, hi, albedo) -> tuple:
+    """``(τ, g)`` of :func:`.point_fluence.fluence_factor` for the lamp at ``pos``: its probability of
+    scattering again before leaving the fog from the scene around it (depth map, ground, box)."""
+    p = scatter_probability(pos, radius, occluder=occ, box_exit=lambda q, w: _box_exit(q, w, lo, hi),
+                            optical_depth=lambda q, w, t: _segment_od(q[:, 2], w[:, 2], t, sigma0, top, falloff))
+    return fluence_factor(albedo, p)
 
 
 def _cone_radiance(src, z, sky, camera, pw_hit, nodes, pix, dw) -> np.ndarray:

@@ -17,12 +17,12 @@ from ...camera import StereoCamera
 PHYSICAL_DEFAULTS = {"visibility_m": 200.0, "albedo": 0.9, "layer_top_m": 60.0, "height_falloff_per_m": 0.0,
                      "camera_height_m": 1.6, "pitch_deg": 0.0, "roll_deg": 0.0, "sun": "auto",
                      "sun_irradiance": "auto", "sky_radiance": "auto", "glow": True, "multiple_scattering": True,
-                     "solver": "transfer", "lamp_multiple": "diffusion", "steps": 48, "directions": 48,
+                     "solver": "transfer", "lamp_multiple": "orders", "steps": 48, "directions": 48,
                      "iterations": 12, "ground_albedo": 0.15}
 
 
 #: how the lamps' light is multiply scattered (``lamp_multiple``; see :func:`_lamp_light`)
-LAMP_MULTIPLE = ("diffusion", "absorption", "solver")
+LAMP_MULTIPLE = ("orders", "diffusion", "absorption", "solver")
 
 
 #: how the scattered light field is solved (see the module docstring)

@@ -201,7 +201,8 @@ class PhysicalFogScene:
                                dist=dist, pts=pts, n=n, sky=sky, frame=self.frame, hc=hc, sigma0=sigma0, top=top,
                                falloff=k, albedo=w_alb,
                                multiple=multiple_scattering and lamp_multiple != "solver",
-                               diffusion=lamp_multiple == "diffusion", steps=steps,
+                               diffusion=lamp_multiple in ("orders", "diffusion"),
+                               orders=lamp_multiple == "orders", steps=steps,
                                box=medium_box_m if solver == "transfer" else None, shadows=lamp_shadows,
                                spread=self.spread)
             lamp["solver"] = lamp_multiple == "solver"
@@ -561,10 +562,13 @@ def physical_fog(image, depth, *, camera: StereoCamera, visibility_m: float | No
     lamp_shadows : bool
         Screen-space visibility of each lamp from each surface point (the depth map's scene
         in the way), used by both the clear and the fogged lamp irradiance.
-    lamp_multiple : {"diffusion", "absorption", "solver"}
+    lamp_multiple : {"orders", "diffusion", "absorption", "solver"}
         Multiple scattering of the lamps' light (with ``multiple_scattering``):
-        ``"diffusion"`` (default) — lamp → point paths dimmed at the diffusion decay rate
-        ``σ√(3(1−ϖ))``; ``"absorption"`` (the earlier default) — dimmed by absorption only (see
+        ``"orders"`` (default) — the view rays' fog lit by the lamp's fluence order by order of
+        scattering, those beyond the first weighted by the probability of scattering again
+        before leaving the fog (:mod:`.point_fluence`), the surfaces as ``"diffusion"``;
+        ``"diffusion"`` (the eighth pass' default) — lamp → point paths dimmed at the diffusion
+        decay rate ``σ√(3(1−ϖ))``; ``"absorption"`` (the earlier default) — dimmed by absorption only (see
         :func:`_lamp_light`); ``"solver"`` (transfer solver only) — their first-scattered light
         is a source of the transfer solver on its grid, which adds the higher orders (to the
         view rays and, through the fog's radiance, to the surfaces). On the dev night streets
