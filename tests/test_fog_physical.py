@@ -322,6 +322,25 @@ def test_lamp_pixels_are_emitters_and_lights_errors():
                            lights=[{"position_m": tuple(centre), "intensity": (90, 90, 90), "radius_m": 0.5}], **_DARK)
     np.testing.assert_allclose(info["irradiance_ratio"][9, 12], 1.0)  # its own light is not irradiance
     assert info["irradiance_ratio"][2, 2, 0] < 1.0
+    # an estimated depth that puts the disc far in front of its lamp: still the lamp (it is above white)
+    # (a sky lights every surface here: a surface's fogged ratio is below 1, an emitter's is 1)
+    kw = dict(camera=cam, density_per_m=0.03, camera_height_m=1.6, return_info=True, occlusion=False,
+              multiple_scattering=False, lights=[{"position_m": tuple(centre), "intensity": (90, 90, 90),
+                                                 "radius_m": 0.5}],
+              **dict(_DARK, sky_radiance=(0.2, 0.2, 0.2)))
+    near = depth.copy()
+    near[8:11, 11:14] = 8.0
+    _, info_near = physical_fog(img, near, **kw)
+    np.testing.assert_allclose(info_near["irradiance_ratio"][9, 12], 1.0)
+    dim = img.copy()
+    dim[9, 12] = 0.5  # a surface in front of the lamp
+    _, info_dim = physical_fog(dim, near, **kw)
+    assert info_dim["irradiance_ratio"][9, 12, 0] < 0.99
+    # a view ray through the lamp's sphere ends on it: a depth behind the lamp adds no fog beyond it
+    behind = depth.copy()
+    behind[9, 12] = 40.0
+    _, info_behind = physical_fog(img, behind, **dict(kw, sky_radiance=(0, 0, 0)))
+    np.testing.assert_allclose(info_behind["inscatter"][9, 12], info["inscatter"][9, 12], rtol=0.05)
     for bad, word in (([{"position_m": (0, 1)}], "lights\\[0\\]"), ("lamp", "lights must be a list"),
                       ([{"position_m": (0, 1, 2), "intensity": (-1, 0, 0)}], "intensity"),
                       ([{"position_m": (0, 1, 2), "intensity": 1.0, "radius_m": -1}], "radius_m")):

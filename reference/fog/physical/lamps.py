@@ -158,6 +158,7 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
     occ = _depth_occluder(img, z, camera, R, cam) if (shadows or use_orders) else None
     ps, ns = pw[surf], nw[surf]
     yy, xx = np.divmod(np.arange(M), shape[1])
+    white = img.reshape(M, -1).max(axis=1) >= 1.0
     for pos, inten, radius in lamps:
         # the lamp's disc in the image (1.5 px beyond its rim: pixels mixing the lamp and what is
         # behind it): emitters, whose light is this lamp's — kept out of the surfaces' irradiance
@@ -168,16 +169,26 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
             u_px = camera.focal_px * pc[0] / pc[2] + camera.cx
             v_px = camera.focal_px * pc[1] / pc[2] + camera.cy
             rad_px = camera.focal_px * radius / pc[2] + 1.5
-            front = z.ravel() >= pc[2] - 2.0 * radius  # not a surface in front of the lamp
+            # not a surface in front of the lamp — or, whatever the depth says, at or above white: a
+            # matcher's depth often puts a clipped disc in front of its lamp, and as an occluder's
+            # radiance that pixel would light the fog with the lamp's light a second time
+            front = (z.ravel() >= pc[2] - 2.0 * radius) | white
             emitter |= surf & front & ((xx - u_px) ** 2 + (yy - v_px) ** 2 <= rad_px * rad_px)
         # --- view rays
         v = pos - cam
         t0 = rw @ v
         b = np.maximum(np.linalg.norm(v[None, :] - t0[:, None] * rw, axis=1), 1e-6)
-        xa, xb = np.arctan2(-t0, b), np.arctan2(D - t0, b)
+        # a ray that meets the lamp's sphere ends there (no fog inside a lamp): the depth map does
+        # this when it is exact, an estimated one may put the surface behind the lamp
+        Dk = D
+        if radius > 0:
+            hit = (b < radius) & (t0 > 0)
+            Dk = np.where(hit, np.minimum(D, np.maximum(t0 - np.sqrt(np.maximum(radius * radius - b * b, 0.0)), 0.0)),
+                          D)
+        xa, xb = np.arctan2(-t0, b), np.arctan2(Dk - t0, b)
         half = 0.5 * (xb - xa)
         xi = half[:, None] * xg[None, :] + 0.5 * (xa + xb)[:, None]
-        t = np.clip(t0[:, None] + b[:, None] * np.tan(xi), 0.0, D[:, None])
+        t = np.clip(t0[:, None] + b[:, None] * np.tan(xi), 0.0, Dk[:, None])
         d = b[:, None] / np.cos(xi)
         h = hc + rw[:, 2, None] * t
         od_view = _segment_od(hc, np.broadcast_to(rw[:, 2, None], t.shape), t, sigma0, top, falloff)
