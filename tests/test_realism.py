@@ -138,3 +138,11 @@ def test_physical_fog_term_split(planes_scene, tmp_path):
         res = subprocess.run([sys.executable, "benchmarks/fog_terms.py", *bad], capture_output=True, text=True,
                              cwd=Path(__file__).parents[1])
         assert res.returncode == 2 and res.stderr.count("\n") == 1 and res.stderr.startswith("error:"), res.stderr
+
+
+def test_realism_fog_night_script_rejects_bad_counts():
+    """benchmarks/realism_fog_night.py: a clear one-line error and exit 2 before anything is rendered."""
+    for bad in (["--count", "0"], ["--spp", "1"]):
+        res = subprocess.run([sys.executable, "benchmarks/realism_fog_night.py", *bad, "--out", "/nonexistent/x"],
+                             capture_output=True, text=True, cwd=Path(__file__).parents[1])
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and res.stderr.startswith("error:"), res.stderr
