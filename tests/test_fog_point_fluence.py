@@ -25,8 +25,8 @@ def test_orders_limits():
     assert 0.85 * math.pi ** 2 / 4 < np.interp(0.02, t, G[1]) / 0.02 < math.pi ** 2 / 4
     # every order is positive and vanishes at the source
     assert (G[1:] >= 0).all() and (G[1:, 0] < 1e-2).all()
-    # the sum of all orders decays far away at the transport rate k of ϖ·artanh(k)/k = 1 (0.525 for ϖ = 0.9),
-    # g ∝ τ e^{−kτ}: diffusion theory's √(3(1−ϖ)) = 0.548 is its approximation
+    # the sum of all orders decays far away near the transport rate k of ϖ·artanh(k)/k = 1 (0.525 for ϖ = 0.9),
+    # g ∝ τ e^{−kτ}; the table's far grid gives 0.549 (its first-order error, module docstring)
     tt, g = fluence_factor(0.9, 1.0)
     k = -(math.log(np.interp(22.0, tt, g) / np.interp(18.0, tt, g)) - math.log(22.0 / 18.0)) / 4.0
     assert 0.50 < k < 0.56

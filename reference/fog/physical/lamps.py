@@ -122,7 +122,7 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
       an infinite fog, orders beyond the first weighted by the lamp's probability of scattering
       again before its light leaves the fog) — for isotropic scattering the in-scattered light is
       ``ϖσφ/(4π)`` exactly, where ``e^{−κτ}`` undershoots the fluence near the lamp (0.58 against
-      1.21 at τ = 1 in a street with ``P = 0.3``). The surfaces keep ``e^{−κτ}``: their irradiance
+      0.87 at τ = 1 in a street with ``P = 0.3``). The surfaces keep ``e^{−κτ}``: their irradiance
       needs the scattered light's directions, which the fluence does not hold. On fresh dev night
       streets (512 spp): 25.7 dB against 24.2 with ``e^{−κτ}`` (benchmarks/results/realism_fog_fast.md).
 

@@ -11,9 +11,12 @@ integral):
     φ_{n+1}(τ) = ϖ/(2τ) ∫₀^∞ τ' φ_n(τ') [E₁(|τ − τ'|) − E₁(τ + τ')] dτ',
 
 so ``g = 4πτ²·Σ φ_n`` and each order scales as ``ϖⁿ``: the orders are tabulated once for ϖ = 1
-(:func:`unit_orders`) and combined for any albedo (:func:`fluence_factor`). Two checks (the tests):
-the first order starts as ``(π²ϖ/4)·τ`` (``∫ d³x'/(|x'|²|x − x'|²) = π³/|x|``), and the sum of all
-orders has the diffusion decay rate ``κ = √(3(1−ϖ))`` far away.
+(:func:`unit_orders`) and combined for any albedo (:func:`fluence_factor`). Checks (the tests): the
+first order against an independent quadrature of its volume integral (≤ 0.2 %) and its start
+``(π²ϖ/4)·τ`` (``∫ d³x'/(|x'|²|x − x'|²) = π³/|x|``); the sum of all orders for ϖ = 0.9 decays far
+away at 0.549 per optical depth on this grid, against the transport equation's exact 0.525 (root of
+``ϖ·artanh(k)/k = 1``) — the far grid's first-order error (0.539 / 0.532 at twice / four times its
+density), which the ``P^{n−1}`` weights below make immaterial (their high orders are damped).
 
 **In a street, not an infinite fog.** Beyond the first, an order needs the scattered photon to
 scatter again before it leaves the fog, through a wall, the road or the layer's top. With ``P`` the
