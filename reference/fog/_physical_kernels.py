@@ -486,6 +486,28 @@ def _corners(ax0, ax1, ax2, p0, p1, p2, ci, cw):
 
 
 @njit(cache=True, inline="always")
+def clamped_cosine_one(c, g1):
+    """``E[max(n·s, 0)]`` for a normal of mean resultant length ``g1`` whose mean direction makes
+    ``cos = c`` with ``s``: ``n·s`` as Gaussian, mean ``g₁c``, variance ``(1 − g₂)/3 + (g₂ − g₁²)c²``
+    (the vMF's second moment ``E[nnᵀ] = (1 − g₂)/3·I + g₂·mmᵀ``, ``g₂ = 2g₁²/(3 − g₁²)``;
+    :mod:`reference.fog.physical.normals`); ``max(c, 0)`` for ``g₁ = 1``."""
+    if g1 >= 1.0:
+        return max(c, 0.0)
+    g2 = 2.0 * g1 * g1 / (3.0 - g1 * g1)
+    mu = g1 * c
+    sd = math.sqrt(max((1.0 - g2) / 3.0 + (g2 - g1 * g1) * c * c, 1e-12))
+    t = mu / sd
+    return mu * 0.5 * (1.0 + math.erf(t / math.sqrt(2.0))) + sd * math.exp(-0.5 * t * t) / math.sqrt(2.0 * math.pi)
+
+
+@njit(parallel=True, cache=True)
+def clamped_cosine(c, g1, out):
+    """:func:`clamped_cosine_one` over flat float64 arrays ``c`` and ``g1`` into ``out``."""
+    for i in prange(c.shape[0]):
+        out[i] = clamped_cosine_one(c[i], g1[i])
+
+
+@njit(cache=True, inline="always")
 def _surface_ratio_one(i, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es, shf, sh0f, ax0, ax1, ax2, A, lampE,
                        lamp_fog, lamp_clear, ratio, ci, cw, AY, sun, mode, spread):
     """``ratio[i] = E_fog/E_clear`` at surface pixel ``i`` (flat): the diffuse part of both from the
@@ -525,13 +547,7 @@ def _surface_ratio_one(i, rw, dist, nw, vis, cam, s, lo, hi, sigma0, top, k, Es,
     else:
         Ts = sun_transmittance(p0, p1, p2, s, lo, hi, sigma0, top, k)
         cs = nx * s[0] + ny * s[1] + nz * s[2]
-        if g1 < 1.0:  # E[max(n·s, 0)] with n ~ the normal's spread: n·s taken as Gaussian
-            mu = g1 * cs
-            var = (1.0 - g2) / 3.0 + (g2 - g1 * g1) * cs * cs
-            sd = math.sqrt(max(var, 1e-12))
-            tt = mu / sd
-            cs = mu * 0.5 * (1.0 + math.erf(tt / math.sqrt(2.0))) + sd * math.exp(-0.5 * tt * tt) / math.sqrt(2.0 * math.pi)
-        direct = max(cs, 0.0) * vis.flat[i]
+        direct = clamped_cosine_one(cs, g1) * vis.flat[i]  # E[max(n·s, 0)] over the normal's spread
         if mode == GATHER_KEEP:
             sun[i, 0], sun[i, 1] = direct, Ts
     for c in range(3):

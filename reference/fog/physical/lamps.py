@@ -89,7 +89,7 @@ def lamps_from_image(image, depth, *, camera: StereoCamera,
 
 
 def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, sigma0, top, falloff, albedo,
-                multiple, steps, box, shadows, diffusion: bool = True, orders: bool = True, spread=None):
+                multiple, steps, box, shadows, mode: str = PHYSICAL_DEFAULTS["lamp_multiple"], spread=None):
     """The lamps' light in the fog: what they scatter into each view ray and what reaches each surface.
 
     World frame of :class:`_Medium`; lamp ``k`` at ``p_k`` with intensity ``I_k``, every
@@ -110,14 +110,14 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
       diffusion theory gives the fluence of a point source far from it,
       ``T_k = e^{−κτ_k}``, ``κ = √(3(1−ϖ))`` (at most 1; Ishimaru 1978 §9, the ``σ_tr`` of
       Jensen et al. 2001) — between single scattering (``e^{−τ_k}``, light scattered out is
-      lost) and the earlier ``diffusion=False`` approximation, absorption only
+      lost) and the earlier ``mode="absorption"`` approximation, absorption only
       (``e^{−(1−ϖ)τ_k}``: all of it stays in the beam, exact for ϖ = 0 and σ → 0). Near a
       lamp (τ ≲ 1) the true fluence of direct + first-scattered light is
       ``(1 + (π²ϖ/4 − 1)τ)`` times the direct one (first order in τ, from
       ``∫ d³x'/(|x'|² |x − x'|²) = π³/|x|``): both undershoot it there, absorption-only
       overshoots far away (τ ≫ 1), where κ is the decay rate. On the dev night streets κ beats
       absorption-only by 0.2–0.3 dB. Without ``multiple``: single scattering exactly.
-    * **Orders** (``orders``, with ``multiple`` and ``diffusion``; the default): the view rays' fog
+    * **Orders** (``mode="orders"`` with ``multiple``; the default): the view rays' fog
       is lit by the lamp's fluence order by order of scattering (:mod:`.point_fluence`: exact for
       an infinite fog, orders beyond the first weighted by the lamp's probability of scattering
       again before its light leaves the fog) — for isotropic scattering the in-scattered light is
@@ -149,12 +149,12 @@ def _lamp_light(lamps, *, img, z, camera, rays, dist, pts, n, sky, frame, hc, si
     xg, wg = np.polynomial.legendre.leggauss(max(int(steps), 16))
     # lamp → point paths: extinction at the diffusion rate κσ (κ = √(3(1 − ϖ)), at most 1), or
     # absorption only (the earlier approximation), or all of it (single scattering)
-    f_lamp = (min(1.0, math.sqrt(3.0 * (1.0 - albedo))) if diffusion else (1.0 - albedo)) if multiple else 1.0
+    f_lamp = (1.0 - albedo if mode == "absorption" else min(1.0, math.sqrt(3.0 * (1.0 - albedo)))) if multiple else 1.0
     inscatter = np.zeros((M, 3))
     E_clear = np.zeros((M, 3))
     E_fog = np.zeros((M, 3))
     emitter = np.zeros(M, bool)
-    use_orders = multiple and diffusion and orders
+    use_orders = multiple and mode == "orders"
     occ = _depth_occluder(img, z, camera, R, cam) if (shadows or use_orders) else None
     ps, ns = pw[surf], nw[surf]
     yy, xx = np.divmod(np.arange(M), shape[1])

@@ -104,6 +104,7 @@ def _shadow(points, depth, camera, s, *, steps: int = 20, max_m: float = 60.0):
         vis &= ~occ
     return vis
 
+
 def at_ground_height(rw, dist, sky, hc):
     """(M,) bool: surface points at the fog base's height (the ground), within 0.25 m or 15 % of the
     camera height, plus 3 % of their distance (an estimated depth's error grows with it)."""

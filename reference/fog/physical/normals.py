@@ -27,8 +27,6 @@ output does not change. The transfer solver (the default) and the lamps take the
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 #: the prior's concentration: a vMF whose mean resultant length is that of ``p(n) ∝ max(n·v, 0)`` (2/3)
@@ -45,18 +43,15 @@ def mean_resultant_length(kappa):
 
 def expected_clamped_cosine(c, g1):
     """``E[max(n·s, 0)]`` for a normal of mean resultant length ``g1`` whose mean direction makes
-    ``cos = c`` with ``s``: ``n·s`` as Gaussian, mean ``g₁c``, variance ``(1 − g₂)/3 + (g₂ − g₁²)c²``
-    (the vMF's second moment ``E[nnᵀ] = (1 − g₂)/3·I + g₂·mmᵀ``); ``max(c, 0)`` for ``g₁ = 1``."""
-    from scipy.special import ndtr
+    ``cos = c`` with ``s`` (arrays, broadcast): ``n·s`` taken as Gaussian with the vMF's mean and
+    variance — the kernel the surfaces' sun term uses (:func:`.._physical_kernels.clamped_cosine_one`);
+    ``max(c, 0)`` for ``g₁ = 1``."""
+    from .._physical_kernels import clamped_cosine
 
-    c = np.asarray(c, np.float64)
-    g1 = np.asarray(g1, np.float64)
-    g2 = 2.0 * g1 * g1 / (3.0 - g1 * g1)
-    mu = g1 * c
-    sd = np.sqrt(np.maximum((1.0 - g2) / 3.0 + (g2 - g1 * g1) * c * c, 1e-12))
-    t = mu / sd
-    e = mu * ndtr(t) + sd * np.exp(-0.5 * t * t) / math.sqrt(2.0 * math.pi)
-    return np.where(g1 >= 1.0, np.maximum(c, 0.0), e)
+    c, g1 = np.broadcast_arrays(np.asarray(c, np.float64), np.asarray(g1, np.float64))
+    out = np.empty(c.size, np.float64)
+    clamped_cosine(np.ascontiguousarray(c).ravel(), np.ascontiguousarray(g1).ravel(), out)
+    return out.reshape(c.shape)
 
 
 def normal_posterior(nw, rw, dist, sky, z, *, baseline_m, precision_px, radius_px, ground, chunk=1 << 20):

@@ -201,8 +201,7 @@ class PhysicalFogScene:
                                dist=dist, pts=pts, n=n, sky=sky, frame=self.frame, hc=hc, sigma0=sigma0, top=top,
                                falloff=k, albedo=w_alb,
                                multiple=multiple_scattering and lamp_multiple != "solver",
-                               diffusion=lamp_multiple in ("orders", "diffusion"),
-                               orders=lamp_multiple == "orders", steps=steps,
+                               mode=lamp_multiple, steps=steps,
                                box=medium_box_m if solver == "transfer" else None, shadows=lamp_shadows,
                                spread=self.spread)
             lamp["solver"] = lamp_multiple == "solver"

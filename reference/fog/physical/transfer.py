@@ -81,9 +81,10 @@ def _sh9(w) -> np.ndarray:
 
 #: clamped-cosine convolution of the SH bands: irradiance ``E(n) = Σ Â_l L_lm Y_lm(n)``
 #: (Ramamoorthi & Hanrahan 2001, "An efficient representation for irradiance environment maps")
+_SH_A = np.array([math.pi] + [2 * math.pi / 3] * 3 + [math.pi / 4] * 5)
+
 #: a scene whose normals are sharp (exact depth): one element, read as g₁ = 1 everywhere
 _NO_SPREAD = np.ones(1, np.float32)
-_SH_A = np.array([math.pi] + [2 * math.pi / 3] * 3 + [math.pi / 4] * 5)
 
 
 def _march(med: "_Medium", G, W, *, m: int, od_max: float = 8.0, occluder=None):
